@@ -1,0 +1,32 @@
+# Set-up and the two top-level jobs. Both create or refresh .venv and install what they need.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+.PHONY: run test lint bench docs-figures clean
+
+$(BIN)/activate:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+# Main job: reproduce the paper's figures and claims into ./report
+run: $(BIN)/activate
+	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/choiceset reproduce --out report
+
+# Whole test suite (installs the test and ray extras)
+test: $(BIN)/activate
+	$(BIN)/python -m pip install --quiet -e ".[test,ray]"
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/python -m pytest -q -n 2
+
+lint: $(BIN)/activate
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
+
+bench: $(BIN)/activate
+	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
+	$(BIN)/python benchmarks/run_all.py
+
+clean:
+	rm -rf $(VENV) report .pytest_cache

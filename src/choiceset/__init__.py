@@ -1,0 +1,104 @@
+"""choiceset: inclusive reward learning over choice sets generated from demonstrations.
+
+The public API is re-exported here. Submodules are imported lazily on first attribute access
+so that ``import choiceset`` and the CLI start fast.
+
+Subpackages: :mod:`choiceset.tasks` (task interface, registry, environments),
+:mod:`choiceset.generators` (counterfactual choice-set generators),
+:mod:`choiceset.learners` (Ours, Noise, BIRL, Ideal), :mod:`choiceset.experiments`
+(sweeps, results store, report).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from ._choicesets import ChoiceSets
+from ._discrete import DiscretePosterior, discrete_posterior
+from ._errors import (
+    ChoiceSetError,
+    ConfigError,
+    EmptyError,
+    NonFiniteError,
+    NumericalError,
+    ShapeError,
+    UnknownNameError,
+)
+from ._likelihood import log_likelihood
+
+__version__ = "0.1.0"
+
+# name -> module that defines it (imported on first access)
+_LAZY: dict[str, str] = {
+    # continuous reward weights
+    "sample_posterior": "._continuous",
+    "PosteriorSamples": "._continuous",
+    "find_map": "._continuous",
+    "laplace": "._continuous",
+    "Laplace": "._continuous",
+    "make_log_density": "._continuous",
+    "LogDensity": "._continuous",
+    "GaussianPrior": "._continuous",
+    "SpherePrior": "._continuous",
+    "BoxPrior": "._continuous",
+    # metrics
+    "belief_in_true": "._metrics",
+    "entropy": "._metrics",
+    "risk": "._metrics",
+    "weight_error": "._metrics",
+    "regret": "._metrics",
+    # theory
+    "prop4_bound": "._theory",
+    "prop4_monte_carlo": "._theory",
+    "run_theory_checks": "._theory",
+    "TheoryResult": "._theory",
+}
+
+_SUBPACKAGES = ("tasks", "generators", "learners", "experiments", "cli")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    if name in _SUBPACKAGES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'choiceset' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY) | set(_SUBPACKAGES))
+
+
+__all__ = [
+    "ChoiceSetError",
+    "ChoiceSets",
+    "ConfigError",
+    "DiscretePosterior",
+    "EmptyError",
+    "NonFiniteError",
+    "NumericalError",
+    "ShapeError",
+    "UnknownNameError",
+    "discrete_posterior",
+    "log_likelihood",
+    *_LAZY,
+]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ._continuous import (  # noqa: F401
+        BoxPrior,
+        GaussianPrior,
+        Laplace,
+        LogDensity,
+        PosteriorSamples,
+        SpherePrior,
+        find_map,
+        laplace,
+        make_log_density,
+        sample_posterior,
+    )
+    from ._metrics import belief_in_true, entropy, regret, risk, weight_error  # noqa: F401
+    from ._theory import TheoryResult, prop4_bound, prop4_monte_carlo, run_theory_checks  # noqa: F401

@@ -1,0 +1,101 @@
+"""Exact posterior over a discrete set of reward hypotheses (Eq. 1-4)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.special import logsumexp
+
+from ._errors import ChoiceSetError, ShapeError
+from ._likelihood import as_float_array_weights, loglik_prepared, prepare
+from ._validation import as_float_array, check_rationality
+
+
+@dataclass(frozen=True)
+class DiscretePosterior:
+    """Normalised belief b over H reward hypotheses.
+
+    Attributes:
+        hypotheses: ``(H, k)`` reward weights.
+        log_probs: ``(H,)`` normalised log posterior (``logsumexp(log_probs) == 0``).
+        log_likelihood: ``(H,)`` log P(D | theta_h, Xi_R), without the prior.
+    """
+
+    hypotheses: np.ndarray
+    log_probs: np.ndarray
+    log_likelihood: np.ndarray
+
+    def __post_init__(self) -> None:
+        h = self.hypotheses.shape[0]
+        if self.log_probs.shape != (h,) or self.log_likelihood.shape != (h,):
+            raise ShapeError("log_probs and log_likelihood must have shape (H,)")
+        for name in ("hypotheses", "log_probs", "log_likelihood"):
+            getattr(self, name).setflags(write=False)
+
+    @property
+    def probs(self) -> np.ndarray:
+        """``(H,)`` posterior probabilities."""
+        return np.exp(self.log_probs)
+
+    @property
+    def entropy(self) -> float:
+        """Shannon entropy of the belief, in nats (0 log 0 = 0)."""
+        p = self.probs
+        nz = p > 0
+        return float(-(p[nz] * self.log_probs[nz]).sum())
+
+    def belief(self, index: int) -> float:
+        """Posterior probability of hypothesis ``index`` (e.g. the true reward)."""
+        return float(self.probs[int(index)])
+
+    @property
+    def mean(self) -> np.ndarray:
+        """``(k,)`` posterior mean of the reward weights."""
+        return self.probs @ self.hypotheses
+
+    @property
+    def map_index(self) -> int:
+        return int(np.argmax(self.log_probs))
+
+
+def _log_prior(prior: Any, h: int) -> np.ndarray:
+    if prior is None:
+        return np.full(h, -np.log(h))
+    p = as_float_array(prior, "prior", ndim=1)
+    if p.shape != (h,):
+        raise ShapeError(f"prior has {p.shape[0]} entries for {h} hypotheses")
+    if np.any(p < 0) or p.sum() <= 0:
+        raise ChoiceSetError("prior must be non-negative with a positive sum")
+    with np.errstate(divide="ignore"):
+        return np.log(p / p.sum())
+
+
+def discrete_posterior(
+    demo_features: Any,
+    choice_sets: Any,
+    hypotheses: Any,
+    rationality: float,
+    prior: Any = None,
+) -> DiscretePosterior:
+    """The robot's belief over discrete hypotheses (the learning rule, Eq. 4).
+
+    Args:
+        demo_features: ``(N, k)`` features Phi(xi) of the N demonstrations.
+        choice_sets: Xi_R. One ``(M, k)`` array shared by all demonstrations (Eq. 4), a list of
+            N arrays (one per demonstration, e.g. per context), or a :class:`ChoiceSets`.
+            A demonstration missing from its own set is added to it.
+        hypotheses: ``(H, k)`` reward weights theta_h.
+        rationality: beta >= 0.
+        prior: ``(H,)`` non-negative prior weights (normalised here); uniform if ``None``.
+    """
+    beta = check_rationality(rationality)
+    demos, cs = prepare(demo_features, choice_sets)
+    w = as_float_array_weights(hypotheses, demos.shape[1])
+    lp = _log_prior(prior, w.shape[0])
+    ll = loglik_prepared(w, demos, cs, beta)
+    unnorm = ll + lp
+    if not np.any(np.isfinite(unnorm)):
+        raise ChoiceSetError("the prior gives zero mass to every hypothesis")
+    return DiscretePosterior(w, unnorm - logsumexp(unnorm), ll)

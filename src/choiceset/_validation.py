@@ -1,0 +1,86 @@
+"""Small, explicit input checks shared by the whole package (private)."""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any
+
+import numpy as np
+
+from ._errors import ConfigError, EmptyError, NonFiniteError, ShapeError
+
+
+def as_float_array(x: Any, name: str, ndim: int | None = None) -> np.ndarray:
+    """Convert ``x`` to a C-contiguous float64 array, checking dimensions and finiteness."""
+    try:
+        arr = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError(f"{name} must be a numeric array ({exc})") from None
+    if ndim is not None and arr.ndim != ndim:
+        raise ShapeError(f"{name} must be {ndim}-D, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
+        raise NonFiniteError(f"{name} contains {bad} NaN or infinite value(s)")
+    return np.ascontiguousarray(arr)
+
+
+def as_matrix(x: Any, name: str, width: int | None = None, allow_empty: bool = False) -> np.ndarray:
+    """A finite float64 (n, k) matrix; a 1-D vector is read as a single row."""
+    arr = as_float_array(x, name)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2:
+        raise ShapeError(f"{name} must be a 2-D (n, k) array, got shape {arr.shape}")
+    if not allow_empty and arr.shape[0] == 0:
+        raise EmptyError(f"{name} is empty (shape {arr.shape})")
+    if width is not None and arr.shape[1] != width:
+        raise ShapeError(f"{name} has {arr.shape[1]} feature columns, expected {width}")
+    return arr
+
+
+def check_rationality(beta: Any, name: str = "rationality") -> float:
+    """Rationality beta must be a finite real number >= 0."""
+    if isinstance(beta, bool) or not isinstance(beta, numbers.Real | np.floating | np.integer):
+        try:
+            beta = float(beta)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{name} must be a real number >= 0, got {beta!r}") from None
+    b = float(beta)
+    if not np.isfinite(b):
+        raise NonFiniteError(f"{name} must be finite, got {b}")
+    if b < 0:
+        raise ConfigError(f"{name} must be >= 0, got {b}")
+    return b
+
+
+def check_positive_int(n: Any, name: str, minimum: int = 1) -> int:
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {n!r}")
+    if int(n) < minimum:
+        raise ConfigError(f"{name} must be >= {minimum}, got {n}")
+    return int(n)
+
+
+def as_rng(rng: Any, name: str = "rng") -> np.random.Generator:
+    """Accept a ``numpy.random.Generator`` or an integer seed; anything else is an error.
+
+    ``None`` is refused on purpose: randomness in choiceset is always explicit.
+    """
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, numbers.Integral) and not isinstance(rng, bool):
+        return np.random.default_rng(int(rng))
+    if isinstance(rng, np.random.SeedSequence):
+        return np.random.default_rng(rng)
+    raise ConfigError(
+        f"{name} must be a numpy.random.Generator, a SeedSequence or an int seed, got {rng!r}"
+    )
+
+
+def check_finite_result(x: np.ndarray, what: str) -> np.ndarray:
+    """Guard used on outputs: no NaN ever leaves the library silently."""
+    from ._errors import NumericalError
+
+    if not np.all(np.isfinite(x) | (np.isneginf(x))):
+        raise NumericalError(f"{what} is not finite; inputs are out of the supported range")
+    return x

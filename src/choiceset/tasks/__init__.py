@@ -1,0 +1,26 @@
+"""Task interface, registry and the built-in tasks (registered lazily by id)."""
+
+from ._protocol import Demonstration, Rollouts, SimulatedHuman, TaskModel, rollouts
+from ._registry import MissingExtraError, Task, TaskSpec, make, register, registered, spec
+
+# Built-in tasks. Entry points are imported only when a task is made.
+register(
+    "lavaworld-v0",
+    "choiceset.tasks.lavaworld:make_lavaworld",
+    description="2-D point mass to a goal; the person sees lava only when close to it.",
+)
+
+__all__ = [
+    "Demonstration",
+    "MissingExtraError",
+    "Rollouts",
+    "SimulatedHuman",
+    "Task",
+    "TaskModel",
+    "TaskSpec",
+    "make",
+    "register",
+    "registered",
+    "rollouts",
+    "spec",
+]
