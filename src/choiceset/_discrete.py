@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 from scipy.special import logsumexp
 
-from ._errors import ChoiceSetError, ShapeError
+from ._errors import ConfigError, NumericalError, ShapeError
 from ._likelihood import as_float_array_weights, loglik_prepared, prepare
-from ._validation import as_float_array, check_rationality
+from ._validation import as_float_array, check_finite_result, check_rationality
 
 
 @dataclass(frozen=True)
@@ -28,11 +28,17 @@ class DiscretePosterior:
     log_likelihood: np.ndarray
 
     def __post_init__(self) -> None:
-        h = self.hypotheses.shape[0]
-        if self.log_probs.shape != (h,) or self.log_likelihood.shape != (h,):
-            raise ShapeError("log_probs and log_likelihood must have shape (H,)")
+        hyp = np.asarray(self.hypotheses, dtype=np.float64)
+        if hyp.ndim != 2:
+            raise ShapeError(f"hypotheses must be (H, k), got shape {hyp.shape}")
+        h = hyp.shape[0]
         for name in ("hypotheses", "log_probs", "log_likelihood"):
-            getattr(self, name).setflags(write=False)
+            # private read-only copies: never freeze the caller's arrays
+            val = np.array(getattr(self, name), dtype=np.float64, copy=True)
+            if name != "hypotheses" and val.shape != (h,):
+                raise ShapeError(f"{name} must have shape (H,) = ({h},), got {val.shape}")
+            val.setflags(write=False)
+            object.__setattr__(self, name, val)
 
     @property
     def probs(self) -> np.ndarray:
@@ -66,8 +72,12 @@ def _log_prior(prior: Any, h: int) -> np.ndarray:
     p = as_float_array(prior, "prior", ndim=1)
     if p.shape != (h,):
         raise ShapeError(f"prior has {p.shape[0]} entries for {h} hypotheses")
-    if np.any(p < 0) or p.sum() <= 0:
-        raise ChoiceSetError("prior must be non-negative with a positive sum")
+    if np.any(p < 0):
+        raise ConfigError("prior must be non-negative")
+    top = p.max()
+    if top <= 0:
+        raise ConfigError("prior must have a positive sum (it is all zeros)")
+    p = p / top  # scale first so that huge weights cannot overflow the sum
     with np.errstate(divide="ignore"):
         return np.log(p / p.sum())
 
@@ -96,6 +106,7 @@ def discrete_posterior(
     lp = _log_prior(prior, w.shape[0])
     ll = loglik_prepared(w, demos, cs, beta)
     unnorm = ll + lp
-    if not np.any(np.isfinite(unnorm)):
-        raise ChoiceSetError("the prior gives zero mass to every hypothesis")
-    return DiscretePosterior(w, unnorm - logsumexp(unnorm), ll)
+    if not np.any(np.isfinite(unnorm)):  # pragma: no cover - the prior check refuses this
+        raise NumericalError("the prior gives zero mass to every hypothesis")
+    log_probs = check_finite_result(unnorm - logsumexp(unnorm), "log posterior")
+    return DiscretePosterior(w, log_probs, ll)

@@ -2,7 +2,8 @@
 
 For weights theta, demonstrations D (features phi_i) and choice sets C_g:
 
-    log P(D | theta) = beta * sum_i theta . phi_i - sum_g n_g * LSE_{xi' in C_g}(beta * theta . Phi(xi'))
+    log P(D | theta) = beta * sum_i theta . phi_i
+                       - sum_g n_g * LSE_{xi' in C_g}(beta * theta . Phi(xi'))
 
 with n_g the number of demonstrations drawn from set g. Everything is float64 and computed
 with log-sum-exp, so it is finite for any finite beta * reward.
@@ -15,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from ._choicesets import ChoiceSets, as_choice_sets
-from ._errors import ShapeError
-from ._validation import as_matrix, check_finite_result, check_rationality
+from ._errors import EmptyError, ShapeError
+from ._validation import as_float_array, as_matrix, check_finite_result, check_rationality
 
 #: Largest number of float64 entries materialised at once for the (M, H) reward matrix.
 _BLOCK_ENTRIES = 1 << 22
@@ -26,9 +27,12 @@ def prepare(
     demo_features: Any, choice_sets: Any, include_demos: bool = True
 ) -> tuple[np.ndarray, ChoiceSets]:
     """Validate demos and choice sets together; make every demo a member of its own set."""
-    demos = as_matrix(demo_features, "demo features")
-    if demos.shape[0] == 0:  # pragma: no cover - as_matrix already refuses
-        raise ShapeError("the demonstration set is empty")
+    arr = as_float_array(demo_features, "demo features")
+    if arr.size == 0:
+        raise EmptyError(f"the demonstration set is empty (demo features of shape {arr.shape})")
+    demos = as_matrix(arr, "demo features")
+    if demos.shape[1] == 0:
+        raise ShapeError("demo features have zero feature columns")
     cs = as_choice_sets(choice_sets, demos.shape[0])
     if cs.num_features != demos.shape[1]:
         raise ShapeError(
@@ -42,26 +46,72 @@ def prepare(
 
 def _segment_logsumexp(x: np.ndarray, cs: ChoiceSets) -> np.ndarray:
     """Row-segment log-sum-exp of ``x`` (M, H) over the sets of ``cs`` -> (G, H)."""
+    return _segment_lse_inplace(np.array(x.T, order="C"), cs).T
+
+
+def _segment_lse_inplace(x: np.ndarray, cs: ChoiceSets) -> np.ndarray:
+    """``(H, G)`` log-sum-exp of ``x`` (H, M) over the column segments (sets) of ``cs``.
+
+    ``x`` is overwritten with ``exp(x - max_g)`` (the per-set shifted exponentials), which the
+    gradient reuses. The (H, M) layout keeps every reduction contiguous; in-place exp avoids
+    temporaries (2-4x faster than the (M, H) layout at large M).
+    """
     if cs.num_sets == 1:
-        m = x.max(axis=0, keepdims=True)
-        return m + np.log(np.exp(x - m).sum(axis=0, keepdims=True))
+        m = x.max(axis=1, keepdims=True)
+        x -= m
+        np.exp(x, out=x)
+        return m + np.log(x.sum(axis=1, keepdims=True))
     starts = cs.offsets[:-1]
-    m = np.maximum.reduceat(x, starts, axis=0)
-    e = np.exp(x - np.repeat(m, cs.sizes, axis=0))
-    return m + np.log(np.add.reduceat(e, starts, axis=0))
+    m = np.maximum.reduceat(x, starts, axis=1)
+    x -= np.repeat(m, cs.sizes, axis=1)
+    np.exp(x, out=x)
+    return m + np.log(np.add.reduceat(x, starts, axis=1))
 
 
 def log_partition(weights: np.ndarray, cs: ChoiceSets, beta: float) -> np.ndarray:
     """``(H, G)``: log sum_{xi' in C_g} exp(beta * w_h . Phi(xi')) for each hypothesis and set."""
+    return _log_partition_of(cs.features, weights, cs, beta)
+
+
+def _log_partition_of(
+    features: np.ndarray, weights: np.ndarray, cs: ChoiceSets, beta: float
+) -> np.ndarray:
+    """``(H, G)`` log-partition over the rows of ``features`` (M, k) grouped like ``cs``."""
     h = weights.shape[0]
-    m = cs.features.shape[0]
+    m = features.shape[0]
     out = np.empty((h, cs.num_sets))
     step = max(1, _BLOCK_ENTRIES // max(m, 1))
     for lo in range(0, h, step):
-        w = weights[lo : lo + step]
-        r = cs.features @ (beta * w.T)  # (M, h_block)
-        out[lo : lo + step] = _segment_logsumexp(r, cs).T
+        r = (beta * weights[lo : lo + step]) @ features.T  # (h_block, M)
+        out[lo : lo + step] = _segment_lse_inplace(r, cs)
     return out
+
+
+def _set_reference(demos: np.ndarray, cs: ChoiceSets) -> np.ndarray:
+    """``(G, k)``: the features of the first demonstration of each set (zeros if it has none).
+
+    The Boltzmann likelihood is invariant to shifting every feature of a set (and the demos
+    drawn from it) by the same vector. Shifting by a demonstration's own features before the
+    dot product removes the cancellation between beta * theta . phi_i and the log-partition
+    (both can be ~1e9 at extreme beta and feature scale): the reward *differences* are then
+    computed directly, and a set that contains only the demonstration gives a log-likelihood
+    of exactly 0 (Prop. 3).
+    """
+    n = demos.shape[0]
+    first = np.full(cs.num_sets, -1, dtype=np.int64)
+    first[cs.demo_set[::-1]] = np.arange(n - 1, -1, -1)
+    ref = np.zeros((cs.num_sets, demos.shape[1]))
+    has = first >= 0
+    ref[has] = demos[first[has]]
+    return ref
+
+
+def _shifted(demos: np.ndarray, cs: ChoiceSets) -> tuple[np.ndarray, np.ndarray]:
+    """Demo-shifted ``(sum_i (phi_i - ref_g(i)) (k,), features - ref (M, k))``."""
+    ref = _set_reference(demos, cs)
+    sum_phi = (demos - ref[cs.demo_set]).sum(axis=0)
+    feats = cs.features - np.repeat(ref, cs.sizes, axis=0)
+    return sum_phi, feats
 
 
 def log_likelihood(
@@ -93,9 +143,14 @@ def as_float_array_weights(weights: Any, k: int) -> np.ndarray:
 
 
 def loglik_prepared(w: np.ndarray, demos: np.ndarray, cs: ChoiceSets, beta: float) -> np.ndarray:
-    """Fast path for already validated inputs: ``(H,)`` log-likelihoods."""
-    fit = beta * (w @ demos.sum(axis=0))
-    logz = log_partition(w, cs, beta) @ cs.demos_per_set
+    """Fast path for already validated inputs: ``(H,)`` log-likelihoods.
+
+    Computed on demo-shifted features (see :func:`_set_reference`), which is mathematically
+    identical to Eq. 4 and numerically exact for a set holding only the demonstration.
+    """
+    sum_phi, feats = _shifted(demos, cs)
+    fit = w @ (beta * sum_phi)
+    logz = _log_partition_of(feats, w, cs, beta) @ cs.demos_per_set
     return check_finite_result(fit - logz, "log-likelihood")
 
 
@@ -106,12 +161,16 @@ def loglik_and_grad_prepared(
 
     d/dw log P = beta * (sum_i phi_i - sum_g n_g E_{softmax_g}[Phi]).
     """
-    sum_phi = demos.sum(axis=0)
-    r = cs.features @ (beta * w.T)  # (M, C)
-    lse = _segment_logsumexp(r, cs)  # (G, C)
-    p = np.exp(r - np.repeat(lse, cs.sizes, axis=0))  # (M, C) within-set softmax
-    n = np.repeat(cs.demos_per_set.astype(float), cs.sizes)  # (M,)
-    expected = (p * n[:, None]).T @ cs.features  # (C, k)
-    ll = beta * (w @ sum_phi) - lse.T @ cs.demos_per_set
+    sum_phi, feats = _shifted(demos, cs)  # same value, computed on reward differences
+    e = (beta * w) @ feats.T  # (C, M) rewards, overwritten below by exp(r - max_g)
+    lse = _segment_lse_inplace(e, cs)  # (C, G)
+    if cs.num_sets == 1:
+        scale = cs.demos_per_set[0] / e.sum(axis=1, keepdims=True)
+    else:  # n_g / sum_{set g} exp(r - max_g), repeated over the members of each set
+        sums = np.add.reduceat(e, cs.offsets[:-1], axis=1)
+        scale = np.repeat(cs.demos_per_set[None, :] / sums, cs.sizes, axis=1)
+    e *= scale  # (C, M) n_g * within-set softmax
+    expected = e @ feats  # (C, k)
+    ll = w @ (beta * sum_phi) - lse @ cs.demos_per_set
     grad = beta * (sum_phi[None, :] - expected)
     return check_finite_result(ll, "log-likelihood"), grad

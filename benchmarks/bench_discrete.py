@@ -1,0 +1,254 @@
+"""Benchmark of the discrete posterior (Eq. 4).
+
+1. ``discrete_posterior`` against a straightforward research-script loop over hypotheses and
+   trajectories computing ``exp()`` directly, for H = 6..1000, M = 10^2..10^5, k = 2..16. The
+   loop is timed on a subset of the hypotheses (at most ``--loop-cap`` reward evaluations per
+   cell) and its full time is extrapolated from the per-element cost; the table says so. Both
+   run at a reward scale (features x100, beta = 10) where exp() overflows: the table records
+   whether the loop's belief contains inf/NaN while the library's is finite.
+2. The cost of one pass over the choice-set features against memory bandwidth, measured on this
+   machine with a large numpy copy and sum: achieved GB/s of ``log_partition`` at large M.
+
+Run: ``python benchmarks/bench_discrete.py [--quick] [--out benchmarks/results/discrete.json]``.
+Timings on a shared machine are noisy: each number is the best of a few repeats.
+
+BLAS threads: unless ``OPENBLAS_NUM_THREADS`` / ``OMP_NUM_THREADS`` are already set, this script
+pins them to 1 before importing numpy. On the shared 2-core development machine threaded
+OpenBLAS made the tall-skinny ``(M, k) @ (k, H)`` product of the likelihood 10-25x *slower*
+(oversubscription); the value used is recorded in the JSON.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from choiceset import discrete_posterior  # noqa: E402
+from choiceset._choicesets import ChoiceSets  # noqa: E402
+from choiceset._likelihood import log_partition  # noqa: E402
+
+NUM_DEMOS = 5
+FEATURE_SCALE = 100.0  # with BETA: rewards up to ~1e3-1e4, far beyond exp()'s range (709)
+BETA = 10.0
+
+
+def _best_time(fn, repeats: int) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def loop_posterior(demos: np.ndarray, feats: np.ndarray, hyps: np.ndarray, beta: float):
+    """What a research script does: Eq. 4 with direct exp(), one element at a time."""
+    n = demos.shape[0]
+    unnorm = []
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for theta in hyps:
+            num = 1.0
+            for phi in demos:
+                num *= np.exp(beta * np.dot(theta, phi))
+            z = 0.0
+            for phi in feats:
+                z += np.exp(beta * np.dot(theta, phi))
+            unnorm.append(num / z**n)
+        unnorm = np.array(unnorm)
+        return unnorm / unnorm.sum()
+
+
+def _problem(rng: np.random.Generator, h: int, m: int, k: int):
+    feats = FEATURE_SCALE * rng.normal(size=(m, k))
+    demos = feats[rng.choice(m, size=NUM_DEMOS, replace=False)]
+    hyps = rng.normal(size=(h, k))
+    hyps /= np.linalg.norm(hyps, axis=1, keepdims=True)
+    return demos, feats, hyps
+
+
+def bench_vs_loop(grid: dict[str, list[int]], loop_cap: int, repeats: int, seed: int) -> list:
+    rng = np.random.default_rng(seed)
+    rows = []
+    for h in grid["H"]:
+        for m in grid["M"]:
+            for k in grid["k"]:
+                demos, feats, hyps = _problem(rng, h, m, k)
+                post = discrete_posterior(demos, feats, hyps, BETA)
+                t_lib = _best_time(
+                    lambda d=demos, f=feats, w=hyps: discrete_posterior(d, f, w, BETA), repeats
+                )
+                h_loop = int(max(1, min(h, loop_cap // m)))
+                t0 = time.perf_counter()
+                loop_b = loop_posterior(demos, feats, hyps[:h_loop], BETA)
+                t_sub = time.perf_counter() - t0
+                per_elem = t_sub / (h_loop * (m + NUM_DEMOS))
+                t_loop = per_elem * h * (m + NUM_DEMOS)
+                rows.append(
+                    {
+                        "H": h,
+                        "M": m,
+                        "k": k,
+                        "library_s": t_lib,
+                        "loop_s": t_loop,
+                        "loop_extrapolated": h_loop < h,
+                        "loop_hypotheses_timed": h_loop,
+                        "loop_ns_per_element": per_elem * 1e9,
+                        "speedup": t_loop / t_lib,
+                        "loop_nonfinite": bool(not np.all(np.isfinite(loop_b))),
+                        "library_finite": bool(np.all(np.isfinite(post.probs))),
+                    }
+                )
+    return rows
+
+
+def _correctness(seed: int) -> float:
+    """Max |loop - library| on a problem at a scale where the loop does not overflow."""
+    rng = np.random.default_rng(seed)
+    demos, feats, hyps = _problem(rng, 20, 200, 4)
+    demos, feats = demos / FEATURE_SCALE, feats / FEATURE_SCALE
+    lib = discrete_posterior(demos, feats, hyps, 1.0).probs
+    return float(np.max(np.abs(loop_posterior(demos, feats, hyps, 1.0) - lib)))
+
+
+def bench_bandwidth(nbytes: int, m: int, k: int, hs: list[int], repeats: int, seed: int) -> dict:
+    n = nbytes // 8
+    src = np.random.default_rng(seed).random(n)
+    dst = np.empty_like(src)
+    t_copy = _best_time(lambda: np.copyto(dst, src), repeats)
+    t_sum = _best_time(src.sum, repeats)
+    copy_gbs = 2 * src.nbytes / t_copy / 1e9  # read + write
+    sum_gbs = src.nbytes / t_sum / 1e9
+    rng = np.random.default_rng(seed + 1)
+    cs = ChoiceSets.shared(rng.normal(size=(m, k)), 1)
+    feat_bytes = cs.features.nbytes
+    rows = []
+    for h in hs:
+        w = rng.normal(size=(h, k))
+        t = _best_time(lambda w=w: log_partition(w, cs, 1.0), repeats)
+        floor = feat_bytes / (sum_gbs * 1e9)
+        rows.append(
+            {
+                "H": h,
+                "M": m,
+                "k": k,
+                "seconds": t,
+                "achieved_GBps": feat_bytes / t / 1e9,
+                "floor_seconds": floor,
+                "time_over_floor": t / floor,
+            }
+        )
+    return {
+        "array_MB": nbytes / 1e6,
+        "copy_GBps": copy_gbs,
+        "sum_GBps": sum_gbs,
+        "features_MB": feat_bytes / 1e6,
+        "log_partition": rows,
+    }
+
+
+def _print(result: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=max(Console().width, 120))
+    t = Table(
+        title=f"discrete_posterior vs research loop (N={NUM_DEMOS} demos, beta={BETA:g}, "
+        f"features x{FEATURE_SCALE:g})"
+    )
+    for col in ("H", "M", "k", "library", "loop", "speed-up", "loop ns/elem", "loop inf/nan",
+                "library finite"):  # fmt: skip
+        t.add_column(col, justify="right")
+    for r in result["vs_loop"]:
+        loop = f"{r['loop_s']:.3g} s" + (" (extrap.)" if r["loop_extrapolated"] else "")
+        t.add_row(
+            str(r["H"]),
+            str(r["M"]),
+            str(r["k"]),
+            f"{r['library_s'] * 1e3:.3g} ms",
+            loop,
+            f"{r['speedup']:.0f}x",
+            f"{r['loop_ns_per_element']:.0f}",
+            "yes" if r["loop_nonfinite"] else "no",
+            "yes" if r["library_finite"] else "NO",
+        )
+    console.print(t)
+    console.print(
+        f"loop vs library at a non-overflowing scale: max |diff| = {result['loop_check']:.2e}"
+    )
+    bw = result["bandwidth"]
+    t2 = Table(
+        title=f"one pass over the choice-set features ({bw['features_MB']:.0f} MB) vs memory "
+        f"bandwidth (copy {bw['copy_GBps']:.1f} GB/s r+w, sum {bw['sum_GBps']:.1f} GB/s)"
+    )
+    for col in ("H", "M", "k", "log_partition", "achieved GB/s", "floor", "time / floor"):
+        t2.add_column(col, justify="right")
+    for r in bw["log_partition"]:
+        t2.add_row(
+            str(r["H"]),
+            str(r["M"]),
+            str(r["k"]),
+            f"{r['seconds'] * 1e3:.3g} ms",
+            f"{r['achieved_GBps']:.2f}",
+            f"{r['floor_seconds'] * 1e3:.3g} ms",
+            f"{r['time_over_floor']:.1f}x",
+        )
+    console.print(t2)
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small grid, seconds")
+    parser.add_argument("--out", default="benchmarks/results/discrete.json")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--loop-cap", type=int, default=None, help="max reward evaluations of the loop per cell"
+    )
+    args = parser.parse_args(argv)
+    if args.quick:
+        grid = {"H": [6, 100], "M": [100, 1000], "k": [2, 16]}
+        cap, repeats = args.loop_cap or 20_000, 2
+        bw_args = {"nbytes": 32 << 20, "m": 250_000, "k": 16, "hs": [1, 6]}
+    else:
+        grid = {"H": [6, 100, 1000], "M": [100, 1000, 10_000, 100_000], "k": [2, 16]}
+        cap, repeats = args.loop_cap or 200_000, 3
+        bw_args = {"nbytes": 128 << 20, "m": 1_000_000, "k": 16, "hs": [1, 6, 100]}
+    result = {
+        "machine": {
+            "platform": platform.platform(),
+            "numpy": np.__version__,
+            "cpu_count": os.cpu_count(),
+            "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+        },
+        "settings": {
+            "quick": args.quick,
+            "loop_cap": cap,
+            "repeats": repeats,
+            "num_demos": NUM_DEMOS,
+            "beta": BETA,
+            "feature_scale": FEATURE_SCALE,
+        },
+        "vs_loop": bench_vs_loop(grid, cap, repeats, args.seed),
+        "loop_check": _correctness(args.seed),
+        "bandwidth": bench_bandwidth(repeats=repeats, seed=args.seed, **bw_args),
+    }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    _print(result)
+    print(f"wrote {out}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
