@@ -1,0 +1,238 @@
+"""Configuration of the counterfactual generators (frozen, validated, TOML/JSON round-trip).
+
+Every hyperparameter of the generators lives here with a documented default; nothing is a
+module global. The defaults are the same for every task: the transfer parameters are relative
+to the demonstration (fractions of its input RMS, input effort or input change), so they need
+no per-task tuning (see ``docs/generators.md``).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
+
+from .._errors import ConfigError
+
+
+def _real(value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{key} must be a real number, got {value!r}")
+    out = float(value)
+    if not math.isfinite(out):
+        raise ConfigError(f"{key} must be finite, got {out}")
+    return out
+
+
+def _positive(value: Any, key: str) -> float:
+    out = _real(value, key)
+    if out <= 0:
+        raise ConfigError(f"{key} must be > 0, got {out}")
+    return out
+
+
+def _integer(value: Any, key: str, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ConfigError(f"{key} must be an integer >= {minimum}, got {value!r}")
+    if int(value) < minimum:
+        raise ConfigError(f"{key} must be >= {minimum}, got {int(value)}")
+    return int(value)
+
+
+def _floats(
+    value: Any, key: str, *, low: float = 0.0, high: float = math.inf, open_high: bool = False
+) -> tuple[float, ...]:
+    """A non-empty tuple of finite reals in ``(low, high)`` (``(low, high]`` unless open_high)."""
+    if isinstance(value, str | bytes | Mapping) or not hasattr(value, "__iter__"):
+        raise ConfigError(f"{key} must be a non-empty list of numbers, got {value!r}")
+    out = tuple(_real(v, f"{key}[{i}]") for i, v in enumerate(value))
+    if not out:
+        raise ConfigError(f"{key} must be a non-empty list of numbers, got an empty list")
+    for i, v in enumerate(out):
+        if not (v > low and (v < high if open_high else v <= high)):
+            bracket = ")" if open_high else "]"
+            raise ConfigError(f"{key}[{i}] must lie in ({low}, {high}{bracket}, got {v}")
+    return out
+
+
+class _Section:
+    """Shared ``from_dict`` / ``to_dict`` for one generator's config section."""
+
+    section: ClassVar[str]
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Any:
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"{cls.section} must be a table/mapping, got {type(d).__name__}")
+        known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        for key in d:
+            if key not in known:
+                raise ConfigError(
+                    f"unknown key {cls.section}.{key} (known: {', '.join(sorted(known))})"
+                )
+        return cls(**dict(d))
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for f in fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            if v is None:  # TOML has no null: an omitted key means "use the default (None)"
+                continue
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+
+@dataclass(frozen=True)
+class NoisyConfig(_Section):
+    """Noisy deformations xi' = g(U + A sigma) (paper, "Noisy Deformations").
+
+    Attributes:
+        fractions: deformation sizes, each the RMS of the input deformation as a fraction of
+            the demonstration's input RMS (before clipping to the input bounds). Default
+            ``(0.1, 0.25, 0.5)``.
+        samples: counterfactuals drawn per fraction (one random sigma each). Default 5, so the
+            default makes 15 noisy counterfactuals per demonstration.
+        order: order of the finite-difference matrix R in the deformation shape
+            A = (R^T R)^{-1}; 3 (jerk, as in Losey & O'Malley) gives smooth deformations,
+            1 gives rougher ones. Default 3.
+    """
+
+    section: ClassVar[str] = "noisy"
+    fractions: tuple[float, ...] = (0.1, 0.25, 0.5)
+    samples: int = 5
+    order: int = 3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fractions", _floats(self.fractions, "noisy.fractions"))
+        object.__setattr__(self, "samples", _integer(self.samples, "noisy.samples"))
+        object.__setattr__(self, "order", _integer(self.order, "noisy.order"))
+
+    @property
+    def count(self) -> int:
+        """Number of counterfactuals made per demonstration."""
+        return len(self.fractions) * self.samples
+
+
+@dataclass(frozen=True)
+class SparseConfig(_Section):
+    """Sparse inputs, Eq. 5: argmin ||xi - g(U)||^2 + lambda ||U||_1^2.
+
+    Attributes:
+        effort_fractions: fractions f of the demonstration's input effort ||U_demo||_1 to
+            remove; lambda is chosen so that ||U*||_1 = (1 - f) ||U_demo||_1. Each in (0, 1).
+            Default ``(0.25, 0.5, 0.75, 0.9)``.
+        lambdas: explicit lambda values (the paper's raw parameterisation). When given, they
+            replace ``effort_fractions``. Default ``None``.
+        tol: certified tolerance: the duality gap of the convex problem is at most
+            ``tol * ||xi - g(0)||^2`` (the objective of the zero input). Default ``1e-10``.
+        max_iter: iteration cap of the accelerated proximal-gradient solver. Default 20000.
+        gn_iters: Gauss-Newton (re-linearisation) iterations when g is nonlinear. Default 15.
+        fd_step: relative central finite-difference step of the Jacobian of a nonlinear g.
+            Default ``1e-6``.
+    """
+
+    section: ClassVar[str] = "sparse"
+    effort_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 0.9)
+    lambdas: tuple[float, ...] | None = None
+    tol: float = 1e-10
+    max_iter: int = 20000
+    gn_iters: int = 15
+    fd_step: float = 1e-6
+
+    def __post_init__(self) -> None:
+        s = self.section
+        fr = _floats(self.effort_fractions, f"{s}.effort_fractions", high=1.0, open_high=True)
+        object.__setattr__(self, "effort_fractions", fr)
+        if self.lambdas is not None:
+            object.__setattr__(self, "lambdas", _floats(self.lambdas, f"{s}.lambdas"))
+        object.__setattr__(self, "tol", _positive(self.tol, f"{s}.tol"))
+        object.__setattr__(self, "max_iter", _integer(self.max_iter, f"{s}.max_iter"))
+        object.__setattr__(self, "gn_iters", _integer(self.gn_iters, f"{s}.gn_iters"))
+        object.__setattr__(self, "fd_step", _positive(self.fd_step, f"{s}.fd_step"))
+
+    @property
+    def count(self) -> int:
+        return len(self.lambdas) if self.lambdas is not None else len(self.effort_fractions)
+
+
+@dataclass(frozen=True)
+class ConsistentConfig(_Section):
+    """Consistent inputs, Eq. 6: argmin ||xi - g(U)||^2 + lambda sum_t ||u_t - u_{t-1}||^2.
+
+    Attributes:
+        change_fractions: fractions f of the demonstration's total squared input change
+            sum_t ||u_t - u_{t-1}||^2 to remove; lambda is found by root finding so that the
+            counterfactual keeps (1 - f) of it. Each in (0, 1). Default
+            ``(0.25, 0.5, 0.75, 0.9)``.
+        lambdas: explicit lambda values; when given they replace ``change_fractions``.
+            Default ``None``.
+        tol: relative tolerance of the root finding on the achieved fraction, and of the
+            bounded least-squares solver. Default ``1e-10``.
+        gn_iters: Gauss-Newton iterations when g is nonlinear. Default 15.
+        fd_step: relative central finite-difference step for a nonlinear g. Default ``1e-6``.
+    """
+
+    section: ClassVar[str] = "consistent"
+    change_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 0.9)
+    lambdas: tuple[float, ...] | None = None
+    tol: float = 1e-10
+    gn_iters: int = 15
+    fd_step: float = 1e-6
+
+    def __post_init__(self) -> None:
+        s = self.section
+        fr = _floats(self.change_fractions, f"{s}.change_fractions", high=1.0, open_high=True)
+        object.__setattr__(self, "change_fractions", fr)
+        if self.lambdas is not None:
+            object.__setattr__(self, "lambdas", _floats(self.lambdas, f"{s}.lambdas"))
+        object.__setattr__(self, "tol", _positive(self.tol, f"{s}.tol"))
+        object.__setattr__(self, "gn_iters", _integer(self.gn_iters, f"{s}.gn_iters"))
+        object.__setattr__(self, "fd_step", _positive(self.fd_step, f"{s}.fd_step"))
+
+    @property
+    def count(self) -> int:
+        return len(self.lambdas) if self.lambdas is not None else len(self.change_fractions)
+
+
+_SECTIONS: dict[str, type] = {
+    "noisy": NoisyConfig,
+    "sparse": SparseConfig,
+    "consistent": ConsistentConfig,
+}
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """All three generators' settings: ``noisy``, ``sparse``, ``consistent``.
+
+    ``from_dict`` is strict (unknown keys or bad types raise :class:`ConfigError` naming the
+    key, e.g. ``sparse.effort_fractions[1]``); ``to_dict`` gives plain lists/floats/ints that
+    JSON and TOML can write (``None`` values are omitted).
+    """
+
+    noisy: NoisyConfig = field(default_factory=NoisyConfig)
+    sparse: SparseConfig = field(default_factory=SparseConfig)
+    consistent: ConsistentConfig = field(default_factory=ConsistentConfig)
+
+    def __post_init__(self) -> None:
+        for name, cls in _SECTIONS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ConfigError(
+                    f"{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__}"
+                )
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> GeneratorConfig:
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"generator config must be a mapping, got {type(d).__name__}")
+        for key in d:
+            if key not in _SECTIONS:
+                raise ConfigError(
+                    f"unknown generator config key {key!r} (known: {', '.join(_SECTIONS)})"
+                )
+        return cls(**{k: _SECTIONS[k].from_dict(v) for k, v in d.items()})
+
+    def to_dict(self) -> dict[str, Any]:
+        return {name: getattr(self, name).to_dict() for name in _SECTIONS}

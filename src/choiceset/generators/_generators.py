@@ -1,0 +1,351 @@
+"""The three counterfactual generators and their combination (private).
+
+Each generator is a pure function of ``(demo, model, ...)``: it sees the demonstration and the
+robot's TaskModel (dynamics, features, bounds, linear_dynamics, discrete_inputs) and nothing
+about the simulated human. Every counterfactual is rolled out through ``model.rollout`` (via
+:func:`choiceset.tasks.rollouts`), after clipping to the input box and snapping to
+``discrete_inputs`` when the interface is discrete, so it is feasible by construction.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .._errors import ConfigError, UnknownNameError
+from .._validation import as_rng
+from ..tasks._protocol import Demonstration, Rollouts, TaskModel
+from . import _common as C
+from ._basis import deformation_basis
+from ._config import ConsistentConfig, GeneratorConfig, NoisyConfig, SparseConfig
+from ._consistent import _Consistent, total_change
+from ._sparse import solve_sparse, solve_sparse_budget
+
+KINDS = ("noisy", "sparse", "consistent")
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.asarray(x) ** 2))) if np.size(x) else 0.0
+
+
+def _reference_scale(demo: Demonstration, model: TaskModel) -> float:
+    """RMS of the demo's inputs; if the demo is all zeros, the RMS half-width of finite bounds
+    (or 1.0 when unbounded)."""
+    r = _rms(demo.inputs)
+    if r > 0:
+        return r
+    low, high = C.bounds(model)
+    half = 0.5 * (high - low)
+    half = half[np.isfinite(half) & (half > 0)]
+    return _rms(half) if half.size else 1.0
+
+
+# -- noisy deformations ---------------------------------------------------------------------
+
+
+def _noisy(
+    demo: Demonstration, model: TaskModel, rng: np.random.Generator, cfg: NoisyConfig, source: int
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    T, m = int(model.horizon), int(model.input_dim)
+    A = deformation_basis(T, cfg.order)
+    fr = np.repeat(np.asarray(cfg.fractions), cfg.samples)  # (B,)
+    Z = rng.standard_normal((fr.size, T, m))  # sigma: one draw per counterfactual
+    delta = np.einsum("ts,bsm->btm", A, Z)
+    norm = np.sqrt(np.mean(delta**2, axis=(1, 2)))
+    ref = _reference_scale(demo, model)
+    delta *= (fr * ref / np.where(norm > 0, norm, 1.0))[:, None, None]
+    U = C.make_feasible(model, demo.inputs[None] + delta)
+    X = model.rollout(U, demo.context)
+    dist = np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2))
+    achieved = np.sqrt(np.mean((U - demo.inputs[None]) ** 2, axis=(1, 2))) / ref
+    b = fr.size
+    cols = {
+        "generator": ["noisy"] * b,
+        "param_name": ["sigma_fraction"] * b,
+        "param": list(fr),
+        "lam": [np.nan] * b,
+        "objective": list(dist),
+        "source_demo": [source] * b,
+        "achieved": list(achieved),
+        "certificate": [np.nan] * b,
+    }
+    return U, cols
+
+
+# -- sparse inputs (Eq. 5) ------------------------------------------------------------------
+
+
+def _sparse(
+    demo: Demonstration, model: TaskModel, cfg: SparseConfig, source: int
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    T, m = int(model.horizon), int(model.input_dim)
+    ctx = demo.context
+    low, high = C.flat_bounds(model)
+    target = demo.states.reshape(-1)
+    u_demo = np.clip(demo.inputs.reshape(-1), low, high)
+    effort = float(np.sum(np.abs(demo.inputs)))
+    lin = C.linear(model, ctx)
+    kw = {"tol": cfg.tol, "max_iter": cfg.max_iter}
+    by_lambda = cfg.lambdas is not None
+    params = cfg.lambdas if by_lambda else cfg.effort_fractions
+    sols, lams, certs = [], [], []
+    for p in params:
+        if by_lambda:
+            lam = float(p)
+            if lin is not None:
+                u, _, cert = solve_sparse(lin[0], lin[1], target, lam, low, high, **kw)
+            else:
+
+                def sub(J, c0, tg, u, lam=lam):
+                    return solve_sparse(J, c0, tg, lam, low, high, x0=u, **kw)[0]
+
+                def merit(X, U, lam=lam):
+                    return np.sum((X - target) ** 2, 1) + lam * np.sum(np.abs(U), 1) ** 2
+
+                u, _ = C.gauss_newton(
+                    model, ctx, target, u_demo, sub, merit, cfg.gn_iters, cfg.fd_step
+                )
+                cert = np.nan
+        else:
+            budget = (1.0 - float(p)) * effort
+            if lin is not None:
+                u, lam, cert = solve_sparse_budget(lin[0], lin[1], target, budget, low, high, **kw)
+            else:
+                last = {"lam": 0.0}
+
+                def sub(J, c0, tg, u, budget=budget, last=last):
+                    v, last["lam"], _ = solve_sparse_budget(
+                        J, c0, tg, budget, low, high, x0=u, **kw
+                    )
+                    return v
+
+                def merit(X, U):
+                    return np.sum((X - target) ** 2, 1)
+
+                u0 = (1.0 - float(p)) * u_demo  # feasible: inside the budget and the box
+                u, _ = C.gauss_newton(model, ctx, target, u0, sub, merit, cfg.gn_iters, cfg.fd_step)
+                lam, cert = last["lam"], np.nan
+        sols.append(u)
+        lams.append(lam)
+        certs.append(cert)
+    U_raw = np.asarray(sols).reshape(-1, T, m)
+    U = C.make_feasible(model, U_raw)
+    certs = np.where(np.all(U == U_raw, axis=(1, 2)), certs, np.nan)
+    X = model.rollout(U, ctx)
+    lam_arr = np.asarray(lams, dtype=np.float64)
+    l1 = np.sum(np.abs(U), axis=(1, 2))
+    obj = np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2)) + lam_arr * l1**2
+    achieved = 1.0 - l1 / effort if effort > 0 else np.full(len(params), np.nan)
+    b = len(params)
+    cols = {
+        "generator": ["sparse"] * b,
+        "param_name": ["lambda" if by_lambda else "effort_fraction"] * b,
+        "param": [float(p) for p in params],
+        "lam": list(lam_arr),
+        "objective": list(obj),
+        "source_demo": [source] * b,
+        "achieved": list(achieved),
+        "certificate": list(certs),
+    }
+    return U, cols
+
+
+# -- consistent inputs (Eq. 6) --------------------------------------------------------------
+
+
+def _consistent(
+    demo: Demonstration, model: TaskModel, cfg: ConsistentConfig, source: int
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    T, m = int(model.horizon), int(model.input_dim)
+    ctx = demo.context
+    low, high = C.flat_bounds(model)
+    target = demo.states.reshape(-1)
+    u_demo = np.clip(demo.inputs.reshape(-1), low, high)
+    change = float(total_change(demo.inputs))
+    lin = C.linear(model, ctx)
+    by_lambda = cfg.lambdas is not None
+    params = cfg.lambdas if by_lambda else cfg.change_fractions
+    prob = _Consistent(lin[0], lin[1], target, low, high, m) if lin is not None else None
+    sols, lams, certs = [], [], []
+    for p in params:
+        cert = np.nan
+        if not by_lambda and change <= 0:
+            u, lam = u_demo.copy(), 0.0  # constant demo inputs: nothing to remove
+        elif by_lambda:
+            lam = float(p)
+            if prob is not None:
+                u = prob.solve(lam, cfg.tol)
+                cert = prob.residual(u, lam)
+            else:
+
+                def sub(J, c0, tg, u, lam=lam):
+                    return _Consistent(J, c0, tg, low, high, m).solve(lam, cfg.tol)
+
+                def merit(X, U, lam=lam):
+                    return np.sum((X - target) ** 2, 1) + lam * total_change(U.reshape(-1, T, m))
+
+                u, _ = C.gauss_newton(
+                    model, ctx, target, u_demo, sub, merit, cfg.gn_iters, cfg.fd_step
+                )
+        else:
+            budget = (1.0 - float(p)) * change
+            if prob is not None:
+                u, lam = prob.for_change(budget, cfg.tol)
+                cert = prob.residual(u, lam)
+            else:
+                last = {"lam": 0.0}
+
+                def sub(J, c0, tg, u, budget=budget, last=last):
+                    v, last["lam"] = _Consistent(J, c0, tg, low, high, m).for_change(
+                        budget, cfg.tol
+                    )
+                    return v
+
+                def merit(X, U):
+                    return np.sum((X - target) ** 2, 1)
+
+                # feasible start: shrink the demo's input variation towards its mean input
+                mean = np.tile(demo.inputs.mean(axis=0), T)
+                u0 = np.clip(mean + np.sqrt(1.0 - float(p)) * (u_demo - mean), low, high)
+                u, _ = C.gauss_newton(model, ctx, target, u0, sub, merit, cfg.gn_iters, cfg.fd_step)
+                lam = last["lam"]
+        sols.append(u)
+        lams.append(lam)
+        certs.append(cert)
+    U_raw = np.asarray(sols).reshape(-1, T, m)
+    U = C.make_feasible(model, U_raw)
+    certs = np.where(np.all(U == U_raw, axis=(1, 2)), certs, np.nan)
+    X = model.rollout(U, ctx)
+    lam_arr = np.asarray(lams, dtype=np.float64)
+    ch = total_change(U)
+    obj = np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2)) + lam_arr * ch
+    achieved = 1.0 - ch / change if change > 0 else np.full(len(params), np.nan)
+    b = len(params)
+    cols = {
+        "generator": ["consistent"] * b,
+        "param_name": ["lambda" if by_lambda else "change_fraction"] * b,
+        "param": [float(p) for p in params],
+        "lam": list(lam_arr),
+        "objective": list(obj),
+        "source_demo": [source] * b,
+        "achieved": list(achieved),
+        "certificate": list(certs),
+    }
+    return U, cols
+
+
+# -- public functions -----------------------------------------------------------------------
+
+
+def _check_cfg(cfg: Any, cls: type, name: str) -> Any:
+    if not isinstance(cfg, cls):
+        raise ConfigError(f"{name} must be a {cls.__name__}, got {type(cfg).__name__}")
+    return cfg
+
+
+def noisy_deformations(
+    demo: Demonstration,
+    model: TaskModel,
+    rng: Any,
+    config: NoisyConfig = NoisyConfig(),  # noqa: B008 (frozen, immutable default)
+    *,
+    source: int = 0,
+) -> Rollouts:
+    """Noisy deformations xi' = g(clip(U + A sigma)) of one demonstration.
+
+    ``A`` is :func:`deformation_basis`; sigma ~ N(0, I) ``(T, m)`` per counterfactual; each
+    deformation is rescaled to RMS ``fraction * RMS(U_demo)``. Returns ``len(fractions) *
+    samples`` rollouts (B, T, m) with meta ``param = fraction``, ``objective =
+    ||xi - xi'||^2`` and ``achieved`` = RMS(U' - U_demo) / RMS(U_demo) after clipping.
+    """
+    demo = C.check_demo(demo, model)
+    cfg = _check_cfg(config, NoisyConfig, "config")
+    U, cols = _noisy(demo, model, as_rng(rng), cfg, C.check_source(source))
+    return C.build(model, demo, U, cols)
+
+
+def sparse_inputs(
+    demo: Demonstration,
+    model: TaskModel,
+    config: SparseConfig = SparseConfig(),  # noqa: B008
+    *,
+    source: int = 0,
+) -> Rollouts:
+    """Sparse-input counterfactuals (Eq. 5), one per effort fraction (or explicit lambda).
+
+    Meta: ``lam`` the lambda of Eq. 5 whose solution this is, ``achieved`` the fraction of
+    ||U_demo||_1 actually removed, ``certificate`` the duality gap (affine g; NaN when g is
+    nonlinear or discrete snapping changed the inputs), ``objective`` Eq. 5's value.
+    """
+    demo = C.check_demo(demo, model)
+    cfg = _check_cfg(config, SparseConfig, "config")
+    U, cols = _sparse(demo, model, cfg, C.check_source(source))
+    return C.build(model, demo, U, cols)
+
+
+def consistent_inputs(
+    demo: Demonstration,
+    model: TaskModel,
+    config: ConsistentConfig = ConsistentConfig(),  # noqa: B008
+    *,
+    source: int = 0,
+) -> Rollouts:
+    """Consistent-input counterfactuals (Eq. 6), one per change fraction (or explicit lambda).
+
+    Meta: ``lam``, ``achieved`` the fraction of sum_t ||u_t - u_{t-1}||^2 removed,
+    ``certificate`` the KKT residual (affine g), ``objective`` Eq. 6's value.
+    """
+    demo = C.check_demo(demo, model)
+    cfg = _check_cfg(config, ConsistentConfig, "config")
+    U, cols = _consistent(demo, model, cfg, C.check_source(source))
+    return C.build(model, demo, U, cols)
+
+
+def generate_counterfactuals(
+    demo: Demonstration,
+    model: TaskModel,
+    rng: Any,
+    config: GeneratorConfig = GeneratorConfig(),  # noqa: B008
+    kinds: Sequence[str] | str = KINDS,
+    source: int = 0,
+) -> Rollouts:
+    """All requested counterfactuals of one demonstration, in the order of ``kinds``.
+
+    The demonstration itself is not included (Algorithm 1 adds D to the choice set). Features
+    are computed once for the whole batch. ``rng`` is used by the noisy generator only.
+    """
+    demo = C.check_demo(demo, model)
+    cfg = _check_cfg(config, GeneratorConfig, "config")
+    if isinstance(kinds, str):
+        kinds = (kinds,)
+    kinds = tuple(kinds)
+    if not kinds:
+        raise ConfigError("kinds must name at least one generator (noisy, sparse, consistent)")
+    for k in kinds:
+        if k not in KINDS:
+            raise UnknownNameError(f"unknown generator {k!r} (known: {', '.join(KINDS)})")
+    src = C.check_source(source)
+    gen = as_rng(rng)
+    parts_u, cols = [], C.empty_columns()
+    for k in kinds:
+        if k == "noisy":
+            U, c = _noisy(demo, model, gen, cfg.noisy, src)
+        elif k == "sparse":
+            U, c = _sparse(demo, model, cfg.sparse, src)
+        else:
+            U, c = _consistent(demo, model, cfg.consistent, src)
+        parts_u.append(U)
+        for key in cols:
+            cols[key].extend(c[key])
+    return C.build(model, demo, np.concatenate(parts_u), cols)
+
+
+__all__ = [
+    "KINDS",
+    "consistent_inputs",
+    "generate_counterfactuals",
+    "noisy_deformations",
+    "sparse_inputs",
+]

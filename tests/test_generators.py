@@ -1,0 +1,498 @@
+"""Tests of the counterfactual choice-set generators (choiceset.generators)."""
+
+from __future__ import annotations
+
+import ast
+import json
+import pathlib
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import minimize
+
+from choiceset import ConfigError, ShapeError, UnknownNameError
+from choiceset.generators import (
+    ConsistentConfig,
+    GeneratorConfig,
+    NoisyConfig,
+    SparseConfig,
+    consistent_inputs,
+    deformation_basis,
+    generate_counterfactuals,
+    noisy_deformations,
+    solve_consistent,
+    solve_sparse,
+    sparse_inputs,
+)
+from choiceset.tasks import Demonstration, Rollouts, TaskModel
+
+# -- small task models implementing the TaskModel protocol ----------------------------------
+
+
+@dataclass
+class PointMass:
+    """2-D single integrator x_{t+1} = x_t + u_t, box bounds; context = start (2,)."""
+
+    horizon: int = 12
+    bound: float = 1.0
+    discrete: bool = False
+    input_dim: int = 2
+    state_dim: int = 2
+    context_dim: int = 2
+    feature_names: tuple[str, ...] = ("x_final", "y_final", "effort")
+    hypotheses: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    @property
+    def input_low(self) -> np.ndarray:
+        return np.full(2, -self.bound)
+
+    @property
+    def input_high(self) -> np.ndarray:
+        return np.full(2, self.bound)
+
+    @property
+    def discrete_inputs(self) -> np.ndarray | None:
+        if not self.discrete:
+            return None
+        g = np.array([-self.bound, 0.0, self.bound])
+        return np.array([[a, b] for a in g for b in g])
+
+    def rollout(self, inputs: np.ndarray, context: np.ndarray) -> np.ndarray:
+        u = np.asarray(inputs, dtype=float)
+        start = np.broadcast_to(np.asarray(context, float), (u.shape[0], 1, 2))
+        return np.concatenate([start, start + np.cumsum(u, axis=1)], axis=1)
+
+    def features(self, states: np.ndarray, context: np.ndarray) -> np.ndarray:
+        steps = np.diff(states, axis=1)
+        return np.column_stack([states[:, -1, 0], states[:, -1, 1], np.sum(steps**2, (1, 2))])
+
+    def linear_dynamics(self, context: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        T = self.horizon
+        L = np.vstack([np.zeros((1, T)), np.tril(np.ones((T, T)))])
+        return np.kron(L, np.eye(2)), np.tile(np.asarray(context, float), T + 1)
+
+    def plan(self, weights: np.ndarray, context: np.ndarray) -> np.ndarray:
+        return np.zeros((self.horizon, 2))
+
+    def random_inputs(self, n: int, context: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return rng.uniform(-self.bound, self.bound, (n, self.horizon, 2))
+
+
+@dataclass
+class TanhMass(PointMass):
+    """Nonlinear: x_{t+1} = x_t + tanh(u_t); linear_dynamics is None."""
+
+    bound: float = 2.0
+
+    def rollout(self, inputs: np.ndarray, context: np.ndarray) -> np.ndarray:
+        return super().rollout(np.tanh(np.asarray(inputs, float)), context)
+
+    def linear_dynamics(self, context: np.ndarray) -> None:
+        return None
+
+
+class Guarded:
+    """A TaskModel wrapper that fails on any attribute outside the TaskModel protocol."""
+
+    ALLOWED = frozenset(
+        (
+            "horizon input_dim state_dim context_dim feature_names hypotheses input_low "
+            "input_high discrete_inputs rollout features linear_dynamics plan random_inputs"
+        ).split()
+    )
+
+    def __init__(self, inner: TaskModel) -> None:
+        object.__setattr__(self, "_inner", inner)
+        object.__setattr__(self, "touched", set())
+
+    def __getattr__(self, name: str):
+        if name not in Guarded.ALLOWED:
+            raise AssertionError(f"generator touched non-protocol attribute {name!r}")
+        self.touched.add(name)
+        return getattr(self._inner, name)
+
+
+def make_demo(model: PointMass, rng: np.random.Generator, scale: float = 0.6) -> Demonstration:
+    T = model.horizon
+    t = np.linspace(0, 1, T)[:, None]
+    base = np.hstack([np.sin(3 * t), np.cos(2 * t)]) * scale
+    u = np.clip(base + 0.3 * rng.standard_normal((T, 2)), model.input_low, model.input_high)
+    ctx = rng.normal(size=2)
+    return Demonstration(ctx, u, model.rollout(u[None], ctx)[0])
+
+
+def l1(U: np.ndarray) -> np.ndarray:
+    return np.sum(np.abs(U), axis=(-2, -1))
+
+
+def change(U: np.ndarray) -> np.ndarray:
+    return np.sum(np.diff(U, axis=-2) ** 2, axis=(-2, -1))
+
+
+# -- contract -------------------------------------------------------------------------------
+
+MODELS = [PointMass(), PointMass(discrete=True), TanhMass()]
+
+
+@pytest.mark.parametrize("model", MODELS, ids=["linear", "discrete", "nonlinear"])
+def test_generate_contract_and_feasibility(model: PointMass) -> None:
+    demo = make_demo(model, np.random.default_rng(1))
+    out = generate_counterfactuals(demo, model, rng=3, source=4)
+    cfg = GeneratorConfig()
+    B = cfg.noisy.count + cfg.sparse.count + cfg.consistent.count
+    assert isinstance(out, Rollouts) and len(out) == B
+    assert out.inputs.shape == (B, model.horizon, 2)
+    for col in ("generator", "param_name", "param", "lam", "objective", "source_demo"):
+        assert len(out.meta[col]) == B
+    assert set(out.meta["generator"]) == {"noisy", "sparse", "consistent"}
+    assert np.all(out.meta["source_demo"] == 4)
+    assert np.all(np.isnan(out.meta["lam"][out.meta["generator"] == "noisy"]))
+    assert np.all(np.isfinite(out.meta["objective"]))
+    # every counterfactual is g(U) of its own, feasible inputs
+    np.testing.assert_array_equal(out.states, model.rollout(out.inputs, demo.context))
+    np.testing.assert_array_equal(out.features, model.features(out.states, demo.context))
+    assert np.all(out.inputs >= model.input_low) and np.all(out.inputs <= model.input_high)
+    if model.discrete_inputs is not None:
+        rows = {tuple(r) for r in model.discrete_inputs}
+        assert all(tuple(u) in rows for u in out.inputs.reshape(-1, 2))
+
+
+def test_kinds_and_order() -> None:
+    model = PointMass()
+    demo = make_demo(model, np.random.default_rng(2))
+    out = generate_counterfactuals(demo, model, 0, kinds=("consistent", "sparse"))
+    assert list(out.meta["generator"]) == ["consistent"] * 4 + ["sparse"] * 4
+    assert len(generate_counterfactuals(demo, model, 0, kinds="noisy")) == 15
+    with pytest.raises(ConfigError, match="kinds"):
+        generate_counterfactuals(demo, model, 0, kinds=())
+    with pytest.raises(UnknownNameError, match="bogus"):
+        generate_counterfactuals(demo, model, 0, kinds=("noisy", "bogus"))
+
+
+def test_determinism_by_seed() -> None:
+    model = PointMass()
+    demo = make_demo(model, np.random.default_rng(3))
+    a = generate_counterfactuals(demo, model, rng=11)
+    b = generate_counterfactuals(demo, model, rng=np.random.default_rng(11))
+    c = generate_counterfactuals(demo, model, rng=12)
+    np.testing.assert_array_equal(a.inputs, b.inputs)
+    assert not np.array_equal(a.inputs, c.inputs)
+    with pytest.raises(ConfigError, match="rng"):
+        noisy_deformations(demo, model, None)
+
+
+def test_demo_shape_mismatch() -> None:
+    demo = make_demo(PointMass(horizon=5), np.random.default_rng(0))
+    with pytest.raises(ShapeError):
+        sparse_inputs(demo, PointMass(horizon=6))
+
+
+# -- the human cannot be reached --------------------------------------------------------------
+
+
+@pytest.mark.parametrize("base", [PointMass(), TanhMass()], ids=["linear", "nonlinear"])
+def test_generators_touch_only_the_task_model_protocol(base: PointMass) -> None:
+    demo = make_demo(base, np.random.default_rng(4))
+    guarded = Guarded(base)
+    out = generate_counterfactuals(demo, guarded, rng=0)
+    assert len(out) > 0
+    assert "rollout" in guarded.touched
+    assert not guarded.touched & {"plan", "hypotheses"}
+
+
+def test_generator_modules_import_no_human_code() -> None:
+    import choiceset.generators as gen
+
+    external = {
+        "numpy",
+        "scipy",
+        "__future__",
+        "collections",
+        "dataclasses",
+        "typing",
+        "math",
+        "numbers",
+    }
+    internal = {"_errors", "_validation", "tasks._protocol"}  # from ..X (never tasks/_registry)
+    pkg = pathlib.Path(gen.__file__).parent
+    for path in sorted(pkg.glob("*.py")):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                mod = node.module or ""
+                if node.level == 0:
+                    assert mod.split(".")[0] in external, f"{path.name} imports {mod}"
+                elif node.level == 2:
+                    assert mod in internal, f"{path.name} imports ..{mod}"
+                    assert "SimulatedHuman" not in {a.name for a in node.names}, path.name
+                else:
+                    assert node.level == 1, path.name  # siblings inside generators/
+            elif isinstance(node, ast.Import):
+                for alias in node.names:
+                    assert alias.name.split(".")[0] in external, f"{path.name}: {alias.name}"
+            elif isinstance(node, ast.Name):
+                assert node.id not in {"importlib", "__import__", "SimulatedHuman"}, path.name
+            elif isinstance(node, ast.Attribute):
+                assert node.attr not in {"human", "choice_set", "demonstrate", "true_index"}
+
+
+# -- Eq. 5 against a generic solver ------------------------------------------------------------
+
+
+def _random_affine(rng: np.random.Generator, T: int = 6, m: int = 2):
+    model = PointMass(horizon=T)
+    G, c0 = model.linear_dynamics(np.zeros(2))
+    G = G + 0.2 * rng.standard_normal(G.shape)  # generic, still injective affine dynamics
+    target = G @ rng.normal(size=T * m) + c0 + 0.3 * rng.standard_normal(G.shape[0])
+    return G, c0, target
+
+
+def _reference_sparse(G, c0, target, lam, lo, hi):
+    """Eq. 5 as a smooth bound-constrained problem in (p, q), u = p - q, by L-BFGS-B."""
+    n = G.shape[1]
+    b = target - c0
+
+    def fun(z):
+        p, q = z[:n], z[n:]
+        r = G @ (p - q) - b
+        s = np.sum(p + q)
+        g = 2 * G.T @ r
+        return r @ r + lam * s * s, np.concatenate([g + 2 * lam * s, -g + 2 * lam * s])
+
+    up = None if not np.isfinite(hi) else hi
+    uq = None if not np.isfinite(lo) else -lo
+    res = minimize(
+        fun,
+        np.zeros(2 * n),
+        jac=True,
+        method="L-BFGS-B",
+        bounds=[(0, up)] * n + [(0, uq)] * n,
+        options={"ftol": 1e-16, "gtol": 1e-13, "maxiter": 50000, "maxcor": 50},
+    )
+    return res.fun
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    log_lam=st.floats(-3, 1),
+    bound=st.sampled_from([np.inf, 1.0, 0.4]),
+)
+def test_solve_sparse_matches_generic_solver(seed: int, log_lam: float, bound: float) -> None:
+    rng = np.random.default_rng(seed)
+    G, c0, target = _random_affine(rng)
+    lam = 10.0**log_lam
+    u, obj, gap = solve_sparse(G, c0, target, lam, -bound, bound)
+    ref = _reference_sparse(G, c0, target, lam, -bound, bound)
+    scale = float(np.sum((target - c0) ** 2))
+    assert np.all(np.abs(u) <= bound + 1e-12)
+    r = G @ u + c0 - target
+    assert obj == pytest.approx(r @ r + lam * np.sum(np.abs(u)) ** 2, rel=1e-12)
+    assert 0 <= gap <= 1e-9 * scale
+    # the certificate bounds the suboptimality; the generic solver is never better by more
+    assert obj <= ref + gap + 1e-10 * scale
+    assert obj == pytest.approx(ref, rel=1e-7, abs=1e-9 * scale)
+
+
+# -- Eq. 6 against a generic solver ------------------------------------------------------------
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    log_lam=st.floats(-3, 2),
+    bound=st.sampled_from([np.inf, 1.0, 0.3]),
+)
+def test_solve_consistent_matches_generic_solver(seed: int, log_lam: float, bound: float) -> None:
+    rng = np.random.default_rng(seed)
+    G, c0, target = _random_affine(rng)
+    lam = 10.0**log_lam
+    T, m = 6, 2
+    u, obj, resid = solve_consistent(G, c0, target, lam, -bound, bound, input_dim=m)
+
+    def fun(x):
+        r = G @ x + c0 - target
+        d = np.diff(x.reshape(T, m), axis=0)
+        gd = np.zeros((T, m))
+        gd[1:] += 2 * d
+        gd[:-1] -= 2 * d
+        return r @ r + lam * np.sum(d * d), 2 * G.T @ r + lam * gd.ravel()
+
+    bnds = None if not np.isfinite(bound) else [(-bound, bound)] * (T * m)
+    res = minimize(
+        fun,
+        np.zeros(T * m),
+        jac=True,
+        method="L-BFGS-B",
+        bounds=bnds,
+        options={"ftol": 1e-16, "gtol": 1e-13, "maxiter": 50000, "maxcor": 50},
+    )
+    scale = float(np.sum((target - c0) ** 2))
+    assert np.all(np.abs(u) <= bound)
+    assert obj <= res.fun + 1e-10 * scale
+    assert obj == pytest.approx(res.fun, rel=1e-8)
+    assert resid <= 1e-8 * max(1.0, scale)
+
+
+# -- monotone in lambda, fractions achieved ------------------------------------------------------
+
+
+def test_sparsity_and_consistency_decrease_with_lambda() -> None:
+    model = PointMass(horizon=15)
+    demo = make_demo(model, np.random.default_rng(5))
+    lams = tuple(np.geomspace(1e-3, 1e2, 9))
+    sp = sparse_inputs(demo, model, SparseConfig(lambdas=lams))
+    co = consistent_inputs(demo, model, ConsistentConfig(lambdas=lams))
+    assert np.all(np.diff(l1(sp.inputs)) <= 1e-9)
+    assert l1(sp.inputs)[-1] < 0.5 * l1(sp.inputs)[0]
+    assert np.all(np.diff(change(co.inputs)) <= 1e-9)
+    assert change(co.inputs)[-1] < 0.1 * change(co.inputs)[0]
+    assert np.all(sp.meta["certificate"] <= 1e-8 * np.sum(demo.states**2))
+    assert list(sp.meta["param_name"]) == ["lambda"] * 9
+    np.testing.assert_allclose(sp.meta["lam"], lams)
+    # sparser inputs really are sparse: many exact zeros at large lambda
+    assert np.count_nonzero(sp.inputs[-1]) < sp.inputs[-1].size
+
+
+@pytest.mark.parametrize("model", [PointMass(), TanhMass()], ids=["linear", "nonlinear"])
+def test_fraction_parameterisation_is_achieved(model: PointMass) -> None:
+    demo = make_demo(model, np.random.default_rng(6))
+    fr = (0.2, 0.5, 0.8)
+    sp = sparse_inputs(demo, model, SparseConfig(effort_fractions=fr))
+    co = consistent_inputs(demo, model, ConsistentConfig(change_fractions=fr))
+    np.testing.assert_allclose(1 - l1(sp.inputs) / l1(demo.inputs[None]), fr, atol=1e-6)
+    np.testing.assert_allclose(1 - change(co.inputs) / change(demo.inputs[None]), fr, atol=1e-6)
+    np.testing.assert_allclose(sp.meta["achieved"], fr, atol=1e-6)
+    np.testing.assert_allclose(co.meta["achieved"], fr, atol=1e-6)
+    assert np.all(np.diff(sp.meta["lam"]) > 0) and np.all(np.diff(co.meta["lam"]) > 0)
+    # more removed -> further from the demo
+    assert np.all(np.diff(np.sum((sp.states - demo.states) ** 2, (1, 2))) > 0)
+    if model.linear_dynamics(demo.context) is not None:
+        # the fraction solution is the Eq. 5 / Eq. 6 solution at the reported lambda
+        for i, lam in enumerate(sp.meta["lam"]):
+            u, _, _ = solve_sparse(
+                *model.linear_dynamics(demo.context), demo.states.ravel(), lam, -1.0, 1.0
+            )
+            np.testing.assert_allclose(u.reshape(-1, 2), sp.inputs[i], atol=1e-6)
+        for i, lam in enumerate(co.meta["lam"]):
+            u, _, _ = solve_consistent(
+                *model.linear_dynamics(demo.context),
+                demo.states.ravel(),
+                lam,
+                -1.0,
+                1.0,
+                input_dim=2,
+            )
+            np.testing.assert_allclose(u.reshape(-1, 2), co.inputs[i], atol=1e-8)
+
+
+def test_nonlinear_lambda_mode_decreases_objective_from_demo() -> None:
+    model = TanhMass()
+    demo = make_demo(model, np.random.default_rng(7))
+    lam = 0.05
+    sp = sparse_inputs(demo, model, SparseConfig(lambdas=(lam,)))
+    at_demo = lam * l1(demo.inputs[None])[0] ** 2  # the demo reproduces xi exactly
+    assert sp.meta["objective"][0] < at_demo
+    assert np.isnan(sp.meta["certificate"][0])
+
+
+# -- noisy deformations ----------------------------------------------------------------------
+
+
+def test_deformation_basis_is_smooth_symmetric_and_scaled() -> None:
+    A = deformation_basis(20)
+    assert A.shape == (20, 20)
+    np.testing.assert_allclose(A, A.T)
+    assert np.sum(A * A) == pytest.approx(20)
+    assert np.all(np.linalg.eigvalsh(A) > 0)
+    # smoother than white noise: the impulse response has small second differences
+    col = A[:, 10] / np.max(np.abs(A[:, 10]))
+    assert np.max(np.abs(np.diff(col, 2))) < 0.1
+
+
+def test_noisy_sizes_follow_fractions() -> None:
+    model = PointMass(bound=10.0)  # bounds inactive: the RMS is exactly the fraction
+    demo = make_demo(model, np.random.default_rng(8))
+    cfg = NoisyConfig(fractions=(0.1, 0.3), samples=4)
+    out = noisy_deformations(demo, model, 0, cfg)
+    assert len(out) == 8
+    rms = np.sqrt(np.mean((out.inputs - demo.inputs) ** 2, axis=(1, 2)))
+    np.testing.assert_allclose(rms / np.sqrt(np.mean(demo.inputs**2)), [0.1] * 4 + [0.3] * 4)
+    np.testing.assert_allclose(out.meta["achieved"], out.meta["param"])
+    assert np.all(out.meta["objective"] > 0)
+
+
+# -- configuration ---------------------------------------------------------------------------
+
+
+def test_config_round_trip_json() -> None:
+    cfg = GeneratorConfig(sparse=SparseConfig(lambdas=(0.1, 1.0)), noisy=NoisyConfig(samples=2))
+    d = json.loads(json.dumps(cfg.to_dict()))
+    assert GeneratorConfig.from_dict(d) == cfg
+    assert "lambdas" not in GeneratorConfig().to_dict()["sparse"]
+    assert GeneratorConfig.from_dict({}) == GeneratorConfig()
+
+
+@pytest.mark.parametrize(
+    ("d", "key"),
+    [
+        ({"bogus": {}}, "bogus"),
+        ({"sparse": {"effort_fraction": [0.5]}}, "sparse.effort_fraction"),
+        ({"sparse": {"effort_fractions": [0.5, 1.0]}}, r"sparse.effort_fractions\[1\]"),
+        ({"sparse": {"effort_fractions": []}}, "sparse.effort_fractions"),
+        ({"consistent": {"change_fractions": "0.5"}}, "consistent.change_fractions"),
+        ({"consistent": {"lambdas": [-1.0]}}, r"consistent.lambdas\[0\]"),
+        ({"noisy": {"samples": 2.5}}, "noisy.samples"),
+        ({"noisy": {"samples": True}}, "noisy.samples"),
+        ({"noisy": {"fractions": [float("nan")]}}, r"noisy.fractions\[0\]"),
+        ({"noisy": []}, "noisy"),
+        ({"sparse": {"tol": 0}}, "sparse.tol"),
+    ],
+)
+def test_config_errors_name_the_key(d: dict, key: str) -> None:
+    with pytest.raises(ConfigError, match=key):
+        GeneratorConfig.from_dict(d)
+
+
+def test_solver_argument_errors() -> None:
+    G, c0 = PointMass(horizon=3).linear_dynamics(np.zeros(2))
+    x = np.ones(8)
+    with pytest.raises(ConfigError, match="lam"):
+        solve_sparse(G, c0, x, 0.0)
+    with pytest.raises(ConfigError, match="zero input"):
+        solve_sparse(G, c0, x, 1.0, 0.5, 1.0)
+    with pytest.raises(ShapeError):
+        solve_consistent(G, c0, np.ones(7), 1.0, input_dim=2)
+    with pytest.raises(ConfigError, match="config"):
+        sparse_inputs(
+            make_demo(PointMass(horizon=3), np.random.default_rng(0)),
+            PointMass(horizon=3),
+            NoisyConfig(),
+        )
+
+
+def test_on_the_registered_lavaworld_task() -> None:
+    """The built-in task (Engineer D's model) through the guard: affine, certified, feasible."""
+    from choiceset.tasks import make
+
+    try:
+        task = make("lavaworld-v0")
+    except Exception as exc:  # pragma: no cover - task not available in this checkout
+        pytest.skip(f"lavaworld-v0 not available: {exc}")
+    model = task.model
+    rng = np.random.default_rng(0)
+    ctx = task.sample_contexts(1, rng)[0]
+    u = task.human.demonstrate(ctx, 5.0, rng)  # the harness makes the demo, not the generator
+    demo = Demonstration(ctx, u, model.rollout(u[None], ctx)[0])
+    out = generate_counterfactuals(demo, Guarded(model), rng=1)
+    np.testing.assert_array_equal(out.states, model.rollout(out.inputs, ctx))
+    assert np.all(out.inputs >= model.input_low) and np.all(out.inputs <= model.input_high)
+    gen = out.meta["generator"]
+    np.testing.assert_allclose(
+        out.meta["achieved"][gen != "noisy"], [0.25, 0.5, 0.75, 0.9] * 2, atol=1e-6
+    )
+    scale = float(np.sum(demo.states**2))
+    assert np.all(out.meta["certificate"][gen == "sparse"] <= 1e-8 * scale)
