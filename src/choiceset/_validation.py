@@ -21,7 +21,8 @@ def as_float_array(x: Any, name: str, ndim: int | None = None) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
         raise NonFiniteError(f"{name} contains {bad} NaN or infinite value(s)")
-    return np.ascontiguousarray(arr)
+    # np.ascontiguousarray would turn a 0-d array into shape (1,): keep the caller's shape
+    return arr if arr.flags.c_contiguous else np.array(arr, order="C")
 
 
 def as_matrix(x: Any, name: str, width: int | None = None, allow_empty: bool = False) -> np.ndarray:

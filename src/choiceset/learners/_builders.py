@@ -1,0 +1,361 @@
+"""The four learners' choice sets Xi_R (Algorithm 1 and the baselines), one set per demo (private).
+
+Every builder returns a ragged :class:`~choiceset.ChoiceSets` with one set per demonstration
+(in demonstration order, ``demo_set == arange(N)``) whose **first row is the demonstration
+itself**, followed by that learner's alternatives, plus a :class:`ChoiceSetInfo` with the size
+of every set and how many rows of each kind it holds.
+
+The robot-side builders (Ours, Noise, BIRL, BIRL-optima) take ``(demos, model, rng, config)``
+only: they cannot reach the simulated human. :func:`build_ideal` is the single exception and
+takes the human explicitly.
+
+The per-demonstration pieces (:func:`ours_alternatives`, :func:`noise_alternatives`,
+:func:`planner_optima`, :func:`random_feasible`, :func:`human_choice_set`) are public to the
+package so that :func:`~choiceset.learners.run_repetition` can cache them across rationalities.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from .._choicesets import ChoiceSets
+from .._errors import EmptyError, ShapeError
+from .._validation import as_rng
+from ..tasks._protocol import Demonstration, Rollouts, SimulatedHuman, TaskModel, rollouts
+from ._config import LearnerConfig
+
+#: Counterfactual kinds of Algorithm 1 (the generator names of ``choiceset.generators``).
+OURS_KINDS: tuple[str, ...] = ("noisy", "sparse", "consistent")
+
+
+@dataclass(frozen=True)
+class ChoiceSetInfo:
+    """What a builder put in each demonstration's set.
+
+    Attributes:
+        method: learner name.
+        sizes: ``(N,)`` int64, number of rows of each demo's set (the demonstration included).
+        counts: kind -> ``(N,)`` int64 rows of that kind per set; kinds are ``"demo"`` plus the
+            generator names (``"noisy"``, ``"sparse"``, ``"consistent"``), ``"optimum"``
+            (planner optima), ``"random"`` (random feasible trajectories) or ``"human"`` (Xi_H).
+            The counts of a set add up to its size.
+    """
+
+    method: str
+    sizes: np.ndarray
+    counts: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        sizes = np.asarray(self.sizes, dtype=np.int64)
+        if sizes.ndim != 1 or sizes.size == 0 or np.any(sizes < 1):
+            raise ShapeError("ChoiceSetInfo.sizes must be a non-empty (N,) array of sizes >= 1")
+        counts = {}
+        for kind, c in self.counts.items():
+            c = np.asarray(c, dtype=np.int64)
+            if c.shape != sizes.shape:
+                raise ShapeError(f"ChoiceSetInfo.counts[{kind!r}] must have shape {sizes.shape}")
+            c.setflags(write=False)
+            counts[kind] = c
+        if counts and not np.array_equal(sum(counts.values()), sizes):
+            raise ShapeError("ChoiceSetInfo.counts must add up to sizes")
+        sizes.setflags(write=False)
+        object.__setattr__(self, "sizes", sizes)
+        object.__setattr__(self, "counts", counts)
+
+    @property
+    def mean_size(self) -> float:
+        return float(self.sizes.mean())
+
+    @property
+    def min_size(self) -> int:
+        return int(self.sizes.min())
+
+    @property
+    def max_size(self) -> int:
+        return int(self.sizes.max())
+
+
+# -- helpers -----------------------------------------------------------------------------------
+
+
+def _check_demos(demos: Sequence[Demonstration]) -> list[Demonstration]:
+    demos = list(demos)
+    if not demos:
+        raise EmptyError("no demonstrations given to the learner")
+    for i, d in enumerate(demos):
+        if not isinstance(d, Demonstration):
+            raise ShapeError(f"demonstration {i} must be a Demonstration, got {type(d).__name__}")
+    return demos
+
+
+def demo_features(demos: Sequence[Demonstration], model: TaskModel) -> np.ndarray:
+    """``(N, k)`` features Phi of each demonstration, from its recorded states and context."""
+    rows = [model.features(d.states[None], d.context)[0] for d in _check_demos(demos)]
+    return np.asarray(rows, dtype=np.float64)
+
+
+def child_generators(rng: Any, n: int) -> list[np.random.Generator]:
+    """``n`` independent child generators of ``rng`` (an int seed, SeedSequence or Generator)."""
+    return list(as_rng(rng).spawn(n))
+
+
+def assemble(
+    method: str,
+    demo_feats: np.ndarray,
+    alternatives: Sequence[np.ndarray],
+    kinds: Sequence[dict[str, int]],
+) -> tuple[ChoiceSets, ChoiceSetInfo]:
+    """One set per demo: the demo's feature row first, then its ``(n_i, k)`` alternatives.
+
+    ``kinds[i]`` maps kind -> number of rows of ``alternatives[i]`` of that kind.
+    """
+    n = demo_feats.shape[0]
+    if len(alternatives) != n or len(kinds) != n:
+        raise ShapeError(f"{method}: need one block of alternatives per demonstration")
+    sets = [
+        np.vstack(
+            [demo_feats[i : i + 1], np.asarray(alternatives[i]).reshape(-1, demo_feats.shape[1])]
+        )
+        for i in range(n)
+    ]
+    cs = ChoiceSets.per_demo(sets)
+    all_kinds = sorted({k for d in kinds for k in d})
+    counts = {"demo": np.ones(n, dtype=np.int64)}
+    for k in all_kinds:
+        counts[k] = np.array([d.get(k, 0) for d in kinds], dtype=np.int64)
+    return cs, ChoiceSetInfo(method, cs.sizes, counts)
+
+
+def without_first_match(rows: np.ndarray, row: np.ndarray) -> np.ndarray:
+    """``rows`` without the first row bit-equal to ``row`` (the demo, its set's first row)."""
+    match = np.flatnonzero(np.all(rows == row, axis=1))
+    return np.delete(rows, match[:1], axis=0) if match.size else rows
+
+
+def _kind_counts(labels: Sequence[Any]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for lab in labels:
+        out[str(lab)] = out.get(str(lab), 0) + 1
+    return out
+
+
+# -- per-demonstration / per-context pieces ----------------------------------------------------
+
+
+def resolve_generator_config(config: LearnerConfig) -> Any:
+    """The :class:`~choiceset.generators.GeneratorConfig` of a learner config."""
+    from ..generators import GeneratorConfig
+
+    g = config.generators
+    if g is None:
+        return GeneratorConfig()
+    if isinstance(g, GeneratorConfig):
+        return g
+    return GeneratorConfig.from_dict(dict(g))
+
+
+def ours_alternatives(
+    demo: Demonstration, model: TaskModel, rng: Any, config: LearnerConfig, source: int = 0
+) -> Rollouts:
+    """Algorithm 1's counterfactuals of one demonstration: noisy, sparse and consistent."""
+    from ..generators import generate_counterfactuals
+
+    gen = resolve_generator_config(config)
+    return generate_counterfactuals(demo, model, as_rng(rng), gen, kinds=OURS_KINDS, source=source)
+
+
+def noise_alternatives(
+    demo: Demonstration,
+    model: TaskModel,
+    rng: Any,
+    config: LearnerConfig,
+    size: int,
+    source: int = 0,
+) -> Rollouts:
+    """Exactly ``size`` noisy deformations of one demonstration (the Noise / D-REX-like set).
+
+    Whole batches of the generator config's noisy deformations (every deformation size) are
+    drawn from independent child streams of ``rng`` until at least ``size`` are collected; if
+    that overshoots, ``size`` of them are kept uniformly at random (so no deformation size is
+    favoured).
+    """
+    from ..generators import generate_counterfactuals
+
+    gen = resolve_generator_config(config)
+    rng = as_rng(rng)
+    n_batches = -(-int(size) // max(1, gen.noisy.count))
+    batches = []
+    for child in rng.spawn(n_batches):
+        r = generate_counterfactuals(demo, model, child, gen, kinds=("noisy",), source=source)
+        if len(r) == 0:
+            raise EmptyError("the noisy generator returned no trajectories; cannot build Noise")
+        batches.append(r)
+    out = _concat_rollouts(batches)
+    if len(out) > size:
+        keep = np.sort(rng.choice(len(out), size=int(size), replace=False))
+        out = _take(out, keep)
+    return out
+
+
+def _take(r: Rollouts, idx: np.ndarray) -> Rollouts:
+    meta = {k: [v[i] for i in idx] for k, v in r.meta.items()}
+    return Rollouts(r.context, r.inputs[idx], r.states[idx], r.features[idx], meta)
+
+
+def _concat_rollouts(batches: Sequence[Rollouts]) -> Rollouts:
+    if len(batches) == 1:
+        return batches[0]
+    sl = slice(None)
+    meta: dict[str, Any] = {}
+    keys = set.intersection(*(set(b.meta) for b in batches)) if batches else set()
+    for k in sorted(keys):
+        col: list[Any] = []
+        for b in batches:
+            col.extend(list(b.meta[k]))
+        meta[k] = col[sl]
+    return Rollouts(
+        batches[0].context,
+        np.concatenate([b.inputs for b in batches])[sl],
+        np.concatenate([b.states for b in batches])[sl],
+        np.concatenate([b.features for b in batches])[sl],
+        meta,
+    )
+
+
+def planner_optima(model: TaskModel, context: np.ndarray) -> Rollouts:
+    """The planner's best trajectory for each of the H hypotheses of ``model.hypotheses``."""
+    hyps = np.asarray(model.hypotheses, dtype=np.float64)
+    u = np.stack([np.asarray(model.plan(w, context), dtype=np.float64) for w in hyps])
+    return rollouts(model, u, context, generator=["optimum"] * hyps.shape[0])
+
+
+def random_feasible(model: TaskModel, context: np.ndarray, n: int, rng: Any) -> Rollouts:
+    """``n`` broad feasible trajectories in ``context`` (``model.random_inputs``)."""
+    u = model.random_inputs(int(n), context, as_rng(rng))
+    return rollouts(model, u, context, generator=["random"] * int(n))
+
+
+def human_choice_set(
+    human: SimulatedHuman, model: TaskModel, context: np.ndarray, rng: Any
+) -> Rollouts:
+    """The simulated human's true choice set Xi_H in ``context``, features computed once."""
+    u = human.choice_set(context, as_rng(rng))
+    return rollouts(model, u, context, generator=["human"] * int(np.shape(u)[0]))
+
+
+def ours_count(config: LearnerConfig) -> int:
+    """Counterfactuals Ours makes per demonstration: the sum of the three generators' counts."""
+    gen = resolve_generator_config(config)
+    return int(sum(getattr(gen, kind).count for kind in OURS_KINDS))
+
+
+def noise_size_for(config: LearnerConfig) -> int:
+    """Noise's number of deformations per demo: ``noise_size``, else :func:`ours_count`."""
+    if config.noise_size is not None:
+        return config.noise_size
+    return ours_count(config)
+
+
+# -- the builders ------------------------------------------------------------------------------
+
+
+def build_ours(
+    demos: Sequence[Demonstration], model: TaskModel, rng: Any, config: LearnerConfig
+) -> tuple[ChoiceSets, ChoiceSetInfo]:
+    """Ours (Algorithm 1): each demo with its noisy, sparse and consistent counterfactuals."""
+    demos = _check_demos(demos)
+    feats = demo_features(demos, model)
+    alts, kinds = [], []
+    for i, (d, g) in enumerate(zip(demos, child_generators(rng, len(demos)), strict=True)):
+        r = ours_alternatives(d, model, g, config, source=i)
+        alts.append(r.features)
+        kinds.append(_kind_counts(r.meta.get("generator", ["counterfactual"] * len(r))))
+    return assemble("ours", feats, alts, kinds)
+
+
+def build_noise(
+    demos: Sequence[Demonstration], model: TaskModel, rng: Any, config: LearnerConfig
+) -> tuple[ChoiceSets, ChoiceSetInfo]:
+    """Noise (D-REX-like, no ranking): each demo with noisy deformations only."""
+    demos = _check_demos(demos)
+    feats = demo_features(demos, model)
+    size = noise_size_for(config)
+    alts, kinds = [], []
+    for i, (d, g) in enumerate(zip(demos, child_generators(rng, len(demos)), strict=True)):
+        r = noise_alternatives(d, model, g, config, size, source=i)
+        alts.append(r.features)
+        kinds.append({"noisy": len(r)})
+    return assemble("noise", feats, alts, kinds)
+
+
+def _birl_size(config: LearnerConfig) -> int:
+    return config.birl_size if config.birl_size is not None else config.birl_fallback_size
+
+
+def build_birl(
+    demos: Sequence[Demonstration], model: TaskModel, rng: Any, config: LearnerConfig
+) -> tuple[ChoiceSets, ChoiceSetInfo]:
+    """BIRL: "the human can produce any feasible trajectory".
+
+    Each demo is compared with ``birl_size`` random feasible trajectories in its context plus the
+    planner's optimum for every hypothesis (so Xi_R contains the best the robot can do).
+    """
+    demos = _check_demos(demos)
+    feats = demo_features(demos, model)
+    n = _birl_size(config)
+    alts, kinds = [], []
+    for d, g in zip(demos, child_generators(rng, len(demos)), strict=True):
+        opt = planner_optima(model, d.context)
+        rnd = random_feasible(model, d.context, n, g)
+        alts.append(np.vstack([opt.features, rnd.features]))
+        kinds.append({"optimum": len(opt), "random": len(rnd)})
+    return assemble("birl", feats, alts, kinds)
+
+
+def build_birl_optima(
+    demos: Sequence[Demonstration], model: TaskModel, rng: Any, config: LearnerConfig
+) -> tuple[ChoiceSets, ChoiceSetInfo]:
+    """BIRL-optima (classic variant): each demo compared only with the H planner optima.
+
+    Deterministic; ``rng`` is accepted for a uniform signature and not used.
+    """
+    demos = _check_demos(demos)
+    feats = demo_features(demos, model)
+    alts, kinds = [], []
+    for d in demos:
+        opt = planner_optima(model, d.context)
+        alts.append(opt.features)
+        kinds.append({"optimum": len(opt)})
+    return assemble("birl-optima", feats, alts, kinds)
+
+
+def build_ideal(
+    demos: Sequence[Demonstration],
+    model: TaskModel,
+    human: SimulatedHuman,
+    rng: Any,
+    config: LearnerConfig,
+) -> tuple[ChoiceSets, ChoiceSetInfo]:
+    """Ideal (hypothetical gold standard): Xi_R = Xi_H, the human's true set in each context.
+
+    The only builder handed the simulated human. A demonstration not (bit-exactly) present in
+    Xi_H is still its set's first row, so the set is Xi_H plus the demo.
+    """
+    demos = _check_demos(demos)
+    feats = demo_features(demos, model)
+    alts, kinds = [], []
+    for i, (d, g) in enumerate(zip(demos, child_generators(rng, len(demos)), strict=True)):
+        r = human_choice_set(human, model, d.context, g)
+        rows = without_first_match(r.features, feats[i])
+        alts.append(rows)
+        kinds.append({"human": rows.shape[0]})
+    return assemble("ideal", feats, alts, kinds)
+
+
+def with_birl_size(config: LearnerConfig, size: int) -> LearnerConfig:
+    """``config`` with ``birl_size`` resolved to ``size`` when it was left ``None``."""
+    return config if config.birl_size is not None else replace(config, birl_size=int(size))

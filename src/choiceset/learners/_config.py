@@ -1,0 +1,100 @@
+"""Learner configuration: the sizes of the baselines' choice sets (private)."""
+
+from __future__ import annotations
+
+import dataclasses
+import numbers
+from dataclasses import dataclass
+from typing import Any
+
+from .._errors import ConfigError
+
+
+def _opt_size(value: Any, name: str) -> int | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < 1:
+        raise ConfigError(f"learner config {name!r} must be an integer >= 1 or None, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """How large the learners' choice sets Xi_R are. Defaults are the same for every task.
+
+    Attributes:
+        birl_size: number of random feasible trajectories (``model.random_inputs``) in BIRL's
+            set for each context, *in addition to* the planner's optimum for every hypothesis.
+            ``None`` (default) matches the size of the human's choice set |Xi_H| in the same
+            context when :func:`~choiceset.learners.run_repetition` knows it, so BIRL and Ideal
+            compare the demonstration with equally many alternatives; a builder called on its
+            own then uses ``birl_fallback_size``.
+        birl_fallback_size: BIRL's random-set size when ``birl_size`` is ``None`` and no
+            |Xi_H| is known (default 256).
+        noise_size: number of noisy deformations in Noise's set per demonstration. ``None``
+            (default) matches the number of counterfactuals Ours generates per demonstration
+            (noisy + sparse + consistent counts of the same generator config: 15 + 4 + 4 = 23
+            with the generators' defaults), so Noise and Ours differ in *which* alternatives
+            they consider, not in how many.
+        generators: the counterfactual generator config used by Ours and Noise: a
+            :class:`~choiceset.generators.GeneratorConfig`, its ``to_dict()`` form, or ``None``
+            for the generators' documented defaults (validated when first used).
+        include_demo: the demonstration is always a member of its own set (the paper's
+            assumption xi in Xi_R). Kept as a documented constant; ``False`` is refused.
+    """
+
+    birl_size: int | None = None
+    birl_fallback_size: int = 256
+    noise_size: int | None = None
+    generators: Any = None
+    include_demo: bool = True
+
+    def __post_init__(self) -> None:
+        if self.generators is not None and not (
+            isinstance(self.generators, dict) or hasattr(self.generators, "to_dict")
+        ):
+            raise ConfigError(
+                "learner config 'generators' must be a GeneratorConfig, a mapping or None, got "
+                f"{type(self.generators).__name__}"
+            )
+        object.__setattr__(self, "birl_size", _opt_size(self.birl_size, "birl_size"))
+        object.__setattr__(self, "noise_size", _opt_size(self.noise_size, "noise_size"))
+        for name in ("birl_fallback_size",):
+            v = _opt_size(getattr(self, name), name)
+            if v is None:
+                raise ConfigError(f"learner config {name!r} must be an integer >= 1")
+            object.__setattr__(self, name, v)
+        if self.include_demo is not True:
+            raise ConfigError(
+                "learner config 'include_demo' must be True: a demonstration is always a "
+                "member of its own choice set"
+            )
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> LearnerConfig:
+        """Strict constructor: unknown keys are a :class:`ConfigError` naming them."""
+        if data is None:
+            return cls()
+        if isinstance(data, LearnerConfig):
+            return data
+        if not isinstance(data, dict):
+            raise ConfigError(f"learner config must be a mapping, got {type(data).__name__}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(
+                f"unknown learner config key(s) {unknown}; known keys: {sorted(known)}"
+            )
+        data = dict(data)
+        if isinstance(data.get("generators"), dict):  # strict, with the generators' own keys
+            from ..generators import GeneratorConfig
+
+            data["generators"] = GeneratorConfig.from_dict(data["generators"])
+        return cls(**data)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able form (``generators`` as a mapping or ``None``)."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        g = self.generators
+        out["generators"] = g.to_dict() if hasattr(g, "to_dict") else (dict(g) if g else None)
+        return out

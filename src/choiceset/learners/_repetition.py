@@ -1,0 +1,333 @@
+"""One experiment repetition: all learners at all rationalities on freshly drawn demos (private).
+
+Work per repetition (features are computed once per trajectory and reused everywhere):
+
+1. draw ``n_demos`` contexts; Xi_H per context once (rollout + features once);
+2. the demonstration in context j at each beta is a Boltzmann draw from Xi_H with the true
+   reward, with common random numbers across betas (one uniform per context through each beta's
+   inverse CDF over Xi_H sorted by reward), so curves are smooth in beta and beta = 0 is the
+   uniform human;
+3. counterfactuals depend only on the demo: cached by (context index, Xi_H index) and reused
+   across betas; BIRL's random sets and the planner optima per context once;
+4. per beta and learner, one :func:`~choiceset.discrete_posterior` call.
+
+Seeding: ``root = SeedSequence(seed, spawn_key=(task_hash(task), repetition))`` is spawned into
+one stream per purpose in the fixed order :data:`PURPOSES`; per-context and per-demo streams are
+keyed children of those (``spawn_key + (j,)`` or ``+ (j, index)``), so every number depends only
+on (seed, task, repetition, purpose, key), never on worker, order, or which learners run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import numbers
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from .._choicesets import ChoiceSets
+from .._discrete import discrete_posterior
+from .._errors import ConfigError, EmptyError, ShapeError
+from .._validation import check_positive_int, check_rationality
+from ..tasks._protocol import Demonstration, Rollouts
+from ._builders import (
+    human_choice_set,
+    noise_alternatives,
+    noise_size_for,
+    ours_alternatives,
+    planner_optima,
+    random_feasible,
+    resolve_generator_config,
+    without_first_match,
+)
+from ._config import LearnerConfig
+from ._registry import LEARNERS, get_learner
+
+#: Random-stream purposes, spawned in this order from the repetition's root SeedSequence.
+PURPOSES: tuple[str, ...] = ("contexts", "human", *LEARNERS)
+
+#: Columns every row of :class:`RepetitionResult` has (plus ``mean_w0 .. mean_w{k-1}``).
+ROW_KEYS: tuple[str, ...] = (
+    "task",
+    "method",
+    "rationality",
+    "repetition",
+    "seed",
+    "n_demos",
+    "n_hypotheses",
+    "true_index",
+    "belief_true",
+    "log_belief_true",
+    "entropy",
+    "risk",
+    "map_correct",
+    "map_index",
+    "choice_set_size",
+    "choice_set_size_min",
+    "choice_set_size_max",
+)
+
+TIMING_KEYS: tuple[str, ...] = ("simulate", "generate", "plan", "infer")
+
+
+@dataclass(frozen=True)
+class RepetitionResult:
+    """Output of :func:`run_repetition`.
+
+    Attributes:
+        rows: one dict per (method, rationality), methods in the requested order, betas in the
+            requested order. Keys: :data:`ROW_KEYS` and ``mean_w0 .. mean_w{k-1}`` (posterior
+            mean weights). ``risk`` is entropy minus Ideal's entropy at the same beta, ``None`` when
+            Ideal is not run (a null in Parquet, NaN in pandas; rows hold no float NaN).
+        timings: seconds spent in ``"simulate"`` (contexts, Xi_H, demo draws), ``"generate"``
+            (counterfactuals and BIRL's random sets), ``"plan"`` (planner calls), ``"infer"``
+            (posteriors), plus ``"total"``. Not part of the bit-identical contract.
+    """
+
+    rows: list[dict[str, Any]]
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.rows:
+            raise EmptyError("a repetition result has no rows")
+        for r in self.rows:
+            missing = [k for k in ROW_KEYS if k not in r]
+            if missing:
+                raise ShapeError(f"repetition row lacks keys {missing}")
+        missing = [k for k in TIMING_KEYS if k not in self.timings]
+        if missing:
+            raise ShapeError(f"repetition timings lack keys {missing}")
+
+
+def task_hash(task: str) -> int:
+    """A stable 32-bit hash of a task id (Python's ``hash`` is salted per process)."""
+    return int.from_bytes(hashlib.sha256(task.encode("utf-8")).digest()[:4], "little")
+
+
+def repetition_streams(task: str, seed: int, repetition: int) -> dict[str, np.random.SeedSequence]:
+    """One SeedSequence per purpose of :data:`PURPOSES` for this (task, seed, repetition)."""
+    root = np.random.SeedSequence(int(seed), spawn_key=(task_hash(task), int(repetition)))
+    return dict(zip(PURPOSES, root.spawn(len(PURPOSES)), strict=True))
+
+
+def keyed(ss: np.random.SeedSequence, *key: int) -> np.random.Generator:
+    """Generator for the child of ``ss`` at ``key`` (order-independent, unlike ``spawn``)."""
+    child = np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, *map(int, key)))
+    return np.random.default_rng(child)
+
+
+def boltzmann_indices(rewards: np.ndarray, betas: np.ndarray, uniform: float) -> np.ndarray:
+    """Common-random-number Boltzmann draws from one choice set for a sweep of betas.
+
+    Trajectories are ordered by reward (stable sort) and one uniform is pushed through each
+    beta's inverse CDF (:func:`choiceset.tasks._human.boltzmann_choice`). This is the quantile
+    coupling: each draw has exactly the Boltzmann law at its beta, and the drawn reward is
+    non-decreasing in beta, so curves over beta are smooth.
+
+    Args:
+        rewards: ``(M,)`` true rewards of Xi_H.
+        betas: ``(B,)`` rationalities >= 0.
+        uniform: one number in ``[0, 1)`` shared by all betas.
+
+    Returns:
+        ``(B,)`` int64 indices into the (unsorted) choice set.
+    """
+    from ..tasks._human import boltzmann_choice
+
+    rewards = np.asarray(rewards, dtype=np.float64)
+    order = np.argsort(rewards, kind="stable")
+    idx = boltzmann_choice(rewards[order], np.asarray(betas, dtype=np.float64), uniform)
+    return order[np.asarray(idx, dtype=np.int64)]
+
+
+def _check_learners(learners: Sequence[str]) -> tuple[str, ...]:
+    if isinstance(learners, str):
+        learners = (learners,)
+    names = tuple(learners)
+    if not names:
+        raise ConfigError("learners must name at least one learner")
+    for n in names:
+        get_learner(n)
+    if len(set(names)) != len(names):
+        raise ConfigError(f"learners contains duplicates: {list(names)}")
+    return names
+
+
+def _check_int(value: Any, name: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def run_repetition(
+    task: str,
+    *,
+    task_params: dict | None = None,
+    learners: Sequence[str] = ("ours", "noise", "birl", "ideal"),
+    rationalities: Sequence[float],
+    n_demos: int = 10,
+    repetition: int = 0,
+    seed: int = 0,
+    generators: dict | None = None,
+    learner_config: dict | None = None,
+) -> RepetitionResult:
+    """Run every learner at every rationality on one freshly drawn set of demonstrations.
+
+    Args:
+        task: registered task id, e.g. ``"lavaworld-v0"``.
+        task_params: keyword arguments for :func:`choiceset.tasks.make`.
+        learners: learner names from :data:`LEARNERS`, in the order of the output rows.
+        rationalities: betas >= 0 (beta = 0 is a uniformly random human).
+        n_demos: demonstrations (= contexts) per repetition.
+        repetition: repetition index; each repetition redraws contexts, demos, counterfactuals
+            and the baselines' sets.
+        seed: experiment seed.
+        generators: :class:`~choiceset.generators.GeneratorConfig` as a dict (Ours and Noise).
+        learner_config: :class:`LearnerConfig` as a dict (strict).
+
+    Returns:
+        :class:`RepetitionResult`; same inputs give bit-identical ``rows``.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(task, str):
+        raise ConfigError(f"task must be a registered task id string, got {task!r}")
+    names = _check_learners(learners)
+    if isinstance(rationalities, str | bytes) or not isinstance(
+        rationalities, Sequence | np.ndarray
+    ):
+        raise ConfigError("rationalities must be a sequence of numbers >= 0")
+    betas = np.array([check_rationality(b) for b in rationalities], dtype=np.float64)
+    if betas.size == 0:
+        raise ConfigError("rationalities is empty")
+    n_demos = check_positive_int(n_demos, "n_demos")
+    repetition = _check_int(repetition, "repetition", 0)
+    seed = _check_int(seed, "seed", 0)
+    if task_params is not None and not isinstance(task_params, dict):
+        raise ConfigError("task_params must be a mapping or None")
+    cfg = LearnerConfig.from_dict(learner_config)
+    if generators is not None:
+        if cfg.generators is not None:
+            raise ConfigError("give the generator config once: generators= or learner_config")
+        cfg = replace(cfg, generators=generators)
+    if "ours" in names or "noise" in names:
+        cfg = replace(cfg, generators=resolve_generator_config(cfg))  # validate up front
+
+    from ..tasks import make
+
+    timings = dict.fromkeys(TIMING_KEYS, 0.0)
+    clock = time.perf_counter
+    streams = repetition_streams(task, seed, repetition)
+
+    # 1-2. simulate: contexts, Xi_H per context (features once), CRN demo draws per beta
+    t0 = clock()
+    tk = make(task, **(task_params or {}))
+    model, hyps = tk.model, np.asarray(tk.model.hypotheses, dtype=np.float64)
+    true_w = hyps[tk.true_index]
+    contexts = np.asarray(tk.sample_contexts(n_demos, keyed(streams["contexts"], 0)), float)
+    if contexts.ndim != 2 or contexts.shape[0] != n_demos:
+        raise ShapeError(
+            f"sample_contexts returned shape {contexts.shape}, expected ({n_demos}, c)"
+        )
+    xi_h: list[Rollouts] = []
+    demo_idx = np.empty((betas.size, n_demos), dtype=np.int64)
+    for j in range(n_demos):
+        r = human_choice_set(tk.human, model, contexts[j], keyed(streams["human"], 0, j))
+        xi_h.append(r)
+        rewards = r.features @ true_w
+        u = keyed(streams["human"], 1, j).random()
+        demo_idx[:, j] = boltzmann_indices(rewards, betas, u)
+    timings["simulate"] += clock() - t0
+
+    def demo(j: int, i: int) -> Demonstration:
+        return Demonstration(contexts[j], xi_h[j].inputs[i], xi_h[j].states[i])
+
+    # 3. beta-independent pieces, cached
+    optima: dict[int, np.ndarray] = {}
+    if "birl" in names or "birl-optima" in names:
+        t0 = clock()
+        for j in range(n_demos):
+            optima[j] = planner_optima(model, contexts[j]).features
+        timings["plan"] += clock() - t0
+    birl_random: dict[int, np.ndarray] = {}
+    if "birl" in names:
+        t0 = clock()
+        for j in range(n_demos):
+            n_rand = cfg.birl_size if cfg.birl_size is not None else len(xi_h[j])
+            birl_random[j] = random_feasible(
+                model, contexts[j], n_rand, keyed(streams["birl"], j)
+            ).features
+        timings["generate"] += clock() - t0
+    cf_cache: dict[tuple[str, int, int], np.ndarray] = {}
+
+    def counterfactuals(method: str, j: int, i: int) -> np.ndarray:
+        key = (method, j, i)
+        if key not in cf_cache:
+            t0 = clock()
+            rng = keyed(streams[method], j, i)
+            if method == "ours":
+                r = ours_alternatives(demo(j, i), model, rng, cfg, source=j)
+            else:
+                r = noise_alternatives(demo(j, i), model, rng, cfg, noise_size_for(cfg), source=j)
+            cf_cache[key] = r.features
+            timings["generate"] += clock() - t0
+        return cf_cache[key]
+
+    # 4. per beta, per learner: one posterior
+    rows_by_method: dict[str, list[dict[str, Any]]] = {m: [] for m in names}
+    ideal_entropy: dict[int, float] = {}
+    for b, beta in enumerate(betas):
+        idx = demo_idx[b]
+        dfeats = np.stack([xi_h[j].features[idx[j]] for j in range(n_demos)])
+        for m in names:
+            sets = []
+            for j in range(n_demos):
+                if m in ("ours", "noise"):
+                    alt = counterfactuals(m, j, int(idx[j]))
+                elif m == "birl":
+                    alt = np.vstack([optima[j], birl_random[j]])
+                elif m == "birl-optima":
+                    alt = optima[j]
+                else:  # ideal: Xi_H, the demo (a member) moved to the front
+                    alt = without_first_match(xi_h[j].features, dfeats[j])
+                sets.append(np.vstack([dfeats[j : j + 1], alt]))
+            t0 = clock()
+            cs = ChoiceSets.per_demo(sets)
+            post = discrete_posterior(dfeats, cs, hyps, beta)
+            timings["infer"] += clock() - t0
+            ent = post.entropy
+            if m == "ideal":
+                ideal_entropy[b] = ent
+            lp_true = float(post.log_probs[tk.true_index])
+            row: dict[str, Any] = {
+                "task": task,
+                "method": m,
+                "rationality": float(beta),
+                "repetition": repetition,
+                "seed": seed,
+                "n_demos": n_demos,
+                "n_hypotheses": int(hyps.shape[0]),
+                "true_index": int(tk.true_index),
+                "belief_true": math.exp(lp_true),
+                "log_belief_true": lp_true,
+                "entropy": ent,
+                "risk": None,
+                "map_correct": bool(post.map_index == tk.true_index),
+                "map_index": post.map_index,
+                "choice_set_size": float(cs.sizes.mean()),
+                "choice_set_size_min": int(cs.sizes.min()),
+                "choice_set_size_max": int(cs.sizes.max()),
+            }
+            for f, v in enumerate(post.mean):
+                row[f"mean_w{f}"] = float(v)
+            rows_by_method[m].append(row)
+    if ideal_entropy:
+        for m in names:
+            for b, row in enumerate(rows_by_method[m]):
+                row["risk"] = row["entropy"] - ideal_entropy[b]
+    rows = [row for m in names for row in rows_by_method[m]]
+    timings["total"] = time.perf_counter() - t_start
+    return RepetitionResult(rows, timings)

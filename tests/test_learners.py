@@ -1,0 +1,368 @@
+"""Learners (Ours, Noise, BIRL, BIRL-optima, Ideal) and one experiment repetition."""
+
+from __future__ import annotations
+
+import inspect
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from choiceset import ConfigError, UnknownNameError
+from choiceset.learners import (
+    LEARNERS,
+    ROW_KEYS,
+    LearnerConfig,
+    boltzmann_indices,
+    build_ideal,
+    demo_features,
+    get_learner,
+    learn,
+    run_repetition,
+)
+from choiceset.learners._builders import ours_count
+from choiceset.tasks import Demonstration, Task, register, registered
+from choiceset.tasks._human import boltzmann_choice
+
+# -- a tiny task with a closed-form planner ----------------------------------------------------
+
+T = 4
+
+
+class LineModel:
+    """1-D point x_{t+1} = x_t + u_t from x_0 = 0, |u| <= 1; context = goal c.
+
+    Features: [-(x_T - c)^2, -sum u^2]. Planner (a, b > 0): the optimum is the constant input
+    u* = a c / (a T + b), clipped to [-1, 1].
+    """
+
+    horizon = T
+    input_dim = 1
+    state_dim = 1
+    context_dim = 1
+    feature_names = ("goal", "effort")
+    hypotheses = np.array([[1.0, 0.05], [1.0, 2.0], [0.05, 1.0]])
+    input_low = np.array([-1.0])
+    input_high = np.array([1.0])
+    discrete_inputs = None
+
+    def rollout(self, inputs, context):
+        u = np.asarray(inputs, dtype=float)
+        x = np.concatenate([np.zeros((u.shape[0], 1, 1)), np.cumsum(u, axis=1)], axis=1)
+        return x
+
+    def features(self, states, context):
+        c = float(np.asarray(context)[0])
+        u = np.diff(states[..., 0], axis=1)
+        return np.stack([-((states[:, -1, 0] - c) ** 2), -(u**2).sum(axis=1)], axis=1)
+
+    def linear_dynamics(self, context):
+        g = np.tril(np.ones((T + 1, T)), k=-1)
+        return g, np.zeros(T + 1)
+
+    def plan(self, weights, context):
+        a, b = float(weights[0]), float(weights[1])
+        u = np.clip(a * float(context[0]) / (a * T + b), -1.0, 1.0)
+        return np.full((T, 1), u)
+
+    def random_inputs(self, n, context, rng):
+        return rng.uniform(-1.0, 1.0, size=(n, T, 1))
+
+
+class WeakHuman:
+    """Can only press 0 or 0.5 per step: Xi_H = {0, 0.5}^4 (16 trajectories)."""
+
+    def __init__(self, model, true_w):
+        self.model, self.true_w = model, np.asarray(true_w)
+        grid = np.array(np.meshgrid(*[[0.0, 0.5]] * T, indexing="ij")).reshape(T, -1).T
+        self._xi = grid[:, :, None]
+
+    def choice_set(self, context, rng):
+        return self._xi.copy()
+
+    def demonstrate(self, context, rationality, rng):
+        feats = self.model.features(self.model.rollout(self._xi, context), context)
+        i = int(boltzmann_choice(feats @ self.true_w, [rationality], rng.random())[0])
+        return self._xi[i]
+
+
+def make_tiny_task(true_index: int = 1) -> Task:
+    model = LineModel()
+    human = WeakHuman(model, model.hypotheses[true_index])
+    return Task(
+        "tiny-line-v0",
+        model,
+        human,
+        true_index,
+        lambda n, rng: rng.uniform(1.0, 3.0, size=(n, 1)),
+        {"true_index": true_index},
+    )
+
+
+if "tiny-line-v0" not in registered():
+    register("tiny-line-v0", f"{__name__}:make_tiny_task")
+
+
+def _demos(task: Task, n: int, beta: float, seed: int) -> list[Demonstration]:
+    rng = np.random.default_rng(seed)
+    ctx = task.sample_contexts(n, rng)
+    out = []
+    for c in ctx:
+        u = task.human.demonstrate(c, beta, rng)
+        out.append(Demonstration(c, u, task.model.rollout(u[None], c)[0]))
+    return out
+
+
+def _build(name, demos, task, rng=0, config=None):
+    learner = get_learner(name)
+    cfg = config or LearnerConfig()
+    if learner.needs_human:
+        return learner.build(demos, task.model, task.human, rng, cfg)
+    return learner.build(demos, task.model, rng, cfg)
+
+
+# -- known answers -----------------------------------------------------------------------------
+
+
+def test_ideal_posterior_matches_direct_computation():
+    task = make_tiny_task()
+    demos = _demos(task, 3, 2.0, seed=1)
+    beta = 2.0
+    res = learn("ideal", demos, task.model, beta, rng=0, human=task.human)
+    # direct Eq. 4, scalar loops, each demo against the 16 trajectories of its context
+    logpost = []
+    for w in task.model.hypotheses:
+        total = 0.0
+        for d in demos:
+            xs = task.model.rollout(task.human.choice_set(d.context, None), d.context)
+            phis = task.model.features(xs, d.context)
+            phi = task.model.features(d.states[None], d.context)[0]
+            z = sum(math.exp(beta * float(w @ p)) for p in phis)
+            total += beta * float(w @ phi) - math.log(z)
+        logpost.append(total)
+    logpost = np.array(logpost)
+    expected = np.exp(logpost - logpost.max())
+    expected /= expected.sum()
+    np.testing.assert_allclose(res.posterior.probs, expected, rtol=1e-10, atol=1e-14)
+    assert res.info.sizes.tolist() == [16, 16, 16]  # exactly Xi_H, the demo counted once
+
+
+def test_beta_zero_is_uniform_for_every_learner():
+    task = make_tiny_task()
+    demos = _demos(task, 2, 0.0, seed=2)
+    for name in LEARNERS:
+        human = task.human if get_learner(name).needs_human else None
+        res = learn(name, demos, task.model, 0.0, rng=3, human=human)
+        np.testing.assert_allclose(res.posterior.probs, 1 / 3, rtol=1e-12)
+
+
+# -- set membership and sizes ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", list(LEARNERS))
+def test_every_set_contains_its_demo_first(name):
+    task = make_tiny_task()
+    demos = _demos(task, 3, 1.0, seed=4)
+    cs, info = _build(name, demos, task)
+    feats = demo_features(demos, task.model)
+    assert cs.num_sets == 3 and cs.demo_set.tolist() == [0, 1, 2]
+    for i in range(3):
+        np.testing.assert_array_equal(cs.set_features(i)[0], feats[i])
+    np.testing.assert_array_equal(info.sizes, cs.sizes)
+    assert sum(info.counts.values()).tolist() == cs.sizes.tolist()
+    assert info.counts["demo"].tolist() == [1, 1, 1]
+    assert info.min_size <= info.mean_size <= info.max_size
+
+
+def test_birl_contains_every_planner_optimum_and_random_set():
+    task = make_tiny_task()
+    demos = _demos(task, 2, 1.0, seed=5)
+    cs, info = _build("birl", demos, task, config=LearnerConfig(birl_size=7))
+    h = task.model.hypotheses.shape[0]
+    assert info.counts["optimum"].tolist() == [h, h]
+    assert info.counts["random"].tolist() == [7, 7]
+    for i, d in enumerate(demos):
+        s = cs.set_features(i)
+        for w in task.model.hypotheses:
+            u = task.model.plan(w, d.context)
+            phi = task.model.features(task.model.rollout(u[None], d.context), d.context)[0]
+            assert np.any(np.all(np.isclose(s, phi, rtol=0, atol=1e-12), axis=1))
+    cs2, info2 = _build("birl-optima", demos, task)
+    assert cs2.sizes.tolist() == [h + 1, h + 1]
+    assert set(info2.counts) == {"demo", "optimum"}
+
+
+def test_ours_has_all_three_kinds_and_noise_only_noisy_of_equal_size():
+    task = make_tiny_task()
+    demos = _demos(task, 2, 1.0, seed=6)
+    cfg = LearnerConfig()
+    _, ours = _build("ours", demos, task, config=cfg)
+    _, noise = _build("noise", demos, task, config=cfg)
+    for kind in ("noisy", "sparse", "consistent"):
+        assert np.all(ours.counts[kind] >= 1), kind
+    assert set(noise.counts) == {"demo", "noisy"}
+    assert noise.sizes.tolist() == [1 + ours_count(cfg)] * 2
+    assert ours.sizes.max() <= 1 + ours_count(cfg)
+
+
+def test_builders_are_deterministic_in_the_seed():
+    task = make_tiny_task()
+    demos = _demos(task, 2, 1.0, seed=7)
+    for name in ("ours", "noise", "birl"):
+        a, _ = _build(name, demos, task, rng=11)
+        b, _ = _build(name, demos, task, rng=11)
+        c, _ = _build(name, demos, task, rng=12)
+        np.testing.assert_array_equal(a.features, b.features)
+        assert a.features.shape != c.features.shape or not np.array_equal(a.features, c.features)
+
+
+# -- honesty: only Ideal can reach the human ---------------------------------------------------
+
+
+def test_only_ideal_builder_takes_the_human():
+    for name, learner in LEARNERS.items():
+        params = list(inspect.signature(learner.build).parameters)
+        if name == "ideal":
+            assert learner.needs_human and params == ["demos", "model", "human", "rng", "config"]
+        else:
+            assert not learner.needs_human
+            assert params == ["demos", "model", "rng", "config"], name
+    assert LEARNERS["ideal"].build is build_ideal
+    task = make_tiny_task()
+    demos = _demos(task, 1, 1.0, seed=8)
+    with pytest.raises(ConfigError, match="must not be given the human"):
+        learn("birl", demos, task.model, 1.0, rng=0, human=task.human)
+    with pytest.raises(ConfigError, match="needs the simulated human"):
+        learn("ideal", demos, task.model, 1.0, rng=0)
+
+
+def test_unknown_learner_names_the_known_ones():
+    with pytest.raises(UnknownNameError, match="ours, noise, birl, birl-optima, ideal"):
+        get_learner("maxent")
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"bogus": 1},
+        {"birl_size": 0},
+        {"birl_size": 2.5},
+        {"noise_size": True},
+        {"include_demo": False},
+        {"generators": {"bogus": {}}},
+        {"generators": {"noisy": {"samples": 0}}},
+        {"generators": 3},
+    ],
+)
+def test_bad_learner_config_is_config_error(bad):
+    with pytest.raises(ConfigError):
+        LearnerConfig.from_dict(bad)
+
+
+def test_learner_config_round_trip():
+    cfg = LearnerConfig(birl_size=10, noise_size=5)
+    assert LearnerConfig.from_dict(cfg.to_dict()) == cfg
+    g = LearnerConfig.from_dict({"generators": {"noisy": {"samples": 2}}})
+    assert ours_count(g) == 3 * 2 + 4 + 4
+    assert LearnerConfig.from_dict(g.to_dict()) == g
+
+
+# -- common random numbers for the simulated demonstrations --------------------------------------
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.lists(st.floats(-5, 5), min_size=1, max_size=12),
+    st.floats(0, 0.999999),
+)
+def test_crn_draws_have_non_decreasing_reward_in_beta(rewards, u):
+    r = np.array(rewards)
+    betas = np.linspace(0.0, 10.0, 21)
+    idx = boltzmann_indices(r, betas, u)
+    assert np.all(np.diff(r[idx]) >= 0)
+
+
+def test_crn_draws_follow_the_boltzmann_law():
+    r = np.array([0.0, 1.0, -0.5, 2.0, 2.0])
+    beta = 0.7
+    p = np.exp(beta * r) / np.exp(beta * r).sum()
+    n = 20000
+    u = np.random.default_rng(123).random(n)
+    idx = np.array([boltzmann_indices(r, np.array([beta]), x)[0] for x in u])
+    freq = np.bincount(idx, minlength=r.size) / n
+    # 5 binomial standard errors per category
+    np.testing.assert_array_less(np.abs(freq - p), 5 * np.sqrt(p * (1 - p) / n))
+
+
+# -- one repetition ------------------------------------------------------------------------------
+
+
+def _check_rows(res, learners, betas, n_demos, k):
+    assert len(res.rows) == len(learners) * len(betas)
+    assert [r["method"] for r in res.rows] == [m for m in learners for _ in betas]
+    for r in res.rows:
+        for key in (*ROW_KEYS, *(f"mean_w{i}" for i in range(k))):
+            assert key in r, key
+        for key, v in r.items():
+            if isinstance(v, float):
+                assert math.isfinite(v), key
+        assert 0.0 <= r["belief_true"] <= 1.0 and r["entropy"] >= 0.0
+        assert r["n_demos"] == n_demos
+        assert r["choice_set_size_min"] <= r["choice_set_size"] <= r["choice_set_size_max"]
+    assert set(res.timings) >= {"generate", "plan", "infer", "simulate"}
+
+
+def test_run_repetition_tiny_task_contract():
+    learners = ("ours", "noise", "birl", "birl-optima", "ideal")
+    res = run_repetition(
+        "tiny-line-v0", learners=learners, rationalities=[0.0, 3.0], n_demos=3, seed=1
+    )
+    _check_rows(res, learners, [0.0, 3.0], 3, 2)
+    ideal = [r for r in res.rows if r["method"] == "ideal"]
+    assert all(r["risk"] == 0.0 for r in ideal)
+    assert all(r["choice_set_size"] == 16 for r in ideal)
+    birl = [r for r in res.rows if r["method"] == "birl"]
+    assert all(r["choice_set_size"] == 1 + 3 + 16 for r in birl)  # demo + optima + |Xi_H|
+    for r in res.rows:
+        if r["rationality"] == 0.0:
+            assert r["belief_true"] == pytest.approx(1 / 3, rel=1e-12)
+    # which learners run does not change any learner's numbers
+    sub = run_repetition(
+        "tiny-line-v0", learners=("birl",), rationalities=[0.0, 3.0], n_demos=3, seed=1
+    )
+    assert [r for r in sub.rows] == [{**r, "risk": None} for r in birl]
+
+
+def test_run_repetition_without_ideal_has_no_risk():
+    res = run_repetition("tiny-line-v0", learners=("birl-optima",), rationalities=[1.0], n_demos=2)
+    assert res.rows[0]["risk"] is None
+
+
+def test_run_repetition_bad_inputs():
+    kw = dict(rationalities=[1.0], n_demos=1)
+    with pytest.raises(ConfigError):
+        run_repetition("tiny-line-v0", learner_config={"birl_sizes": 3}, **kw)
+    with pytest.raises(ConfigError):
+        run_repetition("tiny-line-v0", generators={"noisy": {"samples": 0}}, **kw)
+    with pytest.raises(ConfigError):
+        run_repetition("tiny-line-v0", rationalities=[-1.0])
+    with pytest.raises(ConfigError):
+        run_repetition("tiny-line-v0", rationalities=[])
+    with pytest.raises(UnknownNameError):
+        run_repetition("tiny-line-v0", learners=("ours", "gail"), **kw)
+    with pytest.raises(ConfigError):
+        run_repetition("tiny-line-v0", n_demos=0, rationalities=[1.0])
+
+
+def test_run_repetition_lavaworld_tiny():
+    pytest.importorskip("choiceset.tasks.lavaworld")
+    kw = dict(rationalities=[0.0, 1.0], n_demos=2, seed=3)
+    a = run_repetition("lavaworld-v0", **kw)
+    b = run_repetition("lavaworld-v0", **kw)
+    c = run_repetition("lavaworld-v0", repetition=1, **kw)
+    k = len(a.rows[0]) - len(ROW_KEYS)
+    _check_rows(a, ("ours", "noise", "birl", "ideal"), [0.0, 1.0], 2, k)
+    assert a.rows == b.rows  # bit-identical
+    assert a.rows != c.rows
