@@ -23,9 +23,13 @@ def _root() -> None:
 
 
 def _register() -> None:
-    from . import _theory
+    from . import _experiments, _theory
 
     app.command("theory")(_theory.theory)
+    app.command("run")(_experiments.run)
+    app.command("report")(_experiments.report)
+    app.command("reproduce")(_experiments.reproduce)
+    app.add_typer(_experiments.spec_app, name="spec")
 
 
 _register()

@@ -1,0 +1,195 @@
+"""Cells: the unit of work of a sweep, their content keys, and the cell-kind registry (private).
+
+A cell is a JSON-serialisable dict (task, task params, generator setting, learner config,
+learners, rationality grid, number of demos, seed, repetition, cell kind and results-schema
+version). Its key is the sha256 of its canonical JSON, so the same cell has the same key on
+every machine, and a cell's rows are a pure function of the cell.
+
+A *cell kind* maps a cell to ``(rows, timings)``. The built-in kind ``"repetition"`` calls
+:func:`choiceset.learners.run_repetition`. Other kinds (synthetic ones in tests, new
+experiment types) are registered with :func:`register_cell_kind`, typically from a plugin
+module named in the spec (``[experiment] plugins``) or in ``$CHOICESET_PLUGINS``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from .._errors import ConfigError, NumericalError, UnknownNameError
+
+#: Version of the results schema (row columns and cell layout). Part of every cell key; a
+#: results folder written with another version is refused.
+SCHEMA_VERSION = 1
+
+#: Canonical row order of every results table (columns that exist are used, in this order).
+SORT_COLUMNS = ("task", "task_params", "generators", "method", "rationality", "repetition")
+
+CellFn = Callable[[dict[str, Any]], tuple[list[dict[str, Any]], dict[str, float]]]
+_KINDS: dict[str, CellFn] = {}
+PLUGINS_ENV = "CHOICESET_PLUGINS"
+
+
+def register_cell_kind(name: str, fn: CellFn) -> None:
+    """Register ``fn(cell) -> (rows, timings)`` under ``name`` (re-registering replaces it)."""
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"cell kind name must be a non-empty string, got {name!r}")
+    if not callable(fn):
+        raise ConfigError(f"cell kind {name!r}: the function is not callable")
+    _KINDS[name] = fn
+
+
+def cell_kinds() -> dict[str, CellFn]:
+    """All registered cell kinds (after importing ``$CHOICESET_PLUGINS``)."""
+    env = os.environ.get(PLUGINS_ENV, "")
+    if env:
+        import_plugins([p for p in env.split(os.pathsep) if p])
+    return dict(_KINDS)
+
+
+def import_plugins(plugins: list[str] | tuple[str, ...]) -> None:
+    """Import plugin modules (dotted names) or ``.py`` files; importing twice is a no-op."""
+    for p in plugins:
+        if p.endswith(".py"):
+            path = Path(p).resolve()
+            name = "choiceset_plugin_" + hashlib.sha256(str(path).encode()).hexdigest()[:12]
+            if name in sys.modules:
+                continue
+            spec = importlib.util.spec_from_file_location(name, path)
+            if spec is None or spec.loader is None:
+                raise ConfigError(f"cannot import plugin file {str(path)!r}")
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module
+            try:
+                spec.loader.exec_module(module)
+            except Exception:
+                del sys.modules[name]
+                raise
+        else:
+            try:
+                importlib.import_module(p)
+            except ImportError as exc:
+                raise ConfigError(f"cannot import plugin module {p!r} ({exc})") from None
+
+
+def canonical_json(value: Any) -> str:
+    """Canonical JSON (sorted keys, no spaces, shortest float repr): the basis of cell keys."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def cell_key(cell: dict[str, Any]) -> str:
+    """sha256 hex digest of the canonical JSON of ``cell`` (which includes the schema)."""
+    return hashlib.sha256(canonical_json(cell).encode("utf-8")).hexdigest()
+
+
+def expand_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[str, Any]]:
+    """All cells of a spec: tasks x generator settings x repetitions, in a fixed order.
+
+    Args:
+        spec: an :class:`~choiceset.experiments.ExperimentSpec`.
+        tasks: only these task ids (default: every task entry of the spec).
+
+    Every cell uses the experiment seed and its repetition index; cells of different
+    generator settings share seeds (common random numbers for paired comparisons).
+    """
+    cells = []
+    for entry in spec.tasks:
+        if tasks is not None and entry.id not in tasks:
+            continue
+        for gen in spec.generators:
+            for rep in range(spec.repetitions):
+                cells.append(
+                    {
+                        "schema": SCHEMA_VERSION,
+                        "kind": spec.kind,
+                        "task": entry.id,
+                        "task_params": dict(entry.params),
+                        "generators": dict(gen),
+                        "learner_config": dict(spec.learner_config),
+                        "learners": list(spec.learners),
+                        "rationalities": list(spec.rationalities),
+                        "n_demos": spec.n_demos,
+                        "seed": spec.seed,
+                        "repetition": rep,
+                    }
+                )
+    return cells
+
+
+def _check_rows(rows: Any, cell: dict[str, Any], key: str) -> list[dict[str, Any]]:
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise ConfigError(f"cell {key[:12]} ({cell['kind']}): rows must be a list of dicts")
+    out = []
+    extra = {
+        "cell_key": key,
+        "task_params": canonical_json(cell["task_params"]),
+        "generators": canonical_json(cell["generators"]),
+    }
+    for row in rows:
+        row = dict(row)
+        for col, v in row.items():
+            if hasattr(v, "item") and not isinstance(v, str | bytes):
+                v = v.item()  # numpy scalar -> Python scalar
+                row[col] = v
+            if isinstance(v, float) and not math.isfinite(v):
+                raise NumericalError(
+                    f"cell {key[:12]} (task {cell['task']}, repetition {cell['repetition']}):"
+                    f" column {col!r} is {v}"
+                )
+            if not (v is None or isinstance(v, str | int | float | bool)):
+                raise ConfigError(
+                    f"cell {key[:12]}: column {col!r} holds a {type(v).__name__}; "
+                    "rows hold scalars only"
+                )
+        row.update(extra)
+        out.append(row)
+    return out
+
+
+def execute_cell(cell: dict[str, Any], plugins: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Run one cell (in any process): ``{"key", "rows", "timings", "wall_s"}``.
+
+    Imports ``plugins`` first so that spawned workers and Ray workers know every cell kind.
+    """
+    import_plugins(list(plugins))
+    kinds = cell_kinds()
+    if cell["kind"] not in kinds:
+        raise UnknownNameError(
+            f"unknown cell kind {cell['kind']!r} (registered: {', '.join(sorted(kinds))})"
+        )
+    key = cell_key(cell)
+    t0 = time.perf_counter()
+    rows, timings = kinds[cell["kind"]](dict(cell))
+    wall = time.perf_counter() - t0
+    timings = {str(k): float(v) for k, v in dict(timings).items()}
+    return {"key": key, "rows": _check_rows(rows, cell, key), "timings": timings, "wall_s": wall}
+
+
+def _repetition_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, float]]:
+    """Built-in cell kind: one repetition of the simulation experiment (Engineer F's code)."""
+    from ..learners import run_repetition
+
+    result = run_repetition(
+        cell["task"],
+        task_params=cell["task_params"] or None,
+        learners=tuple(cell["learners"]),
+        rationalities=tuple(cell["rationalities"]),
+        n_demos=cell["n_demos"],
+        repetition=cell["repetition"],
+        seed=cell["seed"],
+        generators=cell["generators"] or None,
+        learner_config=cell["learner_config"] or None,
+    )
+    return list(result.rows), dict(result.timings)
+
+
+register_cell_kind("repetition", _repetition_cell)

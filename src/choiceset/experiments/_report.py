@@ -1,0 +1,292 @@
+"""The report: figures, tables, claims and manifest as a self-contained HTML folder (private).
+
+``build_report(results_folder, out)`` reads ``results.parquet``, ``manifest.json`` and (if
+present) ``theory.json`` and never recomputes a cell. Layout of the report folder::
+
+    index.html                 opens from disk, inline CSS, figures as relative files
+    figures/<task>[-n].png|svg belief in the true reward (left), entropy (right) vs beta
+    tables/summary.csv         mean and standard error per task setting, learner, beta
+    tables/claims.csv          the claims table (see ``_claims``)
+    tables/theory.csv          the theory checks
+    manifest.json              the run's manifest (copied)
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+from .._errors import ConfigError
+from ._claims import GROUP_COLUMNS, compute_claims, setting_label, theory_claims
+from ._spec import METHODS
+from ._store import ResultsStore, atomic_write_bytes
+
+_COLORS = {
+    "ours": "#d95f02",
+    "noise": "#7570b3",
+    "birl": "#1b9e77",
+    "birl-optima": "#66a61e",
+    "ideal": "#333333",
+}
+_METRICS = (("belief_true", "belief in true reward"), ("entropy", "entropy of belief"))
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;
+max-width:1100px;padding:0 1em;color:#222}
+h1{font-size:1.6em}h2{margin-top:1.8em;border-bottom:1px solid #ddd;padding-bottom:.2em}
+table{border-collapse:collapse;font-size:.85em;margin:.6em 0}
+th,td{border:1px solid #ccc;padding:.25em .5em;text-align:left;vertical-align:top}
+th{background:#f4f4f4}td.num{text-align:right;font-variant-numeric:tabular-nums}
+.reproduced,.holds{background:#e3f4e1}.not-reproduced,.violated{background:#fbe3e1}
+.not-tested,.skipped{background:#f5f0dc}img{max-width:100%;border:1px solid #eee}
+code{background:#f4f4f4;padding:0 .2em}small{color:#666}
+"""
+
+
+def summary_table(table: Any) -> Any:
+    """Mean, standard error (ddof=1) and n over repetitions per setting, learner and beta."""
+    import numpy as np
+
+    cols = [c for c in GROUP_COLUMNS if c in table.columns]
+    keys = [*cols, "method", "rationality"]
+    parts = []
+    for metric, _ in _METRICS:
+        if metric not in table.columns:
+            continue
+        g = table.groupby(keys, sort=True)[metric]
+        agg = g.agg(["mean", "std", "count"])
+        agg[f"{metric}_se"] = agg["std"] / np.sqrt(agg["count"])
+        agg = agg.rename(columns={"mean": f"{metric}_mean", "count": "n"}).drop(columns="std")
+        parts.append(agg)
+    if not parts:
+        raise ConfigError("results table has neither 'belief_true' nor 'entropy' columns")
+    out = parts[0]
+    for p in parts[1:]:
+        out = out.join(p.drop(columns="n"))
+    return out.reset_index()
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-") or "task"
+
+
+def _method_order(methods: Any) -> list[str]:
+    known = [m for m in METHODS if m in set(methods)]
+    return known + sorted(set(methods) - set(known))
+
+
+def plot_group(summary: Any, title: str, stem: Path) -> list[Path]:
+    """The paper's simulation figure for one task setting; writes ``stem``.png and .svg."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9.0, 3.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    for ax, (metric, label) in zip(axes, _METRICS, strict=True):
+        if f"{metric}_mean" not in summary.columns:
+            ax.set_visible(False)
+            continue
+        for m in _method_order(summary["method"]):
+            s = summary[summary["method"] == m].sort_values("rationality")
+            x = s["rationality"].to_numpy(float)
+            y = s[f"{metric}_mean"].to_numpy(float)
+            se = s[f"{metric}_se"].fillna(0.0).to_numpy(float)
+            color = _COLORS.get(m)
+            ax.plot(x, y, marker="o", ms=3, lw=1.6, color=color, label=METHODS.get(m, m))
+            ax.fill_between(x, y - se, y + se, color=color, alpha=0.2, lw=0)
+        ax.set_xlabel("rationality β")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, frameon=False)
+    fig.suptitle(title, fontsize=10)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    fig.savefig(paths[0], dpi=130)
+    fig.savefig(paths[1], metadata={"Date": None})
+    return paths
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "–"
+        return f"{v:.3g}" if (abs(v) < 1e-3 and v != 0) else f"{v:.4f}".rstrip("0").rstrip(".")
+    return str(v)
+
+
+def _html_table(df: Any, verdict_col: str | None = None) -> str:
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in df.columns)
+    body = []
+    for _, row in df.iterrows():
+        cls = ""
+        if verdict_col and verdict_col in df.columns:
+            cls = f' class="{_slug(str(row[verdict_col]).lower())}"'
+        cells = []
+        for c in df.columns:
+            v = row[c]
+            num = isinstance(v, int | float) and not isinstance(v, bool)
+            cells.append(
+                f'<td class="num">{_fmt(v)}</td>' if num else f"<td>{html.escape(_fmt(v))}</td>"
+            )
+        body.append(f"<tr{cls}>{''.join(cells)}</tr>")
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def load_theory(folder: Path) -> dict[str, Any] | None:
+    """``theory.json`` of a results folder, or ``None``."""
+    path = Path(folder) / "theory.json"
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def resolve_results_folder(folder: str | Path) -> Path:
+    """A results folder, or a report folder holding ``results/``."""
+    p = Path(folder)
+    if (p / "manifest.json").is_file():
+        return p
+    if (p / "results" / "manifest.json").is_file():
+        return p / "results"
+    raise ConfigError(f"{p}: not a results folder (no manifest.json) nor a report folder")
+
+
+def build_report(results_folder: str | Path, out: str | Path | None = None) -> Path:
+    """Write the report of a results folder into ``out`` (default ``<folder>/report``).
+
+    Returns:
+        the path of ``index.html``.
+    """
+    folder = resolve_results_folder(results_folder)
+    out = Path(out) if out is not None else folder / "report"
+    store = ResultsStore(folder)
+    manifest = store.read_manifest()
+    table = store.read_results()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "tables").mkdir(exist_ok=True)
+
+    claims = compute_claims(table) if len(table) else None
+    theory = load_theory(folder)
+    theory_rows = theory.get("results", []) if theory else []
+    theory_df = theory_claims(theory_rows) if theory_rows else None
+    all_claims = claims
+    if theory_df is not None and len(theory_df):
+        import pandas as pd
+
+        all_claims = theory_df if claims is None else pd.concat([claims, theory_df])
+    if all_claims is not None:
+        all_claims.to_csv(out / "tables" / "claims.csv", index=False)
+    if theory_rows:
+        import pandas as pd
+
+        pd.DataFrame(theory_rows).to_csv(out / "tables" / "theory.csv", index=False)
+
+    sections = []
+    figures_html = []
+    if len(table):
+        summary = summary_table(table)
+        summary.to_csv(out / "tables" / "summary.csv", index=False)
+        cols = [c for c in GROUP_COLUMNS if c in summary.columns]
+        used: set[str] = set()
+        for gkey, group in summary.groupby(cols, sort=True):
+            gkey = gkey if isinstance(gkey, tuple) else (gkey,)
+            info = dict(zip(cols, gkey, strict=True))
+            label = setting_label(info.get("task_params", ""), info.get("generators", ""))
+            stem = _slug(info["task"])
+            i = 1
+            while stem in used:
+                i += 1
+                stem = f"{_slug(info['task'])}-{i}"
+            used.add(stem)
+            png, svg = plot_group(group, f"{info['task']} {label}".strip(), out / "figures" / stem)
+            n_reps = int(group["n"].max())
+            show = group[["method", "rationality", "n", *_mean_se_cols(group)]].copy()
+            show["method"] = [METHODS.get(m, m) for m in show["method"]]
+            figures_html.append(
+                f"<h3>{html.escape(info['task'])} <small>{html.escape(label)}</small></h3>"
+                f'<p><img src="figures/{png.name}" alt="{html.escape(info["task"])}"><br>'
+                f"<small>{n_reps} repetitions; bands: ±1 standard error. "
+                f'<a href="figures/{svg.name}">SVG</a></small></p>'
+                f"<details><summary>numbers</summary>{_html_table(show)}</details>"
+            )
+
+    sections.append(_header(manifest))
+    if all_claims is not None:
+        sections.append(
+            "<h2>Claims</h2><p>Effect: mean over repetitions of the per-repetition difference"
+            " averaged over the β grid excluding β = 0 (where all learners coincide); SE over "
+            "repetitions; two-sided paired Wilcoxon signed-rank p (verdict: claimed sign and"
+            ' p &lt; 0.05) with the paired t-test p beside it. <a href="tables/claims.csv">CSV'
+            "</a></p>" + _html_table(all_claims, "verdict")
+        )
+    sections.append("<h2>Simulations</h2>" + ("".join(figures_html) or "<p>No results.</p>"))
+    sections.append(_theory_section(theory))
+    skipped = manifest.get("tasks_skipped", [])
+    if skipped:
+        import pandas as pd
+
+        sections.append("<h2>Skipped tasks</h2>" + _html_table(pd.DataFrame(skipped)))
+    sections.append(_manifest_section(manifest))
+    if out.resolve() != folder.resolve():
+        atomic_write_bytes(out / "manifest.json", store.manifest_path.read_bytes())
+    doc = (
+        '<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
+        f"<title>choiceset report: {html.escape(str(manifest.get('name', '')))}</title>"
+        f"<style>{_CSS}</style></head><body>{''.join(sections)}</body></html>\n"
+    )
+    index = out / "index.html"
+    atomic_write_bytes(index, doc.encode("utf-8"))
+    return index
+
+
+def _mean_se_cols(df: Any) -> list[str]:
+    return [c for c in df.columns if c.endswith("_mean") or c.endswith("_se")]
+
+
+def _header(m: dict[str, Any]) -> str:
+    wall = m.get("wall_s")
+    return (
+        f"<h1>choiceset report: {html.escape(str(m.get('name', '')))}</h1>"
+        f"<p>Spec <code>{html.escape(str(m.get('spec_source', '')))}</code>, "
+        f"{m.get('cells_total', '?')} cells ({m.get('cells_computed', '?')} computed by the last"
+        f" run, {m.get('cells_reused', '?')} reused), status {html.escape(str(m.get('status')))}"
+        + (f", wall time {wall:.1f} s" if isinstance(wall, int | float) else "")
+        + f", engine {html.escape(str(m.get('engine')))} with {m.get('jobs')} job(s)."
+        ' <a href="manifest.json">manifest.json</a></p>'
+    )
+
+
+def _theory_section(theory: dict[str, Any] | None) -> str:
+    import pandas as pd
+
+    if theory is None:
+        return "<h2>Theory checks</h2><p>Not run for this results folder.</p>"
+    if theory.get("status") != "ok":
+        reason = html.escape(str(theory.get("reason", "")))
+        return f"<h2>Theory checks</h2><p class='skipped'>Not available: {reason}</p>"
+    df = pd.DataFrame(theory.get("results", []))
+    cfg = theory.get("config", {})
+    return (
+        f"<h2>Theory checks</h2><p><small>run_theory_checks(num_worlds="
+        f"{cfg.get('num_worlds')}, seed={cfg.get('seed')}); "
+        '<a href="tables/theory.csv">CSV</a></small></p>'
+        + _html_table(df, "verdict" if "verdict" in df.columns else None)
+    )
+
+
+def _manifest_section(m: dict[str, Any]) -> str:
+    total = m.get("timings", {}).get("total", {})
+    facts = {
+        "versions": m.get("versions", {}),
+        "machine": m.get("machine", {}),
+        "seeds": m.get("seeds", {}),
+        "summed cell timings (s)": {k: round(v, 3) for k, v in total.items()},
+        "started": m.get("started"),
+        "finished": m.get("finished"),
+    }
+    text = html.escape(json.dumps(facts, indent=2, default=str))
+    return f"<h2>Run manifest</h2><pre>{text}</pre>"

@@ -1,0 +1,507 @@
+"""Experiment specs: TOML files, strict validation, shipped paper specs, TOML output (private).
+
+A spec describes a sweep ``tasks x generator settings x repetitions`` with the rationality grid
+and the learners inside each cell. Every validation error is a :class:`ConfigError` whose
+message is one line of the form ``<source>: <key>: <problem>``.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import importlib.util
+import math
+import numbers
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .._errors import ConfigError
+
+#: Learner method names known to :func:`choiceset.learners.run_repetition`, display names.
+METHODS: dict[str, str] = {
+    "ours": "Ours",
+    "noise": "Noise",
+    "birl": "BIRL",
+    "birl-optima": "BIRL (optima)",
+    "ideal": "Ideal",
+}
+
+SHIPPED_SPECS = ("paper-quick", "paper-full")
+_MAX_GRID = 10_000
+
+_TOP_KEYS = {
+    "experiment",
+    "tasks",
+    "learners",
+    "rationalities",
+    "n_demos",
+    "generators",
+    "learner_config",
+    "theory",
+}
+_EXPERIMENT_KEYS = {"name", "seed", "repetitions", "output", "kind", "plugins"}
+_TASK_KEYS = {"id", "params", "optional"}
+_THEORY_KEYS = {"enabled", "num_worlds", "seed"}
+
+
+@dataclass(frozen=True)
+class TaskEntry:
+    """One ``[[tasks]]`` entry: a registered task id, its keyword parameters, and whether a
+    missing task/extra skips the entry (``optional``) instead of being an error."""
+
+    id: str
+    params: dict[str, Any] = field(default_factory=dict)
+    optional: bool = False
+
+
+@dataclass(frozen=True)
+class TheoryConfig:
+    """``[theory]``: whether ``reproduce`` runs ``run_theory_checks(num_worlds, seed)``."""
+
+    enabled: bool = True
+    num_worlds: int = 200
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """A validated experiment spec (see ``docs/experiments.md`` for the file format).
+
+    Attributes:
+        name: experiment name (recorded in the manifest).
+        seed: experiment seed; every cell gets ``seed`` and its ``repetition`` index.
+        repetitions: repetitions per (task, generator setting); >= 1.
+        output: results folder (relative paths are relative to the working directory).
+        kind: registered cell kind that computes one cell (default ``"repetition"``).
+        plugins: modules or ``.py`` files imported before running (they may register tasks
+            and cell kinds); files are resolved relative to the spec file.
+        tasks: the task entries, in order.
+        learners: learner method names (subset of :data:`METHODS`).
+        rationalities: the beta grid, ascending, each >= 0, shape (R,).
+        n_demos: demonstrations per repetition.
+        generators: one or more generator settings (dicts for ``GeneratorConfig.from_dict``).
+        learner_config: dict for ``LearnerConfig.from_dict``.
+        theory: the theory-check settings used by ``reproduce``.
+        source: where the spec came from (used in error messages).
+    """
+
+    name: str
+    seed: int
+    repetitions: int
+    output: str
+    kind: str
+    plugins: tuple[str, ...]
+    tasks: tuple[TaskEntry, ...]
+    learners: tuple[str, ...]
+    rationalities: tuple[float, ...]
+    n_demos: int
+    generators: tuple[dict[str, Any], ...]
+    learner_config: dict[str, Any]
+    theory: TheoryConfig
+    source: str = "<spec>"
+
+    def __post_init__(self) -> None:
+        if not self.tasks:
+            raise ConfigError(f"{self.source}: tasks: at least one task is required")
+        if not self.learners:
+            raise ConfigError(f"{self.source}: learners: at least one learner is required")
+        if not self.rationalities:
+            raise ConfigError(f"{self.source}: rationalities: the grid is empty")
+        if not self.generators:
+            raise ConfigError(f"{self.source}: generators: at least one setting is required")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved config (all defaults filled in), TOML/JSON-serialisable."""
+        return {
+            "experiment": {
+                "name": self.name,
+                "seed": self.seed,
+                "repetitions": self.repetitions,
+                "output": self.output,
+                "kind": self.kind,
+                "plugins": list(self.plugins),
+            },
+            "learners": list(self.learners),
+            "rationalities": list(self.rationalities),
+            "n_demos": self.n_demos,
+            "tasks": [
+                {"id": t.id, "params": dict(t.params), "optional": t.optional} for t in self.tasks
+            ],
+            "generators": [dict(g) for g in self.generators],
+            "learner_config": dict(self.learner_config),
+            "theory": {
+                "enabled": self.theory.enabled,
+                "num_worlds": self.theory.num_worlds,
+                "seed": self.theory.seed,
+            },
+        }
+
+    def to_toml(self) -> str:
+        """The resolved config as TOML text that :func:`load_spec` reads back unchanged."""
+        return dumps_toml(self.to_dict())
+
+    def replace(self, **changes: Any) -> ExperimentSpec:
+        """A copy with fields replaced (re-validated)."""
+        import dataclasses
+
+        return dataclasses.replace(self, **changes)
+
+
+# --------------------------------------------------------------------------------------------
+# loading
+
+
+def load_spec(spec: str | Path | dict[str, Any], *, source: str | None = None) -> ExperimentSpec:
+    """Load and validate a spec: a shipped name (``"paper-quick"``), a TOML path, or a dict.
+
+    Raises:
+        ConfigError: naming the file and the key, e.g.
+            ``spec.toml: tasks[0].id: unknown task 'lavaworl-v0' (registered: lavaworld-v0)``.
+    """
+    base_dir = Path.cwd()
+    if isinstance(spec, dict):
+        data, src = spec, source or "<spec>"
+    else:
+        text, src, base = _read_spec_text(spec)
+        base_dir = base or base_dir
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{src}: not valid TOML ({exc})") from None
+        src = source or src
+    return _validate(data, src, base_dir)
+
+
+def shipped_spec_text(name: str) -> str:
+    """The TOML text of a spec shipped in the package (``paper-quick`` or ``paper-full``)."""
+    if name not in SHIPPED_SPECS:
+        raise ConfigError(f"unknown shipped spec {name!r} (shipped: {', '.join(SHIPPED_SPECS)})")
+    res = importlib.resources.files("choiceset.experiments").joinpath(f"specs/{name}.toml")
+    return res.read_text(encoding="utf-8")
+
+
+def _read_spec_text(spec: str | Path) -> tuple[str, str, Path | None]:
+    s = str(spec)
+    if s in SHIPPED_SPECS:
+        return shipped_spec_text(s), s, None
+    path = Path(s)
+    if not path.is_file():
+        raise ConfigError(
+            f"spec {s!r}: no such file and not a shipped spec (shipped: {', '.join(SHIPPED_SPECS)})"
+        )
+    return path.read_text(encoding="utf-8"), s, path.resolve().parent
+
+
+def _err(src: str, key: str, msg: str) -> ConfigError:
+    return ConfigError(f"{src}: {key}: {msg}")
+
+
+def _check_keys(src: str, where: str, data: dict[str, Any], known: set[str]) -> None:
+    unknown = sorted(set(data) - known)
+    if unknown:
+        prefix = f"{where}." if where else ""
+        hint = ""
+        if where.startswith("tasks[") and set(unknown) & _TOP_KEYS:
+            hint = " (top-level keys must come before the first [table] in TOML)"
+        raise _err(
+            src,
+            f"{prefix}{unknown[0]}",
+            f"unknown key{hint}; known keys: {', '.join(sorted(known))}",
+        )
+
+
+def _int(src: str, key: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise _err(src, key, f"must be an integer >= {minimum}, got {value!r}")
+    if int(value) < minimum:
+        raise _err(src, key, f"must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def _str(src: str, key: str, value: Any) -> str:
+    if not isinstance(value, str) or not value:
+        raise _err(src, key, f"must be a non-empty string, got {value!r}")
+    return value
+
+
+def _bool(src: str, key: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise _err(src, key, f"must be true or false, got {value!r}")
+    return value
+
+
+def _table(src: str, key: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise _err(src, key, f"must be a table, got {type(value).__name__}")
+    return value
+
+
+def _beta(src: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise _err(src, key, f"must be a number >= 0, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or v < 0:
+        raise _err(src, key, f"must be a finite number >= 0, got {value!r}")
+    return v
+
+
+def rationality_grid(value: Any, src: str = "<spec>", key: str = "rationalities") -> tuple:
+    """A list of betas, or ``{start, stop, step}`` (stop inclusive), as a sorted float tuple."""
+    if isinstance(value, dict):
+        _check_keys(src, key, value, {"start", "stop", "step"})
+        for k in ("start", "stop", "step"):
+            if k not in value:
+                raise _err(src, f"{key}.{k}", "missing (need start, stop and step)")
+        start = _beta(src, f"{key}.start", value["start"])
+        stop = _beta(src, f"{key}.stop", value["stop"])
+        step = _beta(src, f"{key}.step", value["step"])
+        if step <= 0:
+            raise _err(src, f"{key}.step", f"must be > 0, got {value['step']!r}")
+        if stop < start:
+            raise _err(src, f"{key}.stop", f"must be >= start ({start}), got {stop}")
+        n = math.floor((stop - start) / step + 1e-9) + 1
+        if n > _MAX_GRID:
+            raise _err(src, key, f"grid has {n} values, more than {_MAX_GRID}")
+        betas = [round(start + i * step, 12) for i in range(n)]
+    elif isinstance(value, list):
+        betas = [_beta(src, f"{key}[{i}]", v) for i, v in enumerate(value)]
+        if len(set(betas)) != len(betas):
+            raise _err(src, key, "contains duplicate values")
+    else:
+        raise _err(src, key, f"must be a list of numbers or {{start, stop, step}}, got {value!r}")
+    if not betas:
+        raise _err(src, key, "the grid is empty")
+    return tuple(sorted(float(b) for b in betas))
+
+
+def _resolve_task_id(task_id: str) -> str | None:
+    """Registered id for ``task_id``; a name without version resolves to its newest version."""
+    from ..tasks import registered
+
+    reg = registered()
+    if task_id in reg:
+        return task_id
+    versions = [k for k in reg if k.rsplit("-v", 1)[0] == task_id]
+    if versions:
+        return max(versions, key=lambda k: int(k.rsplit("-v", 1)[1]))
+    return None
+
+
+def resolve_task_id(task_id: str) -> str:
+    """Public form of the task-name resolution; unknown names raise ``UnknownNameError``."""
+    from .._errors import UnknownNameError
+    from ..tasks import registered
+
+    resolved = _resolve_task_id(task_id)
+    if resolved is None:
+        known = ", ".join(sorted(registered())) or "none"
+        raise UnknownNameError(f"unknown task {task_id!r} (registered: {known})")
+    return resolved
+
+
+def task_unavailable(task_id: str) -> str | None:
+    """Why a registered task cannot run here (its extra is missing), or ``None``."""
+    from ..tasks import spec as task_spec
+
+    s = task_spec(task_id)
+    for mod in s.requires:
+        try:
+            found = importlib.util.find_spec(mod) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            return f"needs {mod!r}: install it with  pip install 'choiceset[{s.extra}]'"
+    return None
+
+
+def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
+    from ._cells import cell_kinds, import_plugins
+
+    _check_keys(src, "", data, _TOP_KEYS)
+    exp = _table(src, "experiment", data.get("experiment", {}))
+    _check_keys(src, "experiment", exp, _EXPERIMENT_KEYS)
+    name = _str(src, "experiment.name", exp.get("name", Path(src).stem or "experiment"))
+    seed = _int(src, "experiment.seed", exp.get("seed", 0), 0)
+    reps = _int(src, "experiment.repetitions", exp.get("repetitions", 10), 1)
+    output = _str(src, "experiment.output", exp.get("output", f"results/{name}"))
+    kind = _str(src, "experiment.kind", exp.get("kind", "repetition"))
+    plugins_raw = exp.get("plugins", [])
+    if not isinstance(plugins_raw, list):
+        raise _err(src, "experiment.plugins", f"must be a list of strings, got {plugins_raw!r}")
+    plugins = []
+    for i, p in enumerate(plugins_raw):
+        p = _str(src, f"experiment.plugins[{i}]", p)
+        if p.endswith(".py"):
+            path = Path(p) if Path(p).is_absolute() else base_dir / p
+            if not path.is_file():
+                raise _err(src, f"experiment.plugins[{i}]", f"no such file {str(path)!r}")
+            p = str(path.resolve())
+        plugins.append(p)
+    try:
+        import_plugins(plugins)
+    except ConfigError as exc:
+        raise _err(src, "experiment.plugins", str(exc)) from None
+    if kind not in cell_kinds():
+        raise _err(
+            src,
+            "experiment.kind",
+            f"unknown cell kind {kind!r} (registered: {', '.join(sorted(cell_kinds()))})",
+        )
+
+    tasks_raw = data.get("tasks")
+    if tasks_raw is None:
+        raise _err(src, "tasks", "missing: add at least one [[tasks]] entry with an id")
+    if not isinstance(tasks_raw, list) or not tasks_raw:
+        raise _err(src, "tasks", "must be a non-empty array of tables ([[tasks]])")
+    from ..tasks import registered
+
+    tasks = []
+    for i, t in enumerate(tasks_raw):
+        where = f"tasks[{i}]"
+        t = _table(src, where, t)
+        _check_keys(src, where, t, _TASK_KEYS)
+        if "id" not in t:
+            raise _err(src, f"{where}.id", "missing")
+        tid = _str(src, f"{where}.id", t["id"])
+        params = _table(src, f"{where}.params", t.get("params", {}))
+        optional = _bool(src, f"{where}.optional", t.get("optional", False))
+        resolved = _resolve_task_id(tid)
+        if resolved is None and not optional:
+            known = ", ".join(sorted(registered())) or "none"
+            raise _err(src, f"{where}.id", f"unknown task {tid!r} (registered: {known})")
+        tasks.append(TaskEntry(resolved or tid, dict(params), optional))
+    ids = [(t.id, _canon(t.params)) for t in tasks]
+    if len(set(ids)) != len(ids):
+        raise _err(src, "tasks", "the same task id with the same params appears twice")
+
+    learners_raw = data.get("learners", ["ours", "noise", "birl", "ideal"])
+    if not isinstance(learners_raw, list) or not learners_raw:
+        raise _err(src, "learners", f"must be a non-empty list of names, got {learners_raw!r}")
+    learners = []
+    for i, m in enumerate(learners_raw):
+        if m not in METHODS:
+            raise _err(
+                src, f"learners[{i}]", f"unknown learner {m!r} (known: {', '.join(METHODS)})"
+            )
+        if m in learners:
+            raise _err(src, f"learners[{i}]", f"duplicate learner {m!r}")
+        learners.append(m)
+
+    rats = rationality_grid(
+        data.get("rationalities", {"start": 0.0, "stop": 1.0, "step": 0.1}), src
+    )
+    n_demos = _int(src, "n_demos", data.get("n_demos", 10), 1)
+
+    gens_raw = data.get("generators", {})
+    gens_list = gens_raw if isinstance(gens_raw, list) else [gens_raw]
+    gens = []
+    for i, g in enumerate(gens_list):
+        key = f"generators[{i}]" if isinstance(gens_raw, list) else "generators"
+        g = _table(src, key, g)
+        _check_with(src, key, g, "choiceset.generators", "GeneratorConfig")
+        gens.append(dict(g))
+    if not gens:
+        raise _err(src, "generators", "an empty array; omit it for the defaults")
+    lc = _table(src, "learner_config", data.get("learner_config", {}))
+    _check_with(src, "learner_config", lc, "choiceset.learners", "LearnerConfig")
+
+    th = _table(src, "theory", data.get("theory", {}))
+    _check_keys(src, "theory", th, _THEORY_KEYS)
+    theory = TheoryConfig(
+        enabled=_bool(src, "theory.enabled", th.get("enabled", True)),
+        num_worlds=_int(src, "theory.num_worlds", th.get("num_worlds", 200), 1),
+        seed=_int(src, "theory.seed", th.get("seed", 0), 0),
+    )
+    return ExperimentSpec(
+        name=name,
+        seed=seed,
+        repetitions=reps,
+        output=output,
+        kind=kind,
+        plugins=tuple(plugins),
+        tasks=tuple(tasks),
+        learners=tuple(learners),
+        rationalities=rats,
+        n_demos=n_demos,
+        generators=tuple(gens),
+        learner_config=dict(lc),
+        theory=theory,
+        source=src,
+    )
+
+
+def _check_with(src: str, key: str, value: dict, module: str, cls: str) -> None:
+    """Validate a pass-through table with the owner's strict ``from_dict`` when available."""
+    try:
+        factory = getattr(importlib.import_module(module), cls).from_dict
+    except (ImportError, AttributeError):
+        return
+    try:
+        factory(dict(value))
+    except (ValueError, TypeError) as exc:
+        raise _err(src, key, str(exc)) from None
+
+
+def _canon(value: Any) -> str:
+    import json
+
+    return json.dumps(value, sort_keys=True, separators=(",", ":"))
+
+
+# --------------------------------------------------------------------------------------------
+# TOML output (the standard library reads TOML but does not write it)
+
+
+def _toml_value(v: Any) -> str:
+    import json
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, numbers.Integral):
+        return str(int(v))
+    if isinstance(v, numbers.Real):
+        f = float(v)
+        if math.isnan(f):
+            return "nan"
+        if math.isinf(f):
+            return "inf" if f > 0 else "-inf"
+        r = repr(f)
+        return r if ("." in r or "e" in r) else r + ".0"
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        inner = ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items())
+        return "{" + (f" {inner} " if inner else "") + "}"
+    if v is None:
+        raise ConfigError("TOML has no null value; remove the key instead")
+    raise ConfigError(f"cannot write {type(v).__name__} as TOML")
+
+
+def _toml_key(k: str) -> str:
+    import json
+    import re
+
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k)
+
+
+def dumps_toml(data: dict[str, Any]) -> str:
+    """Serialise a dict to TOML: top-level scalars first, then ``[tables]`` and
+    ``[[arrays of tables]]``; anything nested deeper is written inline."""
+    lines: list[str] = []
+    for k, v in data.items():
+        if not isinstance(v, dict) and not _is_table_array(v):
+            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+    for k, v in data.items():
+        items = [v] if isinstance(v, dict) else v if _is_table_array(v) else []
+        header = f"[{_toml_key(k)}]" if isinstance(v, dict) else f"[[{_toml_key(k)}]]"
+        for item in items:
+            lines += ["", header]
+            lines += [f"{_toml_key(a)} = {_toml_value(b)}" for a, b in item.items()]
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _is_table_array(v: Any) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
