@@ -1,7 +1,17 @@
 """Task interface, registry and the built-in tasks (registered lazily by id)."""
 
+from ._human import boltzmann_choice, boltzmann_log_probs
 from ._protocol import Demonstration, Rollouts, SimulatedHuman, TaskModel, rollouts
-from ._registry import MissingExtraError, Task, TaskSpec, make, register, registered, spec
+from ._registry import (
+    MissingExtraError,
+    Task,
+    TaskSpec,
+    make,
+    register,
+    registered,
+    spec,
+    unregister,
+)
 
 # Built-in tasks. Entry points are imported only when a task is made.
 register(
@@ -18,9 +28,12 @@ __all__ = [
     "Task",
     "TaskModel",
     "TaskSpec",
+    "boltzmann_choice",
+    "boltzmann_log_probs",
     "make",
     "register",
     "registered",
     "rollouts",
     "spec",
+    "unregister",
 ]

@@ -76,6 +76,12 @@ def register(
     _REGISTRY[id] = TaskSpec(id, entry_point, extra, tuple(requires), description, dict(kwargs))
 
 
+def unregister(id: str) -> None:
+    """Remove a registered task (for tests and plugins that register temporary tasks)."""
+    spec(id)
+    del _REGISTRY[id]
+
+
 def registered() -> dict[str, TaskSpec]:
     """All registered task specs by id."""
     return dict(_REGISTRY)
