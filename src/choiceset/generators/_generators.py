@@ -74,13 +74,55 @@ def _noisy(
     return U, cols
 
 
+def _finish(
+    demo: Demonstration,
+    model: TaskModel,
+    generator: str,
+    param_name: str,
+    params: Any,
+    sols: list[np.ndarray],
+    lams: list[float],
+    certs: list[float],
+    measure: Any,
+    power: int,
+    reference: float,
+    source: int,
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    """Make solutions feasible, roll them out and build the provenance columns.
+
+    ``measure(U) -> (B,)`` is the simplicity measure (||U||_1 or the total squared change);
+    the Eq. 5/6 penalty is ``lam * measure**power`` and ``achieved`` the fraction of the
+    demo's ``reference`` measure removed.
+    """
+    T, m = int(model.horizon), int(model.input_dim)
+    U_raw = np.asarray(sols).reshape(-1, T, m)
+    U = C.make_feasible(model, U_raw)
+    certs_arr = np.where(np.all(U == U_raw, axis=(1, 2)), certs, np.nan)
+    X = model.rollout(U, demo.context)
+    lam_arr = np.asarray(lams, dtype=np.float64)
+    meas = measure(U)
+    obj = np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2)) + lam_arr * meas**power
+    b = len(params)
+    achieved = 1.0 - meas / reference if reference > 0 else np.full(b, np.nan)
+    cols = {
+        "generator": [generator] * b,
+        "param_name": [param_name] * b,
+        "param": [float(p) for p in params],
+        "lam": list(lam_arr),
+        "objective": list(obj),
+        "source_demo": [source] * b,
+        "achieved": list(achieved),
+        "certificate": list(certs_arr),
+    }
+    return U, cols
+
+
 # -- sparse inputs (Eq. 5) ------------------------------------------------------------------
 
 
 def _sparse(
     demo: Demonstration, model: TaskModel, cfg: SparseConfig, source: int
 ) -> tuple[np.ndarray, dict[str, list[Any]]]:
-    T, m = int(model.horizon), int(model.input_dim)
     ctx = demo.context
     low, high = C.flat_bounds(model)
     target = demo.states.reshape(-1)
@@ -130,26 +172,21 @@ def _sparse(
         sols.append(u)
         lams.append(lam)
         certs.append(cert)
-    U_raw = np.asarray(sols).reshape(-1, T, m)
-    U = C.make_feasible(model, U_raw)
-    certs = np.where(np.all(U == U_raw, axis=(1, 2)), certs, np.nan)
-    X = model.rollout(U, ctx)
-    lam_arr = np.asarray(lams, dtype=np.float64)
-    l1 = np.sum(np.abs(U), axis=(1, 2))
-    obj = np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2)) + lam_arr * l1**2
-    achieved = 1.0 - l1 / effort if effort > 0 else np.full(len(params), np.nan)
-    b = len(params)
-    cols = {
-        "generator": ["sparse"] * b,
-        "param_name": ["lambda" if by_lambda else "effort_fraction"] * b,
-        "param": [float(p) for p in params],
-        "lam": list(lam_arr),
-        "objective": list(obj),
-        "source_demo": [source] * b,
-        "achieved": list(achieved),
-        "certificate": list(certs),
-    }
-    return U, cols
+    measure = lambda U: np.sum(np.abs(U), axis=(1, 2))  # noqa: E731 - ||U||_1
+    return _finish(
+        demo,
+        model,
+        "sparse",
+        "lambda" if by_lambda else "effort_fraction",
+        params,
+        sols,
+        lams,
+        certs,
+        measure,
+        2,
+        effort,
+        source,
+    )
 
 
 # -- consistent inputs (Eq. 6) --------------------------------------------------------------
@@ -214,26 +251,20 @@ def _consistent(
         sols.append(u)
         lams.append(lam)
         certs.append(cert)
-    U_raw = np.asarray(sols).reshape(-1, T, m)
-    U = C.make_feasible(model, U_raw)
-    certs = np.where(np.all(U == U_raw, axis=(1, 2)), certs, np.nan)
-    X = model.rollout(U, ctx)
-    lam_arr = np.asarray(lams, dtype=np.float64)
-    ch = total_change(U)
-    obj = np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2)) + lam_arr * ch
-    achieved = 1.0 - ch / change if change > 0 else np.full(len(params), np.nan)
-    b = len(params)
-    cols = {
-        "generator": ["consistent"] * b,
-        "param_name": ["lambda" if by_lambda else "change_fraction"] * b,
-        "param": [float(p) for p in params],
-        "lam": list(lam_arr),
-        "objective": list(obj),
-        "source_demo": [source] * b,
-        "achieved": list(achieved),
-        "certificate": list(certs),
-    }
-    return U, cols
+    return _finish(
+        demo,
+        model,
+        "consistent",
+        "lambda" if by_lambda else "change_fraction",
+        params,
+        sols,
+        lams,
+        certs,
+        total_change,
+        1,
+        change,
+        source,
+    )
 
 
 # -- public functions -----------------------------------------------------------------------
