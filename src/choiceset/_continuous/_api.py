@@ -1,0 +1,395 @@
+"""``sample_posterior``: the common driver of the samplers, warm-up schedules and the
+:class:`PosteriorSamples` record (private).
+
+Methods (``method=``):
+
+``"mh"``
+    The paper's baseline: one random-walk Metropolis-Hastings chain, isotropic Gaussian
+    proposal of fixed ``step_size`` (default 0.05), no adaptation, started from a prior draw;
+    ``warmup`` draws are discarded as burn-in.
+``"rwmh"``
+    Many-chain (default 64) vectorised random-walk MH, started from prior draws; during warm-up
+    one shared isotropic step size is tuned by dual averaging to acceptance 0.234
+    (``adapt_cov=True`` also learns a pooled proposal covariance).
+``"hmc"``
+    Many-chain HMC with a dense mass matrix. Chains start from draws of the Laplace
+    approximation, whose covariance is the first mass matrix; warm-up re-estimates the
+    covariance from all chains pooled (two windows) and tunes one shared step size by dual
+    averaging to acceptance 0.7. Each transition integrates for ``trajectory_length``
+    (default 2.5, in whitened units, so about a quarter period of the preconditioned
+    posterior) with the step size jittered by +-20 %.
+``"mala"``
+    The same as ``"hmc"`` with one leapfrog step (preconditioned Langevin), target 0.574.
+``"imh"``
+    Many-chain independence MH with a multivariate Student-t proposal (``df`` default 7)
+    centred at the Laplace approximation. During warm-up the proposal is refitted twice to
+    the pooled chain states (mean and covariance), then frozen.
+``"auto"``
+    Fits the Laplace approximation and runs its PSIS check (256 draws): if the Pareto k is
+    at most 0.5 the posterior is close to Gaussian and ``"imh"`` is used; otherwise
+    ``"hmc"``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.stats import chi
+
+from .._errors import ConfigError, UnknownNameError
+from .._validation import as_matrix, as_rng, check_positive_int
+from ._density import LogDensity, make_log_density
+from ._diagnostics import ESS_MIN, RHAT_MAX, summarize
+from ._laplace import Laplace, laplace_from_density
+from ._priors import Prior, SpherePrior
+from ._samplers import (
+    DualAveraging,
+    TProposal,
+    fit_proposal,
+    hmc_init,
+    hmc_step,
+    imh_init,
+    imh_step,
+    pooled_cov,
+    rwmh_init,
+    rwmh_step,
+    safe_cholesky,
+)
+
+#: Pareto k below which ``"auto"`` trusts the Laplace-based independence sampler.
+AUTO_PARETO_K = 0.5
+
+
+@dataclass(frozen=True)
+class PosteriorSamples:
+    """Posterior draws of the reward weights and their diagnostics.
+
+    Attributes:
+        samples: ``(chains, draws, k)`` theta after warm-up (unit vectors for a sphere prior).
+        ess: ``(k,)`` bulk effective sample size (ArviZ).
+        rhat: ``(k,)`` rank-normalised split R-hat (ArviZ).
+        mean: ``(k,)`` posterior mean estimate.
+        mcse: ``(k,)`` Monte Carlo standard error of ``mean`` (ArviZ).
+        acceptance: mean acceptance rate after warm-up.
+        method: the sampler that ran (``"auto"`` is resolved).
+        seconds: wall time of set-up, warm-up and sampling (diagnostics excluded).
+        ess_per_second: ``min(ess) / seconds``.
+        warnings: messages of failed checks (R-hat > 1.01, min ESS < 100, ...).
+    """
+
+    samples: np.ndarray
+    ess: np.ndarray
+    rhat: np.ndarray
+    mean: np.ndarray
+    mcse: np.ndarray
+    acceptance: float
+    method: str
+    seconds: float
+    ess_per_second: float
+    warnings: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        s = np.array(self.samples, dtype=float, copy=True)
+        if s.ndim != 3:
+            raise ConfigError(f"samples must be (chains, draws, k), got shape {s.shape}")
+        k = s.shape[2]
+        s.setflags(write=False)
+        object.__setattr__(self, "samples", s)
+        for name in ("ess", "rhat", "mean", "mcse"):
+            v = np.array(getattr(self, name), dtype=float, copy=True).reshape(-1)
+            if v.shape != (k,):
+                raise ConfigError(f"{name} must have shape ({k},), got {v.shape}")
+            v.setflags(write=False)
+            object.__setattr__(self, name, v)
+
+    @property
+    def num_chains(self) -> int:
+        return int(self.samples.shape[0])
+
+    @property
+    def num_draws(self) -> int:
+        return int(self.samples.shape[1])
+
+    @property
+    def dim(self) -> int:
+        return int(self.samples.shape[2])
+
+    @property
+    def flat(self) -> np.ndarray:
+        """``(chains * draws, k)`` all draws."""
+        return self.samples.reshape(-1, self.dim)
+
+    @property
+    def sd(self) -> np.ndarray:
+        """``(k,)`` posterior standard deviation estimate."""
+        return self.flat.std(axis=0, ddof=1)
+
+
+# -- common loop ---------------------------------------------------------------------------
+def _collect(
+    step: Callable[[np.random.Generator, Any], tuple[Any, Any]],
+    state: Any,
+    rng: np.random.Generator,
+    num_samples: int,
+) -> tuple[Any, np.ndarray, float]:
+    """Run ``num_samples`` transitions; return final state, ``(C, draws, k)`` z, acceptance."""
+    c, k = state.position.shape
+    out = np.empty((c, num_samples, k))
+    acc = 0.0
+    for i in range(num_samples):
+        state, info = step(rng, state)
+        out[:, i] = state.position
+        acc += float(info.acceptance_rate.mean())
+    return state, out, acc / num_samples
+
+
+def _options(method: str, given: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
+    unknown = sorted(set(given) - set(defaults))
+    if unknown:
+        raise ConfigError(
+            f"unknown option(s) {unknown} for method {method!r}; known: {sorted(defaults)}"
+        )
+    return {**defaults, **given}
+
+
+def _prior_init(ld: LogDensity, n: int, rng: np.random.Generator) -> np.ndarray:
+    prior = ld.prior
+    if isinstance(prior, SpherePrior):
+        return rng.standard_normal((n, ld.dim))
+    return ld.from_theta(prior.sample(n, rng))
+
+
+def _gaussian_in_z(
+    lap: Laplace, ld: LogDensity, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and covariance of the Laplace approximation in the sampler's z coordinates."""
+    if lap.space != "tangent":
+        return np.array(lap.mean), np.array(lap.cov)
+    # sphere: z = r u with u ~ Laplace on the sphere and r ~ chi_k, moment matched
+    n = 4096
+    u = lap.sample(n, rng)
+    r = chi.rvs(ld.dim, size=n, random_state=rng)
+    z = u * r[:, None]
+    return z.mean(axis=0), pooled_cov(z)
+
+
+# -- the methods -----------------------------------------------------------------------------
+def _run_rw(ld, rng, num_samples, num_chains, warmup, init, opts, single):
+    z0 = _prior_init(ld, num_chains, rng) if init is None else init
+    state = rwmh_init(z0, ld.value_unchecked)
+    eps = float(opts["step_size"])
+    if eps <= 0:
+        raise ConfigError("step_size must be > 0")
+    chol = None
+    if not single and warmup:
+        da = DualAveraging(eps, float(opts["target_accept"]))
+        keep = []
+        for i in range(warmup):
+            state, info = rwmh_step(rng, state, ld.value_unchecked, eps, chol)
+            eps = da.update(float(info.acceptance_rate.mean()))
+            if opts["adapt_cov"]:
+                keep.append(state.position)
+                if i + 1 in (warmup // 2, (3 * warmup) // 4):
+                    chol = safe_cholesky(pooled_cov(np.concatenate(keep[len(keep) // 2 :])))
+                    da.reset(eps)
+        eps = da.final
+    else:
+        for _ in range(warmup):
+            state, _ = rwmh_step(rng, state, ld.value_unchecked, eps, None)
+    step = lambda g, s: rwmh_step(g, s, ld.value_unchecked, eps, chol)  # noqa: E731
+    return _collect(step, state, rng, num_samples)
+
+
+def _run_hmc(ld, rng, num_samples, num_chains, warmup, init, opts, lap_z):
+    mean_z, cov_z = lap_z
+    chol = safe_cholesky(cov_z)
+    if init is None:
+        init = mean_z + rng.standard_normal((num_chains, ld.dim)) @ chol.T
+    state = hmc_init(init, ld.value_and_grad_unchecked)
+    length = float(opts["trajectory_length"])
+    max_steps = int(opts["max_steps"])
+    fixed_steps = opts["num_steps"]
+    eps = float(opts["step_size"]) if opts["step_size"] else min(1.0, length)
+    jitter = float(opts["jitter"])
+
+    def n_steps(e: float) -> int:
+        if fixed_steps is not None:
+            return int(fixed_steps)
+        return int(min(max_steps, max(1, np.ceil(length / e))))
+
+    da = DualAveraging(eps, float(opts["target_accept"]))
+    w1, w2, w3 = int(0.15 * warmup), int(0.4 * warmup), int(0.9 * warmup)
+    keep: list[np.ndarray] = []
+    for i in range(warmup):
+        e = eps * (1 + jitter * (2 * rng.random() - 1))
+        state, info = hmc_step(rng, state, ld.value_and_grad_unchecked, e, n_steps(eps), chol)
+        eps = da.update(float(info.acceptance_rate.mean()))
+        if w1 <= i < w3:
+            keep.append(state.position)
+        if i + 1 in (w2, w3) and keep:
+            chol = safe_cholesky(pooled_cov(np.concatenate(keep)))
+            keep = []
+            eps = max(eps, 0.3 * length if fixed_steps is None else eps)
+            da.reset(eps)
+    if warmup:
+        eps = da.final
+    nst = n_steps(eps)
+
+    def step(g: np.random.Generator, s: Any) -> Any:
+        e = eps * (1 + jitter * (2 * g.random() - 1))
+        return hmc_step(g, s, ld.value_and_grad_unchecked, e, nst, chol)
+
+    return _collect(step, state, rng, num_samples)
+
+
+def _run_imh(ld, rng, num_samples, num_chains, warmup, init, opts, lap_z):
+    mean_z, cov_z = lap_z
+    df = float(opts["df"])
+    if not df > 0:
+        raise ConfigError("df must be > 0 (inf for a Gaussian proposal)")
+    scale = float(opts["scale"])
+    cov = cov_z * (df - 2) / df if np.isfinite(df) and df > 2 else cov_z
+    prop = TProposal(mean_z, safe_cholesky(cov * scale**2), df)
+    z0 = prop.sample(rng, num_chains) if init is None else init
+    state = imh_init(z0, ld.value_unchecked, prop)
+    refits = (warmup // 2, warmup) if opts["refit"] else ()
+    keep: list[np.ndarray] = []
+    for i in range(warmup):
+        state, _ = imh_step(rng, state, ld.value_unchecked, prop)
+        if i >= warmup // 4:
+            keep.append(state.position)
+        if i + 1 in refits and len(keep) >= 2:
+            prop = fit_proposal(np.concatenate(keep), df, scale)
+            state = state._replace(logq=prop.log_prob(state.position))
+            keep = []
+    step = lambda g, s: imh_step(g, s, ld.value_unchecked, prop)  # noqa: E731
+    return _collect(step, state, rng, num_samples)
+
+
+_DEFAULTS: dict[str, dict[str, Any]] = {
+    "mh": {"step_size": 0.05},
+    "rwmh": {"step_size": 0.1, "target_accept": 0.234, "adapt_cov": False},
+    "hmc": {
+        "trajectory_length": 2.5,
+        "step_size": None,
+        "num_steps": None,
+        "target_accept": 0.7,
+        "max_steps": 64,
+        "jitter": 0.2,
+    },
+    "mala": {"step_size": None, "target_accept": 0.574, "jitter": 0.2},
+    "imh": {"df": 7.0, "scale": 1.0, "refit": True},
+}
+_CHAINS = {"mh": 1, "rwmh": 64, "hmc": 64, "mala": 64, "imh": 64}
+_WARMUP = {"mh": 1000, "rwmh": 1000, "hmc": 300, "mala": 500, "imh": 100}
+METHODS = ("auto", *_DEFAULTS)
+
+
+def sample_posterior(
+    demo_features: Any,
+    choice_sets: Any,
+    rationality: float,
+    *,
+    prior: Prior,
+    method: str = "auto",
+    rng: Any,
+    num_samples: int = 1000,
+    num_chains: int | None = None,
+    warmup: int | None = None,
+    init: Any = None,
+    **method_options: Any,
+) -> PosteriorSamples:
+    """Draw reward weights theta from the posterior of Eq. 4 by MCMC.
+
+    Args:
+        demo_features: ``(N, k)`` demonstration features.
+        choice_sets: a :class:`~choiceset.ChoiceSets`, a shared ``(M, k)`` array, or a list of N
+            arrays.
+        rationality: beta >= 0 (fixed, as in the paper).
+        prior: :class:`GaussianPrior`, :class:`SpherePrior` or :class:`BoxPrior`.
+        method: ``"auto"``, ``"mh"``, ``"rwmh"``, ``"hmc"``, ``"mala"`` or ``"imh"`` (see the
+            module documentation for what each does and its options).
+        rng: numpy Generator, SeedSequence or int seed (required; same seed, same draws).
+        num_samples: draws kept per chain after warm-up.
+        num_chains: chains run together (default 1 for ``"mh"``, else 64).
+        warmup: warm-up (adaptation/burn-in) iterations per chain (default: per method).
+        init: optional ``(num_chains, k)`` starting theta.
+        **method_options: options of the method (e.g. ``step_size`` for ``"mh"``).
+
+    Returns:
+        :class:`PosteriorSamples`; a ``RuntimeWarning`` is issued (and recorded in
+        ``.warnings``) when R-hat > 1.01 or the smallest bulk ESS < 100.
+    """
+    if not isinstance(method, str) or method not in METHODS:
+        raise UnknownNameError(f"unknown sampling method {method!r}; known: {', '.join(METHODS)}")
+    rng = as_rng(rng)
+    num_samples = check_positive_int(num_samples, "num_samples")
+    t0 = time.perf_counter()
+    ld = make_log_density(demo_features, choice_sets, rationality, prior)
+    msgs: list[str] = []
+    lap: Laplace | None = None
+    if method == "auto":
+        if method_options:
+            raise ConfigError("method='auto' takes no method options; name the method instead")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            lap = laplace_from_density(ld, rng, check_draws=256)
+        method = "imh" if lap.pareto_k <= AUTO_PARETO_K else "hmc"
+    opts = _options(method, method_options, _DEFAULTS[method])
+    chains = _CHAINS[method] if num_chains is None else check_positive_int(num_chains, "num_chains")
+    nwarm = _WARMUP[method] if warmup is None else check_positive_int(warmup, "warmup", minimum=0)
+    z_init = None
+    if init is not None:
+        theta0 = as_matrix(init, "init", width=ld.dim)
+        if theta0.shape[0] != chains:
+            raise ConfigError(f"init has {theta0.shape[0]} rows, expected num_chains={chains}")
+        z_init = ld.from_theta(theta0)
+        if isinstance(prior, SpherePrior):
+            z_init = z_init * np.sqrt(ld.dim)
+
+    if method in ("mh", "rwmh"):
+        if method == "mh":
+            opts = {**opts, "target_accept": None, "adapt_cov": False}
+        _, z, acc = _run_rw(ld, rng, num_samples, chains, nwarm, z_init, opts, method == "mh")
+    else:
+        if lap is None:
+            lap = laplace_from_density(ld, rng, check_draws=0)
+        lap_z = _gaussian_in_z(lap, ld, rng)
+        if method == "imh":
+            _, z, acc = _run_imh(ld, rng, num_samples, chains, nwarm, z_init, opts, lap_z)
+        else:
+            if method == "mala":
+                opts = {**_DEFAULTS["hmc"], **opts, "num_steps": 1, "trajectory_length": 1.0}
+            _, z, acc = _run_hmc(ld, rng, num_samples, chains, nwarm, z_init, opts, lap_z)
+        if not lap.converged:
+            msgs.append("the Laplace mode search did not converge (the sampler start may be poor)")
+    theta = ld.to_theta(z)
+    seconds = time.perf_counter() - t0
+
+    ess, rhat, mcse = summarize(theta)
+    mean = theta.reshape(-1, ld.dim).mean(axis=0)
+    min_ess = float(np.min(ess))
+    rhat_max = float(np.max(rhat))
+    if not rhat_max <= RHAT_MAX:
+        msgs.append(f"R-hat {rhat_max:.3f} > {RHAT_MAX}: the chains have not mixed")
+    if not min_ess >= ESS_MIN:
+        msgs.append(f"minimum bulk ESS {min_ess:.0f} < {ESS_MIN:.0f}: draw more samples")
+    for m in msgs:
+        warnings.warn(f"sample_posterior ({method}): {m}", RuntimeWarning, stacklevel=2)
+    return PosteriorSamples(
+        samples=theta,
+        ess=ess,
+        rhat=rhat,
+        mean=mean,
+        mcse=mcse,
+        acceptance=float(acc),
+        method=method,
+        seconds=float(seconds),
+        ess_per_second=float(min_ess / seconds) if seconds > 0 else float("inf"),
+        warnings=tuple(msgs),
+    )

@@ -1,0 +1,318 @@
+"""The log posterior density of reward weights (private).
+
+``log p(theta | D) = log L(theta) + log prior(theta)`` with L from Eq. 4 over ragged choice sets
+(:mod:`choiceset._likelihood`). :class:`LogDensity` is the only way the samplers reach the model
+(BlackJAX style): it is evaluated on the sampler's unconstrained coordinates z in R^k (see
+:mod:`._priors` for the map z -> theta of each prior), batched over C chains at once, so each
+evaluation is one ``(M, k) @ (k, C)`` product followed by a segment log-sum-exp.
+
+For large ``M * C`` the rows are processed in blocks with an online (streaming) log-sum-exp, so
+memory stays bounded (``_BLOCK_ENTRIES`` floats per temporary) and the feature matrix is read
+once per evaluation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from scipy.special import expit
+
+from .._choicesets import ChoiceSets
+from .._errors import NumericalError, ShapeError
+from .._likelihood import prepare
+from .._validation import as_float_array, as_matrix, check_finite_result, check_rationality
+from ._priors import BoxPrior, GaussianPrior, Prior, SpherePrior, check_prior
+
+#: Largest (rows x chains) reward block materialised at once.
+_BLOCK_ENTRIES = 1 << 20
+
+
+class _Kernel:
+    """Precomputed, validated likelihood terms; all methods take ``W`` of shape (C, k)."""
+
+    def __init__(self, demos: np.ndarray, cs: ChoiceSets, beta: float) -> None:
+        self.beta = beta
+        self.F = np.ascontiguousarray(cs.features)
+        self.M, self.k = self.F.shape
+        self.offsets = cs.offsets
+        self.G = cs.num_sets
+        self.n_g = cs.demos_per_set.astype(np.float64)  # (G,)
+        self.sum_phi = demos.sum(axis=0)  # (k,)
+        self.row_set = np.repeat(np.arange(self.G), cs.sizes)  # (M,)
+        self.row_n = self.n_g[self.row_set]  # (M,)
+        self.sizes = cs.sizes
+
+    @lru_cache(maxsize=8)  # noqa: B019 - one kernel per posterior, few block sizes
+    def _blocks(self, rows: int) -> tuple[tuple[int, int, np.ndarray, np.ndarray], ...]:
+        """Row blocks ``(a, b, local piece starts, piece set ids)`` of at most ``rows`` rows."""
+        out = []
+        for a in range(0, self.M, rows):
+            b = min(self.M, a + rows)
+            inner = self.offsets[(self.offsets > a) & (self.offsets < b)] - a
+            starts = np.concatenate([[0], inner]).astype(np.intp)
+            out.append((a, b, starts, self.row_set[a + starts]))
+        return tuple(out)
+
+    def _rows_per_block(self, c: int) -> int:
+        return max(256, _BLOCK_ENTRIES // max(c, 1))
+
+    # -- log partition and its gradient -----------------------------------------------------
+    def logz(self, W: np.ndarray) -> np.ndarray:
+        """``(G, C)`` log-partition of every set."""
+        wt = self.beta * W.T  # (k, C)
+        c = wt.shape[1]
+        rows = self._rows_per_block(c)
+        if self.M <= rows:
+            r = self.F @ wt
+            if self.G == 1:
+                m = r.max(axis=0)
+                return (m + np.log(np.exp(r - m).sum(axis=0)))[None, :]
+            starts = self.offsets[:-1]
+            m = np.maximum.reduceat(r, starts, axis=0)
+            e = np.exp(r - np.repeat(m, self.sizes, axis=0))
+            return m + np.log(np.add.reduceat(e, starts, axis=0))
+        acc = np.full((self.G, c), -np.inf)
+        for a, b, starts, ids in self._blocks(rows):
+            r = self.F[a:b] @ wt
+            m = np.maximum.reduceat(r, starts, axis=0)
+            sizes = np.diff(np.append(starts, b - a))
+            e = np.exp(r - np.repeat(m, sizes, axis=0))
+            piece = m + np.log(np.add.reduceat(e, starts, axis=0))
+            acc[ids] = np.logaddexp(acc[ids], piece)
+        return acc
+
+    def logz_and_expected(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(G, C)`` log-partitions and ``(C, k)`` sum_g n_g E_{softmax_g}[Phi]."""
+        wt = self.beta * W.T
+        c = wt.shape[1]
+        rows = self._rows_per_block(c)
+        if self.M <= rows:
+            r = self.F @ wt
+            if self.G == 1:
+                m = r.max(axis=0)
+                e = np.exp(r - m)
+                s = e.sum(axis=0)
+                expected = (e.T @ self.F) * (self.n_g[0] / s)[:, None]
+                return (m + np.log(s))[None, :], expected
+            starts = self.offsets[:-1]
+            m = np.maximum.reduceat(r, starts, axis=0)
+            e = np.exp(r - np.repeat(m, self.sizes, axis=0))
+            s = np.add.reduceat(e, starts, axis=0)  # (G, C)
+            lse = m + np.log(s)
+            e *= np.repeat(self.n_g[:, None] / s, self.sizes, axis=0)
+            return lse, e.T @ self.F
+        if self.G == 1:  # one pass, online rescaling
+            run_m = np.full(c, -np.inf)
+            run_s = np.zeros(c)
+            run_S = np.zeros((c, self.k))
+            for a, b, _, _ in self._blocks(rows):
+                fb = self.F[a:b]
+                r = fb @ wt
+                mb = r.max(axis=0)
+                e = np.exp(r - mb)
+                new_m = np.maximum(run_m, mb)
+                old = np.exp(run_m - new_m)
+                cur = np.exp(mb - new_m)
+                run_s = run_s * old + e.sum(axis=0) * cur
+                run_S = run_S * old[:, None] + (e.T @ fb) * cur[:, None]
+                run_m = new_m
+            return (run_m + np.log(run_s))[None, :], run_S * (self.n_g[0] / run_s)[:, None]
+        lse = self.logz(W)  # two passes for many sets
+        expected = np.zeros((c, self.k))
+        for a, b, _, _ in self._blocks(rows):
+            fb = self.F[a:b]
+            p = np.exp(fb @ wt - lse[self.row_set[a:b]])
+            p *= self.row_n[a:b, None]
+            expected += p.T @ fb
+        return lse, expected
+
+    # -- log-likelihood in theta space -------------------------------------------------------
+    def loglik(self, W: np.ndarray) -> np.ndarray:
+        return self.beta * (W @ self.sum_phi) - self.n_g @ self.logz(W)
+
+    def loglik_and_grad(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lse, expected = self.logz_and_expected(W)
+        ll = self.beta * (W @ self.sum_phi) - self.n_g @ lse
+        return ll, self.beta * (self.sum_phi[None, :] - expected)
+
+    def loglik_grad_hess(self, w: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Value, ``(k,)`` gradient and ``(k, k)`` Hessian at one weight vector ``(k,)``.
+
+        Hessian = -beta^2 sum_g n_g Cov_{softmax_g}[Phi].
+        """
+        lse = self.logz(w[None, :])[:, 0]  # (G,)
+        b2 = self.beta**2
+        A = np.zeros((self.k, self.k))
+        mu = np.zeros((self.G, self.k))
+        rows = 1 << 16
+        for a, b, starts, ids in self._blocks(rows):
+            fb = self.F[a:b]
+            p = np.exp(self.beta * (fb @ w) - lse[self.row_set[a:b]])
+            pf = fb * p[:, None]
+            A += (pf * self.row_n[a:b, None]).T @ fb
+            mu[ids] += np.add.reduceat(pf, starts, axis=0)
+        expected = self.n_g @ mu
+        hess = -b2 * (A - (mu * self.n_g[:, None]).T @ mu)
+        val = float(self.beta * (w @ self.sum_phi) - self.n_g @ lse)
+        grad = self.beta * (self.sum_phi - expected)
+        return val, grad, 0.5 * (hess + hess.T)
+
+
+@dataclass(frozen=True, eq=False)
+class LogDensity:
+    """Log posterior density on the sampler's unconstrained coordinates z in R^k.
+
+    Build it with :func:`make_log_density`. For a :class:`GaussianPrior` z is theta itself;
+    for a :class:`BoxPrior` theta = low + (high - low) sigmoid(z) and the density includes the
+    log-Jacobian; for a :class:`SpherePrior` the density is ``N(z; 0, I) L(z / |z|)`` and
+    theta = z / |z|. Values are up to an additive constant (the log evidence).
+
+    Attributes:
+        prior: the prior.
+        rationality: beta >= 0.
+        dim: k.
+    """
+
+    prior: Prior
+    rationality: float
+    _kernel: _Kernel = field(repr=False)
+
+    @property
+    def dim(self) -> int:
+        return self._kernel.k
+
+    # -- coordinates -------------------------------------------------------------------------
+    def to_theta(self, z: Any) -> np.ndarray:
+        """``(..., k)`` sampler coordinates -> reward weights theta."""
+        return self.prior.to_theta(np.asarray(z, dtype=float))
+
+    def from_theta(self, theta: Any) -> np.ndarray:
+        """``(..., k)`` reward weights -> sampler coordinates (a right inverse of to_theta)."""
+        return self.prior.from_theta(np.asarray(theta, dtype=float))
+
+    def _z(self, z: Any) -> np.ndarray:
+        return as_matrix(z, "z", width=self.dim)
+
+    # -- the density -------------------------------------------------------------------------
+    def __call__(self, z: Any) -> np.ndarray:
+        """``(C, k) -> (C,)`` log density (a single ``(k,)`` point gives shape ``(1,)``)."""
+        return self.value_unchecked(self._z(z))
+
+    def value_and_grad(self, z: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``(C, k) -> ((C,), (C, k))`` log density and its gradient in z."""
+        val, grad = self.value_and_grad_unchecked(self._z(z))
+        return val, check_finite_result(grad, "log-density gradient")
+
+    def value_unchecked(self, z: np.ndarray) -> np.ndarray:
+        """:meth:`__call__` without input validation (for samplers; z is a finite (C, k))."""
+        kern, prior = self._kernel, self.prior
+        if isinstance(prior, GaussianPrior):
+            out = kern.loglik(z) + _gauss_logp(prior, z)
+        elif isinstance(prior, BoxPrior):
+            out = kern.loglik(prior.to_theta(z)) + _box_logjac(z).sum(axis=1)
+        else:
+            r = np.linalg.norm(z, axis=1)
+            out = kern.loglik(z / r[:, None]) - 0.5 * r**2
+        return _finite(out)
+
+    def value_and_grad_unchecked(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`value_and_grad` without input validation (for samplers)."""
+        kern, prior = self._kernel, self.prior
+        if isinstance(prior, GaussianPrior):
+            ll, g = kern.loglik_and_grad(z)
+            d = z - prior.mean
+            pd = d @ prior._prec if prior._diag is None else d * prior._diag
+            val = ll + prior._norm - 0.5 * np.einsum("ck,ck->c", d, pd)
+            grad = g - pd
+        elif isinstance(prior, BoxPrior):
+            s = expit(z)
+            ll, g = kern.loglik_and_grad(prior.low + prior._width * s)
+            val = ll + _box_logjac(z).sum(axis=1)
+            grad = g * (prior._width * s * (1 - s)) + (1 - 2 * s)
+        else:
+            r = np.linalg.norm(z, axis=1)
+            u = z / r[:, None]
+            ll, g = kern.loglik_and_grad(u)
+            tang = g - u * np.einsum("ck,ck->c", u, g)[:, None]
+            val, grad = ll - 0.5 * r**2, tang / r[:, None] - z
+        return _finite(val), grad
+
+    def hessian(self, z: Any) -> np.ndarray:
+        """``(k,) -> (k, k)`` Hessian of the log density in z."""
+        z = as_float_array(z, "z", ndim=1)
+        if z.size != self.dim:
+            raise ShapeError(f"z has {z.size} entries, expected {self.dim}")
+        kern, prior = self._kernel, self.prior
+        if isinstance(prior, GaussianPrior):
+            _, _, h = kern.loglik_grad_hess(z)
+            return h + prior.hessian_log_prob(z)
+        if isinstance(prior, BoxPrior):
+            s = expit(z)
+            d = prior._width * s * (1 - s)
+            _, g, h = kern.loglik_grad_hess(prior.low + prior._width * s)
+            out = h * np.outer(d, d) + np.diag(g * d * (1 - 2 * s) - 2 * s * (1 - s))
+            return 0.5 * (out + out.T)
+        r = float(np.linalg.norm(z))
+        u = z / r
+        _, g, h = kern.loglik_grad_hess(u)
+        proj = np.eye(self.dim) - np.outer(u, u)
+        ug = float(u @ g)
+        inner = proj @ h @ proj - np.outer(g, u) - np.outer(u, g) - ug * np.eye(self.dim)
+        inner += 3.0 * ug * np.outer(u, u)
+        out = inner / r**2 - np.eye(self.dim)
+        return 0.5 * (out + out.T)
+
+    # -- theta space (used by find_map / laplace) ------------------------------------------
+    def log_likelihood(self, theta: Any) -> np.ndarray:
+        """``(C, k) -> (C,)`` log L(theta) of Eq. 4 (no prior)."""
+        return _finite(self._kernel.loglik(as_matrix(theta, "theta", width=self.dim)))
+
+    def loglik_grad_hess(self, theta: Any) -> tuple[float, np.ndarray, np.ndarray]:
+        """log L, its ``(k,)`` gradient and ``(k, k)`` Hessian at one theta ``(k,)``."""
+        return self._kernel.loglik_grad_hess(as_float_array(theta, "theta", ndim=1))
+
+
+def _gauss_logp(prior: GaussianPrior, z: np.ndarray) -> np.ndarray:
+    d = z - prior.mean
+    pd = d @ prior._prec if prior._diag is None else d * prior._diag
+    return prior._norm - 0.5 * np.einsum("ck,ck->c", d, pd)
+
+
+def _box_logjac(z: np.ndarray) -> np.ndarray:
+    """Elementwise log(s (1 - s)) for s = sigmoid(z), stable for large |z| (constant dropped)."""
+    return -np.logaddexp(0.0, -z) - np.logaddexp(0.0, z)
+
+
+def _finite(x: np.ndarray) -> np.ndarray:
+    """Log densities may be -inf (zero density) but never NaN or +inf."""
+    if not np.all(x < np.inf):  # False for NaN and +inf
+        raise NumericalError("log density is NaN or +inf; inputs are out of the supported range")
+    return x
+
+
+def make_log_density(
+    demo_features: Any, choice_sets: Any, rationality: float, prior: Prior
+) -> LogDensity:
+    """Build the log posterior density of theta for demonstrations and their choice sets.
+
+    Args:
+        demo_features: ``(N, k)`` features of the demonstrations.
+        choice_sets: a :class:`~choiceset.ChoiceSets`, one shared ``(M, k)`` array, or a list
+            of N ``(M_i, k)`` arrays (one per demonstration). Each demonstration is added to
+            its own set if missing (the paper's assumption xi in Xi_R).
+        rationality: beta >= 0.
+        prior: :class:`GaussianPrior`, :class:`SpherePrior` or :class:`BoxPrior` of dimension k.
+
+    Returns:
+        :class:`LogDensity` with ``__call__(z (C, k)) -> (C,)``, ``value_and_grad``,
+        ``hessian(z (k,))`` and ``dim``.
+    """
+    beta = check_rationality(rationality)
+    demos, cs = prepare(demo_features, choice_sets)
+    prior = check_prior(prior, demos.shape[1])
+    if isinstance(prior, SpherePrior) and prior.dim < 2:  # pragma: no cover - prior refuses
+        raise ShapeError("a sphere prior needs k >= 2")
+    return LogDensity(prior, beta, _Kernel(demos, cs, beta))

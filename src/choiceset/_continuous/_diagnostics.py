@@ -1,0 +1,48 @@
+"""Convergence diagnostics through ArviZ (private): bulk ESS, rank-normalised split R-hat,
+MCSE of the mean, and the PSIS Pareto k of importance weights."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+with warnings.catch_warnings():  # arviz announces its refactor with a FutureWarning
+    warnings.simplefilter("ignore", FutureWarning)
+    import arviz as az
+
+#: A sample is flagged when R-hat exceeds this ...
+RHAT_MAX = 1.01
+#: ... or when its smallest bulk ESS is below this.
+ESS_MIN = 100.0
+#: Pareto k above this means importance weights (and the Gaussian they test) are unreliable.
+PARETO_K_MAX = 0.7
+
+
+def summarize(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``samples (chains, draws, k)`` -> bulk ESS, R-hat and MCSE of the mean, each ``(k,)``."""
+    ds = az.convert_to_dataset({"theta": samples})
+    # R-hat needs two chains: one chain is split in halves (as split R-hat does anyway)
+    half = samples.shape[1] // 2
+    split = samples if samples.shape[0] > 1 else samples[0, : 2 * half].reshape(2, half, -1)
+    with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ess = np.asarray(az.ess(ds, method="bulk")["theta"].values, dtype=float)
+        rhat = np.asarray(
+            az.rhat(az.convert_to_dataset({"theta": split}))["theta"].values, dtype=float
+        )
+        mcse = np.asarray(az.mcse(ds, method="mean")["theta"].values, dtype=float)
+    k = samples.shape[-1]
+    return ess.reshape(k), rhat.reshape(k), mcse.reshape(k)
+
+
+def pareto_k(log_weights: np.ndarray) -> float:
+    """PSIS Pareto shape estimate of ``(n,)`` log importance weights (inf if degenerate)."""
+    lw = np.asarray(log_weights, dtype=float)
+    lw = lw[np.isfinite(lw)]
+    if lw.size < 20:
+        return float("inf")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, k = az.psislw(lw - lw.max(), reff=1.0)
+    return float(np.asarray(k))

@@ -1,0 +1,265 @@
+"""MCMC kernels on a :class:`LogDensity`, vectorised over chains (private).
+
+BlackJAX style: each method is an ``init`` + ``step`` pair of pure functions over small
+NamedTuple states; a state holds ``C`` chains at once (``position`` is ``(C, k)``), and one step
+evaluates the log density of all chains in a single batched call. The step functions take the
+random generator explicitly and return ``(new_state, info)``; nothing is stored between calls.
+
+Kernels:
+
+* random-walk Metropolis-Hastings (``rwmh_*``), optionally with a Cholesky-factor proposal
+  shape (``chol``); the paper's baseline is this kernel with one chain and step 0.05;
+* Hamiltonian Monte Carlo with a dense mass matrix (``hmc_*``), given as the lower Cholesky
+  factor ``chol`` of the *inverse* mass matrix (the posterior-covariance estimate); one
+  leapfrog step is preconditioned MALA;
+* independence Metropolis-Hastings (``imh_*``) with a multivariate Student-t proposal
+  (:class:`TProposal`).
+
+Adaptation helpers (dual averaging of the step size, pooled cross-chain covariance) live here
+too; the warm-up schedules that use them are in :mod:`._api`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+from scipy.special import gammaln
+
+LogDensityFn = Callable[[np.ndarray], np.ndarray]
+ValueGradFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def _accept(rng: np.random.Generator, log_ratio: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Metropolis acceptance for each chain: ``(is_accepted (C,), acceptance_rate (C,))``."""
+    log_ratio = np.where(np.isnan(log_ratio), -np.inf, log_ratio)
+    rate = np.exp(np.minimum(log_ratio, 0.0))
+    return np.log(rng.random(log_ratio.shape)) < log_ratio, rate
+
+
+# -- random-walk MH --------------------------------------------------------------------------
+class RWMHState(NamedTuple):
+    position: np.ndarray  # (C, k)
+    logdensity: np.ndarray  # (C,)
+
+
+class RWMHInfo(NamedTuple):
+    acceptance_rate: np.ndarray  # (C,)
+    is_accepted: np.ndarray  # (C,) bool
+
+
+def rwmh_init(position: np.ndarray, logdensity_fn: LogDensityFn) -> RWMHState:
+    position = np.array(position, dtype=np.float64, ndmin=2)
+    return RWMHState(position, logdensity_fn(position))
+
+
+def rwmh_step(
+    rng: np.random.Generator,
+    state: RWMHState,
+    logdensity_fn: LogDensityFn,
+    step_size: float,
+    chol: np.ndarray | None = None,
+) -> tuple[RWMHState, RWMHInfo]:
+    """Propose ``x + step_size * chol @ xi`` (xi ~ N(0, I)) for every chain."""
+    xi = rng.standard_normal(state.position.shape)
+    if chol is not None:
+        xi = xi @ chol.T
+    prop = state.position + step_size * xi
+    lp = logdensity_fn(prop)
+    ok, rate = _accept(rng, lp - state.logdensity)
+    pos = np.where(ok[:, None], prop, state.position)
+    return RWMHState(pos, np.where(ok, lp, state.logdensity)), RWMHInfo(rate, ok)
+
+
+# -- HMC / MALA ------------------------------------------------------------------------------
+class HMCState(NamedTuple):
+    position: np.ndarray  # (C, k)
+    logdensity: np.ndarray  # (C,)
+    grad: np.ndarray  # (C, k)
+
+
+class HMCInfo(NamedTuple):
+    acceptance_rate: np.ndarray  # (C,)
+    is_accepted: np.ndarray  # (C,)
+    energy_error: np.ndarray  # (C,)
+
+
+def hmc_init(position: np.ndarray, value_and_grad_fn: ValueGradFn) -> HMCState:
+    position = np.array(position, dtype=np.float64, ndmin=2)
+    val, grad = value_and_grad_fn(position)
+    return HMCState(position, val, grad)
+
+
+def hmc_step(
+    rng: np.random.Generator,
+    state: HMCState,
+    value_and_grad_fn: ValueGradFn,
+    step_size: float,
+    num_steps: int,
+    chol: np.ndarray,
+) -> tuple[HMCState, HMCInfo]:
+    """One HMC transition (``num_steps`` leapfrog steps) for every chain.
+
+    Works with the whitened momentum v = L^T p ~ N(0, I), where L = ``chol`` is the Cholesky
+    factor of the inverse mass matrix; position updates are ``x += eps * v @ L^T``.
+    """
+    x = state.position
+    g = state.grad
+    v0 = rng.standard_normal(x.shape)
+    v = v0 + 0.5 * step_size * (g @ chol)
+    val = state.logdensity
+    with np.errstate(over="ignore", invalid="ignore"):
+        for i in range(num_steps):
+            x = x + step_size * (v @ chol.T)
+            try:
+                val, g = value_and_grad_fn(x)
+            except ValueError:  # diverged far into the tails: reject these chains below
+                val, g = np.full(x.shape[0], -np.inf), np.zeros_like(x)
+            bad = ~np.isfinite(val)
+            if bad.any():
+                g = np.where(bad[:, None], 0.0, g)
+            v = v + (step_size if i < num_steps - 1 else 0.5 * step_size) * (g @ chol)
+        h0 = state.logdensity - 0.5 * np.einsum("ck,ck->c", v0, v0)
+        h1 = val - 0.5 * np.einsum("ck,ck->c", v, v)
+        err = h1 - h0
+    ok, rate = _accept(rng, err)
+    ok &= np.isfinite(val)
+    new = HMCState(
+        np.where(ok[:, None], x, state.position),
+        np.where(ok, val, state.logdensity),
+        np.where(ok[:, None], g, state.grad),
+    )
+    return new, HMCInfo(np.where(np.isfinite(err), rate, 0.0), ok, err)
+
+
+# -- independence MH with a Student-t proposal -----------------------------------------------
+class TProposal(NamedTuple):
+    """Multivariate Student-t ``t_df(mean, chol chol^T)``; ``df = inf`` is the Gaussian."""
+
+    mean: np.ndarray  # (k,)
+    chol: np.ndarray  # (k, k) lower triangular
+    df: float
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        k = self.mean.size
+        xi = rng.standard_normal((n, k))
+        if np.isfinite(self.df):
+            xi *= np.sqrt(self.df / rng.chisquare(self.df, size=n))[:, None]
+        return self.mean + xi @ self.chol.T
+
+    def log_prob(self, x: np.ndarray) -> np.ndarray:
+        k = self.mean.size
+        y = np.linalg.solve(self.chol, (x - self.mean).T).T
+        q = np.einsum("ck,ck->c", y, y)
+        logdet = float(np.sum(np.log(np.diag(self.chol))))
+        if not np.isfinite(self.df):
+            return -0.5 * q - logdet - 0.5 * k * np.log(2 * np.pi)
+        nu = self.df
+        norm = gammaln(0.5 * (nu + k)) - gammaln(0.5 * nu) - 0.5 * k * np.log(nu * np.pi)
+        return norm - logdet - 0.5 * (nu + k) * np.log1p(q / nu)
+
+
+def fit_proposal(x: np.ndarray, df: float, inflate: float = 1.0) -> TProposal:
+    """Moment-matched t proposal to points ``x`` (n, k): the t has the sample covariance."""
+    mean = x.mean(axis=0)
+    cov = pooled_cov(x)
+    if np.isfinite(df) and df > 2:
+        cov = cov * (df - 2) / df
+    return TProposal(mean, safe_cholesky(cov * inflate**2), df)
+
+
+class IMHState(NamedTuple):
+    position: np.ndarray  # (C, k)
+    logdensity: np.ndarray  # (C,)
+    logq: np.ndarray  # (C,) proposal log density at the position
+
+
+class IMHInfo(NamedTuple):
+    acceptance_rate: np.ndarray
+    is_accepted: np.ndarray
+
+
+def imh_init(position: np.ndarray, logdensity_fn: LogDensityFn, proposal: TProposal) -> IMHState:
+    position = np.array(position, dtype=np.float64, ndmin=2)
+    return IMHState(position, logdensity_fn(position), proposal.log_prob(position))
+
+
+def imh_step(
+    rng: np.random.Generator,
+    state: IMHState,
+    logdensity_fn: LogDensityFn,
+    proposal: TProposal,
+) -> tuple[IMHState, IMHInfo]:
+    """Propose a fresh independent draw for every chain; accept with the weight ratio."""
+    prop = proposal.sample(rng, state.position.shape[0])
+    lp = logdensity_fn(prop)
+    lq = proposal.log_prob(prop)
+    ok, rate = _accept(rng, (lp - lq) - (state.logdensity - state.logq))
+    new = IMHState(
+        np.where(ok[:, None], prop, state.position),
+        np.where(ok, lp, state.logdensity),
+        np.where(ok, lq, state.logq),
+    )
+    return new, IMHInfo(rate, ok)
+
+
+# -- adaptation helpers ----------------------------------------------------------------------
+class DualAveraging:
+    """Nesterov dual averaging of log step size towards a target acceptance (Hoffman & Gelman).
+
+    One scalar step size shared by all chains; it is fed the mean acceptance over chains.
+    """
+
+    def __init__(
+        self,
+        step_size: float,
+        target: float,
+        t0: float = 10.0,
+        gamma: float = 0.05,
+        kappa: float = 0.75,
+    ) -> None:
+        self.reset(step_size)
+        self.target, self.t0, self.gamma, self.kappa = target, t0, gamma, kappa
+
+    def reset(self, step_size: float) -> None:
+        self.mu = float(np.log(10.0 * step_size))
+        self.log_eps = float(np.log(step_size))
+        self.log_eps_bar = 0.0
+        self.h_bar = 0.0
+        self.t = 0
+
+    def update(self, acceptance: float) -> float:
+        self.t += 1
+        eta = 1.0 / (self.t + self.t0)
+        self.h_bar = (1 - eta) * self.h_bar + eta * (self.target - acceptance)
+        self.log_eps = self.mu - np.sqrt(self.t) / self.gamma * self.h_bar
+        w = self.t ** (-self.kappa)
+        self.log_eps_bar = w * self.log_eps + (1 - w) * self.log_eps_bar
+        return float(np.exp(self.log_eps))
+
+    @property
+    def final(self) -> float:
+        return float(np.exp(self.log_eps_bar))
+
+
+def pooled_cov(x: np.ndarray, shrink: float = 5.0) -> np.ndarray:
+    """Sample covariance of ``x`` (n, k), shrunk towards a small diagonal as in Stan."""
+    n = x.shape[0]
+    c = np.cov(x, rowvar=False).reshape(x.shape[1], x.shape[1])
+    scale = float(np.mean(np.diag(c))) if np.all(np.isfinite(c)) else 1.0
+    return (n / (n + shrink)) * c + (shrink / (n + shrink)) * 1e-3 * scale * np.eye(x.shape[1])
+
+
+def safe_cholesky(cov: np.ndarray) -> np.ndarray:
+    """Cholesky factor, adding jitter until the matrix is positive definite."""
+    cov = 0.5 * (cov + cov.T)
+    jitter = 0.0
+    base = float(np.mean(np.abs(np.diag(cov)))) or 1.0
+    for _ in range(12):
+        try:
+            return np.linalg.cholesky(cov + jitter * np.eye(cov.shape[0]))
+        except np.linalg.LinAlgError:
+            jitter = base * 1e-10 if jitter == 0 else 10.0 * jitter
+    w, v = np.linalg.eigh(cov)
+    return np.linalg.cholesky((v * np.maximum(w, base * 1e-8)) @ v.T)
