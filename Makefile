@@ -28,5 +28,13 @@ bench: $(BIN)/activate
 	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
 	$(BIN)/python benchmarks/run_all.py
 
+# Regenerate the figures shown in docs/ from a fresh quick reproduction
+docs-figures: $(BIN)/activate
+	$(BIN)/python -m pip install --quiet -e .
+	rm -rf build/docs-report
+	$(BIN)/choiceset reproduce lavaworld --out build/docs-report
+	mkdir -p docs/figures
+	cp build/docs-report/figures/*.png build/docs-report/figures/*.svg docs/figures/
+
 clean:
 	rm -rf $(VENV) report .pytest_cache

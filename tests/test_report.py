@@ -210,3 +210,15 @@ num_worlds = 5
         assert (r.claims["task"] == "theory").sum() == len(r.theory["results"])
     with pytest.raises(ConfigError, match="no entry in spec"):
         reproduce(["lavaworld"], out=tmp_path / "rep2", jobs=1, progress=False, spec=spec)
+
+
+def test_by_beta_column_says_where_a_pooled_claim_fails():
+    t = constructed_table()
+    # make Ours worse than Noise at beta = 0.5 only, better at beta = 1.0 by more
+    sel = (t["method"] == "ours") & (t["rationality"] == 0.5)
+    t.loc[sel, "belief_true"] = 0.25
+    c = compute_claims(t).set_index("claim")
+    row = c.loc["Ours > Noise on belief in the true reward"]
+    assert row["verdict"] == "reproduced"  # pooled over beta > 0 it still holds
+    assert row["by_beta"] == "1/2 (not at beta = 0.5)"
+    assert c.loc["BIRL entropy < Ideal entropy (risk-seeking)", "by_beta"] == "2/2"

@@ -112,7 +112,7 @@ def reproduce(
     )
     _say_run(r.run)
     table = Table(title="Claims")
-    for col in ("task", "claim", "effect", "se", "wilcoxon p", "t-test p", "verdict"):
+    for col in ("task", "claim", "effect ± se", "Wilcoxon p", "β>0 agreeing", "verdict"):
         table.add_column(col)
     colors = {"reproduced": "green", "holds": "green", "not reproduced": "red"}
     task_claims = r.claims[r.claims["task"] != "theory"]
@@ -121,7 +121,9 @@ def reproduce(
         table.add_row(
             str(row["task"]),
             str(row["claim"]),
-            *(_num(row[c]) for c in ("effect", "se", "wilcoxon_p", "ttest_p")),
+            f"{_num(row['effect'])} ± {_num(row['se'])}",
+            _num(row["wilcoxon_p"]),
+            str(row["by_beta"]),
             f"[{colors.get(v, 'yellow')}]{v}[/]",
         )
     console = Console()

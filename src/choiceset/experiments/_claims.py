@@ -10,7 +10,9 @@ so all learners coincide there and it carries no information about the claim). T
 repetitions give two-sided p-values: Wilcoxon signed-rank (the verdict's test) and a paired
 t-test (reported beside it). The verdict is "reproduced" when the effect has the claimed sign
 and the Wilcoxon p-value is below ``alpha`` (0.05), otherwise "not reproduced"; a claim whose
-learners are not in the table is "not tested".
+learners are not in the table is "not tested". The ``by_beta`` column says at how many betas
+of the grid the mean difference has the claimed sign, so a pooled verdict cannot hide a range of
+beta where the claim fails.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ CLAIM_COLUMNS = (
     "wilcoxon_p",
     "ttest_p",
     "verdict",
+    "by_beta",
     "detail",
 )
 
@@ -86,8 +89,8 @@ def paired_stats(d: np.ndarray) -> dict[str, Any]:
     return out
 
 
-def per_repetition_differences(group: Any, claim: Claim) -> np.ndarray | None:
-    """``d_r`` for one task setting (rows of one group), or ``None`` if a learner is absent."""
+def _differences(group: Any, claim: Claim) -> Any:
+    """Paired differences ``metric_A - metric_B`` indexed by (repetition, beta > 0), or None."""
     sub = group[group["rationality"] > 0]
     methods = set(sub["method"])
     if claim.a not in methods or claim.b not in methods:
@@ -95,8 +98,33 @@ def per_repetition_differences(group: Any, claim: Claim) -> np.ndarray | None:
     wide = sub.pivot_table(
         index=["repetition", "rationality"], columns="method", values=claim.metric, aggfunc="mean"
     )
-    diff = (wide[claim.a] - wide[claim.b]).dropna()
+    return (wide[claim.a] - wide[claim.b]).dropna()
+
+
+def per_repetition_differences(group: Any, claim: Claim) -> np.ndarray | None:
+    """``d_r`` for one task setting (rows of one group), or ``None`` if a learner is absent."""
+    diff = _differences(group, claim)
+    if diff is None:
+        return None
     return diff.groupby(level="repetition").mean().to_numpy(dtype=np.float64)
+
+
+def per_beta_agreement(group: Any, claim: Claim) -> str:
+    """At how many betas > 0 the mean difference over repetitions has the claimed sign.
+
+    The verdict pools the beta grid; this column says where along beta the claim holds, e.g.
+    ``"8/10 (not at beta = 0.1, 0.2)"``.
+    """
+    diff = _differences(group, claim)
+    if diff is None or diff.empty:
+        return ""
+    by_beta = diff.groupby(level="rationality").mean()
+    agree = np.sign(by_beta.to_numpy()) == claim.direction
+    text = f"{int(agree.sum())}/{agree.size}"
+    if not agree.all():
+        bad = ", ".join(f"{b:g}" for b in by_beta.index.to_numpy()[~agree])
+        text += f" (not at beta = {bad})"
+    return text
 
 
 def compute_claims(table: Any, alpha: float = 0.05) -> Any:
@@ -126,6 +154,7 @@ def compute_claims(table: Any, alpha: float = 0.05) -> Any:
                     wilcoxon_p=math.nan,
                     ttest_p=math.nan,
                     verdict="not tested",
+                    by_beta="",
                     detail=why,
                 )
                 rows.append(row)
@@ -152,6 +181,7 @@ def compute_claims(table: Any, alpha: float = 0.05) -> Any:
                 wilcoxon_p=s["wilcoxon_p"],
                 ttest_p=s["ttest_p"],
                 verdict="reproduced" if ok else "not reproduced",
+                by_beta=per_beta_agreement(group, claim),
                 detail=detail,
             )
             rows.append(row)
@@ -180,6 +210,7 @@ def theory_claims(theory: list[dict[str, Any]]) -> Any:
                 "wilcoxon_p": math.nan,
                 "ttest_p": math.nan,
                 "verdict": str(t.get("verdict", "holds" if t.get("holds") else "violated")),
+                "by_beta": "",
                 "detail": detail,
             }
         )

@@ -148,21 +148,28 @@ def load_theory(folder: Path) -> dict[str, Any] | None:
 def resolve_results_folder(folder: str | Path) -> Path:
     """A results folder, or a report folder holding ``results/``."""
     p = Path(folder)
-    if (p / "manifest.json").is_file():
-        return p
+    # a report folder also holds a copy of the manifest: look for its results/ first
     if (p / "results" / "manifest.json").is_file():
         return p / "results"
+    if (p / "manifest.json").is_file():
+        return p
     raise ConfigError(f"{p}: not a results folder (no manifest.json) nor a report folder")
 
 
 def build_report(results_folder: str | Path, out: str | Path | None = None) -> Path:
-    """Write the report of a results folder into ``out`` (default ``<folder>/report``).
+    """Write the report of a results folder into ``out``.
+
+    ``results_folder`` is a results folder or a report folder holding ``results/``; ``out``
+    defaults to that report folder (rebuilt in place), else to ``<results folder>/report``.
 
     Returns:
         the path of ``index.html``.
     """
     folder = resolve_results_folder(results_folder)
-    out = Path(out) if out is not None else folder / "report"
+    if out is None:
+        given = Path(results_folder)
+        out = given if folder != given else folder / "report"
+    out = Path(out)
     store = ResultsStore(folder)
     manifest = store.read_manifest()
     table = store.read_results()
