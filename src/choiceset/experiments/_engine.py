@@ -236,48 +236,15 @@ def _single_threaded_children() -> Iterator[None]:
                 os.environ[k] = v
 
 
-def _openblas_libs() -> list[Any]:
-    """The OpenBLAS libraries loaded in this process (numpy's, scipy's), via ctypes."""
-    import ctypes
-
-    try:
-        with open("/proc/self/maps", encoding="utf-8") as fh:
-            paths = sorted({ln.split()[-1] for ln in fh if "openblas" in ln.lower()})
-    except OSError:  # pragma: no cover - not Linux
-        return []
-    libs = []
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for prefix in ("scipy_openblas", "openblas"):
-            for suffix in ("64_", ""):
-                get = getattr(lib, f"{prefix}_get_num_threads{suffix}", None)
-                put = getattr(lib, f"{prefix}_set_num_threads{suffix}", None)
-                if get is not None and put is not None:
-                    libs.append((get, put))
-                    break
-            else:
-                continue
-            break
-    return libs
-
-
 @contextlib.contextmanager
 def _blas_single_thread() -> Iterator[None]:
     """Run this process's BLAS single-threaded (restored after): every engine computes cells
     with one BLAS thread, so 1 worker, N workers and Ray give bit-identical numbers (threaded
-    OpenBLAS reductions can differ in the last bit)."""
-    libs = _openblas_libs()
-    old = [get() for get, _ in libs]
-    for _, put in libs:
-        put(1)
-    try:
+    BLAS reductions can differ in the last bit). Uses threadpoolctl (OpenBLAS, MKL, BLIS)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
         yield
-    finally:
-        for (_, put), n in zip(libs, old, strict=True):
-            put(n)
 
 
 def _execute_single_threaded(cell: dict, plugins: tuple[str, ...]) -> dict:
