@@ -41,8 +41,9 @@ h1{font-size:1.6em}h2{margin-top:1.8em;border-bottom:1px solid #ddd;padding-bott
 table{border-collapse:collapse;font-size:.85em;margin:.6em 0}
 th,td{border:1px solid #ccc;padding:.25em .5em;text-align:left;vertical-align:top}
 th{background:#f4f4f4}td.num{text-align:right;font-variant-numeric:tabular-nums}
+td.detail{font-size:.85em;color:#444;max-width:34em}
 .reproduced,.holds{background:#e3f4e1}.not-reproduced,.violated{background:#fbe3e1}
-.not-tested,.skipped{background:#f5f0dc}img{max-width:100%;border:1px solid #eee}
+.not-tested,.skipped,.counterexamples-found{background:#f5f0dc}img{max-width:100%;border:1px solid #eee}
 code{background:#f4f4f4;padding:0 .2em}small{color:#666}
 """
 
@@ -130,9 +131,12 @@ def _html_table(df: Any, verdict_col: str | None = None) -> str:
         for c in df.columns:
             v = row[c]
             num = isinstance(v, int | float) and not isinstance(v, bool)
-            cells.append(
-                f'<td class="num">{_fmt(v)}</td>' if num else f"<td>{html.escape(_fmt(v))}</td>"
-            )
+            if num:
+                cells.append(f'<td class="num">{_fmt(v)}</td>')
+            elif c == "detail":
+                cells.append(f'<td class="detail">{html.escape(_fmt(v))}</td>')
+            else:
+                cells.append(f"<td>{html.escape(_fmt(v))}</td>")
         body.append(f"<tr{cls}>{''.join(cells)}</tr>")
     return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
@@ -222,16 +226,20 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
             )
 
     sections.append(_header(manifest))
-    if all_claims is not None:
+    sections.append(_verdict_summary(claims, theory_df))
+    if claims is not None and len(claims):
+        shown = claims.drop(columns=["detail"])
         sections.append(
-            "<h2>Claims</h2><p>Effect: mean over repetitions of the per-repetition difference"
-            " averaged over the β grid excluding β = 0 (where all learners coincide); SE over "
-            "repetitions; two-sided paired Wilcoxon signed-rank p (verdict: claimed sign and"
-            ' p &lt; 0.05) with the paired t-test p beside it. <a href="tables/claims.csv">CSV'
-            "</a></p>" + _html_table(all_claims, "verdict")
+            "<h2>Claims: simulations</h2><p>Effect: mean over repetitions of the per-repetition"
+            " difference averaged over the β grid excluding β = 0 (where all learners coincide);"
+            " SE over repetitions; two-sided paired Wilcoxon signed-rank p (verdict: claimed sign"
+            " and p &lt; 0.05) with the paired t-test p beside it; <i>by_beta</i>: at how many"
+            " β &gt; 0 the mean difference has the claimed sign."
+            ' <a href="tables/claims.csv">CSV</a> (with a detail column).</p>'
+            + _html_table(shown, "verdict")
         )
     sections.append("<h2>Simulations</h2>" + ("".join(figures_html) or "<p>No results.</p>"))
-    sections.append(_theory_section(theory))
+    sections.append(_theory_section(theory, theory_df))
     skipped = manifest.get("tasks_skipped", [])
     if skipped:
         import pandas as pd
@@ -254,6 +262,24 @@ def _mean_se_cols(df: Any) -> list[str]:
     return [c for c in df.columns if c.endswith("_mean") or c.endswith("_se")]
 
 
+def _verdict_summary(claims: Any, theory_df: Any) -> str:
+    """One paragraph: how many simulation claims reproduced, and the theory verdicts."""
+    parts = []
+    if claims is not None and len(claims):
+        tested = claims[claims["verdict"] != "not tested"]
+        ok = int((tested["verdict"] == "reproduced").sum())
+        parts.append(
+            f"<b>Simulation claims:</b> {ok} of {len(tested)} reproduced"
+            + (f" ({len(claims) - len(tested)} not tested)" if len(tested) < len(claims) else "")
+            + "."
+        )
+    if theory_df is not None and len(theory_df):
+        counts = theory_df["verdict"].value_counts()
+        text = ", ".join(f"{n} {html.escape(str(v))}" for v, n in counts.items())
+        parts.append(f"<b>Theory checks:</b> {len(theory_df)} ({text}).")
+    return f"<p>{' '.join(parts)}</p>" if parts else ""
+
+
 def _header(m: dict[str, Any]) -> str:
     wall = m.get("wall_s")
     return (
@@ -267,21 +293,21 @@ def _header(m: dict[str, Any]) -> str:
     )
 
 
-def _theory_section(theory: dict[str, Any] | None) -> str:
-    import pandas as pd
-
+def _theory_section(theory: dict[str, Any] | None, theory_df: Any) -> str:
     if theory is None:
-        return "<h2>Theory checks</h2><p>Not run for this results folder.</p>"
+        return "<h2>Claims: theory</h2><p>Not run for this results folder.</p>"
     if theory.get("status") != "ok":
         reason = html.escape(str(theory.get("reason", "")))
-        return f"<h2>Theory checks</h2><p class='skipped'>Not available: {reason}</p>"
-    df = pd.DataFrame(theory.get("results", []))
+        return f"<h2>Claims: theory</h2><p class='skipped'>Not available: {reason}</p>"
+    if theory_df is None or not len(theory_df):
+        return "<h2>Claims: theory</h2><p>The theory checks returned no results.</p>"
     cfg = theory.get("config", {})
+    df = theory_df[["claim", "setting", "n", "verdict", "detail"]].rename(columns={"n": "worlds"})
     return (
-        f"<h2>Theory checks</h2><p><small>run_theory_checks(num_worlds="
+        "<h2>Claims: theory (Propositions 1-4, coffee example)</h2><p><small>"
+        f"run_theory_checks(num_worlds="
         f"{cfg.get('num_worlds')}, seed={cfg.get('seed')}); "
-        '<a href="tables/theory.csv">CSV</a></small></p>'
-        + _html_table(df, "verdict" if "verdict" in df.columns else None)
+        '<a href="tables/theory.csv">CSV</a></small></p>' + _html_table(df, "verdict")
     )
 
 
