@@ -111,6 +111,8 @@ def reproduce(
         progress=progress,
     )
     _say_run(r.run)
+    console = Console()
+    _print_learner_summary(console, r.run.table)
     table = Table(title="Claims")
     for col in ("task", "claim", "effect ± se", "Wilcoxon p", "β>0 agreeing", "verdict"):
         table.add_column(col)
@@ -126,7 +128,6 @@ def reproduce(
             str(row["by_beta"]),
             f"[{colors.get(v, 'yellow')}]{v}[/]",
         )
-    console = Console()
     console.print(table)
     if r.theory.get("status") == "ok":
         verdicts = r.claims.loc[r.claims["task"] == "theory", "verdict"].value_counts()
@@ -135,6 +136,32 @@ def reproduce(
     else:
         console.print(f"[yellow]theory checks: {r.theory.get('reason', r.theory['status'])}[/]")
     console.print(f"report: {r.index}")
+
+
+def _print_learner_summary(console: object, table: object) -> None:
+    """Per task and learner: mean belief in the true reward, entropy and |Xi_R| over beta > 0."""
+    import pandas as pd
+    from rich.table import Table
+
+    from ..experiments import METHODS
+
+    if not isinstance(table, pd.DataFrame) or table.empty or "belief_true" not in table:
+        return
+    sub = table[table["rationality"] > 0]
+    cols = [c for c in ("belief_true", "entropy", "choice_set_size") if c in sub.columns]
+    means = sub.groupby(["task", "method"], sort=True)[cols].mean()
+    order = {m: i for i, m in enumerate(METHODS)}
+    means = means.sort_index(key=lambda ix: ix.map(order) if ix.name == "method" else ix)
+    out = Table(title="Learners (means over repetitions and β > 0)")
+    for col in ("task", "learner", "belief in true reward", "entropy", "mean |Xi_R| per demo"):
+        out.add_column(col)
+    for (task, method), row in means.iterrows():
+        out.add_row(
+            str(task),
+            METHODS.get(str(method), str(method)),
+            *(_num(float(row[c])) if c in row else "–" for c in cols),
+        )
+    console.print(out)
 
 
 def _num(v: object) -> str:
