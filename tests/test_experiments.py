@@ -275,6 +275,13 @@ def test_incompatible_folder_is_refused_and_force_new_keeps_old(tmp_path, capsys
     (out / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(ConfigError, match="results schema version"):
         run_experiment(load_spec(p), jobs=1, progress=False)
+    # and so are results of another choiceset version (cells of two versions never mix)
+    m["schema_version"] = SCHEMA_VERSION
+    m["versions"]["choiceset"] = "0.0.0-older"
+    (out / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ConfigError, match="computed by choiceset 0.0.0-older"):
+        run_experiment(load_spec(p), jobs=1, progress=False)
+    assert _n_cells(out) == 2  # still nothing deleted
     # a non-empty folder without a manifest is not a results folder
     junk = tmp_path / "junk"
     junk.mkdir()

@@ -140,7 +140,7 @@ class ResultsStore:
             self._unlock()
 
     def check_compatible(self, config: dict[str, Any]) -> None:
-        """Refuse a folder whose results came from an incompatible spec or schema."""
+        """Refuse a folder whose results came from an incompatible spec, schema or version."""
         if self._is_empty():
             return
         if not self.manifest_path.is_file():
@@ -153,6 +153,15 @@ class ResultsStore:
             raise ConfigError(
                 f"{self.folder}: results schema version {old.get('schema_version')} there, this"
                 f" version writes {SCHEMA_VERSION}; use --force-new or another output folder"
+            )
+        from .. import __version__
+
+        there = old.get("versions", {}).get("choiceset")
+        if there is not None and there != __version__:
+            raise ConfigError(
+                f"{self.folder}: results were computed by choiceset {there}, this is "
+                f"{__version__}; cells of two versions are never mixed: use --force-new (the old "
+                "folder is kept, renamed) or another output folder"
             )
         if old.get("fingerprint") != fingerprint(config):
             diffs = _diff(_comparable(old.get("config", {})), _comparable(config))
