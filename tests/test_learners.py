@@ -1,29 +1,36 @@
-"""Learners (Ours, Noise, BIRL, BIRL-optima, Ideal) and one experiment repetition."""
+"""Learners (Ours, Noise, BIRL, BIRL-optima, Ideal), user-registered learners, one repetition."""
 
 from __future__ import annotations
 
 import inspect
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from choiceset import ConfigError, UnknownNameError
+from choiceset import ConfigError, NonFiniteError, ShapeError, UnknownNameError
 from choiceset.learners import (
+    BUILTIN_LEARNERS,
     LEARNERS,
     ROW_KEYS,
+    Alternatives,
     LearnerConfig,
     boltzmann_indices,
     build_ideal,
     demo_features,
     get_learner,
     learn,
+    learner_stream,
+    register_learner,
+    repetition_streams,
     run_repetition,
+    unregister_learner,
 )
-from choiceset.learners._builders import ours_count
-from choiceset.tasks import Demonstration, Task, register, registered
+from choiceset.learners._builders import birl_optima_fn, ideal_fn, ours_count
+from choiceset.tasks import Demonstration, Task, register, registered, rollouts
 from choiceset.tasks._human import boltzmann_choice
 
 # -- a tiny task with a closed-form planner ----------------------------------------------------
@@ -254,6 +261,11 @@ def test_unknown_learner_names_the_known_ones():
         {"generators": {"bogus": {}}},
         {"generators": {"noisy": {"samples": 0}}},
         {"generators": 3},
+        {"ours_kinds": []},
+        {"ours_kinds": "noisy"},
+        {"ours_kinds": ["noisy", "bogus"]},
+        {"ours_kinds": ["sparse", "sparse"]},
+        {"ours_kinds": [1]},
     ],
 )
 def test_bad_learner_config_is_config_error(bad):
@@ -267,6 +279,11 @@ def test_learner_config_round_trip():
     g = LearnerConfig.from_dict({"generators": {"noisy": {"samples": 2}}})
     assert ours_count(g) == 3 * 2 + 4 + 4
     assert LearnerConfig.from_dict(g.to_dict()) == g
+    a = LearnerConfig.from_dict({"ours_kinds": ["sparse", "noisy"]})
+    assert a.ours_kinds == ("noisy", "sparse")  # canonical order
+    assert a.to_dict()["ours_kinds"] == ["noisy", "sparse"]
+    assert LearnerConfig.from_dict(a.to_dict()) == a
+    assert ours_count(a) == ours_count(LearnerConfig())  # Noise's default size is unchanged
 
 
 # -- common random numbers for the simulated demonstrations --------------------------------------
@@ -366,3 +383,260 @@ def test_run_repetition_lavaworld_tiny():
     _check_rows(a, ("ours", "noise", "birl", "ideal"), [0.0, 1.0], 2, k)
     assert a.rows == b.rows  # bit-identical
     assert a.rows != c.rows
+
+
+# -- user-registered learners --------------------------------------------------------------------
+
+
+def mirror_fn(req):
+    """Demo + its mirror image (inputs negated): scope "demo"."""
+    u = np.clip(-req.demo.inputs, req.model.input_low, req.model.input_high)
+    return Alternatives.from_rollouts(rollouts(req.model, u[None], req.context), kind="mirror")
+
+
+def straight_fn(req):
+    """Demo + the straight line to the goal (constant input): scope "context"."""
+    assert req.demo is None and req.demo_features is None  # the demo is not shown
+    with req.timed("plan"):
+        u = np.full((1, T, 1), np.clip(float(req.context[0]) / T, -1.0, 1.0))
+    return Alternatives.from_rollouts(rollouts(req.model, u, req.context), kind="straight")
+
+
+def jitter_fn(req):
+    """Demo + 3 random feasible trajectories from the learner's own stream."""
+    u = req.model.random_inputs(3, req.context, req.rng)
+    return Alternatives(rollouts(req.model, u, req.context).features)
+
+
+def _unregister(*names):
+    for name in names:
+        if name in LEARNERS:
+            unregister_learner(name)
+
+
+@pytest.fixture
+def user_learners():
+    """Registers mirror (demo), straight (context), a copy of BIRL-optima and of Ideal."""
+    added = [
+        register_learner("mirror", mirror_fn, description="demo + its mirror image"),
+        register_learner("straight", straight_fn, scope="context"),
+        register_learner("optima-copy", birl_optima_fn, scope="context"),
+        register_learner("ideal-copy", ideal_fn, needs_human=True),
+    ]
+    try:
+        yield [lr.name for lr in added]
+    finally:
+        for lr in added:
+            unregister_learner(lr.name)
+    assert tuple(LEARNERS) == BUILTIN_LEARNERS
+
+
+def test_user_learners_run_through_run_repetition(user_learners):
+    learners = ("mirror", "straight", "birl", "optima-copy", "ideal-copy", "birl-optima", "ideal")
+    betas = [0.0, 3.0]
+    res = run_repetition("tiny-line-v0", learners=learners, rationalities=betas, n_demos=3, seed=2)
+    _check_rows(res, learners, betas, 3, 2)
+    by = {m: [r for r in res.rows if r["method"] == m] for m in learners}
+    for m in ("mirror", "straight"):
+        assert all(r["choice_set_size"] == 2 for r in by[m])
+    # the generic path reproduces the built-ins bit for bit (deterministic learners)
+    for copy, orig in (("optima-copy", "birl-optima"), ("ideal-copy", "ideal")):
+        assert [{**r, "method": orig} for r in by[copy]] == by[orig]
+    # adding user learners changes no built-in learner's numbers
+    base = run_repetition(
+        "tiny-line-v0", learners=("birl", "ideal"), rationalities=betas, n_demos=3, seed=2
+    )
+    assert [r for r in base.rows if r["method"] == "birl"] == by["birl"]
+    # learn() uses the same function: the demo and its mirror image
+    task = make_tiny_task()
+    demos = _demos(task, 2, 1.0, seed=3)
+    out = learn("mirror", demos, task.model, 1.0, rng=0)
+    assert out.info.sizes.tolist() == [2, 2]
+    assert out.info.counts["mirror"].tolist() == [1, 1]
+    u = -demos[1].inputs
+    phi = task.model.features(task.model.rollout(u[None], demos[1].context), demos[1].context)
+    np.testing.assert_array_equal(out.choice_sets.set_features(1)[1], phi[0])
+    with pytest.raises(ConfigError, match="needs the simulated human"):
+        learn("ideal-copy", demos, task.model, 1.0, rng=0)
+
+
+def test_user_learner_streams_depend_on_the_name_only():
+    kw = dict(learners=("jitter-a", "jitter-b"), rationalities=[1.0], n_demos=2, seed=4)
+    try:
+        register_learner("jitter-a", jitter_fn)
+        register_learner("jitter-b", jitter_fn)
+        first = run_repetition("tiny-line-v0", **kw).rows
+    finally:
+        _unregister("jitter-a", "jitter-b")
+    try:  # the other registration order
+        register_learner("jitter-b", jitter_fn)
+        register_learner("jitter-a", jitter_fn)
+        second = run_repetition("tiny-line-v0", **kw).rows
+        ka = learner_stream("tiny-line-v0", 4, 0, "jitter-a").spawn_key
+        assert ka != learner_stream("tiny-line-v0", 4, 0, "jitter-b").spawn_key
+    finally:
+        _unregister("jitter-a", "jitter-b")
+    assert first == second
+    assert first[0]["mean_w0"] != first[1]["mean_w0"]  # two names, two streams
+    # the built-in learners keep their streams exactly
+    streams = repetition_streams("tiny-line-v0", 4, 0)
+    for name in BUILTIN_LEARNERS:
+        a, b = learner_stream("tiny-line-v0", 4, 0, name), streams[name]
+        assert a.spawn_key == b.spawn_key and a.entropy == b.entropy
+
+
+def test_register_learner_errors(user_learners):
+    with pytest.raises(ConfigError, match="already registered"):
+        register_learner("mirror", mirror_fn)
+    with pytest.raises(ConfigError, match="already registered"):
+        register_learner("ours", mirror_fn)
+    with pytest.raises(ConfigError, match="scope"):
+        register_learner("x1", mirror_fn, scope="trajectory")
+    with pytest.raises(ConfigError, match="not callable"):
+        register_learner("x2", 3)
+    with pytest.raises(ConfigError, match="learner name"):
+        register_learner("has space", mirror_fn)
+    with pytest.raises(ConfigError, match="cannot be unregistered"):
+        unregister_learner("birl")
+    with pytest.raises(UnknownNameError, match="ours, noise, birl, birl-optima, ideal, mirror"):
+        get_learner("maxent")
+    with pytest.raises(UnknownNameError, match="known learners: ours, noise"):
+        run_repetition("tiny-line-v0", learners=("mirror", "gail"), rationalities=[1.0])
+    assert "x1" not in LEARNERS and "x2" not in LEARNERS
+
+
+@pytest.mark.parametrize(
+    ("fn", "err", "match"),
+    [
+        (lambda req: req.demo.inputs, ConfigError, "must return an Alternatives"),
+        (lambda req: Alternatives(np.ones((2, 3))), ShapeError, "feature columns"),
+        (lambda req: Alternatives(np.full((1, 2), np.nan)), NonFiniteError, "NaN"),
+        (lambda req: Alternatives(np.ones((2, 2)), {"a": 1}), ShapeError, "add up"),
+        (lambda req: req.human_choice_set(), ConfigError, "needs_human=True"),
+        (lambda req: req.timed("think").__enter__(), ConfigError, "timing bucket"),
+    ],
+)
+def test_bad_user_learner_is_an_error(fn, err, match):
+    register_learner("bad", fn)
+    try:
+        with pytest.raises(err, match=match):
+            run_repetition("tiny-line-v0", learners=("bad",), rationalities=[1.0], n_demos=1)
+    finally:
+        _unregister("bad")
+
+
+def test_ours_kinds_ablation_changes_only_ours_rows():
+    kw = dict(learners=tuple(BUILTIN_LEARNERS), rationalities=[0.0, 2.0], n_demos=2, seed=6)
+    base = run_repetition("tiny-line-v0", **kw).rows
+    same = run_repetition(
+        "tiny-line-v0", learner_config={"ours_kinds": ["consistent", "noisy", "sparse"]}, **kw
+    ).rows
+    assert same == base  # the explicit default is the default
+    abl = run_repetition("tiny-line-v0", learner_config={"ours_kinds": ["noisy"]}, **kw).rows
+    for a, b in zip(abl, base, strict=True):
+        if a["method"] == "ours":
+            assert a["choice_set_size"] == 1 + 15 < b["choice_set_size"]
+        else:
+            assert a == b
+
+
+SPEC = """learners = {learners}
+rationalities = [0.0, 1.0]
+n_demos = 2
+
+[experiment]
+name = "user-learner"
+seed = 3
+repetitions = 1
+output = "{out}"
+plugins = {plugins}
+
+[[tasks]]
+id = "{task}"
+"""
+
+
+def test_user_learner_in_an_experiment_spec(tmp_path, user_learners):
+    from choiceset.experiments import load_spec, run_experiment
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        SPEC.format(
+            learners='["mirror", "birl"]', out=tmp_path / "out", plugins="[]", task="tiny-line-v0"
+        )
+    )
+    res = run_experiment(spec, jobs=1, progress=False)
+    table = res.table
+    assert sorted(set(table["method"])) == ["birl", "mirror"]
+    direct = run_repetition(
+        "tiny-line-v0", learners=("mirror", "birl"), rationalities=[0.0, 1.0], n_demos=2, seed=3
+    )
+    for row in direct.rows:
+        got = table[
+            (table["method"] == row["method"]) & (table["rationality"] == row["rationality"])
+        ]
+        assert got["belief_true"].tolist() == [row["belief_true"]]
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        SPEC.format(
+            learners='["mirror", "gail"]', out=tmp_path / "o2", plugins="[]", task="tiny-line-v0"
+        )
+    )
+    with pytest.raises(ConfigError, match=r"learners\[1\]: unknown learner 'gail' \(known: ours"):
+        load_spec(bad)
+
+
+PLUGIN_LEARNER = """
+import numpy as np
+
+from choiceset.learners import LEARNERS, Alternatives, register_learner
+from choiceset.tasks import rollouts
+
+
+def stand_still(req):
+    u = np.clip(np.zeros_like(req.demo.inputs), req.model.input_low, req.model.input_high)
+    return Alternatives.from_rollouts(rollouts(req.model, u[None], req.context), kind="still")
+
+
+if "still" not in LEARNERS:  # importing the plugin twice is harmless
+    register_learner("still", stand_still, description="demo + standing still")
+"""
+
+
+@pytest.mark.slow
+def test_user_learner_from_a_plugin_in_worker_processes(tmp_path):
+    pytest.importorskip("choiceset.tasks.lavaworld")
+    from choiceset.experiments import run_experiment
+
+    plugin = tmp_path / "my_learner.py"
+    plugin.write_text(PLUGIN_LEARNER)
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        SPEC.format(
+            learners='["still"]', out=tmp_path / "out", plugins=f'["{plugin}"]', task="lavaworld-v0"
+        )
+    )
+    try:
+        res = run_experiment(spec, jobs=2, progress=False)  # spawned workers import the plugin
+        assert set(res.table["method"]) == {"still"} and len(res.table) == 2
+        direct = run_repetition(
+            "lavaworld-v0", learners=("still",), rationalities=[0.0, 1.0], n_demos=2, seed=3
+        )
+        assert res.table["belief_true"].tolist() == [r["belief_true"] for r in direct.rows]
+    finally:
+        _unregister("still")
+
+
+def test_docs_example_runs():
+    """The "write your own learner" example of docs/learners.md, verbatim."""
+    pytest.importorskip("choiceset.tasks.lavaworld")
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "learners.md").read_text()
+    code = doc.split("<!-- example:own-learner -->")[1].split("```python")[1].split("```")[0]
+    ns: dict = {}
+    try:
+        exec(compile(code, "docs/learners.md", "exec"), ns)
+    finally:
+        _unregister("reversed")
+    rows = ns["res"].rows
+    assert [r["method"] for r in rows] == ["reversed"] * 2 + ["ours"] * 2 + ["ideal"] * 2
+    assert rows[0]["choice_set_size"] == 2

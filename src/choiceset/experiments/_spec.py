@@ -18,7 +18,9 @@ from typing import Any
 
 from .._errors import ConfigError
 
-#: Learner method names known to :func:`choiceset.learners.run_repetition`, display names.
+#: Display names of the built-in learners. Specs accept any name in
+#: :data:`choiceset.learners.LEARNERS` (learners added with ``register_learner``, e.g. by a
+#: plugin module, included); those display under their own name (``METHODS.get(m, m)``).
 METHODS: dict[str, str] = {
     "ours": "Ours",
     "noise": "Noise",
@@ -77,7 +79,7 @@ class ExperimentSpec:
         plugins: modules or ``.py`` files imported before running (they may register tasks
             and cell kinds); files are resolved relative to the spec file.
         tasks: the task entries, in order.
-        learners: learner method names (subset of :data:`METHODS`).
+        learners: learner names registered in :data:`choiceset.learners.LEARNERS`.
         rationalities: the beta grid, ascending, each >= 0, shape (R,).
         n_demos: demonstrations per repetition.
         generators: one or more generator settings (dicts for ``GeneratorConfig.from_dict``).
@@ -378,11 +380,13 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
     learners_raw = data.get("learners", ["ours", "noise", "birl", "ideal"])
     if not isinstance(learners_raw, list) or not learners_raw:
         raise _err(src, "learners", f"must be a non-empty list of names, got {learners_raw!r}")
+    from ..learners import LEARNERS  # the registry: built-ins and register_learner(...) ones
+
     learners = []
     for i, m in enumerate(learners_raw):
-        if m not in METHODS:
+        if not isinstance(m, str) or m not in LEARNERS:
             raise _err(
-                src, f"learners[{i}]", f"unknown learner {m!r} (known: {', '.join(METHODS)})"
+                src, f"learners[{i}]", f"unknown learner {m!r} (known: {', '.join(LEARNERS)})"
             )
         if m in learners:
             raise _err(src, f"learners[{i}]", f"duplicate learner {m!r}")

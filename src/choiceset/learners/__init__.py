@@ -9,8 +9,13 @@
 
 Each is followed by the discrete update :func:`choiceset.discrete_posterior` (Eq. 4).
 :func:`run_repetition` is one experiment cell: all learners at all rationalities.
+
+A learner is one per-demonstration function ``(AlternativesRequest) -> Alternatives``;
+:func:`register_learner` adds one that :func:`learn`, :func:`run_repetition` and experiment
+specs can use by name (see ``docs/learners.md``).
 """
 
+from ._alternatives import SCOPES, Alternatives, AlternativesRequest
 from ._builders import (
     OURS_KINDS,
     ChoiceSetInfo,
@@ -22,24 +27,38 @@ from ._builders import (
     demo_features,
 )
 from ._config import LearnerConfig
-from ._registry import LEARNERS, Learner, LearnResult, get_learner, learn
+from ._registry import (
+    BUILTIN_LEARNERS,
+    LEARNERS,
+    Learner,
+    LearnResult,
+    get_learner,
+    learn,
+    register_learner,
+    unregister_learner,
+)
 from ._repetition import (
     PURPOSES,
     ROW_KEYS,
     TIMING_KEYS,
     RepetitionResult,
     boltzmann_indices,
+    learner_stream,
     repetition_streams,
     run_repetition,
     task_hash,
 )
 
 __all__ = [
+    "BUILTIN_LEARNERS",
     "LEARNERS",
     "OURS_KINDS",
     "PURPOSES",
     "ROW_KEYS",
+    "SCOPES",
     "TIMING_KEYS",
+    "Alternatives",
+    "AlternativesRequest",
     "ChoiceSetInfo",
     "LearnResult",
     "Learner",
@@ -54,7 +73,10 @@ __all__ = [
     "demo_features",
     "get_learner",
     "learn",
+    "learner_stream",
+    "register_learner",
     "repetition_streams",
     "run_repetition",
     "task_hash",
+    "unregister_learner",
 ]

@@ -1,17 +1,18 @@
-"""The four learners' choice sets Xi_R (Algorithm 1 and the baselines), one set per demo (private).
+"""The built-in learners' choice sets Xi_R (Algorithm 1 and the baselines), one set per demo
+(private).
 
-Every builder returns a ragged :class:`~choiceset.ChoiceSets` with one set per demonstration
+Each built-in learner is one per-demonstration *alternatives function*
+(``request -> Alternatives``, see :mod:`._alternatives`): :func:`ours_fn`, :func:`noise_fn`,
+:func:`birl_fn`, :func:`birl_optima_fn`, :func:`ideal_fn`. :func:`build_from` turns any such
+function into a builder: a ragged :class:`~choiceset.ChoiceSets` with one set per demonstration
 (in demonstration order, ``demo_set == arange(N)``) whose **first row is the demonstration
 itself**, followed by that learner's alternatives, plus a :class:`ChoiceSetInfo` with the size
 of every set and how many rows of each kind it holds.
+:func:`~choiceset.learners.run_repetition` calls the same functions, with caching.
 
 The robot-side builders (Ours, Noise, BIRL, BIRL-optima) take ``(demos, model, rng, config)``
 only: they cannot reach the simulated human. :func:`build_ideal` is the single exception and
 takes the human explicitly.
-
-The per-demonstration pieces (:func:`ours_alternatives`, :func:`noise_alternatives`,
-:func:`planner_optima`, :func:`random_feasible`, :func:`human_choice_set`) are public to the
-package so that :func:`~choiceset.learners.run_repetition` can cache them across rationalities.
 """
 
 from __future__ import annotations
@@ -23,13 +24,18 @@ from typing import Any
 import numpy as np
 
 from .._choicesets import ChoiceSets
-from .._errors import EmptyError, ShapeError
+from .._errors import ConfigError, EmptyError, ShapeError
 from .._validation import as_rng
 from ..tasks._protocol import Demonstration, Rollouts, SimulatedHuman, TaskModel, rollouts
-from ._config import LearnerConfig
-
-#: Counterfactual kinds of Algorithm 1 (the generator names of ``choiceset.generators``).
-OURS_KINDS: tuple[str, ...] = ("noisy", "sparse", "consistent")
+from ._alternatives import (
+    SCOPES,
+    Alternatives,
+    AlternativesFn,
+    AlternativesRequest,
+    _Clock,
+    call_alternatives,
+)
+from ._config import OURS_KINDS, LearnerConfig
 
 
 @dataclass(frozen=True)
@@ -136,13 +142,6 @@ def without_first_match(rows: np.ndarray, row: np.ndarray) -> np.ndarray:
     return np.delete(rows, match[:1], axis=0) if match.size else rows
 
 
-def _kind_counts(labels: Sequence[Any]) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for lab in labels:
-        out[str(lab)] = out.get(str(lab), 0) + 1
-    return out
-
-
 # -- per-demonstration / per-context pieces ----------------------------------------------------
 
 
@@ -161,11 +160,13 @@ def resolve_generator_config(config: LearnerConfig) -> Any:
 def ours_alternatives(
     demo: Demonstration, model: TaskModel, rng: Any, config: LearnerConfig, source: int = 0
 ) -> Rollouts:
-    """Algorithm 1's counterfactuals of one demonstration: noisy, sparse and consistent."""
+    """Algorithm 1's counterfactuals of one demonstration: ``config.ours_kinds`` (by default
+    noisy, sparse and consistent)."""
     from ..generators import generate_counterfactuals
 
     gen = resolve_generator_config(config)
-    return generate_counterfactuals(demo, model, as_rng(rng), gen, kinds=OURS_KINDS, source=source)
+    kinds = config.ours_kinds
+    return generate_counterfactuals(demo, model, as_rng(rng), gen, kinds=kinds, source=source)
 
 
 def noise_alternatives(
@@ -248,7 +249,8 @@ def human_choice_set(
 
 
 def ours_count(config: LearnerConfig) -> int:
-    """Counterfactuals Ours makes per demonstration: the sum of the three generators' counts."""
+    """Counterfactuals of full Algorithm 1 per demonstration: the sum of the three generators'
+    counts (independent of the ``ours_kinds`` ablation, so Noise's default size is too)."""
     gen = resolve_generator_config(config)
     return int(sum(getattr(gen, kind).count for kind in OURS_KINDS))
 
@@ -260,40 +262,125 @@ def noise_size_for(config: LearnerConfig) -> int:
     return ours_count(config)
 
 
+# -- the built-in learners' alternatives functions ---------------------------------------------
+
+
+def ours_fn(req: AlternativesRequest) -> Alternatives:
+    """Ours (Algorithm 1): the demonstration's noisy, sparse and consistent counterfactuals."""
+    r = ours_alternatives(req.demo, req.model, req.rng, req.config, source=req.index)
+    return Alternatives.from_rollouts(r)
+
+
+def noise_fn(req: AlternativesRequest) -> Alternatives:
+    """Noise (D-REX-like, no ranking): noisy deformations of the demonstration only."""
+    size = noise_size_for(req.config)
+    r = noise_alternatives(req.demo, req.model, req.rng, req.config, size, source=req.index)
+    return Alternatives(r.features, {"noisy": len(r)})
+
+
+def shared_optima(req: AlternativesRequest) -> np.ndarray:
+    """``(H, k)`` features of the planner optima in the request's context, timed as ``"plan"``
+    and computed once per context for every learner that asks (BIRL, BIRL-optima)."""
+    with req.timed("plan"):
+        return req.shared("planner_optima", lambda: planner_optima(req.model, req.context).features)
+
+
+def birl_fn(req: AlternativesRequest) -> Alternatives:
+    """BIRL: "the human can produce any feasible trajectory" (scope: context).
+
+    The planner's optimum for every hypothesis (so Xi_R contains the best the robot can do) and
+    ``birl_size`` random feasible trajectories; ``birl_size=None`` means |Xi_H| when the caller
+    knows it (``run_repetition``), else ``birl_fallback_size``.
+    """
+    opt = shared_optima(req)
+    cfg = req.config
+    if cfg.birl_size is not None:
+        n = cfg.birl_size
+    elif req.human_set_size is not None:
+        n = int(req.human_set_size)
+    else:
+        n = cfg.birl_fallback_size
+    rnd = random_feasible(req.model, req.context, n, req.rng)
+    return Alternatives(np.vstack([opt, rnd.features]), {"optimum": len(opt), "random": len(rnd)})
+
+
+def birl_optima_fn(req: AlternativesRequest) -> Alternatives:
+    """BIRL-optima (classic variant): the H planner optima only (scope: context; no rng)."""
+    opt = shared_optima(req)
+    return Alternatives(opt, {"optimum": len(opt)})
+
+
+def ideal_fn(req: AlternativesRequest) -> Alternatives:
+    """Ideal (hypothetical gold standard): Xi_H in the demo's context, the demo taken out (it is
+    its set's first row). A demo not bit-exactly in Xi_H leaves Xi_H whole (needs_human)."""
+    rows = without_first_match(req.human_choice_set().features, req.demo_features)
+    return Alternatives(rows, {"human": rows.shape[0]})
+
+
 # -- the builders ------------------------------------------------------------------------------
+
+
+def build_from(
+    name: str,
+    fn: AlternativesFn,
+    demos: Sequence[Demonstration],
+    model: TaskModel,
+    rng: Any,
+    config: LearnerConfig,
+    *,
+    scope: str = "demo",
+    human: SimulatedHuman | None = None,
+) -> tuple[ChoiceSets, ChoiceSetInfo]:
+    """One set per demonstration from a learner's alternatives function.
+
+    Demonstration ``i`` gets child ``i`` of ``rng`` (``rng.spawn(N)``) as its request's ``rng``
+    and ``index=i``; for ``scope="context"`` the function is not shown the demonstration. With
+    ``human`` given, ``request.human_choice_set()`` draws Xi_H in the demo's context from the same
+    child stream.
+    """
+    if scope not in SCOPES:
+        raise ConfigError(f"learner {name!r}: scope must be one of {SCOPES}, got {scope!r}")
+    demos = _check_demos(demos)
+    feats = demo_features(demos, model)
+    k = feats.shape[1]
+    clock, shared = _Clock(), {}
+    alts, kinds = [], []
+    for i, (d, g) in enumerate(zip(demos, child_generators(rng, len(demos)), strict=True)):
+        human_set = None
+        if human is not None:
+            human_set = lambda d=d, g=g: human_choice_set(human, model, d.context, g)  # noqa: E731
+        req = AlternativesRequest(
+            name,
+            model,
+            np.asarray(d.context, dtype=np.float64),
+            i,
+            d if scope == "demo" else None,
+            feats[i] if scope == "demo" else None,
+            g,
+            config,
+            None,
+            human_set,
+            clock,
+            shared,
+        )
+        a = call_alternatives(fn, req, k, clock)
+        alts.append(a.features.reshape(-1, k))
+        kinds.append(a.counts)
+    return assemble(name, feats, alts, kinds)
 
 
 def build_ours(
     demos: Sequence[Demonstration], model: TaskModel, rng: Any, config: LearnerConfig
 ) -> tuple[ChoiceSets, ChoiceSetInfo]:
     """Ours (Algorithm 1): each demo with its noisy, sparse and consistent counterfactuals."""
-    demos = _check_demos(demos)
-    feats = demo_features(demos, model)
-    alts, kinds = [], []
-    for i, (d, g) in enumerate(zip(demos, child_generators(rng, len(demos)), strict=True)):
-        r = ours_alternatives(d, model, g, config, source=i)
-        alts.append(r.features)
-        kinds.append(_kind_counts(r.meta.get("generator", ["counterfactual"] * len(r))))
-    return assemble("ours", feats, alts, kinds)
+    return build_from("ours", ours_fn, demos, model, rng, config)
 
 
 def build_noise(
     demos: Sequence[Demonstration], model: TaskModel, rng: Any, config: LearnerConfig
 ) -> tuple[ChoiceSets, ChoiceSetInfo]:
     """Noise (D-REX-like, no ranking): each demo with noisy deformations only."""
-    demos = _check_demos(demos)
-    feats = demo_features(demos, model)
-    size = noise_size_for(config)
-    alts, kinds = [], []
-    for i, (d, g) in enumerate(zip(demos, child_generators(rng, len(demos)), strict=True)):
-        r = noise_alternatives(d, model, g, config, size, source=i)
-        alts.append(r.features)
-        kinds.append({"noisy": len(r)})
-    return assemble("noise", feats, alts, kinds)
-
-
-def _birl_size(config: LearnerConfig) -> int:
-    return config.birl_size if config.birl_size is not None else config.birl_fallback_size
+    return build_from("noise", noise_fn, demos, model, rng, config)
 
 
 def build_birl(
@@ -304,16 +391,7 @@ def build_birl(
     Each demo is compared with ``birl_size`` random feasible trajectories in its context plus the
     planner's optimum for every hypothesis (so Xi_R contains the best the robot can do).
     """
-    demos = _check_demos(demos)
-    feats = demo_features(demos, model)
-    n = _birl_size(config)
-    alts, kinds = [], []
-    for d, g in zip(demos, child_generators(rng, len(demos)), strict=True):
-        opt = planner_optima(model, d.context)
-        rnd = random_feasible(model, d.context, n, g)
-        alts.append(np.vstack([opt.features, rnd.features]))
-        kinds.append({"optimum": len(opt), "random": len(rnd)})
-    return assemble("birl", feats, alts, kinds)
+    return build_from("birl", birl_fn, demos, model, rng, config, scope="context")
 
 
 def build_birl_optima(
@@ -323,14 +401,7 @@ def build_birl_optima(
 
     Deterministic; ``rng`` is accepted for a uniform signature and not used.
     """
-    demos = _check_demos(demos)
-    feats = demo_features(demos, model)
-    alts, kinds = [], []
-    for d in demos:
-        opt = planner_optima(model, d.context)
-        alts.append(opt.features)
-        kinds.append({"optimum": len(opt)})
-    return assemble("birl-optima", feats, alts, kinds)
+    return build_from("birl-optima", birl_optima_fn, demos, model, rng, config, scope="context")
 
 
 def build_ideal(
@@ -345,15 +416,7 @@ def build_ideal(
     The only builder handed the simulated human. A demonstration not (bit-exactly) present in
     Xi_H is still its set's first row, so the set is Xi_H plus the demo.
     """
-    demos = _check_demos(demos)
-    feats = demo_features(demos, model)
-    alts, kinds = [], []
-    for i, (d, g) in enumerate(zip(demos, child_generators(rng, len(demos)), strict=True)):
-        r = human_choice_set(human, model, d.context, g)
-        rows = without_first_match(r.features, feats[i])
-        alts.append(rows)
-        kinds.append({"human": rows.shape[0]})
-    return assemble("ideal", feats, alts, kinds)
+    return build_from("ideal", ideal_fn, demos, model, rng, config, human=human)
 
 
 def with_birl_size(config: LearnerConfig, size: int) -> LearnerConfig:

@@ -1,4 +1,4 @@
-"""Learner configuration: the sizes of the baselines' choice sets (private)."""
+"""Learner configuration: the sizes of the baselines' choice sets, Ours' generators (private)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,9 @@ from typing import Any
 
 from .._errors import ConfigError
 
+#: Counterfactual kinds of Algorithm 1 (the generator names of ``choiceset.generators``).
+OURS_KINDS: tuple[str, ...] = ("noisy", "sparse", "consistent")
+
 
 def _opt_size(value: Any, name: str) -> int | None:
     if value is None:
@@ -16,6 +19,28 @@ def _opt_size(value: Any, name: str) -> int | None:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < 1:
         raise ConfigError(f"learner config {name!r} must be an integer >= 1 or None, got {value!r}")
     return int(value)
+
+
+def _ours_kinds(value: Any) -> tuple[str, ...]:
+    """Validated ``ours_kinds``: a non-empty list of distinct names of :data:`OURS_KINDS`,
+    returned in the canonical order of :data:`OURS_KINDS` (so equal subsets give equal sets)."""
+    if isinstance(value, str) or not isinstance(value, list | tuple):
+        raise ConfigError(
+            f"learner config 'ours_kinds' must be a list of generator names "
+            f"({', '.join(OURS_KINDS)}), got {value!r}"
+        )
+    names = list(value)
+    if not names:
+        raise ConfigError("learner config 'ours_kinds' must name at least one generator")
+    for n in names:
+        if n not in OURS_KINDS:
+            raise ConfigError(
+                f"learner config 'ours_kinds': unknown generator {n!r} "
+                f"(known: {', '.join(OURS_KINDS)})"
+            )
+    if len(set(names)) != len(names):
+        raise ConfigError(f"learner config 'ours_kinds' contains duplicates: {names}")
+    return tuple(k for k in OURS_KINDS if k in names)
 
 
 @dataclass(frozen=True)
@@ -39,6 +64,10 @@ class LearnerConfig:
         generators: the counterfactual generator config used by Ours and Noise: a
             :class:`~choiceset.generators.GeneratorConfig`, its ``to_dict()`` form, or ``None``
             for the generators' documented defaults (validated when first used).
+        ours_kinds: which counterfactual generators Ours uses (an ablation knob), a non-empty
+            subset of ``("noisy", "sparse", "consistent")`` (default: all three, Algorithm 1).
+            Stored in that canonical order whatever order it is given in. Only Ours' sets
+            change: Noise's default size stays the full Algorithm 1 count.
         include_demo: the demonstration is always a member of its own set (the paper's
             assumption xi in Xi_R). Kept as a documented constant; ``False`` is refused.
     """
@@ -47,6 +76,7 @@ class LearnerConfig:
     birl_fallback_size: int = 256
     noise_size: int | None = None
     generators: Any = None
+    ours_kinds: tuple[str, ...] = OURS_KINDS
     include_demo: bool = True
 
     def __post_init__(self) -> None:
@@ -59,6 +89,7 @@ class LearnerConfig:
             )
         object.__setattr__(self, "birl_size", _opt_size(self.birl_size, "birl_size"))
         object.__setattr__(self, "noise_size", _opt_size(self.noise_size, "noise_size"))
+        object.__setattr__(self, "ours_kinds", _ours_kinds(self.ours_kinds))
         for name in ("birl_fallback_size",):
             v = _opt_size(getattr(self, name), name)
             if v is None:
@@ -93,8 +124,9 @@ class LearnerConfig:
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-able form (``generators`` as a mapping or ``None``)."""
+        """Plain JSON-able form (``generators`` as a mapping or ``None``, ``ours_kinds`` a list)."""
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        out["ours_kinds"] = list(self.ours_kinds)
         g = self.generators
         out["generators"] = g.to_dict() if hasattr(g, "to_dict") else (dict(g) if g else None)
         return out

@@ -7,14 +7,19 @@ Work per repetition (features are computed once per trajectory and reused everyw
    reward, with common random numbers across betas (one uniform per context through each beta's
    inverse CDF over Xi_H sorted by reward), so curves are smooth in beta and beta = 0 is the
    uniform human;
-3. counterfactuals depend only on the demo: cached by (context index, Xi_H index) and reused
-   across betas; BIRL's random sets and the planner optima per context once;
+3. every learner is its registered per-demonstration alternatives function
+   (:class:`~choiceset.learners.Learner`): scope ``"demo"`` (Ours, Noise, Ideal) is cached by
+   (learner, context index, Xi_H index) and reused across betas; scope ``"context"`` (BIRL,
+   BIRL-optima) once per context; the planner optima are shared by BIRL and BIRL-optima;
 4. per beta and learner, one :func:`~choiceset.discrete_posterior` call.
 
-Seeding: ``root = SeedSequence(seed, spawn_key=(task_hash(task), repetition))`` is spawned into
-one stream per purpose in the fixed order :data:`PURPOSES`; per-context and per-demo streams are
-keyed children of those (``spawn_key + (j,)`` or ``+ (j, index)``), so every number depends only
-on (seed, task, repetition, purpose, key), never on worker, order, or which learners run.
+Seeding: ``root = SeedSequence(seed, spawn_key=(task_hash(task), repetition))``; its children
+``spawn_key + (p,)`` for ``p`` the position in the fixed order :data:`PURPOSES` are the streams
+of the contexts, the human and the five built-in learners; any other learner's stream is
+``spawn_key + (len(PURPOSES), sha256(name)[:4])``. Per-context and per-demo streams are keyed
+children of those (``+ (j,)`` or ``+ (j, index)``), so every number depends only on
+(seed, task, repetition, purpose, key), never on worker, order, which learners run, or which
+learners are registered.
 """
 
 from __future__ import annotations
@@ -34,21 +39,10 @@ from .._discrete import discrete_posterior
 from .._errors import ConfigError, EmptyError, ShapeError
 from .._validation import check_positive_int, check_rationality
 from ..tasks._protocol import Demonstration, Rollouts
-from ._builders import (
-    human_choice_set,
-    noise_alternatives,
-    noise_size_for,
-    ours_alternatives,
-    planner_optima,
-    random_feasible,
-    resolve_generator_config,
-    without_first_match,
-)
+from ._alternatives import TIMING_KEYS, AlternativesRequest, _Clock, call_alternatives
+from ._builders import human_choice_set, resolve_generator_config
 from ._config import LearnerConfig
-from ._registry import LEARNERS, get_learner
-
-#: Random-stream purposes, spawned in this order from the repetition's root SeedSequence.
-PURPOSES: tuple[str, ...] = ("contexts", "human", *LEARNERS)
+from ._registry import PURPOSES, Learner, get_learner
 
 #: Columns every row of :class:`RepetitionResult` has (plus ``mean_w0 .. mean_w{k-1}``).
 ROW_KEYS: tuple[str, ...] = (
@@ -70,8 +64,6 @@ ROW_KEYS: tuple[str, ...] = (
     "choice_set_size_min",
     "choice_set_size_max",
 )
-
-TIMING_KEYS: tuple[str, ...] = ("simulate", "generate", "plan", "infer")
 
 
 @dataclass(frozen=True)
@@ -108,10 +100,25 @@ def task_hash(task: str) -> int:
     return int.from_bytes(hashlib.sha256(task.encode("utf-8")).digest()[:4], "little")
 
 
+def _root(task: str, seed: int, repetition: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence(int(seed), spawn_key=(task_hash(task), int(repetition)))
+
+
 def repetition_streams(task: str, seed: int, repetition: int) -> dict[str, np.random.SeedSequence]:
     """One SeedSequence per purpose of :data:`PURPOSES` for this (task, seed, repetition)."""
-    root = np.random.SeedSequence(int(seed), spawn_key=(task_hash(task), int(repetition)))
-    return dict(zip(PURPOSES, root.spawn(len(PURPOSES)), strict=True))
+    return dict(zip(PURPOSES, _root(task, seed, repetition).spawn(len(PURPOSES)), strict=True))
+
+
+def learner_stream(
+    task: str, seed: int, repetition: int, learner: str | Learner
+) -> np.random.SeedSequence:
+    """The SeedSequence of one learner in this (task, seed, repetition): for a built-in learner
+    the same as ``repetition_streams(...)[name]``; for any other learner keyed by its name."""
+    lr = learner if isinstance(learner, Learner) else get_learner(learner)
+    root = _root(task, seed, repetition)
+    return np.random.SeedSequence(
+        root.entropy, spawn_key=(*root.spawn_key, *lr.stream), pool_size=root.pool_size
+    )
 
 
 def keyed(ss: np.random.SeedSequence, *key: int) -> np.random.Generator:
@@ -180,13 +187,15 @@ def run_repetition(
     Args:
         task: registered task id, e.g. ``"lavaworld-v0"``.
         task_params: keyword arguments for :func:`choiceset.tasks.make`.
-        learners: learner names from :data:`LEARNERS`, in the order of the output rows.
+        learners: learner names from :data:`LEARNERS` (built-in or added with
+            :func:`register_learner`), in the order of the output rows.
         rationalities: betas >= 0 (beta = 0 is a uniformly random human).
         n_demos: demonstrations (= contexts) per repetition.
         repetition: repetition index; each repetition redraws contexts, demos, counterfactuals
             and the baselines' sets.
         seed: experiment seed.
-        generators: :class:`~choiceset.generators.GeneratorConfig` as a dict (Ours and Noise).
+        generators: :class:`~choiceset.generators.GeneratorConfig` as a dict (Ours and Noise),
+            validated whichever learners run.
         learner_config: :class:`LearnerConfig` as a dict (strict).
 
     Returns:
@@ -213,68 +222,62 @@ def run_repetition(
         if cfg.generators is not None:
             raise ConfigError("give the generator config once: generators= or learner_config")
         cfg = replace(cfg, generators=generators)
-    if "ours" in names or "noise" in names:
-        cfg = replace(cfg, generators=resolve_generator_config(cfg))  # validate up front
+    cfg = replace(cfg, generators=resolve_generator_config(cfg))  # validate up front
+    learners_ = {m: get_learner(m) for m in names}
 
     from ..tasks import make
 
-    timings = dict.fromkeys(TIMING_KEYS, 0.0)
-    clock = time.perf_counter
+    clock = _Clock()
+    timings = clock.spent
     streams = repetition_streams(task, seed, repetition)
+    lstreams = {m: learner_stream(task, seed, repetition, lr) for m, lr in learners_.items()}
 
     # 1-2. simulate: contexts, Xi_H per context (features once), CRN demo draws per beta
-    t0 = clock()
-    tk = make(task, **(task_params or {}))
-    model, hyps = tk.model, np.asarray(tk.model.hypotheses, dtype=np.float64)
-    true_w = hyps[tk.true_index]
-    contexts = np.asarray(tk.sample_contexts(n_demos, keyed(streams["contexts"], 0)), float)
-    if contexts.ndim != 2 or contexts.shape[0] != n_demos:
-        raise ShapeError(
-            f"sample_contexts returned shape {contexts.shape}, expected ({n_demos}, c)"
-        )
-    xi_h: list[Rollouts] = []
-    demo_idx = np.empty((betas.size, n_demos), dtype=np.int64)
-    for j in range(n_demos):
-        r = human_choice_set(tk.human, model, contexts[j], keyed(streams["human"], 0, j))
-        xi_h.append(r)
-        rewards = r.features @ true_w
-        u = keyed(streams["human"], 1, j).random()
-        demo_idx[:, j] = boltzmann_indices(rewards, betas, u)
-    timings["simulate"] += clock() - t0
-
-    def demo(j: int, i: int) -> Demonstration:
-        return Demonstration(contexts[j], xi_h[j].inputs[i], xi_h[j].states[i])
-
-    # 3. beta-independent pieces, cached
-    optima: dict[int, np.ndarray] = {}
-    if "birl" in names or "birl-optima" in names:
-        t0 = clock()
+    with clock.timed("simulate"):
+        tk = make(task, **(task_params or {}))
+        model, hyps = tk.model, np.asarray(tk.model.hypotheses, dtype=np.float64)
+        true_w = hyps[tk.true_index]
+        contexts = np.asarray(tk.sample_contexts(n_demos, keyed(streams["contexts"], 0)), float)
+        if contexts.ndim != 2 or contexts.shape[0] != n_demos:
+            raise ShapeError(
+                f"sample_contexts returned shape {contexts.shape}, expected ({n_demos}, c)"
+            )
+        xi_h: list[Rollouts] = []
+        demo_idx = np.empty((betas.size, n_demos), dtype=np.int64)
         for j in range(n_demos):
-            optima[j] = planner_optima(model, contexts[j]).features
-        timings["plan"] += clock() - t0
-    birl_random: dict[int, np.ndarray] = {}
-    if "birl" in names:
-        t0 = clock()
-        for j in range(n_demos):
-            n_rand = cfg.birl_size if cfg.birl_size is not None else len(xi_h[j])
-            birl_random[j] = random_feasible(
-                model, contexts[j], n_rand, keyed(streams["birl"], j)
-            ).features
-        timings["generate"] += clock() - t0
-    cf_cache: dict[tuple[str, int, int], np.ndarray] = {}
+            r = human_choice_set(tk.human, model, contexts[j], keyed(streams["human"], 0, j))
+            xi_h.append(r)
+            rewards = r.features @ true_w
+            u = keyed(streams["human"], 1, j).random()
+            demo_idx[:, j] = boltzmann_indices(rewards, betas, u)
+    k = hyps.shape[1]
 
-    def counterfactuals(method: str, j: int, i: int) -> np.ndarray:
-        key = (method, j, i)
-        if key not in cf_cache:
-            t0 = clock()
-            rng = keyed(streams[method], j, i)
-            if method == "ours":
-                r = ours_alternatives(demo(j, i), model, rng, cfg, source=j)
-            else:
-                r = noise_alternatives(demo(j, i), model, rng, cfg, noise_size_for(cfg), source=j)
-            cf_cache[key] = r.features
-            timings["generate"] += clock() - t0
-        return cf_cache[key]
+    # 3. each learner's alternatives, cached: (learner, j, Xi_H index) or (learner, j)
+    cache: dict[tuple[str, ...], np.ndarray] = {}
+    shared: dict[Any, Any] = {}  # per (key, context): e.g. the planner optima
+
+    def alternatives(lr: Learner, j: int, i: int) -> np.ndarray:
+        per_demo = lr.scope == "demo"
+        key = (lr.name, j, i) if per_demo else (lr.name, j)
+        if key not in cache:
+            req = AlternativesRequest(
+                lr.name,
+                model,
+                contexts[j],
+                j,
+                Demonstration(contexts[j], xi_h[j].inputs[i], xi_h[j].states[i])
+                if per_demo
+                else None,
+                xi_h[j].features[i] if per_demo else None,
+                keyed(lstreams[lr.name], *key[1:]),
+                cfg,
+                len(xi_h[j]),
+                (lambda: xi_h[j]) if lr.needs_human else None,
+                clock,
+                shared,
+            )
+            cache[key] = call_alternatives(lr.alternatives, req, k, clock).features.reshape(-1, k)
+        return cache[key]
 
     # 4. per beta, per learner: one posterior
     rows_by_method: dict[str, list[dict[str, Any]]] = {m: [] for m in names}
@@ -283,21 +286,13 @@ def run_repetition(
         idx = demo_idx[b]
         dfeats = np.stack([xi_h[j].features[idx[j]] for j in range(n_demos)])
         for m in names:
-            sets = []
-            for j in range(n_demos):
-                if m in ("ours", "noise"):
-                    alt = counterfactuals(m, j, int(idx[j]))
-                elif m == "birl":
-                    alt = np.vstack([optima[j], birl_random[j]])
-                elif m == "birl-optima":
-                    alt = optima[j]
-                else:  # ideal: Xi_H, the demo (a member) moved to the front
-                    alt = without_first_match(xi_h[j].features, dfeats[j])
-                sets.append(np.vstack([dfeats[j : j + 1], alt]))
-            t0 = clock()
-            cs = ChoiceSets.per_demo(sets)
-            post = discrete_posterior(dfeats, cs, hyps, beta)
-            timings["infer"] += clock() - t0
+            sets = [
+                np.vstack([dfeats[j : j + 1], alternatives(learners_[m], j, int(idx[j]))])
+                for j in range(n_demos)
+            ]
+            with clock.timed("infer"):
+                cs = ChoiceSets.per_demo(sets)
+                post = discrete_posterior(dfeats, cs, hyps, beta)
             ent = post.entropy
             if m == "ideal":
                 ideal_entropy[b] = ent
@@ -329,5 +324,6 @@ def run_repetition(
             for b, row in enumerate(rows_by_method[m]):
                 row["risk"] = row["entropy"] - ideal_entropy[b]
     rows = [row for m in names for row in rows_by_method[m]]
+    timings = dict(timings)
     timings["total"] = time.perf_counter() - t_start
     return RepetitionResult(rows, timings)
