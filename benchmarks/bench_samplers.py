@@ -28,6 +28,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -52,30 +53,34 @@ def synthetic_posterior(
 
 
 def _plan(m: int, quick: bool) -> dict[str, dict]:
-    """Per-method settings: chains, warm-up, draws (smaller for big M and --quick)."""
+    """Per-method settings by regime: chains, warm-up, draws (smaller for big M and --quick).
+
+    Chains per regime: at M = 1e2 an evaluation is Python overhead, so many chains (1024 IMH,
+    256 HMC) are nearly free; at M >= 1e4 the cost is proportional to chains x M, so few,
+    longer chains (16-32) waste less on warm-up and give R-hat enough draws per chain
+    (R-hat - 1 is about 1 / (2 ESS per split chain) even for a converged sampler).
+    """
     scale = 0.5 if quick else 1.0
     if m <= 100:
         plan = {
             "mh": dict(num_samples=5000, warmup=1000),
             "rwmh": dict(num_chains=64, num_samples=1000, warmup=1000),
             "imh": dict(num_chains=1024, num_samples=300, warmup=60),
-            "hmc": dict(num_chains=256, num_samples=500, warmup=300),
-            "auto": dict(num_chains=256, num_samples=500, warmup=None),
+            "hmc": dict(num_chains=256, num_samples=500, warmup=200),
+            "auto": dict(num_chains=1024, num_samples=300, warmup=None),
         }
     elif m <= 10_000:
         plan = {
             "mh": dict(num_samples=3000, warmup=1000),
             "rwmh": dict(num_chains=64, num_samples=1000, warmup=1000),
-            "imh": dict(num_chains=256, num_samples=400, warmup=60),
-            "hmc": dict(num_chains=64, num_samples=500, warmup=300),
-            "auto": dict(num_chains=64, num_samples=500, warmup=None),
+            "imh": dict(num_chains=32, num_samples=1000, warmup=100),
+            "hmc": dict(num_chains=16, num_samples=1000, warmup=300),
+            "auto": dict(num_chains=16, num_samples=1000, warmup=None),
         }
-    else:
+    else:  # M = 1e6: one short baseline MH run for scale and the auto method only
         plan = {
-            "mh": dict(num_samples=300, warmup=100),
-            "rwmh": dict(num_chains=64, num_samples=60, warmup=60),
-            "imh": dict(num_chains=64, num_samples=150, warmup=40),
-            "auto": dict(num_chains=64, num_samples=150, warmup=40),
+            "mh": dict(num_samples=200, warmup=50),
+            "auto": dict(num_chains=16, num_samples=800, warmup=None),
         }
     for p in plan.values():
         p["num_samples"] = max(50, int(p["num_samples"] * scale))
@@ -90,37 +95,150 @@ def _run(demos, feats, beta, method, seed, **kw):
         return cs.sample_posterior(demos, feats, beta, prior=prior, method=method, rng=seed, **kw)
 
 
-def bench_one(k: int, m: int, beta: float, quick: bool) -> list[dict]:
+def _row(k, m, beta, method, res, ref, **extra) -> dict:
+    err = np.abs(res.mean - ref.mean) / np.sqrt(res.mcse**2 + ref.mcse**2)
+    return dict(
+        k=k,
+        M=m,
+        beta=beta,
+        method=method,
+        resolved=res.method,
+        chains=res.num_chains,
+        draws=res.num_draws,
+        ess_per_second=res.ess_per_second,
+        min_ess=float(res.ess.min()),
+        rhat=float(res.rhat.max()),
+        seconds=res.seconds,
+        acceptance=res.acceptance,
+        max_err_mcse=float(err.max()),
+        within_3_mcse=bool(err.max() <= 3.0),
+        converged=bool(res.rhat.max() <= 1.01 and res.ess.min() >= 100),
+        ref_rhat=float(ref.rhat.max()),
+        **extra,
+    )
+
+
+def bench_one(k: int, m: int, beta: float, quick: bool, nuts: bool = False) -> list[dict]:
     demos, feats = synthetic_posterior(k, m, beta, seed=0)
     plan = _plan(m, quick)
-    ref_method = "hmc" if m <= 10_000 else "imh"
-    rp = dict(plan[ref_method])
-    rp["num_samples"] *= 4 if m <= 10_000 else 2
+    if m <= 10_000:  # reference: 4x longer HMC, another seed
+        ref_method, rp = "hmc", dict(plan["hmc"])
+        rp["num_samples"] *= 4
+    else:  # M = 1e6: the method auto picks, 2x longer, another seed
+        ref_method = "auto"
+        rp = dict(plan["auto"])
+        rp["num_samples"] *= 2
     ref = _run(demos, feats, beta, ref_method, 999, **rp)
     rows = []
     for method, opts in plan.items():
         res = _run(demos, feats, beta, method, 1, **opts)
-        err = np.abs(res.mean - ref.mean) / np.sqrt(res.mcse**2 + ref.mcse**2)
-        rows.append(
-            dict(
-                k=k,
-                M=m,
-                beta=beta,
-                method=method,
-                resolved=res.method,
-                chains=res.num_chains,
-                draws=res.num_draws,
-                ess_per_second=res.ess_per_second,
-                min_ess=float(res.ess.min()),
-                rhat=float(res.rhat.max()),
-                seconds=res.seconds,
-                acceptance=res.acceptance,
-                max_err_mcse=float(err.max()),
-                within_3_mcse=bool(err.max() <= 3.0),
-                converged=bool(res.rhat.max() <= 1.01 and res.ess.min() >= 100),
-                ref_rhat=float(ref.rhat.max()),
+        rows.append(_row(k, m, beta, method, res, ref))
+    if nuts and m <= 10_000:
+        rows.extend(_bench_nuts(k, m, beta, demos, feats, ref, quick))
+    return rows
+
+
+# -- NUTS baselines (only where jax + blackjax / numpyro are installed) --------------------------
+class _Timed:
+    """A PosteriorSamples-like record of an external sampler's draws (for :func:`_row`)."""
+
+    def __init__(self, method: str, samples: np.ndarray, seconds: float, acceptance: float):
+        from choiceset._continuous._diagnostics import summarize
+
+        self.method, self.samples, self.seconds = method, samples, seconds
+        self.ess, self.rhat, self.mcse = summarize(samples)
+        self.mean = samples.reshape(-1, samples.shape[2]).mean(axis=0)
+        self.num_chains, self.num_draws = samples.shape[:2]
+        self.acceptance = acceptance
+        self.ess_per_second = float(self.ess.min() / seconds)
+
+
+def _jax_logdensity(demos, feats, beta):
+    import jax.numpy as jnp
+    from jax.scipy.special import logsumexp
+
+    f = jnp.asarray(feats)
+    sum_phi = jnp.asarray(demos.sum(axis=0))
+    n = demos.shape[0]  # the demos are rows of the set already (choiceset adds missing ones)
+
+    def logdensity(theta):
+        return beta * theta @ sum_phi - n * logsumexp(beta * (f @ theta)) - 0.5 * theta @ theta
+
+    return logdensity
+
+
+def _bench_nuts(k, m, beta, demos, feats, ref, quick) -> list[dict]:
+    rows: list[dict] = []
+    try:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+    except ImportError:
+        return rows
+    chains, warm, draws = 4, 500, (500 if quick else 1000)
+    logdensity = _jax_logdensity(demos, feats, beta)
+    try:
+        import blackjax
+
+        def one_chain(x0, kw, kr):
+            wa = blackjax.window_adaptation(blackjax.nuts, logdensity, target_acceptance_rate=0.8)
+            (state, params), _ = wa.run(kw, x0, num_steps=warm)
+            kernel = blackjax.nuts(logdensity, **params).step
+
+            def body(s, kk):
+                s, info = kernel(kk, s)
+                return s, (s.position, info.acceptance_rate)
+
+            _, (pos, acc) = jax.lax.scan(body, state, jax.random.split(kr, draws))
+            return pos, acc
+
+        run_chains = jax.jit(jax.vmap(one_chain))  # compiled once, on the first call
+
+        def run_blackjax(key):
+            k_init, k_warm, k_run = jax.random.split(key, 3)
+            init = 0.1 * jax.random.normal(k_init, (chains, k))
+            pos, acc = run_chains(
+                init, jax.random.split(k_warm, chains), jax.random.split(k_run, chains)
             )
-        )
+            return np.asarray(pos), float(np.mean(np.asarray(acc)))
+
+        for label, key in (("blackjax-nuts (+compile)", 0), ("blackjax-nuts", 1)):
+            t0 = time.perf_counter()
+            pos, acc = run_blackjax(jax.random.PRNGKey(key))
+            sec = time.perf_counter() - t0
+            rows.append(_row(k, m, beta, label, _Timed(label, pos, sec, acc), ref))
+    except ImportError:
+        pass
+    try:
+        import numpyro
+        from numpyro.infer import MCMC, NUTS
+
+        for dense in (False, True):
+            kern = NUTS(potential_fn=lambda th: -logdensity(th), dense_mass=dense)
+            mc = MCMC(
+                kern,
+                num_warmup=warm,
+                num_samples=draws,
+                num_chains=chains,
+                chain_method="vectorized",
+                progress_bar=False,
+            )
+            name = "numpyro-nuts" + ("-dense" if dense else "")
+            for label, key in ((name + " (+compile)", 0), (name, 1)):
+                init = 0.1 * np.random.default_rng(key).standard_normal((chains, k))
+                t0 = time.perf_counter()
+                mc.run(
+                    jax.random.PRNGKey(key),
+                    init_params=jax.numpy.asarray(init),
+                    extra_fields=("accept_prob",),
+                )
+                pos = np.asarray(mc.get_samples(group_by_chain=True))
+                sec = time.perf_counter() - t0
+                acc = float(np.mean(mc.get_extra_fields()["accept_prob"]))
+                rows.append(_row(k, m, beta, label, _Timed(label, pos, sec, acc), ref))
+        del numpyro
+    except ImportError:
+        pass
     return rows
 
 
@@ -174,6 +292,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--ks", default="4,16")
     ap.add_argument("--ms", default=None, help="comma list (default 100,10000,1000000)")
     ap.add_argument("--betas", default="1,10")
+    ap.add_argument(
+        "--big-betas", default="1", help="betas of the M = 1e6 rows (default 1, as the issue)"
+    )
+    ap.add_argument("--nuts", action="store_true", help="also run BlackJAX / NumPyro NUTS")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     ms = args.ms or ("100,10000" if args.quick else "100,10000,1000000")
@@ -181,9 +303,11 @@ def main(argv: list[str] | None = None) -> None:
     t0 = time.perf_counter()
     for m in [int(float(x)) for x in ms.split(",")]:
         for k in [int(x) for x in args.ks.split(",")]:
-            for beta in [float(x) for x in args.betas.split(",")]:
-                rows.extend(bench_one(k, m, beta, args.quick))
-                _print(rows[-len(_plan(m, args.quick)) :])
+            betas = args.big_betas if m > 10_000 else args.betas
+            for beta in [float(x) for x in betas.split(",")]:
+                new = bench_one(k, m, beta, args.quick, nuts=args.nuts)
+                rows.extend(new)
+                _print(new)
     _print(rows)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -192,6 +316,8 @@ def main(argv: list[str] | None = None) -> None:
         seconds=time.perf_counter() - t0,
         machine=platform.platform(),
         python=platform.python_version(),
+        command=" ".join(["python benchmarks/bench_samplers.py", *(argv or sys.argv[1:])]),
+        blas_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
     )
     out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"wrote {out}")

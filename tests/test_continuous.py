@@ -361,3 +361,77 @@ def test_bad_inputs_raise_package_errors():
         ld(np.zeros((2, 4)))
     with pytest.raises(cs.NonFiniteError):
         ld(np.full((1, 3), np.nan))
+
+
+# -- round 2: HMC trajectory randomisation, IMH refit, auto rule, chain counts -----------------
+def _lag1(x: np.ndarray) -> np.ndarray:
+    """Lag-1 autocorrelation per dimension of ``x (chains, draws, k)``, pooled over chains."""
+    d = x - x.mean(axis=1, keepdims=True)
+    return (d[:, 1:] * d[:, :-1]).sum(axis=(0, 1)) / (d * d).sum(axis=(0, 1))
+
+
+def test_hmc_draws_are_not_antithetic():
+    """With a randomised quarter-period trajectory, successive HMC draws are nearly
+    uncorrelated in theta *and* in |theta - median| (a half-period trajectory flips x -> -x:
+    lag-1 of theta near -0.7 and of the folded draws near +0.7, which inflated the folded
+    R-hat). The bound 0.35 is > 8 standard errors (1/sqrt(64 * 400) = 0.006) from both."""
+    demos, feats = _problem(3, 100, 5, seed=12)
+    res = cs.sample_posterior(
+        demos,
+        feats,
+        1.0,
+        prior=cs.GaussianPrior(np.zeros(3)),
+        method="hmc",
+        rng=3,
+        num_chains=64,
+        num_samples=400,
+    )
+    med = np.median(res.flat, axis=0)
+    assert np.all(np.abs(_lag1(res.samples)) < 0.35)
+    assert np.all(np.abs(_lag1(np.abs(res.samples - med))) < 0.35)
+    assert res.rhat.max() < 1.01 and not res.warnings
+
+
+def test_auto_rule_and_laplace_ess_fraction():
+    """Near-Gaussian posterior (k=4, beta=1): the Laplace check's ESS fraction is high and auto
+    picks the independence sampler; the skewed k=16, beta=10 posterior gets HMC."""
+    demos, feats = _problem(4, 100, 5, seed=0)
+    prior = cs.GaussianPrior(np.zeros(4))
+    lap = cs.laplace(demos, feats, 1.0, prior=prior, rng=0, check_draws=256)
+    assert 0.5 <= lap.ess_fraction <= 1.0
+    res = cs.sample_posterior(demos, feats, 1.0, prior=prior, rng=1, num_samples=200)
+    assert res.method == "imh" and res.num_chains == 256
+    d16, f16 = _problem(16, 100, 5, seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        lap16 = cs.laplace(d16, f16, 10.0, prior=cs.GaussianPrior(np.zeros(16)), rng=0)
+        assert lap16.ess_fraction < 0.5
+        r16 = cs.sample_posterior(
+            d16, f16, 10.0, prior=cs.GaussianPrior(np.zeros(16)), rng=1, num_samples=20, warmup=20
+        )
+    assert r16.method == "hmc"
+
+
+def test_default_chains_by_regime():
+    from choiceset._continuous._api import default_chains
+
+    assert default_chains("mh", 10**6) == 1
+    assert [default_chains("hmc", m) for m in (100, 10**4, 10**6)] == [256, 64, 16]
+
+
+def test_weighted_proposal_fit_recovers_moments():
+    """Importance-weighted refit: draws from a wide t proposal, weighted to N(mu, S), give mu
+    and S back within a few standard errors of the weighted estimate (n = 20000)."""
+    from scipy.stats import multivariate_normal
+
+    from choiceset._continuous._samplers import TProposal, fit_proposal_weighted
+
+    rng = np.random.default_rng(0)
+    mu, cov = np.array([1.0, -2.0]), np.array([[1.0, 0.5], [0.5, 2.0]])
+    q = TProposal(np.zeros(2), 2.5 * np.eye(2), 5.0)
+    x, lq = q.sample_and_log_prob(rng, 20000)
+    np.testing.assert_allclose(lq, q.log_prob(x), rtol=1e-12)
+    lw = multivariate_normal(mu, cov).logpdf(x) - lq
+    fit = fit_proposal_weighted(x, lw, np.inf)
+    np.testing.assert_allclose(fit.mean, mu, atol=0.1)
+    np.testing.assert_allclose(fit.chol @ fit.chol.T, cov, atol=0.2)

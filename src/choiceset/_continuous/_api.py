@@ -14,20 +14,27 @@ Methods (``method=``):
 ``"hmc"``
     Many-chain HMC with a dense mass matrix. Chains start from draws of the Laplace
     approximation, whose covariance is the first mass matrix; warm-up re-estimates the
-    covariance from all chains pooled (two windows) and tunes one shared step size by dual
-    averaging to acceptance 0.7. Each transition integrates for ``trajectory_length``
-    (default 2.5, in whitened units, so about a quarter period of the preconditioned
-    posterior) with the step size jittered by +-20 %.
+    covariance from all chains pooled (two windows, at 40 % and 85 % of warm-up) and tunes
+    one shared step size by dual averaging to acceptance 0.75; nothing adapts after warm-up.
+    Each transition integrates for a random length ``t ~ U((1 - jitter) L, (1 + jitter) L)``
+    with ``L = trajectory_length`` (default pi/2 in whitened units: a quarter period of the
+    Gaussian part, so successive draws are nearly uncorrelated; ``jitter`` 0.25) using
+    ``ceil(t / step)`` leapfrog steps.
 ``"mala"``
-    The same as ``"hmc"`` with one leapfrog step (preconditioned Langevin), target 0.574.
+    The same as ``"hmc"`` with one leapfrog step (preconditioned Langevin), target 0.574,
+    step size jittered by +-25 %.
 ``"imh"``
-    Many-chain independence MH with a multivariate Student-t proposal (``df`` default 7)
-    centred at the Laplace approximation. During warm-up the proposal is refitted twice to
-    the pooled chain states (mean and covariance), then frozen.
+    Many-chain independence MH with a multivariate Student-t proposal (``df`` default 20:
+    polynomial tails, so the weights p/q stay bounded under the Gaussian-tailed posteriors
+    of all three priors, yet close enough to a Gaussian to accept ~90 % near-Gaussian moves)
+    centred at the Laplace approximation. During warm-up the proposal is refitted twice (at
+    half and at the end of warm-up) to the importance-weighted moments of all the proposals
+    made so far (truncated IS weights p/q), shrunk towards the Laplace fit as if it were
+    ``laplace_weight * k`` (default 10 k) effective draws, then frozen.
 ``"auto"``
-    Fits the Laplace approximation and runs its PSIS check (256 draws): if the Pareto k is
-    at most 0.5 the posterior is close to Gaussian and ``"imh"`` is used; otherwise
-    ``"hmc"``.
+    Fits the Laplace approximation and runs its importance-sampling check (256 draws): if the
+    relative IS effective sample size is at least 0.5 and the PSIS Pareto k at most 0.7, the
+    posterior is close to Gaussian and ``"imh"`` is used; otherwise ``"hmc"``.
 """
 
 from __future__ import annotations
@@ -50,7 +57,7 @@ from ._priors import Prior, SpherePrior
 from ._samplers import (
     DualAveraging,
     TProposal,
-    fit_proposal,
+    fit_proposal_weighted,
     hmc_init,
     hmc_step,
     imh_init,
@@ -61,8 +68,13 @@ from ._samplers import (
     safe_cholesky,
 )
 
-#: Pareto k below which ``"auto"`` trusts the Laplace-based independence sampler.
-AUTO_PARETO_K = 0.5
+#: ``"auto"`` uses the Laplace-based independence sampler when the relative importance-sampling
+#: ESS of the Laplace check is at least this (the independence sampler's draws are then nearly
+#: independent) ...
+AUTO_ESS_FRACTION = 0.5
+#: ... and the PSIS Pareto k is at most this (the usual PSIS reliability bound; with nearly
+#: constant weights k-hat itself is noisy, so the ESS fraction is the main criterion).
+AUTO_PARETO_K = 0.7
 
 
 @dataclass(frozen=True)
@@ -206,48 +218,62 @@ def _run_rw(ld, rng, num_samples, num_chains, warmup, init, opts, single):
 
 
 def _run_hmc(ld, rng, num_samples, num_chains, warmup, init, opts, lap_z):
+    """HMC (or MALA with ``num_steps=1``) with a randomised trajectory length.
+
+    Every transition draws one trajectory length ``t ~ U((1 - j) L, (1 + j) L)`` (shared by the
+    chains, independent of the state, so each transition is a valid mixture of HMC kernels) and
+    integrates it with ``n = ceil(t / eps)`` steps of size ``t / n``. With the dense mass matrix
+    the posterior is whitened, so ``L = pi / 2`` is a quarter period of its Gaussian part:
+    successive draws are nearly uncorrelated in both theta and |theta - median| (a fixed
+    length near a half period makes the draws antithetic, x -> -x, which correlates the
+    folded draws and inflates ArviZ's folded R-hat on short chains).
+    """
     mean_z, cov_z = lap_z
     chol = safe_cholesky(cov_z)
     if init is None:
         init = mean_z + rng.standard_normal((num_chains, ld.dim)) @ chol.T
-    state = hmc_init(init, ld.value_and_grad_unchecked)
+    vg = ld.value_and_grad_unchecked
+    state = hmc_init(init, vg)
     length = float(opts["trajectory_length"])
     max_steps = int(opts["max_steps"])
     fixed_steps = opts["num_steps"]
-    eps = float(opts["step_size"]) if opts["step_size"] else min(1.0, length)
     jitter = float(opts["jitter"])
+    if not (length > 0 and 0 <= jitter < 1):
+        raise ConfigError("trajectory_length must be > 0 and jitter in [0, 1)")
+    eps = float(opts["step_size"]) if opts["step_size"] else min(1.0, length)
 
-    def n_steps(e: float) -> int:
-        if fixed_steps is not None:
-            return int(fixed_steps)
-        return int(min(max_steps, max(1, np.ceil(length / e))))
+    def transition(g: np.random.Generator, s: Any, e: float) -> tuple[Any, Any]:
+        u = 1 + jitter * (2 * g.random() - 1)
+        if fixed_steps is not None:  # MALA / fixed-step HMC: jitter the step size
+            return hmc_step(g, s, vg, e * u, int(fixed_steps), chol)
+        t = length * u
+        n = int(min(max_steps, max(1, np.ceil(t / e))))
+        return hmc_step(g, s, vg, min(e, t / n), n, chol)
 
     da = DualAveraging(eps, float(opts["target_accept"]))
-    w1, w2, w3 = int(0.15 * warmup), int(0.4 * warmup), int(0.9 * warmup)
+    # windows: [0, w1) fast start (step size only); [w1, w2) and [w2, w3) pooled covariance
+    # windows (dense mass matrix from all chains); [w3, warmup) step size with the final metric
+    w1, w2, w3 = int(0.15 * warmup), int(0.4 * warmup), int(0.85 * warmup)
     keep: list[np.ndarray] = []
     for i in range(warmup):
-        e = eps * (1 + jitter * (2 * rng.random() - 1))
-        state, info = hmc_step(rng, state, ld.value_and_grad_unchecked, e, n_steps(eps), chol)
+        state, info = transition(rng, state, eps)
         eps = da.update(float(info.acceptance_rate.mean()))
         if w1 <= i < w3:
             keep.append(state.position)
         if i + 1 in (w2, w3) and keep:
             chol = safe_cholesky(pooled_cov(np.concatenate(keep)))
+            state = hmc_init(state.position, vg)
             keep = []
-            eps = max(eps, 0.3 * length if fixed_steps is None else eps)
+            eps = max(eps, 0.3 * length) if fixed_steps is None else eps
             da.reset(eps)
     if warmup:
         eps = da.final
-    nst = n_steps(eps)
-
-    def step(g: np.random.Generator, s: Any) -> Any:
-        e = eps * (1 + jitter * (2 * g.random() - 1))
-        return hmc_step(g, s, ld.value_and_grad_unchecked, e, nst, chol)
-
+    step = lambda g, s: transition(g, s, eps)  # noqa: E731
     return _collect(step, state, rng, num_samples)
 
 
 def _run_imh(ld, rng, num_samples, num_chains, warmup, init, opts, lap_z):
+    """Independence MH; warm-up refits the t proposal to importance-weighted proposals."""
     mean_z, cov_z = lap_z
     df = float(opts["df"])
     if not df > 0:
@@ -258,15 +284,22 @@ def _run_imh(ld, rng, num_samples, num_chains, warmup, init, opts, lap_z):
     z0 = prop.sample(rng, num_chains) if init is None else init
     state = imh_init(z0, ld.value_unchecked, prop)
     refits = (warmup // 2, warmup) if opts["refit"] else ()
-    keep: list[np.ndarray] = []
+    xs: list[np.ndarray] = []
+    lws: list[np.ndarray] = []
     for i in range(warmup):
-        state, _ = imh_step(rng, state, ld.value_unchecked, prop)
-        if i >= warmup // 4:
-            keep.append(state.position)
-        if i + 1 in refits and len(keep) >= 2:
-            prop = fit_proposal(np.concatenate(keep), df, scale)
+        state, info = imh_step(rng, state, ld.value_unchecked, prop)
+        xs.append(info.proposal)
+        lws.append(info.log_weight)
+        if i + 1 in refits:  # all warm-up proposals so far, each weighted against its own q
+            prop = fit_proposal_weighted(
+                np.concatenate(xs),
+                np.concatenate(lws),
+                df,
+                scale,
+                base=(mean_z, cov_z),
+                base_weight=float(opts["laplace_weight"]) * ld.dim,
+            )
             state = state._replace(logq=prop.log_prob(state.position))
-            keep = []
     step = lambda g, s: imh_step(g, s, ld.value_unchecked, prop)  # noqa: E731
     return _collect(step, state, rng, num_samples)
 
@@ -275,17 +308,34 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
     "mh": {"step_size": 0.05},
     "rwmh": {"step_size": 0.1, "target_accept": 0.234, "adapt_cov": False},
     "hmc": {
-        "trajectory_length": 2.5,
+        "trajectory_length": float(np.pi / 2),
         "step_size": None,
         "num_steps": None,
-        "target_accept": 0.7,
+        "target_accept": 0.75,
         "max_steps": 64,
-        "jitter": 0.2,
+        "jitter": 0.25,
     },
     "mala": {"step_size": None, "target_accept": 0.574, "jitter": 0.2},
-    "imh": {"df": 7.0, "scale": 1.0, "refit": True},
+    "imh": {"df": 20.0, "scale": 1.0, "refit": True, "laplace_weight": 10.0},
 }
-_CHAINS = {"mh": 1, "rwmh": 64, "hmc": 64, "mala": 64, "imh": 64}
+
+
+def default_chains(method: str, rows: int) -> int:
+    """Chains run together when ``num_chains`` is not given, by regime.
+
+    ``"mh"`` is one chain. The many-chain methods use 256 chains for small problems (at most
+    1,000 choice-set rows: a batched evaluation costs Python overhead, so more chains are
+    nearly free), 64 up to 10^5 rows, and 16 above (each evaluation then costs memory
+    bandwidth in proportion to the chains, and fewer, longer chains waste less on warm-up and
+    give R-hat its per-chain effective sample size).
+    """
+    if method == "mh":
+        return 1
+    if rows <= 1_000:
+        return 256
+    return 64 if rows <= 100_000 else 16
+
+
 _WARMUP = {"mh": 1000, "rwmh": 1000, "hmc": 300, "mala": 500, "imh": 100}
 METHODS = ("auto", *_DEFAULTS)
 
@@ -316,7 +366,8 @@ def sample_posterior(
             module documentation for what each does and its options).
         rng: numpy Generator, SeedSequence or int seed (required; same seed, same draws).
         num_samples: draws kept per chain after warm-up.
-        num_chains: chains run together (default 1 for ``"mh"``, else 64).
+        num_chains: chains run together (default: :func:`default_chains`, i.e. 1 for
+            ``"mh"``, else 256 / 64 / 16 for up to 1e3 / 1e5 / more choice-set rows).
         warmup: warm-up (adaptation/burn-in) iterations per chain (default: per method).
         init: optional ``(num_chains, k)`` starting theta.
         **method_options: options of the method (e.g. ``step_size`` for ``"mh"``).
@@ -339,9 +390,14 @@ def sample_posterior(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             lap = laplace_from_density(ld, rng, check_draws=256)
-        method = "imh" if lap.pareto_k <= AUTO_PARETO_K else "hmc"
+        near_gaussian = lap.pareto_k <= AUTO_PARETO_K and lap.ess_fraction >= AUTO_ESS_FRACTION
+        method = "imh" if near_gaussian else "hmc"
     opts = _options(method, method_options, _DEFAULTS[method])
-    chains = _CHAINS[method] if num_chains is None else check_positive_int(num_chains, "num_chains")
+    chains = (
+        default_chains(method, ld.rows)
+        if num_chains is None
+        else check_positive_int(num_chains, "num_chains")
+    )
     nwarm = _WARMUP[method] if warmup is None else check_positive_int(warmup, "warmup", minimum=0)
     z_init = None
     if init is not None:

@@ -59,83 +59,102 @@ class _Kernel:
     def _rows_per_block(self, c: int) -> int:
         return max(256, _BLOCK_ENTRIES // max(c, 1))
 
+    def _rewards(self, bw: np.ndarray, a: int = 0, b: int | None = None) -> np.ndarray:
+        """``(C, b - a)`` rewards ``beta W @ F[a:b].T`` (a fresh, C-contiguous buffer)."""
+        fb = self.F if (a == 0 and b is None) else self.F[a:b]
+        return bw @ fb.T
+
     # -- log partition and its gradient -----------------------------------------------------
+    # Layout: rewards are (C, M) with M contiguous, so max / subtract / exp / sum run in place
+    # over contiguous rows (about 3x faster than the (M, C) layout at M >= 1e4).
     def logz(self, W: np.ndarray) -> np.ndarray:
-        """``(G, C)`` log-partition of every set."""
-        wt = self.beta * W.T  # (k, C)
-        c = wt.shape[1]
+        """``(C, G)`` log-partition of every set for the C weight vectors ``W`` (C, k)."""
+        bw = self.beta * W
+        c = bw.shape[0]
         rows = self._rows_per_block(c)
         if self.M <= rows:
-            r = self.F @ wt
+            r = self._rewards(bw)
             if self.G == 1:
-                m = r.max(axis=0)
-                return (m + np.log(np.exp(r - m).sum(axis=0)))[None, :]
+                m = r.max(axis=1, keepdims=True)
+                r -= m
+                np.exp(r, out=r)
+                return m + np.log(r.sum(axis=1, keepdims=True))
             starts = self.offsets[:-1]
-            m = np.maximum.reduceat(r, starts, axis=0)
-            e = np.exp(r - np.repeat(m, self.sizes, axis=0))
-            return m + np.log(np.add.reduceat(e, starts, axis=0))
-        acc = np.full((self.G, c), -np.inf)
+            m = np.maximum.reduceat(r, starts, axis=1)
+            r -= np.repeat(m, self.sizes, axis=1)
+            np.exp(r, out=r)
+            return m + np.log(np.add.reduceat(r, starts, axis=1))
+        acc = np.full((c, self.G), -np.inf)
         for a, b, starts, ids in self._blocks(rows):
-            r = self.F[a:b] @ wt
-            m = np.maximum.reduceat(r, starts, axis=0)
+            r = self._rewards(bw, a, b)
+            m = np.maximum.reduceat(r, starts, axis=1)
             sizes = np.diff(np.append(starts, b - a))
-            e = np.exp(r - np.repeat(m, sizes, axis=0))
-            piece = m + np.log(np.add.reduceat(e, starts, axis=0))
-            acc[ids] = np.logaddexp(acc[ids], piece)
+            r -= np.repeat(m, sizes, axis=1)
+            np.exp(r, out=r)
+            piece = m + np.log(np.add.reduceat(r, starts, axis=1))
+            acc[:, ids] = np.logaddexp(acc[:, ids], piece)
         return acc
 
     def logz_and_expected(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(G, C)`` log-partitions and ``(C, k)`` sum_g n_g E_{softmax_g}[Phi]."""
-        wt = self.beta * W.T
-        c = wt.shape[1]
+        """``(C, G)`` log-partitions and ``(C, k)`` sum_g n_g E_{softmax_g}[Phi].
+
+        One pass over the features: the shifted exponentials of the value are reused for the
+        gradient (no second evaluation of the log-partition).
+        """
+        bw = self.beta * W
+        c = bw.shape[0]
         rows = self._rows_per_block(c)
         if self.M <= rows:
-            r = self.F @ wt
+            r = self._rewards(bw)
             if self.G == 1:
-                m = r.max(axis=0)
-                e = np.exp(r - m)
-                s = e.sum(axis=0)
-                expected = (e.T @ self.F) * (self.n_g[0] / s)[:, None]
-                return (m + np.log(s))[None, :], expected
+                m = r.max(axis=1, keepdims=True)
+                r -= m
+                np.exp(r, out=r)
+                s = r.sum(axis=1)
+                expected = r @ self.F
+                expected *= (self.n_g[0] / s)[:, None]
+                return m + np.log(s)[:, None], expected
             starts = self.offsets[:-1]
-            m = np.maximum.reduceat(r, starts, axis=0)
-            e = np.exp(r - np.repeat(m, self.sizes, axis=0))
-            s = np.add.reduceat(e, starts, axis=0)  # (G, C)
+            m = np.maximum.reduceat(r, starts, axis=1)
+            r -= np.repeat(m, self.sizes, axis=1)
+            np.exp(r, out=r)
+            s = np.add.reduceat(r, starts, axis=1)  # (C, G)
             lse = m + np.log(s)
-            e *= np.repeat(self.n_g[:, None] / s, self.sizes, axis=0)
-            return lse, e.T @ self.F
-        if self.G == 1:  # one pass, online rescaling
+            r *= np.repeat(self.n_g[None, :] / s, self.sizes, axis=1)
+            return lse, r @ self.F
+        if self.G == 1:  # one streaming pass with online rescaling
             run_m = np.full(c, -np.inf)
             run_s = np.zeros(c)
             run_S = np.zeros((c, self.k))
             for a, b, _, _ in self._blocks(rows):
-                fb = self.F[a:b]
-                r = fb @ wt
-                mb = r.max(axis=0)
-                e = np.exp(r - mb)
+                r = self._rewards(bw, a, b)
+                mb = r.max(axis=1)
+                r -= mb[:, None]
+                np.exp(r, out=r)
                 new_m = np.maximum(run_m, mb)
                 old = np.exp(run_m - new_m)
                 cur = np.exp(mb - new_m)
-                run_s = run_s * old + e.sum(axis=0) * cur
-                run_S = run_S * old[:, None] + (e.T @ fb) * cur[:, None]
+                run_s = run_s * old + r.sum(axis=1) * cur
+                run_S = run_S * old[:, None] + (r @ self.F[a:b]) * cur[:, None]
                 run_m = new_m
-            return (run_m + np.log(run_s))[None, :], run_S * (self.n_g[0] / run_s)[:, None]
+            return (run_m + np.log(run_s))[:, None], run_S * (self.n_g[0] / run_s)[:, None]
         lse = self.logz(W)  # two passes for many sets
         expected = np.zeros((c, self.k))
         for a, b, _, _ in self._blocks(rows):
-            fb = self.F[a:b]
-            p = np.exp(fb @ wt - lse[self.row_set[a:b]])
-            p *= self.row_n[a:b, None]
-            expected += p.T @ fb
+            r = self._rewards(bw, a, b)
+            r -= lse[:, self.row_set[a:b]]
+            np.exp(r, out=r)
+            r *= self.row_n[a:b]
+            expected += r @ self.F[a:b]
         return lse, expected
 
     # -- log-likelihood in theta space -------------------------------------------------------
     def loglik(self, W: np.ndarray) -> np.ndarray:
-        return self.beta * (W @ self.sum_phi) - self.n_g @ self.logz(W)
+        return self.beta * (W @ self.sum_phi) - self.logz(W) @ self.n_g
 
     def loglik_and_grad(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         lse, expected = self.logz_and_expected(W)
-        ll = self.beta * (W @ self.sum_phi) - self.n_g @ lse
+        ll = self.beta * (W @ self.sum_phi) - lse @ self.n_g
         return ll, self.beta * (self.sum_phi[None, :] - expected)
 
     def loglik_grad_hess(self, w: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -143,7 +162,7 @@ class _Kernel:
 
         Hessian = -beta^2 sum_g n_g Cov_{softmax_g}[Phi].
         """
-        lse = self.logz(w[None, :])[:, 0]  # (G,)
+        lse = self.logz(w[None, :])[0]  # (G,)
         b2 = self.beta**2
         A = np.zeros((self.k, self.k))
         mu = np.zeros((self.G, self.k))
@@ -183,6 +202,11 @@ class LogDensity:
     @property
     def dim(self) -> int:
         return self._kernel.k
+
+    @property
+    def rows(self) -> int:
+        """Total number of choice-set rows M (demonstrations included)."""
+        return self._kernel.M
 
     # -- coordinates -------------------------------------------------------------------------
     def to_theta(self, z: Any) -> np.ndarray:

@@ -216,6 +216,9 @@ class Laplace:
             was run); > 0.7 means the Gaussian is a poor fit.
         converged: whether the mode search converged.
         warnings: messages of the diagnostics that failed.
+        ess_fraction: relative effective sample size ``(sum w)^2 / (n sum w^2)`` of the
+            check's importance weights (NaN if no check was run); near 1 when the Gaussian is
+            close to the posterior.
     """
 
     mode: np.ndarray
@@ -226,6 +229,7 @@ class Laplace:
     converged: bool
     warnings: tuple[str, ...] = ()
     prior: Prior | None = None
+    ess_fraction: float = float("nan")
 
     def __post_init__(self) -> None:
         k = np.asarray(self.mode).shape[0]
@@ -322,7 +326,7 @@ def laplace_from_density(
     if not ok:
         msgs.append("laplace: the mode search did not converge")
     lap = Laplace(mode, mean, cov, space, float("nan"), ok, (), prior)
-    khat = float("nan")
+    khat = ess_frac = float("nan")
     if check_draws:
         check_positive_int(check_draws, "check_draws", minimum=20)
         x = lap.sample_coords(check_draws, rng)
@@ -334,7 +338,10 @@ def laplace_from_density(
             lq = lq + k * np.log(nrm)  # gnomonic Jacobian: (1 + |t|^2)^(k/2)
         else:
             lp = ld(x)
-        khat = pareto_k(lp - lq)
+        lw = lp - lq
+        khat = pareto_k(lw)
+        w = np.exp(lw - np.max(lw))
+        ess_frac = float(w.sum() ** 2 / (w.size * (w @ w)))
         if not khat <= PARETO_K_MAX:
             msgs.append(
                 f"laplace: the Gaussian is a poor fit to the posterior (PSIS Pareto k = "
@@ -342,7 +349,7 @@ def laplace_from_density(
             )
     for m in msgs:
         warnings.warn(m, RuntimeWarning, stacklevel=3)
-    return Laplace(mode, mean, cov, space, khat, ok, tuple(msgs), prior)
+    return Laplace(mode, mean, cov, space, khat, ok, tuple(msgs), prior, ess_frac)
 
 
 def laplace(

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
+from scipy.linalg import solve_triangular
 from scipy.special import gammaln
 
 LogDensityFn = Callable[[np.ndarray], np.ndarray]
@@ -142,22 +143,36 @@ class TProposal(NamedTuple):
     df: float
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        k = self.mean.size
-        xi = rng.standard_normal((n, k))
-        if np.isfinite(self.df):
-            xi *= np.sqrt(self.df / rng.chisquare(self.df, size=n))[:, None]
-        return self.mean + xi @ self.chol.T
+        return self.sample_and_log_prob(rng, n)[0]
 
-    def log_prob(self, x: np.ndarray) -> np.ndarray:
+    def _norm(self) -> float:
         k = self.mean.size
-        y = np.linalg.solve(self.chol, (x - self.mean).T).T
-        q = np.einsum("ck,ck->c", y, y)
         logdet = float(np.sum(np.log(np.diag(self.chol))))
         if not np.isfinite(self.df):
-            return -0.5 * q - logdet - 0.5 * k * np.log(2 * np.pi)
+            return -logdet - 0.5 * k * np.log(2 * np.pi)
         nu = self.df
-        norm = gammaln(0.5 * (nu + k)) - gammaln(0.5 * nu) - 0.5 * k * np.log(nu * np.pi)
-        return norm - logdet - 0.5 * (nu + k) * np.log1p(q / nu)
+        return gammaln(0.5 * (nu + k)) - gammaln(0.5 * nu) - 0.5 * k * np.log(nu * np.pi) - logdet
+
+    def _log_kernel(self, q: np.ndarray) -> np.ndarray:
+        """Log density from the squared whitened radius ``q`` (n,)."""
+        if not np.isfinite(self.df):
+            return self._norm() - 0.5 * q
+        return self._norm() - 0.5 * (self.df + self.mean.size) * np.log1p(q / self.df)
+
+    def sample_and_log_prob(
+        self, rng: np.random.Generator, n: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(n, k)`` draws and their ``(n,)`` log density (no triangular solve needed)."""
+        k = self.mean.size
+        y = rng.standard_normal((n, k))
+        if np.isfinite(self.df):
+            y *= np.sqrt(self.df / rng.chisquare(self.df, size=n))[:, None]
+        q = np.einsum("ck,ck->c", y, y)
+        return self.mean + y @ self.chol.T, self._log_kernel(q)
+
+    def log_prob(self, x: np.ndarray) -> np.ndarray:
+        y = solve_triangular(self.chol, (x - self.mean).T, lower=True).T
+        return self._log_kernel(np.einsum("ck,ck->c", y, y))
 
 
 def fit_proposal(x: np.ndarray, df: float, inflate: float = 1.0) -> TProposal:
@@ -176,8 +191,51 @@ class IMHState(NamedTuple):
 
 
 class IMHInfo(NamedTuple):
-    acceptance_rate: np.ndarray
-    is_accepted: np.ndarray
+    acceptance_rate: np.ndarray  # (C,)
+    is_accepted: np.ndarray  # (C,)
+    proposal: np.ndarray  # (C, k) the proposed points (accepted or not)
+    log_weight: np.ndarray  # (C,) their importance log-weights log p - log q
+
+
+def fit_proposal_weighted(
+    x: np.ndarray,
+    log_w: np.ndarray,
+    df: float,
+    inflate: float = 1.0,
+    base: tuple[np.ndarray, np.ndarray] | None = None,
+    base_weight: float = 0.0,
+) -> TProposal:
+    """t proposal moment-matched to the importance-weighted points ``x`` (n, k).
+
+    The self-normalised weights ``exp(log_w)`` (log p - log q of draws from the proposals
+    they were drawn from) are truncated at ``mean * sqrt(n)`` (truncated IS, Ionides 2008),
+    which bounds the variance of the moment estimates; every proposal counts, accepted or not.
+    With ``base = (mean, cov)`` (the Laplace fit) the estimates are shrunk towards it as if it
+    were ``base_weight`` extra effective draws, so a few hundred draws in 16-D cannot make
+    the proposal worse than the Laplace start.
+    """
+    lw = np.where(np.isfinite(log_w), log_w, -np.inf)
+    w = np.exp(lw - lw.max())
+    w = np.minimum(w, w.mean() * np.sqrt(w.size))
+    w /= w.sum()
+    mean = w @ x
+    d = x - mean
+    cov = (d * w[:, None]).T @ d
+    ess = 1.0 / float(w @ w)
+    if base is not None and base_weight > 0:
+        a = ess / (ess + base_weight)
+        bm, bc = base
+        mean_new = a * mean + (1 - a) * bm
+        cov = a * (cov + np.outer(mean - mean_new, mean - mean_new)) + (1 - a) * (
+            bc + np.outer(bm - mean_new, bm - mean_new)
+        )
+        mean = mean_new
+    else:
+        ridge = 1e-3 * float(np.mean(np.diag(cov))) * np.eye(x.shape[1])
+        cov = (ess / (ess + 5.0)) * cov + (5.0 / (ess + 5.0)) * ridge
+    if np.isfinite(df) and df > 2:
+        cov = cov * (df - 2) / df
+    return TProposal(mean, safe_cholesky(cov * inflate**2), df)
 
 
 def imh_init(position: np.ndarray, logdensity_fn: LogDensityFn, proposal: TProposal) -> IMHState:
@@ -192,16 +250,15 @@ def imh_step(
     proposal: TProposal,
 ) -> tuple[IMHState, IMHInfo]:
     """Propose a fresh independent draw for every chain; accept with the weight ratio."""
-    prop = proposal.sample(rng, state.position.shape[0])
+    prop, lq = proposal.sample_and_log_prob(rng, state.position.shape[0])
     lp = logdensity_fn(prop)
-    lq = proposal.log_prob(prop)
     ok, rate = _accept(rng, (lp - lq) - (state.logdensity - state.logq))
     new = IMHState(
         np.where(ok[:, None], prop, state.position),
         np.where(ok, lp, state.logdensity),
         np.where(ok, lq, state.logq),
     )
-    return new, IMHInfo(rate, ok)
+    return new, IMHInfo(rate, ok, prop, lp - lq)
 
 
 # -- adaptation helpers ----------------------------------------------------------------------
