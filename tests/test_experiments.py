@@ -279,7 +279,7 @@ def test_incompatible_folder_is_refused_and_force_new_keeps_old(tmp_path, capsys
     m["schema_version"] = SCHEMA_VERSION
     m["versions"]["choiceset"] = "0.0.0-older"
     (out / "manifest.json").write_text(json.dumps(m))
-    with pytest.raises(ConfigError, match="computed by choiceset 0.0.0-older"):
+    with pytest.raises(ConfigError, match=r"computed by choiceset 0\.0\.0-older"):
         run_experiment(load_spec(p), jobs=1, progress=False)
     assert _n_cells(out) == 2  # still nothing deleted
     # a non-empty folder without a manifest is not a results folder

@@ -51,8 +51,11 @@ class ChoiceSets:
             raise EmptyError("demo_set must be a non-empty 1-D integer array (one entry per demo)")
         if dset.min() < 0 or dset.max() >= offs.size - 1:
             raise ShapeError(f"demo_set entries must lie in [0, {offs.size - 1})")
-        for name, val in (("features", feats), ("offsets", offs.astype(np.int64)),
-                          ("demo_set", dset.astype(np.int64))):
+        for name, val in (
+            ("features", feats),
+            ("offsets", offs.astype(np.int64)),
+            ("demo_set", dset.astype(np.int64)),
+        ):
             val = np.array(val, copy=True)
             val.setflags(write=False)
             object.__setattr__(self, name, val)

@@ -43,7 +43,8 @@ th,td{border:1px solid #ccc;padding:.25em .5em;text-align:left;vertical-align:to
 th{background:#f4f4f4}td.num{text-align:right;font-variant-numeric:tabular-nums}
 td.detail{font-size:.85em;color:#444;max-width:34em}
 .reproduced,.holds{background:#e3f4e1}.not-reproduced,.violated{background:#fbe3e1}
-.not-tested,.skipped,.counterexamples-found{background:#f5f0dc}img{max-width:100%;border:1px solid #eee}
+.not-tested,.skipped,.counterexamples-found{background:#f5f0dc}
+img{max-width:100%;border:1px solid #eee}
 code{background:#f4f4f4;padding:0 .2em}small{color:#666}
 """
 
