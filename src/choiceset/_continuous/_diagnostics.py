@@ -21,12 +21,15 @@ PARETO_K_MAX = 0.7
 
 def summarize(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``samples (chains, draws, k)`` -> bulk ESS, R-hat and MCSE of the mean, each ``(k,)``."""
-    ds = az.convert_to_dataset({"theta": samples})
     # R-hat needs two chains: one chain is split in halves (as split R-hat does anyway)
     half = samples.shape[1] // 2
     split = samples if samples.shape[0] > 1 else samples[0, : 2 * half].reshape(2, half, -1)
     with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
+        # the layout is (chains, draws, k) by construction: arviz's "more chains than draws"
+        # shape heuristic does not apply to many-chain samplers
+        warnings.filterwarnings("ignore", message="More chains", category=UserWarning)
+        ds = az.convert_to_dataset({"theta": samples})
         ess = np.asarray(az.ess(ds, method="bulk")["theta"].values, dtype=float)
         rhat = np.asarray(
             az.rhat(az.convert_to_dataset({"theta": split}))["theta"].values, dtype=float
