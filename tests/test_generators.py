@@ -337,6 +337,93 @@ def test_solve_consistent_matches_generic_solver(seed: int, log_lam: float, boun
     assert resid <= 1e-8 * max(1.0, scale)
 
 
+# -- the path / spectral solvers against independent cold solves at T = 40 ---------------------
+
+
+def test_sparse_path_matches_cold_solves_at_T40() -> None:
+    """All effort fractions from one homotopy path vs a cold BVLS solve of Eq. 5 at each lambda."""
+    from scipy.optimize import lsq_linear
+
+    from choiceset.generators._sparse import solve_sparse_budgets
+
+    model = PointMass(horizon=40)
+    demo = make_demo(model, np.random.default_rng(7))
+    G, c0 = model.linear_dynamics(demo.context)
+    b = demo.states.reshape(-1) - c0
+    n = G.shape[1]
+    effort = float(np.sum(np.abs(demo.inputs)))
+    fractions = (0.25, 0.5, 0.75, 0.9)
+    sols = solve_sparse_budgets(G, c0, demo.states, [(1 - f) * effort for f in fractions], -1, 1)
+    scale = float(b @ b)
+    for f, (u, lam, gap) in zip(fractions, sols, strict=True):
+        assert lam > 0 and 0 <= gap <= 1e-10 * scale
+        assert np.sum(np.abs(u)) == pytest.approx((1 - f) * effort, rel=1e-10)
+        A = np.vstack([np.hstack([G, -G]), np.full((1, 2 * n), np.sqrt(lam))])
+        ref = lsq_linear(A, np.concatenate([b, [0.0]]), bounds=(0, 1), method="bvls", tol=1e-14)
+        u_ref = ref.x[:n] - ref.x[n:]
+
+        def obj(v, lam=lam):
+            r = G @ v - b
+            return r @ r + lam * np.sum(np.abs(v)) ** 2
+
+        assert obj(u) <= obj(u_ref) + gap + 1e-12 * scale
+        assert obj(u) == pytest.approx(obj(u_ref), rel=1e-9)
+        assert 1 - np.sum(np.abs(u_ref)) / effort == pytest.approx(f, abs=1e-6)
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), bound=st.sampled_from([np.inf, 1.0, 0.4]))
+def test_sparse_path_matches_iterative_solver(seed: int, bound: float) -> None:
+    """The exact path and the iterative (FISTA + secant) solver give the same Eq. 5 solutions."""
+    from choiceset.generators._sparse import _solve_sparse_budget_iterative, solve_sparse_budgets
+
+    rng = np.random.default_rng(seed)
+    G, c0, target = _random_affine(rng)
+    b = target - c0
+    u_ls = np.clip(np.linalg.lstsq(G, b, rcond=None)[0], -bound, bound)
+    budgets = np.array([0.1, 0.5, 0.9, 1.5]) * float(np.sum(np.abs(u_ls)))
+    scale = float(b @ b)
+    for s, (u, lam, cert) in zip(
+        budgets, solve_sparse_budgets(G, c0, target, budgets, -bound, bound), strict=True
+    ):
+        v, lam_v, _ = _solve_sparse_budget_iterative(G, c0, target, s, -bound, bound)
+        assert np.all(np.abs(u) <= bound) and 0 <= cert <= 1e-9 * scale
+        assert np.sum(np.abs(u)) <= s * (1 + 1e-9)
+        ru, rv = G @ u - b, G @ v - b
+        assert ru @ ru == pytest.approx(rv @ rv, rel=1e-7, abs=1e-9 * scale)
+        assert lam == pytest.approx(lam_v, rel=1e-5, abs=1e-9)
+
+
+def test_consistent_spectral_matches_cold_solves_at_T40() -> None:
+    """Change fractions by the one-eigendecomposition solver vs cold bounded least squares."""
+    from scipy.optimize import lsq_linear
+
+    from choiceset.generators._consistent import _Consistent, change_operator
+
+    model = PointMass(horizon=40, bound=0.7)
+    demo = make_demo(model, np.random.default_rng(8))
+    G, c0 = model.linear_dynamics(demo.context)
+    b = demo.states.reshape(-1) - c0
+    D = change_operator(40, 2)
+    prob = _Consistent(G, c0, demo.states, -0.7, 0.7, 2)
+    total = change(demo.inputs)
+    for f in (0.25, 0.5, 0.75, 0.9):
+        u, lam = prob.for_change((1 - f) * total)
+        u, resid = prob.certified(u, lam)
+        assert resid <= 1e-8 * max(1.0, float(b @ b))
+        A = np.vstack([G, np.sqrt(lam) * D])
+        rhs = np.concatenate([b, np.zeros(D.shape[0])])
+        u_ref = lsq_linear(A, rhs, bounds=(-0.7, 0.7), method="bvls", tol=1e-14).x
+
+        def obj(v, lam=lam):
+            r = G @ v - b
+            dv = D @ v
+            return r @ r + lam * dv @ dv
+
+        assert obj(u) == pytest.approx(obj(u_ref), rel=1e-9)
+        assert 1 - float((D @ u_ref) @ (D @ u_ref)) / total == pytest.approx(f, abs=1e-6)
+
+
 # -- monotone in lambda, fractions achieved ------------------------------------------------------
 
 

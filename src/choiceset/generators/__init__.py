@@ -24,7 +24,7 @@ from ._generators import (
     noisy_deformations,
     sparse_inputs,
 )
-from ._sparse import solve_sparse
+from ._sparse import solve_sparse, solve_sparse_budgets
 
 __all__ = [
     "KINDS",
@@ -38,5 +38,6 @@ __all__ = [
     "noisy_deformations",
     "solve_consistent",
     "solve_sparse",
+    "solve_sparse_budgets",
     "sparse_inputs",
 ]

@@ -21,7 +21,7 @@ from . import _common as C
 from ._basis import deformation_basis
 from ._config import ConsistentConfig, GeneratorConfig, NoisyConfig, SparseConfig
 from ._consistent import _Consistent, total_change
-from ._sparse import solve_sparse, solve_sparse_budget
+from ._sparse import solve_sparse, solve_sparse_budget, solve_sparse_budgets
 
 KINDS = ("noisy", "sparse", "consistent")
 
@@ -133,7 +133,16 @@ def _sparse(
     by_lambda = cfg.lambdas is not None
     params = cfg.lambdas if by_lambda else cfg.effort_fractions
     sols, lams, certs = [], [], []
-    for p in params:
+    if not by_lambda and lin is not None:  # one exact path for all effort fractions
+        budgets = [(1.0 - float(p)) * effort for p in params]
+        for u, lam, cert in solve_sparse_budgets(lin[0], lin[1], target, budgets, low, high, **kw):
+            sols.append(u)
+            lams.append(lam)
+            certs.append(cert)
+        params_left: tuple[float, ...] = ()
+    else:
+        params_left = tuple(params)
+    for p in params_left:
         if by_lambda:
             lam = float(p)
             if lin is not None:
@@ -155,12 +164,16 @@ def _sparse(
             if lin is not None:
                 u, lam, cert = solve_sparse_budget(lin[0], lin[1], target, budget, low, high, **kw)
             else:
-                last = {"lam": 0.0}
+                last: dict[str, Any] = {"lam": 0.0}
 
                 def sub(J, c0, tg, u, budget=budget, last=last):
+                    # warm start: the previous subproblem's solution (its support/sign pattern
+                    # is usually still optimal); the result is certified either way
+                    x0 = last.get("sol", u)
                     v, last["lam"], _ = solve_sparse_budget(
-                        J, c0, tg, budget, low, high, x0=u, **kw
+                        J, c0, tg, budget, low, high, x0=x0, **kw
                     )
+                    last["sol"] = v
                     return v
 
                 def merit(X, U):
@@ -213,8 +226,7 @@ def _consistent(
         elif by_lambda:
             lam = float(p)
             if prob is not None:
-                u = prob.solve(lam, cfg.tol)
-                cert = prob.residual(u, lam)
+                u, cert = prob.certified(prob.solve(lam, cfg.tol), lam, cfg.tol)
             else:
 
                 def sub(J, c0, tg, u, lam=lam):
@@ -230,7 +242,7 @@ def _consistent(
             budget = (1.0 - float(p)) * change
             if prob is not None:
                 u, lam = prob.for_change(budget, cfg.tol)
-                cert = prob.residual(u, lam)
+                u, cert = prob.certified(u, lam, cfg.tol)
             else:
                 last = {"lam": 0.0}
 

@@ -10,7 +10,9 @@ certificate is the Fenchel duality gap
 an upper bound on objective(u) - min objective, computed in closed form (h* is a greedy
 fractional-knapsack maximisation). The effort-budget variant min f s.t. ||u||_1 <= s is the
 same problem in constrained form; its KKT multiplier mu gives the equivalent
-lambda = mu / (2 s).
+lambda = mu / (2 s). The budget form is solved exactly for all budgets of a demonstration by
+one homotopy path (``_sparse_path.py``); every such solution is certified by the Eq. 5 gap, and
+the FISTA-based iterative solver remains as the fallback.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from scipy.optimize import lsq_linear
 
 from .._errors import ConfigError, NumericalError, ShapeError
 from .._validation import as_float_array
+from ._sparse_path import PathFailure, sparse_budget_path
 
 
 def _affine_problem(
@@ -351,6 +354,92 @@ def solve_sparse(
     return u, obj, float(g_val)
 
 
+def _accept_path(
+    Q: np.ndarray,
+    q: np.ndarray,
+    got: tuple[np.ndarray, float, bool],
+    s: float,
+    low: np.ndarray,
+    high: np.ndarray,
+    tol_abs: float,
+) -> tuple[np.ndarray, float, float] | None:
+    """A path solution ``(u, lam, certificate)`` if its certificate holds, else ``None``.
+
+    Binding budgets: clipped to the box (rounding), ||u||_1 = s to 1e-9 relative and the Eq. 5
+    duality gap at lambda = nu / s <= ``tol_abs``. Non-binding (lambda = 0): the Frank-Wolfe
+    gap of the constrained form <= ``tol_abs``.
+    """
+    u, nu, binding = got
+    if not np.all(np.isfinite(u)):
+        return None
+    u = np.clip(u, low, high)
+    if binding and nu > 0:
+        if abs(float(np.sum(np.abs(u))) - s) > 1e-9 * s:
+            return None
+        lam = nu / s
+        cert = sparse_gap(Q, q, u, lam, low, high)
+        return (u, float(lam), float(cert)) if cert <= tol_abs else None
+    cert = budget_gap(Q, q, u, s, low, high)
+    return (u, 0.0, float(cert)) if cert <= tol_abs else None
+
+
+def solve_sparse_budgets(
+    G: Any,
+    c0: Any,
+    target: Any,
+    budgets: Any,
+    low: Any = -np.inf,
+    high: Any = np.inf,
+    *,
+    tol: float = 1e-10,
+    max_iter: int = 20000,
+) -> list[tuple[np.ndarray, float, float]]:
+    """Eq. 5 at the lambdas for which ||u*||_1 = each budget, from one exact homotopy path.
+
+    All budgets of one problem are read off a single piecewise-linear solution path of the
+    constrained form (:func:`._sparse_path.sparse_budget_path`), each re-solved exactly on its
+    pattern; lambda = nu / s from the multiplier. Every binding solution is certified by the
+    Eq. 5 duality gap (<= ``tol * ||target - c0||^2``); a non-binding one (lambda = 0) by the
+    Frank-Wolfe gap of the constrained form. A budget whose certificate is not met, or a path
+    that cannot be followed, falls back to :func:`_solve_sparse_budget_iterative` (the same
+    problem by projected FISTA, secant steps on lambda and exact solves).
+
+    Args:
+        G, c0, target, low, high: as :func:`solve_sparse`.
+        budgets: ``(K,)`` L1 budgets s.
+
+    Returns:
+        per budget ``(u (n,), lam, certificate)``, in the order of ``budgets``.
+    """
+    G, b, low, high = _affine_problem(G, c0, target, low, high)
+    _check_zero_in_box(low, high)
+    n = G.shape[1]
+    bs = np.atleast_1d(np.asarray(budgets, dtype=np.float64)).reshape(-1)
+    Q, q = G.T @ G, G.T @ b
+    scale = max(float(b @ b), 1e-300)
+    pos = np.flatnonzero(bs > 0)
+    res: list[tuple[np.ndarray, float, float] | None] = [None] * bs.size
+    for i in np.flatnonzero(~(bs > 0)):
+        res[i] = (np.zeros(n), 0.0, 0.0)
+    path: list[Any] = [None] * pos.size
+    if pos.size:
+        try:
+            path = sparse_budget_path(Q, q, bs[pos], low, high)
+        except PathFailure:
+            pass
+    for j, i in enumerate(pos):
+        s = float(bs[i])
+        if path[j] is not None:
+            ok = _accept_path(Q, q, path[j], s, low, high, tol * scale)
+            if ok is not None:
+                res[i] = ok
+                continue
+        res[i] = _solve_sparse_budget_iterative(
+            G, np.zeros_like(b), b, s, low, high, tol=tol, max_iter=max_iter
+        )
+    return res  # type: ignore[return-value]
+
+
 def solve_sparse_budget(
     G: np.ndarray,
     c0: np.ndarray,
@@ -364,6 +453,57 @@ def solve_sparse_budget(
     x0: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float, float]:
     """Eq. 5 at the lambda for which ||u*||_1 = budget (constrained form).
+
+    With a warm start ``x0`` (the Levenberg-Marquardt iterate of a nonlinear g), first the
+    exact solution on x0's support/sign pattern is tried and kept if its Eq. 5 duality gap
+    certifies it; otherwise the exact homotopy of :func:`solve_sparse_budgets`; if that cannot
+    be certified either, :func:`_solve_sparse_budget_iterative`.
+
+    Returns:
+        ``(u, lam, certificate)`` as :func:`_solve_sparse_budget_iterative`.
+    """
+    G, b, low, high = _affine_problem(G, c0, target, low, high)
+    s = float(budget)
+    if s <= 0:
+        _check_zero_in_box(low, high)
+        return np.zeros(G.shape[1]), 0.0, 0.0
+    zeros = np.zeros_like(b)
+    Q, q = G.T @ G, G.T @ b
+    if x0 is not None:  # exact solve on the warm start's pattern, kept only if certified
+        _check_zero_in_box(low, high)
+        xw = project_l1_box(as_float_array(x0, "x0").reshape(-1), s, low, high)
+        pol = _polish_budget(Q, q, xw, s, low, high)
+        if pol is not None and pol[1] > 0:
+            uw = np.clip(pol[0], low, high)
+            cert = sparse_gap(Q, q, uw, pol[1] / (2.0 * s), low, high)
+            if cert <= tol * max(float(b @ b), 1e-300):
+                return uw, float(pol[1] / (2.0 * s)), float(cert)
+    _check_zero_in_box(low, high)
+    try:
+        (got,) = sparse_budget_path(Q, q, np.array([s]), low, high)
+        ok = _accept_path(Q, q, got, s, low, high, tol * max(float(b @ b), 1e-300))
+        if ok is not None:
+            return ok
+    except PathFailure:
+        pass
+    return _solve_sparse_budget_iterative(
+        G, zeros, b, s, low, high, tol=tol, max_iter=max_iter, x0=x0
+    )
+
+
+def _solve_sparse_budget_iterative(
+    G: np.ndarray,
+    c0: np.ndarray,
+    target: np.ndarray,
+    budget: float,
+    low: Any = -np.inf,
+    high: Any = np.inf,
+    *,
+    tol: float = 1e-10,
+    max_iter: int = 20000,
+    x0: np.ndarray | None = None,
+) -> tuple[np.ndarray, float, float]:
+    """Eq. 5 at the lambda for which ||u*||_1 = budget (constrained form; iterative fallback).
 
     Solves min ||target - G u - c0||^2 s.t. ||u||_1 <= budget (box), reads lambda = mu/(2 s)
     off the KKT multiplier, then re-solves Eq. 5 at that lambda (warm start) so the returned
