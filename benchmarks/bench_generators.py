@@ -30,7 +30,6 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
-from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -38,60 +37,7 @@ import numpy as np  # noqa: E402
 
 from choiceset.generators import KINDS, GeneratorConfig, generate_counterfactuals  # noqa: E402
 from choiceset.tasks import Demonstration  # noqa: E402
-
-
-@dataclass
-class PointMass:
-    """2-D single integrator x_{t+1} = x_t + u_t, |u| <= 1; context = start (2,)."""
-
-    horizon: int = 20
-    bound: float = 1.0
-    input_dim: int = 2
-    state_dim: int = 2
-    context_dim: int = 2
-    feature_names: tuple[str, ...] = ("x_final", "y_final", "effort")
-    discrete_inputs: Any = None
-
-    def __post_init__(self) -> None:
-        self.hypotheses = np.eye(3)
-        self.input_low = np.full(2, -self.bound)
-        self.input_high = np.full(2, self.bound)
-
-    def _g(self, u: np.ndarray) -> np.ndarray:
-        return u
-
-    def rollout(self, inputs: np.ndarray, context: np.ndarray) -> np.ndarray:
-        u = self._g(np.asarray(inputs, dtype=float))
-        start = np.broadcast_to(np.asarray(context, float), (u.shape[0], 1, 2))
-        return np.concatenate([start, start + np.cumsum(u, axis=1)], axis=1)
-
-    def features(self, states: np.ndarray, context: np.ndarray) -> np.ndarray:
-        steps = np.diff(states, axis=1)
-        return np.column_stack([states[:, -1, 0], states[:, -1, 1], np.sum(steps**2, (1, 2))])
-
-    def linear_dynamics(self, context: np.ndarray) -> Any:
-        T = self.horizon
-        L = np.vstack([np.zeros((1, T)), np.tril(np.ones((T, T)))])
-        return np.kron(L, np.eye(2)), np.tile(np.asarray(context, float), T + 1)
-
-    def plan(self, weights: np.ndarray, context: np.ndarray) -> np.ndarray:
-        return np.zeros((self.horizon, 2))
-
-    def random_inputs(self, n: int, context: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return rng.uniform(-self.bound, self.bound, (n, self.horizon, 2))
-
-
-@dataclass
-class TanhMass(PointMass):
-    """Nonlinear: x_{t+1} = x_t + tanh(u_t), |u| <= 2; linear_dynamics is None."""
-
-    bound: float = 2.0
-
-    def _g(self, u: np.ndarray) -> np.ndarray:
-        return np.tanh(u)
-
-    def linear_dynamics(self, context: np.ndarray) -> None:
-        return None
+from choiceset.tasks.toy import PointMass, TanhMass  # noqa: E402
 
 
 def point_mass_demos(model: PointMass, n: int, seed: int) -> list[Demonstration]:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import ast
 import json
 import pathlib
-from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
@@ -28,70 +27,9 @@ from choiceset.generators import (
     sparse_inputs,
 )
 from choiceset.tasks import Demonstration, Rollouts, TaskModel
+from choiceset.tasks.toy import PointMass, TanhMass
 
 # -- small task models implementing the TaskModel protocol ----------------------------------
-
-
-@dataclass
-class PointMass:
-    """2-D single integrator x_{t+1} = x_t + u_t, box bounds; context = start (2,)."""
-
-    horizon: int = 12
-    bound: float = 1.0
-    discrete: bool = False
-    input_dim: int = 2
-    state_dim: int = 2
-    context_dim: int = 2
-    feature_names: tuple[str, ...] = ("x_final", "y_final", "effort")
-    hypotheses: np.ndarray = field(default_factory=lambda: np.eye(3))
-
-    @property
-    def input_low(self) -> np.ndarray:
-        return np.full(2, -self.bound)
-
-    @property
-    def input_high(self) -> np.ndarray:
-        return np.full(2, self.bound)
-
-    @property
-    def discrete_inputs(self) -> np.ndarray | None:
-        if not self.discrete:
-            return None
-        g = np.array([-self.bound, 0.0, self.bound])
-        return np.array([[a, b] for a in g for b in g])
-
-    def rollout(self, inputs: np.ndarray, context: np.ndarray) -> np.ndarray:
-        u = np.asarray(inputs, dtype=float)
-        start = np.broadcast_to(np.asarray(context, float), (u.shape[0], 1, 2))
-        return np.concatenate([start, start + np.cumsum(u, axis=1)], axis=1)
-
-    def features(self, states: np.ndarray, context: np.ndarray) -> np.ndarray:
-        steps = np.diff(states, axis=1)
-        return np.column_stack([states[:, -1, 0], states[:, -1, 1], np.sum(steps**2, (1, 2))])
-
-    def linear_dynamics(self, context: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        T = self.horizon
-        L = np.vstack([np.zeros((1, T)), np.tril(np.ones((T, T)))])
-        return np.kron(L, np.eye(2)), np.tile(np.asarray(context, float), T + 1)
-
-    def plan(self, weights: np.ndarray, context: np.ndarray) -> np.ndarray:
-        return np.zeros((self.horizon, 2))
-
-    def random_inputs(self, n: int, context: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return rng.uniform(-self.bound, self.bound, (n, self.horizon, 2))
-
-
-@dataclass
-class TanhMass(PointMass):
-    """Nonlinear: x_{t+1} = x_t + tanh(u_t); linear_dynamics is None."""
-
-    bound: float = 2.0
-
-    def rollout(self, inputs: np.ndarray, context: np.ndarray) -> np.ndarray:
-        return super().rollout(np.tanh(np.asarray(inputs, float)), context)
-
-    def linear_dynamics(self, context: np.ndarray) -> None:
-        return None
 
 
 class Guarded:
@@ -264,15 +202,22 @@ def _reference_sparse(G, c0, target, lam, lo, hi):
 
     up = None if not np.isfinite(hi) else hi
     uq = None if not np.isfinite(lo) else -lo
-    res = minimize(
-        fun,
-        np.zeros(2 * n),
-        jac=True,
-        method="L-BFGS-B",
-        bounds=[(0, up)] * n + [(0, uq)] * n,
-        options={"ftol": 1e-16, "gtol": 1e-13, "maxiter": 50000, "maxcor": 50},
-    )
-    return res.fun
+    # L-BFGS-B can stop early on "relative reduction" with a stale memory: restart it from its
+    # own answer until the objective stops falling (the problem is convex, so this converges)
+    z, best = np.zeros(2 * n), np.inf
+    for _ in range(20):
+        res = minimize(
+            fun,
+            z,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=[(0, up)] * n + [(0, uq)] * n,
+            options={"ftol": 1e-16, "gtol": 1e-13, "maxiter": 50000, "maxcor": 50},
+        )
+        if res.fun >= best - 1e-15 * max(1.0, abs(best)):
+            break
+        z, best = res.x, res.fun
+    return min(best, res.fun)
 
 
 @settings(max_examples=12, deadline=None)
