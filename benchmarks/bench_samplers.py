@@ -13,6 +13,14 @@ Run::
     python benchmarks/bench_samplers.py                  # everything (M = 1e6 included)
     python benchmarks/bench_samplers.py --ms 1000000 --ks 16 --betas 1
 
+    python benchmarks/bench_samplers.py --quick --joint  # beta inferred too (see below)
+
+``--prior sphere`` uses a uniform prior on the unit sphere for theta instead of N(0, I) (the
+natural combination with ``--joint``: direction on the sphere, scale beta). With ``--joint``
+beta is not fixed but inferred jointly with theta under a Gamma(2, 2 / beta)
+prior (prior mean = the row's beta): ESS/s, R-hat and the reference check then cover beta
+too, and the results go to ``results/samplers_joint.json`` unless ``--out`` is given.
+
 Results are printed as a rich table and written as JSON to ``--out``.
 """
 
@@ -87,9 +95,21 @@ def _plan(m: int, quick: bool) -> dict[str, dict]:
     return plan
 
 
+#: ``--joint``: infer beta under Gamma(2, 2 / beta); ``--prior``: the theta prior (set by
+#: :func:`main`).
+JOINT = False
+PRIOR = "gaussian"
+
+
 def _run(demos, feats, beta, method, seed, **kw):
-    prior = cs.GaussianPrior(np.zeros(demos.shape[1]))
+    k = demos.shape[1]
+    prior = cs.SpherePrior(k) if PRIOR == "sphere" else cs.GaussianPrior(np.zeros(k))
     kw = {k: v for k, v in kw.items() if v is not None}
+    if JOINT:
+        from choiceset._continuous import GammaPrior
+
+        kw["rationality_prior"] = GammaPrior(2.0, 2.0 / beta)
+        beta = None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         return cs.sample_posterior(demos, feats, beta, prior=prior, method=method, rng=seed, **kw)
@@ -97,6 +117,14 @@ def _run(demos, feats, beta, method, seed, **kw):
 
 def _row(k, m, beta, method, res, ref, **extra) -> dict:
     err = np.abs(res.mean - ref.mean) / np.sqrt(res.mcse**2 + ref.mcse**2)
+    rhat, min_ess = float(res.rhat.max()), float(res.ess.min())
+    if getattr(res, "rationality_samples", None) is not None:
+        b_err = abs(res.rationality_mean - ref.rationality_mean) / np.hypot(
+            res.rationality_mcse, ref.rationality_mcse
+        )
+        err = np.append(err, b_err)
+        rhat, min_ess = max(rhat, res.rationality_rhat), min(min_ess, res.rationality_ess)
+        extra = dict(extra, joint=True, rationality_mean=res.rationality_mean)
     return dict(
         k=k,
         M=m,
@@ -106,13 +134,13 @@ def _row(k, m, beta, method, res, ref, **extra) -> dict:
         chains=res.num_chains,
         draws=res.num_draws,
         ess_per_second=res.ess_per_second,
-        min_ess=float(res.ess.min()),
-        rhat=float(res.rhat.max()),
+        min_ess=min_ess,
+        rhat=rhat,
         seconds=res.seconds,
         acceptance=res.acceptance,
         max_err_mcse=float(err.max()),
         within_3_mcse=bool(err.max() <= 3.0),
-        converged=bool(res.rhat.max() <= 1.01 and res.ess.min() >= 100),
+        converged=bool(rhat <= 1.01 and min_ess >= 100),
         ref_rhat=float(ref.rhat.max()),
         **extra,
     )
@@ -296,7 +324,18 @@ def main(argv: list[str] | None = None) -> None:
         "--big-betas", default="1", help="betas of the M = 1e6 rows (default 1, as the issue)"
     )
     ap.add_argument("--nuts", action="store_true", help="also run BlackJAX / NumPyro NUTS")
+    ap.add_argument("--joint", action="store_true", help="infer beta (Gamma(2, 2/beta) prior)")
+    ap.add_argument("--prior", choices=("gaussian", "sphere"), default="gaussian")
     args = ap.parse_args(argv)
+    global JOINT, PRIOR
+    JOINT, PRIOR = args.joint, args.prior
+    if args.joint and args.nuts:
+        ap.error("--nuts compares fixed-beta posteriors only")
+    if args.out == ap.get_default("out"):  # default file name by variant
+        tag = "".join(
+            [f"_{args.prior}" if args.prior != "gaussian" else "", "_joint" if args.joint else ""]
+        )
+        args.out = str(Path(args.out).with_name(f"samplers{tag}.json"))
     warnings.simplefilter("ignore")
     ms = args.ms or ("100,10000" if args.quick else "100,10000,1000000")
     rows: list[dict] = []

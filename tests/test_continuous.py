@@ -10,7 +10,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import choiceset as cs
-from choiceset._continuous import _density
+from choiceset._continuous import (
+    GammaPrior,
+    JointLogDensity,
+    JointMode,
+    LogNormalPrior,
+    _density,
+)
 from choiceset._likelihood import loglik_and_grad_prepared, prepare
 
 FAST_METHODS = ("imh", "hmc", "mala", "rwmh")
@@ -435,3 +441,380 @@ def test_weighted_proposal_fit_recovers_moments():
     fit = fit_proposal_weighted(x, lw, np.inf)
     np.testing.assert_allclose(fit.mean, mu, atol=0.1)
     np.testing.assert_allclose(fit.chol @ fit.chol.T, cov, atol=0.2)
+
+
+# -- joint inference of the rationality beta (rationality_prior=) ------------------------------
+RPRIORS = [GammaPrior(2.0, 1.5), LogNormalPrior(0.3, 0.7)]
+
+
+def test_rationality_priors_densities_and_draws():
+    from scipy.stats import gamma, lognorm
+
+    g, ln = GammaPrior(2.5, 1.5), LogNormalPrior(0.3, 0.7)
+    beta = np.array([0.01, 0.5, 1.0, 3.0, 20.0])
+    np.testing.assert_allclose(g.log_prob(beta), gamma(2.5, scale=1 / 1.5).logpdf(beta))
+    np.testing.assert_allclose(ln.log_prob(beta), lognorm(0.7, scale=np.exp(0.3)).logpdf(beta))
+    assert g.log_prob(np.array([0.0, -1.0])).tolist() == [-np.inf, -np.inf]
+    s = np.linspace(-3, 3, 7)
+    eps = 1e-6
+    for p in (g, ln):
+        np.testing.assert_allclose(p.log_prob_log_beta(s), p.log_prob(np.exp(s)) + s, atol=1e-12)
+        fd = (p.log_prob_log_beta(s + eps) - p.log_prob_log_beta(s - eps)) / (2 * eps)
+        np.testing.assert_allclose(p.grad_log_beta(s), fd, rtol=1e-6, atol=1e-6)
+        fd2 = (p.grad_log_beta(s + eps) - p.grad_log_beta(s - eps)) / (2 * eps)
+        np.testing.assert_allclose(p.hess_log_beta(s), fd2, rtol=1e-6, atol=1e-6)
+    # draws: mean within 5 standard errors of the exact mean (n = 20000 independent draws)
+    n = 20000
+    for p, var in ((g, 2.5 / 1.5**2), (ln, (np.exp(0.49) - 1) * np.exp(0.6 + 0.49))):
+        d = p.sample(n, rng=0)
+        assert abs(d.mean() - p.mean) < 5 * np.sqrt(var / n)
+    np.testing.assert_array_equal(g.sample(5, rng=1), g.sample(5, rng=np.random.default_rng(1)))
+
+
+@pytest.mark.parametrize("rp", RPRIORS, ids=lambda p: p.kind)
+@pytest.mark.parametrize("prior", PRIORS, ids=lambda p: p.kind)
+@pytest.mark.parametrize("per_demo", [False, True])
+def test_joint_density_gradient_hessian_and_value(prior, rp, per_demo):
+    """x = (z, log beta): the value is the fixed-beta density at beta = e^s plus the log-beta
+    prior; gradient (log beta included) and Hessian match central finite differences."""
+    rng = np.random.default_rng(0)
+    sets = [rng.standard_normal((20, 3)) for _ in range(4)]
+    demos = np.stack([s[0] for s in sets])
+    choice = sets if per_demo else sets[0]
+    ld = cs.make_log_density(demos, choice, None, prior, rationality_prior=rp)
+    assert isinstance(ld, JointLogDensity) and ld.dim == 4 and ld.theta_dim == 3
+    x = rng.standard_normal((5, 4))
+    val, grad = ld.value_and_grad(x)
+    np.testing.assert_allclose(val, ld(x))
+    ref = [cs.make_log_density(demos, choice, float(np.exp(xi[3])), prior)(xi[:3])[0] for xi in x]
+    np.testing.assert_allclose(val, np.array(ref) + rp.log_prob_log_beta(x[:, 3]), atol=1e-10)
+    eps = 1e-6
+    eye = np.eye(4)
+    fd = np.stack([(ld(x + eps * eye[j]) - ld(x - eps * eye[j])) / (2 * eps) for j in range(4)], 1)
+    np.testing.assert_allclose(grad, fd, atol=1e-6, rtol=1e-6)
+    h = ld.hessian(x[0])
+    fdh = np.stack(
+        [
+            (
+                ld.value_and_grad(x[:1] + eps * eye[j])[1]
+                - ld.value_and_grad(x[:1] - eps * eye[j])[1]
+            )[0]
+            / (2 * eps)
+            for j in range(4)
+        ],
+        1,
+    )
+    np.testing.assert_allclose(h, fdh, atol=1e-5, rtol=1e-5)
+
+
+def test_dloglik_dbeta_formula():
+    """d/dbeta log L = sum_i theta.phi_i - sum_g n_g E_softmax_g[theta.Phi] (finite differences
+    of the reference likelihood), which is what the joint gradient in log beta uses."""
+    rng = np.random.default_rng(2)
+    sets = [rng.standard_normal((15, 3)) for _ in range(3)]
+    demos = np.stack([s[1] for s in sets])
+    theta = rng.standard_normal(3)
+    beta, eps = 1.3, 1e-6
+    fd = (
+        cs.log_likelihood(theta, demos, sets, beta + eps)
+        - cs.log_likelihood(theta, demos, sets, beta - eps)
+    ) / (2 * eps)
+    formula = 0.0
+    for phi, alts in zip(demos, sets, strict=True):  # each demo is a row of its own set
+        r = alts @ theta
+        p = np.exp(beta * r - np.logaddexp.reduce(beta * r))
+        formula += theta @ phi - p @ r
+    np.testing.assert_allclose(fd, formula, rtol=1e-6)
+    ld = cs.make_log_density(
+        demos, sets, None, cs.GaussianPrior(np.zeros(3)), rationality_prior=RPRIORS[1]
+    )
+    x = np.append(theta, np.log(beta))[None]
+    _, g = ld.value_and_grad(x)
+    assert g[0, 3] == pytest.approx(
+        beta * formula + RPRIORS[1].grad_log_beta(np.log(beta)), rel=1e-9
+    )
+
+
+def _ess(x: np.ndarray) -> float:
+    """ArviZ ESS of the mean of ``x (chains, draws)``."""
+    from choiceset._continuous._diagnostics import az
+
+    return float(az.ess(az.convert_to_dataset({"x": x[:, :, None]}), method="mean")["x"].values[0])
+
+
+def _check_joint(draws: np.ndarray, w: np.ndarray, grid_vals: np.ndarray) -> None:
+    """Mean and variance of ``draws (chains, draws)`` against the exact grid posterior.
+
+    |mean - exact| <= 4 sd / sqrt(ESS of the draws); |var - exact| <= 4 sqrt(m4 - var^2) /
+    sqrt(ESS of the squared deviations), with the exact fourth central moment m4 of the grid.
+    """
+    mu = w @ grid_vals
+    var = w @ (grid_vals - mu) ** 2
+    m4 = w @ (grid_vals - mu) ** 4
+    est = draws.mean()
+    assert abs(est - mu) <= 4 * np.sqrt(var / _ess(draws)), (est, mu)
+    sq = (draws - est) ** 2
+    tol = 4 * np.sqrt((m4 - var**2) / _ess(sq))
+    assert abs(sq.mean() - var) <= tol, (sq.mean(), var, tol)
+
+
+@pytest.fixture(scope="module")
+def joint_grid_case():
+    """theta in 1-D (N(0, 1) prior), beta ~ Gamma(2, 1); exact posterior on an (theta, log beta)
+    grid of 801 x 801 points (mass at the grid edges < 1e-9)."""
+    rng = np.random.default_rng(11)
+    feats = rng.standard_normal((30, 1))
+    demos = feats[np.argsort(feats[:, 0])[-8:]][rng.choice(8, 6)]
+    prior, rp = cs.GaussianPrior(np.zeros(1)), GammaPrior(2.0, 1.0)
+    ld = cs.make_log_density(demos, feats, None, prior, rationality_prior=rp)
+    t, s = np.linspace(-6, 6, 801), np.linspace(-8, 4, 801)
+    g = np.stack(np.meshgrid(t, s, indexing="ij"), -1).reshape(-1, 2)
+    lp = ld(g)
+    w = np.exp(lp - lp.max())
+    w /= w.sum()
+    edge = w.reshape(801, 801)
+    assert edge[[0, -1]].sum() + edge[:, [0, -1]].sum() < 1e-9
+    return demos, feats, prior, rp, g, w
+
+
+@pytest.mark.parametrize("method", ["hmc", "imh", "auto"])
+def test_joint_moments_match_grid(joint_grid_case, method):
+    demos, feats, prior, rp, g, w = joint_grid_case
+    kw = {} if method == "auto" else {"num_chains": 32}
+    res = cs.sample_posterior(
+        demos,
+        feats,
+        prior=prior,
+        rationality_prior=rp,
+        method=method,
+        rng=123,
+        num_samples=400,
+        **kw,
+    )
+    assert res.infers_rationality and res.rationality_samples.shape == res.samples.shape[:2]
+    assert res.rhat.max() < 1.05 and res.rationality_rhat < 1.05
+    _check_joint(res.samples[..., 0], w, g[:, 0])
+    _check_joint(res.rationality_samples, w, np.exp(g[:, 1]))
+
+
+def test_joint_sphere_matches_grid():
+    """Sphere prior: direction u on the circle and scale beta; exact posterior on an
+    (angle, log beta) grid, p(a, s) ~ L(e^s u(a)) p(s)."""
+    rng = np.random.default_rng(3)
+    feats = rng.standard_normal((25, 2))
+    demos = feats[rng.choice(25, 5)]
+    rp = LogNormalPrior(0.5, 0.8)
+    a = np.linspace(-np.pi, np.pi, 721)[:-1]
+    s = np.linspace(-6, 5, 661)
+    A, S = np.meshgrid(a, s, indexing="ij")
+    u = np.stack([np.cos(A), np.sin(A)], -1).reshape(-1, 2)
+    sv = S.reshape(-1)
+    lp = cs.log_likelihood(u * np.exp(sv)[:, None], demos, feats, 1.0) + rp.log_prob_log_beta(sv)
+    w = np.exp(lp - lp.max())
+    w /= w.sum()
+    res = cs.sample_posterior(
+        demos,
+        feats,
+        prior=cs.SpherePrior(2),
+        rationality_prior=rp,
+        method="hmc",
+        rng=7,
+        num_samples=400,
+        num_chains=32,
+    )
+    np.testing.assert_allclose(np.linalg.norm(res.flat, axis=1), 1.0)
+    assert res.rhat.max() < 1.05 and res.rationality_rhat < 1.05
+    for j in range(2):
+        _check_joint(res.samples[..., j], w, u[:, j])
+    _check_joint(res.rationality_samples, w, np.exp(sv))
+
+
+def test_joint_box_matches_grid():
+    rng = np.random.default_rng(4)
+    feats = rng.standard_normal((30, 1))
+    demos = feats[rng.choice(30, 5)]
+    prior, rp = cs.BoxPrior(-1.0, 2.0), GammaPrior(3.0, 1.0)
+    t, s = np.linspace(-1, 2, 601), np.linspace(-8, 4.5, 601)
+    T, S = np.meshgrid(t, s, indexing="ij")
+    tv, sv = T.reshape(-1), S.reshape(-1)
+    lp = cs.log_likelihood((tv * np.exp(sv))[:, None], demos, feats, 1.0)
+    lp = lp + rp.log_prob_log_beta(sv)
+    w = np.exp(lp - lp.max())
+    w /= w.sum()
+    res = cs.sample_posterior(
+        demos,
+        feats,
+        prior=prior,
+        rationality_prior=rp,
+        method="hmc",
+        rng=8,
+        num_samples=400,
+        num_chains=32,
+    )
+    assert np.all((res.flat >= -1) & (res.flat <= 2))
+    assert res.rhat.max() < 1.05 and res.rationality_rhat < 1.05
+    _check_joint(res.samples[..., 0], w, tv)
+    _check_joint(res.rationality_samples, w, np.exp(sv))
+
+
+def test_joint_map_and_laplace(joint_grid_case):
+    demos, feats, prior, rp, g, w = joint_grid_case
+    mode = cs.find_map(demos, feats, prior=prior, rationality_prior=rp)
+    assert isinstance(mode, JointMode) and mode.converged
+    best = g[np.argmax(w)]  # grid spacing 0.015 in both coordinates
+    assert abs(mode.theta[0] - best[0]) < 0.015 and abs(np.log(mode.rationality) - best[1]) < 0.015
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        lap = cs.laplace(demos, feats, prior=prior, rationality_prior=rp, rng=0)
+    assert lap.joint and lap.dim == 1 and lap.mode.shape == (2,) and lap.cov.shape == (2, 2)
+    assert lap.rationality_mode == pytest.approx(mode.rationality)
+    theta, beta = lap.sample_joint(50, rng=1)
+    assert theta.shape == (50, 1) and beta.shape == (50,) and np.all(beta > 0)
+    rng = np.random.default_rng(5)
+    feats3 = rng.standard_normal((40, 3))
+    demos3 = feats3[:5]
+    for p in (cs.SpherePrior(3), cs.BoxPrior(-0.3, 0.3)):
+        m = cs.find_map(demos3, feats3, prior=p, rationality_prior=RPRIORS[0])
+        assert m.converged
+        ld = cs.make_log_density(demos3, feats3, m.rationality, p)
+        _, gth, _ = ld.loglik_grad_hess(m.theta)
+        s = np.log(m.rationality)
+        gs = m.theta @ gth + RPRIORS[0].grad_log_beta(s)  # d/ds = beta d/dbeta
+        assert abs(gs) < 1e-6
+        if isinstance(p, cs.SpherePrior):
+            assert abs(np.linalg.norm(m.theta) - 1) < 1e-12
+            assert np.max(np.abs(gth - m.theta * (m.theta @ gth))) < 1e-6
+        else:
+            free = np.abs(np.abs(m.theta) - 0.3) > 1e-6
+            assert np.all(np.abs(gth[free]) < 1e-4)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            lp = cs.laplace(demos3, feats3, prior=p, rationality_prior=RPRIORS[0], rng=0)
+        t, b = lp.sample_joint(20, rng=0)
+        assert np.all(b > 0) and t.shape == (20, 3)
+
+
+@pytest.mark.parametrize("method", ["mh", "rwmh", "hmc", "mala", "imh", "auto"])
+def test_joint_same_seed_same_samples(method):
+    demos, feats = _problem(3, 20, 5, seed=9)
+    kw = dict(
+        prior=cs.GaussianPrior(np.zeros(3)),
+        rationality_prior=RPRIORS[0],
+        method=method,
+        num_samples=30,
+        warmup=20,
+    )
+    if method != "mh":
+        kw["num_chains"] = 4
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        a = cs.sample_posterior(demos, feats, rng=42, **kw)
+        b = cs.sample_posterior(demos, feats, None, rng=np.random.default_rng(42), **kw)
+        c = cs.sample_posterior(demos, feats, rng=43, **kw)
+    np.testing.assert_array_equal(a.samples, b.samples)
+    np.testing.assert_array_equal(a.rationality_samples, b.rationality_samples)
+    assert not np.array_equal(a.rationality_samples, c.rationality_samples)
+
+
+def test_joint_record_and_warnings():
+    demos, feats = _problem(3, 20, 5, seed=9)
+    with pytest.warns(RuntimeWarning, match="ESS"):
+        res = cs.sample_posterior(
+            demos,
+            feats,
+            prior=cs.GaussianPrior(np.zeros(3)),
+            rationality_prior=RPRIORS[1],
+            method="mh",
+            rng=0,
+            num_samples=100,
+            warmup=10,
+        )
+    assert res.rationality_samples.shape == (1, 100) and not res.rationality_samples.flags.writeable
+    assert np.all(res.rationality_samples > 0)
+    assert np.isfinite([res.rationality_ess, res.rationality_rhat, res.rationality_mcse]).all()
+    min_ess = min(res.ess.min(), res.rationality_ess)
+    assert res.ess_per_second == pytest.approx(min_ess / res.seconds)
+    assert res.rationality_mean == pytest.approx(res.rationality_samples.mean())
+    init = np.column_stack([np.zeros((4, 3)), np.full(4, 2.0)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        r2 = cs.sample_posterior(
+            demos,
+            feats,
+            prior=cs.SpherePrior(3),
+            rationality_prior=RPRIORS[0],
+            method="rwmh",
+            rng=0,
+            num_samples=5,
+            warmup=0,
+            num_chains=4,
+            init=init + np.array([1.0, 0, 0, 0]),
+        )
+    assert r2.rationality_samples.shape == (4, 5)
+    fixed = cs.sample_posterior(
+        demos,
+        feats,
+        1.0,
+        prior=cs.GaussianPrior(np.zeros(3)),
+        method="hmc",
+        rng=0,
+        num_samples=200,
+        num_chains=16,
+    )
+    assert fixed.rationality_samples is None and np.isnan(fixed.rationality_ess)
+    assert not fixed.infers_rationality and np.isnan(fixed.rationality_mean)
+
+
+def test_joint_density_far_out_is_zero_not_nan():
+    demos, feats = _problem(2, 20, 5, seed=1)
+    ld = cs.make_log_density(
+        demos, feats, None, cs.GaussianPrior(np.zeros(2)), rationality_prior=RPRIORS[1]
+    )
+    x = np.array([[1.0, -1.0, 150.0], [1.0, -1.0, -150.0], [1.0, 1.0, 90.0]])
+    val, grad = ld.value_and_grad(x)
+    assert val[0] == val[1] == -np.inf and np.isfinite(val[2])
+    assert np.all(np.isfinite(grad)) and np.all(grad[:2] == 0)
+
+
+def test_joint_bad_inputs_raise_package_errors():
+    demos, feats = _problem(3, 20, 5, seed=1)
+    g = cs.GaussianPrior(np.zeros(3))
+    rp = RPRIORS[0]
+    with pytest.raises(cs.ConfigError, match="both"):
+        cs.sample_posterior(demos, feats, 1.0, prior=g, rationality_prior=rp, rng=0)
+    with pytest.raises(cs.ConfigError, match="both"):
+        cs.find_map(demos, feats, 1.0, prior=g, rationality_prior=rp)
+    with pytest.raises(cs.ConfigError, match="both"):
+        cs.laplace(demos, feats, 2.0, prior=g, rationality_prior=rp, rng=0)
+    with pytest.raises(cs.ConfigError, match="rationality_prior"):
+        cs.sample_posterior(demos, feats, prior=g, rng=0)
+    with pytest.raises(cs.ConfigError, match="GammaPrior"):
+        cs.sample_posterior(demos, feats, prior=g, rationality_prior=2.0, rng=0)
+    for bad in (
+        lambda: GammaPrior(-1.0, 1.0),
+        lambda: GammaPrior(2.0, 0.0),
+        lambda: GammaPrior(True, 1.0),
+        lambda: GammaPrior("2", 1.0),
+        lambda: LogNormalPrior(0.0, -0.5),
+        lambda: LogNormalPrior(0.0, 0.0),
+    ):
+        with pytest.raises(cs.ConfigError):
+            bad()
+    with pytest.raises(cs.NonFiniteError):
+        GammaPrior(np.nan, 1.0)
+    with pytest.raises(cs.NonFiniteError):
+        LogNormalPrior(np.inf, 1.0)
+    kw = dict(prior=g, rationality_prior=rp, method="rwmh", rng=0, num_chains=2, num_samples=5)
+    with pytest.raises(cs.ShapeError):
+        cs.sample_posterior(demos, feats, init=np.zeros((2, 3)), **kw)
+    with pytest.raises(cs.ConfigError, match="beta"):
+        cs.sample_posterior(demos, feats, init=np.zeros((2, 4)), **kw)
+    with pytest.raises(cs.ConfigError):
+        cs.sample_posterior(demos, feats, init=np.full((2, 4), -1.0), **kw)
+    ld = cs.make_log_density(demos, feats, None, g, rationality_prior=rp)
+    with pytest.raises(cs.ShapeError):
+        ld(np.zeros((2, 3)))
+    with pytest.raises(cs.NonFiniteError):
+        ld(np.full((1, 4), np.nan))
+    with pytest.raises(cs.ConfigError):
+        cs.laplace(demos, feats, 1.0, prior=g, rng=0).sample_joint(3, rng=0)

@@ -42,6 +42,10 @@ _LAZY: dict[str, str] = {
     "GaussianPrior": "._continuous",
     "SpherePrior": "._continuous",
     "BoxPrior": "._continuous",
+    "GammaPrior": "._continuous",
+    "LogNormalPrior": "._continuous",
+    "JointLogDensity": "._continuous",
+    "JointMode": "._continuous",
     # metrics
     "belief_in_true": "._metrics",
     "entropy": "._metrics",
@@ -90,9 +94,13 @@ __all__ = [
 if TYPE_CHECKING:  # pragma: no cover
     from ._continuous import (  # noqa: F401
         BoxPrior,
+        GammaPrior,
         GaussianPrior,
+        JointLogDensity,
+        JointMode,
         Laplace,
         LogDensity,
+        LogNormalPrior,
         PosteriorSamples,
         SpherePrior,
         find_map,

@@ -35,6 +35,11 @@ Methods (``method=``):
     Fits the Laplace approximation and runs its importance-sampling check (256 draws): if the
     relative IS effective sample size is at least 0.5 and the PSIS Pareto k at most 0.7, the
     posterior is close to Gaussian and ``"imh"`` is used; otherwise ``"hmc"``.
+
+With ``rationality_prior`` (and ``rationality=None``) every method samples x = (z, log beta)
+in R^(k+1) from :class:`~._density.JointLogDensity` (Jacobian of log beta included, analytic
+gradient in log beta), with the same options and defaults; the record then carries
+``rationality_samples``.
 """
 
 from __future__ import annotations
@@ -50,10 +55,11 @@ from scipy.stats import chi
 
 from .._errors import ConfigError, UnknownNameError
 from .._validation import as_matrix, as_rng, check_positive_int
-from ._density import LogDensity, make_log_density
+from ._density import JointLogDensity, LogDensity, make_log_density
 from ._diagnostics import ESS_MIN, RHAT_MAX, summarize
 from ._laplace import Laplace, laplace_from_density
 from ._priors import Prior, SpherePrior
+from ._rationality import LOG_BETA_BOUND, RationalityPrior
 from ._samplers import (
     DualAveraging,
     TProposal,
@@ -92,6 +98,11 @@ class PosteriorSamples:
         seconds: wall time of set-up, warm-up and sampling (diagnostics excluded).
         ess_per_second: ``min(ess) / seconds``.
         warnings: messages of failed checks (R-hat > 1.01, min ESS < 100, ...).
+        rationality_samples: ``(chains, draws)`` beta when it was inferred
+            (``rationality_prior``), else ``None``.
+        rationality_ess, rationality_rhat, rationality_mcse: bulk ESS, R-hat and the MCSE of
+            the mean of beta (NaN when beta was fixed); they enter ``ess_per_second`` and the
+            warnings like any coordinate of theta.
     """
 
     samples: np.ndarray
@@ -104,6 +115,10 @@ class PosteriorSamples:
     seconds: float
     ess_per_second: float
     warnings: tuple[str, ...] = ()
+    rationality_samples: np.ndarray | None = None
+    rationality_ess: float = float("nan")
+    rationality_rhat: float = float("nan")
+    rationality_mcse: float = float("nan")
 
     def __post_init__(self) -> None:
         s = np.array(self.samples, dtype=float, copy=True)
@@ -118,6 +133,34 @@ class PosteriorSamples:
                 raise ConfigError(f"{name} must have shape ({k},), got {v.shape}")
             v.setflags(write=False)
             object.__setattr__(self, name, v)
+        if self.rationality_samples is not None:
+            b = np.array(self.rationality_samples, dtype=float, copy=True)
+            if b.shape != s.shape[:2]:
+                raise ConfigError(
+                    f"rationality_samples must have shape {s.shape[:2]}, got {b.shape}"
+                )
+            if not np.all(np.isfinite(b) & (b > 0)):
+                raise ConfigError("rationality_samples must be finite and > 0")
+            b.setflags(write=False)
+            object.__setattr__(self, "rationality_samples", b)
+
+    @property
+    def infers_rationality(self) -> bool:
+        return self.rationality_samples is not None
+
+    @property
+    def rationality_mean(self) -> float:
+        """Posterior mean of beta (NaN when beta was fixed)."""
+        if self.rationality_samples is None:
+            return float("nan")
+        return float(self.rationality_samples.mean())
+
+    @property
+    def rationality_sd(self) -> float:
+        """Posterior standard deviation of beta (NaN when beta was fixed)."""
+        if self.rationality_samples is None:
+            return float("nan")
+        return float(self.rationality_samples.std(ddof=1))
 
     @property
     def num_chains(self) -> int:
@@ -169,8 +212,13 @@ def _options(method: str, given: dict[str, Any], defaults: dict[str, Any]) -> di
     return {**defaults, **given}
 
 
-def _prior_init(ld: LogDensity, n: int, rng: np.random.Generator) -> np.ndarray:
+def _prior_init(ld: LogDensity | JointLogDensity, n: int, rng: np.random.Generator) -> np.ndarray:
     prior = ld.prior
+    if isinstance(ld, JointLogDensity):
+        k = ld.theta_dim
+        z = rng.standard_normal((n, k)) if isinstance(prior, SpherePrior) else None
+        z = prior.from_theta(prior.sample(n, rng)) if z is None else z
+        return np.column_stack([z, ld.rationality_prior.sample_log_beta(n, rng)])
     if isinstance(prior, SpherePrior):
         return rng.standard_normal((n, ld.dim))
     return ld.from_theta(prior.sample(n, rng))
@@ -182,6 +230,12 @@ def _gaussian_in_z(
     """Mean and covariance of the Laplace approximation in the sampler's z coordinates."""
     if lap.space != "tangent":
         return np.array(lap.mean), np.array(lap.cov)
+    if lap.joint:  # z = r u with r ~ chi_k; log beta as drawn
+        n, k = 4096, lap.dim
+        x = lap.sample_coords(n, rng)
+        r = chi.rvs(k, size=n, random_state=rng)
+        z = np.column_stack([lap._theta_of(x) * r[:, None], x[:, k]])
+        return z.mean(axis=0), pooled_cov(z)
     # sphere: z = r u with u ~ Laplace on the sphere and r ~ chi_k, moment matched
     n = 4096
     u = lap.sample(n, rng)
@@ -255,9 +309,19 @@ def _run_hmc(ld, rng, num_samples, num_chains, warmup, init, opts, lap_z):
     # windows (dense mass matrix from all chains); [w3, warmup) step size with the final metric
     w1, w2, w3 = int(0.15 * warmup), int(0.4 * warmup), int(0.85 * warmup)
     keep: list[np.ndarray] = []
+    reset = bool(opts["reset_stuck"])
+    window_acc = np.zeros(state.position.shape[0])
+    window_len = 0
     for i in range(warmup):
         state, info = transition(rng, state, eps)
         eps = da.update(float(info.acceptance_rate.mean()))
+        if reset:
+            window_acc += info.acceptance_rate
+            window_len += 1
+            if i + 1 in (w1, w2, w3, warmup):
+                state = _reset_stuck(state, window_acc / window_len, rng)
+                window_acc[:] = 0.0
+                window_len = 0
         if w1 <= i < w3:
             keep.append(state.position)
         if i + 1 in (w2, w3) and keep:
@@ -270,6 +334,19 @@ def _run_hmc(ld, rng, num_samples, num_chains, warmup, init, opts, lap_z):
         eps = da.final
     step = lambda g, s: transition(g, s, eps)  # noqa: E731
     return _collect(step, state, rng, num_samples)
+
+
+def _reset_stuck(state: Any, acc: np.ndarray, rng: np.random.Generator) -> Any:
+    """Warm-up only: move chains whose mean acceptance over the last window is below a tenth of
+    the pooled mean (stuck where the shared step size is far too large for the local curvature,
+    e.g. a funnel neck) onto the current state of randomly chosen healthy chains."""
+    stuck = acc < 0.1 * acc.mean()
+    if not stuck.any() or stuck.all():
+        return state
+    donors = rng.choice(np.flatnonzero(~stuck), size=int(stuck.sum()))
+    idx = np.arange(acc.size)
+    idx[stuck] = donors
+    return type(state)(*(a[idx] for a in state))
 
 
 def _run_imh(ld, rng, num_samples, num_chains, warmup, init, opts, lap_z):
@@ -314,8 +391,9 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "target_accept": 0.75,
         "max_steps": 64,
         "jitter": 0.25,
+        "reset_stuck": None,
     },
-    "mala": {"step_size": None, "target_accept": 0.574, "jitter": 0.2},
+    "mala": {"step_size": None, "target_accept": 0.574, "jitter": 0.2, "reset_stuck": None},
     "imh": {"df": 20.0, "scale": 1.0, "refit": True, "laplace_weight": 10.0},
 }
 
@@ -343,7 +421,7 @@ METHODS = ("auto", *_DEFAULTS)
 def sample_posterior(
     demo_features: Any,
     choice_sets: Any,
-    rationality: float,
+    rationality: float | None = None,
     *,
     prior: Prior,
     method: str = "auto",
@@ -352,6 +430,7 @@ def sample_posterior(
     num_chains: int | None = None,
     warmup: int | None = None,
     init: Any = None,
+    rationality_prior: RationalityPrior | None = None,
     **method_options: Any,
 ) -> PosteriorSamples:
     """Draw reward weights theta from the posterior of Eq. 4 by MCMC.
@@ -360,7 +439,7 @@ def sample_posterior(
         demo_features: ``(N, k)`` demonstration features.
         choice_sets: a :class:`~choiceset.ChoiceSets`, a shared ``(M, k)`` array, or a list of N
             arrays.
-        rationality: beta >= 0 (fixed, as in the paper).
+        rationality: beta >= 0 (fixed, as in the paper); ``None`` with ``rationality_prior``.
         prior: :class:`GaussianPrior`, :class:`SpherePrior` or :class:`BoxPrior`.
         method: ``"auto"``, ``"mh"``, ``"rwmh"``, ``"hmc"``, ``"mala"`` or ``"imh"`` (see the
             module documentation for what each does and its options).
@@ -369,19 +448,26 @@ def sample_posterior(
         num_chains: chains run together (default: :func:`default_chains`, i.e. 1 for
             ``"mh"``, else 256 / 64 / 16 for up to 1e3 / 1e5 / more choice-set rows).
         warmup: warm-up (adaptation/burn-in) iterations per chain (default: per method).
-        init: optional ``(num_chains, k)`` starting theta.
+        init: optional ``(num_chains, k)`` starting theta (with ``rationality_prior``:
+            ``(num_chains, k + 1)``, starting theta and beta > 0 in the last column).
+        rationality_prior: :class:`GammaPrior` or :class:`LogNormalPrior`: infer beta jointly
+            with theta (sampled as log beta; ``rationality`` must then be ``None``).
         **method_options: options of the method (e.g. ``step_size`` for ``"mh"``).
 
     Returns:
-        :class:`PosteriorSamples`; a ``RuntimeWarning`` is issued (and recorded in
-        ``.warnings``) when R-hat > 1.01 or the smallest bulk ESS < 100.
+        :class:`PosteriorSamples` (with ``rationality_samples`` when beta is inferred); a
+        ``RuntimeWarning`` is issued (and recorded in ``.warnings``) when R-hat > 1.01 or the
+        smallest bulk ESS < 100 (beta included).
     """
     if not isinstance(method, str) or method not in METHODS:
         raise UnknownNameError(f"unknown sampling method {method!r}; known: {', '.join(METHODS)}")
     rng = as_rng(rng)
     num_samples = check_positive_int(num_samples, "num_samples")
     t0 = time.perf_counter()
-    ld = make_log_density(demo_features, choice_sets, rationality, prior)
+    ld = make_log_density(
+        demo_features, choice_sets, rationality, prior, rationality_prior=rationality_prior
+    )
+    joint = isinstance(ld, JointLogDensity)
     msgs: list[str] = []
     lap: Laplace | None = None
     if method == "auto":
@@ -393,6 +479,8 @@ def sample_posterior(
         near_gaussian = lap.pareto_k <= AUTO_PARETO_K and lap.ess_fraction >= AUTO_ESS_FRACTION
         method = "imh" if near_gaussian else "hmc"
     opts = _options(method, method_options, _DEFAULTS[method])
+    if "reset_stuck" in opts and opts["reset_stuck"] is None:  # default: on when beta is inferred
+        opts["reset_stuck"] = joint
     chains = (
         default_chains(method, ld.rows)
         if num_chains is None
@@ -404,9 +492,18 @@ def sample_posterior(
         theta0 = as_matrix(init, "init", width=ld.dim)
         if theta0.shape[0] != chains:
             raise ConfigError(f"init has {theta0.shape[0]} rows, expected num_chains={chains}")
-        z_init = ld.from_theta(theta0)
-        if isinstance(prior, SpherePrior):
-            z_init = z_init * np.sqrt(ld.dim)
+        if joint:
+            k = ld.theta_dim
+            b0 = theta0[:, k]
+            if not np.all((b0 > 0) & (np.abs(np.log(np.where(b0 > 0, b0, 1.0))) <= LOG_BETA_BOUND)):
+                raise ConfigError("the last column of init (starting beta) must be > 0")
+            z_init = ld.from_theta(theta0[:, :k], b0)
+            if isinstance(prior, SpherePrior):
+                z_init[:, :k] *= np.sqrt(k)
+        else:
+            z_init = ld.from_theta(theta0)
+            if isinstance(prior, SpherePrior):
+                z_init = z_init * np.sqrt(ld.dim)
 
     if method in ("mh", "rwmh"):
         if method == "mh":
@@ -425,27 +522,42 @@ def sample_posterior(
         if not lap.converged:
             msgs.append("the Laplace mode search did not converge (the sampler start may be poor)")
     theta = ld.to_theta(z)
+    beta = ld.to_rationality(z) if joint else None
     seconds = time.perf_counter() - t0
 
-    ess, rhat, mcse = summarize(theta)
-    mean = theta.reshape(-1, ld.dim).mean(axis=0)
+    k = theta.shape[2]
+    if beta is None:
+        ess, rhat, mcse = summarize(theta)
+        extra: dict[str, Any] = {}
+    else:
+        ess, rhat, mcse = summarize(np.concatenate([theta, beta[:, :, None]], axis=2))
+        extra = {
+            "rationality_samples": beta,
+            "rationality_ess": float(ess[k]),
+            "rationality_rhat": float(rhat[k]),
+            "rationality_mcse": float(mcse[k]),
+        }
+    mean = theta.reshape(-1, k).mean(axis=0)
     min_ess = float(np.min(ess))
     rhat_max = float(np.max(rhat))
+    worst_r = " (beta)" if beta is not None and not rhat[k] < rhat_max else ""
+    worst_e = " (beta)" if beta is not None and not ess[k] > min_ess else ""
     if not rhat_max <= RHAT_MAX:
-        msgs.append(f"R-hat {rhat_max:.3f} > {RHAT_MAX}: the chains have not mixed")
+        msgs.append(f"R-hat {rhat_max:.3f}{worst_r} > {RHAT_MAX}: the chains have not mixed")
     if not min_ess >= ESS_MIN:
-        msgs.append(f"minimum bulk ESS {min_ess:.0f} < {ESS_MIN:.0f}: draw more samples")
+        msgs.append(f"minimum bulk ESS {min_ess:.0f}{worst_e} < {ESS_MIN:.0f}: draw more samples")
     for m in msgs:
         warnings.warn(f"sample_posterior ({method}): {m}", RuntimeWarning, stacklevel=2)
     return PosteriorSamples(
         samples=theta,
-        ess=ess,
-        rhat=rhat,
+        ess=ess[:k],
+        rhat=rhat[:k],
         mean=mean,
-        mcse=mcse,
+        mcse=mcse[:k],
         acceptance=float(acc),
         method=method,
         seconds=float(seconds),
         ess_per_second=float(min_ess / seconds) if seconds > 0 else float("inf"),
         warnings=tuple(msgs),
+        **extra,
     )

@@ -21,10 +21,11 @@ import numpy as np
 from scipy.special import expit
 
 from .._choicesets import ChoiceSets
-from .._errors import NumericalError, ShapeError
+from .._errors import ConfigError, NumericalError, ShapeError
 from .._likelihood import prepare
 from .._validation import as_float_array, as_matrix, check_finite_result, check_rationality
 from ._priors import BoxPrior, GaussianPrior, Prior, SpherePrior, check_prior
+from ._rationality import LOG_BETA_BOUND, RationalityPrior, check_rationality_prior
 
 #: Largest (rows x chains) reward block materialised at once.
 _BLOCK_ENTRIES = 1 << 20
@@ -317,9 +318,164 @@ def _finite(x: np.ndarray) -> np.ndarray:
     return x
 
 
+@dataclass(frozen=True, eq=False)
+class JointLogDensity:
+    """Joint log posterior density of theta and s = log beta on x = (z, s) in R^(k+1).
+
+    ``log p(x) = log L(e^s theta(z)) + [log prior of theta in z] + log p_beta(e^s) + s``:
+    the z part is exactly :class:`LogDensity`'s (identity, logistic or sphere coordinates) with
+    beta = e^s; the last coordinate is log beta with the Jacobian term s. The likelihood
+    depends on beta and theta only through w = beta theta, so one kernel at beta = 1 serves all
+    chains (each with its own beta). Gradient in s: ``beta theta . (sum_i phi_i -
+    sum_g n_g E_softmax_g[Phi])`` (i.e. beta d/dbeta log L) plus the prior term.
+
+    Attributes:
+        prior: the prior of theta. rationality_prior: the prior of beta.
+        dim: k + 1. theta_dim: k.
+    """
+
+    prior: Prior
+    rationality_prior: RationalityPrior
+    _kernel: _Kernel = field(repr=False)
+
+    rationality = None  # inferred, not fixed
+
+    @property
+    def theta_dim(self) -> int:
+        return self._kernel.k
+
+    @property
+    def dim(self) -> int:
+        return self._kernel.k + 1
+
+    @property
+    def rows(self) -> int:
+        return self._kernel.M
+
+    # -- coordinates -------------------------------------------------------------------------
+    def to_theta(self, x: Any) -> np.ndarray:
+        """``(..., k + 1)`` sampler coordinates -> ``(..., k)`` theta."""
+        return self.prior.to_theta(np.asarray(x, dtype=float)[..., : self.theta_dim])
+
+    def to_rationality(self, x: Any) -> np.ndarray:
+        """``(..., k + 1)`` sampler coordinates -> ``(...)`` beta = e^s."""
+        return np.exp(np.asarray(x, dtype=float)[..., self.theta_dim])
+
+    def from_theta(self, theta: Any, rationality: Any) -> np.ndarray:
+        """theta ``(n, k)`` and beta ``(n,)`` > 0 -> ``(n, k + 1)`` sampler coordinates."""
+        z = self.prior.from_theta(np.asarray(theta, dtype=float))
+        s = np.log(np.asarray(rationality, dtype=float))
+        return np.concatenate([z, np.reshape(s, (*z.shape[:-1], 1))], axis=-1)
+
+    def _x(self, x: Any) -> np.ndarray:
+        return as_matrix(x, "x", width=self.dim)
+
+    # -- pieces --------------------------------------------------------------------------------
+    def _split(self, x: np.ndarray):
+        """theta (C, k), the z-part log density (C,), s (C,), beta (C,), in-support mask."""
+        k, prior = self.theta_dim, self.prior
+        z, s = x[:, :k], x[:, k]
+        ok = np.abs(s) <= LOG_BETA_BOUND
+        s_eval = np.where(ok, s, 0.0)
+        if isinstance(prior, GaussianPrior):
+            theta, extra = z, _gauss_logp(prior, z)
+        elif isinstance(prior, BoxPrior):
+            theta, extra = prior.to_theta(z), _box_logjac(z).sum(axis=1)
+        else:
+            r = np.linalg.norm(z, axis=1)
+            theta, extra = z / r[:, None], -0.5 * r**2
+        return theta, extra, s_eval, np.exp(s_eval), ok
+
+    # -- the density -------------------------------------------------------------------------
+    def __call__(self, x: Any) -> np.ndarray:
+        """``(C, k + 1) -> (C,)`` log density."""
+        return self.value_unchecked(self._x(x))
+
+    def value_and_grad(self, x: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``(C, k + 1) -> ((C,), (C, k + 1))`` log density and its gradient in x = (z, s)."""
+        val, grad = self.value_and_grad_unchecked(self._x(x))
+        return val, check_finite_result(grad, "log-density gradient")
+
+    def value_unchecked(self, x: np.ndarray) -> np.ndarray:
+        theta, extra, s, beta, ok = self._split(x)
+        ll = self._kernel.loglik(beta[:, None] * theta)
+        out = ll + extra + self.rationality_prior.log_prob_log_beta(s)
+        return _finite(np.where(ok, out, -np.inf))
+
+    def value_and_grad_unchecked(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k, prior, rp = self.theta_dim, self.prior, self.rationality_prior
+        theta, extra, s, beta, ok = self._split(x)
+        ll, g1 = self._kernel.loglik_and_grad(beta[:, None] * theta)  # gradient in w, beta = 1
+        grad = np.empty_like(x)
+        g = g1 * beta[:, None]  # gradient in theta
+        z = x[:, :k]
+        if isinstance(prior, GaussianPrior):
+            d = z - prior.mean
+            pd = d @ prior._prec if prior._diag is None else d * prior._diag
+            grad[:, :k] = g - pd
+        elif isinstance(prior, BoxPrior):
+            sg = expit(z)
+            grad[:, :k] = g * (prior._width * sg * (1 - sg)) + (1 - 2 * sg)
+        else:
+            r = np.linalg.norm(z, axis=1)
+            tang = g - theta * np.einsum("ck,ck->c", theta, g)[:, None]
+            grad[:, :k] = tang / r[:, None] - z
+        grad[:, k] = np.einsum("ck,ck->c", theta, g) + rp.grad_log_beta(s)
+        val = np.where(ok, ll + extra + rp.log_prob_log_beta(s), -np.inf)
+        grad[~ok] = 0.0
+        return _finite(val), grad
+
+    def hessian(self, x: Any) -> np.ndarray:
+        """``(k + 1,) -> (k + 1, k + 1)`` Hessian of the log density in x = (z, s)."""
+        x = as_float_array(x, "x", ndim=1)
+        if x.size != self.dim:
+            raise ShapeError(f"x has {x.size} entries, expected {self.dim}")
+        k, prior = self.theta_dim, self.prior
+        theta, _, s, beta, _ = self._split(x[None])
+        theta, s, beta = theta[0], s[0], float(beta[0])
+        w = beta * theta
+        _, g1, h1 = self._kernel.loglik_grad_hess(w)
+        g, h = beta * g1, beta**2 * h1  # theta-space gradient and Hessian at this beta
+        ws = beta * (g1 + h1 @ w)  # d/ds of the theta-gradient
+        z = x[:k]
+        out = np.zeros((k + 1, k + 1))
+        if isinstance(prior, GaussianPrior):
+            out[:k, :k] = h + prior.hessian_log_prob(z)
+            cross = ws
+        elif isinstance(prior, BoxPrior):
+            sg = expit(z)
+            d = prior._width * sg * (1 - sg)
+            out[:k, :k] = h * np.outer(d, d) + np.diag(g * d * (1 - 2 * sg) - 2 * sg * (1 - sg))
+            cross = d * ws
+        else:
+            r = float(np.linalg.norm(z))
+            u = theta
+            proj = np.eye(k) - np.outer(u, u)
+            ug = float(u @ g)
+            inner = proj @ h @ proj - np.outer(g, u) - np.outer(u, g) - ug * np.eye(k)
+            inner += 3.0 * ug * np.outer(u, u)
+            out[:k, :k] = inner / r**2 - np.eye(k)
+            cross = proj @ ws / r
+        out[:k, k] = out[k, :k] = cross
+        out[k, k] = float(w @ g1 + w @ h1 @ w) + float(self.rationality_prior.hess_log_beta(s))
+        return 0.5 * (out + out.T)
+
+    # -- (theta, s) space without the coordinate maps (find_map / laplace) -----------------
+    def log_likelihood(self, theta: Any, rationality: Any) -> np.ndarray:
+        """``(C, k)``, ``(C,)`` -> ``(C,)`` log L(theta; beta) of Eq. 4 (no priors)."""
+        t = as_matrix(theta, "theta", width=self.theta_dim)
+        b = np.broadcast_to(as_float_array(rationality, "rationality"), (t.shape[0],))
+        return _finite(self._kernel.loglik(b[:, None] * t))
+
+
 def make_log_density(
-    demo_features: Any, choice_sets: Any, rationality: float, prior: Prior
-) -> LogDensity:
+    demo_features: Any,
+    choice_sets: Any,
+    rationality: float | None,
+    prior: Prior,
+    *,
+    rationality_prior: RationalityPrior | None = None,
+) -> LogDensity | JointLogDensity:
     """Build the log posterior density of theta for demonstrations and their choice sets.
 
     Args:
@@ -327,16 +483,38 @@ def make_log_density(
         choice_sets: a :class:`~choiceset.ChoiceSets`, one shared ``(M, k)`` array, or a list
             of N ``(M_i, k)`` arrays (one per demonstration). Each demonstration is added to
             its own set if missing (the paper's assumption xi in Xi_R).
-        rationality: beta >= 0.
+        rationality: beta >= 0; ``None`` when ``rationality_prior`` is given.
         prior: :class:`GaussianPrior`, :class:`SpherePrior` or :class:`BoxPrior` of dimension k.
+        rationality_prior: :class:`GammaPrior` or :class:`LogNormalPrior` to infer beta
+            jointly (then ``rationality`` must be ``None``).
 
     Returns:
         :class:`LogDensity` with ``__call__(z (C, k)) -> (C,)``, ``value_and_grad``,
-        ``hessian(z (k,))`` and ``dim``.
+        ``hessian(z (k,))`` and ``dim``; with ``rationality_prior`` a :class:`JointLogDensity`
+        on ``x = (z, log beta)`` of dimension k + 1.
     """
-    beta = check_rationality(rationality)
+    rp = check_joint_args(rationality, rationality_prior)
+    beta = 1.0 if rp is not None else check_rationality(rationality)
     demos, cs = prepare(demo_features, choice_sets)
     prior = check_prior(prior, demos.shape[1])
     if isinstance(prior, SpherePrior) and prior.dim < 2:  # pragma: no cover - prior refuses
         raise ShapeError("a sphere prior needs k >= 2")
+    if rp is not None:
+        return JointLogDensity(prior, rp, _Kernel(demos, cs, 1.0))
     return LogDensity(prior, beta, _Kernel(demos, cs, beta))
+
+
+def check_joint_args(rationality: Any, rationality_prior: Any) -> RationalityPrior | None:
+    """Exactly one of a fixed ``rationality`` and a ``rationality_prior``."""
+    if rationality_prior is None:
+        if rationality is None:
+            raise ConfigError(
+                "give a fixed rationality (beta >= 0) or a rationality_prior to infer it"
+            )
+        return None
+    if rationality is not None:
+        raise ConfigError(
+            "rationality and rationality_prior were both given: pass rationality=None to "
+            "infer beta under rationality_prior, or drop rationality_prior to fix beta"
+        )
+    return check_rationality_prior(rationality_prior)
