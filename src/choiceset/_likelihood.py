@@ -49,23 +49,34 @@ def _segment_logsumexp(x: np.ndarray, cs: ChoiceSets) -> np.ndarray:
     return _segment_lse_inplace(np.array(x.T, order="C"), cs).T
 
 
-def _segment_lse_inplace(x: np.ndarray, cs: ChoiceSets) -> np.ndarray:
-    """``(H, G)`` log-sum-exp of ``x`` (H, M) over the column segments (sets) of ``cs``.
+def segment_exp_sums(
+    x: np.ndarray, starts: np.ndarray | None, sizes: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-segment max ``m`` and sum ``s`` of ``exp(x - m)`` over column segments of ``x``.
 
-    ``x`` is overwritten with ``exp(x - max_g)`` (the per-set shifted exponentials), which the
-    gradient reuses. The (H, M) layout keeps every reduction contiguous; in-place exp avoids
-    temporaries (2-4x faster than the (M, H) layout at large M).
+    ``x`` (C, M) is overwritten with ``exp(x - m_g)`` (the per-set shifted exponentials, which
+    gradients reuse); ``log-sum-exp = m + log(s)``, both ``(C, G)``. Segments start at
+    ``starts`` with lengths ``sizes``; ``starts=None`` means one segment over all columns. The
+    (C, M) layout keeps every reduction contiguous and the in-place exp avoids temporaries
+    (2-4x faster than (M, C) at large M). The one shared primitive of the discrete and the
+    continuous likelihoods.
     """
-    if cs.num_sets == 1:
+    if starts is None:
         m = x.max(axis=1, keepdims=True)
         x -= m
         np.exp(x, out=x)
-        return m + np.log(x.sum(axis=1, keepdims=True))
-    starts = cs.offsets[:-1]
+        return m, x.sum(axis=1, keepdims=True)
     m = np.maximum.reduceat(x, starts, axis=1)
-    x -= np.repeat(m, cs.sizes, axis=1)
+    x -= np.repeat(m, sizes, axis=1)
     np.exp(x, out=x)
-    return m + np.log(np.add.reduceat(x, starts, axis=1))
+    return m, np.add.reduceat(x, starts, axis=1)
+
+
+def _segment_lse_inplace(x: np.ndarray, cs: ChoiceSets) -> np.ndarray:
+    """``(H, G)`` log-sum-exp of ``x`` (H, M) over the sets of ``cs``; ``x`` is overwritten."""
+    one = cs.num_sets == 1
+    m, s = segment_exp_sums(x, None if one else cs.offsets[:-1], None if one else cs.sizes)
+    return m + np.log(s)
 
 
 def log_partition(weights: np.ndarray, cs: ChoiceSets, beta: float) -> np.ndarray:

@@ -22,7 +22,7 @@ from scipy.special import expit
 
 from .._choicesets import ChoiceSets
 from .._errors import ConfigError, NumericalError, ShapeError
-from .._likelihood import prepare
+from .._likelihood import prepare, segment_exp_sums
 from .._validation import as_float_array, as_matrix, check_finite_result, check_rationality
 from ._priors import BoxPrior, GaussianPrior, Prior, SpherePrior, check_prior
 from ._rationality import LOG_BETA_BOUND, RationalityPrior, check_rationality_prior
@@ -45,6 +45,8 @@ class _Kernel:
         self.row_set = np.repeat(np.arange(self.G), cs.sizes)  # (M,)
         self.row_n = self.n_g[self.row_set]  # (M,)
         self.sizes = cs.sizes
+        # segment layout for segment_exp_sums (None: one set, a plain max/sum)
+        self._segments = (None, None) if self.G == 1 else (self.offsets[:-1], self.sizes)
 
     @lru_cache(maxsize=8)  # noqa: B019 - one kernel per posterior, few block sizes
     def _blocks(self, rows: int) -> tuple[tuple[int, int, np.ndarray, np.ndarray], ...]:
@@ -74,26 +76,13 @@ class _Kernel:
         c = bw.shape[0]
         rows = self._rows_per_block(c)
         if self.M <= rows:
-            r = self._rewards(bw)
-            if self.G == 1:
-                m = r.max(axis=1, keepdims=True)
-                r -= m
-                np.exp(r, out=r)
-                return m + np.log(r.sum(axis=1, keepdims=True))
-            starts = self.offsets[:-1]
-            m = np.maximum.reduceat(r, starts, axis=1)
-            r -= np.repeat(m, self.sizes, axis=1)
-            np.exp(r, out=r)
-            return m + np.log(np.add.reduceat(r, starts, axis=1))
+            m, s = segment_exp_sums(self._rewards(bw), *self._segments)
+            return m + np.log(s)
         acc = np.full((c, self.G), -np.inf)
         for a, b, starts, ids in self._blocks(rows):
-            r = self._rewards(bw, a, b)
-            m = np.maximum.reduceat(r, starts, axis=1)
             sizes = np.diff(np.append(starts, b - a))
-            r -= np.repeat(m, sizes, axis=1)
-            np.exp(r, out=r)
-            piece = m + np.log(np.add.reduceat(r, starts, axis=1))
-            acc[:, ids] = np.logaddexp(acc[:, ids], piece)
+            m, s = segment_exp_sums(self._rewards(bw, a, b), starts, sizes)
+            acc[:, ids] = np.logaddexp(acc[:, ids], m + np.log(s))
         return acc
 
     def logz_and_expected(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -107,22 +96,13 @@ class _Kernel:
         rows = self._rows_per_block(c)
         if self.M <= rows:
             r = self._rewards(bw)
+            m, s = segment_exp_sums(r, *self._segments)  # r <- shifted exponentials
             if self.G == 1:
-                m = r.max(axis=1, keepdims=True)
-                r -= m
-                np.exp(r, out=r)
-                s = r.sum(axis=1)
                 expected = r @ self.F
-                expected *= (self.n_g[0] / s)[:, None]
-                return m + np.log(s)[:, None], expected
-            starts = self.offsets[:-1]
-            m = np.maximum.reduceat(r, starts, axis=1)
-            r -= np.repeat(m, self.sizes, axis=1)
-            np.exp(r, out=r)
-            s = np.add.reduceat(r, starts, axis=1)  # (C, G)
-            lse = m + np.log(s)
+                expected *= (self.n_g[0] / s[:, 0])[:, None]
+                return m + np.log(s), expected
             r *= np.repeat(self.n_g[None, :] / s, self.sizes, axis=1)
-            return lse, r @ self.F
+            return m + np.log(s), r @ self.F
         if self.G == 1:  # one streaming pass with online rescaling
             run_m = np.full(c, -np.inf)
             run_s = np.zeros(c)
