@@ -112,6 +112,8 @@ def reproduce(
     )
     _say_run(r.run)
     console = Console()
+    if not console.is_terminal:  # logs and pipes: do not squeeze the tables to 80 columns
+        console = Console(width=140)
     _print_learner_summary(console, r.run.table)
     table = Table(title="Claims")
     for col in ("task", "claim", "effect ± se", "Wilcoxon p", "β>0 agreeing", "verdict"):
