@@ -6,7 +6,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.special import logsumexp
 
 from ._errors import ConfigError, NumericalError, ShapeError
 from ._likelihood import as_float_array_weights, loglik_prepared, prepare
@@ -108,5 +107,7 @@ def discrete_posterior(
     unnorm = ll + lp
     if not np.any(np.isfinite(unnorm)):  # pragma: no cover - the prior check refuses this
         raise NumericalError("the prior gives zero mass to every hypothesis")
+    from scipy.special import logsumexp  # imported here: keeps `import choiceset` light
+
     log_probs = check_finite_result(unnorm - logsumexp(unnorm), "log posterior")
     return DiscretePosterior(w, log_probs, ll)
