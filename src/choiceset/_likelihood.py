@@ -44,11 +44,6 @@ def prepare(
     return demos, cs
 
 
-def _segment_logsumexp(x: np.ndarray, cs: ChoiceSets) -> np.ndarray:
-    """Row-segment log-sum-exp of ``x`` (M, H) over the sets of ``cs`` -> (G, H)."""
-    return _segment_lse_inplace(np.array(x.T, order="C"), cs).T
-
-
 def segment_exp_sums(
     x: np.ndarray, starts: np.ndarray | None, sizes: np.ndarray | None
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -207,10 +207,6 @@ def _fmt(v: np.ndarray) -> str:
     return "[" + ", ".join(f"{x:.3g}" for x in np.asarray(v).ravel()) + "]"
 
 
-def _support_str(s: np.ndarray) -> str:
-    return "{" + ",".join(str(j) for j in np.flatnonzero(s)) + "}"
-
-
 def _theorem(n_bad: int) -> str:
     return "holds" if n_bad == 0 else "violated"
 

@@ -175,15 +175,6 @@ class TProposal(NamedTuple):
         return self._log_kernel(np.einsum("ck,ck->c", y, y))
 
 
-def fit_proposal(x: np.ndarray, df: float, inflate: float = 1.0) -> TProposal:
-    """Moment-matched t proposal to points ``x`` (n, k): the t has the sample covariance."""
-    mean = x.mean(axis=0)
-    cov = pooled_cov(x)
-    if np.isfinite(df) and df > 2:
-        cov = cov * (df - 2) / df
-    return TProposal(mean, safe_cholesky(cov * inflate**2), df)
-
-
 class IMHState(NamedTuple):
     position: np.ndarray  # (C, k)
     logdensity: np.ndarray  # (C,)

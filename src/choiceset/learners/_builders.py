@@ -18,7 +18,7 @@ takes the human explicitly.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -417,8 +417,3 @@ def build_ideal(
     Xi_H is still its set's first row, so the set is Xi_H plus the demo.
     """
     return build_from("ideal", ideal_fn, demos, model, rng, config, human=human)
-
-
-def with_birl_size(config: LearnerConfig, size: int) -> LearnerConfig:
-    """``config`` with ``birl_size`` resolved to ``size`` when it was left ``None``."""
-    return config if config.birl_size is not None else replace(config, birl_size=int(size))
