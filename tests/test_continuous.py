@@ -818,3 +818,100 @@ def test_joint_bad_inputs_raise_package_errors():
         ld(np.full((1, 4), np.nan))
     with pytest.raises(cs.ConfigError):
         cs.laplace(demos, feats, 1.0, prior=g, rng=0).sample_joint(3, rng=0)
+
+
+# -- the shared MAP / Laplace solvers (fixed and joint beta are thin wrappers) -------------------
+def test_riemannian_newton_on_sphere_times_line():
+    """f(u, s) = s a.u - s^2 / 2 on S^2 x R has its maximum at u = a / |a|, s = |a|."""
+    from choiceset._continuous._laplace import _riemannian_newton
+
+    a = np.array([0.3, -1.2, 0.5])
+
+    def derivs(x):
+        u, s = x[:3], x[3]
+        h = np.zeros((4, 4))
+        h[:3, 3] = h[3, :3] = a
+        h[3, 3] = -1.0
+        return np.append(s * a, a @ u - s), h
+
+    x, ok = _riemannian_newton(
+        lambda x: float(x[3] * (a @ x[:3]) - 0.5 * x[3] ** 2),
+        derivs,
+        np.array([1.0, 0.0, 0.0, 0.1]),
+        3,
+        100,
+        1e-10,
+    )
+    assert ok
+    np.testing.assert_allclose(x, np.append(a / np.linalg.norm(a), np.linalg.norm(a)), atol=1e-9)
+    # k = 0: plain damped Newton on R^n; -sum log cosh(x - c) overshoots from far without
+    # the line search
+    c = np.array([0.5, -2.0])
+    x, ok = _riemannian_newton(
+        lambda x: float(-np.sum(np.log(np.cosh(x - c)))),
+        lambda x: (-np.tanh(x - c), np.diag(-((1 / np.cosh(x - c)) ** 2))),
+        c + 3.0,
+        0,
+        100,
+        1e-10,
+    )
+    assert ok
+    np.testing.assert_allclose(x, c, atol=1e-9)
+
+
+@pytest.mark.parametrize("solver", ["ridge", "levenberg"])
+def test_bounded_newton_known_box_optima(solver):
+    from choiceset._continuous import _laplace as L
+
+    solve = L._ridge_solve if solver == "ridge" else L._levenberg_solve
+    c = np.array([0.5, 2.0, -1.0])  # concave quadratic: the answer is clip(c, 0, 1)
+    x, ok = L._bounded_newton(
+        lambda x: (-0.5 * float((x - c) @ (x - c)), c - x, -np.eye(3)),
+        np.full(3, 0.3),
+        np.zeros(3),
+        np.ones(3),
+        solve,
+        100,
+        1e-10,
+    )
+    assert ok
+    np.testing.assert_allclose(x, [0.5, 1.0, 0.0], atol=1e-9)
+    if solver == "levenberg":  # non-concave: -(x0^2 - 1)^2 - (x1 - 3)^2, maxima x0 = +-1, x1 = 1
+        x, ok = L._bounded_newton(
+            lambda x: (
+                -((x[0] ** 2 - 1) ** 2) - (x[1] - 3) ** 2,
+                np.array([-4 * x[0] * (x[0] ** 2 - 1), -2 * (x[1] - 3)]),
+                np.diag([-12 * x[0] ** 2 + 4, -2.0]),
+            ),
+            np.array([0.2, 0.0]),
+            np.array([-2.0, -1.0]),
+            np.array([2.0, 1.0]),
+            solve,
+            100,
+            1e-10,
+        )
+        assert ok
+        np.testing.assert_allclose([abs(x[0]), x[1]], [1.0, 1.0], atol=1e-8)
+
+
+@pytest.mark.parametrize(
+    "prior", [cs.GaussianPrior(np.zeros(3)), cs.BoxPrior(-0.3, 0.3), cs.SpherePrior(3)]
+)
+def test_joint_with_pinned_beta_matches_fixed(prior):
+    """A log-normal prior of sd 1e-4 on log beta pins beta; the joint mode and the theta block
+    of the joint Laplace covariance then equal the fixed-beta ones up to O(sigma^2) ~ 1e-8."""
+    demos, feats = _problem(3, 40, 5, seed=4)
+    beta = 2.0
+    rp = LogNormalPrior(np.log(beta), 1e-4)
+    fixed = cs.find_map(demos, feats, beta, prior=prior)
+    joint = cs.find_map(demos, feats, prior=prior, rationality_prior=rp)
+    assert joint.converged and abs(np.log(joint.rationality / beta)) < 1e-6
+    np.testing.assert_allclose(joint.theta, fixed, atol=1e-6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        lf = cs.laplace(demos, feats, beta, prior=prior, rng=0, check_draws=0)
+        lj = cs.laplace(demos, feats, prior=prior, rationality_prior=rp, rng=0, check_draws=0)
+    assert lf.space == lj.space and lj.joint and not lf.joint
+    np.testing.assert_allclose(lj.mean[:3], lf.mean, atol=1e-6)
+    np.testing.assert_allclose(lj.cov[:3, :3], lf.cov, atol=1e-6 * np.abs(lf.cov).max())
+    assert lj.cov[3, 3] == pytest.approx(1e-8, rel=1e-2)

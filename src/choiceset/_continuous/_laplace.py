@@ -1,14 +1,24 @@
 """Posterior mode (MAP) and the Laplace approximation (private).
 
-* Gaussian prior: damped Newton on the (strictly concave) log posterior in theta.
-* Box prior: the MAP is a bound-constrained maximum of the likelihood, found with SciPy's
-  ``trust-constr`` (analytic gradient and Hessian). The Laplace Gaussian is fitted in the
-  logit coordinates z of the sampler (mode of the z density, Jacobian included), where the
-  box boundary is at infinity, and mapped back through the logistic transform.
+* Gaussian prior: damped Newton on the log posterior in theta (with an inferred beta: in
+  (theta, log beta)).
+* Box prior: the MAP is a bound-constrained maximum of the likelihood: L-BFGS-B identifies the
+  active bounds, Newton steps on the free coordinates (analytic Hessian) polish it. The Laplace
+  Gaussian is fitted in the logit coordinates z of the sampler (mode of the z density,
+  Jacobian included), where the box boundary is at infinity, and mapped back through the
+  logistic transform.
 * Sphere prior: Riemannian Newton on the unit sphere (projected gradient, Riemannian Hessian
-  ``P H P - (u . g) P``, retraction by normalisation) gives the MAP *direction*. The Laplace
-  Gaussian lives on the tangent plane at that direction (rank k - 1) and draws are mapped to
-  the sphere by the gnomonic (central) projection u = (m + t) / |m + t|.
+  ``P H P - (u . g) P``, retraction by normalisation) gives the MAP *direction* (with an
+  inferred beta: on S^(k-1) x R). The Laplace Gaussian lives on the tangent plane at that
+  direction (rank k - 1, plus the log beta axis) and draws are mapped to the sphere by the
+  gnomonic (central) projection u = (m + t) / |m + t|.
+
+Fixed and inferred beta share every routine: the problems differ only in the theta-space
+callables of :class:`_ThetaProblem` (value, gradient and Hessian of ``log L(theta)`` or of
+``log L(e^s theta) + log p(s)``) and in ``j``, the number of log beta coordinates (0 or 1)
+appended to theta. Two solvers, :func:`_riemannian_newton` (on S^(k-1) x R^j; with no sphere
+factor it is the plain damped Newton :func:`_newton` of the unconstrained coordinates) and
+:func:`_bounded_newton`, and one Laplace assembly, :func:`_assemble_laplace`, serve both.
 
 Diagnostic: :func:`laplace` draws ``check_draws`` points from the Gaussian, computes the
 importance log-weights log p - log q against the exact (unnormalised) posterior, and reports
@@ -19,6 +29,7 @@ shape (skew, heavy tail) and a warning is issued.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -34,54 +45,160 @@ from ._rationality import LOG_BETA_BOUND, RationalityPrior
 from ._samplers import safe_cholesky
 
 
-# -- Newton in unconstrained coordinates -----------------------------------------------------
-def _newton(ld: LogDensity, z0: np.ndarray, max_iter: int, tol: float) -> tuple[np.ndarray, bool]:
-    """Maximise ``ld`` over z in R^k with damped (Levenberg) Newton and backtracking."""
-    z = z0.astype(float).copy()
-    f = float(ld(z[None])[0])
+# -- linear algebra and line search shared by the solvers --------------------------------------
+def _levenberg_cholesky(neg: np.ndarray, damp: np.ndarray) -> np.ndarray:
+    """Cholesky factor of ``neg + lam * damp`` for the smallest lam >= 0 of a growing sequence
+    (0, then 1e-6 (1 + max |diag neg|) times powers of 10) that makes it positive definite."""
+    lam = 0.0
+    for _ in range(30):
+        try:
+            return np.linalg.cholesky(neg + lam * damp)
+        except np.linalg.LinAlgError:
+            lam = max(1e-8, 10 * lam) if lam else 1e-6 * (1 + np.abs(np.diag(neg)).max())
+    raise NumericalError("the log-density Hessian is not finite")  # pragma: no cover
+
+
+def _cho_solve(c: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """``(c c^T)^-1 g`` for a lower Cholesky factor ``c``."""
+    return np.linalg.solve(c.T, np.linalg.solve(c, g))
+
+
+def _levenberg_solve(neg: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """Newton step ``(neg + lam I)^-1 g`` with Levenberg damping (any symmetric ``neg``)."""
+    return _cho_solve(_levenberg_cholesky(neg, np.eye(g.size)), g)
+
+
+def _ridge_solve(neg: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """Newton step ``(neg + 1e-12 I)^-1 g`` (``neg`` positive semi-definite: concave case)."""
+    return np.linalg.solve(neg + 1e-12 * np.eye(g.size), g)
+
+
+def _backtrack(
+    trial: Callable[[float], tuple[np.ndarray, float]],
+    accept: Callable[[float, float], bool],
+    t_min: float,
+) -> tuple[np.ndarray, float, bool]:
+    """Halve the step length t from 1 until ``accept(t, f(trial point))``, while t > t_min.
+
+    ``trial(t) -> (point, value)``. Returns the last trial point, its value and whether it
+    was accepted.
+    """
+    t = 1.0
+    while True:
+        xn, fn = trial(t)
+        if accept(t, fn):
+            return xn, fn, True
+        t *= 0.5
+        if not t > t_min:
+            return xn, fn, False
+
+
+# -- the solvers -----------------------------------------------------------------------------
+def _riemannian_newton(
+    value: Callable[[np.ndarray], float],
+    derivs: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    x0: np.ndarray,
+    k: int,
+    max_iter: int,
+    tol: float,
+) -> tuple[np.ndarray, bool]:
+    """Maximise ``value`` on S^(k-1) x R^j by damped (Levenberg) Newton with Armijo backtracking.
+
+    ``x = (u, s)``: u ``(k,)`` a unit vector, s ``(j,)`` free; ``k = 0`` is plain Newton on R^j.
+    ``derivs(x) -> (gradient (k+j,), Hessian (k+j, k+j))`` of the ambient (Euclidean) function.
+    On the sphere factor the step uses the Riemannian gradient ``P g`` and Hessian
+    ``P H P - (u . g) P`` (``P = I - u u^T`` on the u block, identity on s) and the retraction
+    u <- (u + t du) / |u + t du|. Converged when the max-norm of the (Riemannian) gradient is
+    below ``tol`` or the Newton decrement below ``tol^2``; a failed line search counts as
+    converged if the gradient is below ``1e3 tol``.
+
+    Returns:
+        ``x (k+j,)`` and whether it converged.
+    """
+    x = x0.astype(float).copy()
+    f = value(x)
     for _ in range(max_iter):
-        _, g = ld.value_and_grad(z[None])
-        g = g[0]
-        h = ld.hessian(z)
-        neg = -h
-        lam = 0.0
-        for _ in range(30):
-            try:
-                c = np.linalg.cholesky(neg + lam * np.eye(z.size))
-                break
-            except np.linalg.LinAlgError:
-                lam = max(1e-8, 10 * lam) if lam else 1e-6 * (1 + np.abs(np.diag(neg)).max())
-        else:  # pragma: no cover
-            raise NumericalError("the log-density Hessian is not finite")
-        step = np.linalg.solve(c.T, np.linalg.solve(c, g))
-        decrement = float(g @ step)
-        if decrement < tol**2 or np.max(np.abs(g)) < tol:
-            return z, True
-        t = 1.0
-        while t > 1e-12:
-            zn = z + t * step
-            fn = float(ld(zn[None])[0])
-            if fn >= f + 1e-4 * t * decrement:
-                break
-            t *= 0.5
+        g, h = derivs(x)
+        if k:
+            pf, gr, hr = _riemannian_parts(x, k, g, h)
+            if np.max(np.abs(gr)) < tol:
+                return x, True
+            e_u = np.zeros(x.size)
+            e_u[:k] = x[:k]
+            neg = -hr + np.outer(e_u, e_u)  # the normal direction made harmless
+            step = pf @ _cho_solve(_levenberg_cholesky(neg, pf), gr)
         else:
-            return z, bool(np.max(np.abs(g)) < 1e3 * tol)
-        z, f = zn, fn
-    return z, False
+            gr = g
+            if np.max(np.abs(g)) < tol:
+                return x, True
+            step = _levenberg_solve(-h, g)
+        dec = float(gr @ step)
+        if dec < tol**2:
+            return x, True
+
+        def trial(t: float, x: np.ndarray = x, step: np.ndarray = step) -> tuple[np.ndarray, float]:
+            if not k:
+                xn = x + t * step
+            else:
+                un = x[:k] + t * step[:k]
+                un /= np.linalg.norm(un)
+                xn = np.concatenate([un, x[k:] + t * step[k:]])
+            return xn, value(xn)
+
+        xn, fn, ok = _backtrack(trial, lambda t, fn, f=f, dec=dec: fn >= f + 1e-4 * t * dec, 1e-12)
+        if not ok:
+            return x, bool(np.max(np.abs(gr)) < 1e3 * tol)
+        x, f = xn, fn
+    return x, False
 
 
-def _map_box(ld: LogDensity, prior: BoxPrior, max_iter: int, tol: float) -> tuple[np.ndarray, bool]:
-    """Bound-constrained MAP in theta (uniform prior inside the box).
+def _riemannian_parts(
+    x: np.ndarray, k: int, g: np.ndarray, h: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Projector ``P``, Riemannian gradient ``P g`` and Hessian ``P H P - (u . g) P_uu`` at
+    ``x = (u, s)`` on S^(k-1) x R^j (``P = I - u u^T`` on the u block, identity on s)."""
+    u = x[:k]
+    pf = np.eye(x.size)
+    pf[:k, :k] -= np.outer(u, u)
+    hr = pf @ h @ pf
+    hr[:k, :k] -= float(u @ g[:k]) * pf[:k, :k]
+    return pf, pf @ g, hr
 
-    L-BFGS-B identifies the active bounds; Newton steps on the free coordinates (analytic
-    Hessian) then polish the solution.
+
+def _newton(ld: Any, z0: np.ndarray, max_iter: int, tol: float) -> tuple[np.ndarray, bool]:
+    """Maximise the log density ``ld`` (fixed or joint) over its unconstrained coordinates."""
+    return _riemannian_newton(
+        lambda z: float(ld(z[None])[0]),
+        lambda z: (ld.value_and_grad(z[None])[1][0], ld.hessian(z)),
+        z0,
+        0,
+        max_iter,
+        tol,
+    )
+
+
+def _bounded_newton(
+    derivs: Callable[[np.ndarray], tuple[float, np.ndarray, np.ndarray]],
+    x0: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+    solve: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    max_iter: int,
+    tol: float,
+) -> tuple[np.ndarray, bool]:
+    """Maximise a smooth function on the box ``[low, high]`` (all ``(n,)``).
+
+    L-BFGS-B (gradient from ``derivs``) finds the active bounds; projected Newton steps on the
+    free coordinates (those not at a bound with the gradient pushing outwards) then polish it:
+    ``solve(-H_free, g_free)`` gives the step, backtracking halves it (down to 1e-10) until the
+    value does not drop by more than 1e-12, and the clipped point is taken. Converged when the
+    free gradient's max-norm is below ``tol`` (or no coordinate is free).
     """
 
-    def fun(t: np.ndarray) -> tuple[float, np.ndarray]:
-        v, g, _ = ld.loglik_grad_hess(t)
+    def fun(y: np.ndarray) -> tuple[float, np.ndarray]:
+        v, g, _ = derivs(y)
         return -v, -g
 
-    x0 = 0.5 * (prior.low + prior.high)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = minimize(
@@ -89,83 +206,127 @@ def _map_box(ld: LogDensity, prior: BoxPrior, max_iter: int, tol: float) -> tupl
             x0,
             jac=True,
             method="L-BFGS-B",
-            bounds=list(zip(prior.low, prior.high, strict=True)),
+            bounds=list(zip(low, high, strict=True)),
             options={"maxiter": 50 * max_iter, "gtol": tol * 1e-2, "ftol": 1e-15},
         )
-    x = np.clip(res.x, prior.low, prior.high)
-    span = prior.high - prior.low
-    ok = False
+    x = np.clip(res.x, low, high)
+    span = high - low
     for _ in range(max_iter):
-        _, g, h = ld.loglik_grad_hess(x)
-        at_low = (x - prior.low <= 1e-9 * span) & (g <= 0)
-        at_high = (prior.high - x <= 1e-9 * span) & (g >= 0)
+        f0, g, h = derivs(x)
+        at_low = (x - low <= 1e-9 * span) & (g <= 0)
+        at_high = (high - x <= 1e-9 * span) & (g >= 0)
         free = ~(at_low | at_high)
         if not free.any() or np.max(np.abs(g[free])) < tol:
-            ok = True
-            break
-        hf = -h[np.ix_(free, free)] + 1e-12 * np.eye(int(free.sum()))
+            return x, True
         step = np.zeros_like(x)
-        step[free] = np.linalg.solve(hf, g[free])
-        f0 = -fun(x)[0]
-        t = 1.0
-        while t > 1e-10:
-            xn = np.clip(x + t * step, prior.low, prior.high)
-            if -fun(xn)[0] >= f0 - 1e-12:
-                break
-            t *= 0.5
-        x = xn
-    return x, ok
+        step[free] = solve(-h[np.ix_(free, free)], g[free])
+
+        def trial(t: float, x: np.ndarray = x, step: np.ndarray = step) -> tuple[np.ndarray, float]:
+            xn = np.clip(x + t * step, low, high)
+            return xn, derivs(xn)[0]
+
+        x, _, _ = _backtrack(trial, lambda t, fn, f0=f0: fn >= f0 - 1e-12, 1e-10)
+    return x, False
 
 
-def _map_sphere(ld: LogDensity, max_iter: int, tol: float) -> tuple[np.ndarray, bool]:
-    """Riemannian Newton for the most likely unit direction."""
-    k = ld.dim
-    _, g0, _ = ld.loglik_grad_hess(np.zeros(k))
+# -- the two problems: fixed beta (j = 0) and (theta, log beta) (j = 1) ------------------------
+class _ThetaProblem(NamedTuple):
+    """Theta-space view of a posterior for the MAP searches and the Laplace assembly.
+
+    Points are ``y = (theta, s) (k + j,)``; s = log beta is there (j = 1) only when beta is
+    inferred. ``derivs(y) -> (value, (k + j,) gradient, Hessian)`` and the batched
+    ``value(theta (C, k), s (C, j)) -> (C,)`` are of ``log L(theta)`` (fixed beta, concave) or
+    ``log L(e^s theta) + log p(s)``; ``s0 (j,)`` starts log beta; ``start_grad()`` is the
+    ``(k,)`` likelihood gradient at theta = 0, whose direction starts the sphere search.
+    """
+
+    ld: Any  # LogDensity | JointLogDensity
+    k: int
+    j: int
+    s0: np.ndarray
+    derivs: Callable[[np.ndarray], tuple[float, np.ndarray, np.ndarray]]
+    value: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    start_grad: Callable[[], np.ndarray]
+    rationality_prior: RationalityPrior | None
+
+
+def _problem(ld: LogDensity | JointLogDensity) -> _ThetaProblem:
+    if not isinstance(ld, JointLogDensity):
+        k = ld.dim
+        value = lambda theta, s: ld.log_likelihood(theta)  # noqa: E731
+        grad0 = lambda: ld.loglik_grad_hess(np.zeros(k))[1]  # noqa: E731
+        return _ThetaProblem(ld, k, 0, np.zeros(0), ld.loglik_grad_hess, value, grad0, None)
+    k, rp = ld.theta_dim, ld.rationality_prior
+    s0 = np.array([float(rp.log_mode)])
+    derivs = lambda y: _theta_s_derivs(ld, y[:k], float(y[k]))  # noqa: E731
+    value = lambda theta, s: _theta_s_value(ld, theta, s[:, 0])  # noqa: E731
+    grad0 = lambda: ld._kernel.loglik_grad_hess(np.zeros(k))[1]  # noqa: E731
+    return _ThetaProblem(ld, k, 1, s0, derivs, value, grad0, rp)
+
+
+def _theta_s_derivs(
+    ld: JointLogDensity, theta: np.ndarray, s: float
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Value, ``(k + 1,)`` gradient and Hessian of ``L(e^s theta) + log p(s)`` in (theta, s)."""
+    k, rp = ld.theta_dim, ld.rationality_prior
+    if abs(s) > LOG_BETA_BOUND:
+        return -np.inf, np.zeros(k + 1), np.zeros((k + 1, k + 1))
+    beta = float(np.exp(s))
+    w = beta * theta
+    v, g1, h1 = ld._kernel.loglik_grad_hess(w)
+    grad = np.append(beta * g1, w @ g1 + float(rp.grad_log_beta(s)))
+    hess = np.zeros((k + 1, k + 1))
+    hess[:k, :k] = beta**2 * h1
+    hess[:k, k] = hess[k, :k] = beta * (g1 + h1 @ w)
+    hess[k, k] = w @ g1 + w @ h1 @ w + float(rp.hess_log_beta(s))
+    return float(v + rp.log_prob_log_beta(s)), grad, hess
+
+
+def _theta_s_value(ld: JointLogDensity, theta: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """``(C,)`` ``L(e^s theta) + log p(s)`` (``-inf`` outside the log beta bound)."""
+    ok = np.abs(s) <= LOG_BETA_BOUND
+    se = np.where(ok, s, 0.0)
+    val = ld.log_likelihood(theta, np.exp(se)) + ld.rationality_prior.log_prob_log_beta(se)
+    return np.where(ok, val, -np.inf)
+
+
+def _map(p: _ThetaProblem, max_iter: int, tol: float) -> tuple[np.ndarray, bool]:
+    """Mode ``(theta, s) (k + j,)`` (the MAP direction on the sphere) and whether it converged."""
+    prior, k = p.ld.prior, p.k
+    if isinstance(prior, GaussianPrior):
+        return _newton(p.ld, np.append(prior.mean, p.s0), max_iter, tol)
+    if isinstance(prior, BoxPrior):
+        bound = np.full(p.j, LOG_BETA_BOUND)
+        low, high = np.append(prior.low, -bound), np.append(prior.high, bound)
+        solve = _levenberg_solve if p.j else _ridge_solve  # fixed beta: concave, a tiny ridge
+        x0 = np.append(0.5 * (prior.low + prior.high), p.s0)
+        return _bounded_newton(p.derivs, x0, low, high, solve, max_iter, tol)
+    g0 = p.start_grad()
     u = g0 / np.linalg.norm(g0) if np.linalg.norm(g0) > 0 else np.eye(k)[0]
-    f = float(ld.log_likelihood(u[None])[0])
-    for _ in range(max_iter):
-        _, g, h = ld.loglik_grad_hess(u)
-        proj = np.eye(k) - np.outer(u, u)
-        gr = proj @ g
-        if np.max(np.abs(gr)) < tol:
-            return u, True
-        hr = proj @ h @ proj - float(u @ g) * proj
-        neg = -hr + np.outer(u, u)  # the normal direction made harmless
-        lam = 0.0
-        for _ in range(30):
-            try:
-                c = np.linalg.cholesky(neg + lam * proj)
-                break
-            except np.linalg.LinAlgError:
-                lam = max(1e-8, 10 * lam) if lam else 1e-6 * (1 + np.abs(np.diag(neg)).max())
-        step = proj @ np.linalg.solve(c.T, np.linalg.solve(c, gr))
-        dec = float(gr @ step)
-        if dec < tol**2:
-            return u, True
-        t = 1.0
-        while t > 1e-12:
-            un = u + t * step
-            un /= np.linalg.norm(un)
-            fn = float(ld.log_likelihood(un[None])[0])
-            if fn >= f + 1e-4 * t * dec:
-                break
-            t *= 0.5
-        else:
-            return u, bool(np.max(np.abs(gr)) < 1e3 * tol)
-        u, f = un, fn
-    return u, False
+    return _riemannian_newton(
+        lambda y: float(p.value(y[None, :k], y[None, k:])[0]),
+        lambda y: p.derivs(y)[1:],
+        np.append(u, p.s0),
+        k,
+        max_iter,
+        tol,
+    )
 
 
 def map_from_density(
     ld: LogDensity, max_iter: int = 100, tol: float = 1e-8
 ) -> tuple[np.ndarray, bool]:
     """MAP theta ``(k,)`` (the MAP direction on the sphere) and whether Newton converged."""
-    prior = ld.prior
-    if isinstance(prior, GaussianPrior):
-        return _newton(ld, prior.mean.copy(), max_iter, tol)
-    if isinstance(prior, BoxPrior):
-        return _map_box(ld, prior, max_iter, tol)
-    return _map_sphere(ld, max_iter, tol)
+    return _map(_problem(ld), max_iter, tol)
+
+
+def map_joint(
+    ld: JointLogDensity, max_iter: int = 100, tol: float = 1e-8
+) -> tuple[np.ndarray, float, bool]:
+    """Joint mode in (theta, log beta): ``(theta (k,), log beta, converged)``."""
+    x, ok = _map(_problem(ld), max_iter, tol)
+    k = ld.theta_dim
+    return x[:k].copy(), float(x[k]), ok
 
 
 class JointMode(NamedTuple):
@@ -198,8 +359,9 @@ def find_map(
     """Maximum a posteriori reward weights.
 
     Newton's method with the analytic gradient and Hessian (Levenberg damping, backtracking);
-    for a :class:`BoxPrior` SciPy's bound-constrained trust region; for a :class:`SpherePrior`
-    Riemannian Newton, returning the MAP direction (unit norm).
+    for a :class:`BoxPrior` L-BFGS-B for the active bounds, then Newton on the free
+    coordinates; for a :class:`SpherePrior` Riemannian Newton, returning the MAP direction
+    (unit norm).
 
     Args:
         demo_features: ``(N, k)``; choice_sets: see :func:`make_log_density`.
@@ -229,208 +391,20 @@ def find_map(
     return out
 
 
-# -- joint (theta, log beta) -----------------------------------------------------------------
-def _theta_s_derivs(
-    ld: JointLogDensity, theta: np.ndarray, s: float
-) -> tuple[float, np.ndarray, np.ndarray]:
-    """Value, ``(k + 1,)`` gradient and Hessian of ``L(e^s theta) + log p(s)`` in (theta, s)."""
-    k, rp = ld.theta_dim, ld.rationality_prior
-    if abs(s) > LOG_BETA_BOUND:
-        return -np.inf, np.zeros(k + 1), np.zeros((k + 1, k + 1))
-    beta = float(np.exp(s))
-    w = beta * theta
-    v, g1, h1 = ld._kernel.loglik_grad_hess(w)
-    grad = np.append(beta * g1, w @ g1 + float(rp.grad_log_beta(s)))
-    hess = np.zeros((k + 1, k + 1))
-    hess[:k, :k] = beta**2 * h1
-    hess[:k, k] = hess[k, :k] = beta * (g1 + h1 @ w)
-    hess[k, k] = w @ g1 + w @ h1 @ w + float(rp.hess_log_beta(s))
-    return float(v + rp.log_prob_log_beta(s)), grad, hess
-
-
-def _theta_s_value(ld: JointLogDensity, theta: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """``(C,)`` ``L(e^s theta) + log p(s)`` (``-inf`` outside the log beta bound)."""
-    ok = np.abs(s) <= LOG_BETA_BOUND
-    se = np.where(ok, s, 0.0)
-    val = ld.log_likelihood(theta, np.exp(se)) + ld.rationality_prior.log_prob_log_beta(se)
-    return np.where(ok, val, -np.inf)
-
-
-def _map_joint_box(ld: JointLogDensity, max_iter: int, tol: float) -> tuple[np.ndarray, bool]:
-    prior = ld.prior
-    assert isinstance(prior, BoxPrior)
-    k = ld.theta_dim
-    low = np.append(prior.low, -LOG_BETA_BOUND)
-    high = np.append(prior.high, LOG_BETA_BOUND)
-
-    def fun(y: np.ndarray) -> tuple[float, np.ndarray]:
-        v, g, _ = _theta_s_derivs(ld, y[:k], float(y[k]))
-        return -v, -g
-
-    y0 = np.append(0.5 * (prior.low + prior.high), ld.rationality_prior.log_mode)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = minimize(
-            fun,
-            y0,
-            jac=True,
-            method="L-BFGS-B",
-            bounds=list(zip(low, high, strict=True)),
-            options={"maxiter": 50 * max_iter, "gtol": tol * 1e-2, "ftol": 1e-15},
-        )
-    y = np.clip(res.x, low, high)
-    span = high - low
-    ok = False
-    for _ in range(max_iter):  # Newton polish on the free coordinates
-        f0, g, h = _theta_s_derivs(ld, y[:k], float(y[k]))
-        free = ~(((y - low <= 1e-9 * span) & (g <= 0)) | ((high - y <= 1e-9 * span) & (g >= 0)))
-        if not free.any() or np.max(np.abs(g[free])) < tol:
-            ok = True
-            break
-        hf = -h[np.ix_(free, free)]
-        lam = 0.0
-        for _ in range(30):
-            try:
-                c = np.linalg.cholesky(hf + lam * np.eye(int(free.sum())))
-                break
-            except np.linalg.LinAlgError:
-                lam = max(1e-8, 10 * lam) if lam else 1e-6 * (1 + np.abs(np.diag(hf)).max())
-        step = np.zeros_like(y)
-        step[free] = np.linalg.solve(c.T, np.linalg.solve(c, g[free]))
-        t = 1.0
-        while t > 1e-10:
-            yn = np.clip(y + t * step, low, high)
-            if -fun(yn)[0] >= f0 - 1e-12:
-                break
-            t *= 0.5
-        y = yn
-    return y, ok
-
-
-def _map_joint_sphere(ld: JointLogDensity, max_iter: int, tol: float) -> tuple[np.ndarray, bool]:
-    """Riemannian Newton on the product manifold S^(k-1) x R of (direction u, log beta)."""
-    k = ld.theta_dim
-    _, g0, _ = ld._kernel.loglik_grad_hess(np.zeros(k))
-    u = g0 / np.linalg.norm(g0) if np.linalg.norm(g0) > 0 else np.eye(k)[0]
-    s = float(ld.rationality_prior.log_mode)
-    f = float(_theta_s_value(ld, u[None], np.array([s]))[0])
-    e_u = np.append(u, 0.0)
-    for _ in range(max_iter):
-        _, g, h = _theta_s_derivs(ld, u, s)
-        pf = np.eye(k + 1)
-        pf[:k, :k] -= np.outer(u, u)
-        gr = pf @ g
-        if np.max(np.abs(gr)) < tol:
-            return np.append(u, s), True
-        hr = pf @ h @ pf
-        hr[:k, :k] -= float(u @ g[:k]) * pf[:k, :k]
-        e_u = np.append(u, 0.0)
-        neg = -hr + np.outer(e_u, e_u)
-        lam = 0.0
-        for _ in range(30):
-            try:
-                c = np.linalg.cholesky(neg + lam * pf)
-                break
-            except np.linalg.LinAlgError:
-                lam = max(1e-8, 10 * lam) if lam else 1e-6 * (1 + np.abs(np.diag(neg)).max())
-        step = pf @ np.linalg.solve(c.T, np.linalg.solve(c, gr))
-        dec = float(gr @ step)
-        if dec < tol**2:
-            return np.append(u, s), True
-        t = 1.0
-        while t > 1e-12:
-            un = u + t * step[:k]
-            un /= np.linalg.norm(un)
-            sn = s + t * float(step[k])
-            fn = float(_theta_s_value(ld, un[None], np.array([sn]))[0])
-            if fn >= f + 1e-4 * t * dec:
-                break
-            t *= 0.5
-        else:
-            return np.append(u, s), bool(np.max(np.abs(gr)) < 1e3 * tol)
-        u, s, f = un, sn, fn
-    return np.append(u, s), False
-
-
-def map_joint(
-    ld: JointLogDensity, max_iter: int = 100, tol: float = 1e-8
-) -> tuple[np.ndarray, float, bool]:
-    """Joint mode in (theta, log beta): ``(theta (k,), log beta, converged)``."""
-    prior, k = ld.prior, ld.theta_dim
-    if isinstance(prior, GaussianPrior):
-        x, ok = _newton(ld, np.append(prior.mean, ld.rationality_prior.log_mode), max_iter, tol)
-    elif isinstance(prior, BoxPrior):
-        x, ok = _map_joint_box(ld, max_iter, tol)
-    else:
-        x, ok = _map_joint_sphere(ld, max_iter, tol)
-    return x[:k].copy(), float(x[k]), ok
-
-
-def _joint_laplace(
-    ld: JointLogDensity, rng: Any, check_draws: int, max_iter: int, tol: float
-) -> Laplace:
-    """Laplace approximation over (sampler coordinates of theta, log beta)."""
-    prior, rp, k = ld.prior, ld.rationality_prior, ld.theta_dim
-    theta, s, ok = map_joint(ld, max_iter, tol)
-    mode = np.append(theta, s)
-    if isinstance(prior, GaussianPrior):
-        mean, space = mode, "theta"
-        cov = np.linalg.inv(-ld.hessian(mode))
-    elif isinstance(prior, BoxPrior):
-        xc, ok_z = _newton(ld, np.append(np.zeros(k), s), max_iter, tol)
-        ok = ok and ok_z
-        mean, space = xc, "logit"
-        cov = np.linalg.inv(-ld.hessian(xc))
-    else:
-        _, g, h = _theta_s_derivs(ld, theta, s)
-        pf = np.eye(k + 1)
-        pf[:k, :k] -= np.outer(theta, theta)
-        hr = pf @ h @ pf
-        hr[:k, :k] -= float(theta @ g[:k]) * pf[:k, :k]
-        basis = Laplace(mode, mode, np.eye(k + 1), "tangent", np.nan, ok, (), prior, np.nan, rp)
-        b = basis._tangent_basis()  # (k + 1, k)
-        neg = -(b.T @ hr @ b)
-        w = np.linalg.eigvalsh(neg)
-        if w.min() <= 0:
-            neg += (abs(w.min()) + 1e-6 * max(1.0, w.max())) * np.eye(k)
-        cov = b @ np.linalg.inv(neg) @ b.T
-        mean, space = np.append(np.zeros(k), s), "tangent"
-    cov = 0.5 * (cov + cov.T)
-    msgs: list[str] = []
-    if not ok:
-        msgs.append("laplace: the mode search did not converge")
-    lap = Laplace(mode, mean, cov, space, float("nan"), ok, (), prior, float("nan"), rp)
-    khat = ess_frac = float("nan")
-    if check_draws:
-        check_positive_int(check_draws, "check_draws", minimum=20)
-        x = lap.sample_coords(check_draws, rng)
-        lq = lap.log_q_coords(x)
-        if space == "tangent":
-            u = theta + x[:, :k]
-            nrm = np.linalg.norm(u, axis=1)
-            lp = _theta_s_value(ld, u / nrm[:, None], x[:, k])
-            lq = lq + k * np.log(nrm)  # gnomonic Jacobian, log beta unchanged
-        else:
-            lp = ld(x)
-        khat, ess_frac = _is_check(lp - lq)
-        if not khat <= PARETO_K_MAX:
-            msgs.append(
-                f"laplace: the Gaussian is a poor fit to the posterior (PSIS Pareto k = "
-                f"{khat:.2f} > {PARETO_K_MAX}); use sample_posterior"
-            )
-    for m in msgs:
-        warnings.warn(m, RuntimeWarning, stacklevel=4)
-    return Laplace(mode, mean, cov, space, khat, ok, tuple(msgs), prior, ess_frac, rp)
-
-
-def _is_check(lw: np.ndarray) -> tuple[float, float]:
-    """PSIS Pareto k and relative IS ESS of log importance weights ``lw`` (n,)."""
-    khat = pareto_k(lw)
-    w = np.exp(lw - np.max(lw))
-    return khat, float(w.sum() ** 2 / (w.size * (w @ w)))
-
-
 # -- Laplace -----------------------------------------------------------------------------------
+def _sphere_tangent_basis(u: np.ndarray, j: int) -> np.ndarray:
+    """``(k + j, k - 1 + j)`` orthonormal basis of the tangent space of S^(k-1) x R^j at u."""
+    k = u.size
+    q, _ = np.linalg.qr(np.column_stack([u, np.eye(k)]))
+    b = q[:, 1:k]
+    if not j:
+        return b
+    out = np.zeros((k + j, k - 1 + j))
+    out[:k, : k - 1] = b
+    out[k:, k - 1 :] = np.eye(j)
+    return out
+
+
 @dataclass(frozen=True)
 class Laplace:
     """Gaussian approximation of the posterior at its mode.
@@ -449,6 +423,8 @@ class Laplace:
         ess_fraction: relative effective sample size ``(sum w)^2 / (n sum w^2)`` of the
             check's importance weights (NaN if no check was run); near 1 when the Gaussian is
             close to the posterior.
+        rationality_prior: the prior of beta when it is inferred (then ``mode``, ``mean`` and
+            ``cov`` have log beta as their last coordinate, width k + 1), else None.
     """
 
     mode: np.ndarray
@@ -491,15 +467,7 @@ class Laplace:
     def _tangent_basis(self) -> np.ndarray:
         """``(k, k - 1)`` orthonormal basis of the tangent plane at ``mode`` (with log beta:
         ``(k + 1, k)``, the basis plus the log beta axis)."""
-        k = self.dim
-        q, _ = np.linalg.qr(np.column_stack([self.mode[:k], np.eye(k)]))
-        b = q[:, 1:k]
-        if not self.joint:
-            return b
-        out = np.zeros((k + 1, k))
-        out[:k, : k - 1] = b
-        out[k, k - 1] = 1.0
-        return out
+        return _sphere_tangent_basis(self.mode[: self.dim], int(self.joint))
 
     def _chol(self) -> np.ndarray:
         if self.space == "tangent":
@@ -552,67 +520,80 @@ class Laplace:
         return -0.5 * np.einsum("ck,ck->c", y, y) - logdet - 0.5 * d * np.log(2 * np.pi)
 
 
-def laplace_from_density(
-    ld: LogDensity, rng: Any, check_draws: int = 1000, max_iter: int = 100, tol: float = 1e-8
+def _is_check(lw: np.ndarray) -> tuple[float, float]:
+    """PSIS Pareto k and relative IS ESS of log importance weights ``lw`` (n,)."""
+    khat = pareto_k(lw)
+    w = np.exp(lw - np.max(lw))
+    return khat, float(w.sum() ** 2 / (w.size * (w @ w)))
+
+
+def _assemble_laplace(
+    p: _ThetaProblem, rng: Any, check_draws: int, max_iter: int, tol: float
 ) -> Laplace:
-    """:func:`laplace` on a prepared :class:`LogDensity` (``check_draws=0`` skips the check)."""
-    if isinstance(ld, JointLogDensity):
-        return _joint_laplace(ld, rng, check_draws, max_iter, tol)
-    prior = ld.prior
-    k = ld.dim
+    """Mode, Gaussian and importance-sampling check for a fixed (j = 0) or joint (j = 1) problem.
+
+    Warns (``RuntimeWarning``, attributed to the caller of the caller of
+    :func:`laplace_from_density`) when the mode search did not converge or Pareto k > 0.7.
+    """
+    ld, prior, k, j = p.ld, p.ld.prior, p.k, p.j
+    mode, ok = _map(p, max_iter, tol)
     if isinstance(prior, GaussianPrior):
-        mode, ok = _newton(ld, prior.mean.copy(), max_iter, tol)
         mean, space = mode, "theta"
         cov = np.linalg.inv(-ld.hessian(mode))
-    elif isinstance(prior, BoxPrior):
-        mode, ok = _map_box(ld, prior, max_iter, tol)
-        zc, ok_z = _newton(ld, np.zeros(k), max_iter, tol)
+    elif isinstance(prior, BoxPrior):  # the Gaussian of the logit coordinates, at their mode
+        zc, ok_z = _newton(ld, np.append(np.zeros(k), mode[k:]), max_iter, tol)
         ok = ok and ok_z
         mean, space = zc, "logit"
         cov = np.linalg.inv(-ld.hessian(zc))
     else:
         assert isinstance(prior, SpherePrior)
-        mode, ok = _map_sphere(ld, max_iter, tol)
-        _, g, h = ld.loglik_grad_hess(mode)
-        proj = np.eye(k) - np.outer(mode, mode)
-        hr = proj @ h @ proj - float(mode @ g) * proj
-        q, _ = np.linalg.qr(np.column_stack([mode, np.eye(k)]))
-        b = q[:, 1:k]
+        _, g, h = p.derivs(mode)
+        _, _, hr = _riemannian_parts(mode, k, g, h)
+        b = _sphere_tangent_basis(mode[:k], j)
         neg = -(b.T @ hr @ b)
         w = np.linalg.eigvalsh(neg)
         if w.min() <= 0:
-            neg += (abs(w.min()) + 1e-6 * max(1.0, w.max())) * np.eye(k - 1)
+            neg += (abs(w.min()) + 1e-6 * max(1.0, w.max())) * np.eye(k - 1 + j)
         cov = b @ np.linalg.inv(neg) @ b.T
-        mean, space = np.zeros(k), "tangent"
+        mean, space = np.append(np.zeros(k), mode[k:]), "tangent"
     cov = 0.5 * (cov + cov.T)
+    rp = p.rationality_prior
     msgs: list[str] = []
     if not ok:
         msgs.append("laplace: the mode search did not converge")
-    lap = Laplace(mode, mean, cov, space, float("nan"), ok, (), prior)
     khat = ess_frac = float("nan")
     if check_draws:
         check_positive_int(check_draws, "check_draws", minimum=20)
+        lap = Laplace(mode, mean, cov, space, float("nan"), ok, (), prior, float("nan"), rp)
         x = lap.sample_coords(check_draws, rng)
         lq = lap.log_q_coords(x)
         if space == "tangent":
-            u = mode + x
+            u = mode[:k] + x[:, :k]
             nrm = np.linalg.norm(u, axis=1)
-            lp = ld.log_likelihood(u / nrm[:, None])
-            lq = lq + k * np.log(nrm)  # gnomonic Jacobian: (1 + |t|^2)^(k/2)
+            lp = p.value(u / nrm[:, None], x[:, k:])
+            lq = lq + k * np.log(nrm)  # gnomonic Jacobian (1 + |t|^2)^(k/2); log beta unchanged
         else:
             lp = ld(x)
-        lw = lp - lq
-        khat = pareto_k(lw)
-        w = np.exp(lw - np.max(lw))
-        ess_frac = float(w.sum() ** 2 / (w.size * (w @ w)))
+        khat, ess_frac = _is_check(lp - lq)
         if not khat <= PARETO_K_MAX:
             msgs.append(
                 f"laplace: the Gaussian is a poor fit to the posterior (PSIS Pareto k = "
                 f"{khat:.2f} > {PARETO_K_MAX}); use sample_posterior"
             )
     for m in msgs:
-        warnings.warn(m, RuntimeWarning, stacklevel=3)
-    return Laplace(mode, mean, cov, space, khat, ok, tuple(msgs), prior, ess_frac)
+        warnings.warn(m, RuntimeWarning, stacklevel=4)
+    return Laplace(mode, mean, cov, space, khat, ok, tuple(msgs), prior, ess_frac, rp)
+
+
+def laplace_from_density(
+    ld: LogDensity | JointLogDensity,
+    rng: Any,
+    check_draws: int = 1000,
+    max_iter: int = 100,
+    tol: float = 1e-8,
+) -> Laplace:
+    """:func:`laplace` on a prepared :class:`LogDensity` (``check_draws=0`` skips the check)."""
+    return _assemble_laplace(_problem(ld), rng, check_draws, max_iter, tol)
 
 
 def laplace(
