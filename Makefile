@@ -18,6 +18,7 @@ run: $(BIN)/activate
 test: $(BIN)/activate
 	$(BIN)/python -m pip install --quiet -e ".[test,ray]"
 	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q -n 2
 
 lint: $(BIN)/activate

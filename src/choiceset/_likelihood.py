@@ -61,6 +61,7 @@ def segment_exp_sums(
         x -= m
         np.exp(x, out=x)
         return m, x.sum(axis=1, keepdims=True)
+    assert sizes is not None  # starts and sizes are always given together
     m = np.maximum.reduceat(x, starts, axis=1)
     x -= np.repeat(m, sizes, axis=1)
     np.exp(x, out=x)

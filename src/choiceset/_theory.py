@@ -348,8 +348,8 @@ def _limit_checks(worlds: Worlds) -> list[TheoryResult]:
     # Prop. 3 in the limit: Xi_R = {xi} gives b = prior exactly
     n_ok = 0
     for prior in (uniform, worlds.prior):
-        b, _ = limit_posterior(prior, lik["singleton"])
-        n_ok += int(np.all(b == prior / prior.sum(axis=1, keepdims=True), axis=1).sum())
+        b_single, _ = limit_posterior(prior, lik["singleton"])
+        n_ok += int(np.all(b_single == prior / prior.sum(axis=1, keepdims=True), axis=1).sum())
     out.append(
         TheoryResult(
             "Prop. 3",
@@ -664,7 +664,7 @@ def _prop4_checks(rng: np.random.Generator, num_worlds: int, betas: Sequence[flo
     bad, total, tightest = 0, 0, 0.0
     for beta in betas:
         sizes = rng.integers(2, 13, size=num_worlds)
-        n_demos = rng.integers(1, 51, size=num_worlds)
+        demo_counts = rng.integers(1, 51, size=num_worlds)
         raw = rng.random((num_worlds, 12))
         raw[np.arange(12)[None, :] >= sizes[:, None]] = np.nan
         lo, hi = np.nanmin(raw, axis=1), np.nanmax(raw, axis=1)
@@ -675,8 +675,10 @@ def _prop4_checks(rng: np.random.Generator, num_worlds: int, betas: Sequence[flo
         norm[rows, amin], norm[rows, 0] = norm[rows, 0], norm[rows, amin]
         rew = np.where(np.isnan(norm), -np.inf, norm)
         with np.errstate(invalid="ignore"):
-            exact = _prop4_exact(rew, beta, n_demos)
-        bounds = np.array([prop4_bound(s, beta, d) for s, d in zip(sizes, n_demos, strict=True)])
+            exact = _prop4_exact(rew, beta, demo_counts)
+        bounds = np.array(
+            [prop4_bound(s, beta, d) for s, d in zip(sizes, demo_counts, strict=True)]
+        )
         over = exact > bounds * (1 + 1e-12)
         bad += int(over.sum())
         total += num_worlds

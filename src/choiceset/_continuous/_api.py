@@ -225,7 +225,7 @@ def _prior_init(ld: LogDensity | JointLogDensity, n: int, rng: np.random.Generat
 
 
 def _gaussian_in_z(
-    lap: Laplace, ld: LogDensity, rng: np.random.Generator
+    lap: Laplace, ld: LogDensity | JointLogDensity, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mean and covariance of the Laplace approximation in the sampler's z coordinates."""
     if lap.space != "tangent":
@@ -245,7 +245,16 @@ def _gaussian_in_z(
 
 
 # -- the methods -----------------------------------------------------------------------------
-def _run_rw(ld, rng, num_samples, num_chains, warmup, init, opts, single):
+def _run_rw(
+    ld: LogDensity | JointLogDensity,
+    rng: np.random.Generator,
+    num_samples: int,
+    num_chains: int,
+    warmup: int,
+    init: np.ndarray | None,
+    opts: dict[str, Any],
+    single: bool,
+) -> tuple[Any, np.ndarray, float]:
     z0 = _prior_init(ld, num_chains, rng) if init is None else init
     state = rwmh_init(z0, ld.value_unchecked)
     eps = float(opts["step_size"])
@@ -271,7 +280,16 @@ def _run_rw(ld, rng, num_samples, num_chains, warmup, init, opts, single):
     return _collect(step, state, rng, num_samples)
 
 
-def _run_hmc(ld, rng, num_samples, num_chains, warmup, init, opts, lap_z):
+def _run_hmc(
+    ld: LogDensity | JointLogDensity,
+    rng: np.random.Generator,
+    num_samples: int,
+    num_chains: int,
+    warmup: int,
+    init: np.ndarray | None,
+    opts: dict[str, Any],
+    lap_z: tuple[np.ndarray, np.ndarray],
+) -> tuple[Any, np.ndarray, float]:
     """HMC (or MALA with ``num_steps=1``) with a randomised trajectory length.
 
     Every transition draws one trajectory length ``t ~ U((1 - j) L, (1 + j) L)`` (shared by the
@@ -349,7 +367,16 @@ def _reset_stuck(state: Any, acc: np.ndarray, rng: np.random.Generator) -> Any:
     return type(state)(*(a[idx] for a in state))
 
 
-def _run_imh(ld, rng, num_samples, num_chains, warmup, init, opts, lap_z):
+def _run_imh(
+    ld: LogDensity | JointLogDensity,
+    rng: np.random.Generator,
+    num_samples: int,
+    num_chains: int,
+    warmup: int,
+    init: np.ndarray | None,
+    opts: dict[str, Any],
+    lap_z: tuple[np.ndarray, np.ndarray],
+) -> tuple[Any, np.ndarray, float]:
     """Independence MH; warm-up refits the t proposal to importance-weighted proposals."""
     mean_z, cov_z = lap_z
     df = float(opts["df"])
@@ -492,7 +519,7 @@ def sample_posterior(
         theta0 = as_matrix(init, "init", width=ld.dim)
         if theta0.shape[0] != chains:
             raise ConfigError(f"init has {theta0.shape[0]} rows, expected num_chains={chains}")
-        if joint:
+        if isinstance(ld, JointLogDensity):  # i.e. joint
             k = ld.theta_dim
             b0 = theta0[:, k]
             if not np.all((b0 > 0) & (np.abs(np.log(np.where(b0 > 0, b0, 1.0))) <= LOG_BETA_BOUND)):
@@ -522,7 +549,7 @@ def sample_posterior(
         if not lap.converged:
             msgs.append("the Laplace mode search did not converge (the sampler start may be poor)")
     theta = ld.to_theta(z)
-    beta = ld.to_rationality(z) if joint else None
+    beta = ld.to_rationality(z) if isinstance(ld, JointLogDensity) else None
     seconds = time.perf_counter() - t0
 
     k = theta.shape[2]

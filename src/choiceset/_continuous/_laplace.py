@@ -145,7 +145,10 @@ def _riemannian_newton(
                 xn = np.concatenate([un, x[k:] + t * step[k:]])
             return xn, value(xn)
 
-        xn, fn, ok = _backtrack(trial, lambda t, fn, f=f, dec=dec: fn >= f + 1e-4 * t * dec, 1e-12)
+        def armijo(t: float, fn: float, f: float = f, dec: float = dec) -> bool:
+            return fn >= f + 1e-4 * t * dec
+
+        xn, fn, ok = _backtrack(trial, armijo, 1e-12)
         if not ok:
             return x, bool(np.max(np.abs(gr)) < 1e3 * tol)
         x, f = xn, fn
@@ -225,7 +228,10 @@ def _bounded_newton(
             xn = np.clip(x + t * step, low, high)
             return xn, derivs(xn)[0]
 
-        x, _, _ = _backtrack(trial, lambda t, fn, f0=f0: fn >= f0 - 1e-12, 1e-10)
+        def no_worse(t: float, fn: float, f0: float = f0) -> bool:
+            return fn >= f0 - 1e-12
+
+        x, _, _ = _backtrack(trial, no_worse, 1e-10)
     return x, False
 
 

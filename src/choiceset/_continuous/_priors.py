@@ -17,7 +17,7 @@ log-Jacobian terms). Samplers always work on an unconstrained space z in R^k:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -46,6 +46,11 @@ class GaussianPrior:
     mean: np.ndarray
     scale: Any = None
     cov: Any = None
+    # Derived in __post_init__ (not constructor arguments, not compared or shown).
+    _chol: np.ndarray = field(init=False, repr=False, compare=False)
+    _prec: np.ndarray = field(init=False, repr=False, compare=False)
+    _diag: np.ndarray | None = field(init=False, repr=False, compare=False)
+    _norm: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         mean = as_float_array(self.mean, "prior mean", ndim=1)
@@ -134,6 +139,9 @@ class BoxPrior:
 
     low: Any
     high: Any
+    # Derived in __post_init__ (not constructor arguments, not compared or shown).
+    _width: np.ndarray = field(init=False, repr=False, compare=False)
+    _norm: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         low = as_float_array(self.low, "box low")
@@ -191,6 +199,8 @@ class SpherePrior:
     """
 
     k: int
+    # Derived in __post_init__ (not a constructor argument, not compared or shown).
+    _norm: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         k = check_positive_int(self.k, "k", minimum=2)

@@ -15,7 +15,7 @@ finite for any representable features and is no restriction for any sensible pri
 from __future__ import annotations
 
 import numbers
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -55,6 +55,8 @@ class GammaPrior:
 
     shape: float
     rate: float = 1.0
+    # Derived in __post_init__ (not a constructor argument, not compared or shown).
+    _norm: float = field(init=False, repr=False, compare=False)
     kind = "gamma"
 
     def __post_init__(self) -> None:
@@ -115,6 +117,8 @@ class LogNormalPrior:
 
     mu: float = 0.0
     sigma: float = 1.0
+    # Derived in __post_init__ (not a constructor argument, not compared or shown).
+    _norm: float = field(init=False, repr=False, compare=False)
     kind = "lognormal"
 
     def __post_init__(self) -> None:

@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
+
+if TYPE_CHECKING:  # annotations only; the real imports stay lazy
+    from rich.console import Console
+
+    from ..experiments import RunResult
 
 spec_app = typer.Typer(help="Inspect experiment specs.", no_args_is_help=True)
 
@@ -55,7 +61,7 @@ def run(
     _say_run(r)
 
 
-def _say_run(r: object) -> None:
+def _say_run(r: RunResult) -> None:
     from rich.console import Console
 
     c = Console(stderr=True)
@@ -140,7 +146,7 @@ def reproduce(
     console.print(f"report: {r.index}")
 
 
-def _print_learner_summary(console: object, table: object) -> None:
+def _print_learner_summary(console: Console, table: object) -> None:
     """Per task and learner: mean belief in the true reward, entropy and |Xi_R| over beta > 0."""
     import pandas as pd
     from rich.table import Table

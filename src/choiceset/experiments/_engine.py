@@ -19,13 +19,16 @@ from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .._errors import ConfigError
 from ..tasks import MissingExtraError
 from ._cells import SCHEMA_VERSION, cell_key, execute_cell, expand_cells
 from ._spec import ExperimentSpec, load_spec, task_unavailable
 from ._store import ResultsStore, fingerprint
+
+if TYPE_CHECKING:
+    from rich.progress import Progress
 
 ENGINES = ("process", "ray")
 
@@ -326,7 +329,8 @@ class _progress:
     """A rich progress bar (cells done, rate, time left) on stderr; a no-op when hidden."""
 
     def __init__(self, total: int, show: bool) -> None:
-        self.total, self.show, self._bar = total, show, None
+        self.total, self.show = total, show
+        self._bar: Progress | None = None
 
     def __enter__(self) -> Any:
         if not self.show:
@@ -341,7 +345,7 @@ class _progress:
             TimeRemainingColumn,
         )
 
-        self._bar = Progress(
+        bar = Progress(
             TextColumn("cells"),
             BarColumn(),
             MofNCompleteColumn(),
@@ -352,15 +356,16 @@ class _progress:
             console=Console(stderr=True),
             transient=False,
         )
-        self._bar.start()
-        task = self._bar.add_task("cells", total=self.total, rate="")
+        self._bar = bar
+        bar.start()
+        task = bar.add_task("cells", total=self.total, rate="")
         t0 = time.perf_counter()
         done = [0]
 
         def advance() -> None:
             done[0] += 1
             rate = done[0] / max(time.perf_counter() - t0, 1e-9)
-            self._bar.update(task, advance=1, rate=f"{rate:.2f} cells/s")
+            bar.update(task, advance=1, rate=f"{rate:.2f} cells/s")
 
         return advance
 
@@ -432,7 +437,8 @@ def _manifest(
 def _timings(
     metas: dict[str, dict[str, Any]], keys: list[str], computed: set[str]
 ) -> dict[str, Any]:
-    per_cell, total = {}, {}
+    per_cell: dict[str, dict[str, Any]] = {}
+    total: dict[str, float] = {}
     for key in keys:
         m = metas.get(key, {})
         cell = m.get("cell", {})

@@ -47,7 +47,11 @@ def run_theory(spec: ExperimentSpec, folder: Path) -> dict[str, Any]:
     cfg = {"num_worlds": spec.theory.num_worlds, "seed": spec.theory.seed}
     path = folder / "theory.json"
     if not spec.theory.enabled:
-        data = {"status": "disabled", "reason": "[theory] enabled = false", "config": cfg}
+        data: dict[str, Any] = {
+            "status": "disabled",
+            "reason": "[theory] enabled = false",
+            "config": cfg,
+        }
     else:
         if path.is_file():
             old = json.loads(path.read_text(encoding="utf-8"))

@@ -61,12 +61,14 @@ class _Section:
     """Shared ``from_dict`` / ``to_dict`` for one generator's config section."""
 
     section: ClassVar[str]
+    # Every section is a dataclass; this declaration lets type checkers see it (no runtime effect).
+    __dataclass_fields__: ClassVar[dict[str, Any]]
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Any:
         if not isinstance(d, Mapping):
             raise ConfigError(f"{cls.section} must be a table/mapping, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        known = {f.name for f in fields(cls)}
         for key in d:
             if key not in known:
                 raise ConfigError(
@@ -76,7 +78,7 @@ class _Section:
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
-        for f in fields(self):  # type: ignore[arg-type]
+        for f in fields(self):
             v = getattr(self, f.name)
             if v is None:  # TOML has no null: an omitted key means "use the default (None)"
                 continue
@@ -196,7 +198,7 @@ class ConsistentConfig(_Section):
         return len(self.lambdas) if self.lambdas is not None else len(self.change_fractions)
 
 
-_SECTIONS: dict[str, type] = {
+_SECTIONS: dict[str, type[_Section]] = {
     "noisy": NoisyConfig,
     "sparse": SparseConfig,
     "consistent": ConsistentConfig,

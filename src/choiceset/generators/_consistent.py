@@ -12,7 +12,7 @@ normal equations, with BVLS as the fallback.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg
@@ -93,7 +93,8 @@ class _Consistent:
         self.q = self.G.T @ self.b
         self.P = self.D.T @ self.D
         self.bounded = bool(np.any(np.isfinite(self.low)) or np.any(np.isfinite(self.high)))
-        self._eig: tuple[np.ndarray, np.ndarray, np.ndarray, float] | bool | None = None
+        # None: not computed yet; False: tried and unusable
+        self._eig: tuple[np.ndarray, np.ndarray, np.ndarray, float] | Literal[False] | None = None
         self._memo: dict[tuple[float, float], np.ndarray] = {}  # (lam, tol) -> solution
 
     def _spectral(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
@@ -235,13 +236,17 @@ class _Consistent:
             return None
 
         def fn(z: float) -> float:
-            return self._spectral_change(float(np.exp(z))) / target_change - 1.0  # type: ignore[operator]
+            ch = self._spectral_change(float(np.exp(z)))
+            assert ch is not None  # lo <= lam <= hi: both checked above, den grows with lam
+            return ch / target_change - 1.0
 
         z = brentq(
             fn, np.log(lo), np.log(hi), xtol=1e-13, rtol=4 * np.finfo(float).eps, maxiter=300
         )
         lam = float(np.exp(z))
-        theta, V, zz, lam0 = self._spectral()  # type: ignore[misc]
+        spec = self._spectral()
+        assert spec is not None  # cached, and not None (checked above)
+        theta, V, zz, lam0 = spec
         u = V @ (zz / (1.0 + (lam - lam0) * theta))
         if np.any(u < self.low) or np.any(u > self.high):
             return None

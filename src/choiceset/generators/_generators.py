@@ -61,7 +61,7 @@ def _noisy(
     dist = np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2))
     achieved = np.sqrt(np.mean((U - demo.inputs[None]) ** 2, axis=(1, 2))) / ref
     b = fr.size
-    cols = {
+    cols: dict[str, list[Any]] = {
         "generator": ["noisy"] * b,
         "param_name": ["sigma_fraction"] * b,
         "param": list(fr),
@@ -104,7 +104,7 @@ def _finish(
     obj = np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2)) + lam_arr * meas**power
     b = len(params)
     achieved = 1.0 - meas / reference if reference > 0 else np.full(b, np.nan)
-    cols = {
+    cols: dict[str, list[Any]] = {
         "generator": [generator] * b,
         "param_name": [param_name] * b,
         "param": [float(p) for p in params],
@@ -129,13 +129,15 @@ def _sparse(
     u_demo = np.clip(demo.inputs.reshape(-1), low, high)
     effort = float(np.sum(np.abs(demo.inputs)))
     lin = C.linear(model, ctx)
-    kw = {"tol": cfg.tol, "max_iter": cfg.max_iter}
+    tol, max_iter = cfg.tol, cfg.max_iter
     by_lambda = cfg.lambdas is not None
-    params = cfg.lambdas if by_lambda else cfg.effort_fractions
+    params = cfg.lambdas if cfg.lambdas is not None else cfg.effort_fractions
     sols, lams, certs = [], [], []
     if not by_lambda and lin is not None:  # one exact path for all effort fractions
         budgets = [(1.0 - float(p)) * effort for p in params]
-        for u, lam, cert in solve_sparse_budgets(lin[0], lin[1], target, budgets, low, high, **kw):
+        for u, lam, cert in solve_sparse_budgets(
+            lin[0], lin[1], target, budgets, low, high, tol=tol, max_iter=max_iter
+        ):
             sols.append(u)
             lams.append(lam)
             certs.append(cert)
@@ -146,41 +148,49 @@ def _sparse(
         if by_lambda:
             lam = float(p)
             if lin is not None:
-                u, _, cert = solve_sparse(lin[0], lin[1], target, lam, low, high, **kw)
+                u, _, cert = solve_sparse(
+                    lin[0], lin[1], target, lam, low, high, tol=tol, max_iter=max_iter
+                )
             else:
 
-                def sub(J, c0, tg, u, lam=lam):
-                    return solve_sparse(J, c0, tg, lam, low, high, x0=u, **kw)[0]
+                def sub_lam(J, c0, tg, u, lam=lam):
+                    return solve_sparse(
+                        J, c0, tg, lam, low, high, tol=tol, max_iter=max_iter, x0=u
+                    )[0]
 
-                def merit(X, U, lam=lam):
+                def merit_lam(X, U, lam=lam):
                     return np.sum((X - target) ** 2, 1) + lam * np.sum(np.abs(U), 1) ** 2
 
                 u, _ = C.gauss_newton(
-                    model, ctx, target, u_demo, sub, merit, cfg.gn_iters, cfg.fd_step
+                    model, ctx, target, u_demo, sub_lam, merit_lam, cfg.gn_iters, cfg.fd_step
                 )
                 cert = np.nan
         else:
             budget = (1.0 - float(p)) * effort
             if lin is not None:
-                u, lam, cert = solve_sparse_budget(lin[0], lin[1], target, budget, low, high, **kw)
+                u, lam, cert = solve_sparse_budget(
+                    lin[0], lin[1], target, budget, low, high, tol=tol, max_iter=max_iter
+                )
             else:
                 last: dict[str, Any] = {"lam": 0.0}
 
-                def sub(J, c0, tg, u, budget=budget, last=last):
+                def sub_budget(J, c0, tg, u, budget=budget, last=last):
                     # warm start: the previous subproblem's solution (its support/sign pattern
                     # is usually still optimal); the result is certified either way
                     x0 = last.get("sol", u)
                     v, last["lam"], _ = solve_sparse_budget(
-                        J, c0, tg, budget, low, high, x0=x0, **kw
+                        J, c0, tg, budget, low, high, tol=tol, max_iter=max_iter, x0=x0
                     )
                     last["sol"] = v
                     return v
 
-                def merit(X, U):
+                def merit_budget(X, U):
                     return np.sum((X - target) ** 2, 1)
 
                 u0 = (1.0 - float(p)) * u_demo  # feasible: inside the budget and the box
-                u, _ = C.gauss_newton(model, ctx, target, u0, sub, merit, cfg.gn_iters, cfg.fd_step)
+                u, _ = C.gauss_newton(
+                    model, ctx, target, u0, sub_budget, merit_budget, cfg.gn_iters, cfg.fd_step
+                )
                 lam, cert = last["lam"], np.nan
         sols.append(u)
         lams.append(lam)
@@ -216,7 +226,7 @@ def _consistent(
     change = float(total_change(demo.inputs))
     lin = C.linear(model, ctx)
     by_lambda = cfg.lambdas is not None
-    params = cfg.lambdas if by_lambda else cfg.change_fractions
+    params = cfg.lambdas if cfg.lambdas is not None else cfg.change_fractions
     prob = _Consistent(lin[0], lin[1], target, low, high, m) if lin is not None else None
     sols, lams, certs = [], [], []
     for p in params:
@@ -229,14 +239,14 @@ def _consistent(
                 u, cert = prob.certified(prob.solve(lam, cfg.tol), lam, cfg.tol)
             else:
 
-                def sub(J, c0, tg, u, lam=lam):
+                def sub_lam(J, c0, tg, u, lam=lam):
                     return _Consistent(J, c0, tg, low, high, m).solve(lam, cfg.tol)
 
-                def merit(X, U, lam=lam):
+                def merit_lam(X, U, lam=lam):
                     return np.sum((X - target) ** 2, 1) + lam * total_change(U.reshape(-1, T, m))
 
                 u, _ = C.gauss_newton(
-                    model, ctx, target, u_demo, sub, merit, cfg.gn_iters, cfg.fd_step
+                    model, ctx, target, u_demo, sub_lam, merit_lam, cfg.gn_iters, cfg.fd_step
                 )
         else:
             budget = (1.0 - float(p)) * change
@@ -246,19 +256,21 @@ def _consistent(
             else:
                 last = {"lam": 0.0}
 
-                def sub(J, c0, tg, u, budget=budget, last=last):
+                def sub_budget(J, c0, tg, u, budget=budget, last=last):
                     v, last["lam"] = _Consistent(J, c0, tg, low, high, m).for_change(
                         budget, cfg.tol
                     )
                     return v
 
-                def merit(X, U):
+                def merit_budget(X, U):
                     return np.sum((X - target) ** 2, 1)
 
                 # feasible start: shrink the demo's input variation towards its mean input
                 mean = np.tile(demo.inputs.mean(axis=0), T)
                 u0 = np.clip(mean + np.sqrt(1.0 - float(p)) * (u_demo - mean), low, high)
-                u, _ = C.gauss_newton(model, ctx, target, u0, sub, merit, cfg.gn_iters, cfg.fd_step)
+                u, _ = C.gauss_newton(
+                    model, ctx, target, u0, sub_budget, merit_budget, cfg.gn_iters, cfg.fd_step
+                )
                 lam = last["lam"]
         sols.append(u)
         lams.append(lam)

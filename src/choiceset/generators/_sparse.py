@@ -437,7 +437,7 @@ def solve_sparse_budgets(
         res[i] = _solve_sparse_budget_iterative(
             G, np.zeros_like(b), b, s, low, high, tol=tol, max_iter=max_iter
         )
-    return res  # type: ignore[return-value]
+    return res  # type: ignore[return-value]  # every slot is filled: bs <= 0 or in pos
 
 
 def solve_sparse_budget(
@@ -551,8 +551,9 @@ def _solve_sparse_budget_iterative(
     # 2) lambda = mu / (2 s); refine by secant steps on log lambda -> log ||u*(lambda)||_1
     zeros = np.zeros_like(b)
     log_lam = np.log(mu / (2.0 * s))
-    kw = {"tol": tol, "max_iter": max_iter}
-    u2, _, cert = solve_sparse(G, zeros, b, np.exp(log_lam), low, high, x0=u, **kw)
+    u2, _, cert = solve_sparse(
+        G, zeros, b, np.exp(log_lam), low, high, tol=tol, max_iter=max_iter, x0=u
+    )
     hist = [(log_lam, np.log(max(np.sum(np.abs(u2)), 1e-300)), u2, cert)]
     target_log = np.log(s)
     for _ in range(12):
@@ -568,7 +569,9 @@ def _solve_sparse_budget_iterative(
                 slope = -1.0
         step = float(np.clip((target_log - le) / slope, -2.0, 2.0))
         ll_new = ll + step
-        u_new, _, c_new = solve_sparse(G, zeros, b, np.exp(ll_new), low, high, **kw)
+        u_new, _, c_new = solve_sparse(
+            G, zeros, b, np.exp(ll_new), low, high, tol=tol, max_iter=max_iter
+        )
         hist.append((ll_new, np.log(max(np.sum(np.abs(u_new)), 1e-300)), u_new, c_new))
     best = min(hist, key=lambda h: abs(h[1] - target_log))
     return best[2], float(np.exp(best[0])), float(best[3])

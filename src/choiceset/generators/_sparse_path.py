@@ -183,7 +183,7 @@ def sparse_budget_path(
                 out[order[k]] = (u_t, max(nu_t, 0.0), True)
             k += 1
         if k >= order.size:
-            return out  # type: ignore[return-value]
+            return out  # type: ignore[return-value]  # every budget's slot is filled by now
         # move along the segment
         if Fa.size:
             u[Fa] += delta * a
@@ -223,7 +223,7 @@ def sparse_budget_path(
             raise PathFailure("non-finite path state")
     if k < order.size:
         raise PathFailure("event cap reached")
-    return out  # type: ignore[return-value]
+    return out  # type: ignore[return-value]  # every budget's slot is filled by now
 
 
 def _insert(Hinv: np.ndarray, Q: np.ndarray, Fa: np.ndarray, j: int) -> np.ndarray:

@@ -17,7 +17,7 @@ takes the human explicitly.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -113,7 +113,7 @@ def assemble(
     method: str,
     demo_feats: np.ndarray,
     alternatives: Sequence[np.ndarray],
-    kinds: Sequence[dict[str, int]],
+    kinds: Sequence[Mapping[str, int]],
 ) -> tuple[ChoiceSets, ChoiceSetInfo]:
     """One set per demo: the demo's feature row first, then its ``(n_i, k)`` alternatives.
 
@@ -267,12 +267,14 @@ def noise_size_for(config: LearnerConfig) -> int:
 
 def ours_fn(req: AlternativesRequest) -> Alternatives:
     """Ours (Algorithm 1): the demonstration's noisy, sparse and consistent counterfactuals."""
+    assert req.demo is not None  # registered with scope "demo"
     r = ours_alternatives(req.demo, req.model, req.rng, req.config, source=req.index)
     return Alternatives.from_rollouts(r)
 
 
 def noise_fn(req: AlternativesRequest) -> Alternatives:
     """Noise (D-REX-like, no ranking): noisy deformations of the demonstration only."""
+    assert req.demo is not None  # registered with scope "demo"
     size = noise_size_for(req.config)
     r = noise_alternatives(req.demo, req.model, req.rng, req.config, size, source=req.index)
     return Alternatives(r.features, {"noisy": len(r)})
@@ -313,6 +315,7 @@ def birl_optima_fn(req: AlternativesRequest) -> Alternatives:
 def ideal_fn(req: AlternativesRequest) -> Alternatives:
     """Ideal (hypothetical gold standard): Xi_H in the demo's context, the demo taken out (it is
     its set's first row). A demo not bit-exactly in Xi_H leaves Xi_H whole (needs_human)."""
+    assert req.demo_features is not None  # registered with scope "demo"
     rows = without_first_match(req.human_choice_set().features, req.demo_features)
     return Alternatives(rows, {"human": rows.shape[0]})
 
@@ -343,7 +346,8 @@ def build_from(
     demos = _check_demos(demos)
     feats = demo_features(demos, model)
     k = feats.shape[1]
-    clock, shared = _Clock(), {}
+    clock = _Clock()
+    shared: dict[Any, Any] = {}
     alts, kinds = [], []
     for i, (d, g) in enumerate(zip(demos, child_generators(rng, len(demos)), strict=True)):
         human_set = None

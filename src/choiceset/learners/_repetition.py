@@ -253,7 +253,7 @@ def run_repetition(
     k = hyps.shape[1]
 
     # 3. each learner's alternatives, cached: (learner, j, Xi_H index) or (learner, j)
-    cache: dict[tuple[str, ...], np.ndarray] = {}
+    cache: dict[tuple[str, int, int] | tuple[str, int], np.ndarray] = {}
     shared: dict[Any, Any] = {}  # per (key, context): e.g. the planner optima
 
     def alternatives(lr: Learner, j: int, i: int) -> np.ndarray:

@@ -102,15 +102,25 @@ class TaskModel(Protocol):
     input values the interface can send (generators then project onto it).
     """
 
-    horizon: int
-    input_dim: int
-    state_dim: int
-    context_dim: int
-    feature_names: tuple[str, ...]
-    hypotheses: np.ndarray
-    input_low: np.ndarray
-    input_high: np.ndarray
-    discrete_inputs: np.ndarray | None
+    # Read-only members, so that frozen dataclasses and properties satisfy the protocol too.
+    @property
+    def horizon(self) -> int: ...
+    @property
+    def input_dim(self) -> int: ...
+    @property
+    def state_dim(self) -> int: ...
+    @property
+    def context_dim(self) -> int: ...
+    @property
+    def feature_names(self) -> tuple[str, ...]: ...
+    @property
+    def hypotheses(self) -> np.ndarray: ...
+    @property
+    def input_low(self) -> np.ndarray: ...
+    @property
+    def input_high(self) -> np.ndarray: ...
+    @property
+    def discrete_inputs(self) -> np.ndarray | None: ...
 
     def rollout(self, inputs: np.ndarray, context: np.ndarray) -> np.ndarray:
         """Dynamics g: ``(B, T, m)`` inputs -> ``(B, T + 1, d)`` states, batched."""

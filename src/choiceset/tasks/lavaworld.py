@@ -432,6 +432,7 @@ class LavaworldModel:
             r = float(self._input_grad(u, ctx, theta)[0])
             if best_u is None or r > best_r + 1e-12 * max(1.0, abs(best_r)):
                 best_u, best_r = u, r
+        assert best_u is not None  # the straight-line start is always tried first
         return check_finite_result(best_u, "lavaworld plan")
 
     def random_inputs(self, n: int, context: Any, rng: Any) -> np.ndarray:
