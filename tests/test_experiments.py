@@ -324,3 +324,18 @@ def test_ray_engine_gives_the_same_table(tmp_path):
     assert pq.read_table(a.folder / "results.parquet").equals(
         pq.read_table(b.folder / "results.parquet")
     )
+
+
+def test_manifest_reports_resolved_hyperparameters():
+    from choiceset.experiments._engine import resolved_hyperparameters
+    from choiceset.generators import GeneratorConfig
+    from choiceset.learners import LearnerConfig
+
+    config = load_spec("paper-quick").to_dict()
+    hp = resolved_hyperparameters(config, skipped={"cartpole-v0", "lander-v0", "swarm-v0"})
+    (task,) = hp["tasks"]
+    assert task["id"] == "lavaworld-v0" and task["params"]["visibility_radius"] == 0.3
+    assert hp["generators"] == [GeneratorConfig().to_dict()]  # the spec's empty table
+    assert hp["learner_config"] == LearnerConfig().to_dict()
+    config["experiment"]["kind"] = "synthetic"  # other cell kinds define their own configs
+    assert resolved_hyperparameters(config, skipped=set()) == {}

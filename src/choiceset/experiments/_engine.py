@@ -428,9 +428,36 @@ def _manifest(
             "experiment": spec.seed,
             "rule": "every cell runs with the experiment seed and its repetition index",
         },
+        "hyperparameters": resolved_hyperparameters(config, {t for t, _ in skipped}),
         "cells_total": n_cells,
         "tasks_skipped": [{"task": t, "reason": r} for t, r in skipped],
         "started": _iso(started),
+    }
+
+
+def resolved_hyperparameters(config: dict[str, Any], skipped: set[str]) -> dict[str, Any]:
+    """Every hyperparameter the cells used, defaults filled in (reported in the manifest).
+
+    The spec may leave ``[generators]``, ``[learner_config]`` and task ``params`` empty; this
+    records the values those defaults resolve to, so a report says exactly what ran. Only for
+    the default cell kind (other kinds define their own configs).
+    """
+    if config.get("experiment", {}).get("kind", "repetition") != "repetition":
+        return {}
+    from ..generators import GeneratorConfig
+    from ..learners import LearnerConfig
+    from ..tasks import make
+
+    tasks: list[dict[str, Any]] = []
+    for t in config.get("tasks", []):
+        if t["id"] in skipped:
+            continue
+        tasks.append({"id": t["id"], "params": make(t["id"], **t.get("params", {})).params})
+    gens = config.get("generators", [{}])
+    return {
+        "tasks": tasks,
+        "generators": [GeneratorConfig.from_dict(dict(g)).to_dict() for g in gens],
+        "learner_config": LearnerConfig.from_dict(dict(config.get("learner_config", {}))).to_dict(),
     }
 
 

@@ -315,6 +315,7 @@ def _theory_section(theory: dict[str, Any] | None, theory_df: Any) -> str:
 def _manifest_section(m: dict[str, Any]) -> str:
     total = m.get("timings", {}).get("total", {})
     facts = {
+        "hyperparameters (defaults resolved)": m.get("hyperparameters", {}),
         "versions": m.get("versions", {}),
         "machine": m.get("machine", {}),
         "seeds": m.get("seeds", {}),
