@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from ._discrete import DiscretePosterior
-from ._errors import ConfigError, NonFiniteError, NumericalError, ShapeError
-from ._validation import as_float_array
+from ._errors import ConfigError, NumericalError, ShapeError
+from ._validation import as_float_array, check_real
 
 #: Tolerance on ``|sum(probs) - 1|`` accepted for a probability vector.
 _PROB_SUM_TOL = 1e-8
@@ -65,24 +65,14 @@ def entropy(posterior_or_probs: Any) -> float:
     return max(h, 0.0)  # -0.0 and rounding below zero for a point mass
 
 
-def _finite_scalar(x: Any, name: str) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a real number, got {x!r}") from None
-    if not np.isfinite(v):
-        raise NonFiniteError(f"{name} must be finite, got {v}")
-    return v
-
-
 def risk(entropy_learner: float, entropy_ideal: float) -> float:
     """Risk = H(b_learner) - H(b_Ideal) (the paper's definition, Sec. "Risk-Sensitivity").
 
     Negative: the learner is more confident than the gold standard (risk-seeking); positive:
     less confident (risk-averse). Both entropies must be finite and >= 0.
     """
-    a = _finite_scalar(entropy_learner, "entropy_learner")
-    b = _finite_scalar(entropy_ideal, "entropy_ideal")
+    a = check_real(entropy_learner, "entropy_learner")
+    b = check_real(entropy_ideal, "entropy_ideal")
     if a < 0 or b < 0:
         raise ConfigError(f"entropies must be >= 0, got learner={a}, ideal={b}")
     return a - b

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import ConfigError, EmptyError, NonFiniteError, ShapeError
+from ._errors import ChoiceSetError, ConfigError, EmptyError, NonFiniteError, ShapeError
 
 
 def as_float_array(x: Any, name: str, ndim: int | None = None) -> np.ndarray:
@@ -52,6 +52,20 @@ def check_rationality(beta: Any, name: str = "rationality") -> float:
     if b < 0:
         raise ConfigError(f"{name} must be >= 0, got {b}")
     return b
+
+
+def check_real(value: Any, name: str, nonfinite: type[ChoiceSetError] = NonFiniteError) -> float:
+    """A finite real scalar (bools refused); NaN/inf raise ``nonfinite`` (ConfigError for
+    configuration values, NonFiniteError for data)."""
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} must be a real number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a real number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise nonfinite(f"{name} must be finite, got {value!r}")
+    return v
 
 
 def check_positive_int(n: Any, name: str, minimum: int = 1) -> int:

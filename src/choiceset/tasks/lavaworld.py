@@ -46,7 +46,13 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .._errors import ConfigError, ShapeError
-from .._validation import as_float_array, as_rng, check_finite_result, check_rationality
+from .._validation import (
+    as_float_array,
+    as_rng,
+    check_finite_result,
+    check_rationality,
+    check_real,
+)
 from ._human import boltzmann_choice
 from ._registry import Task
 
@@ -106,15 +112,7 @@ class LavaworldParams:
 
     def __post_init__(self) -> None:
         def real(name: str, value: Any) -> float:
-            if isinstance(value, bool):
-                raise ConfigError(f"{name} must be a real number, got {value!r}")
-            try:
-                v = float(value)
-            except (TypeError, ValueError):
-                raise ConfigError(f"{name} must be a real number, got {value!r}") from None
-            if not np.isfinite(v):
-                raise ConfigError(f"{name} must be finite, got {value!r}")
-            return v
+            return check_real(value, name, nonfinite=ConfigError)
 
         def reals(name: str, value: Any, size: int | None = None) -> tuple[float, ...]:
             if isinstance(value, str | bytes) or not hasattr(value, "__iter__"):
