@@ -393,8 +393,8 @@ def test_sparsity_and_consistency_decrease_with_lambda() -> None:
 def test_fraction_parameterisation_is_achieved(model: PointMass) -> None:
     demo = make_demo(model, np.random.default_rng(6))
     fr = (0.2, 0.5, 0.8)
-    sp = sparse_inputs(demo, model, SparseConfig(effort_fractions=fr))
-    co = consistent_inputs(demo, model, ConsistentConfig(change_fractions=fr))
+    sp = sparse_inputs(demo, model, SparseConfig(effort_fractions=fr, dominated=False))
+    co = consistent_inputs(demo, model, ConsistentConfig(change_fractions=fr, mode="global"))
     np.testing.assert_allclose(1 - l1(sp.inputs) / l1(demo.inputs[None]), fr, atol=1e-6)
     np.testing.assert_allclose(1 - change(co.inputs) / change(demo.inputs[None]), fr, atol=1e-6)
     np.testing.assert_allclose(sp.meta["achieved"], fr, atol=1e-6)
@@ -448,7 +448,7 @@ def test_deformation_basis_is_smooth_symmetric_and_scaled() -> None:
 def test_noisy_sizes_follow_fractions() -> None:
     model = PointMass(bound=10.0)  # bounds inactive: the RMS is exactly the fraction
     demo = make_demo(model, np.random.default_rng(8))
-    cfg = NoisyConfig(fractions=(0.1, 0.3), samples=4)
+    cfg = NoisyConfig(scales=(0.1, 0.3), samples=4, reference="rms", order=3)
     out = noisy_deformations(demo, model, 0, cfg)
     assert len(out) == 8
     rms = np.sqrt(np.mean((out.inputs - demo.inputs) ** 2, axis=(1, 2)))
@@ -479,7 +479,10 @@ def test_config_round_trip_json() -> None:
         ({"consistent": {"lambdas": [-1.0]}}, r"consistent.lambdas\[0\]"),
         ({"noisy": {"samples": 2.5}}, "noisy.samples"),
         ({"noisy": {"samples": True}}, "noisy.samples"),
-        ({"noisy": {"fractions": [float("nan")]}}, r"noisy.fractions\[0\]"),
+        ({"noisy": {"scales": [float("nan")]}}, r"noisy.scales\[0\]"),
+        ({"noisy": {"reference": "loud"}}, "noisy.reference"),
+        ({"consistent": {"mode": "smooth"}}, "consistent.mode"),
+        ({"sparse": {"dominated": 1}}, "sparse.dominated"),
         ({"noisy": []}, "noisy"),
         ({"sparse": {"tol": 0}}, "sparse.tol"),
     ],
@@ -528,3 +531,87 @@ def test_on_the_registered_lavaworld_task() -> None:
     )
     scale = float(np.sum(demo.states**2))
     assert np.all(out.meta["certificate"][gen == "sparse"] <= 1e-8 * scale)
+
+
+# -- "similar or simpler than what this person did": causal, dominated, noisier ---------------
+
+
+@pytest.mark.parametrize("model", [PointMass(), TanhMass()], ids=["linear", "nonlinear"])
+def test_default_sparse_never_exceeds_the_demo_input(model: PointMass) -> None:
+    """Dominated Eq. 5: every input between 0 and the demo's, same step, same axis."""
+    demo = make_demo(model, np.random.default_rng(16))
+    fr = (0.2, 0.5, 0.8)
+    sp = sparse_inputs(demo, model, SparseConfig(effort_fractions=fr))
+    u = demo.inputs[None]
+    tol = 1e-9
+    assert np.all(sp.inputs >= np.minimum(0, u) - tol) and np.all(sp.inputs <= np.maximum(0, u) + tol)
+    np.testing.assert_allclose(sp.meta["achieved"], fr, atol=1e-6)
+    if model.linear_dynamics(demo.context) is not None:
+        # it is the Eq. 5 optimum over the dominated box (the solver's own certificate)
+        G, c0 = model.linear_dynamics(demo.context)
+        lo, hi = np.minimum(0, u[0]).ravel(), np.maximum(0, u[0]).ravel()
+        for i, lam in enumerate(sp.meta["lam"]):
+            ref, _, _ = solve_sparse(G, c0, demo.states.ravel(), lam, lo, hi)
+            np.testing.assert_allclose(sp.inputs[i].ravel(), ref, atol=1e-6)
+
+
+def test_causal_consistent_is_the_stepwise_eq6_solution() -> None:
+    """Each step minimises ||u - u_t||^2 + lam ||u - u'_{t-1}||^2 given the past only."""
+    model = PointMass(horizon=12)
+    demo = make_demo(model, np.random.default_rng(17))
+    lams = (0.3, 2.0)
+    co = consistent_inputs(demo, model, ConsistentConfig(lambdas=lams))
+    for i, lam in enumerate(lams):
+        ref = np.empty_like(demo.inputs)
+        ref[0] = demo.inputs[0]
+        for t in range(1, demo.inputs.shape[0]):  # the reference loops over steps on purpose
+            ref[t] = (demo.inputs[t] + lam * ref[t - 1]) / (1 + lam)
+        np.testing.assert_allclose(co.inputs[i], ref, atol=1e-12)
+    # causal: changing the demo's future never changes the counterfactual's past
+    later = demo.inputs.copy()
+    later[7:] += 0.3
+    from choiceset.generators import causal_filter_matrix
+
+    L = causal_filter_matrix(12, 0.7)
+    np.testing.assert_array_equal((L @ later)[:7], (L @ demo.inputs)[:7])
+
+
+def test_causal_consistent_fractions_are_achieved_and_monotone() -> None:
+    model = PointMass(horizon=20)
+    demo = make_demo(model, np.random.default_rng(18))
+    fr = (0.25, 0.5, 0.75, 0.9)
+    co = consistent_inputs(demo, model, ConsistentConfig(change_fractions=fr))
+    np.testing.assert_allclose(1 - change(co.inputs) / change(demo.inputs[None]), fr, atol=1e-9)
+    assert np.all(np.diff(co.meta["lam"]) > 0)
+    assert np.all(co.meta["certificate"] < 1e-9)
+
+
+def test_noise_level_estimate_recovers_white_noise_on_a_smooth_signal() -> None:
+    """sigma_hat of smooth intent + white noise: within sampling error of the true sigma."""
+    from choiceset.generators import input_noise_level
+
+    rng = np.random.default_rng(19)
+    T, sigma, reps = 400, 0.01, 200
+    t = np.linspace(0, 1, T)[:, None]
+    smooth = np.hstack([np.sin(3 * t), 0.5 * t**2])
+    est = np.array(
+        [input_noise_level(smooth + sigma * rng.standard_normal((T, 2))) for _ in range(reps)]
+    )
+    # MAD efficiency is ~37 %: sd of one estimate ~ sigma / sqrt(0.37 * n_eff), n_eff ~ T m / 3
+    se = sigma / np.sqrt(0.37 * T * 2 / 3) / np.sqrt(reps)
+    assert abs(est.mean() - sigma) < 5 * se + 0.02 * sigma
+    assert input_noise_level(smooth) < 1e-3 * sigma * 10
+
+
+def test_default_noisy_deformations_are_white_and_sized_by_the_noise_level() -> None:
+    from choiceset.generators import input_noise_level
+
+    model = PointMass(bound=100.0)  # bounds inactive
+    demo = make_demo(model, np.random.default_rng(20))
+    out = noisy_deformations(demo, model, 0)
+    cfg = NoisyConfig()
+    assert len(out) == cfg.count
+    ref = max(input_noise_level(demo.inputs), cfg.noise_floor * np.sqrt(np.mean(demo.inputs**2)))
+    rms = np.sqrt(np.mean((out.inputs - demo.inputs) ** 2, axis=(1, 2)))
+    np.testing.assert_allclose(rms / ref, np.repeat(cfg.scales, cfg.samples))
+    assert set(out.meta["param_name"]) == {"scale_noise"}

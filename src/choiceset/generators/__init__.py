@@ -3,14 +3,17 @@
 The robot's estimate of the human's choice set is the demonstrations plus counterfactuals that
 are *similar to* or *simpler than* them (paper, "Generating the Choice Set"):
 
-- :func:`noisy_deformations`: smooth random deformations of the demonstrated inputs;
-- :func:`sparse_inputs`: Eq. 5, similar trajectories from sparser inputs (||U||_1^2 penalty);
-- :func:`consistent_inputs`: Eq. 6, similar trajectories from inputs that change less;
+- :func:`noisy_deformations`: the demonstrated inputs with more input noise than the person's
+  own (white, sized in units of the noise level estimated from the demonstration);
+- :func:`sparse_inputs`: Eq. 5, similar trajectories from sparser inputs (||U||_1^2 penalty),
+  by default never more input than the person gave at any step;
+- :func:`consistent_inputs`: Eq. 6, similar trajectories from inputs that change less, by
+  default solved causally (no change of course earlier than the person's);
 - :func:`generate_counterfactuals`: any combination, one Rollouts batch with provenance meta.
 
 Generators take only ``(demo, model, ...)``: a :class:`~choiceset.tasks.Demonstration` and the
 robot's :class:`~choiceset.tasks.TaskModel`, never the simulated human. Transfer parameters are
-relative to the demonstration (fraction of input RMS / effort / change), so the same defaults
+relative to the demonstration (its noise level, effort or input change), so the same defaults
 serve every task. See ``docs/generators.md``.
 """
 
@@ -19,8 +22,10 @@ from ._config import ConsistentConfig, GeneratorConfig, NoisyConfig, SparseConfi
 from ._consistent import solve_consistent
 from ._generators import (
     KINDS,
+    causal_filter_matrix,
     consistent_inputs,
     generate_counterfactuals,
+    input_noise_level,
     noisy_deformations,
     sparse_inputs,
 )
@@ -32,9 +37,11 @@ __all__ = [
     "GeneratorConfig",
     "NoisyConfig",
     "SparseConfig",
+    "causal_filter_matrix",
     "consistent_inputs",
     "deformation_basis",
     "generate_counterfactuals",
+    "input_noise_level",
     "noisy_deformations",
     "solve_consistent",
     "solve_sparse",

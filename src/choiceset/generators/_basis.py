@@ -34,11 +34,14 @@ def difference_matrix(T: int, order: int = 1, pad: bool = True) -> np.ndarray:
 def deformation_basis(T: int, order: int = 3) -> np.ndarray:
     """The ``(T, T)`` deformation shape A = (R^T R)^{-1}, scaled to ||A||_F^2 = T.
 
-    Column t is the smooth response to an impulse at input step t (Losey & O'Malley 2017;
-    R is the zero-padded finite-difference matrix of ``order``, 3 = jerk). With the scaling,
+    Column t is the smooth response to an impulse at input step t (the trajectory-deformation
+    shape; R is the zero-padded finite-difference matrix of ``order``, 3 = jerk); ``order=0``
+    is A = I (white deformations, local in time). With the scaling,
     ``A @ z`` for standard-normal ``z`` has unit mean-square per step, so deformations can be
     sized relative to the demonstration's inputs.
     """
+    if int(order) == 0:  # white deformations: A = I (already ||A||_F^2 = T)
+        return np.eye(check_positive_int(T, "T"))
     R = difference_matrix(T, order, pad=True)
     A = np.linalg.inv(R.T @ R)
     A = 0.5 * (A + A.T)

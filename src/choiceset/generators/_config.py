@@ -86,35 +86,59 @@ class _Section:
         return out
 
 
+NOISY_REFERENCES = ("noise", "rms")
+CONSISTENT_MODES = ("causal", "global")
+
+
 @dataclass(frozen=True)
 class NoisyConfig(_Section):
     """Noisy deformations xi' = g(U + A sigma) (paper, "Noisy Deformations").
 
+    The counterfactual person is *noisier* than the demonstrator: the deformation is sized in
+    units of the demonstrator's own input-noise level, estimated from the demonstration alone
+    (see :func:`~choiceset.generators.input_noise_level`), and by default it is white (local
+    in time, like a momentary slip of the joystick) so that it cannot add a planned, smooth
+    change of course that the person did not make. See ``docs/generators.md`` for the
+    measurements behind the defaults.
+
     Attributes:
-        fractions: deformation sizes, each the RMS of the input deformation as a fraction of
-            the demonstration's input RMS (before clipping to the input bounds). Default
-            ``(0.1, 0.25, 0.5)``.
-        samples: counterfactuals drawn per fraction (one random sigma each). Default 5, so the
+        scales: deformation sizes: the per-step RMS of the input deformation as a multiple of
+            the reference scale (before clipping to the input bounds). Default ``(4, 8, 16)``.
+        samples: counterfactuals drawn per scale (one random sigma each). Default 5, so the
             default makes 15 noisy counterfactuals per demonstration.
-        order: order of the finite-difference matrix R in the deformation shape
-            A = (R^T R)^{-1}; 3 (jerk, as in Losey & O'Malley) gives smooth deformations,
-            1 gives rougher ones. Default 3.
+        order: deformation shape A. 0 (default): A = I, white input noise, local in time;
+            k >= 1: A = (R^T R)^{-1} with R the order-k finite-difference matrix (3 = jerk,
+            the smooth global deformations of trajectory-deformation work).
+        reference: the unit of ``scales``. ``"noise"`` (default): the demonstration's input-noise
+            level sigma_hat (robust scale of its second differences); ``"rms"``: the RMS of the
+            demonstration's inputs.
+        noise_floor: with ``reference = "noise"``, the noise level used is at least
+            ``noise_floor * RMS(U_demo)``, so a noise-free demonstration (a planner's, or
+            discrete inputs) still gets deformations. Default 0.01.
     """
 
     section: ClassVar[str] = "noisy"
-    fractions: tuple[float, ...] = (0.1, 0.25, 0.5)
+    scales: tuple[float, ...] = (4.0, 8.0, 16.0)
     samples: int = 5
-    order: int = 3
+    order: int = 0
+    reference: str = "noise"
+    noise_floor: float = 0.01
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "fractions", _floats(self.fractions, "noisy.fractions"))
+        object.__setattr__(self, "scales", _floats(self.scales, "noisy.scales"))
         object.__setattr__(self, "samples", _integer(self.samples, "noisy.samples"))
-        object.__setattr__(self, "order", _integer(self.order, "noisy.order"))
+        object.__setattr__(self, "order", _integer(self.order, "noisy.order", minimum=0))
+        if self.reference not in NOISY_REFERENCES:
+            raise ConfigError(
+                f"noisy.reference must be one of {', '.join(NOISY_REFERENCES)}, "
+                f"got {self.reference!r}"
+            )
+        object.__setattr__(self, "noise_floor", _positive(self.noise_floor, "noisy.noise_floor"))
 
     @property
     def count(self) -> int:
         """Number of counterfactuals made per demonstration."""
-        return len(self.fractions) * self.samples
+        return len(self.scales) * self.samples
 
 
 @dataclass(frozen=True)
@@ -133,6 +157,11 @@ class SparseConfig(_Section):
         gn_iters: Gauss-Newton (re-linearisation) iterations when g is nonlinear. Default 15.
         fd_step: relative central finite-difference step of the Jacobian of a nonlinear g.
             Default ``1e-6``.
+        dominated: "simpler than what this person did": each counterfactual input lies
+            between 0 and the demonstration's input at the same step and axis
+            (``min(0, u) <= u' <= max(0, u)``, within the input bounds), so the counterfactual
+            never pushes where, when or in a direction the person did not. Default ``True``;
+            ``False`` solves Eq. 5 over the whole input box.
     """
 
     section: ClassVar[str] = "sparse"
@@ -142,9 +171,12 @@ class SparseConfig(_Section):
     max_iter: int = 20000
     gn_iters: int = 15
     fd_step: float = 1e-6
+    dominated: bool = True
 
     def __post_init__(self) -> None:
         s = self.section
+        if not isinstance(self.dominated, bool):
+            raise ConfigError(f"{s}.dominated must be true or false, got {self.dominated!r}")
         fr = _floats(self.effort_fractions, f"{s}.effort_fractions", high=1.0, open_high=True)
         object.__setattr__(self, "effort_fractions", fr)
         if self.lambdas is not None:
@@ -164,6 +196,11 @@ class ConsistentConfig(_Section):
     """Consistent inputs, Eq. 6: argmin ||xi - g(U)||^2 + lambda sum_t ||u_t - u_{t-1}||^2.
 
     Attributes:
+        mode: ``"causal"`` (default): Eq. 6 solved one step at a time with what the person knew
+            at that step, u'_t = argmin ||u - u_t||^2 + lambda ||u - u'_{t-1}||^2, i.e. each
+            new command only partly replaces the one held (u'_0 = u_0); it never starts a
+            change earlier than the person did. ``"global"``: Eq. 6 over the whole trajectory
+            at once (smooths with foresight: a late correction is spread to earlier steps).
         change_fractions: fractions f of the demonstration's total squared input change
             sum_t ||u_t - u_{t-1}||^2 to remove; lambda is found by root finding so that the
             counterfactual keeps (1 - f) of it. Each in (0, 1). Default
@@ -177,6 +214,7 @@ class ConsistentConfig(_Section):
     """
 
     section: ClassVar[str] = "consistent"
+    mode: str = "causal"
     change_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 0.9)
     lambdas: tuple[float, ...] | None = None
     tol: float = 1e-10
@@ -185,6 +223,10 @@ class ConsistentConfig(_Section):
 
     def __post_init__(self) -> None:
         s = self.section
+        if self.mode not in CONSISTENT_MODES:
+            raise ConfigError(
+                f"{s}.mode must be one of {', '.join(CONSISTENT_MODES)}, got {self.mode!r}"
+            )
         fr = _floats(self.change_fractions, f"{s}.change_fractions", high=1.0, open_high=True)
         object.__setattr__(self, "change_fractions", fr)
         if self.lambdas is not None:

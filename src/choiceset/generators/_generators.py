@@ -42,6 +42,33 @@ def _reference_scale(demo: Demonstration, model: TaskModel) -> float:
     return _rms(half) if half.size else 1.0
 
 
+def input_noise_level(inputs: Any) -> float:
+    """Robust estimate of the white input-noise level of one ``(T, m)`` input sequence.
+
+    sigma_hat = sqrt(mean_i MAD_i^2) / sqrt(6), with MAD_i the normal-consistent median
+    absolute deviation (x 1.4826) of the second differences u_{t+1} - 2 u_t + u_{t-1} on
+    axis i: white noise of standard deviation sigma has second differences of variance
+    6 sigma^2, while the smooth, intended part of the inputs (and the few steps where the
+    person changes course) barely moves the median. 0 for sequences shorter than 3 steps.
+    """
+    u = np.asarray(inputs, dtype=np.float64)
+    if u.ndim != 2:
+        raise ConfigError(f"inputs must be (T, m), got shape {u.shape}")
+    if u.shape[0] < 3:
+        return 0.0
+    d2 = np.diff(u, n=2, axis=0)
+    mad = 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    return float(np.sqrt(np.mean(mad**2)) / np.sqrt(6.0))
+
+
+def noisy_reference(demo: Demonstration, model: TaskModel, cfg: NoisyConfig) -> float:
+    """The unit of ``cfg.scales`` for this demonstration (see :class:`NoisyConfig`)."""
+    rms = _reference_scale(demo, model)
+    if cfg.reference == "rms":
+        return rms
+    return max(input_noise_level(demo.inputs), cfg.noise_floor * rms)
+
+
 # -- noisy deformations ---------------------------------------------------------------------
 
 
@@ -49,12 +76,14 @@ def _noisy(
     demo: Demonstration, model: TaskModel, rng: np.random.Generator, cfg: NoisyConfig, source: int
 ) -> tuple[np.ndarray, dict[str, list[Any]]]:
     T, m = int(model.horizon), int(model.input_dim)
-    A = deformation_basis(T, cfg.order)
-    fr = np.repeat(np.asarray(cfg.fractions), cfg.samples)  # (B,)
+    fr = np.repeat(np.asarray(cfg.scales), cfg.samples)  # (B,)
     Z = rng.standard_normal((fr.size, T, m))  # sigma: one draw per counterfactual
-    delta = np.einsum("ts,bsm->btm", A, Z)
+    if cfg.order == 0:
+        delta = Z
+    else:
+        delta = np.einsum("ts,bsm->btm", deformation_basis(T, cfg.order), Z)
     norm = np.sqrt(np.mean(delta**2, axis=(1, 2)))
-    ref = _reference_scale(demo, model)
+    ref = noisy_reference(demo, model, cfg)
     delta *= (fr * ref / np.where(norm > 0, norm, 1.0))[:, None, None]
     U = C.make_feasible(model, demo.inputs[None] + delta)
     X = model.rollout(U, demo.context)
@@ -63,7 +92,7 @@ def _noisy(
     b = fr.size
     cols: dict[str, list[Any]] = {
         "generator": ["noisy"] * b,
-        "param_name": ["sigma_fraction"] * b,
+        "param_name": [f"scale_{cfg.reference}"] * b,
         "param": list(fr),
         "lam": [np.nan] * b,
         "objective": list(dist),
@@ -127,6 +156,8 @@ def _sparse(
     low, high = C.flat_bounds(model)
     target = demo.states.reshape(-1)
     u_demo = np.clip(demo.inputs.reshape(-1), low, high)
+    if cfg.dominated:  # never more than the person did, where and how they did it
+        low, high = np.minimum(0.0, u_demo), np.maximum(0.0, u_demo)
     effort = float(np.sum(np.abs(demo.inputs)))
     lin = C.linear(model, ctx)
     tol, max_iter = cfg.tol, cfg.max_iter
@@ -215,10 +246,79 @@ def _sparse(
 # -- consistent inputs (Eq. 6) --------------------------------------------------------------
 
 
+def causal_filter_matrix(T: int, lam: float) -> np.ndarray:
+    """``(T, T)`` matrix L of the causal Eq. 6 step ``u'_t = argmin ||u - u_t||^2 +
+    lam ||u - u'_{t-1}||^2`` with ``u'_0 = u_0``: ``U' = L @ U``.
+
+    With a = 1 / (1 + lam): u'_t = (1 - a) u'_{t-1} + a u_t, so L[t, s] = a (1 - a)^(t - s)
+    for 1 <= s <= t and L[t, 0] = (1 - a)^t. Every row is a convex combination of the
+    inputs up to step t (the box is kept; nothing after step t is used).
+    """
+    a = 1.0 / (1.0 + float(lam))
+    t = np.arange(T)
+    lag = t[:, None] - t[None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        L = np.where(lag >= 0, a * (1.0 - a) ** np.maximum(lag, 0), 0.0)
+    L[:, 0] = (1.0 - a) ** t
+    return L
+
+
+def _consistent_causal(
+    demo: Demonstration, model: TaskModel, cfg: ConsistentConfig, source: int
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    """Causal consistent inputs: each step of Eq. 6 solved with what the person knew then."""
+    from scipy.optimize import brentq
+
+    T = int(model.horizon)
+    low, high = C.bounds(model)
+    u = np.clip(np.asarray(demo.inputs, dtype=np.float64), low, high)
+    change = float(total_change(u))
+    by_lambda = cfg.lambdas is not None
+    params = cfg.lambdas if cfg.lambdas is not None else cfg.change_fractions
+    sols, lams, certs = [], [], []
+    for p in params:
+        if by_lambda:
+            lam, cert = float(p), 0.0
+        elif change <= 0:
+            lam, cert = 0.0, 0.0  # constant inputs: nothing to remove
+        else:
+            keep = 1.0 - float(p)
+
+            def excess(log_lam: float, keep: float = keep) -> float:
+                kept = total_change(causal_filter_matrix(T, np.exp(log_lam)) @ u) / change
+                return float(kept - keep)
+
+            lo, hi = -30.0, 0.0
+            while excess(hi) > 0 and hi < 60.0:  # bracket: more lambda keeps less change
+                lo, hi = hi, hi + 4.0
+            log_lam = brentq(excess, lo, hi, xtol=1e-13, rtol=4 * np.finfo(float).eps)
+            lam = float(np.exp(log_lam))
+            cert = abs(excess(log_lam))
+        sols.append(causal_filter_matrix(T, lam) @ u)
+        lams.append(lam)
+        certs.append(cert)
+    return _finish(
+        demo,
+        model,
+        "consistent",
+        "lambda" if by_lambda else "change_fraction",
+        params,
+        sols,
+        lams,
+        certs,
+        total_change,
+        1,
+        change,
+        source,
+    )
+
+
 def _consistent(
     demo: Demonstration, model: TaskModel, cfg: ConsistentConfig, source: int
 ) -> tuple[np.ndarray, dict[str, list[Any]]]:
     T, m = int(model.horizon), int(model.input_dim)
+    if cfg.mode == "causal":
+        return _consistent_causal(demo, model, cfg, source)
     ctx = demo.context
     low, high = C.flat_bounds(model)
     target = demo.states.reshape(-1)
@@ -399,8 +499,10 @@ def generate_counterfactuals(
 
 __all__ = [
     "KINDS",
+    "causal_filter_matrix",
     "consistent_inputs",
     "generate_counterfactuals",
+    "input_noise_level",
     "noisy_deformations",
     "sparse_inputs",
 ]
