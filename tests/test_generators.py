@@ -544,7 +544,8 @@ def test_default_sparse_never_exceeds_the_demo_input(model: PointMass) -> None:
     sp = sparse_inputs(demo, model, SparseConfig(effort_fractions=fr))
     u = demo.inputs[None]
     tol = 1e-9
-    assert np.all(sp.inputs >= np.minimum(0, u) - tol) and np.all(sp.inputs <= np.maximum(0, u) + tol)
+    assert np.all(sp.inputs >= np.minimum(0, u) - tol)
+    assert np.all(sp.inputs <= np.maximum(0, u) + tol)
     np.testing.assert_allclose(sp.meta["achieved"], fr, atol=1e-6)
     if model.linear_dynamics(demo.context) is not None:
         # it is the Eq. 5 optimum over the dominated box (the solver's own certificate)
