@@ -481,7 +481,8 @@ def test_user_learner_streams_depend_on_the_name_only():
     # the built-in learners keep their streams exactly
     streams = repetition_streams("tiny-line-v0", 4, 0)
     for name in BUILTIN_LEARNERS:
-        a, b = learner_stream("tiny-line-v0", 4, 0, name), streams[name]
+        own = get_learner(name).alternatives_of or name  # ours-robust uses Ours' stream
+        a, b = learner_stream("tiny-line-v0", 4, 0, name), streams[own]
         assert a.spawn_key == b.spawn_key and a.entropy == b.entropy
 
 
@@ -498,7 +499,9 @@ def test_register_learner_errors(user_learners):
         register_learner("has space", mirror_fn)
     with pytest.raises(ConfigError, match="cannot be unregistered"):
         unregister_learner("birl")
-    with pytest.raises(UnknownNameError, match="ours, noise, birl, birl-optima, ideal, mirror"):
+    with pytest.raises(
+        UnknownNameError, match="ours, noise, birl, birl-optima, ideal, ours-robust, mirror"
+    ):
         get_learner("maxent")
     with pytest.raises(UnknownNameError, match="known learners: ours, noise"):
         run_repetition("tiny-line-v0", learners=("mirror", "gail"), rationalities=[1.0])
@@ -534,7 +537,7 @@ def test_ours_kinds_ablation_changes_only_ours_rows():
     assert same == base  # the explicit default is the default
     abl = run_repetition("tiny-line-v0", learner_config={"ours_kinds": ["noisy"]}, **kw).rows
     for a, b in zip(abl, base, strict=True):
-        if a["method"] == "ours":
+        if a["method"] in ("ours", "ours-robust"):  # ours-robust uses Ours' sets
             assert a["choice_set_size"] == 1 + 15 < b["choice_set_size"]
         else:
             assert a == b

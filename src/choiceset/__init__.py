@@ -46,6 +46,9 @@ _LAZY: dict[str, str] = {
     "LogNormalPrior": "._continuous",
     "JointLogDensity": "._continuous",
     "JointMode": "._continuous",
+    # uncertain-membership (robust) likelihood
+    "robust_log_likelihood": "._robust",
+    "robust_discrete_posterior": "._robust",
     # metrics
     "belief_in_true": "._metrics",
     "entropy": "._metrics",
@@ -109,4 +112,5 @@ if TYPE_CHECKING:  # pragma: no cover
         sample_posterior,
     )
     from ._metrics import belief_in_true, entropy, regret, risk, weight_error  # noqa: F401
+    from ._robust import robust_discrete_posterior, robust_log_likelihood  # noqa: F401
     from ._theory import TheoryResult, prop4_bound, prop4_monte_carlo, run_theory_checks  # noqa: F401

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +20,31 @@ def _opt_size(value: Any, name: str) -> int | None:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < 1:
         raise ConfigError(f"learner config {name!r} must be an integer >= 1 or None, got {value!r}")
     return int(value)
+
+
+def _reals(value: Any, name: str) -> tuple[float, ...]:
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        value = (value,)
+    if isinstance(value, str | bytes) or not isinstance(value, list | tuple):
+        raise ConfigError(f"learner config {name!r} must be a number or a list of numbers")
+    out = []
+    for v in value:
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+            raise ConfigError(f"learner config {name!r}: {v!r} is not a finite number")
+        out.append(float(v))
+    if not out:
+        raise ConfigError(f"learner config {name!r} must not be empty")
+    return tuple(out)
+
+
+def _probabilities(value: Any, name: str) -> tuple[float, ...]:
+    out = _reals(value, name)
+    for v in out:
+        if not 0 < v < 1:
+            raise ConfigError(
+                f"learner config {name!r}: every value must lie strictly between 0 and 1, got {v}"
+            )
+    return out
 
 
 def _ours_kinds(value: Any) -> tuple[str, ...]:
@@ -70,6 +96,12 @@ class LearnerConfig:
             change: Noise's default size stays the full Algorithm 1 count.
         include_demo: the demonstration is always a member of its own set (the paper's
             assumption xi in Xi_R). Kept as a documented constant; ``False`` is refused.
+        inclusion: for learners with the robust likelihood (``ours-robust``): the probability
+            rho in (0, 1) that each generated alternative is in the person's true choice set,
+            or several values marginalised under ``inclusion_weights``. Default ``(0.9,)``: one
+            alternative the person could not have produced costs at most log 10 nats.
+        inclusion_weights: prior weights of the ``inclusion`` values; ``None`` (default) is
+            uniform.
     """
 
     birl_size: int | None = None
@@ -78,8 +110,19 @@ class LearnerConfig:
     generators: Any = None
     ours_kinds: tuple[str, ...] = OURS_KINDS
     include_demo: bool = True
+    inclusion: tuple[float, ...] = (0.9,)
+    inclusion_weights: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "inclusion", _probabilities(self.inclusion, "inclusion"))
+        if self.inclusion_weights is not None:
+            wts = _reals(self.inclusion_weights, "inclusion_weights")
+            if len(wts) != len(self.inclusion) or min(wts) < 0 or sum(wts) <= 0:
+                raise ConfigError(
+                    "learner config 'inclusion_weights' needs one weight >= 0 per 'inclusion' "
+                    f"value ({len(self.inclusion)}) with a positive sum, got {list(wts)}"
+                )
+            object.__setattr__(self, "inclusion_weights", wts)
         if self.generators is not None and not (
             isinstance(self.generators, dict) or hasattr(self.generators, "to_dict")
         ):
@@ -127,6 +170,11 @@ class LearnerConfig:
         """Plain JSON-able form (``generators`` as a mapping or ``None``, ``ours_kinds`` a list)."""
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         out["ours_kinds"] = list(self.ours_kinds)
+        out["inclusion"] = list(self.inclusion)
+        if self.inclusion_weights is None:
+            del out["inclusion_weights"]  # TOML has no null: omitted means uniform
+        else:
+            out["inclusion_weights"] = list(self.inclusion_weights)
         g = self.generators
         out["generators"] = g.to_dict() if hasattr(g, "to_dict") else (dict(g) if g else None)
         return out

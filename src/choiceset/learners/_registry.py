@@ -34,11 +34,16 @@ from ._builders import (
 from ._config import LearnerConfig
 
 #: The built-in learners, in their fixed order.
-BUILTIN_LEARNERS: tuple[str, ...] = ("ours", "noise", "birl", "birl-optima", "ideal")
+BUILTIN_LEARNERS: tuple[str, ...] = ("ours", "noise", "birl", "birl-optima", "ideal", "ours-robust")
 
 #: Random-stream purposes of :func:`~choiceset.learners.run_repetition`, spawned in this order
 #: from the repetition's root SeedSequence (frozen: the built-in learners' streams never move).
-PURPOSES: tuple[str, ...] = ("contexts", "human", *BUILTIN_LEARNERS)
+#: ``ours-robust`` has no stream of its own: it uses Ours' alternatives.
+PURPOSES: tuple[str, ...] = ("contexts", "human", "ours", "noise", "birl", "birl-optima", "ideal")
+
+#: Likelihoods a learner can use: Eq. 3 (``"boltzmann"``) or the uncertain-membership model
+#: of :func:`choiceset.robust_log_likelihood` (``"robust"``).
+LIKELIHOODS: tuple[str, ...] = ("boltzmann", "robust")
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
@@ -55,7 +60,7 @@ def stream_key(name: str) -> tuple[int, ...]:
     learner gets ``(len(PURPOSES), name_hash(name))``: it depends on the name only, never on the
     registration order, and never collides with a built-in stream or its keyed children.
     """
-    if name in BUILTIN_LEARNERS:
+    if name in PURPOSES:
         return (PURPOSES.index(name),)
     return (len(PURPOSES), name_hash(name))
 
@@ -76,6 +81,12 @@ class Learner:
         build: ``(demos, model, rng, config) -> (ChoiceSets, ChoiceSetInfo)``; for a learner
             with ``needs_human`` it is ``(demos, model, human, rng, config)``.
         stream: spawn-key suffix of its random stream (:func:`stream_key`).
+        likelihood: ``"boltzmann"`` (Eq. 3) or ``"robust"`` (each alternative is in the
+            person's set with probability ``config.inclusion``, marginalised; see
+            :func:`choiceset.robust_log_likelihood`).
+        alternatives_of: name of the learner whose alternatives (and random stream) this one
+            reuses, so that two likelihoods are compared on the very same sets; ``None``: its
+            own.
     """
 
     name: str
@@ -85,6 +96,32 @@ class Learner:
     description: str
     build: Callable[..., tuple[ChoiceSets, ChoiceSetInfo]] = field(repr=False)
     stream: tuple[int, ...] = ()
+    likelihood: str = "boltzmann"
+    alternatives_of: str | None = None
+
+    def posterior(
+        self,
+        demo_feats: np.ndarray,
+        choice_sets: ChoiceSets,
+        hypotheses: np.ndarray,
+        rationality: float,
+        config: LearnerConfig,
+        prior: Any = None,
+    ) -> DiscretePosterior:
+        """The belief of this learner over ``hypotheses`` given its choice sets."""
+        if self.likelihood == "robust":
+            from .._robust import robust_discrete_posterior
+
+            return robust_discrete_posterior(
+                demo_feats,
+                choice_sets,
+                hypotheses,
+                rationality,
+                config.inclusion,
+                config.inclusion_weights,
+                prior=prior,
+            )
+        return discrete_posterior(demo_feats, choice_sets, hypotheses, rationality, prior=prior)
 
 
 def _generic_build(
@@ -152,6 +189,17 @@ _REGISTRY: dict[str, Learner] = {
     ),
     "ideal": _builtin(
         "ideal", ideal_fn, build_ideal, "demo", True, "the human's true choice set Xi_H"
+    ),
+    "ours-robust": Learner(
+        "ours-robust",
+        ours_fn,
+        "demo",
+        False,
+        "Ours' choice sets, each alternative in the person's set with probability rho",
+        _generic_build("ours-robust", ours_fn, "demo", False),
+        stream_key("ours"),
+        likelihood="robust",
+        alternatives_of="ours",
     ),
 }
 
@@ -270,5 +318,5 @@ def learn(
             raise ConfigError(f"learner {name!r} must not be given the human")
         cs, info = learner.build(demos, model, rng, cfg)
     feats = demo_features(demos, model)
-    post = discrete_posterior(feats, cs, np.asarray(model.hypotheses), rationality, prior=prior)
+    post = learner.posterior(feats, cs, np.asarray(model.hypotheses), rationality, cfg, prior)
     return LearnResult(post, cs, info)

@@ -6,12 +6,14 @@ Work per repetition (features are computed once per trajectory and reused everyw
 2. the demonstration in context j at each beta is a Boltzmann draw from Xi_H with the true
    reward, with common random numbers across betas (one uniform per context through each beta's
    inverse CDF over Xi_H sorted by reward), so curves are smooth in beta and beta = 0 is the
-   uniform human;
+   uniform human; a person with their own ``demonstration_indices`` (e.g. Lavaworld's
+   ``"intended"`` demonstrator, who aims at the true reward whatever beta) picks instead;
 3. every learner is its registered per-demonstration alternatives function
    (:class:`~choiceset.learners.Learner`): scope ``"demo"`` (Ours, Noise, Ideal) is cached by
    (learner, context index, Xi_H index) and reused across betas; scope ``"context"`` (BIRL,
    BIRL-optima) once per context; the planner optima are shared by BIRL and BIRL-optima;
-4. per beta and learner, one :func:`~choiceset.discrete_posterior` call.
+4. per beta and learner, one posterior (:meth:`Learner.posterior`: Eq. 3, or the robust
+   likelihood of ``ours-robust``).
 
 Seeding: ``root = SeedSequence(seed, spawn_key=(task_hash(task), repetition))``; its children
 ``spawn_key + (p,)`` for ``p`` the position in the fixed order :data:`PURPOSES` are the streams
@@ -35,7 +37,6 @@ from typing import Any
 import numpy as np
 
 from .._choicesets import ChoiceSets
-from .._discrete import discrete_posterior
 from .._errors import ConfigError, EmptyError, ShapeError
 from .._validation import check_positive_int, check_rationality
 from ..tasks._protocol import Demonstration, Rollouts
@@ -151,6 +152,25 @@ def boltzmann_indices(rewards: np.ndarray, betas: np.ndarray, uniform: float) ->
     return order[np.asarray(idx, dtype=np.int64)]
 
 
+def demonstration_indices(
+    human: Any, rewards: np.ndarray, betas: np.ndarray, uniform: float
+) -> np.ndarray:
+    """Which members of Xi_H the simulated person demonstrates at each beta: the person's own
+    ``demonstration_indices(rewards, betas, uniform)`` when it has one (e.g. a person who
+    always aims at their true reward), else Boltzmann-rational picks
+    (:func:`boltzmann_indices`)."""
+    pick = getattr(human, "demonstration_indices", None)
+    if pick is None:
+        return boltzmann_indices(rewards, betas, uniform)
+    idx = np.asarray(pick(rewards, betas, uniform), dtype=np.int64).reshape(-1)
+    if idx.shape != betas.shape or np.any(idx < 0) or np.any(idx >= rewards.shape[0]):
+        raise ShapeError(
+            f"demonstration_indices must return {betas.shape[0]} indices into the "
+            f"{rewards.shape[0]} members of Xi_H, got {idx.tolist()}"
+        )
+    return idx
+
+
 def _check_learners(learners: Sequence[str]) -> tuple[str, ...]:
     if isinstance(learners, str):
         learners = (learners,)
@@ -249,7 +269,7 @@ def run_repetition(
             xi_h.append(r)
             rewards = r.features @ true_w
             u = keyed(streams["human"], 1, j).random()
-            demo_idx[:, j] = boltzmann_indices(rewards, betas, u)
+            demo_idx[:, j] = demonstration_indices(tk.human, rewards, betas, u)
     k = hyps.shape[1]
 
     # 3. each learner's alternatives, cached: (learner, j, Xi_H index) or (learner, j)
@@ -258,6 +278,9 @@ def run_repetition(
 
     def alternatives(lr: Learner, j: int, i: int) -> np.ndarray:
         per_demo = lr.scope == "demo"
+        if lr.alternatives_of is not None:  # e.g. ours-robust: the very same sets as Ours
+            lr = get_learner(lr.alternatives_of)
+            lstreams.setdefault(lr.name, learner_stream(task, seed, repetition, lr))
         key = (lr.name, j, i) if per_demo else (lr.name, j)
         if key not in cache:
             req = AlternativesRequest(
@@ -292,7 +315,7 @@ def run_repetition(
             ]
             with clock.timed("infer"):
                 cs = ChoiceSets.per_demo(sets)
-                post = discrete_posterior(dfeats, cs, hyps, beta)
+                post = learners_[m].posterior(dfeats, cs, hyps, beta, cfg)
             ent = post.entropy
             if m == "ideal":
                 ideal_entropy[b] = ent

@@ -17,7 +17,14 @@ from ._registry import (
 register(
     "lavaworld-v0",
     "choiceset.tasks.lavaworld:make_lavaworld",
-    description="2-D point mass to a goal; the person sees lava only when close to it.",
+    description="2-D point mass to a goal; the person sees lava only when close to it "
+    "(Boltzmann-rational picks from their limited choice set).",
+)
+register(
+    "lavaworld-intended-v0",
+    "choiceset.tasks.lavaworld:make_lavaworld_intended",
+    description="Lavaworld with the paper's simulated person: always aims at the true reward, "
+    "blends toward it by 0.1 per step once the lava is seen; beta enters only the learner.",
 )
 
 __all__ = [

@@ -33,7 +33,15 @@ closing a fraction ``correction_rate`` of the gap to its next waypoint per step:
     u_t = clip(seen_t * correction_rate * (x*_{t+1} - (x_t + (goal - x_t)/(T - t))) + noise_t).
 
 Their choice set Xi_H is that limited policy run for every hypothesis, ``draws_per_hypothesis``
-noise draws each; a demonstration is a Boltzmann-rational pick from Xi_H under the true reward.
+noise draws each. Two demonstrators are built in (``demonstrator``):
+
+* ``"boltzmann"`` (``lavaworld-v0``): a demonstration is a Boltzmann-rational pick from Xi_H
+  under the true reward, so beta is the person's rationality and their demonstrations improve
+  with it;
+* ``"intended"`` (``lavaworld-intended-v0``, the paper's simulated person): the person always
+  aims at the true reward (one noise draw of the limited policy for the true hypothesis, a
+  member of Xi_H), with ``correction_rate = 0.1``; the demonstrations do not depend on beta,
+  which enters only the learner's model of the person.
 """
 
 from __future__ import annotations
@@ -56,7 +64,17 @@ from .._validation import (
 from ._human import boltzmann_choice
 from ._registry import Task
 
-__all__ = ["LavaworldHuman", "LavaworldModel", "LavaworldParams", "make_lavaworld"]
+__all__ = [
+    "DEMONSTRATORS",
+    "LavaworldHuman",
+    "LavaworldModel",
+    "LavaworldParams",
+    "make_lavaworld",
+    "make_lavaworld_intended",
+]
+
+#: How a Lavaworld demonstration is drawn from the person's choice set (see the module doc).
+DEMONSTRATORS = ("boltzmann", "intended")
 
 
 @dataclass(frozen=True)
@@ -90,6 +108,10 @@ class LavaworldParams:
             addition to the straight line). Default (0.3,).
         planner_maxiter: L-BFGS-B iteration cap per start. Default 500.
         planner_gtol: L-BFGS-B projected-gradient tolerance. Default 1e-9.
+        demonstrator: how a demonstration is drawn from Xi_H: ``"boltzmann"`` (default; a
+            Boltzmann-rational pick under the true reward at the experiment's beta) or
+            ``"intended"`` (a noise draw of the limited policy aimed at the true reward,
+            whatever beta; the paper's simulated person).
     """
 
     horizon: int = 20
@@ -109,6 +131,7 @@ class LavaworldParams:
     planner_detours: tuple[float, ...] = (0.3,)
     planner_maxiter: int = 500
     planner_gtol: float = 1e-9
+    demonstrator: str = "boltzmann"
 
     def __post_init__(self) -> None:
         def real(name: str, value: Any) -> float:
@@ -154,6 +177,8 @@ class LavaworldParams:
             integer("draws_per_hypothesis", self.draws_per_hypothesis, 1),
         )
         fix(self, "planner_maxiter", integer("planner_maxiter", self.planner_maxiter, 1))
+        if not isinstance(self.demonstrator, str):
+            raise ConfigError(f"demonstrator must be a string, got {self.demonstrator!r}")
         if np.allclose(self.start, self.goal):
             raise ConfigError("start and goal must differ")
         if not self.lava_low < self.lava_high:
@@ -177,6 +202,10 @@ class LavaworldParams:
             )
         if any(a <= 0 for a in self.planner_detours):
             raise ConfigError("planner_detours must be > 0")
+        if self.demonstrator not in DEMONSTRATORS:
+            raise ConfigError(
+                f"demonstrator must be one of {', '.join(DEMONSTRATORS)}, got {self.demonstrator!r}"
+            )
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LavaworldParams:
@@ -544,27 +573,68 @@ class LavaworldHuman:
         x = self.model.rollout(inputs, context)
         return self.model.features(x, context) @ self.true_weights
 
+    def demonstration_indices(self, rewards: Any, rationalities: Any, uniform: float) -> np.ndarray:
+        """Which members of Xi_H this person demonstrates, for a sweep of betas.
+
+        Args:
+            rewards: ``(M,)`` true rewards of Xi_H (as made by :meth:`choice_set`).
+            rationalities: ``(B,)`` betas >= 0.
+            uniform: one number in ``[0, 1)`` shared by all betas (common random numbers).
+
+        Returns:
+            ``(B,)`` int64 indices into Xi_H: Boltzmann picks (``demonstrator="boltzmann"``),
+            or for ``"intended"`` the same noise draw of the true hypothesis' runs at every
+            beta (draw ``floor(uniform * draws_per_hypothesis)``).
+        """
+        betas = np.atleast_1d(np.asarray(rationalities, dtype=np.float64))
+        p = self.params
+        if p.demonstrator == "intended":
+            d = p.draws_per_hypothesis
+            idx = p.true_index * d + min(int(float(uniform) * d), d - 1)
+            return np.full(betas.shape, idx, dtype=np.int64)
+        from ..learners._repetition import boltzmann_indices
+
+        return boltzmann_indices(np.asarray(rewards, dtype=np.float64), betas, uniform)
+
     def demonstrate(self, context: Any, rationality: Any, rng: Any) -> np.ndarray:
-        """``(T, 2)`` one Boltzmann-rational pick from a fresh Xi_H under the true reward.
+        """``(T, 2)`` one demonstration from a fresh Xi_H (see :meth:`demonstration_indices`).
 
         Draws ``choice_set(context, rng)`` and then one uniform from the same ``rng``; for many
         betas with common random numbers use :meth:`choice_set`, :meth:`rewards` and
-        :func:`~choiceset.tasks._human.boltzmann_choice` directly.
+        :meth:`demonstration_indices` directly.
         """
         beta = check_rationality(rationality)
         g = as_rng(rng)
         xi_h = self.choice_set(context, g)
-        idx = int(boltzmann_choice(self.rewards(xi_h, context), beta, g.random()))
+        if self.params.demonstrator == "intended":
+            idx = int(self.demonstration_indices(None, [beta], g.random())[0])
+        else:
+            idx = int(boltzmann_choice(self.rewards(xi_h, context), beta, g.random()))
         return xi_h[idx]
 
 
 def make_lavaworld(**params: Any) -> Task:
     """Make the Lavaworld task; keyword arguments override :class:`LavaworldParams` defaults."""
+    return _make(params, "lavaworld-v0")
+
+
+#: Defaults of ``lavaworld-intended-v0`` that differ from :class:`LavaworldParams`'.
+INTENDED_DEFAULTS: dict[str, Any] = {"demonstrator": "intended", "correction_rate": 0.1}
+
+
+def make_lavaworld_intended(**params: Any) -> Task:
+    """Lavaworld with the paper's simulated person: aims at the true reward whatever beta,
+    blends toward the optimum by 0.1 per step once the lava is seen (``INTENDED_DEFAULTS``;
+    keyword arguments override them)."""
+    return _make({**INTENDED_DEFAULTS, **params}, "lavaworld-intended-v0")
+
+
+def _make(params: dict[str, Any], task_id: str) -> Task:
     p = LavaworldParams.from_dict(params)
     model = LavaworldModel(p)
     human = LavaworldHuman(model, model.hypotheses[p.true_index])
     return Task(
-        id="lavaworld-v0",
+        id=task_id,
         model=model,
         human=human,
         true_index=p.true_index,
