@@ -89,7 +89,7 @@ def _grid(rho: float, m: int) -> np.ndarray:
     h = 2 * math.pi * 0.8 * d / _DIGITS
     s_hi = math.log(_DIGITS + 10.0)
     s_lo = m * math.log1p(-rho) - _DIGITS
-    n = int(math.ceil((s_hi - s_lo) / h)) + 1
+    n = math.ceil((s_hi - s_lo) / h) + 1
     return s_lo + h * np.arange(n)
 
 
