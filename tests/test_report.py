@@ -22,6 +22,7 @@ from choiceset.experiments import (
     run_experiment,
     theory_claims,
 )
+from choiceset.experiments._claims import CLAIMS
 
 PLUGIN = str(Path(__file__).with_name("_experiments_plugin.py"))
 N_REPS = 8
@@ -91,8 +92,12 @@ def test_missing_learner_is_not_tested_and_small_n_is_not_reproduced():
     assert c.loc["Ours > BIRL on belief in the true reward", "verdict"] == "not tested"
     assert "BIRL" in c.loc["Ours > BIRL on belief in the true reward", "detail"]
     one = compute_claims(t[t["repetition"] == 0]).set_index("claim")
-    assert one.loc["Ours > Noise on belief in the true reward", "verdict"] == "not reproduced"
+    assert one.loc["Ours > Noise on belief in the true reward", "verdict"] == "underpowered"
     assert "fewer than 2" in one.loc["Ours > Noise on belief in the true reward", "detail"]
+    five = compute_claims(t[t["repetition"] < 5]).set_index("claim")
+    row = five.loc["Ours > Noise on belief in the true reward"]
+    assert row["verdict"] == "underpowered" and row["wilcoxon_p"] == pytest.approx(2 / 2**5)
+    assert "at least 6" in row["detail"]
 
 
 def test_paired_stats_zero_differences():
@@ -150,12 +155,13 @@ id = "synthetic-v0"
         assert not re.match(r"^[a-z]+://", ref), ref  # no server, no network
         assert (index.parent / ref).is_file(), ref
     claims = pd.read_csv(index.parent / "tables" / "claims.csv")
-    assert len(claims) == 6  # five task claims + one theory row
+    assert len(claims) == len(CLAIMS) + 1  # the task claims + one theory row
     expected = compute_claims(r.table)  # the report shows exactly what the table gives
     pd.testing.assert_frame_equal(
-        claims.iloc[:5][["claim", "effect", "se", "wilcoxon_p", "verdict"]],
+        claims.iloc[: len(CLAIMS)][["claim", "effect", "se", "wilcoxon_p", "verdict"]],
         expected[["claim", "effect", "se", "wilcoxon_p", "verdict"]],
     )
+    assert f"of {len(CLAIMS)} " in text  # the verdict line counts every claim
     summary = pd.read_csv(index.parent / "tables" / "summary.csv")
     assert set(summary["n"]) == {5} and len(summary) == 4 * 3
 
@@ -222,3 +228,82 @@ def test_by_beta_column_says_where_a_pooled_claim_fails():
     assert row["verdict"] == "reproduced"  # pooled over beta > 0 it still holds
     assert row["by_beta"] == "1/2 (not at beta = 0.5)"
     assert c.loc["BIRL entropy < Ideal entropy (risk-seeking)", "by_beta"] == "2/2"
+
+
+def shaped_table(ours_curve, ideal_curve, ours_map, ours_entropy, ideal_entropy, noise=0.01):
+    """Curves over beta with known shapes (plus small per-repetition noise), 8 repetitions."""
+    betas = (0.0, 0.25, 0.5, 1.0, 2.0)
+    rng = np.random.default_rng(0)
+    rows = []
+    for r in range(N_REPS):
+        for i, b in enumerate(betas):
+            for m, belief, ent, mp in (
+                ("ours", ours_curve[i], ours_entropy[i], ours_map[i]),
+                ("ideal", ideal_curve[i], ideal_entropy[i], 5),
+                ("noise", 1 / 6, 1.79, 0),
+                ("birl", 0.0, 0.1, 2),
+            ):
+                rows.append(
+                    {
+                        "task": "toy-v0",
+                        "task_params": "{}",
+                        "generators": "{}",
+                        "method": m,
+                        "rationality": b,
+                        "repetition": r,
+                        "belief_true": belief + noise * rng.standard_normal(),
+                        "entropy": ent,
+                        "map_index": mp,
+                        "true_index": 5,
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+RISES = "Ours' belief in the true reward rises with beta (extrapolation)"
+APPROACHES = "Ours approaches Ideal as beta grows"
+NOT_WRONG = "Ours is not confidently wrong (MAP is the truth, or entropy above Ideal's)"
+
+
+def test_shape_claims_see_a_curve_that_peaks_and_falls():
+    """The failure the pooled claims hid: Ours peaks early and ends confidently wrong."""
+    falling = shaped_table(
+        ours_curve=(1 / 6, 0.35, 0.3, 0.12, 0.01),
+        ideal_curve=(1 / 6, 0.5, 0.7, 0.9, 0.95),
+        ours_map=(0, 5, 5, 3, 3),
+        ours_entropy=(1.79, 1.2, 1.0, 0.6, 0.5),
+        ideal_entropy=(1.79, 1.3, 1.0, 0.7, 0.6),
+    )
+    c = compute_claims(falling).set_index("claim")
+    assert c.loc[RISES, "verdict"] == "not reproduced"
+    assert c.loc[APPROACHES, "verdict"] == "not reproduced"
+    assert c.loc[NOT_WRONG, "verdict"] == "not reproduced"
+    assert "beta = 1" in c.loc[NOT_WRONG, "detail"] and "beta = 2" in c.loc[NOT_WRONG, "detail"]
+    # and still "Ours > Noise" pooled over beta: the shape claims are what catches it
+    assert c.loc["Ours > Noise on belief in the true reward", "effect"] > 0
+
+
+def test_shape_claims_reproduce_on_a_rising_curve_that_reaches_ideal():
+    rising = shaped_table(
+        ours_curve=(1 / 6, 0.3, 0.5, 0.8, 0.93),
+        ideal_curve=(1 / 6, 0.5, 0.7, 0.9, 0.95),
+        ours_map=(0, 5, 5, 5, 5),
+        ours_entropy=(1.79, 1.5, 1.2, 0.8, 0.5),
+        ideal_entropy=(1.79, 1.3, 1.0, 0.7, 0.3),
+    )
+    c = compute_claims(rising).set_index("claim")
+    assert c.loc[RISES, "verdict"] == "reproduced"
+    assert c.loc[RISES, "effect"] > 0.9
+    assert c.loc[APPROACHES, "verdict"] == "reproduced"
+    assert "98%" in c.loc[APPROACHES, "detail"]  # 0.93 / 0.95 at the top beta
+    assert c.loc[NOT_WRONG, "verdict"] == "reproduced"
+
+
+def test_per_beta_agreement_needs_a_margin():
+    t = constructed_table()
+    tiny = t.copy()
+    ours = tiny["method"] == "ours"
+    noise = tiny.loc[tiny["method"] == "noise", "belief_true"].to_numpy()
+    tiny.loc[ours, "belief_true"] = noise + 0.002  # a few thousandths: not agreement
+    c = compute_claims(tiny).set_index("claim")
+    assert c.loc["Ours > Noise on belief in the true reward", "by_beta"].startswith("0/2")

@@ -29,7 +29,7 @@ from .._errors import ConfigError, NumericalError, UnknownNameError
 
 #: Version of the results schema (row columns and cell layout). Part of every cell key; a
 #: results folder written with another version is refused.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 #: Canonical row order of every results table (columns that exist are used, in this order).
 SORT_COLUMNS = ("task", "task_params", "generators", "method", "rationality", "repetition")

@@ -31,6 +31,7 @@ _COLORS = {
     "birl": "#1b9e77",
     "birl-optima": "#66a61e",
     "ideal": "#333333",
+    "ours-robust": "#e7298a",
 }
 _METRICS = (("belief_true", "belief in true reward"), ("entropy", "entropy of belief"))
 
@@ -218,12 +219,17 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
             n_reps = int(group["n"].max())
             show = group[["method", "rationality", "n", *_mean_se_cols(group)]].copy()
             show["method"] = [METHODS.get(m, m) for m in show["method"]]
+            rows = table
+            for c in cols:
+                rows = rows[rows[c] == info[c]]
             figures_html.append(
                 f"<h3>{html.escape(info['task'])} <small>{html.escape(label)}</small></h3>"
+                f"{_person_note(info['task'])}"
                 f'<p><img src="figures/{png.name}" alt="{html.escape(info["task"])}"><br>'
                 f"<small>{n_reps} repetitions; bands: ±1 standard error. "
                 f'<a href="figures/{svg.name}">SVG</a></small></p>'
                 f"<details><summary>numbers</summary>{_html_table(show)}</details>"
+                + diagnostics_html(rows)
             )
 
     sections.append(_header(manifest))
@@ -234,8 +240,12 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
             "<h2>Claims: simulations</h2><p>Effect: mean over repetitions of the per-repetition"
             " difference averaged over the β grid excluding β = 0 (where all learners coincide);"
             " SE over repetitions; two-sided paired Wilcoxon signed-rank p (verdict: claimed sign"
-            " and p &lt; 0.05) with the paired t-test p beside it; <i>by_beta</i>: at how many"
-            " β &gt; 0 the mean difference has the claimed sign."
+            " and p &lt; 0.05; <i>underpowered</i> below 6 repetitions) with the paired t-test p"
+            " beside it; <i>by_beta</i>: at how many β &gt; 0 the mean difference has the"
+            " claimed sign by more than twice its SE and 0.005. Shape claims: <i>rises</i> is"
+            " the per-repetition Spearman correlation of belief with β; <i>approaches</i> the"
+            " closing of the belief gap to Ideal between the first and the top β;"
+            " <i>not confidently wrong</i> checks every β."
             ' <a href="tables/claims.csv">CSV</a> (with a detail column).</p>'
             + _html_table(shown, "verdict")
         )
@@ -259,26 +269,181 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
     return index
 
 
+_PERSONS = {
+    "lavaworld-v0": "Simulated person: Boltzmann-rational picks from their limited choice set "
+    "(their demonstrations improve with β).",
+    "lavaworld-intended-v0": "Simulated person: <b>the paper's</b>: always aims at the true "
+    "reward, blends toward it by 0.1 per step once the lava is seen; the demonstrations do not "
+    "change with β, which enters only the learners.",
+}
+
+
+def _person_note(task: str) -> str:
+    note = _PERSONS.get(task)
+    return f"<p><small>{note}</small></p>" if note else ""
+
+
+def _parse(text: Any) -> dict[str, Any]:
+    if not isinstance(text, str) or not text:
+        return {}
+    try:
+        out = json.loads(text)
+    except ValueError:
+        return {}
+    return out if isinstance(out, dict) else {}
+
+
+def alternative_diagnostics(rows: Any) -> Any:
+    """Per learner, kind of alternative and beta: what the alternatives are, measured with the
+    hidden person (``alt_stats`` of the rows): the fraction whose true reward beats the
+    demonstration, and the person's best run, and the share of the partition mass under the
+    true reward."""
+    import pandas as pd
+
+    if "alt_stats" not in rows.columns:
+        return pd.DataFrame()
+    acc: dict[tuple[str, float, str], list[float]] = {}
+    for _, r in rows.iterrows():
+        stats_ = _parse(r["alt_stats"])
+        t = int(r["true_index"]) if "true_index" in rows.columns else 0
+        for kind, d in stats_.items():
+            a = acc.setdefault((r["method"], float(r["rationality"]), kind), [0, 0, 0, 0.0, 0])
+            a[0] += d.get("n", 0)
+            a[1] += d.get("beats_demo", 0)
+            a[2] += d.get("beats_best", 0)
+            mass = d.get("mass", [])
+            a[3] += mass[t] if t < len(mass) else math.nan
+            a[4] += 1
+    out = []
+    for (m, b, kind), (n, bd, bb, mass, k) in sorted(acc.items()):
+        out.append(
+            {
+                "learner": METHODS.get(m, m),
+                "beta": b,
+                "kind": kind,
+                "alternatives": n,
+                "beats demo": bd / n if n and kind != "demo" else math.nan,
+                "beats best run": bb / n if n and kind != "demo" else math.nan,
+                "mass under true reward": mass / k if k else math.nan,
+            }
+        )
+    return pd.DataFrame(out)
+
+
+def map_by_beta(rows: Any) -> Any:
+    """Per learner and beta: the MAP hypotheses over repetitions (``index: count``)."""
+    import pandas as pd
+
+    if "map_index" not in rows.columns:
+        return pd.DataFrame()
+    out = []
+    for (m, b), g in rows.groupby(["method", "rationality"], sort=True):
+        counts = g["map_index"].value_counts().sort_index()
+        out.append(
+            {
+                "learner": METHODS.get(m, m),
+                "beta": float(b),
+                "MAP hypotheses (index: repetitions)": ", ".join(
+                    f"{int(i)}: {int(c)}" for i, c in counts.items()
+                ),
+                "true": int(g["true_index"].iloc[0]) if "true_index" in g else "",
+            }
+        )
+    return pd.DataFrame(out)
+
+
+def birl_size_table(rows: Any) -> Any:
+    """BIRL's mean belief in the true reward per beta for random sets of several sizes."""
+    import pandas as pd
+
+    if "birl_size_belief" not in rows.columns:
+        return pd.DataFrame()
+    b = rows[rows["method"] == "birl"]
+    acc: dict[tuple[float, int], list[float]] = {}
+    for _, r in b.iterrows():
+        for size, v in _parse(r["birl_size_belief"]).items():
+            acc.setdefault((float(r["rationality"]), int(size)), []).append(float(v))
+    if not acc:
+        return pd.DataFrame()
+    df = pd.DataFrame(
+        [{"beta": k[0], "size": k[1], "belief": sum(v) / len(v)} for k, v in acc.items()]
+    )
+    wide = df.pivot(index="beta", columns="size", values="belief")
+    wide.columns = [f"random set {c}" for c in wide.columns]
+    return wide.reset_index()
+
+
+def diagnostics_html(rows: Any) -> str:
+    """The "why" tables of one task setting (collapsed)."""
+    parts = []
+    alt = alternative_diagnostics(rows)
+    if len(alt):
+        betas = sorted(alt["beta"].unique())
+        keep = [b for b in betas if b > 0]
+        pick = sorted({keep[0], keep[len(keep) // 2], keep[-1]}) if keep else betas
+        alt = alt[alt["beta"].isin(pick)]
+        parts.append(
+            "<details><summary>why: the alternatives each learner compares with</summary><p>"
+            "<small>Measured by the harness with the hidden person (no learner sees this): "
+            "the fraction of each kind of alternative whose true reward beats the "
+            "demonstration, and the best run in the person's choice set (an alternative that "
+            "beats the person's best is one they could not have produced), and the share of "
+            "the partition function under the true reward.</small></p>"
+            + _html_table(alt)
+            + "</details>"
+        )
+    maps = map_by_beta(rows)
+    if len(maps):
+        parts.append(
+            "<details><summary>why: MAP hypothesis per β</summary>"
+            + _html_table(maps)
+            + "</details>"
+        )
+    bs = birl_size_table(rows)
+    if len(bs):
+        parts.append(
+            "<details><summary>BIRL's normaliser: belief vs the size of its random set"
+            "</summary><p><small>BIRL compares each demonstration with the planner's optimum"
+            " for every hypothesis plus a random feasible set (<code>model.random_inputs</code>"
+            ", by default |Xi_H| trajectories); the same demonstrations with nested random sets"
+            " of other sizes:</small></p>" + _html_table(bs) + "</details>"
+        )
+    return "".join(parts)
+
+
 def _mean_se_cols(df: Any) -> list[str]:
     return [c for c in df.columns if c.endswith("_mean") or c.endswith("_se")]
 
 
 def _verdict_summary(claims: Any, theory_df: Any) -> str:
-    """One paragraph: how many simulation claims reproduced, and the theory verdicts."""
+    """One paragraph: how many of all simulation claims reproduced, and the theory verdicts."""
     parts = []
     if claims is not None and len(claims):
-        tested = claims[claims["verdict"] != "not tested"]
-        ok = int((tested["verdict"] == "reproduced").sum())
+        counts = claims["verdict"].value_counts()
+        ok = int(counts.get("reproduced", 0))
+        rest = ", ".join(
+            f"{int(counts[v])} {html.escape(str(v))}" for v in counts.index if v != "reproduced"
+        )
         parts.append(
-            f"<b>Simulation claims:</b> {ok} of {len(tested)} reproduced"
-            + (f" ({len(claims) - len(tested)} not tested)" if len(tested) < len(claims) else "")
+            f"<b>Simulation claims:</b> {ok} of {len(claims)} reproduced"
+            + (f" ({rest})" if rest else "")
             + "."
         )
+        failed = claims[claims["verdict"] != "reproduced"]
+        if len(failed):
+            items = "".join(
+                f"<li>{html.escape(str(r['task']))}"
+                + (f" <small>{html.escape(str(r['setting']))}</small>" if r["setting"] else "")
+                + f": {html.escape(str(r['claim']))}: <i>{html.escape(str(r['verdict']))}</i>"
+                f" <small>{html.escape(str(r['detail']))}</small></li>"
+                for _, r in failed.iterrows()
+            )
+            parts.append(f"<ul>{items}</ul>")
     if theory_df is not None and len(theory_df):
         counts = theory_df["verdict"].value_counts()
         text = ", ".join(f"{n} {html.escape(str(v))}" for v, n in counts.items())
         parts.append(f"<b>Theory checks:</b> {len(theory_df)} ({text}).")
-    return f"<p>{' '.join(parts)}</p>" if parts else ""
+    return f"<div><p>{' '.join(parts)}</p></div>" if parts else ""
 
 
 def _header(m: dict[str, Any]) -> str:

@@ -27,6 +27,7 @@ METHODS: dict[str, str] = {
     "birl": "BIRL",
     "birl-optima": "BIRL (optima)",
     "ideal": "Ideal",
+    "ours-robust": "Ours-robust",
 }
 
 SHIPPED_SPECS = ("paper-quick", "paper-full")

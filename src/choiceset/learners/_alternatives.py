@@ -40,7 +40,9 @@ class Alternatives:
     Attributes:
         features: ``(n, k)`` float64 feature rows, ``n >= 0``, finite.
         counts: kind -> number of rows of that kind (e.g. ``{"noisy": 15, "sparse": 4}``); the
-            counts add up to ``n``. Default: ``{"alternative": n}``. Kinds show up in
+            counts add up to ``n`` and the rows are grouped by kind in this order (the first
+            ``counts[first kind]`` rows are of the first kind, ...). Default:
+            ``{"alternative": n}``. Kinds show up in
             :class:`~choiceset.learners.ChoiceSetInfo` (``"demo"`` is reserved).
     """
 
@@ -71,17 +73,25 @@ class Alternatives:
         object.__setattr__(self, "features", f)
         object.__setattr__(self, "counts", out)
 
+    @property
+    def row_kinds(self) -> np.ndarray:
+        """``(n,)`` the kind of every row: rows are grouped by kind in the order of ``counts``."""
+        return np.repeat(np.array(list(self.counts), dtype=object), list(self.counts.values()))
+
     @classmethod
     def from_rollouts(cls, r: Rollouts, kind: str | None = None) -> Alternatives:
         """From a :class:`~choiceset.tasks.Rollouts`: all rows of ``kind``, or (``None``)
         counted by the ``meta["generator"]`` labels (``"alternative"`` when there are none)."""
         if kind is not None:
             return cls(r.features, {kind: len(r)})
-        labels = r.meta.get("generator", ["alternative"] * len(r))
+        labels = np.asarray([str(x) for x in r.meta.get("generator", ["alternative"] * len(r))])
         counts: dict[str, int] = {}
         for lab in labels:
-            counts[str(lab)] = counts.get(str(lab), 0) + 1
-        return cls(r.features, counts)
+            counts[lab] = counts.get(lab, 0) + 1
+        order = np.concatenate(
+            [np.flatnonzero(labels == lab) for lab in counts] or [np.zeros(0, np.int64)]
+        )
+        return cls(r.features[order], counts)  # rows grouped by kind (see ``row_kinds``)
 
 
 class _Clock:

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from .._choicesets import ChoiceSets
+from .._discrete import discrete_posterior
 from .._errors import ConfigError, EmptyError, ShapeError
 from .._validation import check_positive_int, check_rationality
 from ..tasks._protocol import Demonstration, Rollouts
@@ -64,7 +65,12 @@ ROW_KEYS: tuple[str, ...] = (
     "choice_set_size",
     "choice_set_size_min",
     "choice_set_size_max",
+    "alt_stats",
+    "birl_size_belief",
 )
+
+#: BIRL's random-set sizes of the size-sensitivity diagnostic, as multiples of its own size.
+BIRL_SIZE_FACTORS: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
 
 
 @dataclass(frozen=True)
@@ -171,6 +177,109 @@ def demonstration_indices(
     return idx
 
 
+def alternative_stats(
+    demo_feats: np.ndarray,
+    alternatives: Sequence[np.ndarray],
+    kinds: Sequence[np.ndarray],
+    hypotheses: np.ndarray,
+    true_index: int,
+    best_run: np.ndarray,
+    beta: float,
+) -> str:
+    """What a learner's alternatives are, measured with the hidden person (a JSON string).
+
+    Per kind of alternative, summed over the N demonstrations: ``n`` alternatives,
+    ``beats_demo`` whose true reward exceeds the demonstration's, ``beats_best`` whose true
+    reward exceeds the best run in the person's choice set Xi_H (``best_run`` per context), and
+    ``mass``: per hypothesis, the mean over demonstrations of the share of the set's partition
+    function exp(beta r_theta) that this kind holds (the demonstration is kind ``"demo"``).
+    Only the harness computes this; no learner sees it.
+    """
+    import json
+
+    true_w = hypotheses[true_index]
+    n_h = hypotheses.shape[0]
+    out: dict[str, dict[str, Any]] = {}
+    shares: dict[str, np.ndarray] = {}
+    for j, (alt, lab) in enumerate(zip(alternatives, kinds, strict=True)):
+        r_true = alt @ true_w
+        r_demo = float(demo_feats[j] @ true_w)
+        tol = 1e-9 * max(1.0, abs(r_demo))
+        for kind in dict.fromkeys(lab.tolist()):
+            sel = lab == kind
+            d = out.setdefault(kind, {"n": 0, "beats_demo": 0, "beats_best": 0})
+            d["n"] += int(sel.sum())
+            d["beats_demo"] += int(np.sum(r_true[sel] > r_demo + tol))
+            d["beats_best"] += int(np.sum(r_true[sel] > best_run[j] + tol))
+        z = beta * (np.vstack([demo_feats[j : j + 1], alt]) @ hypotheses.T)  # (1 + n, H)
+        p = np.exp(z - z.max(axis=0))
+        p /= p.sum(axis=0)
+        all_lab = np.concatenate([["demo"], lab])
+        for kind in dict.fromkeys(all_lab.tolist()):
+            shares.setdefault(kind, np.zeros(n_h))
+            shares[kind] += p[all_lab == kind].sum(axis=0)
+    n = len(alternatives)
+    for kind, sh in shares.items():
+        out.setdefault(kind, {"n": n if kind == "demo" else 0, "beats_demo": 0, "beats_best": 0})
+        out[kind]["mass"] = [round(float(v), 6) for v in sh / n]
+    return json.dumps(out, sort_keys=True)
+
+
+def _birl_size_sensitivity(
+    names: Sequence[str],
+    learners_: dict[str, Learner],
+    lstreams: dict[str, np.random.SeedSequence],
+    model: Any,
+    contexts: np.ndarray,
+    xi_h: list[Rollouts],
+    shared: dict[Any, Any],
+    clock: _Clock,
+    cfg: LearnerConfig,
+    k: int,
+) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """Per context: BIRL's planner optima and a random feasible set of the largest size of
+    :data:`BIRL_SIZE_FACTORS` (drawn from BIRL's stream at a key BIRL itself never uses), for
+    the diagnostic of how BIRL's belief depends on the size of its random set."""
+    if "birl" not in names or learners_["birl"].name != "birl":
+        return None
+    from ._builders import planner_optima, random_feasible
+
+    out = []
+    for j in range(contexts.shape[0]):
+        base = cfg.birl_size if cfg.birl_size is not None else len(xi_h[j])
+        with clock.timed("plan"):
+            key = ("planner_optima", j)
+            if key not in shared:
+                shared[key] = planner_optima(model, contexts[j]).features
+            opt = shared[key]
+        with clock.timed("generate"):
+            n_max = max(1, round(max(BIRL_SIZE_FACTORS) * base))
+            rnd = random_feasible(model, contexts[j], n_max, keyed(lstreams["birl"], 1 << 20, j))
+        out.append((np.asarray(opt).reshape(-1, k), rnd.features))
+    return out
+
+
+def _birl_curve_at(
+    curve: list[tuple[np.ndarray, np.ndarray]],
+    dfeats: np.ndarray,
+    hyps: np.ndarray,
+    beta: float,
+    true_index: int,
+) -> str:
+    """JSON ``{size: belief in the true reward}`` of BIRL with the first ``size`` random
+    trajectories of the diagnostic set (plus the planner optima) in every context."""
+    import json
+
+    n_max = min(r.shape[0] for _, r in curve)
+    res = {}
+    for f in BIRL_SIZE_FACTORS:
+        n = max(1, round(f * n_max / max(BIRL_SIZE_FACTORS)))
+        sets = [np.vstack([dfeats[j : j + 1], o, r[:n]]) for j, (o, r) in enumerate(curve)]
+        post = discrete_posterior(dfeats, ChoiceSets.per_demo(sets), hyps, beta)
+        res[str(n)] = round(post.belief(true_index), 6)
+    return json.dumps(res)
+
+
 def _check_learners(learners: Sequence[str]) -> tuple[str, ...]:
     if isinstance(learners, str):
         learners = (learners,)
@@ -272,8 +381,10 @@ def run_repetition(
             demo_idx[:, j] = demonstration_indices(tk.human, rewards, betas, u)
     k = hyps.shape[1]
 
-    # 3. each learner's alternatives, cached: (learner, j, Xi_H index) or (learner, j)
+    # 3. each learner's alternatives, cached: (learner, j, Xi_H index) or (learner, j);
+    #    with one kind label per row (for the diagnostics)
     cache: dict[tuple[str, int, int] | tuple[str, int], np.ndarray] = {}
+    labels: dict[tuple[str, int, int] | tuple[str, int], np.ndarray] = {}
     shared: dict[Any, Any] = {}  # per (key, context): e.g. the planner optima
 
     def alternatives(lr: Learner, j: int, i: int) -> np.ndarray:
@@ -299,20 +410,24 @@ def run_repetition(
                 clock,
                 shared,
             )
-            cache[key] = call_alternatives(lr.alternatives, req, k, clock).features.reshape(-1, k)
-        return cache[key]
+            alt = call_alternatives(lr.alternatives, req, k, clock)
+            cache[key] = alt.features.reshape(-1, k)
+            labels[key] = alt.row_kinds
+        return cache[key], labels[key]
 
-    # 4. per beta, per learner: one posterior
+    # 4. per beta, per learner: one posterior, plus the harness's diagnostics
+    best_run = np.array([float(np.max(x.features @ true_w)) for x in xi_h])
     rows_by_method: dict[str, list[dict[str, Any]]] = {m: [] for m in names}
     ideal_entropy: dict[int, float] = {}
+    birl_curve = _birl_size_sensitivity(
+        names, learners_, lstreams, model, contexts, xi_h, shared, clock, cfg, k
+    )
     for b, beta in enumerate(betas):
         idx = demo_idx[b]
         dfeats = np.stack([xi_h[j].features[idx[j]] for j in range(n_demos)])
         for m in names:
-            sets = [
-                np.vstack([dfeats[j : j + 1], alternatives(learners_[m], j, int(idx[j]))])
-                for j in range(n_demos)
-            ]
+            alts = [alternatives(learners_[m], j, int(idx[j])) for j in range(n_demos)]
+            sets = [np.vstack([dfeats[j : j + 1], alts[j][0]]) for j in range(n_demos)]
             with clock.timed("infer"):
                 cs = ChoiceSets.per_demo(sets)
                 post = learners_[m].posterior(dfeats, cs, hyps, beta, cfg)
@@ -341,6 +456,15 @@ def run_repetition(
             }
             for f, v in enumerate(post.mean):
                 row[f"mean_w{f}"] = float(v)
+            row["alt_stats"] = alternative_stats(
+                dfeats, [a for a, _ in alts], [lab for _, lab in alts], hyps, tk.true_index,
+                best_run, float(beta),
+            )
+            row["birl_size_belief"] = (
+                _birl_curve_at(birl_curve, dfeats, hyps, float(beta), tk.true_index)
+                if m == "birl" and birl_curve is not None
+                else ""
+            )
             rows_by_method[m].append(row)
     if ideal_entropy:
         for m in names:
