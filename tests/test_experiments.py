@@ -117,10 +117,12 @@ def test_missing_spec_and_bad_toml(tmp_path):
 
 
 def test_shipped_specs_and_toml_round_trip(tmp_path):
-    for name in ("paper-quick", "paper-full"):
+    for name in ("paper-quick", "paper-full", "generator-ablation"):
         s = load_spec(name)
-        assert s.learners == ("ours", "noise", "birl", "ideal")
+        if name != "generator-ablation":
+            assert s.learners == ("ours", "noise", "birl", "ideal", "ours-robust")
         assert s.tasks[0].id == "lavaworld-v0" and not s.tasks[0].optional
+        assert s.tasks[1].id == "lavaworld-intended-v0" and not s.tasks[1].optional
         again = tmp_path / f"{name}.toml"
         again.write_text(s.to_toml())
         assert load_spec(again).to_dict() == s.to_dict()
@@ -333,8 +335,10 @@ def test_manifest_reports_resolved_hyperparameters():
 
     config = load_spec("paper-quick").to_dict()
     hp = resolved_hyperparameters(config, skipped={"cartpole-v0", "lander-v0", "swarm-v0"})
-    (task,) = hp["tasks"]
+    task, intended = hp["tasks"]
     assert task["id"] == "lavaworld-v0" and task["params"]["visibility_radius"] == 0.3
+    assert intended["id"] == "lavaworld-intended-v0"
+    assert intended["params"]["demonstrator"] == "intended"
     assert hp["generators"] == [GeneratorConfig().to_dict()]  # the spec's empty table
     assert hp["learner_config"] == LearnerConfig().to_dict()
     config["experiment"]["kind"] = "synthetic"  # other cell kinds define their own configs

@@ -359,3 +359,58 @@ def test_boltzmann_choice_is_valid_index(r, beta, u):
     # every other item has probability < 8 e^-50, i.e. a sliver of [0, 1) at its ends
     if r.size > 1 and beta * (np.max(r) - np.sort(r)[-2]) > 50 and 1e-6 < u < 1 - 1e-6:
         assert i == np.argmax(r)
+
+
+# -- the paper's demonstrator (lavaworld-intended-v0) ------------------------------------------
+
+
+def test_intended_demonstrator_aims_at_the_true_reward_whatever_beta():
+    task = make("lavaworld-intended-v0")
+    p = task.human.params
+    assert p.demonstrator == "intended" and p.correction_rate == 0.1
+    assert task.id == "lavaworld-intended-v0"
+    rewards = np.arange(len(task.model.hypotheses) * p.draws_per_hypothesis, dtype=float)
+    betas = np.array([0.0, 0.5, 2.0, 50.0])
+    for u in (0.0, 0.37, 0.999):
+        idx = task.human.demonstration_indices(rewards, betas, u)
+        assert np.all(idx == idx[0])  # the same demonstration at every beta
+        assert idx[0] // p.draws_per_hypothesis == task.true_index  # aimed at the truth
+    # demonstrate() gives that member of a fresh Xi_H, independent of beta
+    ctx = np.array([0.5, 0.45])
+    a = task.human.demonstrate(ctx, 0.0, np.random.default_rng(3))
+    b = task.human.demonstrate(ctx, 7.0, np.random.default_rng(3))
+    np.testing.assert_array_equal(a, b)
+    # the Boltzmann person's picks do depend on beta
+    bz = make("lavaworld-v0").human
+    picks = bz.demonstration_indices(rewards, betas, 0.37)
+    assert picks[-1] == rewards.argmax() and len(set(picks.tolist())) > 1
+
+
+def test_demonstrator_is_validated():
+    with pytest.raises(ConfigError, match="demonstrator"):
+        make("lavaworld-v0", demonstrator="oracle")
+    with pytest.raises(ConfigError, match="demonstrator"):
+        make("lavaworld-v0", demonstrator=3)
+
+
+def test_run_repetition_uses_the_persons_own_demonstrations():
+    from choiceset.learners import run_repetition
+
+    rows = run_repetition(
+        "lavaworld-intended-v0",
+        learners=("ours",),
+        rationalities=[0.5, 2.0],
+        n_demos=2,
+        seed=1,
+        learner_config={"generators": {"noisy": {"samples": 1}}},
+    ).rows
+    a, b = (json_stats(r) for r in rows)
+    # same demonstrations at both betas: the same alternatives, beating the demo as often
+    assert a["noisy"]["n"] == b["noisy"]["n"]
+    assert {k: v["beats_demo"] for k, v in a.items()} == {k: v["beats_demo"] for k, v in b.items()}
+
+
+def json_stats(row):
+    import json
+
+    return json.loads(row["alt_stats"])

@@ -643,3 +643,50 @@ def test_docs_example_runs():
     rows = ns["res"].rows
     assert [r["method"] for r in rows] == ["reversed"] * 2 + ["ours"] * 2 + ["ideal"] * 2
     assert rows[0]["choice_set_size"] == 2
+
+
+# -- the harness's diagnostics -------------------------------------------------------------------
+
+
+def test_alternative_stats_counts_and_masses_on_a_known_set():
+    import json
+
+    from choiceset.learners._repetition import alternative_stats
+
+    hyps = np.array([[1.0, 0.0], [0.0, 1.0]])
+    demo = np.array([[0.0, 0.0]])
+    alts = [np.array([[1.0, -1.0], [-1.0, 2.0], [0.5, 0.5]])]
+    kinds = [np.array(["sparse", "noisy", "noisy"], dtype=object)]
+    out = json.loads(alternative_stats(demo, alts, kinds, hyps, 1, np.array([1.5]), 1.0))
+    # true reward = second feature: sparse -1 (worse), noisy 2 and 0.5 (both beat the demo)
+    assert out["sparse"]["n"] == 1 and out["sparse"]["beats_demo"] == 0
+    assert out["noisy"]["n"] == 2 and out["noisy"]["beats_demo"] == 2
+    assert out["noisy"]["beats_best"] == 1  # only 2 > the best run 1.5
+    z = np.array([[0.0, 0.0], [1.0, -1.0], [-1.0, 2.0], [0.5, 0.5]]) @ hyps.T
+    p = np.exp(z) / np.exp(z).sum(axis=0)
+    np.testing.assert_allclose(out["demo"]["mass"], p[0], atol=1e-6)
+    np.testing.assert_allclose(out["noisy"]["mass"], p[2] + p[3], atol=1e-6)
+    total = sum(np.asarray(v["mass"]) for v in out.values())
+    np.testing.assert_allclose(total, 1.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("task", ["lavaworld-v0", "lavaworld-intended-v0"])
+def test_ours_extrapolates_on_lavaworld(task):
+    """The paper's headline, with its shape, on a few repetitions: Ours' belief in the true
+    reward rises with beta and stays above Noise's at every beta > 0 (each repetition redraws
+    contexts, demonstrations and counterfactuals; nothing is seeded to pass)."""
+    betas = [0.25, 1.0, 2.0]
+    reps = 3
+    ours = np.zeros((reps, len(betas)))
+    noise = np.zeros((reps, len(betas)))
+    for r in range(reps):
+        rows = run_repetition(
+            task, learners=("ours", "noise"), rationalities=betas, n_demos=5, repetition=r
+        ).rows
+        for row in rows:
+            target = ours if row["method"] == "ours" else noise
+            target[r, betas.index(row["rationality"])] = row["belief_true"]
+    mean = ours.mean(axis=0)
+    assert np.all(np.diff(mean) > 0), mean  # rises with beta
+    assert mean[-1] > 0.75, mean  # most of the belief on the true reward at beta = 2
+    assert np.all(ours.mean(axis=0) > noise.mean(axis=0) + 0.1)  # above Noise at every beta

@@ -175,7 +175,7 @@ def execute_cell(cell: dict[str, Any], plugins: tuple[str, ...] = ()) -> dict[st
 
 
 def _repetition_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, float]]:
-    """Built-in cell kind: one repetition of the simulation experiment (Engineer F's code)."""
+    """Built-in cell kind: one repetition of the simulation experiment."""
     from ..learners import run_repetition
 
     result = run_repetition(

@@ -12,9 +12,9 @@ Claims are tested per task setting, with their shape, not only as pooled means:
   Wilcoxon test is on the ``rho_r``; the detail says in how many repetitions it rises;
 * **"approaches Ideal"**: the belief gap ``gap_r(beta) = belief_Ideal - belief_A``; the effect is
   ``d_r = gap_r(first beta > 0) - gap_r(top beta)`` (the gap closes), Wilcoxon on ``d_r``. When A
-  is already at or above Ideal at the top beta (mean gap + 2 SE <= the agreement floor), the
-  test is on the shortfall ``max(0, gap)`` instead, a repetition that reaches Ideal counting as
-  closed; the detail gives A's share of Ideal's belief at the top beta;
+  is significantly *above* Ideal at the top beta (Wilcoxon on the top-beta gap, p < 0.05) there
+  is nothing left to approach and the test reported is that one; the detail gives A's share of
+  Ideal's belief at the top beta;
 * **"not confidently wrong"**: at every beta > 0, A's most frequent MAP hypothesis over the
   repetitions is the true one, or A's mean entropy exceeds Ideal's; a deterministic check of
   the whole curve (no p-value), "not reproduced" names the betas where it fails.
@@ -265,20 +265,34 @@ def _approaches(group: Any, claim: Claim) -> tuple[np.ndarray, str, str] | None:
     d = (g[lo] - g[hi]).dropna().to_numpy(float)
     wide = _wide(group, claim.metric)
     top = wide.xs(hi, level="rationality")
-    share = float(top[claim.a].mean() / top[claim.b].mean()) if top[claim.b].mean() > 0 else math.nan
+    share = (
+        float(top[claim.a].mean() / top[claim.b].mean()) if top[claim.b].mean() > 0 else math.nan
+    )
     mean_gap = g.mean(axis=0)
     top_gap = g[hi].dropna().to_numpy(float)
-    se_top = float(np.std(top_gap, ddof=1) / math.sqrt(top_gap.size)) if top_gap.size > 1 else 0.0
-    if top_gap.size >= MIN_WILCOXON_N and top_gap.mean() + 2 * se_top <= AGREEMENT_FLOOR:
-        # already at (or above) Ideal at the top beta: nothing left to approach; the test is
-        # then on the shortfall max(0, gap) having closed (it is ~0 at the top)
-        d = (np.maximum(g[lo], 0) - np.maximum(g[hi], 0)).dropna().to_numpy(float)
-        d = np.where(np.abs(d) < 1e-12, AGREEMENT_FLOOR, d)  # reaching Ideal counts as closing
+    reached = ""
+    top = paired_stats(top_gap)
+    closing = paired_stats(d)
+    closes = closing["effect"] > 0 and closing["wilcoxon_p"] < 0.05
+    if (
+        not closes
+        and top_gap.size >= MIN_WILCOXON_N
+        and top["effect"] < 0
+        and math.isfinite(top["wilcoxon_p"])
+        and top["wilcoxon_p"] < 0.05
+    ):
+        # already above Ideal at the top beta (significantly): nothing left to approach, the
+        # claim holds; the test reported is the one on the top-beta gap
+        d = -top_gap
+        reached = (
+            f"; {METHODS.get(claim.a, claim.a)} is above Ideal at the top beta (gap "
+            f"{top['effect']:.3f}, Wilcoxon p = {top['wilcoxon_p']:.2g}): the test is on that gap"
+        )
     detail = (
         f"gap = belief(Ideal) - belief({METHODS.get(claim.a, claim.a)}): {mean_gap[lo]:.3f} at "
         f"beta = {lo:g}, {mean_gap[hi]:.3f} at beta = {hi:g} (largest {mean_gap.max():.3f} at "
         f"beta = {mean_gap.idxmax():g}); at the top beta "
-        f"{METHODS.get(claim.a, claim.a)} holds {share:.0%} of Ideal's belief"
+        f"{METHODS.get(claim.a, claim.a)} holds {share:.0%} of Ideal's belief" + reached
     )
     return d, f"top-beta share of Ideal {share:.0%}", detail
 

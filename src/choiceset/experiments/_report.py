@@ -114,6 +114,64 @@ def plot_group(summary: Any, title: str, stem: Path) -> list[Path]:
     return paths
 
 
+def _setting_labels(group: Any, cols: list[str]) -> dict[tuple[Any, ...], str]:
+    """Short readable label per setting of one task (``default`` for the defaults)."""
+    keys = [c for c in cols if c != "task"]
+    out: dict[tuple[Any, ...], str] = {}
+    for gkey, _ in group.groupby(keys, sort=True):
+        gkey = gkey if isinstance(gkey, tuple) else (gkey,)
+        info = dict(zip(keys, gkey, strict=True))
+        label = setting_label(info.get("task_params", ""), info.get("generators", ""))
+        out[gkey] = label or "default"
+    return out
+
+
+def plot_settings(
+    summary: Any, labels: dict[tuple[Any, ...], str], title: str, stem: str, out: Path
+) -> list[Path]:
+    """One panel per learner: belief in the true reward vs beta, one line per setting."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    methods = [m for m in _method_order(summary["method"]) if m != "ideal"] or ["ideal"]
+    keys = [c for c in GROUP_COLUMNS if c in summary.columns and c != "task"]
+    fig = Figure(figsize=(4.2 * len(methods) + 2.5, 3.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(methods), squeeze=False)[0]
+    cmap = [f"C{i}" for i in range(10)]
+    for ax, m in zip(axes, methods, strict=True):
+        sub = summary[summary["method"] == m]
+        for i, (gkey, label) in enumerate(labels.items()):
+            sel = sub
+            for c, v in zip(keys, gkey, strict=True):
+                sel = sel[sel[c] == v]
+            sel = sel.sort_values("rationality")
+            ax.plot(
+                sel["rationality"].to_numpy(float),
+                sel["belief_true_mean"].to_numpy(float),
+                marker="o",
+                ms=3,
+                lw=1.4,
+                color=cmap[i % 10],
+                label=label if len(label) < 70 else label[:67] + "...",
+            )
+        ax.set_title(METHODS.get(m, m), fontsize=9)
+        ax.set_xlabel("rationality β")
+        ax.set_ylabel("belief in true reward")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    fig.legend(
+        *axes[0].get_legend_handles_labels(), loc="outside right center", fontsize=6, frameon=False
+    )
+    fig.suptitle(title, fontsize=10)
+    path = out / "figures" / stem
+    path.parent.mkdir(parents=True, exist_ok=True)
+    paths = [path.with_suffix(".png"), path.with_suffix(".svg")]
+    fig.savefig(paths[0], dpi=130)
+    fig.savefig(paths[1], metadata={"Date": None})
+    return paths
+
+
 def _fmt(v: Any) -> str:
     if isinstance(v, float):
         if math.isnan(v):
@@ -230,6 +288,19 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
                 f'<a href="figures/{svg.name}">SVG</a></small></p>'
                 f"<details><summary>numbers</summary>{_html_table(show)}</details>"
                 + diagnostics_html(rows)
+            )
+
+        for task, tgroup in summary.groupby("task", sort=True):
+            labels = _setting_labels(tgroup, cols)
+            if len(labels) < 2:
+                continue
+            stem = f"{_slug(str(task))}-settings"
+            png, svg = plot_settings(tgroup, labels, f"{task}: settings compared", stem, out)
+            figures_html.append(
+                f"<h3>{html.escape(str(task))}: settings compared</h3>"
+                f'<p><img src="figures/{png.name}" alt="{html.escape(str(task))} settings"><br>'
+                "<small>Each learner's belief in the true reward per setting (one colour per "
+                f'setting, see the legend). <a href="figures/{svg.name}">SVG</a></small></p>'
             )
 
     sections.append(_header(manifest))

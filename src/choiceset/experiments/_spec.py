@@ -30,7 +30,7 @@ METHODS: dict[str, str] = {
     "ours-robust": "Ours-robust",
 }
 
-SHIPPED_SPECS = ("paper-quick", "paper-full")
+SHIPPED_SPECS = ("paper-quick", "paper-full", "generator-ablation")
 _MAX_GRID = 10_000
 
 _TOP_KEYS = {

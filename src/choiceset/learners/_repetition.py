@@ -457,8 +457,13 @@ def run_repetition(
             for f, v in enumerate(post.mean):
                 row[f"mean_w{f}"] = float(v)
             row["alt_stats"] = alternative_stats(
-                dfeats, [a for a, _ in alts], [lab for _, lab in alts], hyps, tk.true_index,
-                best_run, float(beta),
+                dfeats,
+                [a for a, _ in alts],
+                [lab for _, lab in alts],
+                hyps,
+                tk.true_index,
+                best_run,
+                float(beta),
             )
             row["birl_size_belief"] = (
                 _birl_curve_at(birl_curve, dfeats, hyps, float(beta), tk.true_index)
