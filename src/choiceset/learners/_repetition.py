@@ -387,7 +387,7 @@ def run_repetition(
     labels: dict[tuple[str, int, int] | tuple[str, int], np.ndarray] = {}
     shared: dict[Any, Any] = {}  # per (key, context): e.g. the planner optima
 
-    def alternatives(lr: Learner, j: int, i: int) -> np.ndarray:
+    def alternatives(lr: Learner, j: int, i: int) -> tuple[np.ndarray, np.ndarray]:
         per_demo = lr.scope == "demo"
         if lr.alternatives_of is not None:  # e.g. ours-robust: the very same sets as Ours
             lr = get_learner(lr.alternatives_of)
