@@ -11,6 +11,7 @@ import contextlib
 import multiprocessing
 import os
 import platform
+import signal
 import socket
 import sys
 import threading
@@ -25,12 +26,18 @@ from .._errors import ConfigError
 from ..tasks import MissingExtraError
 from ._cells import SCHEMA_VERSION, cell_key, execute_cell, expand_cells
 from ._spec import ExperimentSpec, load_spec, task_unavailable
-from ._store import ResultsStore, fingerprint
+from ._store import ResultsStore, atomic_write_bytes, fingerprint
 
 if TYPE_CHECKING:
     from rich.progress import Progress
 
 ENGINES = ("process", "ray")
+
+#: Upper bound of ``jobs`` (worker processes of one machine).
+MAX_JOBS = 1024
+
+#: Seconds to wait for a Ray cluster address to answer before giving up.
+RAY_CONNECT_TIMEOUT_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -46,6 +53,10 @@ class RunResult:
         cells_reused: cells found already saved (a resumed run).
         skipped_tasks: ``(task id, reason)`` of optional tasks that could not run here.
         moved_to: where ``force_new`` moved an old folder, or ``None``.
+        computed_keys: keys of the cells computed by this run.
+        quarantined: ``(file, reason, moved to)`` of saved cell files that failed verification
+            (unreadable, truncated, another cell's rows); they were moved to
+            ``cells/quarantine/`` and recomputed.
     """
 
     folder: Path
@@ -57,6 +68,7 @@ class RunResult:
     skipped_tasks: tuple[tuple[str, str], ...] = ()
     moved_to: str | None = None
     computed_keys: frozenset[str] = field(default_factory=frozenset)
+    quarantined: tuple[tuple[str, str, str], ...] = ()
 
 
 def default_jobs() -> int:
@@ -129,6 +141,13 @@ def run_experiment(
         jobs = default_jobs()
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"jobs: must be an integer >= 1, got {jobs!r}")
+    if jobs > MAX_JOBS:
+        raise ConfigError(f"jobs: at most {MAX_JOBS} worker processes, got {jobs}")
+    if address is not None and engine != "ray":
+        raise ConfigError("address: only used with the ray engine (add --engine ray)")
+    if engine == "ray":
+        _import_ray()
+        check_ray_address(address)
     ok, skipped = available_tasks(spec)
     if tasks is not None:
         unknown = sorted(set(tasks) - {t.id for t in spec.tasks})
@@ -137,26 +156,31 @@ def run_experiment(
         ok = [t for t in ok if t in tasks]
     cells = expand_cells(spec, ok)
     keys = [cell_key(c) for c in cells]
+    by_key = dict(zip(keys, cells, strict=True))
     config = spec.to_dict()
     store = ResultsStore(spec.output)
     started = time.time()
-    with store.open_for(config, force_new=force_new) as moved:
-        done = store.done_keys()
+    computed: set[str] = set()
+    with _terminate_as_interrupt(), store.open_for(config, force_new=force_new) as moved:
+        done, bad = store.verified_keys(by_key)
+        for path, why, moved_bad in bad:
+            _say(f"corrupt cell file {path.name}: {why}; moved to {moved_bad}, recomputing it")
         todo = [(k, c) for k, c in zip(keys, cells, strict=True) if k not in done]
         manifest = _manifest(spec, config, engine, jobs, address, len(cells), skipped, started)
         manifest.update(status="running", cells_reused=len(cells) - len(todo))
+        if bad:
+            manifest["cells_quarantined"] = [
+                {"file": str(p), "reason": w, "moved_to": str(m)} for p, w, m in bad
+            ]
         store.write_manifest(manifest)
-        computed: set[str] = set()
         try:
             for key, cell, result in _iterate(todo, spec.plugins, engine, jobs, address, progress):
                 store.write_cell(cell, result)
                 computed.add(key)
+            table, metas = store.consolidate(keys)
         except BaseException as exc:
-            manifest.update(status="interrupted", error=f"{type(exc).__name__}: {exc}")
-            manifest["cells_computed"] = len(computed)
-            store.write_manifest(manifest)
+            _record_failure(store, manifest, exc, set(keys), len(cells) - len(todo))
             raise
-        table, metas = store.consolidate(keys)
         finished = time.time()
         manifest.update(_timings(metas, keys, computed))
         manifest.update(
@@ -166,7 +190,7 @@ def run_experiment(
             wall_s=finished - started,
         )
         store.write_manifest(manifest)
-        (store.folder / "spec.toml").write_text(spec.to_toml(), encoding="utf-8")
+        atomic_write_bytes(store.folder / "spec.toml", spec.to_toml().encode("utf-8"))
     return RunResult(
         folder=store.folder,
         table=table.to_pandas(),
@@ -177,6 +201,66 @@ def run_experiment(
         skipped_tasks=tuple(skipped),
         moved_to=moved,
         computed_keys=frozenset(computed),
+        quarantined=tuple((str(p), w, str(m)) for p, w, m in bad),
+    )
+
+
+class RunInterrupt(BaseException):
+    """A signal (SIGTERM; Ctrl-C under the CLI) raised in the main thread so that a run unwinds
+    like Ctrl-C: finished cells are saved and the manifest says "interrupted"."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """Turn SIGTERM into an exception (main thread only) while a run holds its folder."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise RunInterrupt(signum)
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _say(line: str) -> None:
+    print(f"choiceset: {line}", file=sys.stderr, flush=True)
+
+
+def _record_failure(
+    store: ResultsStore, manifest: dict[str, Any], exc: BaseException, keys: set[str], reused: int
+) -> None:
+    """Write the real state into the manifest ("interrupted"/"failed" and why); the exception
+    gets a note saying what was kept (the CLI prints it on the same line)."""
+    interrupted = isinstance(exc, KeyboardInterrupt | RunInterrupt)
+    # count what is on disk: a signal may land between a cell's rename and its bookkeeping
+    computed = len(store.done_keys() & keys) - reused
+    sig = exc.signum if isinstance(exc, RunInterrupt) else signal.SIGINT
+    reason = f"interrupted by {signal.Signals(sig).name}"
+    manifest.update(
+        status="interrupted" if interrupted else "failed",
+        error=reason if interrupted else f"{type(exc).__name__}: {exc}",
+        cells_computed=computed,
+        finished=_iso(time.time()),
+    )
+    unrecorded = ""
+    try:
+        store.check_still_ours()  # never write into a folder that replaced ours
+        store.write_manifest(manifest)
+    except Exception as again:  # e.g. the disk is still full: say so, keep the cells
+        unrecorded = f" (manifest not updated: {again})"
+    saved = computed + reused
+    exc.add_note(
+        f"run {manifest['status']}: {saved} of {manifest['cells_total']} cells saved in "
+        f"{store.folder}, rerun the same command to resume{unrecorded}"
     )
 
 
@@ -214,6 +298,9 @@ def _watch_parent(parent: int) -> None:  # pragma: no cover - runs in workers
 
 
 def _worker_init(parent: int, plugins: tuple[str, ...]) -> None:  # pragma: no cover - worker
+    # Ctrl-C reaches the whole process group: the parent saves what finished and stops the
+    # workers; a worker must not die printing its own traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     from ._cells import import_plugins
 
@@ -261,28 +348,49 @@ def _run_pool(
 ) -> Iterator[tuple[str, dict, dict]]:
     ctx = multiprocessing.get_context("spawn")
     queue = list(reversed(todo))
-    with (
-        _single_threaded_children(),
-        ProcessPoolExecutor(
+    with _single_threaded_children():
+        pool = ProcessPoolExecutor(
             max_workers=jobs,
             mp_context=ctx,
             initializer=_worker_init,
             initargs=(os.getpid(), plugins),
-        ) as pool,
-    ):
-        pending: dict[Any, tuple[str, dict]] = {}
-        try:
-            while queue or pending:
-                while queue and len(pending) < 4 * jobs:
-                    k, c = queue.pop()
-                    pending[pool.submit(_execute_single_threaded, c, plugins)] = (k, c)
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    k, c = pending.pop(fut)
-                    yield k, c, fut.result()
-        finally:
-            for fut in pending:
-                fut.cancel()
+        )
+    pending: dict[Any, tuple[str, dict]] = {}
+    clean = False
+    try:
+        while queue or pending:
+            while queue and len(pending) < 4 * jobs:
+                k, c = queue.pop()
+                pending[pool.submit(_execute_single_threaded, c, plugins)] = (k, c)
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                k, c = pending.pop(fut)
+                yield k, c, fut.result()
+        clean = True
+    except (KeyboardInterrupt, RunInterrupt):
+        # hand over the cells that finished meanwhile, so they are saved, then stop
+        for fut in [f for f in pending if f.done() and not f.cancelled()]:
+            if fut.exception() is None:
+                k, c = pending.pop(fut)
+                yield k, c, fut.result()
+        raise
+    finally:
+        if clean:
+            pool.shutdown(wait=True)
+        else:
+            _stop_pool(pool)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel queued cells and stop the workers now (do not wait for running cells)."""
+    processes = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        with contextlib.suppress(Exception):
+            proc.terminate()
+    for proc in processes:
+        with contextlib.suppress(Exception):
+            proc.join(timeout=2)
 
 
 def _import_ray() -> Any:
@@ -293,6 +401,41 @@ def _import_ray() -> Any:
             "the ray engine needs the 'ray' extra: pip install 'choiceset[ray]'"
         ) from None
     return ray
+
+
+def check_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Refuse a Ray address that does not answer within ``timeout`` seconds (``ray.init`` would
+    otherwise retry for minutes). ``None``, ``"auto"`` and ``"local"`` are not checked here."""
+    if address is None or address in ("auto", "local"):
+        return
+    if not isinstance(address, str) or not address or "\x00" in address:
+        raise ConfigError(f"address: not a Ray address: {address!r}")
+    rest = address
+    default_port = 6379
+    if "://" in rest:
+        scheme, rest = rest.split("://", 1)
+        if scheme != "ray":
+            raise ConfigError(f"address: unknown scheme {scheme!r} in {address!r} (use ray://)")
+        default_port = 10001
+    rest = rest.split("/", 1)[0]
+    host, _, port_text = rest.rpartition(":") if ":" in rest else (rest, "", "")
+    host = host.strip("[]")
+    try:
+        port = int(port_text) if port_text else default_port
+        if not 0 < port < 65536:
+            raise ValueError
+    except ValueError:
+        raise ConfigError(f"address: bad port in Ray address {address!r}") from None
+    if not host:
+        raise ConfigError(f"address: no host in Ray address {address!r}")
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            pass
+    except (OSError, UnicodeError) as exc:
+        reason = "timed out" if isinstance(exc, TimeoutError) else str(exc) or type(exc).__name__
+        raise ConfigError(
+            f"address: cannot reach the Ray cluster at {address} within {timeout:g} s ({reason})"
+        ) from None
 
 
 def _run_ray(
