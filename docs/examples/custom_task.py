@@ -1,6 +1,8 @@
 """A complete custom task in under 100 lines: a 1-D reach with a person who holds inputs steady.
 
 Run it:  python docs/examples/custom_task.py
+Learn on it with every learner:  choiceset run docs/examples/custom_task_spec.toml
+(the spec names this file as a plugin; importing it registers the task "reach-v0").
 The robot moves along a line, x_{t+1} = x_t + u_t with |u_t| <= 1, from 0 toward a target c (the
 context). Reward features: (-effort, -miss) = (-sum u_t^2, -(x_T - c)^2); hypotheses weigh the
 miss by w in {0.1, 1, 10}. The person can only hold one constant input (a limitation the robot
@@ -80,8 +82,12 @@ def make_reach(true_index: int = 2) -> Task:
     return Task("reach-v0", model, human, true_index, sample_contexts, {"true_index": true_index})
 
 
+# Register the factory itself. Idempotent: a spec plugin is imported again by every worker
+# process, and importing it twice is not an error. (An import path works too, and defers the
+# import until the task is made: register("reach-v0", "mypkg.tasks:make_reach").)
+register("reach-v0", make_reach)
+
 if __name__ == "__main__":
-    register("reach-v0", "__main__:make_reach")  # a module path like "mypkg.tasks:make_reach"
     task = make("reach-v0")
     rng = np.random.default_rng(0)
     ctx = task.sample_contexts(1, rng)[0]

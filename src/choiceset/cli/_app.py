@@ -1,10 +1,24 @@
-"""The ``choiceset`` command. Each sub-command lives in its own module; heavy imports are lazy."""
+"""The ``choiceset`` command. Each sub-command lives in its own module; heavy imports are lazy.
+
+Every bad input ends the same way: one line ``choiceset: error: ...`` on stderr and exit
+status 2 (usage errors of the option parser included). Ctrl-C and SIGTERM print one line and
+exit with 130 and 143; an unexpected internal error prints one line and exits with 1 (set
+``CHOICESET_DEBUG=1`` for its traceback).
+"""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
 import sys
+import threading
+from collections.abc import Iterator
+from typing import Any
 
 import typer
+from typer import exceptions as typer_exc
+from typer._click import exceptions as click_exc  # the parser typer uses (vendored click)
 
 from .._errors import ChoiceSetError
 
@@ -14,34 +28,137 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
 )
+
+#: Exit statuses of the command.
+EXIT_INPUT_ERROR = 2
+EXIT_INTERNAL_ERROR = 1
+EXIT_SIGINT = 130
+EXIT_SIGTERM = 143
+
+
+def _version(value: bool) -> None:
+    if value:
+        from .. import __version__
+
+        typer.echo(f"choiceset {__version__}")
+        raise typer.Exit()
 
 
 @app.callback()
-def _root() -> None:
+def _root(
+    version: bool = typer.Option(
+        False, "--version", is_eager=True, callback=_version, help="Print the version and exit."
+    ),
+) -> None:
     """Inclusive reward learning: learn what a person meant from imperfect demonstrations."""
 
 
 def _register() -> None:
-    from . import _experiments, _theory
+    from . import _experiments, _registry, _theory
 
     app.command("theory")(_theory.theory)
     app.command("run")(_experiments.run)
     app.command("report")(_experiments.report)
     app.command("reproduce")(_experiments.reproduce)
+    app.command("tasks")(_registry.tasks)
+    app.command("learners")(_registry.learners)
     app.add_typer(_experiments.spec_app, name="spec")
 
 
 _register()
 
 
+def one_line(text: str) -> str:
+    """``text`` on a single line, printable on any terminal (undecodable bytes escaped)."""
+    line = " ".join(str(text).split())
+    enc = getattr(sys.stderr, "encoding", None) or "utf-8"
+    try:
+        return line.encode(enc, "backslashreplace").decode(enc, "replace")
+    except LookupError:  # pragma: no cover - exotic stream encodings
+        return line.encode("ascii", "backslashreplace").decode("ascii")
+
+
+def _message(exc: BaseException) -> str:
+    notes = [n for n in getattr(exc, "__notes__", []) if isinstance(n, str)]
+    return "; ".join([str(exc) or type(exc).__name__, *notes])
+
+
+def _fail(prefix: str, text: str, code: int) -> SystemExit:
+    print(f"choiceset: {prefix}{one_line(text)}", file=sys.stderr, flush=True)
+    return SystemExit(code)
+
+
+@contextlib.contextmanager
+def _signals_as_exceptions() -> Iterator[None]:
+    """Ctrl-C and SIGTERM raise :class:`RunInterrupt` (which the option parser leaves alone)
+    so the run saves what finished, records "interrupted" and says so in one line."""
+    from ..experiments._engine import RunInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise RunInterrupt(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point. Input errors print one line on stderr and exit with status 2."""
+    from ..experiments._engine import RunInterrupt
+
+    args = sys.argv[1:] if argv is None else list(argv)
     try:
-        app(args=argv, standalone_mode=True)
+        with _signals_as_exceptions():
+            code = app(args=args, standalone_mode=False, prog_name="choiceset")
+    except click_exc.NoArgsIsHelpError as exc:
+        if not args:  # plain `choiceset`: the overview, not an error
+            typer.echo(exc.ctx.get_help() if exc.ctx else "")
+            raise SystemExit(0) from None
+        ctx = exc.ctx
+        where = ctx.command_path if ctx else "choiceset"
+        names = (
+            ctx.command.list_commands(ctx) if ctx and hasattr(ctx.command, "list_commands") else []
+        )
+        choose = f" (one of: {', '.join(names)})" if names else ""
+        raise _fail(
+            "error: ", f"{where}: missing command{choose}; see {where} --help", EXIT_INPUT_ERROR
+        ) from None
+    except click_exc.UsageError as exc:
+        where = exc.ctx.command_path if exc.ctx else "choiceset"
+        raise _fail(
+            "error: ", f"{exc.format_message()} (see {where} --help)", EXIT_INPUT_ERROR
+        ) from None
+    except click_exc.ClickException as exc:
+        raise _fail("error: ", exc.format_message(), EXIT_INPUT_ERROR) from None
+    except typer_exc.Abort:
+        raise _fail("", "aborted", EXIT_SIGINT) from None
+    except (RunInterrupt, KeyboardInterrupt) as exc:
+        sig = exc.signum if isinstance(exc, RunInterrupt) else signal.SIGINT
+        what = "interrupted (Ctrl-C)" if sig == signal.SIGINT else "interrupted (SIGTERM)"
+        notes = "; ".join(getattr(exc, "__notes__", []))
+        code = EXIT_SIGINT if sig == signal.SIGINT else EXIT_SIGTERM
+        raise _fail("", f"{what}; {notes}" if notes else what, code) from None
     except ChoiceSetError as exc:
-        print(f"choiceset: error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
-    except OSError as exc:
-        print(f"choiceset: error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+        raise _fail("error: ", _message(exc), EXIT_INPUT_ERROR) from None
+    except (OSError, UnicodeError) as exc:
+        raise _fail("error: ", _message(exc), EXIT_INPUT_ERROR) from None
+    except MemoryError:
+        raise _fail("error: ", "out of memory (reduce the sizes in the spec)", 1) from None
+    except Exception as exc:
+        if os.environ.get("CHOICESET_DEBUG"):
+            raise
+        raise _fail(
+            "internal error: ",
+            f"{type(exc).__name__}: {_message(exc)} (set CHOICESET_DEBUG=1 for the traceback)",
+            EXIT_INTERNAL_ERROR,
+        ) from None
+    raise SystemExit(code if isinstance(code, int) else 0)

@@ -3,25 +3,38 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 if TYPE_CHECKING:  # annotations only; the real imports stay lazy
     from rich.console import Console
 
-    from ..experiments import RunResult
+    from ..experiments import ExperimentSpec, RunResult
 
 spec_app = typer.Typer(help="Inspect experiment specs.", no_args_is_help=True)
 
-_JOBS = typer.Option(None, "--jobs", "-j", help="Worker processes (default: every core).")
+_MAX_JOBS = 1024  # the engine's MAX_JOBS (not imported: the engine import is lazy)
+_JOBS = typer.Option(
+    None,
+    "--jobs",
+    "-j",
+    min=1,
+    max=_MAX_JOBS,
+    help=f"Worker processes (default: every core; at most {_MAX_JOBS}).",
+)
 _ENGINE = typer.Option("process", "--engine", help="'process' (local pool) or 'ray'.")
 _ADDRESS = typer.Option(None, "--address", help="Ray cluster address (default: a local Ray).")
 _FORCE = typer.Option(
     False, "--force-new", help="Move an existing results folder aside and start over."
 )
 _PROGRESS = typer.Option(True, "--progress/--no-progress", help="Show a progress bar.")
-_SPEC = typer.Argument(..., help="A shipped spec (paper-quick, paper-full) or a path.")
+_SPEC = typer.Argument(
+    ..., help="A shipped spec (paper-quick, paper-full), a path, or - to read it from stdin."
+)
+_REPORT = typer.Option(
+    True, "--report/--no-report", help="Write the HTML report into <results>/report."
+)
 _RUN_OUT = typer.Option(None, "--out", "-o", help="Results folder.")
 _PRINT = typer.Option(False, "--print-config", help="Print the resolved spec as TOML and exit.")
 _FOLDER = typer.Argument(..., help="A results folder, or a report folder.")
@@ -45,13 +58,16 @@ def run(
     force_new: bool = _FORCE,
     print_config: bool = _PRINT,
     progress: bool = _PROGRESS,
+    write_report: bool = _REPORT,
 ) -> None:
-    """Run (or resume) a sweep; finished cells are kept, a rerun computes only missing ones."""
-    from ..experiments import load_spec, run_experiment
+    """Run (or resume) a sweep; finished cells are kept, a rerun computes only missing ones.
 
-    s = load_spec(spec)
+    Ends with the per-learner summary table and writes the report to <results>/report."""
+    from ..experiments import build_report, run_experiment
+
+    s = _load(spec)
     if out is not None:
-        s = s.replace(output=str(out))
+        s = s.replace(output=_check_path("--out", str(out)))
     if print_config:
         typer.echo(s.to_toml(), nl=False)
         return
@@ -59,6 +75,40 @@ def run(
         s, jobs=jobs, engine=engine, address=address, force_new=force_new, progress=progress
     )
     _say_run(r)
+    _print_learner_summary(_console(), r.table)
+    if write_report:
+        index = build_report(r.folder, r.folder / "report")
+        typer.echo(f"report: {index}")
+
+
+def _check_path(option: str, value: str) -> str:
+    from .._errors import ConfigError
+
+    if "\x00" in value:
+        raise ConfigError(f"{option}: a path cannot contain NUL bytes")
+    return value
+
+
+def _load(spec: str) -> ExperimentSpec:
+    """A spec from a shipped name, a path, or ``-`` (TOML text on stdin)."""
+    import sys
+
+    from ..experiments import load_spec, loads_spec
+
+    if spec == "-":
+        stream = getattr(sys.stdin, "buffer", None)
+        data = stream.read() if stream is not None else sys.stdin.read()
+        return loads_spec(data, source="<stdin>")
+    return load_spec(_check_path("spec", spec))
+
+
+def _console() -> Console:
+    from rich.console import Console
+
+    console = Console()
+    if not console.is_terminal:  # logs and pipes: do not squeeze the tables to 80 columns
+        console = Console(width=140)
+    return console
 
 
 def _say_run(r: RunResult) -> None:
@@ -66,7 +116,7 @@ def _say_run(r: RunResult) -> None:
 
     c = Console(stderr=True)
     if r.moved_to:
-        c.print(f"old results folder moved to {r.moved_to}")
+        c.print(f"old results folder moved to {r.moved_to}", markup=False, highlight=False)
     for tid, why in r.skipped_tasks:
         c.print(f"[yellow]skipped task {tid}: {why}[/yellow]")
     c.print(
@@ -80,14 +130,44 @@ def report(
     out: Path | None = _REPORT_OUT,
 ) -> None:
     """Rebuild the HTML report from saved results, without recomputing anything."""
-    from ..experiments import build_report
+    from ..experiments import ResultsStore, build_report
     from ..experiments._report import resolve_results_folder
 
+    _check_path("folder", str(folder))
+    if out is not None:
+        _check_path("--out", str(out))
     results = resolve_results_folder(folder)
+    _check_results(ResultsStore(results))
     if out is None:
         out = results.parent if results != folder else results / "report"
     index = build_report(results, out)
     typer.echo(str(index))
+
+
+def _check_results(store: object) -> None:
+    """Refuse a corrupt manifest, results.parquet or theory.json with one clear line."""
+    import json
+
+    from .._errors import ConfigError
+    from ..experiments import ResultsStore
+
+    assert isinstance(store, ResultsStore)
+    store.check_readable()
+    table = store.read_results()
+    if len(table):
+        missing = [c for c in ("task", "method", "rationality", "repetition") if c not in table]
+        if missing:
+            raise ConfigError(
+                f"{store.results_path}: not a choiceset results table (no {missing[0]!r} column)"
+            )
+    theory = store.folder / "theory.json"
+    if theory.is_file():
+        try:
+            data = json.loads(theory.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ConfigError(f"{theory}: cannot read theory results ({exc})") from None
+        if not isinstance(data, dict) or not isinstance(data.get("results", []), list):
+            raise ConfigError(f"{theory}: not a theory-results file")
 
 
 def reproduce(
@@ -101,11 +181,11 @@ def reproduce(
     progress: bool = _PROGRESS,
 ) -> None:
     """Reproduce the paper's simulations and theory checks into a self-contained report."""
-    from rich.console import Console
     from rich.table import Table
 
     from ..experiments import reproduce as _reproduce
 
+    _check_path("--out", str(out))
     r = _reproduce(
         tasks or None,
         full=full,
@@ -117,9 +197,7 @@ def reproduce(
         progress=progress,
     )
     _say_run(r.run)
-    console = Console()
-    if not console.is_terminal:  # logs and pipes: do not squeeze the tables to 80 columns
-        console = Console(width=140)
+    console = _console()
     _print_learner_summary(console, r.run.table)
     table = Table(title="Claims")
     for col in ("task", "claim", "effect ± se", "Wilcoxon p", "β>0 agreeing", "verdict"):
@@ -184,7 +262,43 @@ def _num(v: object) -> str:
 def spec_show(
     spec: str = _SPEC,
 ) -> None:
-    """Print the resolved spec (all defaults filled in) as TOML, ready to copy and edit."""
-    from ..experiments import load_spec
+    """Print the resolved spec as TOML, ready to copy and edit, followed by the defaults in
+    effect for every task parameter, generator and learner setting it leaves out."""
+    s = _load(spec)
+    typer.echo(s.to_toml(), nl=False)
+    typer.echo(_defaults_comment(s), nl=False)
 
-    typer.echo(load_spec(spec).to_toml(), nl=False)
+
+def _defaults_comment(spec: object) -> str:
+    """The resolved hyperparameters as TOML comments (what the empty tables resolve to)."""
+    from ..experiments import ExperimentSpec, dumps_toml
+    from ..experiments._engine import available_tasks, resolved_hyperparameters
+
+    assert isinstance(spec, ExperimentSpec)
+    _, skipped = available_tasks(spec)
+    hp = resolved_hyperparameters(spec.to_dict(), {t for t, _ in skipped})
+    if not hp:
+        return ""
+    clean: dict[str, Any] = _drop_none(hp)
+    lines = [
+        "",
+        "# Defaults in effect (every value the cells use; None-valued settings are omitted:",
+        "# they are computed per task, see docs/learners.md). Copy a key into its table above",
+        "# to change it.",
+    ]
+    body = {
+        "tasks": [{"id": t["id"], "params": t["params"]} for t in clean["tasks"]],
+        "generators": clean["generators"],
+        "learner_config": clean["learner_config"],
+    }
+    text = dumps_toml(body)
+    lines += [f"# {line}".rstrip() for line in text.splitlines()]
+    return "\n".join(lines) + "\n"
+
+
+def _drop_none(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [_drop_none(v) for v in value]
+    return value

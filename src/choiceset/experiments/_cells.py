@@ -71,14 +71,24 @@ def import_plugins(plugins: list[str] | tuple[str, ...]) -> None:
             sys.modules[name] = module
             try:
                 spec.loader.exec_module(module)
-            except Exception:
+            except (Exception, SystemExit) as exc:
                 del sys.modules[name]
-                raise
+                raise ConfigError(f"plugin file {str(path)!r} failed: {_describe(exc)}") from None
         else:
             try:
                 importlib.import_module(p)
             except ImportError as exc:
                 raise ConfigError(f"cannot import plugin module {p!r} ({exc})") from None
+            except (Exception, SystemExit) as exc:
+                raise ConfigError(f"plugin module {p!r} failed: {_describe(exc)}") from None
+
+
+def _describe(exc: BaseException) -> str:
+    """One line for an exception raised by a plugin: type, message, and where for syntax."""
+    if isinstance(exc, SyntaxError):
+        return f"SyntaxError at line {exc.lineno}: {exc.msg}"
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def canonical_json(value: Any) -> str:

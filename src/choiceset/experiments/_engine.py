@@ -145,9 +145,7 @@ def run_experiment(
         raise ConfigError(f"jobs: at most {MAX_JOBS} worker processes, got {jobs}")
     if address is not None and engine != "ray":
         raise ConfigError("address: only used with the ray engine (add --engine ray)")
-    if engine == "ray":
-        _import_ray()
-        check_ray_address(address)
+    session = _ray_session(address, jobs) if engine == "ray" else contextlib.nullcontext()
     ok, skipped = available_tasks(spec)
     if tasks is not None:
         unknown = sorted(set(tasks) - {t.id for t in spec.tasks})
@@ -161,7 +159,7 @@ def run_experiment(
     store = ResultsStore(spec.output)
     started = time.time()
     computed: set[str] = set()
-    with _terminate_as_interrupt(), store.open_for(config, force_new=force_new) as moved:
+    with session, _terminate_as_interrupt(), store.open_for(config, force_new=force_new) as moved:
         done, bad = store.verified_keys(by_key)
         for path, why, moved_bad in bad:
             _say(f"corrupt cell file {path.name}: {why}; moved to {moved_bad}, recomputing it")
@@ -403,11 +401,13 @@ def _import_ray() -> Any:
     return ray
 
 
-def check_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_S) -> None:
+def check_ray_address(address: str | None, timeout: float | None = None) -> None:
     """Refuse a Ray address that does not answer within ``timeout`` seconds (``ray.init`` would
     otherwise retry for minutes). ``None``, ``"auto"`` and ``"local"`` are not checked here."""
     if address is None or address in ("auto", "local"):
         return
+    if timeout is None:
+        timeout = RAY_CONNECT_TIMEOUT_S
     if not isinstance(address, str) or not address or "\x00" in address:
         raise ConfigError(f"address: not a Ray address: {address!r}")
     rest = address
@@ -436,6 +436,66 @@ def check_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_
         raise ConfigError(
             f"address: cannot reach the Ray cluster at {address} within {timeout:g} s ({reason})"
         ) from None
+
+
+@contextlib.contextmanager
+def _ray_session(address: str | None, jobs: int) -> Iterator[None]:
+    """Connect to Ray (or start a local Ray) before the results folder is touched; shut it
+    down afterwards if this run started it. A remote address is probed first, in a separate
+    process killed after :data:`RAY_CONNECT_TIMEOUT_S` (``ray.init`` itself may retry for
+    minutes, or end the process, when nothing answers)."""
+    ray = _import_ray()
+    check_ray_address(address)
+    if ray.is_initialized():
+        yield
+        return
+    kwargs: dict[str, Any] = {"log_to_driver": False, "include_dashboard": False}
+    if address:
+        kwargs["address"] = address
+        if address not in ("auto", "local"):
+            _probe_ray(address)
+    else:
+        kwargs["num_cpus"] = jobs
+    where = f"the Ray cluster at {address}" if address else "a local Ray"
+    try:
+        ray.init(**kwargs)
+    except Exception as exc:
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise ConfigError(f"address: cannot connect to {where} ({text})") from None
+    try:
+        yield
+    finally:
+        with contextlib.suppress(Exception):
+            ray.shutdown()
+
+
+_PROBE = (
+    "import sys, ray\n"
+    "ray.init(address=sys.argv[1], log_to_driver=False, include_dashboard=False)\n"
+    "ray.shutdown()\n"
+)
+
+
+def _probe_ray(address: str) -> None:
+    import subprocess
+
+    limit = 3 * RAY_CONNECT_TIMEOUT_S
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", _PROBE, address],
+            capture_output=True,
+            text=True,
+            timeout=limit,
+            env={**os.environ, "RAY_gcs_rpc_server_connect_timeout_s": str(int(limit))},
+        )
+    except subprocess.TimeoutExpired:
+        raise ConfigError(
+            f"address: the Ray cluster at {address} did not answer within {limit:g} s"
+        ) from None
+    if done.returncode != 0:
+        lines = [ln.strip() for ln in done.stderr.splitlines() if ln.strip()]
+        why = lines[-1] if lines else f"exit status {done.returncode}"
+        raise ConfigError(f"address: cannot connect to the Ray cluster at {address} ({why})")
 
 
 def _run_ray(

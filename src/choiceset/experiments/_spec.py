@@ -32,6 +32,29 @@ METHODS: dict[str, str] = {
 SHIPPED_SPECS = ("paper-quick", "paper-full")
 _MAX_GRID = 10_000
 
+#: Largest rationality (beta) a spec may use; mirrors the library's bound on rationality.
+MAX_RATIONALITY = 1e12
+
+#: Upper bounds checked when a spec is read, so that a typo cannot exhaust memory or time
+#: (documented in docs/experiments.md). Keys are the spec keys they bound.
+LIMITS: dict[str, int] = {
+    "experiment.repetitions": 100_000,
+    "n_demos": 10_000,
+    "cells": 1_000_000,  # tasks x generator settings x repetitions
+    "theory.num_worlds": 1_000_000,
+    "tasks.params.draws_per_hypothesis": 10_000,
+    "tasks.params.horizon": 10_000,
+    "tasks.params": 1_000_000,  # any other integer task parameter
+    "generators.noisy.samples": 10_000,
+    "generators": 1_000_000,  # any other integer generator setting
+    "learner_config.birl_size": 100_000,
+    "learner_config.birl_fallback_size": 100_000,
+    "learner_config.noise_size": 100_000,
+    "learner_config": 1_000_000,  # any other integer learner setting
+}
+#: Largest spec file read (bytes).
+MAX_SPEC_BYTES = 1_000_000
+
 _TOP_KEYS = {
     "experiment",
     "tasks",
@@ -167,12 +190,50 @@ def load_spec(spec: str | Path | dict[str, Any], *, source: str | None = None) -
     else:
         text, src, base = _read_spec_text(spec)
         base_dir = base or base_dir
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{src}: not valid TOML ({exc})") from None
+        data = _parse_toml(text, src)
         src = source or src
     return _validate(data, src, base_dir)
+
+
+def loads_spec(
+    text: str | bytes, *, source: str = "<stdin>", base_dir: str | Path | None = None
+) -> ExperimentSpec:
+    """Load and validate a spec from TOML text (``choiceset run -`` reads it from stdin);
+    relative plugin files are resolved against ``base_dir`` (default: the working directory).
+
+    Raises:
+        ConfigError: not UTF-8 text, not TOML, or an invalid spec (naming the key).
+    """
+    if isinstance(text, bytes):
+        text = _decode(text, source)
+    return _validate(_parse_toml(text, source), source, Path(base_dir or Path.cwd()))
+
+
+def _parse_toml(text: str, src: str) -> dict[str, Any]:
+    if "\x00" in text:
+        raise ConfigError(f"{src}: not a TOML text file (it contains NUL bytes)")
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{src}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ConfigError(f"{src}: not valid TOML (nested too deeply)") from None
+
+
+def _decode(data: bytes, src: str) -> str:
+    if len(data) > MAX_SPEC_BYTES:
+        raise ConfigError(f"{src}: {len(data)} bytes, a spec is at most {MAX_SPEC_BYTES} bytes")
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ConfigError(f"{src}: UTF-16 text; save the spec as UTF-8 (TOML files are UTF-8)")
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]  # a UTF-8 byte-order mark
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{src}: not UTF-8 text (byte {exc.start} is {data[exc.start : exc.start + 1]!r});"
+            " a spec is a UTF-8 TOML file"
+        ) from None
 
 
 def shipped_spec_text(name: str) -> str:
@@ -187,12 +248,23 @@ def _read_spec_text(spec: str | Path) -> tuple[str, str, Path | None]:
     s = str(spec)
     if s in SHIPPED_SPECS:
         return shipped_spec_text(s), s, None
+    if "\x00" in s:
+        raise ConfigError(f"spec {s!r}: a path cannot contain NUL bytes")
     path = Path(s)
+    if path.is_dir():
+        raise ConfigError(f"spec {s!r}: is a folder, not a spec file (give a .toml file)")
     if not path.is_file():
+        if path.exists():
+            raise ConfigError(f"spec {s!r}: not a regular file")
         raise ConfigError(
             f"spec {s!r}: no such file and not a shipped spec (shipped: {', '.join(SHIPPED_SPECS)})"
         )
-    return path.read_text(encoding="utf-8"), s, path.resolve().parent
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_SPEC_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(f"spec {s!r}: cannot read it ({exc.strerror or exc})") from None
+    return _decode(data, s), s, path.resolve().parent
 
 
 def _err(src: str, key: str, msg: str) -> ConfigError:
@@ -213,12 +285,51 @@ def _check_keys(src: str, where: str, data: dict[str, Any], known: set[str]) -> 
         )
 
 
-def _int(src: str, key: str, value: Any, minimum: int) -> int:
+def _int(src: str, key: str, value: Any, minimum: int, maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise _err(src, key, f"must be an integer >= {minimum}, got {value!r}")
     if int(value) < minimum:
         raise _err(src, key, f"must be >= {minimum}, got {value}")
+    if maximum is not None and int(value) > maximum:
+        raise _err(src, key, f"must be <= {maximum} (documented upper bound), got {value}")
     return int(value)
+
+
+def _path_str(src: str, key: str, value: Any) -> str:
+    value = _str(src, key, value)
+    if "\x00" in value:
+        raise _err(src, key, "a path cannot contain NUL bytes")
+    return value
+
+
+def _check_finite(src: str, key: str, value: Any) -> None:
+    """Every number in a spec is finite (NaN and infinity are TOML values, never parameters)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise _err(src, key, f"must be a finite number, got {value!r}")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(src, f"{key}.{k}" if key else str(k), v)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_finite(src, f"{key}[{i}]", v)
+
+
+def _check_int_bounds(src: str, key: str, value: Any, limit_key: str) -> None:
+    """Integers nested in a pass-through table stay below their documented upper bound."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_int_bounds(src, f"{key}.{k}", v, f"{limit_key}.{k}")
+        return
+    if isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_int_bounds(src, f"{key}[{i}]", v, limit_key)
+        return
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        return
+    table = limit_key.split(".")[0] if not limit_key.startswith("tasks.") else "tasks.params"
+    limit = LIMITS.get(limit_key, LIMITS.get(table))
+    if limit is not None and abs(int(value)) > limit:
+        raise _err(src, key, f"must be <= {limit} (documented upper bound), got {value}")
 
 
 def _str(src: str, key: str, value: Any) -> str:
@@ -242,9 +353,14 @@ def _table(src: str, key: str, value: Any) -> dict[str, Any]:
 def _beta(src: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise _err(src, key, f"must be a number >= 0, got {value!r}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:
+        v = math.inf
     if not math.isfinite(v) or v < 0:
         raise _err(src, key, f"must be a finite number >= 0, got {value!r}")
+    if v > MAX_RATIONALITY:
+        raise _err(src, key, f"must be <= {MAX_RATIONALITY:g}, got {value!r}")
     return v
 
 
@@ -320,20 +436,29 @@ def task_unavailable(task_id: str) -> str | None:
 def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
     from ._cells import cell_kinds, import_plugins
 
+    if not isinstance(data, dict):
+        raise ConfigError(f"{src}: a spec is a TOML table, got {type(data).__name__}")
     _check_keys(src, "", data, _TOP_KEYS)
+    _check_finite(src, "", data)
     exp = _table(src, "experiment", data.get("experiment", {}))
     _check_keys(src, "experiment", exp, _EXPERIMENT_KEYS)
     name = _str(src, "experiment.name", exp.get("name", Path(src).stem or "experiment"))
-    seed = _int(src, "experiment.seed", exp.get("seed", 0), 0)
-    reps = _int(src, "experiment.repetitions", exp.get("repetitions", 10), 1)
-    output = _str(src, "experiment.output", exp.get("output", f"results/{name}"))
+    seed = _int(src, "experiment.seed", exp.get("seed", 0), 0, 2**63 - 1)
+    reps = _int(
+        src,
+        "experiment.repetitions",
+        exp.get("repetitions", 10),
+        1,
+        LIMITS["experiment.repetitions"],
+    )
+    output = _path_str(src, "experiment.output", exp.get("output", f"results/{name}"))
     kind = _str(src, "experiment.kind", exp.get("kind", "repetition"))
     plugins_raw = exp.get("plugins", [])
     if not isinstance(plugins_raw, list):
         raise _err(src, "experiment.plugins", f"must be a list of strings, got {plugins_raw!r}")
     plugins = []
     for i, p in enumerate(plugins_raw):
-        p = _str(src, f"experiment.plugins[{i}]", p)
+        p = _path_str(src, f"experiment.plugins[{i}]", p)
         if p.endswith(".py"):
             path = Path(p) if Path(p).is_absolute() else base_dir / p
             if not path.is_file():
@@ -367,11 +492,14 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
             raise _err(src, f"{where}.id", "missing")
         tid = _str(src, f"{where}.id", t["id"])
         params = _table(src, f"{where}.params", t.get("params", {}))
+        _check_int_bounds(src, f"{where}.params", params, "tasks.params")
         optional = _bool(src, f"{where}.optional", t.get("optional", False))
         resolved = _resolve_task_id(tid)
         if resolved is None and not optional:
             known = ", ".join(sorted(registered())) or "none"
             raise _err(src, f"{where}.id", f"unknown task {tid!r} (registered: {known})")
+        if resolved is not None and kind == "repetition":
+            _check_task_params(src, where, resolved, params)
         tasks.append(TaskEntry(resolved or tid, dict(params), optional))
     ids = [(t.id, _canon(t.params)) for t in tasks]
     if len(set(ids)) != len(ids):
@@ -395,7 +523,7 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
     rats = rationality_grid(
         data.get("rationalities", {"start": 0.0, "stop": 1.0, "step": 0.1}), src
     )
-    n_demos = _int(src, "n_demos", data.get("n_demos", 10), 1)
+    n_demos = _int(src, "n_demos", data.get("n_demos", 10), 1, LIMITS["n_demos"])
 
     gens_raw = data.get("generators", {})
     gens_list = gens_raw if isinstance(gens_raw, list) else [gens_raw]
@@ -403,20 +531,32 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
     for i, g in enumerate(gens_list):
         key = f"generators[{i}]" if isinstance(gens_raw, list) else "generators"
         g = _table(src, key, g)
+        _check_int_bounds(src, key, g, "generators")
         _check_with(src, key, g, "choiceset.generators", "GeneratorConfig")
         gens.append(dict(g))
     if not gens:
         raise _err(src, "generators", "an empty array; omit it for the defaults")
     lc = _table(src, "learner_config", data.get("learner_config", {}))
+    _check_int_bounds(src, "learner_config", lc, "learner_config")
     _check_with(src, "learner_config", lc, "choiceset.learners", "LearnerConfig")
 
     th = _table(src, "theory", data.get("theory", {}))
     _check_keys(src, "theory", th, _THEORY_KEYS)
     theory = TheoryConfig(
         enabled=_bool(src, "theory.enabled", th.get("enabled", True)),
-        num_worlds=_int(src, "theory.num_worlds", th.get("num_worlds", 200), 1),
-        seed=_int(src, "theory.seed", th.get("seed", 0), 0),
+        num_worlds=_int(
+            src, "theory.num_worlds", th.get("num_worlds", 200), 1, LIMITS["theory.num_worlds"]
+        ),
+        seed=_int(src, "theory.seed", th.get("seed", 0), 0, 2**63 - 1),
     )
+    n_cells = len(tasks) * len(gens) * reps
+    if n_cells > LIMITS["cells"]:
+        raise _err(
+            src,
+            "experiment.repetitions",
+            f"{len(tasks)} tasks x {len(gens)} generator settings x {reps} repetitions = "
+            f"{n_cells} cells, more than the documented upper bound {LIMITS['cells']}",
+        )
     return ExperimentSpec(
         name=name,
         seed=seed,
@@ -435,6 +575,24 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
     )
 
 
+def _check_task_params(src: str, where: str, task_id: str, params: dict[str, Any]) -> None:
+    """Make the task once with ``params`` so a bad parameter is reported when the spec is read
+    (a task whose extra is missing is checked where it runs)."""
+    from .._errors import ChoiceSetError
+    from ..tasks import MissingExtraError, make
+
+    if task_unavailable(task_id) is not None:
+        return
+    try:
+        make(task_id, **params)
+    except MissingExtraError:
+        return
+    except TypeError as exc:  # an unknown keyword argument
+        raise _err(src, f"{where}.params", str(exc)) from None
+    except (ChoiceSetError, ValueError, OverflowError, MemoryError) as exc:
+        raise _err(src, f"{where}.params", str(exc) or type(exc).__name__) from None
+
+
 def _check_with(src: str, key: str, value: dict, module: str, cls: str) -> None:
     """Validate a pass-through table with the owner's strict ``from_dict`` when available."""
     try:
@@ -443,7 +601,7 @@ def _check_with(src: str, key: str, value: dict, module: str, cls: str) -> None:
         return
     try:
         factory(dict(value))
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, OverflowError) as exc:
         raise _err(src, key, str(exc)) from None
 
 

@@ -45,12 +45,16 @@ class Task:
 
 @dataclass(frozen=True)
 class TaskSpec:
+    """A registered task: its id, entry point (``"module:callable"``, or the name of the
+    factory object it was registered with), extra, required modules and default kwargs."""
+
     id: str
     entry_point: str
     extra: str | None = None
     requires: tuple[str, ...] = ()
     description: str = ""
     kwargs: dict[str, Any] = field(default_factory=dict)
+    factory: Callable[..., Task] | None = field(default=None, compare=False, repr=False)
 
 
 _ID = re.compile(r"^[a-z][a-z0-9_]*(-[a-z0-9_]+)*-v\d+$")
@@ -59,21 +63,71 @@ _REGISTRY: dict[str, TaskSpec] = {}
 
 def register(
     id: str,
-    entry_point: str,
+    entry_point: str | Callable[..., Task],
     *,
     extra: str | None = None,
     requires: tuple[str, ...] = (),
     description: str = "",
     **kwargs: Any,
 ) -> None:
-    """Register a task factory ``"module:callable"`` under a versioned id like ``name-v0``.
+    """Register a task factory under a versioned id like ``name-v0``.
+
+    ``entry_point`` is the factory itself (any callable returning a :class:`Task`) or its
+    import path ``"module:callable"`` (imported only when the task is made). Registering the
+    same id again with the same entry point is a no-op refresh (a plugin imported twice, e.g.
+    by every worker process); another entry point under a registered id is an error (call
+    :func:`unregister` first).
 
     ``requires`` lists modules the entry point imports; when one is missing, :func:`make`
     raises :class:`MissingExtraError` naming ``extra``.
     """
-    if not _ID.match(id):
+    if not isinstance(id, str) or not _ID.match(id):
         raise ChoiceSetError(f"task id {id!r} must look like 'name-v0'")
-    _REGISTRY[id] = TaskSpec(id, entry_point, extra, tuple(requires), description, dict(kwargs))
+    factory: Callable[..., Task] | None = None
+    if isinstance(entry_point, str):
+        module, sep, attr = entry_point.partition(":")
+        if not (module and sep and attr):
+            raise ChoiceSetError(
+                f"task {id!r}: entry point {entry_point!r} must be 'module:callable' or a callable"
+            )
+        name = entry_point
+    elif callable(entry_point):
+        factory = entry_point
+        name = _callable_name(entry_point)
+    else:
+        raise ChoiceSetError(
+            f"task {id!r}: entry point must be a callable or 'module:callable', "
+            f"got {type(entry_point).__name__}"
+        )
+    new = TaskSpec(id, name, extra, tuple(requires), description, dict(kwargs), factory)
+    old = _REGISTRY.get(id)
+    if old is not None and not _same_entry(old, new):
+        raise ChoiceSetError(
+            f"task {id!r} is already registered with entry point {old.entry_point!r}, not "
+            f"{new.entry_point!r} (unregister it first, or choose another id)"
+        )
+    _REGISTRY[id] = new
+
+
+def _callable_name(f: Callable[..., Any]) -> str:
+    module = getattr(f, "__module__", None) or "?"
+    qual = getattr(f, "__qualname__", None) or type(f).__qualname__
+    return f"{module}:{qual}"
+
+
+def _origin(s: TaskSpec) -> tuple[str, str] | None:
+    """(source file, qualified name) of a factory object: the same function of the same file
+    imported twice under two module names (a plugin file and ``__main__``) is the same."""
+    code = getattr(s.factory, "__code__", None)
+    if code is None:
+        return None
+    return code.co_filename, getattr(s.factory, "__qualname__", "")
+
+
+def _same_entry(a: TaskSpec, b: TaskSpec) -> bool:
+    if a.entry_point == b.entry_point:
+        return True
+    return _origin(a) is not None and _origin(a) == _origin(b)
 
 
 def unregister(id: str) -> None:
@@ -104,8 +158,15 @@ def make(id: str, **kwargs: Any) -> Task:
             raise MissingExtraError(
                 f"task {id!r} needs {mod!r}: install it with  pip install 'choiceset[{s.extra}]'"
             ) from None
-    module, _, attr = s.entry_point.partition(":")
-    factory = getattr(importlib.import_module(module), attr)
+    factory = s.factory
+    if factory is None:
+        module, _, attr = s.entry_point.partition(":")
+        try:
+            factory = getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            raise ChoiceSetError(
+                f"task {id!r}: cannot import its entry point {s.entry_point!r} ({exc})"
+            ) from None
     params = {**s.kwargs, **kwargs}
     task = factory(**params)
     if not isinstance(task, Task):  # pragma: no cover - programming error in a factory
