@@ -114,6 +114,7 @@ def _bad_inputs(tmp: Path, results: Path) -> dict[str, list[tuple[str, list[str]
         ("task param inf", run("p2.toml", lava(out, task="params = { input_max = inf }"))),
         ("task param -inf", run("p3.toml", lava(out, task="params = { goal = [1.0, -inf] }"))),
         ("task param nan (synthetic)", run("p4.toml", synthetic(out, task="params = {a = nan}"))),
+        ("task param date", run("p5.toml", synthetic(out, task="params = {a = 1979-05-27}"))),
         ("rationality nan", run("r1.toml", synthetic(out).replace("[0.0, 1.0]", "[0.0, nan]"))),
         ("rationality inf", run("r2.toml", synthetic(out).replace("[0.0, 1.0]", "[inf]"))),
         ("rationality huge", run("r3.toml", synthetic(out).replace("[0.0, 1.0]", "[1e300]"))),
@@ -256,8 +257,7 @@ def _bad_inputs(tmp: Path, results: Path) -> dict[str, list[tuple[str, list[str]
             "too many cells",
             run(
                 "i13.toml",
-                good.replace("repetitions = 2", "repetitions = 100000")
-                + "[[generators]]\n[[generators]]\n[[generators]]\n[[generators]]\n[[generators]]\n[[generators]]\n[[generators]]\n[[generators]]\n[[generators]]\n[[generators]]\n[[generators]]\n",
+                good.replace("repetitions = 2", "repetitions = 100000") + "[[generators]]\n" * 11,
             ),
         ),
     ]

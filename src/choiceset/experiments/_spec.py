@@ -7,6 +7,7 @@ message is one line of the form ``<source>: <key>: <problem>``.
 
 from __future__ import annotations
 
+import datetime
 import importlib.resources
 import importlib.util
 import math
@@ -303,9 +304,12 @@ def _path_str(src: str, key: str, value: Any) -> str:
 
 
 def _check_finite(src: str, key: str, value: Any) -> None:
-    """Every number in a spec is finite (NaN and infinity are TOML values, never parameters)."""
+    """Every number in a spec is finite (NaN and infinity are TOML values, never parameters),
+    and no value is a TOML date or time (results and cell keys are JSON)."""
     if isinstance(value, float) and not math.isfinite(value):
         raise _err(src, key, f"must be a finite number, got {value!r}")
+    if isinstance(value, datetime.date | datetime.time):
+        raise _err(src, key, f"a TOML date or time is not a parameter value, got {value}")
     if isinstance(value, dict):
         for k, v in value.items():
             _check_finite(src, f"{key}.{k}" if key else str(k), v)
@@ -442,7 +446,8 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
     _check_finite(src, "", data)
     exp = _table(src, "experiment", data.get("experiment", {}))
     _check_keys(src, "experiment", exp, _EXPERIMENT_KEYS)
-    name = _str(src, "experiment.name", exp.get("name", Path(src).stem or "experiment"))
+    default_name = "experiment" if src.startswith("<") else Path(src).stem or "experiment"
+    name = _str(src, "experiment.name", exp.get("name", default_name))
     seed = _int(src, "experiment.seed", exp.get("seed", 0), 0, 2**63 - 1)
     reps = _int(
         src,
