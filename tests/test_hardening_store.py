@@ -251,3 +251,49 @@ def test_sigterm_and_ctrl_c_record_interrupted_and_keep_cells(tmp_path, sig, job
     assert m["status"] == "interrupted" and m["cells_computed"] == saved >= 2
     assert f"{saved} of 40 cells saved" in lines[0]
     assert not list(out.rglob(".tmp-*"))
+
+
+POOL_PLUGIN = """
+import time
+from choiceset.experiments import register_cell_kind
+
+
+def cell(c):
+    if c["repetition"] == 3:
+        time.sleep(1.5)
+        raise ValueError("repetition 3 failed on purpose")
+    return [{"task": c["task"], "repetition": c["repetition"], "x": 1.0}], {}
+
+
+register_cell_kind("hardening-pool-failing", cell)
+"""
+
+
+def test_a_failing_cell_in_the_pool_keeps_the_cells_that_finished(tmp_path):
+    plugin = tmp_path / "pool_plugin.py"
+    plugin.write_text(POOL_PLUGIN)
+    text = spec_text(tmp_path / "out", reps=6, kind="hardening-pool-failing")
+    text = text.replace(f'plugins = ["{PLUGIN}"]', f'plugins = ["{PLUGIN}", "{plugin}"]')
+    spec = tmp_path / "pool.toml"
+    spec.write_text(text)
+    with pytest.raises(ValueError, match="failed on purpose"):
+        run_experiment(load_spec(spec), jobs=2, progress=False)
+    m = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert m["status"] == "failed" and "repetition 3 failed" in m["error"]
+    assert m["cells_computed"] == len(cell_files(tmp_path / "out")) == 5
+
+
+def test_reproduce_moves_an_unreadable_theory_json_aside(tmp_path, capsys):
+    from choiceset.experiments import reproduce
+
+    text = spec_text(tmp_path / "unused", reps=1) + "\n[theory]\nnum_worlds = 2\n"
+    spec = tmp_path / "th.toml"
+    spec.write_text(text)
+    first = reproduce(spec=spec, out=tmp_path / "rep", jobs=1, progress=False)
+    theory = first.run.folder / "theory.json"
+    theory.write_text("{broken")
+    again = reproduce(spec=spec, out=tmp_path / "rep", jobs=1, progress=False)
+    assert again.theory["status"] == "ok"
+    (kept,) = theory.parent.glob("theory.json.corrupt-*")
+    assert kept.read_text() == "{broken"
+    assert "unreadable theory.json moved to" in capsys.readouterr().err

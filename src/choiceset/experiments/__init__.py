@@ -36,7 +36,7 @@ from ._spec import (
     resolve_task_id,
     shipped_spec_text,
 )
-from ._store import ResultsStore, fingerprint
+from ._store import ResultsStore, StoreError, fingerprint
 
 __all__ = [
     "CLAIMS",
@@ -49,6 +49,7 @@ __all__ = [
     "ReproduceResult",
     "ResultsStore",
     "RunResult",
+    "StoreError",
     "TaskEntry",
     "TheoryConfig",
     "available_tasks",

@@ -365,8 +365,11 @@ def _run_pool(
                 k, c = pending.pop(fut)
                 yield k, c, fut.result()
         clean = True
-    except (KeyboardInterrupt, RunInterrupt):
-        # hand over the cells that finished meanwhile, so they are saved, then stop
+    except GeneratorExit:
+        raise
+    except BaseException:
+        # Ctrl-C, SIGTERM or a failing cell: hand over the cells that finished meanwhile, so
+        # they are saved, then stop
         for fut in [f for f in pending if f.done() and not f.cancelled()]:
             if fut.exception() is None:
                 k, c = pending.pop(fut)

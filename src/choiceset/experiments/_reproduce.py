@@ -4,6 +4,7 @@ the report, in one call (private)."""
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,7 +13,7 @@ from .._errors import ConfigError
 from ._engine import RunResult, run_experiment
 from ._report import build_report
 from ._spec import ExperimentSpec, load_spec, resolve_task_id
-from ._store import atomic_write_bytes
+from ._store import StoreError, atomic_write_bytes
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,7 @@ def run_theory(spec: ExperimentSpec, folder: Path) -> dict[str, Any]:
         }
     else:
         if path.is_file():
-            old = json.loads(path.read_text(encoding="utf-8"))
+            old = _read_theory(path)
             if old.get("status") == "ok" and old.get("config") == cfg:
                 return old
         try:
@@ -67,6 +68,29 @@ def run_theory(spec: ExperimentSpec, folder: Path) -> dict[str, Any]:
     folder.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, json.dumps(data, indent=2, default=str).encode("utf-8"))
     return data
+
+
+def _read_theory(path: Path) -> dict[str, Any]:
+    """A saved ``theory.json``; an unreadable one is moved aside (kept) and recomputed."""
+    import os
+    import time
+
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if isinstance(data, dict):
+            return data
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        pass
+    target = path.with_name(f"{path.name}.corrupt-{time.strftime('%Y%m%d-%H%M%S')}")
+    try:
+        os.replace(path, target)
+    except OSError as exc:
+        raise StoreError(f"{path}: unreadable and cannot be moved aside ({exc})") from None
+    print(
+        f"choiceset: unreadable {path.name} moved to {target}; recomputing the theory checks",
+        file=sys.stderr,
+    )
+    return {}
 
 
 def reproduce(
