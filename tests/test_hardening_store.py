@@ -297,3 +297,16 @@ def test_reproduce_moves_an_unreadable_theory_json_aside(tmp_path, capsys):
     (kept,) = theory.parent.glob("theory.json.corrupt-*")
     assert kept.read_text() == "{broken"
     assert "unreadable theory.json moved to" in capsys.readouterr().err
+
+
+def test_stale_temporary_files_of_a_killed_run_are_removed(tmp_path):
+    spec = load_spec(make_spec(tmp_path, reps=1))
+    r = run_experiment(spec, jobs=1, progress=False)
+    stale = [
+        r.folder / ".tmp-manifest.json-1-2",
+        cell_files(r.folder)[0].with_name(".tmp-x.parquet-1-2"),
+    ]
+    for p in stale:
+        p.write_bytes(b"partial")
+    run_experiment(spec, jobs=1, progress=False)
+    assert not any(p.exists() for p in stale)

@@ -295,11 +295,9 @@ class ResultsStore:
 
     def _clean_temps(self) -> None:
         # partial files of a killed run (never a finished cell); safe: we hold the lock
-        for pattern in ("*/.tmp-*", ".tmp-*"):
-            for base in (self.cells_dir, self.folder):
-                for tmp in base.glob(pattern):
-                    with contextlib.suppress(OSError):
-                        tmp.unlink()
+        for tmp in [*self.cells_dir.glob("*/.tmp-*"), *self.folder.glob(".tmp-*")]:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
 
     # ---- cells ---------------------------------------------------------------------------
     def cell_path(self, key: str) -> Path:
