@@ -31,11 +31,12 @@ from ._spec import (
     TheoryConfig,
     dumps_toml,
     load_spec,
+    loads_spec,
     rationality_grid,
     resolve_task_id,
     shipped_spec_text,
 )
-from ._store import ResultsStore, fingerprint
+from ._store import ResultsStore, StoreError, fingerprint
 
 __all__ = [
     "CLAIMS",
@@ -48,6 +49,7 @@ __all__ = [
     "ReproduceResult",
     "ResultsStore",
     "RunResult",
+    "StoreError",
     "TaskEntry",
     "TheoryConfig",
     "available_tasks",
@@ -62,6 +64,7 @@ __all__ = [
     "expand_cells",
     "fingerprint",
     "load_spec",
+    "loads_spec",
     "paired_stats",
     "rationality_grid",
     "register_cell_kind",
