@@ -105,6 +105,10 @@ def plot_group(summary: Any, title: str, stem: Path) -> list[Path]:
         ax.set_xlabel("rationality β")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+        if metric == "belief_true":  # the same axes in every figure, so settings compare
+            ax.set_ylim(-0.02, 1.02)
+        elif len(summary):  # up to the prior's entropy (beta = 0 is in every paper grid)
+            ax.set_ylim(-0.03, 1.03 * max(1e-9, float(summary[f"{metric}_mean"].max())))
     axes[0].legend(fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=10)
     stem.parent.mkdir(parents=True, exist_ok=True)
