@@ -8,6 +8,10 @@ default :class:`~choiceset.generators.GeneratorConfig`) on
 - the same point mass with ``tanh`` inputs (nonlinear dynamics, Levenberg-Marquardt) at
   T = 12 and 50.
 
+Side by side in the same run, the previous designs of two generators: sparse inputs over the
+whole input box (``dominated=False``) and consistent inputs solved over the whole trajectory
+(``mode="global"``); the table gives the default's time as a ratio of theirs.
+
 Besides time it records the worst certificate reached (sparse: duality gap relative to
 ||xi - g(0)||^2; consistent: KKT residual) and the worst error of the achieved fraction, so a
 faster solver that stopped certifying would show. Old-vs-new is not possible in one run:
@@ -35,9 +39,35 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from choiceset.generators import KINDS, GeneratorConfig, generate_counterfactuals  # noqa: E402
+from choiceset.generators import (  # noqa: E402
+    KINDS,
+    ConsistentConfig,
+    GeneratorConfig,
+    SparseConfig,
+    generate_counterfactuals,
+)
+
+#: The previous designs, timed beside the defaults: (row key, generator kind, config).
+ALTERNATIVES = (
+    ("sparse_box", "sparse", GeneratorConfig(sparse=SparseConfig(dominated=False))),
+    (
+        "consistent_global",
+        "consistent",
+        GeneratorConfig(consistent=ConsistentConfig(mode="global")),
+    ),
+)
 from choiceset.tasks import Demonstration  # noqa: E402
 from choiceset.tasks.toy import PointMass, TanhMass  # noqa: E402
+
+#: The previous designs, timed beside the defaults: (row key, generator kind, config).
+ALTERNATIVES = (
+    ("sparse_box", "sparse", GeneratorConfig(sparse=SparseConfig(dominated=False))),
+    (
+        "consistent_global",
+        "consistent",
+        GeneratorConfig(consistent=ConsistentConfig(mode="global")),
+    ),
+)
 
 
 def point_mass_demos(model: PointMass, n: int, seed: int) -> list[Demonstration]:
@@ -98,6 +128,14 @@ def bench_case(model: Any, demos: list[Demonstration], repeats: int) -> dict[str
             "worst_certificate": cert,
             "worst_fraction_error": frac_err,
         }
+    for key, kind, alt in ALTERNATIVES:
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for d in demos:
+                generate_counterfactuals(d, model, 1, alt, kinds=kind)
+            best = min(best, time.perf_counter() - t0)
+        row[key] = {"s_per_demo": best / len(demos)}
     return row
 
 
@@ -162,6 +200,8 @@ def _print_table(results: list[dict[str, Any]]) -> None:
     t.add_column("demos", justify="right")
     for k in KINDS:
         t.add_column(f"{k} s", justify="right")
+    t.add_column("sparse / box", justify="right")
+    t.add_column("consistent / global", justify="right")
     t.add_column("sparse gap/scale", justify="right")
     t.add_column("consistent KKT", justify="right")
     t.add_column("frac err", justify="right")
@@ -173,6 +213,8 @@ def _print_table(results: list[dict[str, Any]]) -> None:
             r["case"],
             str(r["n_demos"]),
             *(f"{r[k]['s_per_demo']:.4f}" for k in KINDS),
+            f"{r['sparse']['s_per_demo'] / r['sparse_box']['s_per_demo']:.2f}x",
+            f"{r['consistent']['s_per_demo'] / r['consistent_global']['s_per_demo']:.2f}x",
             f"{r['sparse']['worst_certificate']:.1e}",
             f"{r['consistent']['worst_certificate']:.1e}",
             f"{fe:.1e}",

@@ -11,7 +11,13 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SCRIPTS = ("bench_discrete.py", "bench_samplers.py", "bench_generators.py", "bench_engine.py")
+SCRIPTS = (
+    "bench_discrete.py",
+    "bench_samplers.py",
+    "bench_generators.py",
+    "bench_robust.py",
+    "bench_engine.py",
+)
 
 
 def main(argv: list[str] | None = None) -> int:

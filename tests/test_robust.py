@@ -104,3 +104,17 @@ def test_ours_robust_uses_ours_sets_and_config_inclusion() -> None:
     np.testing.assert_allclose(b.posterior.log_probs, ref.log_probs)
     with pytest.raises(ConfigError, match="inclusion"):
         learners.LearnerConfig.from_dict({"inclusion": [1.5]})
+
+
+@pytest.mark.parametrize("rho", [0.05, 0.9, 0.999])
+@pytest.mark.parametrize("scale", [0.01, 2.0, 300.0])
+def test_windowed_sum_equals_every_factor_at_every_node(rho: float, scale: float) -> None:
+    """Large sets take the O(M K) path; it agrees with the O(M Q) evaluation of every factor."""
+    from choiceset._robust import _log_p_one_direct
+
+    rng = np.random.default_rng(int(scale * 7) + int(rho * 100))
+    for m in (40, 400):
+        z = scale * rng.normal(size=(m, 3)) + scale * rng.normal()
+        got = _log_p_one(z, rho)
+        ref = _log_p_one_direct(z, rho)
+        np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-11)

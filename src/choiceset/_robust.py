@@ -75,43 +75,104 @@ def _check_inclusion(inclusion: Any, weights: Any) -> tuple[np.ndarray, np.ndarr
     return rho, log_w
 
 
-def _grid(rho: float, m: int) -> np.ndarray:
-    """Quadrature nodes s (t = e^s) for M alternatives at inclusion probability rho.
+#: Where a factor's exact value is needed: u = s + z_j in [-_LOW, _HIGH). Below, log f =
+#: -rho e^u to a relative error e^u / 2 < 1e-10 of a term that is itself < 4e-11; above,
+#: log f = log(1 - rho) up to log1p(rho e^{-e^u} / (1 - rho)) with e^{-e^u} < 1e-23.
+_LOW, _HIGH = 24.0, 4.0
+
+
+def _step(rho: float) -> float:
+    """Trapezoid step on s (t = e^s) for inclusion probability rho.
 
     The integrand exp(s - e^s) prod_j (...) is analytic in the strip |Im s| < d with
     d = min(pi/2, atan2(pi, log(rho / (1 - rho)))) (the nearest zeros of the factors), so the
-    trapezoidal error is ~exp(-2 pi d' / h) for d' < d: h = 2 pi (0.8 d) / _DIGITS. Above
-    s = log(_DIGITS + 10) exp(s - e^s) < exp(-_DIGITS); below s_lo = M log(1 - rho) - _DIGITS the
-    tail (at most e^{s_lo}) is below exp(-_DIGITS) times the integral's lower bound (1 - rho)^M.
+    trapezoidal error is ~exp(-2 pi d' / h) for d' < d: h = 2 pi (0.8 d) / _DIGITS.
     """
     logit = math.log(rho) - math.log1p(-rho)
     d = min(math.pi / 2, math.atan2(math.pi, logit))
-    h = 2 * math.pi * 0.8 * d / _DIGITS
-    s_hi = math.log(_DIGITS + 10.0)
-    s_lo = m * math.log1p(-rho) - _DIGITS
-    n = math.ceil((s_hi - s_lo) / h) + 1
-    return s_lo + h * np.arange(n)
+    return 2 * math.pi * 0.8 * d / _DIGITS
 
 
 def _log_p_one(z: np.ndarray, rho: float) -> np.ndarray:
-    """``(H,)`` log P(xi | theta_h) for ``z`` ``(M, H)`` = beta (r_j - r_xi) per alternative."""
-    m = z.shape[0]
+    """``(H,)`` log P(xi | theta_h) for ``z`` ``(M, H)`` = beta (r_j - r_xi) per alternative.
+
+    Trapezoidal rule on s in [s_lo, s_hi]: above s_hi = log(_DIGITS + 10) the integrand is
+    below exp(-_DIGITS); below s_lo the tail is at most e^{s_lo}, and s_lo lies _DIGITS below
+    a lower bound of P (the larger of (1 - rho)^M and Jensen's 1 / (1 + rho sum_j b_j)). The
+    sum over alternatives at each node costs O(1) per alternative and node in its window
+    u = s + z_j in [-_LOW, _HIGH) (a fixed number K of nodes, since the grid is uniform); outside
+    it a factor is exactly log(1 - rho) (counted) or -rho e^u (summed by a backward recurrence),
+    so one call is O(M K + Q) instead of O(M Q).
+    """
+    m, n_h = z.shape
     if m == 0:
-        return np.zeros(z.shape[1])
-    s = _grid(rho, m)
-    h = s[1] - s[0]
-    out = np.empty(z.shape[1])
-    # blocks of hypotheses keep the (Q, M, Hb) temporary small
-    hb = max(1, int(2_000_000 // max(1, s.size * m)))
-    for a in range(0, z.shape[1], hb):
-        zb = z[:, a : a + hb]
-        y = np.exp(np.minimum(s[:, None, None] + zb[None], 700.0))  # t * b_j, (Q, M, Hb)
-        # log(1 - rho + rho exp(-y)) = log1p(-rho * (1 - exp(-y))), exact for tiny and huge y
-        logf = np.log1p(rho * np.expm1(-y)).sum(axis=1)  # (Q, Hb)
-        g = (s - np.exp(s))[:, None] + logf
-        top = g.max(axis=0)
-        out[a : a + hb] = top + np.log(np.exp(g - top).sum(axis=0) * h)
-    return np.minimum(out, 0.0)  # a probability: rounding above 0 is clipped
+        return np.zeros(n_h)
+    h = _step(rho)
+    if m * (m * -math.log1p(-rho) + _DIGITS + 4.0) / h <= 5e3:  # small sets: every node
+        return _log_p_one_direct(z, rho)
+    from scipy.signal import lfilter
+    from scipy.special import logsumexp
+
+    log1m = math.log1p(-rho)
+    jensen = -np.logaddexp(0.0, math.log(rho) + logsumexp(z, axis=0))  # (H,)
+    bound = float(np.min(np.maximum(m * log1m, jensen)))
+    s_lo = bound - _DIGITS
+    s_hi = math.log(_DIGITS + 10.0)
+    q_n = math.ceil((s_hi - s_lo) / h) + 1
+    s = s_lo + h * np.arange(q_n)
+    k_n = math.ceil((_LOW + _HIGH) / h) + 1
+    # first node at which alternative j enters its window (u >= -_LOW)
+    qlo = np.ceil((-_LOW - z - s_lo) / h).astype(np.int64)  # (M, H)
+    cols = np.arange(n_h)
+    logf = np.zeros((q_n, n_h))
+    ks = np.arange(k_n)
+    # 1. exact factors inside each window, in blocks of alternatives
+    block = max(1, int(4_000_000 // max(1, n_h * k_n)))
+    for a in range(0, m, block):
+        qb = qlo[a : a + block, :, None] + ks  # (b, H, K)
+        u = s_lo + qb * h + z[a : a + block, :, None]
+        val = np.log1p(rho * np.expm1(-np.exp(u)))
+        ok = (qb >= 0) & (qb < q_n)
+        flat = (qb * n_h + cols[None, :, None])[ok]
+        logf += np.bincount(flat, weights=val[ok], minlength=q_n * n_h).reshape(q_n, n_h)
+    # 2. past the window (u >= -_LOW + K h >= _HIGH): log(1 - rho) each
+    past = np.clip(qlo + k_n, 0, q_n)
+    counts = np.bincount((past * n_h + cols).ravel(), minlength=(q_n + 1) * n_h)
+    logf += log1m * np.cumsum(counts.reshape(q_n + 1, n_h), axis=0)[:q_n]
+    # 3. before the window (u < -_LOW): -rho e^u, summed by D(q) = e^{-h} (D(q + 1) + W(q + 1))
+    v = np.exp(s_lo + qlo * h + z)  # e^u at the node where j enters, in [e^{-_LOW}, e^{-_LOW+h})
+    inside = np.clip(qlo, 0, q_n)
+    w = np.bincount(
+        (inside * n_h + cols).ravel(),
+        weights=np.where(qlo >= q_n, 0.0, v).ravel(),
+        minlength=(q_n + 1) * n_h,
+    ).reshape(q_n + 1, n_h)
+    far = qlo >= q_n  # before the window at every node: their value at the last node
+    tail = np.where(far, v * np.exp(np.where(far, -(qlo - (q_n - 1)) * h, 0.0)), 0.0).sum(axis=0)
+    x = w[1:][::-1].copy()  # W(q + 1) for q = Q-1 .. 0
+    x[0] += tail * math.exp(h)  # so that D(Q - 1) = tail
+    e = math.exp(-h)
+    d_rev = lfilter([e], [1.0, -e], x, axis=0)
+    logf -= rho * d_rev[::-1]
+    g = (s - np.exp(s))[:, None] + logf
+    out = logsumexp(g, axis=0) + math.log(h)
+    return np.asarray(np.minimum(out, 0.0))  # a probability: rounding above 0 is clipped
+
+
+def _log_p_one_direct(z: np.ndarray, rho: float) -> np.ndarray:
+    """Reference: the same quadrature with every factor evaluated at every node (O(M Q))."""
+    m, n_h = z.shape
+    if m == 0:
+        return np.zeros(n_h)
+    h = _step(rho)
+    s = math.log(_DIGITS + 10.0) - h * np.arange(
+        math.ceil((math.log(_DIGITS + 10.0) - (m * math.log1p(-rho) - _DIGITS)) / h) + 1
+    )
+    y = np.exp(np.minimum(s[:, None, None] + z[None], 700.0))
+    logf = np.log1p(rho * np.expm1(-y)).sum(axis=1)
+    g = (s - np.exp(s))[:, None] + logf
+    top = g.max(axis=0)
+    return np.minimum(top + np.log(np.exp(g - top).sum(axis=0) * h), 0.0)
 
 
 def robust_log_likelihood(
