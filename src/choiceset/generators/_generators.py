@@ -264,20 +264,22 @@ def causal_filter_matrix(T: int, lam: float) -> np.ndarray:
 
 
 def _consistent_causal(
-    demo: Demonstration, model: TaskModel, cfg: ConsistentConfig, source: int
-) -> tuple[np.ndarray, dict[str, list[Any]]]:
-    """Causal consistent inputs: each step of Eq. 6 solved with what the person knew then."""
+    demo: Demonstration, model: TaskModel, cfg: ConsistentConfig
+) -> tuple[list[np.ndarray], list[float], list[float]]:
+    """Causal consistent inputs: each step of Eq. 6 solved with what the person knew then.
+
+    Returns the solutions, their lambdas and certificates (the residual of the root finding on
+    the kept change fraction; 0 for explicit lambdas, whose solution is closed-form)."""
     from scipy.optimize import brentq
 
     T = int(model.horizon)
     low, high = C.bounds(model)
     u = np.clip(np.asarray(demo.inputs, dtype=np.float64), low, high)
     change = float(total_change(u))
-    by_lambda = cfg.lambdas is not None
     params = cfg.lambdas if cfg.lambdas is not None else cfg.change_fractions
     sols, lams, certs = [], [], []
     for p in params:
-        if by_lambda:
+        if cfg.lambdas is not None:
             lam, cert = float(p), 0.0
         elif change <= 0:
             lam, cert = 0.0, 0.0  # constant inputs: nothing to remove
@@ -297,38 +299,26 @@ def _consistent_causal(
         sols.append(causal_filter_matrix(T, lam) @ u)
         lams.append(lam)
         certs.append(cert)
-    return _finish(
-        demo,
-        model,
-        "consistent",
-        "lambda" if by_lambda else "change_fraction",
-        params,
-        sols,
-        lams,
-        certs,
-        total_change,
-        1,
-        change,
-        source,
-    )
+    return sols, lams, certs
 
 
 def _consistent(
     demo: Demonstration, model: TaskModel, cfg: ConsistentConfig, source: int
 ) -> tuple[np.ndarray, dict[str, list[Any]]]:
     T, m = int(model.horizon), int(model.input_dim)
-    if cfg.mode == "causal":
-        return _consistent_causal(demo, model, cfg, source)
     ctx = demo.context
     low, high = C.flat_bounds(model)
     target = demo.states.reshape(-1)
     u_demo = np.clip(demo.inputs.reshape(-1), low, high)
     change = float(total_change(demo.inputs))
-    lin = C.linear(model, ctx)
     by_lambda = cfg.lambdas is not None
     params = cfg.lambdas if cfg.lambdas is not None else cfg.change_fractions
-    prob = _Consistent(lin[0], lin[1], target, low, high, m) if lin is not None else None
     sols, lams, certs = [], [], []
+    if cfg.mode == "causal":
+        sols, lams, certs = _consistent_causal(demo, model, cfg)
+        params = ()  # solved: skip the global Eq. 6 solvers
+    lin = C.linear(model, ctx) if params else None
+    prob = _Consistent(lin[0], lin[1], target, low, high, m) if lin is not None else None
     for p in params:
         cert = np.nan
         if not by_lambda and change <= 0:
@@ -380,7 +370,7 @@ def _consistent(
         model,
         "consistent",
         "lambda" if by_lambda else "change_fraction",
-        params,
+        cfg.lambdas if cfg.lambdas is not None else cfg.change_fractions,
         sols,
         lams,
         certs,
