@@ -313,7 +313,9 @@ def _consistent(
     change = float(total_change(demo.inputs))
     by_lambda = cfg.lambdas is not None
     params = cfg.lambdas if cfg.lambdas is not None else cfg.change_fractions
-    sols, lams, certs = [], [], []
+    sols: list[np.ndarray] = []
+    lams: list[float] = []
+    certs: list[float] = []
     if cfg.mode == "causal":
         sols, lams, certs = _consistent_causal(demo, model, cfg)
         params = ()  # solved: skip the global Eq. 6 solvers
