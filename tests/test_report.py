@@ -307,3 +307,31 @@ def test_per_beta_agreement_needs_a_margin():
     tiny.loc[ours, "belief_true"] = noise + 0.002  # a few thousandths: not agreement
     c = compute_claims(tiny).set_index("claim")
     assert c.loc["Ours > Noise on belief in the true reward", "by_beta"].startswith("0/2")
+
+
+def test_sweep_report_has_short_labels_and_a_settings_figure(tmp_path):
+    spec = tmp_path / "sweep.toml"
+    spec.write_text(
+        f"""learners = ["ours", "noise", "ideal"]
+rationalities = [0.0, 0.5, 1.0]
+n_demos = 2
+[experiment]
+repetitions = 2
+output = "{tmp_path / "res"}"
+kind = "synthetic"
+plugins = ["{PLUGIN}"]
+[[tasks]]
+id = "synthetic-v0"
+[[generators]]
+[[generators]]
+noisy = {{ scales = [2.0, 4.0] }}
+"""
+    )
+    r = run_experiment(load_spec(spec), jobs=1, progress=False)
+    index = build_report(r.folder, tmp_path / "report")
+    text = index.read_text()
+    assert (index.parent / "figures" / "synthetic-v0-settings.png").is_file()
+    assert "settings compared" in text
+    assert "generators: noisy.scales=[2.0,4.0]" in text  # readable, not canonical JSON
+    assert "{&quot;noisy&quot;" not in text
+    assert "underpowered" in text  # 2 repetitions cannot reach p < 0.05
