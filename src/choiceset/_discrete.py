@@ -8,8 +8,11 @@ from typing import Any
 import numpy as np
 
 from ._errors import ConfigError, NumericalError, ShapeError
-from ._likelihood import as_float_array_weights, loglik_prepared, prepare
+from ._likelihood import as_float_array_weights, combine_parts, loglik_parts, prepare
 from ._validation import as_float_array, check_finite_result, check_rationality
+
+#: Largest accepted ``|sum(probs) - 1|`` of a returned posterior; a larger error raises.
+PROB_SUM_TOL = 1e-12
 
 
 @dataclass(frozen=True)
@@ -103,11 +106,34 @@ def discrete_posterior(
     demos, cs = prepare(demo_features, choice_sets)
     w = as_float_array_weights(hypotheses, demos.shape[1])
     lp = _log_prior(prior, w.shape[0])
-    ll = loglik_prepared(w, demos, cs, beta)
-    unnorm = ll + lp
-    if not np.any(np.isfinite(unnorm)):  # pragma: no cover - the prior check refuses this
-        raise NumericalError("the prior gives zero mass to every hypothesis")
-    from scipy.special import logsumexp  # imported here: keeps `import choiceset` light
+    gap, spread = loglik_parts(w, demos, cs, beta)
+    ll = check_finite_result(combine_parts(gap, spread, beta), "log-likelihood")
+    return DiscretePosterior(w, _normalise(gap, lp - spread, beta), ll)
 
-    log_probs = check_finite_result(unnorm - logsumexp(unnorm), "log posterior")
-    return DiscretePosterior(w, log_probs, ll)
+
+def _normalise(gap: np.ndarray, small: np.ndarray, beta: float) -> np.ndarray:
+    """Normalised ``log b_h`` for ``log b_h = beta * gap_h + small_h + const``.
+
+    The huge part ``beta * gap`` is only used through differences to its best value, taken
+    before multiplying by beta, so ties at any beta keep their exact small terms (prior and
+    log-partition spread) instead of being absorbed into a ~beta-sized number.
+    """
+    alive = np.isfinite(small)  # a zero prior (small = -inf) never wins
+    if not np.any(alive):  # pragma: no cover - the prior check refuses this
+        raise NumericalError("the prior gives zero mass to every hypothesis")
+    best = float(gap[alive].max())
+    if not np.isfinite(best):
+        raise NumericalError(
+            "every hypothesis gives the demonstrations zero likelihood (rewards overflow)"
+        )
+    with np.errstate(over="ignore", invalid="ignore"):
+        d = small if beta == 0.0 else beta * (gap - best) + small
+    d = d - d[alive].max()
+    log_probs = d - np.log(np.exp(d).sum())
+    check_finite_result(log_probs, "log posterior")
+    total = float(np.exp(log_probs).sum())
+    if not abs(total - 1.0) <= PROB_SUM_TOL:
+        raise NumericalError(
+            f"the posterior is not normalised (its probabilities sum to {total!r})"
+        )
+    return log_probs

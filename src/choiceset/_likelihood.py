@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from ._choicesets import ChoiceSets, as_choice_sets
-from ._errors import EmptyError, ShapeError
+from ._errors import EmptyError, NumericalError, ShapeError
 from ._validation import as_float_array, as_matrix, check_finite_result, check_rationality
 
 #: Largest number of float64 entries materialised at once for the (M, H) reward matrix.
@@ -149,16 +149,84 @@ def as_float_array_weights(weights: Any, k: int) -> np.ndarray:
     return w
 
 
+def _demo_rows(demos: np.ndarray, cs: ChoiceSets) -> np.ndarray:
+    """``(N,)`` the row of ``cs.features`` holding each demonstration (first exact match in
+    its own set; :meth:`ChoiceSets.including_demos` guarantees there is one)."""
+    rows = np.empty(demos.shape[0], dtype=np.int64)
+    for i, g in enumerate(cs.demo_set):
+        lo = int(cs.offsets[g])
+        hit = np.flatnonzero(np.all(cs.set_features(int(g)) == demos[i], axis=1))
+        if hit.size == 0:
+            raise ShapeError(f"demonstration {i} is not a member of its own choice set")
+        rows[i] = lo + int(hit[0])
+    return rows
+
+
+def loglik_parts(
+    w: np.ndarray, demos: np.ndarray, cs: ChoiceSets, beta: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The log-likelihood split as ``beta * gap - spread``, both ``(H,)``, for any finite beta.
+
+    With ``r`` the rewards (computed once, without beta) and ``m_g`` the largest reward of
+    set g, ``gap = sum_i (r(xi_i) - m_g(i)) <= 0`` is exactly 0 when every demonstration is
+    the best member of its set, and ``spread = sum_g n_g log sum_{C_g} exp(beta (r - m_g))``
+    lies in ``[0, sum_g n_g log |C_g|]``. Beta multiplies reward *differences* only, so nothing
+    cancels at huge beta: the small spread term is never absorbed into a huge ``beta * r``.
+    NaN (an overflowing reward) raises :class:`NumericalError`; an overflowing ``beta * gap``
+    is an exact ``-inf``.
+    """
+    h = w.shape[0]
+    used = cs.demos_per_set > 0  # sets nobody chose from do not enter the likelihood
+    n = cs.demos_per_set[used].astype(np.float64)
+    if beta == 0.0:  # every choice uniform: exact, whatever the rewards
+        return np.zeros(h), np.full(h, float(n @ np.log(cs.sizes[used])))
+    _, feats = _shifted(demos, cs)
+    rows = _demo_rows(demos, cs)
+    gap = np.empty(h)
+    spread = np.empty(h)
+    one = cs.num_sets == 1
+    starts = cs.offsets[:-1]
+    step = max(1, _BLOCK_ENTRIES // max(feats.shape[0], 1))
+    with np.errstate(invalid="ignore", over="ignore"):
+        for lo in range(0, h, step):
+            r = w[lo : lo + step] @ feats.T  # (h_block, M) rewards, no beta
+            rd = r[:, rows]  # (h_block, N) each demonstration's own reward
+            if one:
+                m = r.max(axis=1, keepdims=True)
+                r -= m
+            else:
+                m = np.maximum.reduceat(r, starts, axis=1)
+                r -= np.repeat(m, cs.sizes, axis=1)
+            r *= beta  # beta * (r - m_g) <= 0: underflows to 0 at worst, never overflows
+            np.exp(r, out=r)
+            s = r.sum(axis=1, keepdims=True) if one else np.add.reduceat(r, starts, axis=1)
+            gap[lo : lo + step] = (rd - m[:, cs.demo_set]).sum(axis=1)
+            spread[lo : lo + step] = np.log(s[:, used]) @ n
+    if np.any(np.isnan(gap)) or not np.all(np.isfinite(spread)):
+        raise NumericalError(
+            "log-likelihood is not finite: a reward theta . Phi overflows float64 "
+            "(inputs are out of the supported range)"
+        )
+    return gap, spread
+
+
+def combine_parts(gap: np.ndarray, spread: np.ndarray, beta: float) -> np.ndarray:
+    """``beta * gap - spread`` (``gap`` may hold exact ``-inf``; ``beta = 0`` gives ``-spread``)."""
+    if beta == 0.0:
+        return -spread
+    with np.errstate(over="ignore"):
+        return beta * gap - spread
+
+
 def loglik_prepared(w: np.ndarray, demos: np.ndarray, cs: ChoiceSets, beta: float) -> np.ndarray:
     """Fast path for already validated inputs: ``(H,)`` log-likelihoods.
 
-    Computed on demo-shifted features (see :func:`_set_reference`), which is mathematically
-    identical to Eq. 4 and numerically exact for a set holding only the demonstration.
+    Computed from :func:`loglik_parts` (demo-shifted features, beta applied to reward
+    differences), which is mathematically identical to Eq. 4 and exact for a set holding only
+    the demonstration.
     """
-    sum_phi, feats = _shifted(demos, cs)
-    fit = w @ (beta * sum_phi)
-    logz = _log_partition_of(feats, w, cs, beta) @ cs.demos_per_set
-    return check_finite_result(fit - logz, "log-likelihood")
+    gap, spread = loglik_parts(w, demos, cs, beta)
+    return check_finite_result(combine_parts(gap, spread, beta), "log-likelihood")
 
 
 def loglik_and_grad_prepared(

@@ -39,9 +39,24 @@ def as_matrix(x: Any, name: str, width: int | None = None, allow_empty: bool = F
     return arr
 
 
+#: Largest accepted rationality beta (every ``rationality=`` argument and the experiment specs).
+#:
+#: The Boltzmann model depends on beta only through ``beta * (r_i - r_j)``. At beta = 1e12 any
+#: reward gap above 1e-10 already gives odds below e^-100, i.e. the argmax limit, while a
+#: one-ulp rounding of a reward of size 1 (2.2e-16) still moves a log-probability by only
+#: 2e-4. Beyond it results would be decided by the rounding of the inputs rather than by the
+#: model, so larger values are refused instead of silently computed. Up to it the discrete
+#: likelihood and posterior and the Boltzmann choice are exact in the limit: beta multiplies
+#: reward differences only (never a raw reward), ties stay exact ties and ``beta * gap`` may
+#: overflow only to an exact probability of 0.
+MAX_RATIONALITY = 1e12
+
+
 def check_rationality(beta: Any, name: str = "rationality") -> float:
-    """Rationality beta must be a finite real number >= 0."""
+    """Rationality beta must be a finite real number in ``[0, MAX_RATIONALITY]``."""
     if isinstance(beta, bool) or not isinstance(beta, numbers.Real | np.floating | np.integer):
+        if isinstance(beta, complex | np.complexfloating):
+            raise ConfigError(f"{name} must be a real number >= 0, got complex {beta!r}")
         try:
             beta = float(beta)
         except (TypeError, ValueError):
@@ -51,6 +66,11 @@ def check_rationality(beta: Any, name: str = "rationality") -> float:
         raise NonFiniteError(f"{name} must be finite, got {b}")
     if b < 0:
         raise ConfigError(f"{name} must be >= 0, got {b}")
+    if b > MAX_RATIONALITY:
+        raise ConfigError(
+            f"{name} must be <= MAX_RATIONALITY = {MAX_RATIONALITY:g}, got {b:g} "
+            "(larger values are numerically the argmax limit)"
+        )
     return b
 
 

@@ -14,39 +14,57 @@ from typing import Any
 import numpy as np
 
 from .._errors import ConfigError, EmptyError, NonFiniteError
-from .._validation import as_float_array
+from .._validation import MAX_RATIONALITY, as_float_array
 
 
-def boltzmann_log_probs(rewards: Any, rationality: Any) -> np.ndarray:
-    """Log choice probabilities ``beta * r - logsumexp(beta * r)``.
+def _scaled_gaps(rewards: Any, rationality: Any) -> np.ndarray:
+    """``S + (M,)`` values ``beta * (r - max r)`` (<= 0, max exactly 0), exact for any beta.
 
-    Args:
-        rewards: ``(M,)`` finite rewards of the M trajectories of a choice set.
-        rationality: scalar or array of shape ``S`` of betas >= 0.
-
-    Returns:
-        ``S + (M,)`` log probabilities (each row sums to one in probability).
+    Beta multiplies reward *differences* only: ``beta * r`` itself may overflow (huge beta or
+    huge rewards), a difference to the maximum can only underflow to ``-inf``, an exact zero
+    probability. ``beta = 0`` gives all zeros (a uniform choice) even for infinite gaps.
     """
     r = as_float_array(rewards, "rewards", ndim=1)
     if r.size == 0:
         raise EmptyError("the choice set is empty (no rewards)")
     beta = _as_betas(rationality)
-    z = beta[..., None] * r
-    m = z.max(axis=-1, keepdims=True)
-    return z - (m + np.log(np.exp(z - m).sum(axis=-1, keepdims=True)))
+    with np.errstate(over="ignore"):
+        gaps = r - r.max()  # may overflow to -inf for rewards ~1e308 apart: exact here
+    b = beta[..., None]
+    with np.errstate(over="ignore", invalid="ignore"):
+        z = np.where(b == 0, 0.0, b * gaps)
+    return z
+
+
+def boltzmann_log_probs(rewards: Any, rationality: Any) -> np.ndarray:
+    """Log choice probabilities ``beta * r - logsumexp(beta * r)``.
+
+    Computed as ``z - log(sum(exp(z)))`` with ``z = beta * (r - max r)``, so the result is exact
+    for any finite beta (the best trajectories keep their share ``1 / #ties`` in the limit).
+
+    Args:
+        rewards: ``(M,)`` finite rewards of the M trajectories of a choice set.
+        rationality: scalar or array of shape ``S`` of betas in ``[0, MAX_RATIONALITY]``.
+
+    Returns:
+        ``S + (M,)`` log probabilities (each row sums to one in probability).
+    """
+    z = _scaled_gaps(rewards, rationality)
+    return z - np.log(np.exp(z).sum(axis=-1, keepdims=True))
 
 
 def boltzmann_choice(rewards: Any, rationality: Any, uniforms: Any) -> np.ndarray:
     """Index of a Boltzmann-rational choice, by inverse-CDF sampling at given uniforms.
 
     ``P(i) = exp(beta * r_i) / sum_j exp(beta * r_j)``; ``beta = 0`` is a uniformly random choice
-    and large ``beta`` picks ``argmax r``. The same ``uniforms`` for several betas give coupled
-    (common-random-number) draws.
+    and large ``beta`` picks ``argmax r`` (ties uniformly, by the same uniform). The same
+    ``uniforms`` for several betas give coupled (common-random-number) draws. A trajectory of
+    probability 0 is never returned.
 
     Args:
         rewards: ``(M,)`` rewards (e.g. ``theta_true . Phi(xi)``), or log-weights: only
             differences matter.
-        rationality: scalar or array of shape ``S`` of betas >= 0 (finite).
+        rationality: scalar or array of shape ``S`` of betas in ``[0, MAX_RATIONALITY]``.
         uniforms: numbers in ``[0, 1)`` broadcastable with ``rationality`` (e.g.
             ``rng.random()`` or ``rng.random(S)``).
 
@@ -54,25 +72,30 @@ def boltzmann_choice(rewards: Any, rationality: Any, uniforms: Any) -> np.ndarra
         ``int64`` indices into the choice set with the broadcast shape of ``rationality`` and
         ``uniforms`` (a 0-d array when both are scalars; use ``int(...)``).
     """
-    logp = boltzmann_log_probs(rewards, rationality)
+    z = _scaled_gaps(rewards, rationality)
     try:
+        if np.iscomplexobj(uniforms):
+            raise TypeError("complex")
         u = np.asarray(uniforms, dtype=np.float64)
     except (TypeError, ValueError):
         raise ConfigError(f"uniforms must be numbers in [0, 1), got {uniforms!r}") from None
     if not np.all((u >= 0) & (u < 1)):
         raise ConfigError("uniforms must lie in [0, 1)")
-    shape = np.broadcast_shapes(logp.shape[:-1], u.shape)
-    logp = np.broadcast_to(logp, (*shape, logp.shape[-1]))
+    shape = np.broadcast_shapes(z.shape[:-1], u.shape)
+    z = np.broadcast_to(z, (*shape, z.shape[-1]))
     u = np.broadcast_to(u, shape)
-    # cumulative probabilities, shifted by the row maximum so they never underflow to all-zero
-    p = np.exp(logp - logp.max(axis=-1, keepdims=True))
+    # unnormalised probabilities with maximum exactly 1: the cumulative sum never underflows
+    p = np.exp(z)
     cdf = np.cumsum(p, axis=-1)
     target = u[..., None] * cdf[..., -1:]
+    # u < 1 makes target < cdf[-1], and the first cdf entry above the target has p > 0
     idx = np.sum(cdf <= target, axis=-1)
-    return np.minimum(idx, logp.shape[-1] - 1).astype(np.int64)
+    return np.minimum(idx, p.shape[-1] - 1).astype(np.int64)
 
 
 def _as_betas(rationality: Any) -> np.ndarray:
+    if np.iscomplexobj(rationality):
+        raise ConfigError(f"rationality must be a real number >= 0, got {rationality!r}")
     try:
         beta = np.asarray(rationality, dtype=np.float64)
     except (TypeError, ValueError):
@@ -81,4 +104,9 @@ def _as_betas(rationality: Any) -> np.ndarray:
         raise NonFiniteError("rationality must be finite")
     if np.any(beta < 0):
         raise ConfigError("rationality must be >= 0")
+    if np.any(beta > MAX_RATIONALITY):
+        raise ConfigError(
+            f"rationality must be <= MAX_RATIONALITY = {MAX_RATIONALITY:g}, got "
+            f"{float(np.max(beta)):g} (larger values are numerically the argmax limit)"
+        )
     return beta
