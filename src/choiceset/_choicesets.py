@@ -142,6 +142,19 @@ class ChoiceSets:
         return ChoiceSets(np.vstack(blocks), np.asarray(offs), self.demo_set)
 
 
+def _nesting_depth(x: Any) -> int:
+    """Nesting depth of a (possibly ragged) list of lists, following the first elements."""
+    depth = 0
+    while isinstance(x, Sequence | np.ndarray) and not isinstance(x, str | bytes):
+        if isinstance(x, np.ndarray):
+            return depth + x.ndim
+        depth += 1
+        if len(x) == 0:
+            break
+        x = x[0]
+    return depth
+
+
 def as_choice_sets(choice_sets: Any, num_demos: int) -> ChoiceSets:
     """Coerce the accepted spellings of choice sets into :class:`ChoiceSets`.
 
@@ -159,9 +172,10 @@ def as_choice_sets(choice_sets: Any, num_demos: int) -> ChoiceSets:
     if isinstance(choice_sets, Sequence) and not isinstance(choice_sets, str | bytes):
         if len(choice_sets) == 0:
             raise EmptyError("no choice sets given")
-        first = np.asarray(choice_sets[0])
-        if first.ndim == 1:  # a list of rows: one shared set
-            return ChoiceSets.shared(np.asarray(choice_sets, dtype=float), num_demos)
+        first = choice_sets[0]
+        first_ndim = np.ndim(first) if isinstance(first, np.ndarray) else _nesting_depth(first)
+        if first_ndim == 1:  # a list of rows: one shared set (as_matrix refuses ragged rows)
+            return ChoiceSets.shared(as_matrix(choice_sets, "choice set"), num_demos)
         if len(choice_sets) != num_demos:
             raise ShapeError(
                 f"got {len(choice_sets)} per-demonstration choice sets for {num_demos} demos"

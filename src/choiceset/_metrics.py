@@ -79,7 +79,11 @@ def risk(entropy_learner: float, entropy_ideal: float) -> float:
 
 
 def _weights(x: Any, name: str, k: int | None = None) -> np.ndarray:
-    """A ``(k,)`` vector; ``(..., k)`` samples are averaged over all leading axes."""
+    """A ``(k,)`` vector; ``(..., k)`` samples are averaged over all leading axes.
+
+    The mean is taken on samples scaled by their largest magnitude, so finite samples near
+    the float64 limit give a finite mean (a plain sum would overflow).
+    """
     arr = as_float_array(x, name)
     if arr.ndim == 0:
         raise ShapeError(f"{name} must be a (k,) vector or (..., k) samples, got a scalar")
@@ -87,14 +91,31 @@ def _weights(x: Any, name: str, k: int | None = None) -> np.ndarray:
         raise ShapeError(f"{name} is empty (shape {arr.shape})")
     if k is not None and arr.shape[-1] != k:
         raise ShapeError(f"{name} has {arr.shape[-1]} features, expected {k}")
-    return arr if arr.ndim == 1 else arr.reshape(-1, arr.shape[-1]).mean(axis=0)
+    if arr.ndim == 1:
+        return arr
+    flat = arr.reshape(-1, arr.shape[-1])
+    with np.errstate(over="ignore"):
+        mean = flat.mean(axis=0)
+    if np.all(np.isfinite(mean)):
+        return mean
+    top = float(np.abs(flat).max())  # only reached when the plain sum overflowed
+    return (flat / top).mean(axis=0) * top
+
+
+def _norm(v: np.ndarray) -> float:
+    """Euclidean norm without overflow or underflow: finite for every finite ``v``."""
+    top = float(np.abs(v).max()) if v.size else 0.0
+    if top == 0.0:
+        return 0.0
+    return top * float(np.linalg.norm(v / top))
 
 
 def _unit(v: np.ndarray, name: str, error: type[Exception]) -> np.ndarray:
-    norm = float(np.linalg.norm(v))
-    if norm == 0.0 or not np.isfinite(norm):
-        raise error(f"{name} has norm {norm}; its direction is undefined")
-    return v / norm
+    top = float(np.abs(v).max())
+    if top == 0.0:
+        raise error(f"{name} has norm 0.0; its direction is undefined")
+    u = v / top  # scaled first: the norm of a finite vector never overflows
+    return u / float(np.linalg.norm(u))
 
 
 def weight_error(true_weights: Any, estimate: Any) -> float:
@@ -116,7 +137,7 @@ def weight_error(true_weights: Any, estimate: Any) -> float:
     e = _weights(estimate, "estimate", k=t.size)
     tu = _unit(t, "true_weights", ConfigError)
     eu = _unit(e, "the posterior mean", NumericalError)
-    return float(np.linalg.norm(tu - eu))
+    return _norm(tu - eu)
 
 
 def regret(
@@ -152,8 +173,13 @@ def regret(
                 f"plan_features returned shape {phi.shape} for the {which} reward, "
                 f"expected ({t.size},)"
             )
-        out.append(float(t @ phi))
-    value = out[0] - out[1]
+        out.append(phi)
+    with np.errstate(over="ignore", invalid="ignore"):
+        value = float(t @ out[0]) - float(t @ out[1])
+        if not np.isfinite(value):  # a reward overflowed: use the scaled reward difference
+            diff = out[0] - out[1]
+            a, b = float(np.abs(t).max()), float(np.abs(diff).max())
+            value = float(((t / a) @ (diff / b)) * a * b) if a > 0 and b > 0 else 0.0
     if not np.isfinite(value):
-        raise NumericalError("regret is not finite")
+        raise NumericalError("regret is not finite: the reward lost overflows float64")
     return value

@@ -11,11 +11,26 @@ from ._errors import ChoiceSetError, ConfigError, EmptyError, NonFiniteError, Sh
 
 
 def as_float_array(x: Any, name: str, ndim: int | None = None) -> np.ndarray:
-    """Convert ``x`` to a C-contiguous float64 array, checking dimensions and finiteness."""
+    """Convert ``x`` to a C-contiguous float64 array, checking dimensions and finiteness.
+
+    Complex input is refused (complex dtype, even with zero imaginary parts): it is never a
+    valid feature, weight or reward, and a float conversion would silently drop the imaginary
+    part.
+    """
     try:
-        arr = np.asarray(x, dtype=np.float64)
+        raw = np.asarray(x)
+        complex_input = np.iscomplexobj(raw) or (
+            raw.dtype == object and any(isinstance(v, complex) for v in raw.flat)
+        )
+        if not complex_input:
+            arr = raw.astype(np.float64, copy=False)
     except (TypeError, ValueError) as exc:
         raise ShapeError(f"{name} must be a numeric array ({exc})") from None
+    if complex_input:  # a float64 conversion would drop the imaginary part silently
+        raise ShapeError(
+            f"{name} must be real, got complex values (dtype {raw.dtype}); pass the real "
+            "part explicitly if that is what is meant"
+        )
     if ndim is not None and arr.ndim != ndim:
         raise ShapeError(f"{name} must be {ndim}-D, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
