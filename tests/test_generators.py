@@ -154,7 +154,7 @@ def test_generator_modules_import_no_human_code() -> None:
         "math",
         "numbers",
     }
-    internal = {"_errors", "_validation", "tasks._protocol"}  # from ..X (never tasks/_registry)
+    internal = {"_errors", "_validation", "_threads", "tasks._protocol"}  # never tasks/_registry
     pkg = pathlib.Path(gen.__file__).parent
     for path in sorted(pkg.glob("*.py")):
         tree = ast.parse(path.read_text())

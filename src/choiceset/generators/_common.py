@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import ConfigError, NumericalError, ShapeError
+from .._threads import single_blas_thread
 from ..tasks._protocol import Demonstration, Rollouts, TaskModel, rollouts
 
 META_COLUMNS = (
@@ -117,6 +118,7 @@ def jacobian(
     return J, X[0]
 
 
+@single_blas_thread
 def gauss_newton(
     model: TaskModel,
     context: np.ndarray,

@@ -19,6 +19,7 @@ import scipy.linalg
 from scipy.optimize import brentq, lsq_linear
 
 from .._errors import ConfigError, NumericalError, ShapeError
+from .._threads import single_blas_thread
 from .._validation import check_positive_int
 from ._basis import difference_matrix
 from ._sparse import _affine_problem
@@ -82,6 +83,7 @@ def box_qp(
 class _Consistent:
     """Eq. 6 for one affine problem; solves many lambdas cheaply (shared products)."""
 
+    @single_blas_thread
     def __init__(self, G: Any, c0: Any, target: Any, low: Any, high: Any, m: int) -> None:
         self.G, self.b, self.low, self.high = _affine_problem(G, c0, target, low, high)
         n = self.G.shape[1]
@@ -133,6 +135,7 @@ class _Consistent:
             rhs = np.concatenate([self.b, np.zeros(self.D.shape[0])])
             return np.linalg.lstsq(A, rhs, rcond=None)[0]
 
+    @single_blas_thread
     def solve(self, lam: float, tol: float = 1e-10) -> np.ndarray:
         """The Eq. 6 solution at ``lam`` (memoised: the fraction searches revisit lambdas)."""
         key = (float(lam), float(tol))
@@ -175,6 +178,7 @@ class _Consistent:
         grad = 2.0 * ((self.Q + lam * self.P) @ u - self.q)
         return float(np.max(np.abs(u - np.clip(u - grad, self.low, self.high)), initial=0.0))
 
+    @single_blas_thread
     def certified(self, u: np.ndarray, lam: float, tol: float = 1e-10) -> tuple[np.ndarray, float]:
         """``(u, KKT residual)``, re-solved directly (no spectral shortcut) when the residual of
         ``u`` exceeds ``1e-8 * max(1, ||2 q||_inf)``."""
@@ -254,6 +258,7 @@ class _Consistent:
             return None
         return u, lam
 
+    @single_blas_thread
     def for_change(self, target_change: float, tol: float = 1e-10) -> tuple[np.ndarray, float]:
         """u and lambda with change(u) = target_change (lambda = 0 if the fit is already below)."""
         u0 = self.solve(0.0, tol)
@@ -292,6 +297,7 @@ class _Consistent:
         return self.solve(lam, tol), lam
 
 
+@single_blas_thread
 def solve_consistent(
     G: Any,
     c0: Any,

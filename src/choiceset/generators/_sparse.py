@@ -23,6 +23,7 @@ import numpy as np
 from scipy.optimize import lsq_linear
 
 from .._errors import ConfigError, NumericalError, ShapeError
+from .._threads import single_blas_thread
 from .._validation import as_float_array
 from ._sparse_path import PathFailure, sparse_budget_path
 
@@ -291,6 +292,7 @@ def _check_zero_in_box(low: np.ndarray, high: np.ndarray) -> None:
         )
 
 
+@single_blas_thread
 def solve_sparse(
     G: Any,
     c0: Any,
@@ -383,6 +385,7 @@ def _accept_path(
     return (u, 0.0, float(cert)) if cert <= tol_abs else None
 
 
+@single_blas_thread
 def solve_sparse_budgets(
     G: Any,
     c0: Any,
@@ -440,6 +443,7 @@ def solve_sparse_budgets(
     return res  # type: ignore[return-value]  # every slot is filled: bs <= 0 or in pos
 
 
+@single_blas_thread
 def solve_sparse_budget(
     G: np.ndarray,
     c0: np.ndarray,

@@ -25,6 +25,7 @@ import numpy as np
 
 from .._choicesets import ChoiceSets
 from .._errors import ConfigError, EmptyError, ShapeError
+from .._threads import single_blas_thread
 from .._validation import as_rng
 from ..tasks._protocol import Demonstration, Rollouts, SimulatedHuman, TaskModel, rollouts
 from ._alternatives import (
@@ -227,6 +228,7 @@ def _concat_rollouts(batches: Sequence[Rollouts]) -> Rollouts:
     )
 
 
+@single_blas_thread
 def planner_optima(model: TaskModel, context: np.ndarray) -> Rollouts:
     """The planner's best trajectory for each of the H hypotheses of ``model.hypotheses``."""
     hyps = np.asarray(model.hypotheses, dtype=np.float64)

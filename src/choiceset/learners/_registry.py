@@ -14,6 +14,7 @@ import numpy as np
 from .._choicesets import ChoiceSets
 from .._discrete import DiscretePosterior, discrete_posterior
 from .._errors import ConfigError, UnknownNameError
+from .._threads import single_blas_thread
 from ..tasks._protocol import Demonstration, SimulatedHuman, TaskModel
 from ._alternatives import SCOPES, AlternativesFn
 from ._builders import (
@@ -243,6 +244,7 @@ class LearnResult:
     info: ChoiceSetInfo
 
 
+@single_blas_thread
 def learn(
     name: str,
     demos: Sequence[Demonstration],

@@ -37,6 +37,7 @@ import numpy as np
 from .._choicesets import ChoiceSets
 from .._discrete import discrete_posterior
 from .._errors import ConfigError, EmptyError, ShapeError
+from .._threads import single_blas_thread
 from .._validation import check_positive_int, check_rationality
 from ..tasks._protocol import Demonstration, Rollouts
 from ._alternatives import TIMING_KEYS, AlternativesRequest, _Clock, call_alternatives
@@ -170,6 +171,7 @@ def _check_int(value: Any, name: str, minimum: int) -> int:
     return int(value)
 
 
+@single_blas_thread
 def run_repetition(
     task: str,
     *,
