@@ -15,6 +15,7 @@ from choiceset._discrete import PROB_SUM_TOL, _normalise
 from choiceset._likelihood import loglik_parts, prepare
 from choiceset._validation import MAX_RATIONALITY, as_float_array
 from choiceset.tasks._human import boltzmann_choice, boltzmann_log_probs
+from choiceset.tasks.toy import PointMass
 
 # ------------------------------------------------------------------------------------------
 # 1. discrete posteriors are normalised at any rationality
@@ -179,3 +180,104 @@ def test_sample_mean_near_the_float_limit_is_finite():
         [1e200, 0.0], [1.0, 1.0], lambda w: np.array([3e108 if w[1] == 0 else 2e108, 0])
     )
     assert big == pytest.approx(1e308, rel=1e-14)
+
+
+# ------------------------------------------------------------------------------------------
+# 5. hot entry points run with one BLAS thread, and restore the caller's setting
+# ------------------------------------------------------------------------------------------
+
+_THREAD_VARS = ("CHOICESET_BLAS_THREADS", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+def _blas_threads() -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return [int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]
+
+
+class _RecordingPointMass(PointMass):
+    """A PointMass whose planner and rollouts record the BLAS thread counts they run with."""
+
+    def __init__(self) -> None:
+        super().__init__(horizon=4)
+        self.seen: list[list[int]] = []
+
+    def plan(self, weights, context):
+        self.seen.append(_blas_threads())
+        return super().plan(weights, context)
+
+    def rollout(self, inputs, context):
+        self.seen.append(_blas_threads())
+        return super().rollout(inputs, context)
+
+
+@pytest.fixture
+def two_blas_threads(monkeypatch):
+    import scipy.linalg  # noqa: F401  (its BLAS must be loaded to be limited)
+    from threadpoolctl import threadpool_limits
+
+    for var in (*_THREAD_VARS, "MKL_NUM_THREADS", "BLIS_NUM_THREADS"):
+        monkeypatch.delenv(var, raising=False)
+    with threadpool_limits(limits=2, user_api="blas"):
+        yield
+
+
+def test_planner_and_generator_solvers_use_one_blas_thread(two_blas_threads):
+    from choiceset.generators._common import gauss_newton
+    from choiceset.learners._builders import planner_optima
+
+    model = _RecordingPointMass()
+    before = _blas_threads()
+    planner_optima(model, np.zeros(2))
+    u0 = np.zeros(8)
+    gauss_newton(
+        model,
+        np.zeros(2),
+        np.zeros(10),
+        u0,
+        lambda G, c0, tg, u: np.linalg.lstsq(G, tg - c0, rcond=None)[0],
+        lambda x, u: (x**2).sum(axis=1),
+        iters=2,
+        fd_step=1e-6,
+    )
+    assert model.seen and all(set(s) == {1} for s in model.seen)
+    assert _blas_threads() == before  # the caller's setting is restored
+    assert set(before) == {2}  # the fixture really set two threads
+
+
+def test_blas_limit_is_restored_after_errors_and_nesting(two_blas_threads):
+    from choiceset._threads import blas_single_thread
+
+    before = _blas_threads()
+    with pytest.raises(RuntimeError):
+        with blas_single_thread():
+            with blas_single_thread():
+                assert set(_blas_threads()) == {1}
+            assert set(_blas_threads()) == {1}  # the outer block still holds the limit
+            raise RuntimeError
+    assert _blas_threads() == before
+
+
+@pytest.mark.parametrize("var", _THREAD_VARS)
+def test_an_explicit_user_thread_choice_is_respected(two_blas_threads, monkeypatch, var):
+    from choiceset._threads import blas_single_thread
+
+    monkeypatch.setenv(var, "2")
+    before = _blas_threads()
+    with blas_single_thread():
+        assert _blas_threads() == before
+
+
+def test_the_public_entry_points_are_limited():
+    from choiceset import learners
+    from choiceset.generators import _consistent, _sparse
+
+    for fn in (
+        learners.learn,
+        learners.run_repetition,
+        _sparse.solve_sparse,
+        _sparse.solve_sparse_budget,
+        _sparse.solve_sparse_budgets,
+        _consistent.solve_consistent,
+    ):
+        assert hasattr(fn, "__wrapped__"), fn
