@@ -6,9 +6,14 @@ limit), never with a picked seed.
 
 from __future__ import annotations
 
+import warnings
+from typing import Any
+
 import mpmath
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import choiceset as cs
 from choiceset._discrete import PROB_SUM_TOL, _normalise
@@ -281,3 +286,181 @@ def test_the_public_entry_points_are_limited():
         _consistent.solve_consistent,
     ):
         assert hasattr(fn, "__wrapped__"), fn
+
+
+# ------------------------------------------------------------------------------------------
+# 4. the continuous and discrete APIs on random (well-formed and malformed) inputs
+# ------------------------------------------------------------------------------------------
+
+_FEATURE_KINDS = ("normal", "repeated", "integers", "zeros", "huge")
+_BAD = ("none", "nan", "complex", "ragged", "width", "empty", "negative_beta", "huge_beta")
+
+
+@st.composite
+def _problems(draw):
+    """A small random problem, possibly with one malformed input."""
+    seed = draw(st.integers(0, 2**16))
+    r = np.random.default_rng(seed)
+    k = draw(st.integers(1, 3))
+    n = draw(st.integers(1, 3))
+    m = draw(st.integers(1, 4))
+    kind = draw(st.sampled_from(_FEATURE_KINDS))
+    if kind == "repeated":
+        feats = np.tile(r.normal(size=k), (m, 1))
+    elif kind == "integers":
+        feats = r.integers(-1, 2, size=(m, k)).astype(float)
+    elif kind == "zeros":
+        feats = np.zeros((m, k))
+    else:
+        feats = r.normal(size=(m, k)) * (1e6 if kind == "huge" else 1.0)
+    demos = feats[r.integers(0, m, size=n)] if draw(st.booleans()) else r.normal(size=(n, k))
+    layout = draw(st.sampled_from(["shared", "per_demo", "rows"]))
+    if layout == "per_demo":
+        choice: Any = [r.normal(size=(int(r.integers(1, 4)), k)) for _ in range(n)]
+    elif layout == "rows":
+        choice = feats.tolist()
+    else:
+        choice = feats
+    joint = k >= 1 and draw(st.booleans())
+    beta: Any = None if joint else draw(st.sampled_from([0.0, 1e-3, 1.0, 30.0, 1e3]))
+    bad = draw(st.sampled_from(_BAD)) if draw(st.booleans()) else "none"
+    if bad == "nan":
+        demos = demos.copy()
+        demos[0, 0] = np.nan
+    elif bad == "complex":
+        demos = demos + 1j
+    elif bad == "ragged":
+        rows = [list(x) for x in np.atleast_2d(feats)]
+        rows[0] = [*rows[0], 1.0]
+        choice = rows if layout != "per_demo" else [rows] * n
+    elif bad == "width":
+        demos = np.column_stack([demos, np.ones(n)])
+    elif bad == "empty":
+        demos = np.zeros((0, k))
+    elif bad == "negative_beta":
+        beta = -1.0
+    elif bad == "huge_beta":
+        beta = 10 * MAX_RATIONALITY
+    prior_kind = draw(st.sampled_from(["gauss", "sphere", "box"]))
+    if prior_kind == "sphere" and k >= 2:
+        prior: Any = cs.SpherePrior(k)
+    elif prior_kind == "box":
+        prior = cs.BoxPrior(-np.ones(k), np.ones(k))
+    else:
+        prior = cs.GaussianPrior(np.zeros(k), scale=draw(st.sampled_from([0.1, 1.0, 10.0])))
+    rp = None
+    if joint:
+        rp = cs.GammaPrior(2.0, 1.0) if draw(st.booleans()) else cs.LogNormalPrior(0.0, 1.0)
+    return {
+        "k": k,
+        "demos": demos,
+        "choice": choice,
+        "beta": beta,
+        "prior": prior,
+        "rationality_prior": rp,
+        "seed": seed,
+    }
+
+
+def _finite(*arrays):
+    for a in arrays:
+        a = np.asarray(a, dtype=float)
+        assert np.all(np.isfinite(a)), a
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    _problems(),
+    st.sampled_from(["auto", "mh", "rwmh", "hmc", "mala", "imh"]),
+    st.sampled_from([1, 2, 5]),
+    st.sampled_from([1, 2, 3]),
+    st.sampled_from([0, 1, 4]),
+)
+def test_fuzz_sample_posterior_gives_a_result_or_a_named_error(p, method, ns, chains, warm):
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            out = cs.sample_posterior(
+                p["demos"],
+                p["choice"],
+                p["beta"],
+                prior=p["prior"],
+                method=method,
+                rng=p["seed"],
+                num_samples=ns,
+                num_chains=1 if method == "mh" else chains,
+                warmup=warm,
+                rationality_prior=p["rationality_prior"],
+            )
+    except cs.ChoiceSetError as exc:
+        assert str(exc)
+        return
+    assert out.samples.shape == (out.num_chains, ns, p["k"])
+    _finite(out.samples, out.mean)
+    if p["rationality_prior"] is not None:
+        assert out.rationality_samples is not None
+        _finite(out.rationality_samples)
+    if ns < 4:  # no diagnostics from so few draws: NaN, and said so
+        assert any("too few" in w for w in out.warnings)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@given(_problems(), st.sampled_from(["map", "laplace", "discrete"]))
+def test_fuzz_map_laplace_discrete_give_a_result_or_a_named_error(p, fn):
+    k = p["k"]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            if fn == "map":
+                out = cs.find_map(
+                    p["demos"],
+                    p["choice"],
+                    p["beta"],
+                    prior=p["prior"],
+                    rationality_prior=p["rationality_prior"],
+                )
+            elif fn == "laplace":
+                out = cs.laplace(
+                    p["demos"],
+                    p["choice"],
+                    p["beta"],
+                    prior=p["prior"],
+                    rng=p["seed"],
+                    rationality_prior=p["rationality_prior"],
+                    check_draws=64,
+                )
+            else:
+                hyps = np.random.default_rng(p["seed"]).normal(size=(4, k))
+                beta = 1.0 if p["beta"] is None else p["beta"]
+                out = cs.discrete_posterior(p["demos"], p["choice"], hyps, beta)
+    except cs.ChoiceSetError as exc:
+        assert str(exc)
+        return
+    if fn == "map":
+        theta = out.theta if p["rationality_prior"] is not None else out
+        assert np.shape(theta) == (k,)
+        _finite(theta)
+        if p["rationality_prior"] is not None:
+            assert np.isfinite(out.rationality) and out.rationality > 0
+    elif fn == "laplace":
+        d = k + (p["rationality_prior"] is not None)
+        assert np.shape(out.mean) == (d,) and np.shape(out.cov) == (d, d)
+        _finite(out.mean, out.cov)
+    else:
+        assert out.probs.shape == (4,)
+        _finite(out.log_likelihood)
+        assert abs(out.probs.sum() - 1.0) <= PROB_SUM_TOL
+
+
+def test_single_draw_and_ragged_choice_sets():
+    row = np.array([[0.5, -1.0, 2.0]])
+    choice = np.vstack([row, row + 1])
+    with pytest.warns(RuntimeWarning, match="too few"):
+        out = cs.sample_posterior(
+            row, choice, 1.0, prior=cs.SpherePrior(3), method="mh", rng=0, num_samples=1
+        )
+    assert out.samples.shape == (1, 1, 3) and np.all(np.isnan(out.ess))
+    with pytest.raises(cs.ShapeError, match="numeric array"):
+        cs.sample_posterior(row, [[1.0, 2.0, 3.0], [1.0, 2.0]], 1.0, prior=cs.SpherePrior(3), rng=0)
+    with pytest.raises(cs.ShapeError):
+        cs.discrete_posterior(row, [[[1.0, 2.0, 3.0], [1.0, 2.0]]], [[1.0, 0.0, 0.0]], 1.0)

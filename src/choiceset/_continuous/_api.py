@@ -53,10 +53,10 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi
 
-from .._errors import ConfigError, UnknownNameError
+from .._errors import ConfigError, NumericalError, UnknownNameError
 from .._validation import as_matrix, as_rng, check_positive_int
 from ._density import JointLogDensity, LogDensity, make_log_density
-from ._diagnostics import ESS_MIN, RHAT_MAX, summarize
+from ._diagnostics import ESS_MIN, MIN_DIAGNOSTIC_DRAWS, RHAT_MAX, summarize
 from ._laplace import Laplace, laplace_from_density
 from ._priors import Prior, SpherePrior
 from ._rationality import LOG_BETA_BOUND, RationalityPrior
@@ -196,10 +196,19 @@ def _collect(
     c, k = state.position.shape
     out = np.empty((c, num_samples, k))
     acc = 0.0
+    outside = np.zeros(c, dtype=bool)
     for i in range(num_samples):
         state, info = step(rng, state)
         out[:, i] = state.position
+        outside |= ~np.isfinite(state.logdensity)
         acc += float(info.acceptance_rate.mean())
+    if outside.any():  # a draw of zero posterior density is no posterior draw
+        raise NumericalError(
+            f"{int(outside.sum())} of {c} chains kept draws of zero posterior density (they "
+            "never reached the posterior's support during warm-up); the posterior is too "
+            "concentrated for this sampler at this feature scale: use more warm-up, another "
+            "method, or find_map / laplace"
+        )
     return state, out, acc / num_samples
 
 
@@ -244,6 +253,22 @@ def _gaussian_in_z(
     return z.mean(axis=0), pooled_cov(z)
 
 
+def _enough(points: list[np.ndarray], dim: int) -> bool:
+    """Whether pooled warm-up points ``[(C, dim), ...]`` can estimate a covariance (more points
+    than dimensions; with fewer the current metric is kept)."""
+    return sum(p.shape[0] for p in points) > dim
+
+
+def _in_support(ld: LogDensity | JointLogDensity, z0: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Starting points drawn from a Gaussian fit, with those of zero posterior density (e.g. a
+    log beta beyond its bound) moved to the fit's centre when that has positive density."""
+    bad = ~np.isfinite(ld.value_unchecked(z0))
+    if bad.any() and np.isfinite(ld.value_unchecked(centre[None])[0]):
+        z0 = z0.copy()
+        z0[bad] = centre
+    return z0
+
+
 # -- the methods -----------------------------------------------------------------------------
 def _run_rw(
     ld: LogDensity | JointLogDensity,
@@ -269,8 +294,9 @@ def _run_rw(
             eps = da.update(float(info.acceptance_rate.mean()))
             if opts["adapt_cov"]:
                 keep.append(state.position)
-                if i + 1 in (warmup // 2, (3 * warmup) // 4):
-                    chol = safe_cholesky(pooled_cov(np.concatenate(keep[len(keep) // 2 :])))
+                pts = keep[len(keep) // 2 :]
+                if i + 1 in (warmup // 2, (3 * warmup) // 4) and _enough(pts, ld.dim):
+                    chol = safe_cholesky(pooled_cov(np.concatenate(pts)))
                     da.reset(eps)
         eps = da.final
     else:
@@ -303,7 +329,7 @@ def _run_hmc(
     mean_z, cov_z = lap_z
     chol = safe_cholesky(cov_z)
     if init is None:
-        init = mean_z + rng.standard_normal((num_chains, ld.dim)) @ chol.T
+        init = _in_support(ld, mean_z + rng.standard_normal((num_chains, ld.dim)) @ chol.T, mean_z)
     vg = ld.value_and_grad_unchecked
     state = hmc_init(init, vg)
     length = float(opts["trajectory_length"])
@@ -342,7 +368,7 @@ def _run_hmc(
                 window_len = 0
         if w1 <= i < w3:
             keep.append(state.position)
-        if i + 1 in (w2, w3) and keep:
+        if i + 1 in (w2, w3) and _enough(keep, ld.dim):
             chol = safe_cholesky(pooled_cov(np.concatenate(keep)))
             state = hmc_init(state.position, vg)
             keep = []
@@ -385,7 +411,7 @@ def _run_imh(
     scale = float(opts["scale"])
     cov = cov_z * (df - 2) / df if np.isfinite(df) and df > 2 else cov_z
     prop = TProposal(mean_z, safe_cholesky(cov * scale**2), df)
-    z0 = prop.sample(rng, num_chains) if init is None else init
+    z0 = _in_support(ld, prop.sample(rng, num_chains), mean_z) if init is None else init
     state = imh_init(z0, ld.value_unchecked, prop)
     refits = (warmup // 2, warmup) if opts["refit"] else ()
     xs: list[np.ndarray] = []
@@ -569,9 +595,19 @@ def sample_posterior(
     rhat_max = float(np.max(rhat))
     worst_r = " (beta)" if beta is not None and not rhat[k] < rhat_max else ""
     worst_e = " (beta)" if beta is not None and not ess[k] > min_ess else ""
-    if not rhat_max <= RHAT_MAX:
+    draws = theta.shape[1]
+    few = draws < MIN_DIAGNOSTIC_DRAWS or (
+        theta.shape[0] == 1 and draws // 2 < MIN_DIAGNOSTIC_DRAWS
+    )
+    if few:  # summarize returns NaN for what the draws cannot support
+        msgs.append(
+            f"{draws} draw(s) per chain are too few for the convergence diagnostics (ESS needs "
+            f">= {MIN_DIAGNOSTIC_DRAWS} per chain, R-hat on one chain twice that; they are "
+            "NaN): draw more samples"
+        )
+    elif not rhat_max <= RHAT_MAX:
         msgs.append(f"R-hat {rhat_max:.3f}{worst_r} > {RHAT_MAX}: the chains have not mixed")
-    if not min_ess >= ESS_MIN:
+    if not few and not min_ess >= ESS_MIN:
         msgs.append(f"minimum bulk ESS {min_ess:.0f}{worst_e} < {ESS_MIN:.0f}: draw more samples")
     for m in msgs:
         warnings.warn(f"sample_posterior ({method}): {m}", RuntimeWarning, stacklevel=2)

@@ -69,8 +69,22 @@ def _levenberg_solve(neg: np.ndarray, g: np.ndarray) -> np.ndarray:
 
 
 def _ridge_solve(neg: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """Newton step ``(neg + 1e-12 I)^-1 g`` (``neg`` positive semi-definite: concave case)."""
-    return np.linalg.solve(neg + 1e-12 * np.eye(g.size), g)
+    """Newton step ``(neg + eps I)^-1 g`` (``neg`` positive semi-definite: concave case).
+
+    The ridge is relative (1e-12 of the largest diagonal entry, at least 1e-12), so it also
+    regularises a singular Hessian at a huge feature scale; if the system is still singular
+    (or loses definiteness to rounding) the Levenberg-damped step is used instead.
+    """
+    if not (np.all(np.isfinite(neg)) and np.all(np.isfinite(g))):
+        raise NumericalError("the log-density Hessian or gradient is not finite")
+    eps = 1e-12 * max(1.0, float(np.abs(np.diag(neg)).max(initial=0.0)))
+    try:
+        step = np.linalg.solve(neg + eps * np.eye(g.size), g)
+        if np.all(np.isfinite(step)):
+            return step
+    except np.linalg.LinAlgError:
+        pass
+    return _levenberg_solve(neg, g)
 
 
 def _backtrack(

@@ -28,6 +28,8 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.special import gammaln
 
+from .._errors import NumericalError
+
 LogDensityFn = Callable[[np.ndarray], np.ndarray]
 ValueGradFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
@@ -206,6 +208,12 @@ def fit_proposal_weighted(
     the proposal worse than the Laplace start.
     """
     lw = np.where(np.isfinite(log_w), log_w, -np.inf)
+    if not np.any(np.isfinite(lw)):  # no proposal landed where the posterior is positive
+        if base is None:
+            raise NumericalError("every proposal has zero posterior density; cannot refit")
+        bm, bc = base
+        cov0 = bc * (df - 2) / df if np.isfinite(df) and df > 2 else bc
+        return TProposal(np.array(bm, dtype=float), safe_cholesky(cov0 * inflate**2), df)
     w = np.exp(lw - lw.max())
     w = np.minimum(w, w.mean() * np.sqrt(w.size))
     w /= w.sum()
@@ -301,6 +309,11 @@ def pooled_cov(x: np.ndarray, shrink: float = 5.0) -> np.ndarray:
 
 def safe_cholesky(cov: np.ndarray) -> np.ndarray:
     """Cholesky factor, adding jitter until the matrix is positive definite."""
+    if not np.all(np.isfinite(cov)):
+        raise NumericalError(
+            "a proposal covariance is not finite (the posterior is too wide or too narrow for "
+            "float64 at this feature scale)"
+        )
     cov = 0.5 * (cov + cov.T)
     jitter = 0.0
     base = float(np.mean(np.abs(np.diag(cov)))) or 1.0
