@@ -464,3 +464,26 @@ def test_single_draw_and_ragged_choice_sets():
         cs.sample_posterior(row, [[1.0, 2.0, 3.0], [1.0, 2.0]], 1.0, prior=cs.SpherePrior(3), rng=0)
     with pytest.raises(cs.ShapeError):
         cs.discrete_posterior(row, [[[1.0, 2.0, 3.0], [1.0, 2.0]]], [[1.0, 0.0, 0.0]], 1.0)
+
+
+@pytest.mark.filterwarnings("ignore:find_map:RuntimeWarning")  # converged or not, it is the MAP
+def test_sphere_map_at_a_huge_hessian_scale():
+    # features ~1e9 and beta = 1e6: Hessian entries ~1e24 swamped the unit normal-direction
+    # term of the Riemannian Newton system (a NumericalError before); the MAP must be at
+    # least as good as the best of 20,000 random directions (the prior is uniform)
+    choice = np.array(
+        [
+            [1.0089317006475587e09, 8.1937953732457340e08],
+            [-2.9086219724584646e09, 1.1977053423332341e09],
+            [6.4495727994639821e07, 8.3139676409932092e07],
+            [1.4402983805457766e09, -7.0464863230396199e08],
+            [-1.0244886067789429e09, -1.9490569873283021e09],
+        ]
+    )
+    demos = choice[4:]
+    theta = cs.find_map(demos, choice, 1e6, prior=cs.SpherePrior(2))
+    assert np.linalg.norm(theta) == pytest.approx(1.0, abs=1e-12)
+    u = np.random.default_rng(0).normal(size=(20000, 2))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    best = cs.log_likelihood(u, demos, choice, 1e6).max()
+    assert cs.log_likelihood(theta, demos, choice, 1e6) >= best - 1e-9

@@ -55,7 +55,22 @@ def _levenberg_cholesky(neg: np.ndarray, damp: np.ndarray) -> np.ndarray:
             return np.linalg.cholesky(neg + lam * damp)
         except np.linalg.LinAlgError:
             lam = max(1e-8, 10 * lam) if lam else 1e-6 * (1 + np.abs(np.diag(neg)).max())
-    raise NumericalError("the log-density Hessian is not finite")  # pragma: no cover
+    raise NumericalError("the log-density Hessian is not finite or not usable")
+
+
+def _sphere_cholesky(hr: np.ndarray, e_u: np.ndarray, pf: np.ndarray) -> np.ndarray:
+    """Levenberg Cholesky factor of ``-hr`` on the tangent space, the normal direction ``e_u``
+    made harmless by adding ``c e_u e_u^T`` (the step is projected by ``pf`` afterwards, so
+    ``c`` does not change it). ``c = 1`` unless that is lost to rounding next to a Hessian of
+    a huge scale (large beta * features), then ``c`` is the Hessian's largest diagonal entry.
+    """
+    try:
+        return _levenberg_cholesky(-hr + np.outer(e_u, e_u), pf)
+    except NumericalError:
+        if not np.all(np.isfinite(hr)):
+            raise
+        c = max(1.0, float(np.abs(np.diag(hr)).max()))
+        return _levenberg_cholesky(-hr + c * np.outer(e_u, e_u), pf)
 
 
 def _cho_solve(c: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -139,8 +154,7 @@ def _riemannian_newton(
                 return x, True
             e_u = np.zeros(x.size)
             e_u[:k] = x[:k]
-            neg = -hr + np.outer(e_u, e_u)  # the normal direction made harmless
-            step = pf @ _cho_solve(_levenberg_cholesky(neg, pf), gr)
+            step = pf @ _cho_solve(_sphere_cholesky(hr, e_u, pf), gr)
         else:
             gr = g
             if np.max(np.abs(g)) < tol:
