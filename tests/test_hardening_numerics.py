@@ -487,3 +487,27 @@ def test_sphere_map_at_a_huge_hessian_scale():
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     best = cs.log_likelihood(u, demos, choice, 1e6).max()
     assert cs.log_likelihood(theta, demos, choice, 1e6) >= best - 1e-9
+
+
+def test_sphere_laplace_with_a_numerically_singular_curvature():
+    # beta = 1e3: at the mode the tangent curvature has eigenvalues ~1e6 next to ~1e-10, so
+    # its inverse overflowed or LinAlgError'd; the fit must be finite and flagged, not raise
+    demos = np.array(
+        [
+            [-1.1768061030292636, 0.6869869944107455, -0.3466351357738626, -0.38559766063148204],
+            [1.1484244364390426, 0.25534856874156914, 0.4253008916617232, 1.0499953540223048],
+        ]
+    )
+    choice = np.zeros((3, 4))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        lap = cs.laplace(demos, choice, 1e3, prior=cs.SpherePrior(4), rng=0)
+    assert np.all(np.isfinite(lap.cov)) and lap.cov.shape == (4, 4)
+    assert np.all(np.linalg.eigvalsh(lap.cov) >= -1e-9 * np.abs(lap.cov).max())
+
+
+def test_gaussian_prior_scale_out_of_float_range_is_refused():
+    for scale in (1e-200, 1e200):
+        with pytest.raises(cs.ConfigError, match="finite inverse"):
+            cs.GaussianPrior(np.zeros(2), scale=scale)
+    cs.GaussianPrior(np.zeros(2), scale=1e-150)  # small but representable: fine

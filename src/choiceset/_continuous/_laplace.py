@@ -561,6 +561,20 @@ def _is_check(lw: np.ndarray) -> tuple[float, float]:
     return khat, float(w.sum() ** 2 / (w.size * (w @ w)))
 
 
+def _inverse(neg: np.ndarray) -> np.ndarray:
+    """The covariance ``neg^-1`` of a Laplace fit; NumericalError if float64 cannot give it."""
+    try:
+        cov = np.linalg.inv(neg)
+    except np.linalg.LinAlgError:
+        cov = None
+    if cov is None or not np.all(np.isfinite(cov)):
+        raise NumericalError(
+            "the posterior curvature at the mode is singular or not finite in float64 (the "
+            "posterior is too concentrated or too flat at this rationality and feature scale)"
+        )
+    return cov
+
+
 def _assemble_laplace(
     p: _ThetaProblem, rng: Any, check_draws: int, max_iter: int, tol: float
 ) -> Laplace:
@@ -573,22 +587,30 @@ def _assemble_laplace(
     mode, ok = _map(p, max_iter, tol)
     if isinstance(prior, GaussianPrior):
         mean, space = mode, "theta"
-        cov = np.linalg.inv(-ld.hessian(mode))
+        cov = _inverse(-ld.hessian(mode))
     elif isinstance(prior, BoxPrior):  # the Gaussian of the logit coordinates, at their mode
         zc, ok_z = _newton(ld, np.append(np.zeros(k), mode[k:]), max_iter, tol)
         ok = ok and ok_z
         mean, space = zc, "logit"
-        cov = np.linalg.inv(-ld.hessian(zc))
+        cov = _inverse(-ld.hessian(zc))
     else:
         assert isinstance(prior, SpherePrior)
         _, g, h = p.derivs(mode)
         _, _, hr = _riemannian_parts(mode, k, g, h)
         b = _sphere_tangent_basis(mode[:k], j)
         neg = -(b.T @ hr @ b)
-        w = np.linalg.eigvalsh(neg)
-        if w.min() <= 0:
-            neg += (abs(w.min()) + 1e-6 * max(1.0, w.max())) * np.eye(k - 1 + j)
-        cov = b @ np.linalg.inv(neg) @ b.T
+        if not np.all(np.isfinite(neg)):
+            raise NumericalError("the log-density Hessian at the mode is not finite")
+        w, v = np.linalg.eigh(neg)
+        cov = None
+        if w.min() > 0:
+            try:
+                cov = b @ _inverse(neg) @ b.T
+            except NumericalError:  # numerically singular: shifted below like an indefinite one
+                pass
+        if cov is None:  # shift the spectrum to positive, in eigen space (no cancellation)
+            w = (w - w.min()) + 1e-6 * max(1.0, float(w.max()))
+            cov = b @ ((v / w) @ v.T) @ b.T
         mean, space = np.append(np.zeros(k), mode[k:]), "tangent"
     cov = 0.5 * (cov + cov.T)
     rp = p.rationality_prior

@@ -75,11 +75,20 @@ class GaussianPrior:
             scale = np.broadcast_to(as_float_array(s, "prior scale"), (k,)).copy()
             if np.any(scale <= 0):
                 raise ConfigError("prior scale must be > 0")
-            cov = np.diag(scale**2)
+            with np.errstate(over="ignore", under="ignore"):  # refused just below
+                cov = np.diag(scale**2)
             chol = np.diag(scale)
-        prec = np.linalg.inv(cov)
+        try:
+            prec = np.linalg.inv(cov)
+        except np.linalg.LinAlgError:
+            prec = np.full_like(cov, np.nan)
         prec = 0.5 * (prec + prec.T)
         logdet = 2.0 * float(np.sum(np.log(np.diag(chol))))
+        if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(prec)) and np.isfinite(logdet)):
+            raise ConfigError(
+                "prior covariance (scale**2 or cov) must be positive definite with a finite "
+                "inverse in float64; the given scale is too small or too large"
+            )
         for name, val in (("mean", mean), ("scale", scale), ("cov", cov)):
             val = np.array(val, copy=True)
             val.setflags(write=False)
