@@ -602,15 +602,16 @@ def _assemble_laplace(
         if not np.all(np.isfinite(neg)):
             raise NumericalError("the log-density Hessian at the mode is not finite")
         w, v = np.linalg.eigh(neg)
-        cov = None
+        inv: np.ndarray | None = None
         if w.min() > 0:
             try:
-                cov = b @ _inverse(neg) @ b.T
+                inv = _inverse(neg)
             except NumericalError:  # numerically singular: shifted below like an indefinite one
                 pass
-        if cov is None:  # shift the spectrum to positive, in eigen space (no cancellation)
+        if inv is None:  # shift the spectrum to positive, in eigen space (no cancellation)
             w = (w - w.min()) + 1e-6 * max(1.0, float(w.max()))
-            cov = b @ ((v / w) @ v.T) @ b.T
+            inv = (v / w) @ v.T
+        cov = b @ inv @ b.T
         mean, space = np.append(np.zeros(k), mode[k:]), "tangent"
     cov = 0.5 * (cov + cov.T)
     rp = p.rationality_prior
