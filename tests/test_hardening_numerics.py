@@ -224,6 +224,8 @@ def two_blas_threads(monkeypatch):
     for var in (*_THREAD_VARS, "MKL_NUM_THREADS", "BLIS_NUM_THREADS"):
         monkeypatch.delenv(var, raising=False)
     with threadpool_limits(limits=2, user_api="blas"):
+        if set(_blas_threads()) != {2}:  # a BLAS built or started for one thread only
+            pytest.skip("BLAS cannot run two threads here")
         yield
 
 
@@ -247,7 +249,6 @@ def test_planner_and_generator_solvers_use_one_blas_thread(two_blas_threads):
     )
     assert model.seen and all(set(s) == {1} for s in model.seen)
     assert _blas_threads() == before  # the caller's setting is restored
-    assert set(before) == {2}  # the fixture really set two threads
 
 
 def test_blas_limit_is_restored_after_errors_and_nesting(two_blas_threads):
