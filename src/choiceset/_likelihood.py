@@ -6,7 +6,10 @@ For weights theta, demonstrations D (features phi_i) and choice sets C_g:
                        - sum_g n_g * LSE_{xi' in C_g}(beta * theta . Phi(xi'))
 
 with n_g the number of demonstrations drawn from set g. Everything is float64 and computed
-with log-sum-exp, so it is finite for any finite beta * reward.
+with log-sum-exp, so it is finite for any finite beta * reward. The discrete path
+(:func:`loglik_parts`) applies beta to reward differences only, ``beta * gap - spread``, so it
+stays exact at huge beta (ties keep their ``log`` tie counts instead of being absorbed into a
+``beta``-sized number).
 """
 
 from __future__ import annotations
