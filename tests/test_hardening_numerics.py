@@ -160,6 +160,16 @@ def test_complex_input_is_refused(value):
         boltzmann_choice([0.0, 1.0], 1.0, 0.5 + 0j)
 
 
+@pytest.mark.filterwarnings("error")
+def test_complex_rewards_and_betas_of_the_theory_checks_are_refused():
+    from choiceset._theory import coffee_beliefs, prop4_monte_carlo
+
+    with pytest.raises(cs.ShapeError, match="complex"):
+        prop4_monte_carlo(3, 1.0, 3, rng=0, rewards=np.array([0.0, 1.0, 0.5 + 1j]))
+    with pytest.raises(cs.ShapeError, match="complex"):
+        coffee_beliefs(np.array([1.0 + 1j]))
+
+
 @pytest.mark.parametrize("scale", [1e-300, 1e-200, 1.0, 1e200, 1e300])
 def test_metrics_are_scale_invariant_for_any_finite_magnitude(scale):
     t = np.array([3.0, 4.0, 0.0])

@@ -30,7 +30,7 @@ from scipy.special import entr
 from ._choicesets import ChoiceSets
 from ._discrete import discrete_posterior
 from ._errors import ConfigError, ShapeError
-from ._validation import as_rng, check_positive_int, check_rationality
+from ._validation import as_float_array, as_rng, check_positive_int, check_rationality
 
 VERDICTS = ("holds", "violated", "counterexamples found", "value")
 
@@ -598,8 +598,8 @@ def prop4_monte_carlo(
     if rewards is None:
         r = _worst_case_rewards(n)
     else:
-        r = np.asarray(rewards, dtype=np.float64)
-        if r.shape != (n,) or not np.all(np.isfinite(r)):
+        r = as_float_array(rewards, "rewards")  # refuses complex and non-finite rewards
+        if r.shape != (n,):
             raise ShapeError(f"rewards must be a finite ({n},) vector")
         if r[0] != 0 or r.min() < 0 or r.max() != 1:
             raise ConfigError("rewards must be normalised to [0, 1] with rewards[0] == 0")
@@ -714,7 +714,7 @@ def coffee_beliefs(betas: Any) -> dict[str, np.ndarray]:
     0.01), ``"ideal"`` (Xi_H: spill 0.75..1), ``"under"`` (the demo plus simpler alternatives
     that spill more: 0.8, 0.9, 1.0) and ``"full_closed_form"`` = 1 - sigmoid(beta (2 s - 1)).
     """
-    betas = np.atleast_1d(np.asarray(betas, dtype=np.float64))
+    betas = np.atleast_1d(as_float_array(betas, "rationality"))
     for b in betas:
         check_rationality(b)
     demo = np.array([[COFFEE_DEMO_SPILL]])
