@@ -124,9 +124,7 @@ class ChoiceSets:
         for i, g in enumerate(self.demo_set):
             s = self.set_features(int(g))
             row = demo_features[i]
-            present = np.any(np.all(s == row, axis=1)) or any(
-                np.array_equal(e, row) for e in extra[g]
-            )
+            present = first_match(s, row) >= 0 or any(np.array_equal(e, row) for e in extra[g])
             if not present:
                 extra[g].append(row)
                 any_missing = True
@@ -140,6 +138,20 @@ class ChoiceSets:
             blocks.append(block)
             offs.append(offs[-1] + block.shape[0])
         return ChoiceSets(np.vstack(blocks), np.asarray(offs), self.demo_set)
+
+
+def first_match(rows: np.ndarray, row: np.ndarray) -> int:
+    """Index of the first of ``rows`` (M, k) equal to ``row`` (k,) (``==`` per entry), or -1.
+
+    Prunes candidates one column at a time: one pass over the first column instead of a full
+    (M, k) comparison per query.
+    """
+    cand = np.flatnonzero(rows[:, 0] == row[0]) if rows.shape[1] else np.arange(rows.shape[0])
+    for j in range(1, rows.shape[1]):
+        if cand.size == 0:
+            break
+        cand = cand[rows[cand, j] == row[j]]
+    return int(cand[0]) if cand.size else -1
 
 
 def _nesting_depth(x: Any) -> int:

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ._choicesets import ChoiceSets, as_choice_sets
+from ._choicesets import ChoiceSets, as_choice_sets, first_match
 from ._errors import EmptyError, NumericalError, ShapeError
 from ._validation import as_float_array, as_matrix, check_finite_result, check_rationality
 
@@ -157,11 +157,10 @@ def _demo_rows(demos: np.ndarray, cs: ChoiceSets) -> np.ndarray:
     its own set; :meth:`ChoiceSets.including_demos` guarantees there is one)."""
     rows = np.empty(demos.shape[0], dtype=np.int64)
     for i, g in enumerate(cs.demo_set):
-        lo = int(cs.offsets[g])
-        hit = np.flatnonzero(np.all(cs.set_features(int(g)) == demos[i], axis=1))
-        if hit.size == 0:
+        hit = first_match(cs.set_features(int(g)), demos[i])
+        if hit < 0:
             raise ShapeError(f"demonstration {i} is not a member of its own choice set")
-        rows[i] = lo + int(hit[0])
+        rows[i] = int(cs.offsets[g]) + hit
     return rows
 
 
