@@ -522,3 +522,63 @@ def test_gaussian_prior_scale_out_of_float_range_is_refused():
         with pytest.raises(cs.ConfigError, match="finite inverse"):
             cs.GaussianPrior(np.zeros(2), scale=scale)
     cs.GaussianPrior(np.zeros(2), scale=1e-150)  # small but representable: fine
+
+
+@pytest.mark.parametrize(
+    "method, options",
+    [
+        ("mh", {"step_size": "x"}),
+        ("mh", {"step_size": None}),
+        ("mh", {"step_size": float("nan")}),
+        ("rwmh", {"target_accept": 2.0}),
+        ("hmc", {"max_steps": 0}),
+        ("hmc", {"max_steps": "a"}),
+        ("hmc", {"step_size": -1.0}),
+        ("hmc", {"jitter": "a"}),
+        ("mala", {"step_size": float("inf")}),
+        ("imh", {"df": "a"}),
+        ("imh", {"scale": 0.0}),
+        ("imh", {"laplace_weight": -1.0}),
+        ("hmc", {"reset_stuck": "yes"}),
+    ],
+)
+def test_bad_method_options_raise_config_errors_naming_them(method, options):
+    feats = np.array([[0.5, -1.0], [1.0, 0.3], [-0.2, 0.8]])
+    with pytest.raises(cs.ConfigError, match=next(iter(options))):
+        cs.sample_posterior(
+            feats[:2],
+            feats,
+            1.0,
+            prior=cs.GaussianPrior(np.zeros(2)),
+            method=method,
+            rng=0,
+            num_samples=5,
+            num_chains=1 if method == "mh" else 2,
+            warmup=5,
+            **options,
+        )
+
+
+def test_good_method_options_still_run():
+    feats = np.array([[0.5, -1.0], [1.0, 0.3], [-0.2, 0.8]])
+    prior = cs.GaussianPrior(np.zeros(2))
+    for method, options in [
+        ("imh", {"df": float("inf"), "refit": False}),
+        ("hmc", {"num_steps": 3, "step_size": None, "reset_stuck": True}),
+        ("rwmh", {"adapt_cov": True, "target_accept": 0.3}),
+    ]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            out = cs.sample_posterior(
+                feats[:2],
+                feats,
+                1.0,
+                prior=prior,
+                method=method,
+                rng=0,
+                num_samples=8,
+                num_chains=2,
+                warmup=8,
+                **options,
+            )
+        assert np.all(np.isfinite(out.samples))

@@ -44,6 +44,7 @@ gradient in log beta), with the same options and defaults; the record then carri
 
 from __future__ import annotations
 
+import numbers
 import time
 import warnings
 from collections.abc import Callable
@@ -218,7 +219,58 @@ def _options(method: str, given: dict[str, Any], defaults: dict[str, Any]) -> di
         raise ConfigError(
             f"unknown option(s) {unknown} for method {method!r}; known: {sorted(defaults)}"
         )
+    for name, value in given.items():
+        _check_option(method, name, value)
     return {**defaults, **given}
+
+
+#: The accepted values of each method option: (kind, lower, upper (exclusive), lower bound
+#: inclusive, None allowed). Kinds: "real" (finite), "df" (a real, +inf allowed), "int", "bool".
+_OPTION_RULES: dict[str, tuple[str, float, float, bool, bool]] = {
+    "step_size": ("real", 0.0, np.inf, False, True),
+    "target_accept": ("real", 0.0, 1.0, False, False),
+    "adapt_cov": ("bool", 0.0, 0.0, True, False),
+    "trajectory_length": ("real", 0.0, np.inf, False, False),
+    "num_steps": ("int", 1, np.inf, True, True),
+    "max_steps": ("int", 1, np.inf, True, False),
+    "jitter": ("real", 0.0, 1.0, True, False),
+    "reset_stuck": ("bool", 0.0, 0.0, True, True),
+    "df": ("df", 0.0, np.inf, False, False),
+    "scale": ("real", 0.0, np.inf, False, False),
+    "refit": ("bool", 0.0, 0.0, True, False),
+    "laplace_weight": ("real", 0.0, np.inf, True, False),
+}
+
+
+def _check_option(method: str, name: str, value: Any) -> None:
+    """Refuse a method option of the wrong type or range with a ConfigError naming it."""
+    kind, lo, hi, lo_incl, none_ok = _OPTION_RULES[name]
+    none_ok = none_ok and not (name == "step_size" and method in ("mh", "rwmh"))  # no auto
+    where = f"option {name!r} of method {method!r}"
+    if value is None:
+        if none_ok:
+            return
+        raise ConfigError(f"{where} must be given, got None")
+    if kind == "bool":
+        if not isinstance(value, bool | np.bool_):
+            raise ConfigError(f"{where} must be True or False, got {value!r}")
+        return
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            raise ConfigError(f"{where} must be an integer >= {lo}, got {value!r}")
+        if value < lo:
+            raise ConfigError(f"{where} must be >= {lo}, got {value}")
+        return
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{where} must be a real number, got {value!r}")
+    v = float(value)
+    if np.isnan(v) or (kind == "real" and not np.isfinite(v)):
+        raise ConfigError(f"{where} must be finite, got {v}")
+    above = v >= lo if lo_incl else v > lo
+    below = v < hi or (kind == "df" and v == np.inf)  # upper bounds are exclusive
+    if not (above and below):
+        low = "[" if lo_incl else "("
+        raise ConfigError(f"{where} must lie in {low}{lo:g}, {hi:g}), got {v:g}")
 
 
 def _prior_init(ld: LogDensity | JointLogDensity, n: int, rng: np.random.Generator) -> np.ndarray:
