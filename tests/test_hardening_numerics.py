@@ -582,3 +582,13 @@ def test_good_method_options_still_run():
                 **options,
             )
         assert np.all(np.isfinite(out.samples))
+
+
+@pytest.mark.parametrize("tol", ["a", float("nan"), -1.0, 0.0, float("inf")])
+def test_bad_mode_search_tolerances_are_refused(tol):
+    feats = np.array([[0.5, -1.0], [1.0, 0.3], [-0.2, 0.8]])
+    prior = cs.GaussianPrior(np.zeros(2))
+    with pytest.raises(cs.ConfigError, match="tol"):
+        cs.find_map(feats[:2], feats, 1.0, prior=prior, tol=tol)
+    with pytest.raises(cs.ConfigError, match="tol"):
+        cs.laplace(feats[:2], feats, 1.0, prior=prior, rng=0, tol=tol)

@@ -28,6 +28,7 @@ shape (skew, heavy tail) and a warning is issued.
 
 from __future__ import annotations
 
+import numbers
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -56,6 +57,12 @@ def _levenberg_cholesky(neg: np.ndarray, damp: np.ndarray) -> np.ndarray:
         except np.linalg.LinAlgError:
             lam = max(1e-8, 10 * lam) if lam else 1e-6 * (1 + np.abs(np.diag(neg)).max())
     raise NumericalError("the log-density Hessian is not finite or not usable")
+
+
+def _check_tol(tol: Any) -> None:
+    """The gradient tolerance of the mode search: a finite real number > 0."""
+    if isinstance(tol, bool) or not isinstance(tol, numbers.Real) or not 0 < float(tol) < np.inf:
+        raise ConfigError(f"tol must be a finite real number > 0, got {tol!r}")
 
 
 def _sphere_cholesky(hr: np.ndarray, e_u: np.ndarray, pf: np.ndarray) -> np.ndarray:
@@ -410,6 +417,7 @@ def find_map(
         (``RuntimeWarning``) if the optimiser did not converge.
     """
     check_positive_int(max_iter, "max_iter")
+    _check_tol(tol)
     ld = make_log_density(
         demo_features, choice_sets, rationality, prior, rationality_prior=rationality_prior
     )
@@ -683,6 +691,8 @@ def laplace(
     rng = as_rng(rng)
     if check_draws != 0:
         check_positive_int(check_draws, "check_draws", minimum=20)
+    check_positive_int(max_iter, "max_iter")
+    _check_tol(tol)
     ld = make_log_density(
         demo_features, choice_sets, rationality, prior, rationality_prior=rationality_prior
     )
