@@ -379,7 +379,7 @@ def _finite(*arrays):
         assert np.all(np.isfinite(a)), a
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=80, deadline=None, suppress_health_check=list(HealthCheck))
 @given(
     _problems(),
     st.sampled_from(["auto", "mh", "rwmh", "hmc", "mala", "imh"]),
@@ -415,7 +415,7 @@ def test_fuzz_sample_posterior_gives_a_result_or_a_named_error(p, method, ns, ch
         assert any("too few" in w for w in out.warnings)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=80, deadline=None, suppress_health_check=list(HealthCheck))
 @given(_problems(), st.sampled_from(["map", "laplace", "discrete"]))
 def test_fuzz_map_laplace_discrete_give_a_result_or_a_named_error(p, fn):
     k = p["k"]
@@ -512,7 +512,7 @@ def test_sphere_laplace_with_a_numerically_singular_curvature():
     choice = np.zeros((3, 4))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        lap = cs.laplace(demos, choice, 1e3, prior=cs.SpherePrior(4), rng=0)
+        lap = cs.laplace(demos, choice, 1e3, prior=cs.SpherePrior(4), rng=0, check_draws=64)
     assert np.all(np.isfinite(lap.cov)) and lap.cov.shape == (4, 4)
     assert np.all(np.linalg.eigvalsh(lap.cov) >= -1e-9 * np.abs(lap.cov).max())
 
