@@ -592,3 +592,30 @@ def test_bad_mode_search_tolerances_are_refused(tol):
         cs.find_map(feats[:2], feats, 1.0, prior=prior, tol=tol)
     with pytest.raises(cs.ConfigError, match="tol"):
         cs.laplace(feats[:2], feats, 1.0, prior=prior, rng=0, tol=tol)
+
+
+@pytest.mark.parametrize("beta", [1.0, 1e6, 1e9, 1e12])
+@pytest.mark.parametrize("offset", [0.0, 1e6])
+@pytest.mark.parametrize("demo_rows", [[0], [0, 3]])
+def test_continuous_log_density_matches_mpmath_at_huge_beta_and_offset(beta, offset, demo_rows):
+    # rewards of the order beta * offset ~ 1e18 with reward gaps ~1/beta: the raw
+    # beta * theta . phi - logsumexp(beta * theta . Phi) cancelled to ~1e-4 and worse
+    rng = np.random.default_rng(3)
+    feats = offset + np.array([[0.0, 3.0], [1.0, 3.0], [1.0, 3.0], [0.0, 2.0]])
+    demos = feats[demo_rows]
+    theta = np.vstack([[1 / beta, 0.5], [-1.0, 0.5], rng.normal(size=(3, 2)) / beta])
+    prior = cs.GaussianPrior(np.zeros(2))
+    ld = cs.make_log_density(demos, feats, beta, prior)
+    got = ld(ld.from_theta(theta)) - prior.log_prob(theta)
+    with mpmath.workdps(60):
+        b = mpmath.mpf(beta)
+        exact = []
+        for th in theta:
+            t = [mpmath.mpf(float(x)) for x in th]
+
+            def rew(phi, t=t):
+                return t[0] * mpmath.mpf(float(phi[0])) + t[1] * mpmath.mpf(float(phi[1]))
+
+            z = mpmath.fsum(mpmath.exp(b * rew(r)) for r in feats)
+            exact.append(float(mpmath.fsum(b * rew(p) - mpmath.log(z) for p in demos)))
+    np.testing.assert_allclose(got, exact, rtol=1e-12, atol=1e-9)

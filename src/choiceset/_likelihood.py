@@ -116,7 +116,7 @@ def _set_reference(demos: np.ndarray, cs: ChoiceSets) -> np.ndarray:
     return ref
 
 
-def _shifted(demos: np.ndarray, cs: ChoiceSets) -> tuple[np.ndarray, np.ndarray]:
+def demo_shifted(demos: np.ndarray, cs: ChoiceSets) -> tuple[np.ndarray, np.ndarray]:
     """Demo-shifted ``(sum_i (phi_i - ref_g(i)) (k,), features - ref (M, k))``."""
     ref = _set_reference(demos, cs)
     sum_phi = (demos - ref[cs.demo_set]).sum(axis=0)
@@ -182,7 +182,7 @@ def loglik_parts(
     n = cs.demos_per_set[used].astype(np.float64)
     if beta == 0.0:  # every choice uniform: exact, whatever the rewards
         return np.zeros(h), np.full(h, float(n @ np.log(cs.sizes[used])))
-    _, feats = _shifted(demos, cs)
+    _, feats = demo_shifted(demos, cs)
     rows = _demo_rows(demos, cs)
     gap = np.empty(h)
     spread = np.empty(h)
@@ -238,7 +238,7 @@ def loglik_and_grad_prepared(
 
     d/dw log P = beta * (sum_i phi_i - sum_g n_g E_{softmax_g}[Phi]).
     """
-    sum_phi, feats = _shifted(demos, cs)  # same value, computed on reward differences
+    sum_phi, feats = demo_shifted(demos, cs)  # same value, computed on reward differences
     e = (beta * w) @ feats.T  # (C, M) rewards, overwritten below by exp(r - max_g)
     lse = _segment_lse_inplace(e, cs)  # (C, G)
     if cs.num_sets == 1:

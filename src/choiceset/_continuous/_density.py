@@ -22,7 +22,7 @@ from scipy.special import expit
 
 from .._choicesets import ChoiceSets
 from .._errors import ConfigError, NumericalError, ShapeError
-from .._likelihood import prepare, segment_exp_sums
+from .._likelihood import demo_shifted, prepare, segment_exp_sums
 from .._validation import as_float_array, as_matrix, check_finite_result, check_rationality
 from ._priors import BoxPrior, GaussianPrior, Prior, SpherePrior, check_prior
 from ._rationality import LOG_BETA_BOUND, RationalityPrior, check_rationality_prior
@@ -36,12 +36,17 @@ class _Kernel:
 
     def __init__(self, demos: np.ndarray, cs: ChoiceSets, beta: float) -> None:
         self.beta = beta
-        self.F = np.ascontiguousarray(cs.features)
+        # every set and the demos drawn from it shifted by the set's first demonstration (the
+        # likelihood, its gradient and Hessian are invariant to it): rewards are then reward
+        # *differences*, so a large common feature offset cannot cancel between
+        # beta * theta . phi and the log-partition
+        sum_phi, feats = demo_shifted(demos, cs)
+        self.F = np.ascontiguousarray(feats)
         self.M, self.k = self.F.shape
         self.offsets = cs.offsets
         self.G = cs.num_sets
         self.n_g = cs.demos_per_set.astype(np.float64)  # (G,)
-        self.sum_phi = demos.sum(axis=0)  # (k,)
+        self.sum_phi = sum_phi  # (k,) sum of the shifted demonstration features
         self.row_set = np.repeat(np.arange(self.G), cs.sizes)  # (M,)
         self.row_n = self.n_g[self.row_set]  # (M,)
         self.sizes = cs.sizes
