@@ -1,7 +1,8 @@
 """One BLAS thread inside the library's hot entry points (private).
 
-The planners, counterfactual generators and learners do many tiny dense linear-algebra calls
-(L-BFGS-B steps, k x k solves, small matrix products). A multi-threaded BLAS (OpenBLAS
+The learners (with their planner calls), the counterfactual generators' solvers and
+``run_repetition`` do many tiny dense linear-algebra calls (L-BFGS-B steps, k x k solves,
+small matrix products). A multi-threaded BLAS (OpenBLAS
 defaults to one thread per core) gains nothing on such sizes and loses a lot when the cores
 are shared: its spinning worker threads compete with other processes, which made the README
 example 3-10x slower on a busy two-core machine. The entry points decorated with
