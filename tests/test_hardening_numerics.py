@@ -332,7 +332,7 @@ def _problems(draw):
         choice = feats.tolist()
     else:
         choice = feats
-    joint = k >= 1 and draw(st.booleans())
+    joint = draw(st.booleans())
     beta: Any = None if joint else draw(st.sampled_from([0.0, 1e-3, 1.0, 30.0, 1e3]))
     bad = draw(st.sampled_from(_BAD)) if draw(st.booleans()) else "none"
     if bad == "nan":
