@@ -124,9 +124,7 @@ class ChoiceSets:
         for i, g in enumerate(self.demo_set):
             s = self.set_features(int(g))
             row = demo_features[i]
-            present = np.any(np.all(s == row, axis=1)) or any(
-                np.array_equal(e, row) for e in extra[g]
-            )
+            present = first_match(s, row) >= 0 or any(np.array_equal(e, row) for e in extra[g])
             if not present:
                 extra[g].append(row)
                 any_missing = True
@@ -140,6 +138,33 @@ class ChoiceSets:
             blocks.append(block)
             offs.append(offs[-1] + block.shape[0])
         return ChoiceSets(np.vstack(blocks), np.asarray(offs), self.demo_set)
+
+
+def first_match(rows: np.ndarray, row: np.ndarray) -> int:
+    """Index of the first of ``rows`` (M, k) equal to ``row`` (k,) (``==`` per entry), or -1.
+
+    Prunes candidates one column at a time: one pass over the first column instead of a full
+    (M, k) comparison per query.
+    """
+    cand = np.flatnonzero(rows[:, 0] == row[0]) if rows.shape[1] else np.arange(rows.shape[0])
+    for j in range(1, rows.shape[1]):
+        if cand.size == 0:
+            break
+        cand = cand[rows[cand, j] == row[j]]
+    return int(cand[0]) if cand.size else -1
+
+
+def _nesting_depth(x: Any) -> int:
+    """Nesting depth of a (possibly ragged) list of lists, following the first elements."""
+    depth = 0
+    while isinstance(x, Sequence | np.ndarray) and not isinstance(x, str | bytes):
+        if isinstance(x, np.ndarray):
+            return depth + x.ndim
+        depth += 1
+        if len(x) == 0:
+            break
+        x = x[0]
+    return depth
 
 
 def as_choice_sets(choice_sets: Any, num_demos: int) -> ChoiceSets:
@@ -159,9 +184,10 @@ def as_choice_sets(choice_sets: Any, num_demos: int) -> ChoiceSets:
     if isinstance(choice_sets, Sequence) and not isinstance(choice_sets, str | bytes):
         if len(choice_sets) == 0:
             raise EmptyError("no choice sets given")
-        first = np.asarray(choice_sets[0])
-        if first.ndim == 1:  # a list of rows: one shared set
-            return ChoiceSets.shared(np.asarray(choice_sets, dtype=float), num_demos)
+        first = choice_sets[0]
+        first_ndim = np.ndim(first) if isinstance(first, np.ndarray) else _nesting_depth(first)
+        if first_ndim == 1:  # a list of rows: one shared set (as_matrix refuses ragged rows)
+            return ChoiceSets.shared(as_matrix(choice_sets, "choice set"), num_demos)
         if len(choice_sets) != num_demos:
             raise ShapeError(
                 f"got {len(choice_sets)} per-demonstration choice sets for {num_demos} demos"

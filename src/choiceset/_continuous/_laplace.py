@@ -28,6 +28,7 @@ shape (skew, heavy tail) and a warning is issued.
 
 from __future__ import annotations
 
+import numbers
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -55,7 +56,28 @@ def _levenberg_cholesky(neg: np.ndarray, damp: np.ndarray) -> np.ndarray:
             return np.linalg.cholesky(neg + lam * damp)
         except np.linalg.LinAlgError:
             lam = max(1e-8, 10 * lam) if lam else 1e-6 * (1 + np.abs(np.diag(neg)).max())
-    raise NumericalError("the log-density Hessian is not finite")  # pragma: no cover
+    raise NumericalError("the log-density Hessian is not finite or not usable")
+
+
+def _check_tol(tol: Any) -> None:
+    """The gradient tolerance of the mode search: a finite real number > 0."""
+    if isinstance(tol, bool) or not isinstance(tol, numbers.Real) or not 0 < float(tol) < np.inf:
+        raise ConfigError(f"tol must be a finite real number > 0, got {tol!r}")
+
+
+def _sphere_cholesky(hr: np.ndarray, e_u: np.ndarray, pf: np.ndarray) -> np.ndarray:
+    """Levenberg Cholesky factor of ``-hr`` on the tangent space, the normal direction ``e_u``
+    made harmless by adding ``c e_u e_u^T`` (the step is projected by ``pf`` afterwards, so
+    ``c`` does not change it). ``c = 1`` unless that is lost to rounding next to a Hessian of
+    a huge scale (large beta * features), then ``c`` is the Hessian's largest diagonal entry.
+    """
+    try:
+        return _levenberg_cholesky(-hr + np.outer(e_u, e_u), pf)
+    except NumericalError:
+        if not np.all(np.isfinite(hr)):
+            raise
+        c = max(1.0, float(np.abs(np.diag(hr)).max()))
+        return _levenberg_cholesky(-hr + c * np.outer(e_u, e_u), pf)
 
 
 def _cho_solve(c: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -69,8 +91,22 @@ def _levenberg_solve(neg: np.ndarray, g: np.ndarray) -> np.ndarray:
 
 
 def _ridge_solve(neg: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """Newton step ``(neg + 1e-12 I)^-1 g`` (``neg`` positive semi-definite: concave case)."""
-    return np.linalg.solve(neg + 1e-12 * np.eye(g.size), g)
+    """Newton step ``(neg + eps I)^-1 g`` (``neg`` positive semi-definite: concave case).
+
+    The ridge is relative (1e-12 of the largest diagonal entry, at least 1e-12), so it also
+    regularises a singular Hessian at a huge feature scale; if the system is still singular
+    (or loses definiteness to rounding) the Levenberg-damped step is used instead.
+    """
+    if not (np.all(np.isfinite(neg)) and np.all(np.isfinite(g))):
+        raise NumericalError("the log-density Hessian or gradient is not finite")
+    eps = 1e-12 * max(1.0, float(np.abs(np.diag(neg)).max(initial=0.0)))
+    try:
+        step = np.linalg.solve(neg + eps * np.eye(g.size), g)
+        if np.all(np.isfinite(step)):
+            return step
+    except np.linalg.LinAlgError:
+        pass
+    return _levenberg_solve(neg, g)
 
 
 def _backtrack(
@@ -125,8 +161,7 @@ def _riemannian_newton(
                 return x, True
             e_u = np.zeros(x.size)
             e_u[:k] = x[:k]
-            neg = -hr + np.outer(e_u, e_u)  # the normal direction made harmless
-            step = pf @ _cho_solve(_levenberg_cholesky(neg, pf), gr)
+            step = pf @ _cho_solve(_sphere_cholesky(hr, e_u, pf), gr)
         else:
             gr = g
             if np.max(np.abs(g)) < tol:
@@ -382,6 +417,7 @@ def find_map(
         (``RuntimeWarning``) if the optimiser did not converge.
     """
     check_positive_int(max_iter, "max_iter")
+    _check_tol(tol)
     ld = make_log_density(
         demo_features, choice_sets, rationality, prior, rationality_prior=rationality_prior
     )
@@ -533,6 +569,20 @@ def _is_check(lw: np.ndarray) -> tuple[float, float]:
     return khat, float(w.sum() ** 2 / (w.size * (w @ w)))
 
 
+def _inverse(neg: np.ndarray) -> np.ndarray:
+    """The covariance ``neg^-1`` of a Laplace fit; NumericalError if float64 cannot give it."""
+    try:
+        cov = np.linalg.inv(neg)
+    except np.linalg.LinAlgError:
+        cov = None
+    if cov is None or not np.all(np.isfinite(cov)):
+        raise NumericalError(
+            "the posterior curvature at the mode is singular or not finite in float64 (the "
+            "posterior is too concentrated or too flat at this rationality and feature scale)"
+        )
+    return cov
+
+
 def _assemble_laplace(
     p: _ThetaProblem, rng: Any, check_draws: int, max_iter: int, tol: float
 ) -> Laplace:
@@ -545,22 +595,31 @@ def _assemble_laplace(
     mode, ok = _map(p, max_iter, tol)
     if isinstance(prior, GaussianPrior):
         mean, space = mode, "theta"
-        cov = np.linalg.inv(-ld.hessian(mode))
+        cov = _inverse(-ld.hessian(mode))
     elif isinstance(prior, BoxPrior):  # the Gaussian of the logit coordinates, at their mode
         zc, ok_z = _newton(ld, np.append(np.zeros(k), mode[k:]), max_iter, tol)
         ok = ok and ok_z
         mean, space = zc, "logit"
-        cov = np.linalg.inv(-ld.hessian(zc))
+        cov = _inverse(-ld.hessian(zc))
     else:
         assert isinstance(prior, SpherePrior)
         _, g, h = p.derivs(mode)
         _, _, hr = _riemannian_parts(mode, k, g, h)
         b = _sphere_tangent_basis(mode[:k], j)
         neg = -(b.T @ hr @ b)
-        w = np.linalg.eigvalsh(neg)
-        if w.min() <= 0:
-            neg += (abs(w.min()) + 1e-6 * max(1.0, w.max())) * np.eye(k - 1 + j)
-        cov = b @ np.linalg.inv(neg) @ b.T
+        if not np.all(np.isfinite(neg)):
+            raise NumericalError("the log-density Hessian at the mode is not finite")
+        w, v = np.linalg.eigh(neg)
+        inv: np.ndarray | None = None
+        if w.min() > 0:
+            try:
+                inv = _inverse(neg)
+            except NumericalError:  # numerically singular: shifted below like an indefinite one
+                pass
+        if inv is None:  # shift the spectrum to positive, in eigen space (no cancellation)
+            w = (w - w.min()) + 1e-6 * max(1.0, float(w.max()))
+            inv = (v / w) @ v.T
+        cov = b @ inv @ b.T
         mean, space = np.append(np.zeros(k), mode[k:]), "tangent"
     cov = 0.5 * (cov + cov.T)
     rp = p.rationality_prior
@@ -632,6 +691,8 @@ def laplace(
     rng = as_rng(rng)
     if check_draws != 0:
         check_positive_int(check_draws, "check_draws", minimum=20)
+    check_positive_int(max_iter, "max_iter")
+    _check_tol(tol)
     ld = make_log_density(
         demo_features, choice_sets, rationality, prior, rationality_prior=rationality_prior
     )
