@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from ._choicesets import ChoiceSets
-from ._discrete import DiscretePosterior, _log_prior
+from ._discrete import DiscretePosterior, _log_prior, _normalise
 from ._errors import ConfigError
 from ._likelihood import as_float_array_weights, prepare
 from ._validation import as_float_array, check_finite_result, check_rationality
@@ -245,8 +245,5 @@ def robust_discrete_posterior(
     w = as_float_array_weights(hypotheses, demos.shape[1])
     lp = _log_prior(prior, w.shape[0])
     ll = _loglik(w, demos, cs, beta, rho, log_w)
-    from scipy.special import logsumexp
-
-    unnorm = ll + lp
-    log_probs = check_finite_result(unnorm - logsumexp(unnorm), "robust log posterior")
-    return DiscretePosterior(w, log_probs, ll)
+    # the robust log-likelihood is bounded (>= M log(1 - rho) per demo): no beta-sized part
+    return DiscretePosterior(w, _normalise(np.zeros_like(ll), lp + ll, 0.0), ll)

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import ConfigError
+from .._validation import MAX_RATIONALITY as _MAX_RATIONALITY
 
 #: Display names of the built-in learners. Specs accept any name in
 #: :data:`choiceset.learners.LEARNERS` (learners added with ``register_learner``, e.g. by a
@@ -34,8 +35,8 @@ METHODS: dict[str, str] = {
 SHIPPED_SPECS = ("paper-quick", "paper-full", "generator-ablation")
 _MAX_GRID = 10_000
 
-#: Largest rationality (beta) a spec may use; mirrors the library's bound on rationality.
-MAX_RATIONALITY = 1e12
+#: Largest rationality (beta) a spec may use: the library's bound on rationality.
+MAX_RATIONALITY = _MAX_RATIONALITY
 
 #: Upper bounds checked when a spec is read, so that a typo cannot exhaust memory or time
 #: (documented in docs/experiments.md). Keys are the spec keys they bound.

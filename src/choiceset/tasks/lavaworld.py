@@ -54,6 +54,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .._errors import ConfigError, ShapeError
+from .._threads import single_blas_thread
 from .._validation import (
     as_float_array,
     as_rng,
@@ -423,6 +424,7 @@ class LavaworldModel:
         states = self._straight + amps[:, None, None] * bump
         return np.concatenate([np.zeros((1, self.horizon, 2)), self.inputs_for(states)])
 
+    @single_blas_thread
     def plan(self, weights: Any, context: Any) -> np.ndarray:
         """Best ``(T, 2)`` inputs for reward weights ``(2,)`` within the joystick bounds.
 
