@@ -153,6 +153,7 @@ def test_generator_modules_import_no_human_code() -> None:
         "typing",
         "math",
         "numbers",
+        "itertools",
     }
     internal = {"_errors", "_validation", "_threads", "tasks._protocol"}  # never tasks/_registry
     pkg = pathlib.Path(gen.__file__).parent

@@ -9,6 +9,7 @@ about the simulated human. Every counterfactual is rolled out through ``model.ro
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from typing import Any
 
@@ -149,9 +150,99 @@ def _finish(
 # -- sparse inputs (Eq. 5) ------------------------------------------------------------------
 
 
+def hold_segments(inputs: Any) -> list[tuple[int, int]]:
+    """``[(start, stop), ...]`` the maximal runs of one held input of ``(T, m)`` inputs."""
+    u = np.asarray(inputs)
+    cut = np.flatnonzero(np.any(u[1:] != u[:-1], axis=1)) + 1
+    edges = np.concatenate([[0], cut, [u.shape[0]]])
+    return [(int(a), int(b)) for a, b in itertools.pairwise(edges)]
+
+
+def _sparse_discrete(
+    demo: Demonstration, model: TaskModel, cfg: SparseConfig, source: int
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    """Eq. 5 on a discrete interface with nonlinear dynamics: whole hold segments switched off.
+
+    Inside the dominated box an input can only be lowered to a smaller allowed input; the
+    candidates are the demo's hold segments whose input has a smaller allowed one (e.g. an
+    engine firing -> that engine off, the nearest allowed input to ``min(0, u) .. max(0, u)``
+    closest to 0). One batched rollout scores each segment alone: the increase of
+    ||xi - g(U)||^2 per unit of effort (||U||_1) it removes. For each effort fraction f the
+    best-ranked segments are switched off until (1 - f) of the effort is left (the last one
+    partly, from its end: the person lets go earlier). A ranked greedy, not the exact
+    combinatorial optimum: ``objective`` reports what it reached, and a test compares it with
+    random segment choices. ``lambdas`` are not supported on this path (``ConfigError``).
+    """
+    if cfg.lambdas is not None:
+        raise ConfigError("sparse.lambdas needs a continuous interface; use effort_fractions")
+    A = np.asarray(model.discrete_inputs, dtype=np.float64)
+    u = C.make_feasible(model, demo.inputs[None])[0]
+    T = u.shape[0]
+    effort = float(np.sum(np.abs(u)))
+    target = demo.states
+
+    def lowered(v: np.ndarray) -> np.ndarray | None:
+        lo, hi = np.minimum(0.0, v), np.maximum(0.0, v)
+        ok = np.all((A >= lo - 1e-12) & (A <= hi + 1e-12), axis=1)
+        ok &= np.sum(np.abs(A), axis=1) < np.sum(np.abs(v)) - 1e-12
+        if not ok.any():
+            return None
+        cand = A[ok]
+        return cand[int(np.argmin(np.sum(np.abs(cand), axis=1)))]
+
+    segs: list[tuple[int, int, np.ndarray]] = []
+    for a, b in hold_segments(u):
+        w = lowered(u[a])
+        if w is not None:
+            segs.append((a, b, w))
+    params = cfg.effort_fractions
+    if not segs or effort <= 0:
+        sols = [u.copy() for _ in params]
+    else:
+        trial = np.repeat(u[None], len(segs), axis=0)
+        gain = np.empty(len(segs))
+        for i, (a, b, w) in enumerate(segs):
+            trial[i, a:b] = w
+            gain[i] = (b - a) * (np.sum(np.abs(u[a])) - np.sum(np.abs(w)))
+        X = model.rollout(trial, demo.context)
+        cost = np.sum((np.asarray(X) - target[None]) ** 2, axis=(1, 2))
+        order = np.argsort(cost / np.maximum(gain, 1e-300), kind="stable")
+        sols = []
+        for f in params:
+            v = u.copy()
+            need = float(f) * effort
+            for i in order:
+                if need <= 1e-12:
+                    break
+                a, b, w = segs[i]
+                per = float(np.sum(np.abs(u[a])) - np.sum(np.abs(w)))
+                k = min(b - a, int(np.ceil(need / per - 1e-12)))
+                v[b - k : b] = w  # let go earlier: the end of the segment is switched off
+                need -= k * per
+            sols.append(v)
+    U = np.stack(sols).reshape(-1, T, u.shape[1])
+    nan = [float("nan")] * len(params)
+    return _finish(
+        demo,
+        model,
+        "sparse",
+        "effort_fraction",
+        params,
+        list(U),
+        nan,
+        nan,
+        lambda W: np.sum(np.abs(W), axis=(1, 2)),
+        2,
+        effort,
+        source,
+    )
+
+
 def _sparse(
     demo: Demonstration, model: TaskModel, cfg: SparseConfig, source: int
 ) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    if model.discrete_inputs is not None and C.linear(model, demo.context) is None:
+        return _sparse_discrete(demo, model, cfg, source)
     ctx = demo.context
     low, high = C.flat_bounds(model)
     target = demo.states.reshape(-1)
@@ -494,6 +585,7 @@ __all__ = [
     "causal_filter_matrix",
     "consistent_inputs",
     "generate_counterfactuals",
+    "hold_segments",
     "input_noise_level",
     "noisy_deformations",
     "sparse_inputs",

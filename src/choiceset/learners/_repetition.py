@@ -41,6 +41,7 @@ from .._discrete import discrete_posterior
 from .._errors import ConfigError, EmptyError, ShapeError
 from .._threads import single_blas_thread
 from .._validation import check_positive_int, check_rationality
+from ..tasks._human import boltzmann_indices
 from ..tasks._protocol import Demonstration, Rollouts
 from ._alternatives import TIMING_KEYS, AlternativesRequest, _Clock, call_alternatives
 from ._builders import human_choice_set, resolve_generator_config
@@ -133,30 +134,6 @@ def keyed(ss: np.random.SeedSequence, *key: int) -> np.random.Generator:
     """Generator for the child of ``ss`` at ``key`` (order-independent, unlike ``spawn``)."""
     child = np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, *map(int, key)))
     return np.random.default_rng(child)
-
-
-def boltzmann_indices(rewards: np.ndarray, betas: np.ndarray, uniform: float) -> np.ndarray:
-    """Common-random-number Boltzmann draws from one choice set for a sweep of betas.
-
-    Trajectories are ordered by reward (stable sort) and one uniform is pushed through each
-    beta's inverse CDF (:func:`choiceset.tasks._human.boltzmann_choice`). This is the quantile
-    coupling: each draw has exactly the Boltzmann law at its beta, and the drawn reward is
-    non-decreasing in beta, so curves over beta are smooth.
-
-    Args:
-        rewards: ``(M,)`` true rewards of Xi_H.
-        betas: ``(B,)`` rationalities >= 0.
-        uniform: one number in ``[0, 1)`` shared by all betas.
-
-    Returns:
-        ``(B,)`` int64 indices into the (unsorted) choice set.
-    """
-    from ..tasks._human import boltzmann_choice
-
-    rewards = np.asarray(rewards, dtype=np.float64)
-    order = np.argsort(rewards, kind="stable")
-    idx = boltzmann_choice(rewards[order], np.asarray(betas, dtype=np.float64), uniform)
-    return order[np.asarray(idx, dtype=np.int64)]
 
 
 def demonstration_indices(

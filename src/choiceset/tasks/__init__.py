@@ -21,6 +21,22 @@ register(
     "(Boltzmann-rational picks from their limited choice set).",
 )
 register(
+    "lander-v0",
+    "choiceset.tasks.lander:make_lander",
+    extra="gym",
+    requires=("gymnasium", "Box2D"),
+    description="LunarLander-v3 (Box2D): land on the pad centre; the pilot re-decides every 5 "
+    "steps (Boltzmann-rational picks from their limited choice set).",
+)
+register(
+    "lander-intended-v0",
+    "choiceset.tasks.lander:make_lander_intended",
+    extra="gym",
+    requires=("gymnasium", "Box2D"),
+    description="Lander with the paper's demonstrator: always flies the true hypothesis' "
+    "(limited) controller; beta enters only the learner.",
+)
+register(
     "lavaworld-intended-v0",
     "choiceset.tasks.lavaworld:make_lavaworld_intended",
     description="Lavaworld with the paper's simulated person: always aims at the true reward, "

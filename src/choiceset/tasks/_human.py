@@ -110,3 +110,50 @@ def _as_betas(rationality: Any) -> np.ndarray:
             f"{float(np.max(beta)):g} (larger values are numerically the argmax limit)"
         )
     return beta
+
+
+def demonstrator_indices(
+    demonstrator: str,
+    rewards: Any,
+    rationalities: Any,
+    uniform: float,
+    true_index: int,
+    draws_per_hypothesis: int,
+) -> np.ndarray:
+    """Which members of a hypothesis-major Xi_H a simulated person demonstrates, per beta.
+
+    ``"boltzmann"``: Boltzmann-rational picks under the true ``rewards`` with common random
+    numbers (one ``uniform`` through each beta's inverse CDF over Xi_H sorted by reward);
+    ``"intended"``: the same run aimed at the true hypothesis at every beta (draw
+    ``floor(uniform * draws_per_hypothesis)`` of hypothesis ``true_index``).
+    """
+    betas = np.atleast_1d(np.asarray(rationalities, dtype=np.float64))
+    if demonstrator == "intended":
+        d = int(draws_per_hypothesis)
+        idx = int(true_index) * d + min(int(float(uniform) * d), d - 1)
+        return np.full(betas.shape, idx, dtype=np.int64)
+    if demonstrator != "boltzmann":
+        raise ConfigError(f"demonstrator must be boltzmann or intended, got {demonstrator!r}")
+    return boltzmann_indices(as_float_array(rewards, "rewards", ndim=1), betas, uniform)
+
+
+def boltzmann_indices(rewards: Any, betas: Any, uniform: float) -> np.ndarray:
+    """Common-random-number Boltzmann draws from one choice set for a sweep of betas.
+
+    Trajectories are ordered by reward (stable sort) and one uniform is pushed through each
+    beta's inverse CDF (:func:`boltzmann_choice`). This is the quantile coupling: each draw has
+    exactly the Boltzmann law at its beta, and the drawn reward is non-decreasing in beta, so
+    curves over beta are smooth.
+
+    Args:
+        rewards: ``(M,)`` true rewards of Xi_H.
+        betas: ``(B,)`` rationalities >= 0.
+        uniform: one number in ``[0, 1)`` shared by all betas.
+
+    Returns:
+        ``(B,)`` int64 indices into the (unsorted) choice set.
+    """
+    r = np.asarray(rewards, dtype=np.float64)
+    order = np.argsort(r, kind="stable")
+    idx = boltzmann_choice(r[order], np.asarray(betas, dtype=np.float64), uniform)
+    return order[np.asarray(idx, dtype=np.int64)]

@@ -62,7 +62,7 @@ from .._validation import (
     check_rationality,
     check_real,
 )
-from ._human import boltzmann_choice
+from ._human import boltzmann_choice, demonstrator_indices
 from ._registry import Task
 
 __all__ = [
@@ -588,15 +588,10 @@ class LavaworldHuman:
             or for ``"intended"`` the same noise draw of the true hypothesis' runs at every
             beta (draw ``floor(uniform * draws_per_hypothesis)``).
         """
-        betas = np.atleast_1d(np.asarray(rationalities, dtype=np.float64))
         p = self.params
-        if p.demonstrator == "intended":
-            d = p.draws_per_hypothesis
-            idx = p.true_index * d + min(int(float(uniform) * d), d - 1)
-            return np.full(betas.shape, idx, dtype=np.int64)
-        from ..learners._repetition import boltzmann_indices
-
-        return boltzmann_indices(np.asarray(rewards, dtype=np.float64), betas, uniform)
+        return demonstrator_indices(
+            p.demonstrator, rewards, rationalities, uniform, p.true_index, p.draws_per_hypothesis
+        )
 
     def demonstrate(self, context: Any, rationality: Any, rng: Any) -> np.ndarray:
         """``(T, 2)`` one demonstration from a fresh Xi_H (see :meth:`demonstration_indices`).

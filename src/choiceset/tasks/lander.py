@@ -1,0 +1,494 @@
+"""Lander: Gymnasium's LunarLander-v3 through the real Box2D simulator, a reaction-limited pilot.
+
+The task model wraps ``gymnasium.make("LunarLander-v3")`` (discrete actions: 0 no-op, 1 left
+orientation engine, 2 main engine, 3 right orientation engine). The person's interface is a
+2-D input ``u = (main, side)`` with ``discrete_inputs`` ``[[0, 0], [0, -1], [1, 0], [0, 1]]``
+(actions 0..3), so generic counterfactual generators that snap to ``discrete_inputs`` apply; a
+continuous ``u`` is snapped to the nearest of the four (Euclidean, first on ties).
+
+**Rollouts replay from reset.** Box2D cannot be vectorised and a deep copy of its world is
+silently broken, so ``rollout(U, context)`` resets the environment with the context's seed and
+steps the actions; ``reset(seed=...)`` plus the same actions is bit-identical (tested), and the
+environment's own random numbers (engine dispersion) are drawn from the generator that reset
+seeded, so a rollout is a pure function of (seed, actions). The context is that seed (the
+terrain and the initial push), as a ``(1,)`` float. Episodes have a fixed length ``horizon``:
+after the episode ends (the lander comes to rest, crashes or leaves the screen) the state is
+absorbing and further inputs have no effect.
+
+States (``d = 11``): the 8 observations of LunarLander (x, y, vx, vy, angle, angular velocity,
+left leg contact, right leg contact; x is the horizontal offset from the pad centre, in units
+of half the screen width), two flags that become 1 once the episode ended by a crash (the
+body touched the ground or ``|x| >= 1``) or by coming to rest, and the fuel used so far
+(main-engine steps + 0.1 x side-engine steps).
+
+Features (``k = 5``; each "higher is better", then times ``feature_scale``), defined once on the
+trajectory (no shaping terms, nothing counted twice):
+
+* ``on_pad`` = ``-|x_T| / 0.2``: the final horizontal distance from the pad centre in units of
+  the pad's half-width (0 at the centre, -1 at the pad's edge);
+* ``landed`` = 1 if the lander came to rest, or stands on both legs at the end, without a
+  crash; else 0;
+* ``crashed`` = 1 if the episode ended in a crash; else 0;
+* ``soft`` = ``-speed`` at the first ground contact of a leg or the body (at the end if it never
+  touched down), in LunarLander's velocity units;
+* ``fuel`` = ``-(main-engine steps + 0.1 x side-engine steps) / horizon``.
+
+Hypotheses (``H = 3``): land on the pad centre (true), land anywhere, crash::
+
+    pad      = ( 1,  1, -1, 0.5, 0.2)
+    anywhere = ( 0,  1, -1, 0.5, 0.2)
+    crash    = ( 0, -1,  1, 0,   0.2)
+
+The simulated person flies a competent controller for their hypothesis (Gymnasium's heuristic
+lander controller, with its pad-centring terms for "pad", without them for "anywhere", engines
+off for "crash") limited by reaction time: the action is re-decided only every ``t_delay``
+steps (default 5 = 100 ms at 50 Hz) and held in between, from a random phase, and with
+probability ``slip`` a decision is a random action. Xi_H is that limited policy for every
+hypothesis, ``draws_per_hypothesis`` draws each; the demonstrators are Lavaworld's
+(``"boltzmann"`` picks, or ``"intended"``: always the true hypothesis' controller).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .._errors import ConfigError, ShapeError
+from .._validation import as_float_array, as_rng, check_finite_result, check_rationality
+from ._human import boltzmann_choice, demonstrator_indices
+from ._registry import MissingExtraError, Task
+
+__all__ = [
+    "LANDER_ACTIONS",
+    "LanderHuman",
+    "LanderModel",
+    "LanderParams",
+    "make_gym_env",
+    "make_lander",
+    "make_lander_intended",
+]
+
+#: The interface's inputs ``(main, side)`` of the four discrete actions, in action order.
+LANDER_ACTIONS = np.array([[0.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
+CONTROLLERS = ("pad", "anywhere", "crash")
+_PAD_HALF_WIDTH = 0.2  # helipad half-width in LunarLander's x units (2 of 10 half-screen units)
+
+
+def _gym() -> Any:
+    try:
+        import Box2D  # noqa: F401  (LunarLander needs it)
+        import gymnasium
+    except ImportError:
+        raise MissingExtraError(
+            "the lander task needs Gymnasium with Box2D: pip install 'choiceset[gym]'"
+        ) from None
+    return gymnasium
+
+
+@dataclass(frozen=True)
+class LanderParams:
+    """Lander configuration; every field has a documented default.
+
+    Attributes:
+        horizon: T, steps per episode (fixed length; absorbing after the episode ends).
+            Default 300.
+        feature_scale: common multiplier of the features. Default 2 (by the rule of
+            ``docs/tasks.md``: the best run of the person's choice set beats its median one by
+            about 5 nats under the true reward at beta = 1).
+        t_delay: the person re-decides the action every ``t_delay`` steps. Default 5.
+        slip: probability that a decision is a uniformly random action. Default 0.05.
+        draws_per_hypothesis: runs per hypothesis in Xi_H. Default 8.
+        true_index: index of the person's true hypothesis (0 = pad). Default 0.
+        demonstrator: ``"boltzmann"`` or ``"intended"`` (see the module docstring).
+        random_hold_max: longest hold (steps) of the random feasible input patterns. Default 20.
+    """
+
+    horizon: int = 300
+    feature_scale: float = 2.0
+    t_delay: int = 5
+    slip: float = 0.05
+    draws_per_hypothesis: int = 8
+    true_index: int = 0
+    demonstrator: str = "boltzmann"
+    random_hold_max: int = 20
+
+    def __post_init__(self) -> None:
+        def integer(name: str, lo: int, hi: int) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or not lo <= v <= hi:
+                raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
+            object.__setattr__(self, name, int(v))
+
+        integer("horizon", 2, 5000)
+        integer("t_delay", 1, 1000)
+        integer("draws_per_hypothesis", 1, 10_000)
+        integer("true_index", 0, len(CONTROLLERS) - 1)
+        integer("random_hold_max", 1, 10_000)
+        for name in ("feature_scale", "slip"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
+                raise ConfigError(f"{name} must be a finite number, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        if self.feature_scale <= 0:
+            raise ConfigError(f"feature_scale must be > 0, got {self.feature_scale}")
+        if not 0 <= self.slip <= 1:
+            raise ConfigError(f"slip must be in [0, 1], got {self.slip}")
+        if self.demonstrator not in ("boltzmann", "intended"):
+            raise ConfigError(
+                f"demonstrator must be one of boltzmann, intended, got {self.demonstrator!r}"
+            )
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LanderParams:
+        if not isinstance(data, dict):
+            raise ConfigError(f"lander params must be a mapping, got {type(data).__name__}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key in data:
+            if key not in known:
+                raise ConfigError(
+                    f"unknown lander parameter {key!r}; known: {', '.join(sorted(known))}"
+                )
+        return cls(**data)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _readonly(a: Any) -> np.ndarray:
+    out = np.array(a, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+def controller_action(s: np.ndarray, mode: str) -> int:
+    """The competent, unlimited action of controller ``mode`` at observation ``s`` (8,)."""
+    if mode == "crash":
+        return 0
+    if mode == "pad":  # Gymnasium's heuristic: point towards the centre, hover proportionally
+        angle_targ = s[0] * 0.5 + s[2] * 1.0
+        hover_targ = 0.55 * abs(s[0])
+    else:  # "anywhere": kill the drift and descend where it is
+        angle_targ = s[2] * 1.0
+        hover_targ = 0.0
+    angle_targ = min(0.4, max(-0.4, angle_targ))
+    angle_todo = (angle_targ - s[4]) * 0.5 - s[5] * 1.0
+    hover_todo = (hover_targ - s[1]) * 0.5 - s[3] * 0.5
+    if s[6] or s[7]:
+        angle_todo = 0.0
+        hover_todo = -s[3] * 0.5
+    if hover_todo > abs(angle_todo) and hover_todo > 0.05:
+        return 2
+    if angle_todo < -0.05:
+        return 3
+    if angle_todo > 0.05:
+        return 1
+    return 0
+
+
+@dataclass(frozen=True, eq=False)
+class LanderModel:
+    """What the robot knows about Lander (a :class:`~choiceset.tasks.TaskModel`)."""
+
+    params: LanderParams = field(default_factory=LanderParams)
+    horizon: int = field(init=False)
+    input_dim: int = field(init=False, default=2)
+    state_dim: int = field(init=False, default=11)
+    context_dim: int = field(init=False, default=1)
+    feature_names: tuple[str, ...] = field(
+        init=False, default=("on_pad", "landed", "crashed", "soft", "fuel")
+    )
+    hypotheses: np.ndarray = field(init=False, repr=False)
+    input_low: np.ndarray = field(init=False, repr=False)
+    input_high: np.ndarray = field(init=False, repr=False)
+    discrete_inputs: np.ndarray = field(init=False, repr=False)
+    _env: list[Any] = field(default_factory=list, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.params, LanderParams):
+            raise ConfigError("params must be a LanderParams")
+        fix = object.__setattr__
+        fix(self, "horizon", self.params.horizon)
+        fix(
+            self,
+            "hypotheses",
+            _readonly(
+                [[1.0, 1.0, -1.0, 0.5, 0.2], [0.0, 1.0, -1.0, 0.5, 0.2], [0.0, -1.0, 1.0, 0.0, 0.2]]
+            ),
+        )
+        fix(self, "input_low", _readonly([0.0, -1.0]))
+        fix(self, "input_high", _readonly([1.0, 1.0]))
+        fix(self, "discrete_inputs", _readonly(LANDER_ACTIONS))
+        _gym()  # fail early, naming the extra
+
+    # -- the simulator -------------------------------------------------------------------------
+    def env(self) -> Any:
+        """The model's LunarLander-v3 instance (created on first use, one per model)."""
+        if not self._env:
+            self._env.append(_gym().make("LunarLander-v3").unwrapped)
+        return self._env[0]
+
+    def _seed(self, context: Any) -> int:
+        ctx = as_float_array(context, "context", ndim=1)
+        if ctx.shape != (1,) or ctx[0] != np.round(ctx[0]) or not 0 <= ctx[0] < 2**32:
+            raise ShapeError(f"lander context is the (1,) integer reset seed, got {ctx}")
+        return int(ctx[0])
+
+    def sample_contexts(self, n: int, rng: Any) -> np.ndarray:
+        """``(n, 1)`` reset seeds (the terrain and the initial push), uniform in [0, 2^31)."""
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+            raise ConfigError(f"n must be an integer >= 0, got {n!r}")
+        return as_rng(rng).integers(0, 2**31, size=(int(n), 1)).astype(np.float64)
+
+    def actions(self, inputs: Any) -> np.ndarray:
+        """``(..., T)`` action indices of ``(..., T, 2)`` inputs (nearest discrete input)."""
+        u = as_float_array(inputs, "inputs")
+        if u.shape[-1] != 2:
+            raise ShapeError(f"lander inputs have 2 columns (main, side), got shape {u.shape}")
+        d = np.sum((u[..., None, :] - LANDER_ACTIONS) ** 2, axis=-1)
+        return np.argmin(d, axis=-1)
+
+    def _reset(self, seed: int) -> tuple[Any, np.ndarray]:
+        env = self.env()
+        obs, _ = env.reset(seed=seed)
+        return env, np.concatenate([np.asarray(obs, dtype=np.float64), [0.0, 0.0, 0.0]])
+
+    def _step(self, env: Any, x: np.ndarray, a: int) -> tuple[np.ndarray, bool]:
+        obs, _, terminated, truncated, _ = env.step(int(a))
+        o = np.asarray(obs, dtype=np.float64)
+        crashed = bool(env.game_over or abs(o[0]) >= 1.0)
+        rested = not env.lander.awake
+        done = bool(terminated or truncated or crashed or rested)
+        fuel = x[10] + (1.0 if a == 2 else 0.1 if a in (1, 3) else 0.0)
+        return np.concatenate([o, [float(crashed), float(rested and not crashed), fuel]]), done
+
+    def rollout(self, inputs: Any, context: Any) -> np.ndarray:
+        """``(B, T, 2)`` inputs -> ``(B, T + 1, 11)`` states, one replay from reset per row."""
+        u = as_float_array(inputs, "inputs")
+        if u.ndim != 3 or u.shape[1:] != (self.horizon, 2):
+            raise ShapeError(f"inputs must have shape (B, {self.horizon}, 2), got {u.shape}")
+        seed = self._seed(context)
+        acts = self.actions(u)
+        out = np.empty((u.shape[0], self.horizon + 1, self.state_dim))
+        for b in range(u.shape[0]):  # Box2D: one episode at a time
+            env, x = self._reset(seed)
+            out[b, 0] = x
+            done = False
+            for t in range(self.horizon):
+                if not done:
+                    x, done = self._step(env, x, acts[b, t])
+                out[b, t + 1] = x
+        return out
+
+    def run_policy(self, context: Any, policy: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Fly ``policy(t, state) -> action`` closed-loop: ``(T, 2)`` inputs, ``(T+1, 11)`` states.
+
+        The policy is called at every step until the episode ends; the inputs after that are
+        no-ops (they have no effect)."""
+        env, x = self._reset(self._seed(context))
+        states = np.empty((self.horizon + 1, self.state_dim))
+        acts = np.zeros(self.horizon, dtype=np.int64)
+        states[0] = x
+        done = False
+        for t in range(self.horizon):
+            if not done:
+                acts[t] = int(policy(t, x))
+                x, done = self._step(env, x, acts[t])
+            states[t + 1] = x
+        return LANDER_ACTIONS[acts], states
+
+    # -- features ------------------------------------------------------------------------------
+    def features(self, states: Any, context: Any) -> np.ndarray:
+        """``(B, T + 1, 11)`` states -> ``(B, 5)`` features (see the module docstring)."""
+        x = as_float_array(states, "states")
+        if x.ndim != 3 or x.shape[1:] != (self.horizon + 1, self.state_dim):
+            raise ShapeError(
+                f"states must have shape (B, {self.horizon + 1}, {self.state_dim}), got {x.shape}"
+            )
+        self._seed(context)
+        final = x[:, -1]
+        crashed = final[:, 8]
+        landed = np.where(crashed > 0, 0.0, np.maximum(final[:, 9], final[:, 6] * final[:, 7]))
+        contact = (x[:, 1:, 6] + x[:, 1:, 7] + x[:, 1:, 8]) > 0  # (B, T)
+        first = np.where(contact.any(axis=1), contact.argmax(axis=1) + 1, self.horizon)
+        at = x[np.arange(x.shape[0]), first]
+        speed = np.hypot(at[:, 2], at[:, 3])
+        on_pad = -np.abs(final[:, 0]) / _PAD_HALF_WIDTH
+        fuel = -final[:, 10] / self.horizon
+        f = np.stack([on_pad, landed, crashed, -speed, fuel], axis=1)
+        return check_finite_result(self.params.feature_scale * f, "lander features")
+
+    # -- what the robot can do -----------------------------------------------------------------
+    def linear_dynamics(self, context: Any) -> None:
+        """Box2D is not affine: ``None``."""
+        self._seed(context)
+        return None
+
+    def plan(self, weights: Any, context: Any) -> np.ndarray:
+        """The robot's best ``(T, 2)`` inputs for ``weights``: every controller flown without
+        the person's limits (no delay, no slips), the best under the weights wins."""
+        w = as_float_array(weights, "weights", ndim=1)
+        if w.shape != (5,):
+            raise ShapeError(f"weights must have shape (5,), got {w.shape}")
+        best, best_r = None, -np.inf
+        for mode in CONTROLLERS:
+            u, x = self.run_policy(context, lambda t, s, mode=mode: controller_action(s, mode))
+            r = float(self.features(x[None], context)[0] @ w)
+            if best is None or r > best_r:
+                best, best_r = u, r
+        assert best is not None
+        return best
+
+    def random_inputs(self, n: int, context: Any, rng: Any) -> np.ndarray:
+        """``(n, T, 2)`` random hold patterns: actions held for 1..``random_hold_max`` steps, the
+        main engine on with probability 1/2 and a side engine or none otherwise."""
+        self._seed(context)
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+            raise ConfigError(f"n must be an integer >= 0, got {n!r}")
+        g = as_rng(rng)
+        T = self.horizon
+        out = np.empty((int(n), T), dtype=np.int64)
+        for i in range(int(n)):
+            holds = g.integers(1, self.params.random_hold_max + 1, size=T)
+            acts = np.where(g.random(T) < 0.5, 2, g.choice([0, 1, 3], size=T))
+            out[i] = np.repeat(acts, holds)[:T]
+        return LANDER_ACTIONS[out]
+
+
+@dataclass(frozen=True, eq=False)
+class LanderHuman:
+    """The reaction-limited pilot (a :class:`~choiceset.tasks.SimulatedHuman`)."""
+
+    model: LanderModel
+    true_weights: np.ndarray
+
+    @property
+    def params(self) -> LanderParams:
+        return self.model.params
+
+    def limited_run(self, context: Any, mode: str, rng: np.random.Generator) -> np.ndarray:
+        """``(T, 2)`` inputs of one limited run of controller ``mode``: decisions every
+        ``t_delay`` steps from a random phase, held in between, each a slip with prob. ``slip``."""
+        p = self.params
+        phase = int(rng.integers(0, p.t_delay))
+        held = {"a": 0}
+
+        def policy(t: int, s: np.ndarray) -> int:
+            if (t + phase) % p.t_delay == 0 or t == 0:
+                if rng.random() < p.slip:
+                    held["a"] = int(rng.integers(0, 4))
+                else:
+                    held["a"] = controller_action(s, mode)
+            return held["a"]
+
+        return self.model.run_policy(context, policy)[0]
+
+    def choice_set(self, context: Any, rng: Any) -> np.ndarray:
+        """Xi_H: ``(H * draws, T, 2)``, the limited controller of every hypothesis,
+        hypothesis-major."""
+        g = as_rng(rng)
+        runs = [
+            self.limited_run(context, mode, g)
+            for mode in CONTROLLERS
+            for _ in range(self.params.draws_per_hypothesis)
+        ]
+        return np.stack(runs)
+
+    def rewards(self, inputs: Any, context: Any) -> np.ndarray:
+        x = self.model.rollout(inputs, context)
+        return self.model.features(x, context) @ self.true_weights
+
+    def demonstration_indices(self, rewards: Any, rationalities: Any, uniform: float) -> np.ndarray:
+        """Members of Xi_H demonstrated at each beta (see :func:`demonstrator_indices`)."""
+        p = self.params
+        return demonstrator_indices(
+            p.demonstrator, rewards, rationalities, uniform, p.true_index, p.draws_per_hypothesis
+        )
+
+    def demonstrate(self, context: Any, rationality: Any, rng: Any) -> np.ndarray:
+        """``(T, 2)`` one demonstration from a fresh Xi_H."""
+        beta = check_rationality(rationality)
+        g = as_rng(rng)
+        xi_h = self.choice_set(context, g)
+        u = g.random()
+        if self.params.demonstrator == "intended":
+            idx = int(self.demonstration_indices(None, [beta], u)[0])
+        else:
+            idx = int(boltzmann_choice(self.rewards(xi_h, context), beta, u))
+        return xi_h[idx]
+
+
+def make_lander(**params: Any) -> Task:
+    """Make the Lander task; keyword arguments override :class:`LanderParams` defaults."""
+    return _make(params, "lander-v0")
+
+
+def make_lander_intended(**params: Any) -> Task:
+    """Lander with the paper's demonstrator: always the true hypothesis' (limited) controller."""
+    return _make({"demonstrator": "intended", **params}, "lander-intended-v0")
+
+
+def _make(params: dict[str, Any], task_id: str) -> Task:
+    p = LanderParams.from_dict(params)
+    model = LanderModel(p)
+    human = LanderHuman(model, _readonly(model.hypotheses[p.true_index]))
+    return Task(
+        id=task_id,
+        model=model,
+        human=human,
+        true_index=p.true_index,
+        sample_contexts=model.sample_contexts,
+        params=p.to_dict(),
+    )
+
+
+def make_gym_env(task: Task | None = None, hypothesis: int | None = None) -> Any:
+    """The Lander task as a Gymnasium environment over the person's interface.
+
+    Observations are the task's ``(11,)`` states, actions ``Discrete(4)`` (LunarLander's), and
+    the reward is ``theta_h . Phi(xi)`` of the whole episode, given when it ends (landed,
+    crashed, left the screen, or ``horizon`` steps), for hypothesis ``h`` (default: the true
+    one); 0 at the other steps. ``reset(seed=s)`` flies context ``s`` (a fresh seed from the
+    environment's generator when ``s`` is None). Passes ``gymnasium.utils.env_checker``.
+    """
+    gym = _gym()
+    tk = task if task is not None else make_lander()
+    if not isinstance(tk.model, LanderModel):
+        raise ConfigError("make_gym_env needs a Lander task")
+    h = tk.true_index if hypothesis is None else int(hypothesis)
+    if not 0 <= h < tk.model.hypotheses.shape[0]:
+        raise ConfigError(f"hypothesis must be in [0, {tk.model.hypotheses.shape[0]}), got {h}")
+    model: LanderModel = tk.model
+    weights = np.asarray(model.hypotheses[h])
+
+    class LanderEnv(gym.Env):  # type: ignore[name-defined]
+        metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+
+        def __init__(self) -> None:
+            self.observation_space = gym.spaces.Box(-np.inf, np.inf, (11,), np.float64)
+            self.action_space = gym.spaces.Discrete(4)
+            self._states: list[np.ndarray] = []
+            self._ctx = np.zeros(1)
+
+        def reset(self, *, seed: int | None = None, options: dict | None = None) -> Any:
+            super().reset(seed=seed)
+            s = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31))
+            self._ctx = np.array([float(s)])
+            self._env, x = model._reset(s)
+            self._states = [x]
+            return x.copy(), {"context": self._ctx.copy()}
+
+        def step(self, action: Any) -> Any:
+            x, done = model._step(self._env, self._states[-1], int(action))
+            self._states.append(x)
+            end = done or len(self._states) > model.horizon
+            reward = 0.0
+            if end:
+                pad = [x] * (model.horizon + 1 - len(self._states))
+                xs = np.stack(self._states + pad)[None]
+                reward = float(model.features(xs, self._ctx)[0] @ weights)
+            return x.copy(), reward, bool(done), bool(end and not done), {}
+
+    return LanderEnv()

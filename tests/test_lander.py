@@ -1,0 +1,135 @@
+"""Lander (LunarLander-v3 through Box2D): replay, features, the limited pilot, generators."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gymnasium")
+pytest.importorskip("Box2D")
+
+import gymnasium as gym
+
+from choiceset import ConfigError, ShapeError
+from choiceset.generators import generate_counterfactuals, hold_segments
+from choiceset.tasks import Demonstration, make
+from choiceset.tasks.lander import LANDER_ACTIONS, controller_action, make_gym_env
+
+
+@pytest.fixture(scope="module")
+def task():
+    return make("lander-v0", draws_per_hypothesis=2)
+
+
+def test_rollout_replays_the_real_simulator_bit_for_bit(task):
+    m = task.model
+    ctx = np.array([12345.0])
+    u = m.random_inputs(3, ctx, 0)
+    X = m.rollout(u, ctx)
+    np.testing.assert_array_equal(X, m.rollout(u, ctx))  # replay from reset is exact
+    env = gym.make("LunarLander-v3").unwrapped  # a fresh simulator, the same actions
+    obs, _ = env.reset(seed=12345)
+    np.testing.assert_array_equal(np.asarray(obs, float), X[0, 0, :8])
+    for t, a in enumerate(m.actions(u[0])):
+        obs, _, term, trunc, _ = env.step(int(a))
+        np.testing.assert_array_equal(np.asarray(obs, float), X[0, t + 1, :8])
+        if term or trunc:
+            break
+    # absorbing after the episode ended
+    end = np.flatnonzero(X[0, :, 8] + X[0, :, 9])
+    if end.size:
+        assert np.all(X[0, end[0] :] == X[0, end[0]])
+
+
+def test_features_are_defined_on_the_trajectory(task):
+    m = task.model
+    ctx = np.array([7.0])
+    u, x = m.run_policy(ctx, lambda t, s: controller_action(s, "pad"))
+    f = m.features(x[None], ctx)[0] / m.params.feature_scale
+    final = x[-1]
+    assert f[0] == pytest.approx(-abs(final[0]) / 0.2)
+    assert f[1] == 1.0 and f[2] == 0.0  # the unlimited pad controller lands
+    fired = m.actions(u)
+    used = np.sum(fired == 2) + 0.1 * np.sum(np.isin(fired, [1, 3]))
+    assert f[4] == pytest.approx(-used / m.horizon)
+    _, crash = m.run_policy(ctx, lambda t, s: 0)  # engines off: a crash
+    fc = m.features(crash[None], ctx)[0] / m.params.feature_scale
+    assert fc[1] == 0.0 and fc[2] == 1.0 and fc[3] < f[3]  # hits harder than the landing
+
+
+def test_the_pilot_is_reaction_limited_and_deterministic(task):
+    h = task.human
+    ctx = np.array([99.0])
+    a = h.choice_set(ctx, np.random.default_rng(5))
+    np.testing.assert_array_equal(a, h.choice_set(ctx, np.random.default_rng(5)))
+    acts = task.model.actions(a)
+    x = task.model.rollout(a, ctx)
+    d = task.model.params.t_delay
+    for row, xs in zip(acts, x, strict=True):  # changes only at decision steps of one phase
+        ended = np.flatnonzero(xs[1:, 8] + xs[1:, 9])
+        stop = int(ended[0]) if ended.size else len(row)
+        changes = np.flatnonzero(row[1:stop] != row[: stop - 1]) + 1
+        if changes.size:
+            assert len({int(c) % d for c in changes}) == 1
+    # the paper's demonstrator flies the true hypothesis' controller at every beta
+    hi = make("lander-intended-v0", horizon=200, draws_per_hypothesis=2).human
+    idx = hi.demonstration_indices(np.arange(6.0), [0.0, 1.0, 50.0], 0.7)
+    assert np.all(idx == 1)  # draw 1 of hypothesis 0 (pad)
+
+
+def test_bad_inputs_and_params(task):
+    with pytest.raises(ShapeError, match="seed"):
+        task.model.rollout(np.zeros((1, 300, 2)), np.array([0.5]))
+    with pytest.raises(ShapeError, match="inputs"):
+        task.model.rollout(np.zeros((1, 10, 2)), np.array([1.0]))
+    with pytest.raises(ConfigError, match="t_delay"):
+        make("lander-v0", t_delay=0)
+    with pytest.raises(ConfigError, match="unknown lander parameter"):
+        make("lander-v0", wind=3)
+
+
+def test_gym_env_passes_the_checker():
+    from gymnasium.utils.env_checker import check_env
+
+    env = make_gym_env(make("lander-v0", horizon=60))
+    check_env(env, skip_render_check=True)
+    env.reset(seed=3)
+    total, done = 0.0, False
+    while not done:
+        _obs, r, term, trunc, _ = env.step(0)
+        total += r
+        done = term or trunc
+    assert total != 0.0  # the episode's reward comes at its end
+
+
+def test_sparse_switches_off_whole_segments_better_than_random(task):
+    m, h = task.model, task.human
+    rng = np.random.default_rng(11)
+    ctx = m.sample_contexts(1, rng)[0]
+    u = h.demonstrate(ctx, 1.0, rng)
+    demo = Demonstration(ctx, u, m.rollout(u[None], ctx)[0])
+    sp = generate_counterfactuals(demo, m, 0, kinds=("sparse",))
+    effort = np.sum(np.abs(u))
+    for i, f in enumerate(sp.meta["param"]):
+        v = sp.inputs[i]
+        assert np.all(np.isin(m.actions(v), [0, 1, 2, 3]))
+        assert np.all(np.abs(v) <= np.abs(u) + 1e-12)  # dominated: never more input
+        assert np.sum(np.abs(v)) == pytest.approx((1 - f) * effort, abs=1.0 + 1e-9)
+    # against random choices of the same amount of switched-off effort
+    segs = [(a, b) for a, b in hold_segments(u) if np.any(u[a] != 0)]
+    dist = np.sum((sp.states - demo.states[None]) ** 2, axis=(1, 2))
+    worse = 0
+    for _ in range(8):
+        v = u.copy()
+        need = 0.5 * effort
+        for j in rng.permutation(len(segs)):
+            a, b = segs[j]
+            if need <= 0:
+                break
+            k = min(b - a, int(np.ceil(need / np.sum(np.abs(u[a])))))
+            v[b - k : b] = 0.0
+            need -= k * np.sum(np.abs(u[a]))
+        x = m.rollout(v[None], ctx)[0]
+        worse += np.sum((x - demo.states) ** 2) >= dist[1] - 1e-9
+    assert worse >= 5  # the ranked greedy is at least as close as most random choices
+    assert set(LANDER_ACTIONS.sum(axis=1)) <= {0.0, 1.0, -1.0}
