@@ -11,7 +11,7 @@ $(BIN)/activate:
 
 # Main job: reproduce the paper's figures and claims into ./report
 run: $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/python -m pip install --quiet -e ".[gym]"
 	$(BIN)/choiceset reproduce --out report
 
 # Whole test suite (installs the test and ray extras)
@@ -31,7 +31,7 @@ bench: $(BIN)/activate
 
 # Regenerate the figures shown in docs/ from a fresh quick reproduction
 docs-figures: $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/python -m pip install --quiet -e ".[gym]"
 	rm -rf build/docs-report
 	$(BIN)/choiceset reproduce lavaworld lavaworld-intended --out build/docs-report
 	mkdir -p docs/figures

@@ -335,7 +335,7 @@ def test_manifest_reports_resolved_hyperparameters():
 
     config = load_spec("paper-quick").to_dict()
     hp = resolved_hyperparameters(config, skipped={"cartpole-v0", "lander-v0", "swarm-v0"})
-    task, intended = hp["tasks"]
+    task, intended = hp["tasks"][:2]
     assert task["id"] == "lavaworld-v0" and task["params"]["visibility_radius"] == 0.3
     assert intended["id"] == "lavaworld-intended-v0"
     assert intended["params"]["demonstrator"] == "intended"
@@ -343,3 +343,35 @@ def test_manifest_reports_resolved_hyperparameters():
     assert hp["learner_config"] == LearnerConfig().to_dict()
     config["experiment"]["kind"] = "synthetic"  # other cell kinds define their own configs
     assert resolved_hyperparameters(config, skipped=set()) == {}
+
+
+def test_a_task_can_have_its_own_repetitions(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        f"""learners = ["ours"]
+rationalities = [0.0, 1.0]
+n_demos = 1
+[experiment]
+repetitions = 3
+output = "{tmp_path / "res"}"
+kind = "synthetic"
+plugins = ["{Path(__file__).with_name("_experiments_plugin.py")}"]
+[[tasks]]
+id = "synthetic-v0"
+[[tasks]]
+id = "synthetic-v0"
+params = {{ level = 1 }}
+repetitions = 1
+"""
+    )
+    s = load_spec(spec)
+    assert [t.repetitions for t in s.tasks] == [None, 1]
+    cells = expand_cells(s)
+    assert len(cells) == 3 + 1
+    again = tmp_path / "again.toml"
+    again.write_text(s.to_toml())
+    assert load_spec(again).to_dict() == s.to_dict()
+    bad = spec.read_text().replace("repetitions = 1", "repetitions = 0")
+    spec.write_text(bad)
+    with pytest.raises(ConfigError, match=r"tasks\[1\].repetitions"):
+        load_spec(spec)

@@ -27,7 +27,7 @@ def test_rollout_replays_the_real_simulator_bit_for_bit(task):
     u = m.random_inputs(3, ctx, 0)
     X = m.rollout(u, ctx)
     np.testing.assert_array_equal(X, m.rollout(u, ctx))  # replay from reset is exact
-    env = gym.make("LunarLander-v3").unwrapped  # a fresh simulator, the same actions
+    env = gym.make("LunarLander-v3").unwrapped  # a fresh simulator (with its particles)
     obs, _ = env.reset(seed=12345)
     np.testing.assert_array_equal(np.asarray(obs, float), X[0, 0, :8])
     for t, a in enumerate(m.actions(u[0])):

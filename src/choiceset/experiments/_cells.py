@@ -115,8 +115,9 @@ def expand_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[str, An
     for entry in spec.tasks:
         if tasks is not None and entry.id not in tasks:
             continue
+        reps = getattr(entry, "repetitions", None) or spec.repetitions
         for gen in spec.generators:
-            for rep in range(spec.repetitions):
+            for rep in range(reps):
                 cells.append(
                     {
                         "schema": SCHEMA_VERSION,

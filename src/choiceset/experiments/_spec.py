@@ -69,18 +69,21 @@ _TOP_KEYS = {
     "theory",
 }
 _EXPERIMENT_KEYS = {"name", "seed", "repetitions", "output", "kind", "plugins"}
-_TASK_KEYS = {"id", "params", "optional"}
+_TASK_KEYS = {"id", "params", "optional", "repetitions"}
 _THEORY_KEYS = {"enabled", "num_worlds", "seed"}
 
 
 @dataclass(frozen=True)
 class TaskEntry:
-    """One ``[[tasks]]`` entry: a registered task id, its keyword parameters, and whether a
-    missing task/extra skips the entry (``optional``) instead of being an error."""
+    """One ``[[tasks]]`` entry: a registered task id, its keyword parameters, whether a
+    missing task/extra skips the entry (``optional``) instead of being an error, and its own
+    number of ``repetitions`` (``None``: the experiment's), for tasks whose cells cost much
+    more than the others'."""
 
     id: str
     params: dict[str, Any] = field(default_factory=dict)
     optional: bool = False
+    repetitions: int | None = None
 
 
 @dataclass(frozen=True)
@@ -154,7 +157,13 @@ class ExperimentSpec:
             "rationalities": list(self.rationalities),
             "n_demos": self.n_demos,
             "tasks": [
-                {"id": t.id, "params": dict(t.params), "optional": t.optional} for t in self.tasks
+                {
+                    "id": t.id,
+                    "params": dict(t.params),
+                    "optional": t.optional,
+                    **({"repetitions": t.repetitions} if t.repetitions is not None else {}),
+                }
+                for t in self.tasks
             ],
             "generators": [dict(g) for g in self.generators],
             "learner_config": dict(self.learner_config),
@@ -501,13 +510,20 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
         params = _table(src, f"{where}.params", t.get("params", {}))
         _check_int_bounds(src, f"{where}.params", params, "tasks.params")
         optional = _bool(src, f"{where}.optional", t.get("optional", False))
+        task_reps = (
+            None
+            if "repetitions" not in t
+            else _int(
+                src, f"{where}.repetitions", t["repetitions"], 1, LIMITS["experiment.repetitions"]
+            )
+        )
         resolved = _resolve_task_id(tid)
         if resolved is None and not optional:
             known = ", ".join(sorted(registered())) or "none"
             raise _err(src, f"{where}.id", f"unknown task {tid!r} (registered: {known})")
         if resolved is not None and kind == "repetition":
             _check_task_params(src, where, resolved, params)
-        tasks.append(TaskEntry(resolved or tid, dict(params), optional))
+        tasks.append(TaskEntry(resolved or tid, dict(params), optional, task_reps))
     ids = [(t.id, _canon(t.params)) for t in tasks]
     if len(set(ids)) != len(ids):
         raise _err(src, "tasks", "the same task id with the same params appears twice")
@@ -556,7 +572,7 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
         ),
         seed=_int(src, "theory.seed", th.get("seed", 0), 0, 2**63 - 1),
     )
-    n_cells = len(tasks) * len(gens) * reps
+    n_cells = len(gens) * sum(t.repetitions or reps for t in tasks)
     if n_cells > LIMITS["cells"]:
         raise _err(
             src,

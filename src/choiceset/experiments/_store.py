@@ -57,6 +57,9 @@ def _comparable(config: dict[str, Any]) -> dict[str, Any]:
     c = json.loads(json.dumps(config))
     for table, key in _FREE_KEYS:
         c.get(table, {}).pop(key, None)
+    for t in c.get("tasks", []):  # a task's own repetitions extend the sweep too
+        if isinstance(t, dict):
+            t.pop("repetitions", None)
     return c
 
 

@@ -150,6 +150,10 @@ def _finish(
 # -- sparse inputs (Eq. 5) ------------------------------------------------------------------
 
 
+#: Rollouts the discrete sparse search spends on scoring (groups of consecutive segments).
+DISCRETE_SPARSE_PROBES = 12
+
+
 def hold_segments(inputs: Any) -> list[tuple[int, int]]:
     """``[(start, stop), ...]`` the maximal runs of one held input of ``(T, m)`` inputs."""
     u = np.asarray(inputs)
@@ -166,10 +170,12 @@ def _sparse_discrete(
     Inside the dominated box an input can only be lowered to a smaller allowed input; the
     candidates are the demo's hold segments whose input has a smaller allowed one (e.g. an
     engine firing -> that engine off, the nearest allowed input to ``min(0, u) .. max(0, u)``
-    closest to 0). One batched rollout scores each segment alone: the increase of
-    ||xi - g(U)||^2 per unit of effort (||U||_1) it removes. For each effort fraction f the
-    best-ranked segments are switched off until (1 - f) of the effort is left (the last one
-    partly, from its end: the person lets go earlier). A ranked greedy, not the exact
+    closest to 0). The segments are split into at most :data:`DISCRETE_SPARSE_PROBES` groups of
+    consecutive ones and one batched rollout scores each group switched off alone: the increase
+    of ||xi - g(U)||^2 per unit of effort (||U||_1) it removes. For each effort fraction f the
+    segments of the best-ranked groups are switched off, in time order within a group, until
+    (1 - f) of the effort is left (the last one partly, from its end: the person lets go
+    earlier). A ranked greedy, not the exact
     combinatorial optimum: ``objective`` reports what it reached, and a test compares it with
     random segment choices. ``lambdas`` are not supported on this path (``ConfigError``).
     """
@@ -199,14 +205,19 @@ def _sparse_discrete(
     if not segs or effort <= 0:
         sols = [u.copy() for _ in params]
     else:
-        trial = np.repeat(u[None], len(segs), axis=0)
-        gain = np.empty(len(segs))
-        for i, (a, b, w) in enumerate(segs):
-            trial[i, a:b] = w
-            gain[i] = (b - a) * (np.sum(np.abs(u[a])) - np.sum(np.abs(w)))
+        # score at most DISCRETE_SPARSE_PROBES groups of consecutive segments (one rollout each)
+        groups = np.array_split(np.arange(len(segs)), min(len(segs), DISCRETE_SPARSE_PROBES))
+        trial = np.repeat(u[None], len(groups), axis=0)
+        gain = np.zeros(len(groups))
+        for gi, members in enumerate(groups):
+            for i in members:
+                a, b, w = segs[i]
+                trial[gi, a:b] = w
+                gain[gi] += (b - a) * (np.sum(np.abs(u[a])) - np.sum(np.abs(w)))
         X = model.rollout(trial, demo.context)
         cost = np.sum((np.asarray(X) - target[None]) ** 2, axis=(1, 2))
-        order = np.argsort(cost / np.maximum(gain, 1e-300), kind="stable")
+        rank = np.argsort(cost / np.maximum(gain, 1e-300), kind="stable")
+        order = [int(i) for g in rank for i in groups[g]]
         sols = []
         for f in params:
             v = u.copy()

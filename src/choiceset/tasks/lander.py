@@ -77,6 +77,13 @@ CONTROLLERS = ("pad", "anywhere", "crash")
 _PAD_HALF_WIDTH = 0.2  # helipad half-width in LunarLander's x units (2 of 10 half-screen units)
 
 
+class _NoParticle:
+    """Stands in for an exhaust particle: the impulse it would receive is dropped."""
+
+    def ApplyLinearImpulse(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
+
 def _gym() -> Any:
     try:
         import Box2D  # noqa: F401  (LunarLander needs it)
@@ -100,7 +107,7 @@ class LanderParams:
             about 5 nats under the true reward at beta = 1).
         t_delay: the person re-decides the action every ``t_delay`` steps. Default 5.
         slip: probability that a decision is a uniformly random action. Default 0.05.
-        draws_per_hypothesis: runs per hypothesis in Xi_H. Default 8.
+        draws_per_hypothesis: runs per hypothesis in Xi_H. Default 6.
         true_index: index of the person's true hypothesis (0 = pad). Default 0.
         demonstrator: ``"boltzmann"`` or ``"intended"`` (see the module docstring).
         random_hold_max: longest hold (steps) of the random feasible input patterns. Default 20.
@@ -110,7 +117,7 @@ class LanderParams:
     feature_scale: float = 2.0
     t_delay: int = 5
     slip: float = 0.05
-    draws_per_hypothesis: int = 8
+    draws_per_hypothesis: int = 6
     true_index: int = 0
     demonstrator: str = "boltzmann"
     random_hold_max: int = 20
@@ -225,9 +232,15 @@ class LanderModel:
 
     # -- the simulator -------------------------------------------------------------------------
     def env(self) -> Any:
-        """The model's LunarLander-v3 instance (created on first use, one per model)."""
+        """The model's LunarLander-v3 instance (created on first use, one per model).
+
+        Its exhaust particles (rendering only: they collide with the ground, never with the
+        lander, and draw no random numbers) are not created; the lander's trajectory is
+        bit-identical with and without them (tested) and a rollout is ~1.35x faster."""
         if not self._env:
-            self._env.append(_gym().make("LunarLander-v3").unwrapped)
+            env = _gym().make("LunarLander-v3").unwrapped
+            env._create_particle = lambda *args, **kwargs: _NoParticle()
+            self._env.append(env)
         return self._env[0]
 
     def _seed(self, context: Any) -> int:
