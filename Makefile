@@ -14,9 +14,9 @@ run: $(BIN)/activate
 	$(BIN)/python -m pip install --quiet -e .
 	$(BIN)/choiceset reproduce --out report
 
-# Whole test suite (installs the test and ray extras)
+# Whole test suite (installs the test, ray and gym extras)
 test: $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[test,ray]"
+	$(BIN)/python -m pip install --quiet -e ".[test,ray,gym]"
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q -n 2

@@ -72,9 +72,73 @@ def noisy_reference(demo: Demonstration, model: TaskModel, cfg: NoisyConfig) -> 
 # -- noisy deformations ---------------------------------------------------------------------
 
 
+#: Slips of one discrete noisy counterfactual per unit of ``NoisyConfig.scales`` (scale 4 = 1).
+SLIPS_PER_SCALE = 0.25
+
+
+def discrete_slips(inputs: Any, n_slips: int, rng: np.random.Generator, allowed: Any) -> np.ndarray:
+    """``(T, m)`` discrete inputs with ``n_slips`` timing slips at the demo's own switches.
+
+    A slip picks one switching time t of the inputs (u_t != u_{t-1}) at random and moves it by
+    a step count drawn uniformly from {-2, -1, 1, 2}: later (the previous input is held longer)
+    or earlier (the new input is sent sooner), as a person's reaction jitters. Inputs without
+    a switch get, per slip, one random step replaced by another row of ``allowed``. Slips are
+    applied one after another; every value stays one the demonstration used (or a row of
+    ``allowed``), so the result is on the grid.
+    """
+    u = np.array(inputs, dtype=np.float64, copy=True)
+    A = np.asarray(allowed, dtype=np.float64)
+    T = u.shape[0]
+    for _ in range(int(n_slips)):
+        switches = np.flatnonzero(np.any(u[1:] != u[:-1], axis=1)) + 1
+        if switches.size == 0:
+            t = int(rng.integers(T))
+            others = [a for a in A if not np.array_equal(a, u[t])]
+            if others:
+                u[t] = others[int(rng.integers(len(others)))]
+            continue
+        t = int(switches[rng.integers(switches.size)])
+        k = int(rng.choice([-2, -1, 1, 2]))
+        if k > 0:
+            u[t : min(T, t + k)] = u[t - 1]
+        else:
+            u[max(0, t + k) : t] = u[t]
+    return u
+
+
+def _noisy_discrete(
+    demo: Demonstration, model: TaskModel, rng: np.random.Generator, cfg: NoisyConfig, source: int
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    """Discrete interface: noisy = timing slips at the demo's switches (:func:`discrete_slips`),
+    ``max(1, round(SLIPS_PER_SCALE * scale))`` slips per counterfactual (1, 2, 4 by default)."""
+    fr = np.repeat(np.asarray(cfg.scales), cfg.samples)
+    allowed = np.asarray(model.discrete_inputs, dtype=np.float64)
+    u_demo = C.make_feasible(model, demo.inputs[None])[0]
+    n_slips = np.maximum(1, np.round(SLIPS_PER_SCALE * fr)).astype(int)
+    U = np.stack([discrete_slips(u_demo, n, rng, allowed) for n in n_slips])
+    U = C.make_feasible(model, U)
+    X = model.rollout(U, demo.context)
+    dist = np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2))
+    achieved = np.sum(np.any(U != u_demo[None], axis=2), axis=1).astype(np.float64)
+    b = fr.size
+    cols: dict[str, list[Any]] = {
+        "generator": ["noisy"] * b,
+        "param_name": ["slips"] * b,
+        "param": [float(n) for n in n_slips],
+        "lam": [np.nan] * b,
+        "objective": list(dist),
+        "source_demo": [source] * b,
+        "achieved": list(achieved),  # steps whose input changed
+        "certificate": [np.nan] * b,
+    }
+    return U, cols
+
+
 def _noisy(
     demo: Demonstration, model: TaskModel, rng: np.random.Generator, cfg: NoisyConfig, source: int
 ) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    if model.discrete_inputs is not None:
+        return _noisy_discrete(demo, model, rng, cfg, source)
     T, m = int(model.horizon), int(model.input_dim)
     fr = np.repeat(np.asarray(cfg.scales), cfg.samples)  # (B,)
     Z = rng.standard_normal((fr.size, T, m))  # sigma: one draw per counterfactual
@@ -149,6 +213,28 @@ def _finish(
 # -- sparse inputs (Eq. 5) ------------------------------------------------------------------
 
 
+def _has_sparser_input(demo: Demonstration, model: TaskModel) -> bool:
+    """Whether some step could send less input inside the dominated box.
+
+    Continuous interfaces always can. A discrete one can only if, at some step, an allowed
+    input other than the demo's own lies in the box min(0, u_t) <= u' <= max(0, u_t) (per
+    axis). With two actions of opposite sign and no "off" (Cartpole's push left / push right)
+    none does, and Eq. 5 degenerates: the sparse generator then returns no counterfactuals.
+    """
+    if model.discrete_inputs is None:
+        return True
+    A = np.asarray(model.discrete_inputs, dtype=np.float64)
+    u = C.make_feasible(model, demo.inputs[None])[0]  # (T, m) on the grid
+    lo, hi = np.minimum(0.0, u), np.maximum(0.0, u)
+    inside = np.all((A[None] >= lo[:, None] - 1e-12) & (A[None] <= hi[:, None] + 1e-12), axis=2)
+    other = np.any(A[None] != u[:, None], axis=2)
+    return bool(np.any(inside & other))
+
+
+def _empty(model: TaskModel) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    return np.zeros((0, int(model.horizon), int(model.input_dim))), C.empty_columns()
+
+
 def _sparse(
     demo: Demonstration, model: TaskModel, cfg: SparseConfig, source: int
 ) -> tuple[np.ndarray, dict[str, list[Any]]]:
@@ -156,6 +242,8 @@ def _sparse(
     low, high = C.flat_bounds(model)
     target = demo.states.reshape(-1)
     u_demo = np.clip(demo.inputs.reshape(-1), low, high)
+    if cfg.dominated and not _has_sparser_input(demo, model):
+        return _empty(model)  # a discrete interface with nothing "less" than the demo's inputs
     if cfg.dominated:  # never more than the person did, where and how they did it
         low, high = np.minimum(0.0, u_demo), np.maximum(0.0, u_demo)
     effort = float(np.sum(np.abs(demo.inputs)))
@@ -499,8 +587,10 @@ def generate_counterfactuals(
 
 __all__ = [
     "KINDS",
+    "SLIPS_PER_SCALE",
     "causal_filter_matrix",
     "consistent_inputs",
+    "discrete_slips",
     "generate_counterfactuals",
     "input_noise_level",
     "noisy_deformations",

@@ -26,6 +26,18 @@ register(
     description="Lavaworld with the paper's simulated person: always aims at the true reward, "
     "blends toward it by 0.1 per step once the lava is seen; beta enters only the learner.",
 )
+register(
+    "cartpole-v0",
+    "choiceset.tasks.cartpole:make_cartpole",
+    description="Gymnasium's CartPole-v1 dynamics (pure NumPy), 200 steps; the person keeps the "
+    "pole upright but re-decides only every 7 steps (140 ms) and slips (Boltzmann picks).",
+)
+register(
+    "cartpole-intended-v0",
+    "choiceset.tasks.cartpole:make_cartpole_intended",
+    description="Cartpole with the paper's simulated person: always aims at the true reward "
+    "(upright) with the same reaction limit; beta enters only the learner.",
+)
 
 __all__ = [
     "Demonstration",

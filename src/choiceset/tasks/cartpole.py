@@ -1,0 +1,591 @@
+"""Cartpole: Gymnasium's CartPole-v1 dynamics over a fixed horizon, a person who reacts late.
+
+Dynamics (pure NumPy, step for step those of ``gymnasium.make("CartPole-v1")``): state
+``s = (x, x_dot, theta, theta_dot)``, explicit Euler with ``tau = 0.02`` s, gravity 9.8, cart
+mass 1.0, pole mass 0.1, pole half-length 0.5. The person's interface has two actions, push
+left or push right, as in Gymnasium (there is no "no push"); the input is a 1-D value ``u`` in
+``[-1, 1]`` with ``discrete_inputs = [[-1], [1]]`` and force ``10 u`` (``u = +1`` is
+Gymnasium's action 1). There is no termination: every episode lasts ``horizon`` steps (the
+pole may fall and swing; the features score that).
+
+Features (k = 4), each the fraction of the T steps ``t = 1 .. T`` at which the state is in a
+band, times ``feature_scale``:
+
+* ``upright``: ``|theta| < 12 deg`` (Gymnasium's failure angle);
+* ``tilted``: ``12 deg <= theta < 18 deg`` (a band of width 6 deg centred on pi / 12 = 15 deg,
+  disjoint from ``upright``);
+* ``left``: the cart is more than ``side_margin`` (0.5 m) left of the centre, ``x < -0.5``;
+* ``right``: ``x > 0.5``.
+
+Hypotheses: the four unit vectors, "keep the pole upright" (the person's true reward), "hold it
+tilted at about pi / 12", "drive left", "drive right". The context is the initial state, drawn
+as in Gymnasium's ``reset``: uniform in ``[-0.05, 0.05]^4``.
+
+The robot's planner is a search over a library of closed-loop controllers (bang-bang LQR
+toward upright set points at several cart positions, angle-holding controllers for several
+tilts, constant pushes), all rolled out in one batch; the best one under the weights wins.
+The simulated person (:class:`CartpoleHuman`) runs the planner's controller for the reward
+they pursue, but re-decides their action only every ``reaction_steps`` steps (7 = 140 ms) and
+holds it in between, and slips (sends the other action) with probability ``slip_prob`` per
+decision. Their choice set Xi_H is that limited policy for every hypothesis,
+``draws_per_hypothesis`` draws each (the slips and the phase of the reaction clock are the
+randomness). Two demonstrators, as in Lavaworld: ``"boltzmann"`` (``cartpole-v0``) and
+``"intended"`` (``cartpole-intended-v0``, always a draw aimed at the true reward).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .._errors import ConfigError, ShapeError
+from .._validation import as_float_array, as_rng, check_finite_result, check_rationality
+from ._human import boltzmann_choice
+from ._registry import MissingExtraError, Task
+
+__all__ = [
+    "DEMONSTRATORS",
+    "CartpoleHuman",
+    "CartpoleModel",
+    "CartpoleParams",
+    "choice_set_spread",
+    "make_cartpole",
+    "make_cartpole_intended",
+    "make_gym_env",
+]
+
+#: How a Cartpole demonstration is drawn from the person's choice set.
+DEMONSTRATORS = ("boltzmann", "intended")
+
+# Gymnasium CartPole-v1 constants (gymnasium/envs/classic_control/cartpole.py)
+GRAVITY = 9.8
+MASSCART = 1.0
+MASSPOLE = 0.1
+TOTAL_MASS = MASSPOLE + MASSCART
+LENGTH = 0.5  # half the pole's length
+POLEMASS_LENGTH = MASSPOLE * LENGTH
+FORCE_MAG = 10.0
+TAU = 0.02
+
+UPRIGHT_ANGLE = 12 * 2 * np.pi / 360  # Gymnasium's theta_threshold_radians
+TILT_LOW, TILT_HIGH = UPRIGHT_ANGLE, 18 * 2 * np.pi / 360  # band centred on pi / 12
+
+
+@dataclass(frozen=True)
+class CartpoleParams:
+    """Cartpole configuration; every field has a documented default.
+
+    Attributes:
+        horizon: T, number of inputs (T + 1 states). Default 200 (4 s; Gymnasium's CartPole-v0
+            limit, no termination before it).
+        side_margin: the ``left`` / ``right`` features count steps with ``x < -side_margin`` /
+            ``x > side_margin``. Default 0.5 m.
+        feature_scale: common multiplier of the four features (nats per unit at beta = 1).
+            Default 8.5, by the rule of docs/tasks.md: the best trajectory of the person's
+            choice set beats its median one by about 5 nats under the true reward at beta = 1
+            (see :func:`choice_set_spread`).
+        true_hypothesis: index of the person's true reward among (upright, tilted, left,
+            right). Default 0 (upright).
+        reaction_steps: the person re-decides their action every this many steps and holds it
+            in between. Default 7 (140 ms).
+        slip_prob: probability that a decision sends the other action. Default 0.05.
+        draws_per_hypothesis: draws of the limited policy per hypothesis in the choice set
+            (M = 4 * draws). Default 20.
+        demonstrator: ``"boltzmann"`` (default; a Boltzmann-rational pick from Xi_H) or
+            ``"intended"`` (a draw aimed at the true reward whatever beta).
+    """
+
+    horizon: int = 200
+    side_margin: float = 0.5
+    feature_scale: float = 8.5
+    true_hypothesis: int = 0
+    reaction_steps: int = 7
+    slip_prob: float = 0.05
+    draws_per_hypothesis: int = 20
+    demonstrator: str = "boltzmann"
+
+    def __post_init__(self) -> None:
+        def integer(name: str, minimum: int) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or int(v) < minimum:
+                raise ConfigError(f"{name} must be an integer >= {minimum}, got {v!r}")
+            object.__setattr__(self, name, int(v))
+
+        def real(name: str) -> float:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
+                raise ConfigError(f"{name} must be a number, got {v!r}")
+            if not np.isfinite(float(v)):
+                raise ConfigError(f"{name} must be finite, got {v!r}")
+            object.__setattr__(self, name, float(v))
+            return float(v)
+
+        integer("horizon", 2)
+        integer("true_hypothesis", 0)
+        integer("reaction_steps", 1)
+        integer("draws_per_hypothesis", 1)
+        if self.true_hypothesis > 3:
+            raise ConfigError(f"true_hypothesis must be in 0..3, got {self.true_hypothesis}")
+        if real("side_margin") < 0:
+            raise ConfigError(f"side_margin must be >= 0, got {self.side_margin}")
+        if real("feature_scale") <= 0:
+            raise ConfigError(f"feature_scale must be > 0, got {self.feature_scale}")
+        if not 0 <= real("slip_prob") <= 1:
+            raise ConfigError(f"slip_prob must be in [0, 1], got {self.slip_prob}")
+        if self.demonstrator not in DEMONSTRATORS:
+            raise ConfigError(
+                f"demonstrator must be one of {', '.join(DEMONSTRATORS)}, got {self.demonstrator!r}"
+            )
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> CartpoleParams:
+        """Build from a mapping; unknown keys raise ConfigError naming the key."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"cartpole params must be a mapping, got {type(data).__name__}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key in data:
+            if key not in known:
+                raise ConfigError(
+                    f"unknown cartpole parameter {key!r}; known: {', '.join(sorted(known))}"
+                )
+        return cls(**data)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _readonly(a: Any) -> np.ndarray:
+    arr = np.array(a, dtype=np.float64)
+    arr.setflags(write=False)
+    return arr
+
+
+def step(state: np.ndarray, u: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """One Euler step of CartPole-v1, batched: ``(B, 4)`` states, ``(B,)`` inputs in [-1, 1].
+
+    The operations are those of Gymnasium's ``CartPoleEnv.step`` in the same order (force
+    ``10 u``), so ``u = +-1`` reproduces it to rounding. ``out`` (``(B, 4)``) receives the
+    new state when given.
+    """
+    x, x_dot, theta, theta_dot = state[:, 0], state[:, 1], state[:, 2], state[:, 3]
+    force = FORCE_MAG * u
+    costheta = np.cos(theta)
+    sintheta = np.sin(theta)
+    temp = (force + POLEMASS_LENGTH * np.square(theta_dot) * sintheta) / TOTAL_MASS
+    thetaacc = (GRAVITY * sintheta - costheta * temp) / (
+        LENGTH * (4.0 / 3.0 - MASSPOLE * np.square(costheta) / TOTAL_MASS)
+    )
+    xacc = temp - POLEMASS_LENGTH * thetaacc * costheta / TOTAL_MASS
+    if out is None:
+        out = np.empty_like(state)
+    out[:, 0] = x + TAU * x_dot
+    out[:, 1] = x_dot + TAU * xacc
+    out[:, 2] = theta + TAU * theta_dot
+    out[:, 3] = theta_dot + TAU * thetaacc
+    return out
+
+
+def _lqr_gain() -> np.ndarray:
+    """``(4,)`` discrete-time LQR gain of the upright linearisation: ``u = -K s``.
+
+    Q = diag(1, 1, 10, 1), R = 1 on the linearised Euler map (force 10 u).
+    """
+    from scipy.linalg import solve_discrete_are
+
+    a_den = LENGTH * (4.0 / 3.0 - MASSPOLE / TOTAL_MASS)
+    # theta_acc = (g theta - F / M) / a_den ; x_acc = F / M - ml theta_acc / M
+    dth_dth = GRAVITY / a_den
+    dth_du = -FORCE_MAG / TOTAL_MASS / a_den
+    dx_dth = -POLEMASS_LENGTH * dth_dth / TOTAL_MASS
+    dx_du = FORCE_MAG / TOTAL_MASS - POLEMASS_LENGTH * dth_du / TOTAL_MASS
+    a = np.eye(4) + TAU * np.array(
+        [[0, 1, 0, 0], [0, 0, dx_dth, 0], [0, 0, 0, 1], [0, 0, dth_dth, 0]], dtype=np.float64
+    )
+    b = TAU * np.array([[0.0], [dx_du], [0.0], [dth_du]])
+    q, r = np.diag([1.0, 1.0, 10.0, 1.0]), np.array([[1.0]])
+    p = solve_discrete_are(a, b, q, r)
+    k = np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
+    return k[0]
+
+
+@dataclass(frozen=True, eq=False)
+class CartpoleModel:
+    """What the robot knows about Cartpole (implements :class:`~choiceset.tasks.TaskModel`).
+
+    Shapes: T = ``horizon``, m = 1, d = 4, k = 4 features, c = 4 (the initial state), H = 4.
+
+    The controller library (:attr:`controllers`, ``(L, 6)`` rows ``(kx, kv, kth, kw, x_ref,
+    th_ref)`` plus :attr:`constant_inputs`) is what :meth:`plan` searches; a controller sends
+    ``sign(-(kx (x - x_ref) + kv x_dot + kth (theta - th_ref) + kw theta_dot))`` (``+1`` on
+    ties); a constant controller always sends the same action.
+    """
+
+    params: CartpoleParams = field(default_factory=CartpoleParams)
+    horizon: int = field(init=False)
+    input_dim: int = field(init=False, default=1)
+    state_dim: int = field(init=False, default=4)
+    context_dim: int = field(init=False, default=4)
+    feature_names: tuple[str, ...] = field(
+        init=False, default=("upright", "tilted", "left", "right")
+    )
+    hypotheses: np.ndarray = field(init=False, repr=False)
+    input_low: np.ndarray = field(init=False, repr=False)
+    input_high: np.ndarray = field(init=False, repr=False)
+    discrete_inputs: np.ndarray | None = field(init=False, repr=False)
+    controllers: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        p = self.params
+        if not isinstance(p, CartpoleParams):
+            raise ConfigError("params must be a CartpoleParams")
+        fix = object.__setattr__
+        fix(self, "horizon", p.horizon)
+        fix(self, "hypotheses", _readonly(np.eye(4)))
+        fix(self, "input_low", _readonly([-1.0]))
+        fix(self, "input_high", _readonly([1.0]))
+        fix(self, "discrete_inputs", _readonly([[-1.0], [1.0]]))
+        fix(self, "controllers", _readonly(self._library()))
+
+    # ------------------------------------------------------------------ controllers
+    @staticmethod
+    def _library() -> np.ndarray:
+        """Closed-loop bang-bang controllers: upright LQR at cart set points and tilt holders.
+
+        Rows ``(kx, kv, kth, kw, x_ref, th_ref)``; the last two rows are the constant pushes
+        (left, right), encoded with all gains 0 and ``x_ref = -1`` / ``+1`` as the action.
+        """
+        k = _lqr_gain()
+        rows = [[*k, x_ref, 0.0] for x_ref in (0.0, -1.0, -2.0, 1.0, 2.0)]
+        # angle holders: PD on theta about th_ref, no cart-position feedback (the cart must
+        # keep accelerating to hold a tilt)
+        for th_ref in (np.pi / 12, np.pi / 15, np.pi / 10):
+            rows.append([0.0, 0.0, k[2], k[3], 0.0, th_ref])
+        rows += [[0.0, 0.0, 0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 0.0, 0.0, 1.0, 0.0]]
+        return np.asarray(rows, dtype=np.float64)
+
+    def decide(self, controller: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """``(B,)`` actions in {-1, +1} of controllers ``(B, 6)`` at states ``(B, 4)``."""
+        c = controller
+        err = (
+            c[:, 0] * (state[:, 0] - c[:, 4])
+            + c[:, 1] * state[:, 1]
+            + c[:, 2] * (state[:, 2] - c[:, 5])
+            + c[:, 3] * state[:, 3]
+        )
+        const = np.all(c[:, :4] == 0, axis=1)
+        act = np.where(-err >= 0, 1.0, -1.0)
+        return np.where(const, np.where(c[:, 4] >= 0, 1.0, -1.0), act)
+
+    def run_controllers(
+        self,
+        controllers: np.ndarray,
+        context: Any,
+        reaction_steps: int = 1,
+        phase: np.ndarray | None = None,
+        slips: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """``(B, T, 1)`` inputs of ``B`` closed-loop controllers, optionally limited.
+
+        Args:
+            controllers: ``(B, 6)`` rows of the library format.
+            context: ``(4,)`` initial state.
+            reaction_steps: decisions only at steps ``t`` with ``(t + phase) % reaction_steps
+                == 0`` (and at t = 0); the action is held in between.
+            phase: ``(B,)`` ints, the reaction clock's phase (default 0).
+            slips: ``(B, T)`` bools: a decision taken at a step where this is True sends the
+                other action.
+        """
+        s0 = self._context(context)
+        c = np.asarray(controllers, dtype=np.float64)
+        b, t_len = c.shape[0], self.horizon
+        ph = np.zeros(b, dtype=np.int64) if phase is None else np.asarray(phase, dtype=np.int64)
+        sl = np.zeros((b, t_len), dtype=bool) if slips is None else np.asarray(slips, dtype=bool)
+        state = np.broadcast_to(s0, (b, 4)).copy()
+        u = np.zeros((b, t_len, 1))
+        act = np.zeros(b)
+        for t in range(t_len):
+            due = ((t + ph) % reaction_steps == 0) | (t == 0)
+            new = self.decide(c, state)
+            new = np.where(sl[:, t], -new, new)
+            act = np.where(due, new, act)
+            u[:, t, 0] = act
+            state = step(state, act)
+        return u
+
+    def controller_for(self, weights: Any, context: Any) -> np.ndarray:
+        """``(6,)`` the library controller whose rollout scores best under ``weights``."""
+        theta = self._weights(weights)
+        u = self.run_controllers(self.controllers, context)
+        r = self.features(self.rollout(u, context), context) @ theta
+        return np.asarray(self.controllers[int(np.argmax(r))])  # first on ties
+
+    # ------------------------------------------------------------------ protocol
+    def _context(self, context: Any) -> np.ndarray:
+        ctx = as_float_array(context, "context", ndim=1)
+        if ctx.shape != (4,):
+            raise ShapeError(f"cartpole context is the (4,) initial state, got {ctx.shape}")
+        return ctx
+
+    def _weights(self, weights: Any) -> np.ndarray:
+        theta = as_float_array(weights, "weights", ndim=1)
+        if theta.shape != (4,):
+            raise ShapeError(f"weights must have shape (4,), got {theta.shape}")
+        return theta
+
+    def sample_contexts(self, n: int, rng: Any) -> np.ndarray:
+        """``(n, 4)`` initial states, uniform in ``[-0.05, 0.05]^4`` (Gymnasium's reset)."""
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+            raise ConfigError(f"n must be an integer >= 0, got {n!r}")
+        return as_rng(rng).uniform(-0.05, 0.05, size=(int(n), 4))
+
+    def rollout(self, inputs: Any, context: Any) -> np.ndarray:
+        """Dynamics: ``(B, T, 1)`` inputs in [-1, 1] -> ``(B, T + 1, 4)`` states (batched)."""
+        s0 = self._context(context)
+        u = as_float_array(inputs, "inputs")
+        if u.ndim != 3 or u.shape[1:] != (self.horizon, 1):
+            raise ShapeError(f"inputs must have shape (B, {self.horizon}, 1), got {u.shape}")
+        u = np.clip(u[..., 0], -1.0, 1.0)
+        b = u.shape[0]
+        out = np.empty((b, self.horizon + 1, 4))
+        out[:, 0] = s0
+        for t in range(self.horizon):
+            step(out[:, t], u[:, t], out[:, t + 1])
+        return out
+
+    def features(self, states: Any, context: Any) -> np.ndarray:
+        """Phi: ``(B, T + 1, 4)`` -> ``(B, 4)`` fractions of steps 1..T in each band, scaled."""
+        self._context(context)
+        x = as_float_array(states, "states")
+        if x.ndim != 3 or x.shape[1:] != (self.horizon + 1, 4):
+            raise ShapeError(f"states must have shape (B, {self.horizon + 1}, 4), got {x.shape}")
+        pos, th = x[:, 1:, 0], x[:, 1:, 2]
+        m = self.params.side_margin
+        phi = np.stack(
+            [
+                np.mean(np.abs(th) < UPRIGHT_ANGLE, axis=1),
+                np.mean((th >= TILT_LOW) & (th < TILT_HIGH), axis=1),
+                np.mean(pos < -m, axis=1),
+                np.mean(pos > m, axis=1),
+            ],
+            axis=1,
+        )
+        return check_finite_result(self.params.feature_scale * phi, "cartpole features")
+
+    def linear_dynamics(self, context: Any) -> None:
+        """``None``: the dynamics are nonlinear."""
+        self._context(context)
+        return None
+
+    def plan(self, weights: Any, context: Any) -> np.ndarray:
+        """Best ``(T, 1)`` inputs for ``weights``: the best controller of the library, run
+        open loop from the known initial state (the dynamics are deterministic)."""
+        ctx = self._context(context)
+        c = self.controller_for(weights, ctx)
+        return check_finite_result(self.run_controllers(c[None], ctx)[0], "cartpole plan")
+
+    def random_inputs(self, n: int, context: Any, rng: Any) -> np.ndarray:
+        """``(n, T, 1)`` random hold patterns of +-1: each trajectory draws a mean hold length
+        log-uniform in [1, 50] steps and a bias p(+1) uniform in [0, 1], then holds each action
+        for a geometric number of steps of that mean."""
+        self._context(context)
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+            raise ConfigError(f"n must be an integer >= 0, got {n!r}")
+        g = as_rng(rng)
+        n, t_len = int(n), self.horizon
+        mean_hold = np.exp(g.uniform(0.0, np.log(50.0), size=(n, 1)))
+        p_right = g.uniform(0.0, 1.0, size=(n, 1))
+        switch = g.random((n, t_len)) < 1.0 / mean_hold
+        switch[:, 0] = True
+        pick = np.where(g.random((n, t_len)) < p_right, 1.0, -1.0)
+        first = np.where(switch, np.arange(t_len), 0)
+        start = np.maximum.accumulate(first, axis=1)  # step at which the segment began
+        u = np.take_along_axis(pick, start, axis=1)
+        return u[..., None]
+
+
+@dataclass(frozen=True, eq=False)
+class CartpoleHuman:
+    """The reaction-time-limited person (implements :class:`~choiceset.tasks.SimulatedHuman`).
+
+    For the reward they pursue they run the planner's controller (:meth:`CartpoleModel.
+    controller_for`, cached per context), but decide only every ``reaction_steps`` steps (at a
+    random phase of their reaction clock) and hold the action in between; each decision slips
+    to the other action with probability ``slip_prob``.
+    """
+
+    model: CartpoleModel
+    true_weights: np.ndarray
+    _plans: dict[bytes, np.ndarray] = field(default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        w = as_float_array(self.true_weights, "true_weights", ndim=1)
+        if w.shape != (4,):
+            raise ShapeError(f"true_weights must have shape (4,), got {w.shape}")
+        object.__setattr__(self, "true_weights", _readonly(w))
+
+    @property
+    def params(self) -> CartpoleParams:
+        return self.model.params
+
+    def controllers(self, context: Any) -> np.ndarray:
+        """``(H, 6)`` the controller the person would run for each hypothesis (cached)."""
+        ctx = self.model._context(context)
+        key = ctx.tobytes()
+        if key not in self._plans:
+            if len(self._plans) >= 4096:
+                self._plans.clear()
+            c = np.stack([self.model.controller_for(w, ctx) for w in self.model.hypotheses])
+            self._plans[key] = _readonly(c)
+        return self._plans[key]
+
+    def trajectories(self, context: Any, hypothesis: Any, rng: Any) -> np.ndarray:
+        """``(B, T, 1)`` limited-policy inputs for hypothesis indices ``(B,)``."""
+        g = as_rng(rng)
+        h = np.asarray(hypothesis, dtype=np.int64).reshape(-1)
+        p = self.params
+        phase = g.integers(0, p.reaction_steps, size=h.size)
+        slips = g.random((h.size, self.model.horizon)) < p.slip_prob
+        return self.model.run_controllers(
+            self.controllers(context)[h], context, p.reaction_steps, phase, slips
+        )
+
+    def choice_set(self, context: Any, rng: Any) -> np.ndarray:
+        """Xi_H: ``(M, T, 1)``, M = 4 * draws_per_hypothesis, hypothesis-major order."""
+        n_h = self.model.hypotheses.shape[0]
+        return self.trajectories(
+            context, np.repeat(np.arange(n_h), self.params.draws_per_hypothesis), rng
+        )
+
+    def rewards(self, inputs: Any, context: Any) -> np.ndarray:
+        """``(B,)`` true rewards of ``(B, T, 1)`` inputs."""
+        x = self.model.rollout(inputs, context)
+        return self.model.features(x, context) @ self.true_weights
+
+    def demonstration_indices(self, rewards: Any, rationalities: Any, uniform: float) -> np.ndarray:
+        """``(B,)`` indices into Xi_H for a sweep of betas (as in Lavaworld): Boltzmann picks,
+        or for ``"intended"`` draw ``floor(uniform * draws)`` of the true hypothesis' runs."""
+        betas = np.atleast_1d(np.asarray(rationalities, dtype=np.float64))
+        p = self.params
+        if p.demonstrator == "intended":
+            d = p.draws_per_hypothesis
+            idx = p.true_hypothesis * d + min(int(float(uniform) * d), d - 1)
+            return np.full(betas.shape, idx, dtype=np.int64)
+        from ..learners._repetition import boltzmann_indices
+
+        return boltzmann_indices(np.asarray(rewards, dtype=np.float64), betas, uniform)
+
+    def demonstrate(self, context: Any, rationality: Any, rng: Any) -> np.ndarray:
+        """``(T, 1)`` one demonstration from a fresh Xi_H (see :meth:`demonstration_indices`)."""
+        beta = check_rationality(rationality)
+        g = as_rng(rng)
+        xi_h = self.choice_set(context, g)
+        if self.params.demonstrator == "intended":
+            idx = int(self.demonstration_indices(None, [beta], g.random())[0])
+        else:
+            idx = int(boltzmann_choice(self.rewards(xi_h, context), beta, g.random()))
+        return xi_h[idx]
+
+
+def choice_set_spread(task: Task, n_contexts: int = 40, seed: int = 5) -> np.ndarray:
+    """``(n_contexts,)`` true reward of Xi_H's best member minus its median one, per context,
+    in nats at beta = 1 (the rule that sets ``feature_scale``; docs/tasks.md)."""
+    g = np.random.default_rng(seed)
+    human = task.human
+    out = []
+    for ctx in task.sample_contexts(n_contexts, g):
+        r = human.rewards(human.choice_set(ctx, g), ctx)  # type: ignore[attr-defined]
+        out.append(float(np.max(r) - np.median(r)))
+    return np.asarray(out)
+
+
+def make_cartpole(**params: Any) -> Task:
+    """Make ``cartpole-v0``; keyword arguments override :class:`CartpoleParams` defaults."""
+    return _make(params, "cartpole-v0")
+
+
+#: Defaults of ``cartpole-intended-v0`` that differ from :class:`CartpoleParams`'.
+INTENDED_DEFAULTS: dict[str, Any] = {"demonstrator": "intended"}
+
+
+def make_cartpole_intended(**params: Any) -> Task:
+    """Cartpole with the paper's simulated person: always a draw aimed at the true reward."""
+    return _make({**INTENDED_DEFAULTS, **params}, "cartpole-intended-v0")
+
+
+def _make(params: dict[str, Any], task_id: str) -> Task:
+    p = CartpoleParams.from_dict(params)
+    model = CartpoleModel(p)
+    human = CartpoleHuman(model, model.hypotheses[p.true_hypothesis])
+    return Task(
+        id=task_id,
+        model=model,
+        human=human,
+        true_index=p.true_hypothesis,
+        sample_contexts=model.sample_contexts,
+        params=p.to_dict(),
+    )
+
+
+def make_gym_env(model: CartpoleModel, weights: Any) -> Any:
+    """A ``gymnasium.Env`` over the person's interface with the reward of ``weights``.
+
+    Observation: the state ``(x, x_dot, theta, theta_dot)`` (float64); actions ``Discrete(2)``
+    (0 = push left, u = -1; 1 = push right, u = +1, as in Gymnasium); ``reset`` draws the
+    initial state like :meth:`CartpoleModel.sample_contexts`; the reward of a step is
+    ``weights . phi_t / T`` (``phi_t`` the scaled band indicators of the new state), so an
+    episode's return is ``weights . Phi``; the episode is truncated after ``horizon`` steps and
+    never terminates. Needs gymnasium (``pip install 'choiceset[gym]'``).
+    """
+    try:
+        import gymnasium as gym
+        from gymnasium import spaces
+    except ImportError:
+        raise MissingExtraError(
+            "the Cartpole Gymnasium env needs 'gymnasium': install it with  "
+            "pip install 'choiceset[gym]'"
+        ) from None
+    theta = model._weights(weights)
+
+    class CartpoleEnv(gym.Env):
+        metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium declares it so)
+
+        def __init__(self) -> None:
+            self.model = model
+            self.weights = theta
+            self.observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
+            self.action_space = spaces.Discrete(2)
+            self._state = np.zeros(4)
+            self._t = 0
+
+        def reset(
+            self, *, seed: int | None = None, options: dict[str, Any] | None = None
+        ) -> tuple[np.ndarray, dict[str, Any]]:
+            super().reset(seed=seed)
+            self._state = self.model.sample_contexts(1, self.np_random)[0]
+            self._t = 0
+            return self._state.copy(), {}
+
+        def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+            if not self.action_space.contains(action):
+                raise ValueError(f"action must be 0 or 1, got {action!r}")
+            u = 1.0 if int(action) == 1 else -1.0
+            self._state = step(self._state[None], np.array([u]))[0]
+            self._t += 1
+            m = self.model
+            th, pos = self._state[2], self._state[0]
+            band = np.array(
+                [
+                    abs(th) < UPRIGHT_ANGLE,
+                    TILT_LOW <= th < TILT_HIGH,
+                    pos < -m.params.side_margin,
+                    pos > m.params.side_margin,
+                ],
+                dtype=np.float64,
+            )
+            r = float(m.params.feature_scale * band @ self.weights / m.horizon)
+            return self._state.copy(), r, False, self._t >= m.horizon, {"u": u}
+
+    return CartpoleEnv()
