@@ -7,8 +7,7 @@ import pytest
 
 from choiceset import tasks
 from choiceset._errors import ConfigError
-from choiceset.generators import generate_counterfactuals
-from choiceset.generators._generators import discrete_slips
+from choiceset.generators import discrete_slips, generate_counterfactuals
 from choiceset.tasks.cartpole import (
     CartpoleModel,
     CartpoleParams,

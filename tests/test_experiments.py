@@ -334,7 +334,8 @@ def test_manifest_reports_resolved_hyperparameters():
     from choiceset.learners import LearnerConfig
 
     config = load_spec("paper-quick").to_dict()
-    hp = resolved_hyperparameters(config, skipped={"cartpole-v0", "lander-v0", "swarm-v0"})
+    skipped = {"cartpole-v0", "cartpole-intended-v0", "lander-v0", "swarm-v0"}
+    hp = resolved_hyperparameters(config, skipped=skipped)
     task, intended = hp["tasks"]
     assert task["id"] == "lavaworld-v0" and task["params"]["visibility_radius"] == 0.3
     assert intended["id"] == "lavaworld-intended-v0"

@@ -22,8 +22,10 @@ from ._config import ConsistentConfig, GeneratorConfig, NoisyConfig, SparseConfi
 from ._consistent import solve_consistent
 from ._generators import (
     KINDS,
+    SLIPS_PER_SCALE,
     causal_filter_matrix,
     consistent_inputs,
+    discrete_slips,
     generate_counterfactuals,
     input_noise_level,
     noisy_deformations,
@@ -33,6 +35,7 @@ from ._sparse import solve_sparse, solve_sparse_budgets
 
 __all__ = [
     "KINDS",
+    "SLIPS_PER_SCALE",
     "ConsistentConfig",
     "GeneratorConfig",
     "NoisyConfig",
@@ -40,6 +43,7 @@ __all__ = [
     "causal_filter_matrix",
     "consistent_inputs",
     "deformation_basis",
+    "discrete_slips",
     "generate_counterfactuals",
     "input_noise_level",
     "noisy_deformations",
