@@ -183,3 +183,22 @@ def test_gym_env_passes_the_checker():
     start = env.unwrapped._state.copy()
     x = model.rollout(np.array(us)[None, :, None], start)
     np.testing.assert_allclose(ret, model.features(x, start)[0, 0], rtol=1e-12)
+
+
+def test_run_repetition_on_cartpole_is_deterministic():
+    from choiceset.learners import run_repetition
+
+    kw = dict(
+        task_params={"horizon": 60, "draws_per_hypothesis": 5},
+        rationalities=[0.0, 1.0],
+        n_demos=2,
+        seed=3,
+    )
+    a = run_repetition("cartpole-intended-v0", **kw)
+    b = run_repetition("cartpole-intended-v0", **kw)
+    assert a.rows == b.rows  # bit-identical
+    beliefs = {(r["method"], r["rationality"]): r["belief_true"] for r in a.rows}
+    assert set(m for m, _ in beliefs) == {"ours", "noise", "birl", "ideal"}
+    for m in ("ours", "noise", "birl", "ideal"):
+        assert beliefs[(m, 0.0)] == pytest.approx(0.25)  # beta = 0: the uniform prior
+        assert 0.0 <= beliefs[(m, 1.0)] <= 1.0
