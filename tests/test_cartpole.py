@@ -202,3 +202,17 @@ def test_run_repetition_on_cartpole_is_deterministic():
     for m in ("ours", "noise", "birl", "ideal"):
         assert beliefs[(m, 0.0)] == pytest.approx(0.25)  # beta = 0: the uniform prior
         assert 0.0 <= beliefs[(m, 1.0)] <= 1.0
+
+
+def test_gym_env_without_gymnasium_names_the_extra(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "gymnasium", None)  # import gymnasium -> ImportError
+    with pytest.raises(tasks.MissingExtraError, match=r"pip install 'choiceset\[gym\]'"):
+        make_gym_env(make_cartpole(horizon=10), np.eye(4)[0])
+    # the task itself is pure NumPy
+    assert make_cartpole(horizon=10).model.rollout(np.ones((1, 10, 1)), np.zeros(4)).shape == (
+        1,
+        11,
+        4,
+    )

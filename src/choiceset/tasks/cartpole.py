@@ -529,8 +529,11 @@ def _make(params: dict[str, Any], task_id: str) -> Task:
     )
 
 
-def make_gym_env(model: CartpoleModel, weights: Any) -> Any:
+def make_gym_env(model: CartpoleModel | Task, weights: Any) -> Any:
     """A ``gymnasium.Env`` over the person's interface with the reward of ``weights``.
+
+    ``model`` is a :class:`CartpoleModel` or a Cartpole :class:`~choiceset.tasks.Task`;
+    ``weights`` a ``(4,)`` reward (e.g. ``task.model.hypotheses[1]``, "tilted").
 
     Observation: the state ``(x, x_dot, theta, theta_dot)`` (float64); actions ``Discrete(2)``
     (0 = push left, u = -1; 1 = push right, u = +1, as in Gymnasium); ``reset`` draws the
@@ -547,13 +550,17 @@ def make_gym_env(model: CartpoleModel, weights: Any) -> Any:
             "the Cartpole Gymnasium env needs 'gymnasium': install it with  "
             "pip install 'choiceset[gym]'"
         ) from None
-    theta = model._weights(weights)
+    inner = model.model if isinstance(model, Task) else model
+    if not isinstance(inner, CartpoleModel):
+        raise ConfigError(f"make_gym_env needs a CartpoleModel or task, got {type(inner).__name__}")
+    cart: CartpoleModel = inner
+    theta = cart._weights(weights)
 
     class CartpoleEnv(gym.Env):
         metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium declares it so)
 
         def __init__(self) -> None:
-            self.model = model
+            self.model = cart
             self.weights = theta
             self.observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
             self.action_space = spaces.Discrete(2)
