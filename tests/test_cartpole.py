@@ -158,6 +158,10 @@ def test_generators_on_cartpole_see_only_the_model():
     first = int(np.flatnonzero(u != u[0])[0]) if np.any(u != u[0]) else len(u)
     for v in cf.inputs[kinds == "consistent"][:, :, 0]:
         assert np.all(v[:first] == u[0])
+        assert np.any(v != u)  # a slower person, never the demo itself
+    frac = np.asarray(cf.meta["param"])[kinds == "consistent"]
+    achieved = np.asarray(cf.meta["achieved"])[kinds == "consistent"]
+    assert np.all(achieved >= frac - 1e-12)  # at least the requested change removed
     np.testing.assert_allclose(cf.states, task.model.rollout(cf.inputs, demo.context))
 
 

@@ -21,6 +21,7 @@ from ._basis import deformation_basis
 from ._config import ConsistentConfig, GeneratorConfig, NoisyConfig, SparseConfig
 from ._consistent import solve_consistent
 from ._generators import (
+    DISCRETE_LOG_LAMBDAS,
     KINDS,
     SLIPS_PER_SCALE,
     causal_filter_matrix,
@@ -34,6 +35,7 @@ from ._generators import (
 from ._sparse import solve_sparse, solve_sparse_budgets
 
 __all__ = [
+    "DISCRETE_LOG_LAMBDAS",
     "KINDS",
     "SLIPS_PER_SCALE",
     "ConsistentConfig",

@@ -401,10 +401,69 @@ def _consistent_causal(
     )
 
 
+#: log(lambda) grid of the discrete causal consistent search (lambda -> inf: u'_t = u_0).
+DISCRETE_LOG_LAMBDAS = np.linspace(-4.0, 12.0, 161)
+
+
+def _consistent_causal_discrete(
+    demo: Demonstration, model: TaskModel, cfg: ConsistentConfig, source: int
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    """Causal consistent inputs for a discrete interface, the fraction met after snapping.
+
+    The same causal filter u'_t = (1 - a) u'_{t-1} + a u_t as the continuous path, but lambda
+    is chosen on the *snapped* inputs (what the interface can send): the smallest lambda of
+    ``DISCRETE_LOG_LAMBDAS`` whose snapped output keeps at most (1 - f) of the demo's total
+    change. Choosing it on the continuous output, as the continuous path does, returns the
+    demonstration itself at small fractions (the filtered inputs snap back to it). The
+    snapped filter switches later than the person or drops short blips, never earlier.
+    """
+    T = int(model.horizon)
+    low, high = C.bounds(model)
+    u = C.make_feasible(model, np.clip(demo.inputs, low, high)[None])[0]
+    change = float(total_change(u))
+    lams = np.exp(DISCRETE_LOG_LAMBDAS)
+    a = 1.0 / (1.0 + lams)  # (L,)
+    filt = np.empty((lams.size, T, u.shape[1]))
+    filt[:, 0] = u[0]
+    for t in range(1, T):  # the causal filter for every lambda of the grid at once
+        filt[:, t] = (1.0 - a[:, None]) * filt[:, t - 1] + a[:, None] * u[t]
+    kept = total_change(C.make_feasible(model, filt))  # (L,)
+    by_lambda = cfg.lambdas is not None
+    params = cfg.lambdas if cfg.lambdas is not None else cfg.change_fractions
+    sols, lam_out, certs = [], [], []
+    for p in params:
+        if by_lambda:
+            lam = float(p)
+        elif change <= 0:
+            lam = 0.0
+        else:
+            ok = np.flatnonzero(kept <= (1.0 - float(p)) * change + 1e-12)
+            lam = float(lams[ok[0]]) if ok.size else float(lams[-1])
+        sols.append(causal_filter_matrix(T, lam) @ u)
+        lam_out.append(lam)
+        certs.append(np.nan)
+    return _finish(
+        demo,
+        model,
+        "consistent",
+        "lambda" if by_lambda else "change_fraction",
+        params,
+        sols,
+        lam_out,
+        certs,
+        total_change,
+        1,
+        change,
+        source,
+    )
+
+
 def _consistent(
     demo: Demonstration, model: TaskModel, cfg: ConsistentConfig, source: int
 ) -> tuple[np.ndarray, dict[str, list[Any]]]:
     T, m = int(model.horizon), int(model.input_dim)
+    if cfg.mode == "causal" and model.discrete_inputs is not None:
+        return _consistent_causal_discrete(demo, model, cfg, source)
     if cfg.mode == "causal":
         return _consistent_causal(demo, model, cfg, source)
     ctx = demo.context
@@ -586,6 +645,7 @@ def generate_counterfactuals(
 
 
 __all__ = [
+    "DISCRETE_LOG_LAMBDAS",
     "KINDS",
     "SLIPS_PER_SCALE",
     "causal_filter_matrix",
