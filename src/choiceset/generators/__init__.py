@@ -21,9 +21,12 @@ from ._basis import deformation_basis
 from ._config import ConsistentConfig, GeneratorConfig, NoisyConfig, SparseConfig
 from ._consistent import solve_consistent
 from ._generators import (
+    DISCRETE_LOG_LAMBDAS,
     KINDS,
+    SLIPS_PER_SCALE,
     causal_filter_matrix,
     consistent_inputs,
+    discrete_slips,
     generate_counterfactuals,
     hold_segments,
     input_noise_level,
@@ -33,7 +36,9 @@ from ._generators import (
 from ._sparse import solve_sparse, solve_sparse_budgets
 
 __all__ = [
+    "DISCRETE_LOG_LAMBDAS",
     "KINDS",
+    "SLIPS_PER_SCALE",
     "ConsistentConfig",
     "GeneratorConfig",
     "NoisyConfig",
@@ -41,6 +46,7 @@ __all__ = [
     "causal_filter_matrix",
     "consistent_inputs",
     "deformation_basis",
+    "discrete_slips",
     "generate_counterfactuals",
     "hold_segments",
     "input_noise_level",
