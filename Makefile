@@ -33,7 +33,7 @@ bench: $(BIN)/activate
 docs-figures: $(BIN)/activate
 	$(BIN)/python -m pip install --quiet -e ".[gym]"
 	rm -rf build/docs-report
-	$(BIN)/choiceset reproduce lavaworld lavaworld-intended --out build/docs-report
+	$(BIN)/choiceset reproduce --out build/docs-report
 	mkdir -p docs/figures
 	cp build/docs-report/figures/*.png build/docs-report/figures/*.svg docs/figures/
 

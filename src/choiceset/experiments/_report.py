@@ -344,18 +344,20 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
     return index
 
 
-_PERSONS = {
-    "lavaworld-v0": "Simulated person: Boltzmann-rational picks from their limited choice set "
-    "(their demonstrations improve with β).",
-    "lavaworld-intended-v0": "Simulated person: <b>the paper's</b>: always aims at the true "
-    "reward, blends toward it by 0.1 per step once the lava is seen; the demonstrations do not "
-    "change with β, which enters only the learners.",
-}
-
-
 def _person_note(task: str) -> str:
-    note = _PERSONS.get(task)
-    return f"<p><small>{note}</small></p>" if note else ""
+    """Which simulated person a task id uses (the ``-intended`` variants are the paper's)."""
+    if "-intended-" in task:
+        note = (
+            "Simulated person: <b>the paper's</b>: always aims at the true reward (a limited "
+            "run of the true hypothesis' controller); the demonstrations do not change with "
+            "β, which enters only the learners."
+        )
+    else:
+        note = (
+            "Simulated person: Boltzmann-rational picks from their limited choice set (their "
+            "demonstrations improve with β)."
+        )
+    return f"<p><small>{note}</small></p>"
 
 
 def _parse(text: Any) -> dict[str, Any]:
