@@ -273,7 +273,7 @@ def test_same_seed_same_choice_set_and_demos(task):
     for s in range(3):
         g = np.random.default_rng(s)
         xi_h = h.choice_set(SIDE, g)
-        idx = int(boltzmann_choice(h.rewards(xi_h, SIDE), 1.0, g.random()))
+        idx = int(h.demonstration_indices(h.rewards(xi_h, SIDE), [1.0], g.random())[0])
         np.testing.assert_array_equal(h.demonstrate(SIDE, 1.0, s), xi_h[idx])
 
 

@@ -157,3 +157,62 @@ def boltzmann_indices(rewards: Any, betas: Any, uniform: float) -> np.ndarray:
     order = np.argsort(r, kind="stable")
     idx = boltzmann_choice(r[order], np.asarray(betas, dtype=np.float64), uniform)
     return order[np.asarray(idx, dtype=np.int64)]
+
+
+class HypothesisMajorHuman:
+    """What the built-in simulated people share (a mixin for frozen dataclasses).
+
+    Xi_H is the person's limited policy run for every hypothesis of ``model.hypotheses``,
+    ``params.draws_per_hypothesis`` draws each, in hypothesis-major order; the demonstration
+    is picked by ``params.demonstrator`` (:func:`demonstrator_indices`). A subclass provides
+    ``model``, ``true_weights``, ``params`` (with ``draws_per_hypothesis`` and
+    ``demonstrator``), ``true_index`` and ``trajectories(context, hypotheses, rng) -> (B, T, m)``
+    (one limited run per entry of the ``(B,)`` hypothesis indices, fresh randomness).
+    """
+
+    model: Any
+    true_weights: np.ndarray
+
+    @property
+    def params(self) -> Any:  # pragma: no cover - every subclass overrides it
+        raise NotImplementedError
+
+    @property
+    def true_index(self) -> int:  # pragma: no cover - every subclass overrides it
+        raise NotImplementedError
+
+    def trajectories(
+        self, context: Any, hypothesis: Any, rng: Any
+    ) -> np.ndarray:  # pragma: no cover - every subclass overrides it
+        raise NotImplementedError
+
+    def choice_set(self, context: Any, rng: Any) -> np.ndarray:
+        """Xi_H: ``(H * draws_per_hypothesis, T, m)``, hypothesis-major order."""
+        n_h = np.asarray(self.model.hypotheses).shape[0]
+        h = np.repeat(np.arange(n_h), self.params.draws_per_hypothesis)
+        return self.trajectories(context, h, rng)
+
+    def rewards(self, inputs: Any, context: Any) -> np.ndarray:
+        """``(B,)`` true reward ``theta* . Phi`` of ``(B, T, m)`` inputs."""
+        x = self.model.rollout(inputs, context)
+        return np.asarray(self.model.features(x, context)) @ self.true_weights
+
+    def demonstration_indices(self, rewards: Any, rationalities: Any, uniform: float) -> np.ndarray:
+        """Which members of Xi_H this person demonstrates, for a sweep of betas
+        (:func:`demonstrator_indices` with this person's demonstrator)."""
+        p = self.params
+        return demonstrator_indices(
+            p.demonstrator, rewards, rationalities, uniform, self.true_index, p.draws_per_hypothesis
+        )
+
+    def demonstrate(self, context: Any, rationality: Any, rng: Any) -> np.ndarray:
+        """``(T, m)`` one demonstration from a fresh Xi_H: ``choice_set(context, rng)``, then one
+        uniform from the same ``rng`` (see :meth:`demonstration_indices`)."""
+        from .._validation import as_rng, check_rationality
+
+        beta = check_rationality(rationality)
+        g = as_rng(rng)
+        xi_h = self.choice_set(context, g)
+        u = g.random()
+        rewards = self.rewards(xi_h, context) if self.params.demonstrator == "boltzmann" else None
+        return xi_h[int(self.demonstration_indices(rewards, [beta], u)[0])]

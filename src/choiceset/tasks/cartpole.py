@@ -42,8 +42,8 @@ from typing import Any
 import numpy as np
 
 from .._errors import ConfigError, ShapeError
-from .._validation import as_float_array, as_rng, check_finite_result, check_rationality
-from ._human import boltzmann_choice
+from .._validation import as_float_array, as_rng, check_finite_result
+from ._human import HypothesisMajorHuman
 from ._registry import MissingExtraError, Task
 
 __all__ = [
@@ -407,7 +407,7 @@ class CartpoleModel:
 
 
 @dataclass(frozen=True, eq=False)
-class CartpoleHuman:
+class CartpoleHuman(HypothesisMajorHuman):
     """The reaction-time-limited person (implements :class:`~choiceset.tasks.SimulatedHuman`).
 
     For the reward they pursue they run the planner's controller (:meth:`CartpoleModel.
@@ -452,41 +452,9 @@ class CartpoleHuman:
             self.controllers(context)[h], context, p.reaction_steps, phase, slips
         )
 
-    def choice_set(self, context: Any, rng: Any) -> np.ndarray:
-        """Xi_H: ``(M, T, 1)``, M = 4 * draws_per_hypothesis, hypothesis-major order."""
-        n_h = self.model.hypotheses.shape[0]
-        return self.trajectories(
-            context, np.repeat(np.arange(n_h), self.params.draws_per_hypothesis), rng
-        )
-
-    def rewards(self, inputs: Any, context: Any) -> np.ndarray:
-        """``(B,)`` true rewards of ``(B, T, 1)`` inputs."""
-        x = self.model.rollout(inputs, context)
-        return self.model.features(x, context) @ self.true_weights
-
-    def demonstration_indices(self, rewards: Any, rationalities: Any, uniform: float) -> np.ndarray:
-        """``(B,)`` indices into Xi_H for a sweep of betas (as in Lavaworld): Boltzmann picks,
-        or for ``"intended"`` draw ``floor(uniform * draws)`` of the true hypothesis' runs."""
-        betas = np.atleast_1d(np.asarray(rationalities, dtype=np.float64))
-        p = self.params
-        if p.demonstrator == "intended":
-            d = p.draws_per_hypothesis
-            idx = p.true_hypothesis * d + min(int(float(uniform) * d), d - 1)
-            return np.full(betas.shape, idx, dtype=np.int64)
-        from ..learners._repetition import boltzmann_indices
-
-        return boltzmann_indices(np.asarray(rewards, dtype=np.float64), betas, uniform)
-
-    def demonstrate(self, context: Any, rationality: Any, rng: Any) -> np.ndarray:
-        """``(T, 1)`` one demonstration from a fresh Xi_H (see :meth:`demonstration_indices`)."""
-        beta = check_rationality(rationality)
-        g = as_rng(rng)
-        xi_h = self.choice_set(context, g)
-        if self.params.demonstrator == "intended":
-            idx = int(self.demonstration_indices(None, [beta], g.random())[0])
-        else:
-            idx = int(boltzmann_choice(self.rewards(xi_h, context), beta, g.random()))
-        return xi_h[idx]
+    @property
+    def true_index(self) -> int:
+        return self.params.true_hypothesis
 
 
 def choice_set_spread(task: Task, n_contexts: int = 40, seed: int = 5) -> np.ndarray:

@@ -57,8 +57,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .._errors import ConfigError, ShapeError
-from .._validation import as_float_array, as_rng, check_finite_result, check_rationality
-from ._human import boltzmann_choice, demonstrator_indices
+from .._validation import as_float_array, as_rng, check_finite_result
+from ._human import HypothesisMajorHuman
 from ._registry import MissingExtraError, Task
 
 __all__ = [
@@ -371,7 +371,7 @@ class LanderModel:
 
 
 @dataclass(frozen=True, eq=False)
-class LanderHuman:
+class LanderHuman(HypothesisMajorHuman):
     """The reaction-limited pilot (a :class:`~choiceset.tasks.SimulatedHuman`)."""
 
     model: LanderModel
@@ -398,39 +398,15 @@ class LanderHuman:
 
         return self.model.run_policy(context, policy)[0]
 
-    def choice_set(self, context: Any, rng: Any) -> np.ndarray:
-        """Xi_H: ``(H * draws, T, 2)``, the limited controller of every hypothesis,
-        hypothesis-major."""
+    def trajectories(self, context: Any, hypothesis: Any, rng: Any) -> np.ndarray:
+        """``(B, T, 2)`` limited runs of the controllers of hypothesis indices ``(B,)``."""
         g = as_rng(rng)
-        runs = [
-            self.limited_run(context, mode, g)
-            for mode in CONTROLLERS
-            for _ in range(self.params.draws_per_hypothesis)
-        ]
-        return np.stack(runs)
+        h = np.asarray(hypothesis, dtype=np.int64).reshape(-1)
+        return np.stack([self.limited_run(context, CONTROLLERS[int(i)], g) for i in h])
 
-    def rewards(self, inputs: Any, context: Any) -> np.ndarray:
-        x = self.model.rollout(inputs, context)
-        return self.model.features(x, context) @ self.true_weights
-
-    def demonstration_indices(self, rewards: Any, rationalities: Any, uniform: float) -> np.ndarray:
-        """Members of Xi_H demonstrated at each beta (see :func:`demonstrator_indices`)."""
-        p = self.params
-        return demonstrator_indices(
-            p.demonstrator, rewards, rationalities, uniform, p.true_index, p.draws_per_hypothesis
-        )
-
-    def demonstrate(self, context: Any, rationality: Any, rng: Any) -> np.ndarray:
-        """``(T, 2)`` one demonstration from a fresh Xi_H."""
-        beta = check_rationality(rationality)
-        g = as_rng(rng)
-        xi_h = self.choice_set(context, g)
-        u = g.random()
-        if self.params.demonstrator == "intended":
-            idx = int(self.demonstration_indices(None, [beta], u)[0])
-        else:
-            idx = int(boltzmann_choice(self.rewards(xi_h, context), beta, u))
-        return xi_h[idx]
+    @property
+    def true_index(self) -> int:
+        return self.params.true_index
 
 
 def make_lander(**params: Any) -> Task:

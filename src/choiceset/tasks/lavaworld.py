@@ -59,10 +59,9 @@ from .._validation import (
     as_float_array,
     as_rng,
     check_finite_result,
-    check_rationality,
     check_real,
 )
-from ._human import boltzmann_choice, demonstrator_indices
+from ._human import HypothesisMajorHuman
 from ._registry import Task
 
 __all__ = [
@@ -488,7 +487,7 @@ class LavaworldModel:
 
 
 @dataclass(frozen=True, eq=False)
-class LavaworldHuman:
+class LavaworldHuman(HypothesisMajorHuman):
     """The limited simulated person (implements :class:`~choiceset.tasks.SimulatedHuman`).
 
     Holds the true weights and a reference to the model (to plan what they would do if they
@@ -564,50 +563,9 @@ class LavaworldHuman:
         noise = self.params.noise_std * g.standard_normal((h.size, self.model.horizon, 2))
         return self.policy(context, targets, noise)
 
-    def choice_set(self, context: Any, rng: Any) -> np.ndarray:
-        """Xi_H: ``(M, T, 2)``, M = H * draws_per_hypothesis, hypothesis-major order."""
-        n_h = self.model.hypotheses.shape[0]
-        h = np.repeat(np.arange(n_h), self.params.draws_per_hypothesis)
-        return self.trajectories(context, h, rng)
-
-    def rewards(self, inputs: Any, context: Any) -> np.ndarray:
-        """``(B,)`` true reward ``theta* . Phi`` of ``(B, T, 2)`` inputs."""
-        x = self.model.rollout(inputs, context)
-        return self.model.features(x, context) @ self.true_weights
-
-    def demonstration_indices(self, rewards: Any, rationalities: Any, uniform: float) -> np.ndarray:
-        """Which members of Xi_H this person demonstrates, for a sweep of betas.
-
-        Args:
-            rewards: ``(M,)`` true rewards of Xi_H (as made by :meth:`choice_set`).
-            rationalities: ``(B,)`` betas >= 0.
-            uniform: one number in ``[0, 1)`` shared by all betas (common random numbers).
-
-        Returns:
-            ``(B,)`` int64 indices into Xi_H: Boltzmann picks (``demonstrator="boltzmann"``),
-            or for ``"intended"`` the same noise draw of the true hypothesis' runs at every
-            beta (draw ``floor(uniform * draws_per_hypothesis)``).
-        """
-        p = self.params
-        return demonstrator_indices(
-            p.demonstrator, rewards, rationalities, uniform, p.true_index, p.draws_per_hypothesis
-        )
-
-    def demonstrate(self, context: Any, rationality: Any, rng: Any) -> np.ndarray:
-        """``(T, 2)`` one demonstration from a fresh Xi_H (see :meth:`demonstration_indices`).
-
-        Draws ``choice_set(context, rng)`` and then one uniform from the same ``rng``; for many
-        betas with common random numbers use :meth:`choice_set`, :meth:`rewards` and
-        :meth:`demonstration_indices` directly.
-        """
-        beta = check_rationality(rationality)
-        g = as_rng(rng)
-        xi_h = self.choice_set(context, g)
-        if self.params.demonstrator == "intended":
-            idx = int(self.demonstration_indices(None, [beta], g.random())[0])
-        else:
-            idx = int(boltzmann_choice(self.rewards(xi_h, context), beta, g.random()))
-        return xi_h[idx]
+    @property
+    def true_index(self) -> int:
+        return self.params.true_index
 
 
 def make_lavaworld(**params: Any) -> Task:
