@@ -8,6 +8,14 @@
    whether the loop's belief contains inf/NaN while the library's is finite.
 2. The cost of one pass over the choice-set features against memory bandwidth, measured on this
    machine with a large numpy copy and sum: achieved GB/s of ``log_partition`` at large M.
+3. Anchors at H = 1000, M = 10^4, k = 16, N = 5 (interleaved repeats, medians, one run):
+   ``discrete_posterior`` with one shared set and with one set per demonstration (the same
+   10^4 rows split into N sets), a plain NumPy log-sum-exp matrix form, and the floor (one
+   blocked GEMM into a reused buffer plus the in-place exp of its 10^7 entries, on exp inputs
+   in the fast range). Two data sets: features N(0, 1) at beta = 1 (exp inputs in [-10, 0]),
+   and the table-1 scale (features x100, beta = 10) where almost every exp input is below
+   -708; the fraction is printed, because exp() is 10-100x slower there (the library raises
+   such inputs to -700 first, which cannot change the result, see ``_likelihood``).
 
 Run: ``python benchmarks/bench_discrete.py [--quick] [--out benchmarks/results/discrete.json]``.
 Timings on a shared machine are noisy: each number is the best of a few repeats.
@@ -157,6 +165,80 @@ def bench_bandwidth(nbytes: int, m: int, k: int, hs: list[int], repeats: int, se
     }
 
 
+ANCHOR_SHAPE = {"H": 1000, "M": 10_000, "k": 16}
+
+
+def _lse_anchor(demos: np.ndarray, feats: np.ndarray, hyps: np.ndarray, beta: float):
+    """The plain NumPy matrix form: the whole (H, M) reward matrix, one log-sum-exp."""
+    r = (beta * hyps) @ feats.T
+    m = r.max(axis=1, keepdims=True)
+    lse = m[:, 0] + np.log(np.exp(r - m).sum(axis=1))
+    ll = (beta * hyps) @ demos.sum(axis=0) - demos.shape[0] * lse
+    top = ll.max()
+    return ll - (top + np.log(np.exp(ll - top).sum()))
+
+
+def _floor(hyps: np.ndarray, feats: np.ndarray) -> None:
+    """One blocked GEMM (2 MiB reused buffer) plus exp of every entry (inputs ~N(0, 1))."""
+    h, m = hyps.shape[0], feats.shape[0]
+    step = max(2, (1 << 18) // m)
+    buf = np.empty(step * m)
+    for lo in range(0, h, step):
+        hi = min(h, lo + step)
+        r = buf[: (hi - lo) * m].reshape(hi - lo, m)
+        np.matmul(hyps[lo:hi], feats.T, out=r)
+        np.exp(r, out=r)
+
+
+def bench_anchors(repeats: int, seed: int) -> list:
+    rng = np.random.default_rng(seed)
+    h, m, k = ANCHOR_SHAPE["H"], ANCHOR_SHAPE["M"], ANCHOR_SHAPE["k"]
+    rows = []
+    for label, scale, beta in (("N(0,1), beta 1", 1.0, 1.0), ("x100, beta 10", 100.0, 10.0)):
+        feats = scale * rng.normal(size=(m, k))
+        hyps = rng.normal(size=(h, k))
+        hyps /= np.linalg.norm(hyps, axis=1, keepdims=True)
+        demos = feats[rng.choice(m, size=NUM_DEMOS, replace=False)]
+        size = m // NUM_DEMOS
+        sets = [feats[i * size : (i + 1) * size] for i in range(NUM_DEMOS)]
+        demos_pd = np.array([st[rng.integers(size)] for st in sets])
+        bench_feats = rng.normal(size=(m, k))
+        r = hyps @ feats.T
+        below = float(np.mean(beta * (r - r.max(axis=1, keepdims=True)) < -708.0))
+        err = float(
+            np.max(np.abs(_lse_anchor(demos, feats, hyps, beta)
+                          - discrete_posterior(demos, feats, hyps, beta).log_probs))
+        )  # fmt: skip
+        fns = {
+            "floor": lambda w=hyps, f=bench_feats: _floor(w, f),
+            "numpy_lse": lambda d=demos, f=feats, w=hyps, b=beta: _lse_anchor(d, f, w, b),
+            "shared": lambda d=demos, f=feats, w=hyps, b=beta: discrete_posterior(d, f, w, b),
+            "per_demo": lambda d=demos_pd, f=sets, w=hyps, b=beta: discrete_posterior(d, f, w, b),
+        }
+        times: dict[str, list[float]] = {name: [] for name in fns}
+        for _ in range(repeats):  # interleaved: every candidate sees the same machine load
+            for name, fn in fns.items():
+                t0 = time.perf_counter()
+                fn()
+                times[name].append(time.perf_counter() - t0)
+        med = {name: float(np.median(t)) for name, t in times.items()}
+        rows.append(
+            {
+                "data": label,
+                **ANCHOR_SHAPE,
+                "beta": beta,
+                "exp_inputs_below_-708": below,
+                "max_abs_logprob_diff_vs_numpy": err,
+                "seconds": med,
+                "shared_over_floor": med["shared"] / med["floor"],
+                "per_demo_over_floor": med["per_demo"] / med["floor"],
+                "per_demo_over_shared": med["per_demo"] / med["shared"],
+                "numpy_over_shared": med["numpy_lse"] / med["shared"],
+            }
+        )
+    return rows
+
+
 def _print(result: dict) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -204,6 +286,25 @@ def _print(result: dict) -> None:
             f"{r['time_over_floor']:.1f}x",
         )
     console.print(t2)
+    t3 = Table(
+        title="anchors at H 1000, M 10^4, k 16, N 5 (medians of interleaved repeats; goals: "
+        "shared <= 1.2x floor, per-demo <= 1.5x shared)"
+    )
+    for col in ("data", "exp in < -708", "floor", "numpy LSE", "shared", "per-demo",
+                "shared/floor", "per-demo/floor", "per-demo/shared", "numpy/shared"):  # fmt: skip
+        t3.add_column(col, justify="right")
+    for r in result["anchors"]:
+        sec = r["seconds"]
+        t3.add_row(
+            r["data"],
+            f"{100 * r['exp_inputs_below_-708']:.1f} %",
+            *(f"{sec[n] * 1e3:.1f} ms" for n in ("floor", "numpy_lse", "shared", "per_demo")),
+            f"{r['shared_over_floor']:.2f}x",
+            f"{r['per_demo_over_floor']:.2f}x",
+            f"{r['per_demo_over_shared']:.2f}x",
+            f"{r['numpy_over_shared']:.2f}x",
+        )
+    console.print(t3)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -241,6 +342,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "vs_loop": bench_vs_loop(grid, cap, repeats, args.seed),
         "loop_check": _correctness(args.seed),
         "bandwidth": bench_bandwidth(repeats=repeats, seed=args.seed, **bw_args),
+        "anchors": bench_anchors(5 if args.quick else 15, args.seed),
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -268,3 +268,35 @@ def test_log_likelihood_public_wrapper():
     ll1 = cs.log_likelihood(H[0], F[:1], F, 1.0)
     lln = cs.log_likelihood(H, F[:1], F, 1.0)
     assert np.ndim(ll1) == 0 and ll1 == pytest.approx(lln[0])
+
+
+@pytest.mark.parametrize("layout", ["shared", "few_large", "many_small"])
+@pytest.mark.parametrize("scale,beta", [(1.0, 1.0), (100.0, 10.0), (3.0, 1e6)])
+def test_fast_path_is_identical_to_unclipped_unblocked(monkeypatch, layout, scale, beta):
+    """Raising far-negative exponents to -700 changes no bit of the result, at any block size;
+    the block size changes at most BLAS's rounding of the rewards."""
+    import choiceset._likelihood as lik
+
+    rng = np.random.default_rng(3)
+    k, n = 6, 4
+    if layout == "shared":
+        sets = scale * rng.normal(size=(3000, k))
+        demos = sets[rng.choice(3000, size=n, replace=False)]
+    else:
+        size = 700 if layout == "few_large" else 20
+        sets = [scale * rng.normal(size=(size, k)) for _ in range(n)]
+        demos = np.array([s[rng.integers(size)] for s in sets])
+    hyps = rng.normal(size=(97, k))
+    d, c = prepare(demos, sets)
+    monkeypatch.setattr(lik, "_DISCRETE_BLOCK_ENTRIES", 1 << 30)
+    one_block = lik.loglik_parts(hyps, d, c, beta)
+    for block in (1 << 12, 1 << 18, 1 << 30):
+        monkeypatch.setattr(lik, "_DISCRETE_BLOCK_ENTRIES", block)
+        monkeypatch.setattr(lik, "_EXP_FLOOR", -np.inf)  # np.maximum(x, -inf): no clipping
+        ref = lik.loglik_parts(hyps, d, c, beta)
+        monkeypatch.setattr(lik, "_EXP_FLOOR", -700.0)
+        got = lik.loglik_parts(hyps, d, c, beta)
+        np.testing.assert_array_equal(got[0], ref[0])
+        np.testing.assert_array_equal(got[1], ref[1])
+        np.testing.assert_allclose(got[1], one_block[1], rtol=1e-14)
+        np.testing.assert_allclose(got[0], one_block[0], rtol=1e-14, atol=1e-12 * scale)

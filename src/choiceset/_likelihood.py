@@ -14,6 +14,7 @@ stays exact at huge beta (ties keep their ``log`` tie counts instead of being ab
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,17 @@ from ._validation import as_float_array, as_matrix, check_finite_result, check_r
 
 #: Largest number of float64 entries materialised at once for the (M, H) reward matrix.
 _BLOCK_ENTRIES = 1 << 22
+
+#: Entries of the reused reward buffer of :func:`loglik_parts` (2 MiB: stays in cache; 32 MiB
+#: blocks were ~1.5x slower, with bit-identical results).
+_DISCRETE_BLOCK_ENTRIES = 1 << 18
+
+#: Exponents below this are raised to it before ``exp`` (exp(-700) ~ 1e-304, still a normal
+#: float; ``exp`` is slow on inputs below about -708).
+_EXP_FLOOR = -700.0
+
+#: One product per choice set when the used sets hold at least this many rows on average.
+_SET_LOOP_MIN_SIZE = 256
 
 
 def prepare(
@@ -176,6 +188,12 @@ def loglik_parts(
     cancels at huge beta: the small spread term is never absorbed into a huge ``beta * r``.
     NaN (an overflowing reward) raises :class:`NumericalError`; an overflowing ``beta * gap``
     is an exact ``-inf``.
+
+    Speed: the ``(h_block, M)`` rewards are computed into one reused buffer of
+    ``_DISCRETE_BLOCK_ENTRIES`` floats (a few MiB, cache-resident, instead of one large
+    temporary per block), ``beta = 1`` skips the multiplication, and exponents below
+    ``_EXP_FLOOR`` are raised to it only where a cheap bound says they can occur (see
+    :func:`_per_set_sums`).
     """
     h = w.shape[0]
     used = cs.demos_per_set > 0  # sets nobody chose from do not enter the likelihood
@@ -186,30 +204,107 @@ def loglik_parts(
     rows = _demo_rows(demos, cs)
     gap = np.empty(h)
     spread = np.empty(h)
-    one = cs.num_sets == 1
-    starts = cs.offsets[:-1]
-    step = max(1, _BLOCK_ENTRIES // max(feats.shape[0], 1))
+    offs = cs.offsets
+    sizes = cs.sizes
+    used_sets = np.flatnonzero(used)
+    # few large sets: each used set is its own contiguous product (sets nobody chose from are
+    # skipped); many small sets: one product over all rows and segmented reductions
+    per_set = cs.num_sets == 1 or int(sizes[used].sum()) >= _SET_LOOP_MIN_SIZE * used_sets.size
+    width = int(sizes[used].max()) if per_set else feats.shape[0]
+    # blocks of at least two rows: a one-row product takes BLAS's matrix-vector path, whose
+    # rounding differs from the matrix-matrix kernel (a lone last row joins the block before)
+    step = max(2, min(h, _DISCRETE_BLOCK_ENTRIES // max(width, 1)))
+    bounds = [*range(0, h, step), h]
+    if len(bounds) > 2 and bounds[-1] - bounds[-2] == 1:
+        del bounds[-2]
+    buf = np.empty((step + 1) * width)
+    # |r_j - r_l| <= ||w|| * diameter of the set: where beta * ||w|| * diameter stays above
+    # _EXP_FLOOR no exponent can fall below it and the clipping pass is skipped
     with np.errstate(invalid="ignore", over="ignore"):
-        for lo in range(0, h, step):
-            r = w[lo : lo + step] @ feats.T  # (h_block, M) rewards, no beta
-            rd = r[:, rows]  # (h_block, N) each demonstration's own reward
-            if one:
-                m = r.max(axis=1, keepdims=True)
-                r -= m
+        wnorm = np.sqrt((w * w).sum(axis=1))
+        diam = 0.0  # the largest set diameter (all rows together bound it for many sets)
+        for a, b in ((offs[g], offs[g + 1]) for g in used_sets) if per_set else [(0, None)]:
+            f = feats[a:b]
+            diam = max(diam, 2.0 * float(np.sqrt(((f - f.mean(axis=0)) ** 2).sum(axis=1).max())))
+        reach_of_w = beta * diam
+    with np.errstate(invalid="ignore", over="ignore"):
+        for lo, hi in itertools.pairwise(bounds):
+            clip = not reach_of_w * float(wnorm[lo:hi].max()) < -_EXP_FLOOR  # True for NaN
+            if per_set:
+                m, s, rd = _per_set_sums(w[lo:hi], feats, cs, rows, used_sets, buf, beta, clip)
             else:
-                m = np.maximum.reduceat(r, starts, axis=1)
-                r -= np.repeat(m, cs.sizes, axis=1)
-            r *= beta  # beta * (r - m_g) <= 0: underflows to 0 at worst, never overflows
-            np.exp(r, out=r)
-            s = r.sum(axis=1, keepdims=True) if one else np.add.reduceat(r, starts, axis=1)
-            gap[lo : lo + step] = (rd - m[:, cs.demo_set]).sum(axis=1)
-            spread[lo : lo + step] = np.log(s[:, used]) @ n
+                r = buf[: (hi - lo) * width].reshape(hi - lo, width)
+                np.matmul(w[lo:hi], feats.T, out=r)  # (h_block, M) rewards, no beta
+                rd = r[:, rows]  # (h_block, N) each demonstration's own reward
+                m, s = _segmented_sums(r, cs, beta, clip)
+            gap[lo:hi] = (rd - m[:, cs.demo_set]).sum(axis=1)
+            spread[lo:hi] = np.log(s[:, used]) @ n
     if np.any(np.isnan(gap)) or not np.all(np.isfinite(spread)):
         raise NumericalError(
             "log-likelihood is not finite: a reward theta . Phi overflows float64 "
             "(inputs are out of the supported range)"
         )
     return gap, spread
+
+
+def _per_set_sums(
+    wb: np.ndarray,
+    feats: np.ndarray,
+    cs: ChoiceSets,
+    rows: np.ndarray,
+    used_sets: np.ndarray,
+    buf: np.ndarray,
+    beta: float,
+    clip: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-set max ``m``, ``sum exp(beta (r - m))`` (both ``(h_block, G)``; unused sets hold
+    1) and the demonstrations' rewards ``(h_block, N)``, one contiguous product per used set.
+
+    ``beta (r - m) <= 0`` underflows to 0 at worst and never overflows. Exponents below
+    ``_EXP_FLOOR`` (where ``exp`` is below 1e-304) are raised to it when ``clip``: ``exp`` runs
+    10-100x slower on inputs whose result is subnormal or zero, and every set's sum holds its
+    own maximum's ``exp(0) = 1``, so terms this small cannot change the rounded sum (they lie
+    ~290 orders of magnitude below its last bit).
+    """
+    hb = wb.shape[0]
+    m = np.zeros((hb, cs.num_sets))
+    s = np.ones((hb, cs.num_sets))
+    rd = np.empty((hb, rows.size))
+    offs = cs.offsets
+    for g in used_sets:
+        a, b = int(offs[g]), int(offs[g + 1])
+        r = buf[: hb * (b - a)].reshape(hb, b - a)
+        np.matmul(wb, feats[a:b].T, out=r)  # (h_block, |C_g|) rewards, no beta
+        mine = np.flatnonzero(cs.demo_set == g)
+        rd[:, mine] = r[:, rows[mine] - a]
+        mg = r.max(axis=1, keepdims=True)
+        r -= mg
+        _scaled_exp(r, beta, clip)
+        m[:, g] = mg[:, 0]
+        s[:, g] = r.sum(axis=1)
+    return m, s, rd
+
+
+def _segmented_sums(
+    r: np.ndarray, cs: ChoiceSets, beta: float, clip: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_per_set_sums` for many small sets, on the rewards ``r`` (h_block, M) of all
+    sets at once (segmented reductions; ``r`` is overwritten)."""
+    starts = cs.offsets[:-1]
+    m = np.maximum.reduceat(r, starts, axis=1)
+    r -= np.repeat(m, cs.sizes, axis=1)
+    _scaled_exp(r, beta, clip)
+    return m, np.add.reduceat(r, starts, axis=1)
+
+
+def _scaled_exp(d: np.ndarray, beta: float, clip: bool) -> None:
+    """``d <- exp(beta * d)`` in place (``d <= 0``), exponents raised to ``_EXP_FLOOR`` if
+    ``clip``."""
+    if beta != 1.0:
+        d *= beta
+    if clip:
+        np.maximum(d, _EXP_FLOOR, out=d)
+    np.exp(d, out=d)
 
 
 def combine_parts(gap: np.ndarray, spread: np.ndarray, beta: float) -> np.ndarray:
