@@ -1,11 +1,19 @@
 """Benchmark of the continuous-posterior samplers (effective samples per second).
 
-For k in {4, 16}, M in {1e2, 1e4, 1e6} and beta in {1, 10} it builds the issue's synthetic
-posterior (random standard-normal features, M alternatives in one shared choice set, 5 demos
-drawn uniformly from it, standard-normal prior), runs single-chain MH, 64-chain RWMH and the
-fast methods on it, and reports bulk ESS per second (min over dimensions, warm-up included),
-the max R-hat, and whether the posterior means lie within 3 MCSE of a long reference run (HMC
-with 4x the draws, or IMH with 2x at M = 1e6, and another seed).
+For k in {4, 16}, M in {1e2, 1e4, 1e6} and beta in {1, 10} it builds a synthetic posterior
+(random standard-normal features, M alternatives in one shared choice set, standard-normal
+prior, 5 demonstrations drawn *from the Boltzmann model* at the row's beta with a true
+theta*, a seeded random unit vector; see :func:`synthetic_posterior`), runs
+single-chain MH, 64-chain RWMH and the fast methods on it, and reports bulk ESS per second
+(min over dimensions), the max R-hat, and whether the posterior means lie within 3 MCSE of a
+long reference run (HMC with 4x the draws, or IMH with 2x at M = 1e6, and another seed).
+
+ESS/s is computed over the wall time of the whole call, the ArviZ diagnostics included
+(``wall s``); ``PosteriorSamples.seconds`` (set-up, Laplace, warm-up and sampling, without the
+diagnostics) is printed beside it. ``--demos uniform`` gives the earlier problem, demos drawn
+uniformly from the choice set whatever beta: a much easier posterior at beta = 10 (the demos
+are then not the high-reward alternatives a rational demonstrator picks), kept only for
+comparison with older results.
 
 Run::
 
@@ -45,19 +53,36 @@ import numpy as np  # noqa: E402
 
 import choiceset as cs  # noqa: E402
 
+#: How the benchmark's demonstrations are drawn: "boltzmann" (the model) or "uniform".
+DEMOS = "boltzmann"
+
+
+def true_theta(k: int, seed: int) -> np.ndarray:
+    """The documented true reward weights of the benchmark: a uniformly random unit vector
+    (an N(0, I_k) draw, normalised), so that rewards have unit standard deviation over the
+    standard-normal features and beta alone sets how rational the demonstrator is."""
+    th = np.random.default_rng([seed, k, 7919]).standard_normal(k)
+    return th / np.linalg.norm(th)
+
 
 def synthetic_posterior(
     k: int, m: int, beta: float, seed: int, num_demos: int = 5
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(demo_features (num_demos, k), choice_set (m, k))`` of the issue's benchmark.
+    """``(demo_features (num_demos, k), choice_set (m, k))`` of the benchmark.
 
-    Features are i.i.d. standard normal; the demonstrations are ``num_demos`` alternatives drawn
-    uniformly from the one shared choice set. (``beta`` is not used to draw them: at beta=10,
-    k=16 this gives the anisotropic, skewed posterior of the issue, Hessian condition ~1000.)
+    Features are i.i.d. standard normal. With ``DEMOS == "boltzmann"`` (the default) the
+    ``num_demos`` demonstrations are i.i.d. Boltzmann choices from the one shared set,
+    ``P(xi) ~ exp(beta * theta* . Phi(xi))`` with ``theta* = true_theta(k, seed)``, i.e. data
+    from the model that the posterior assumes; with ``"uniform"`` they are uniform draws from
+    the set (whatever beta: the earlier, much easier problem).
     """
     rng = np.random.default_rng([seed, k, m])
     feats = rng.standard_normal((m, k))
-    return feats[rng.choice(m, size=num_demos)], feats
+    if DEMOS == "uniform":
+        return feats[rng.choice(m, size=num_demos)], feats
+    logits = beta * (feats @ true_theta(k, seed))
+    p = np.exp(logits - logits.max())
+    return feats[rng.choice(m, size=num_demos, p=p / p.sum())], feats
 
 
 def _plan(m: int, quick: bool) -> dict[str, dict]:
@@ -112,12 +137,17 @@ def _run(demos, feats, beta, method, seed, **kw):
         beta = None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        return cs.sample_posterior(demos, feats, beta, prior=prior, method=method, rng=seed, **kw)
+        t0 = time.perf_counter()
+        res = cs.sample_posterior(demos, feats, beta, prior=prior, method=method, rng=seed, **kw)
+        wall = time.perf_counter() - t0  # diagnostics included
+    object.__setattr__(res, "wall_seconds", wall)  # a frozen dataclass: benchmark-only field
+    return res
 
 
 def _row(k, m, beta, method, res, ref, **extra) -> dict:
     err = np.abs(res.mean - ref.mean) / np.sqrt(res.mcse**2 + ref.mcse**2)
     rhat, min_ess = float(res.rhat.max()), float(res.ess.min())
+    wall = float(getattr(res, "wall_seconds", res.seconds))
     if getattr(res, "rationality_samples", None) is not None:
         b_err = abs(res.rationality_mean - ref.rationality_mean) / np.hypot(
             res.rationality_mcse, ref.rationality_mcse
@@ -133,10 +163,12 @@ def _row(k, m, beta, method, res, ref, **extra) -> dict:
         resolved=res.method,
         chains=res.num_chains,
         draws=res.num_draws,
-        ess_per_second=res.ess_per_second,
+        ess_per_second=min_ess / wall,
+        ess_per_sampling_second=res.ess_per_second,
         min_ess=min_ess,
         rhat=rhat,
-        seconds=res.seconds,
+        seconds=wall,
+        sampling_seconds=res.seconds,
         acceptance=res.acceptance,
         max_err_mcse=float(err.max()),
         within_3_mcse=bool(err.max() <= 3.0),
@@ -146,8 +178,30 @@ def _row(k, m, beta, method, res, ref, **extra) -> dict:
     )
 
 
+def describe_problem(k: int, m: int, beta: float, demos: np.ndarray, feats: np.ndarray) -> str:
+    """One line that says which posterior a block of rows measures."""
+    prior = "uniform on the unit sphere" if PRIOR == "sphere" else "N(0, I)"
+    if DEMOS == "uniform":
+        how = "drawn UNIFORMLY from the set (not from the model; an easier posterior)"
+    else:
+        th = true_theta(k, 0)
+        ranks = [int((feats @ th > d @ th).sum()) for d in demos]
+        how = (
+            f"drawn from the Boltzmann model at beta {beta:g}, theta* = true_theta({k}, 0) "
+            f"(a random unit vector); reward ranks of the "
+            f"demos in the set: {ranks}"
+        )
+    beta_txt = "inferred (Gamma(2, 2 / beta) prior)" if JOINT else f"beta {beta:g} fixed"
+    return (
+        f"problem: k {k}, M {m:g} standard-normal features in one shared set, {beta_txt}, "
+        f"prior {prior}, {demos.shape[0]} demos {how}"
+    )
+
+
 def bench_one(k: int, m: int, beta: float, quick: bool, nuts: bool = False) -> list[dict]:
     demos, feats = synthetic_posterior(k, m, beta, seed=0)
+    problem = describe_problem(k, m, beta, demos, feats)
+    print(problem)
     plan = _plan(m, quick)
     if m <= 10_000:  # reference: 4x longer HMC, another seed
         ref_method, rp = "hmc", dict(plan["hmc"])
@@ -163,6 +217,8 @@ def bench_one(k: int, m: int, beta: float, quick: bool, nuts: bool = False) -> l
         rows.append(_row(k, m, beta, method, res, ref))
     if nuts and m <= 10_000:
         rows.extend(_bench_nuts(k, m, beta, demos, feats, ref, quick))
+    for r in rows:
+        r["problem"] = problem
     return rows
 
 
@@ -174,7 +230,9 @@ class _Timed:
         from choiceset._continuous._diagnostics import summarize
 
         self.method, self.samples, self.seconds = method, samples, seconds
+        t0 = time.perf_counter()
         self.ess, self.rhat, self.mcse = summarize(samples)
+        self.wall_seconds = seconds + time.perf_counter() - t0  # the same diagnostics counted
         self.mean = samples.reshape(-1, samples.shape[2]).mean(axis=0)
         self.num_chains, self.num_draws = samples.shape[:2]
         self.acceptance = acceptance
@@ -278,7 +336,10 @@ def _print(rows: list[dict]) -> None:
         for r in rows:
             print(r)
         return
-    t = Table(title="choiceset samplers: ESS/s (min over dims, warm-up included)")
+    t = Table(
+        title="choiceset samplers: ESS/s = min bulk ESS / wall s of the call (set-up, Laplace, "
+        "warm-up, compile and diagnostics included); 'sampling s' excludes the diagnostics"
+    )
     for col in (
         "k",
         "M",
@@ -288,7 +349,8 @@ def _print(rows: list[dict]) -> None:
         "ESS/s",
         "min ESS",
         "R-hat",
-        "s",
+        "wall s",
+        "sampling s",
         "acc",
         "|err|/MCSE",
         "ok",
@@ -306,6 +368,7 @@ def _print(rows: list[dict]) -> None:
             f"{r['min_ess']:,.0f}",
             f"{r['rhat']:.3f}",
             f"{r['seconds']:.2f}",
+            f"{r['sampling_seconds']:.2f}",
             f"{r['acceptance']:.2f}",
             f"{r['max_err_mcse']:.1f}",
             "yes" if ok else "no",
@@ -326,14 +389,24 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--nuts", action="store_true", help="also run BlackJAX / NumPyro NUTS")
     ap.add_argument("--joint", action="store_true", help="infer beta (Gamma(2, 2/beta) prior)")
     ap.add_argument("--prior", choices=("gaussian", "sphere"), default="gaussian")
+    ap.add_argument(
+        "--demos",
+        choices=("boltzmann", "uniform"),
+        default="boltzmann",
+        help="how the demos are drawn (uniform: the earlier, easier problem)",
+    )
     args = ap.parse_args(argv)
-    global JOINT, PRIOR
-    JOINT, PRIOR = args.joint, args.prior
+    global JOINT, PRIOR, DEMOS
+    JOINT, PRIOR, DEMOS = args.joint, args.prior, args.demos
     if args.joint and args.nuts:
         ap.error("--nuts compares fixed-beta posteriors only")
     if args.out == ap.get_default("out"):  # default file name by variant
         tag = "".join(
-            [f"_{args.prior}" if args.prior != "gaussian" else "", "_joint" if args.joint else ""]
+            [
+                f"_{args.prior}" if args.prior != "gaussian" else "",
+                "_joint" if args.joint else "",
+                "_uniform_demos" if args.demos == "uniform" else "",
+            ]
         )
         args.out = str(Path(args.out).with_name(f"samplers{tag}.json"))
     warnings.simplefilter("ignore")
@@ -357,6 +430,10 @@ def main(argv: list[str] | None = None) -> None:
         python=platform.python_version(),
         command=" ".join(["python benchmarks/bench_samplers.py", *(argv or sys.argv[1:])]),
         blas_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
+        demos=args.demos,
+        true_theta="true_theta(k, 0): np.random.default_rng([0, k, 7919]).standard_normal(k), "
+        "normalised to unit length",
+        seconds_note="ess_per_second and seconds: wall time of the call, diagnostics included",
     )
     out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"wrote {out}")
