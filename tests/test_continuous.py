@@ -915,3 +915,73 @@ def test_joint_with_pinned_beta_matches_fixed(prior):
     np.testing.assert_allclose(lj.mean[:3], lf.mean, atol=1e-6)
     np.testing.assert_allclose(lj.cov[:3, :3], lf.cov, atol=1e-6 * np.abs(lf.cov).max())
     assert lj.cov[3, 3] == pytest.approx(1e-8, rel=1e-2)
+
+
+# -- sampling budget (target_ess / max_seconds) ----------------------------------------------
+@pytest.mark.parametrize("method", ["hmc", "imh", "rwmh"])
+def test_target_ess_stops_early_and_matches_grid(grid_case, method):
+    """An easy target stops sampling well before num_samples; the draws still match the grid."""
+    demos, feats, beta, prior, mean, var = grid_case
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # a reached target warns about nothing
+        res = cs.sample_posterior(
+            demos,
+            feats,
+            beta,
+            prior=prior,
+            method=method,
+            rng=7,
+            num_samples=20_000,
+            num_chains=32,
+            target_ess=400,
+        )
+    assert res.stopped_by == "target"
+    assert res.target_reached is True
+    assert res.samples.shape[1] < 20_000
+    assert res.ess.min() >= 400 and res.rhat.max() <= 1.01
+    _check_moments(res, mean, var)
+
+
+@pytest.mark.filterwarnings("ignore:sample_posterior")
+def test_target_not_reached_is_reported(grid_case):
+    demos, feats, beta, prior, _, _ = grid_case
+    with pytest.warns(RuntimeWarning, match="target not reached.*num_samples=60"):
+        res = cs.sample_posterior(
+            demos, feats, beta, prior=prior, method="hmc", rng=1, num_samples=60, target_ess=1e9
+        )
+    assert res.target_reached is False
+    assert res.stopped_by == "num_samples"
+    assert res.samples.shape[1] == 60
+    assert any("target not reached" in w for w in res.warnings)
+
+
+@pytest.mark.filterwarnings("ignore:sample_posterior")
+def test_max_seconds_stops_sampling_and_is_reported(grid_case):
+    """A budget spent before sampling starts stops after the fewest draws the diagnostics need
+    (behaviour only: nothing here depends on how fast the machine is)."""
+    demos, feats, beta, prior, _, _ = grid_case
+    with pytest.warns(RuntimeWarning, match="max_seconds=1e-09 was spent"):
+        res = cs.sample_posterior(
+            demos,
+            feats,
+            beta,
+            prior=prior,
+            method="hmc",
+            rng=2,
+            num_samples=100_000,
+            target_ess=1e9,
+            max_seconds=1e-9,
+        )
+    assert res.stopped_by == "max_seconds"
+    assert res.target_reached is False
+    assert res.samples.shape[1] == 8
+    plain = cs.sample_posterior(demos, feats, beta, prior=prior, method="mh", rng=2, num_samples=50)
+    assert plain.target_reached is None and plain.stopped_by == "num_samples"
+
+
+@pytest.mark.parametrize("bad", [0, -1.0, float("nan"), True, "10"])
+def test_budget_options_are_checked(grid_case, bad):
+    demos, feats, beta, prior, _, _ = grid_case
+    for name in ("target_ess", "max_seconds"):
+        with pytest.raises(cs.ConfigError, match=name):
+            cs.sample_posterior(demos, feats, beta, prior=prior, rng=0, **{name: bad})

@@ -104,6 +104,10 @@ class PosteriorSamples:
         rationality_ess, rationality_rhat, rationality_mcse: bulk ESS, R-hat and the MCSE of
             the mean of beta (NaN when beta was fixed); they enter ``ess_per_second`` and the
             warnings like any coordinate of theta.
+        target_reached: with ``target_ess``: whether min bulk ESS >= target and R-hat <= 1.01
+            were reached (``None`` without a target).
+        stopped_by: what ended the sampling: ``"num_samples"``, ``"target"`` or
+            ``"max_seconds"``.
     """
 
     samples: np.ndarray
@@ -120,6 +124,8 @@ class PosteriorSamples:
     rationality_ess: float = float("nan")
     rationality_rhat: float = float("nan")
     rationality_mcse: float = float("nan")
+    target_reached: bool | None = None
+    stopped_by: str = "num_samples"
 
     def __post_init__(self) -> None:
         s = np.array(self.samples, dtype=float, copy=True)
@@ -187,13 +193,56 @@ class PosteriorSamples:
 
 
 # -- common loop ---------------------------------------------------------------------------
+class _Budget:
+    """Stop rule of :func:`_collect` for ``target_ess`` / ``max_seconds``.
+
+    The wall-clock deadline is checked after every transition; the target (min bulk ESS >=
+    ``target_ess`` and max R-hat <= :data:`RHAT_MAX`, beta included when it is inferred) is
+    checked in rounds, at 50, 100, 200, ... draws per chain, so the diagnostics cost at most
+    about twice those of the final sample.
+    """
+
+    def __init__(
+        self, ld: LogDensity | JointLogDensity, target_ess: float | None, deadline: float | None
+    ) -> None:
+        self.ld, self.target_ess, self.deadline = ld, target_ess, deadline
+        self.next_check = 50
+        self.reason = "num_samples"
+
+    def __call__(self, z: np.ndarray, n: int) -> bool:
+        if self.deadline is not None and n >= 2 * MIN_DIAGNOSTIC_DRAWS:
+            if time.perf_counter() >= self.deadline:
+                self.reason = "max_seconds"
+                return True
+        if self.target_ess is None or n < self.next_check:
+            return False
+        self.next_check = 2 * n
+        ess, rhat, _ = _diagnostics(self.ld, z[:, :n])
+        if float(np.min(ess)) >= self.target_ess and float(np.max(rhat)) <= RHAT_MAX:
+            self.reason = "target"
+            return True
+        return False
+
+
+def _diagnostics(
+    ld: LogDensity | JointLogDensity, z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bulk ESS, R-hat and MCSE of theta (and beta, last, when it is inferred) of draws z."""
+    theta = ld.to_theta(z)
+    if isinstance(ld, JointLogDensity):
+        return summarize(np.concatenate([theta, ld.to_rationality(z)[:, :, None]], axis=2))
+    return summarize(theta)
+
+
 def _collect(
     step: Callable[[np.random.Generator, Any], tuple[Any, Any]],
     state: Any,
     rng: np.random.Generator,
     num_samples: int,
+    stop: Callable[[np.ndarray, int], bool] | None = None,
 ) -> tuple[Any, np.ndarray, float]:
-    """Run ``num_samples`` transitions; return final state, ``(C, draws, k)`` z, acceptance."""
+    """Run ``num_samples`` transitions (fewer when ``stop(draws, n)`` says so); return final
+    state, ``(C, draws, k)`` z, acceptance."""
     c, k = state.position.shape
     out = np.empty((c, num_samples, k))
     acc = 0.0
@@ -203,6 +252,10 @@ def _collect(
         out[:, i] = state.position
         outside |= ~np.isfinite(state.logdensity)
         acc += float(info.acceptance_rate.mean())
+        if stop is not None and i + 1 < num_samples and stop(out, i + 1):
+            out = out[:, : i + 1]
+            num_samples = i + 1
+            break
     if outside.any():  # a draw of zero posterior density is no posterior draw
         raise NumericalError(
             f"{int(outside.sum())} of {c} chains kept draws of zero posterior density (they "
@@ -331,6 +384,7 @@ def _run_rw(
     init: np.ndarray | None,
     opts: dict[str, Any],
     single: bool,
+    stop: Callable[[np.ndarray, int], bool] | None = None,
 ) -> tuple[Any, np.ndarray, float]:
     z0 = _prior_init(ld, num_chains, rng) if init is None else init
     state = rwmh_init(z0, ld.value_unchecked)
@@ -355,7 +409,7 @@ def _run_rw(
         for _ in range(warmup):
             state, _ = rwmh_step(rng, state, ld.value_unchecked, eps, None)
     step = lambda g, s: rwmh_step(g, s, ld.value_unchecked, eps, chol)  # noqa: E731
-    return _collect(step, state, rng, num_samples)
+    return _collect(step, state, rng, num_samples, stop)
 
 
 def _run_hmc(
@@ -367,6 +421,7 @@ def _run_hmc(
     init: np.ndarray | None,
     opts: dict[str, Any],
     lap_z: tuple[np.ndarray, np.ndarray],
+    stop: Callable[[np.ndarray, int], bool] | None = None,
 ) -> tuple[Any, np.ndarray, float]:
     """HMC (or MALA with ``num_steps=1``) with a randomised trajectory length.
 
@@ -429,7 +484,7 @@ def _run_hmc(
     if warmup:
         eps = da.final
     step = lambda g, s: transition(g, s, eps)  # noqa: E731
-    return _collect(step, state, rng, num_samples)
+    return _collect(step, state, rng, num_samples, stop)
 
 
 def _reset_stuck(state: Any, acc: np.ndarray, rng: np.random.Generator) -> Any:
@@ -454,6 +509,7 @@ def _run_imh(
     init: np.ndarray | None,
     opts: dict[str, Any],
     lap_z: tuple[np.ndarray, np.ndarray],
+    stop: Callable[[np.ndarray, int], bool] | None = None,
 ) -> tuple[Any, np.ndarray, float]:
     """Independence MH; warm-up refits the t proposal to importance-weighted proposals."""
     mean_z, cov_z = lap_z
@@ -483,7 +539,7 @@ def _run_imh(
             )
             state = state._replace(logq=prop.log_prob(state.position))
     step = lambda g, s: imh_step(g, s, ld.value_unchecked, prop)  # noqa: E731
-    return _collect(step, state, rng, num_samples)
+    return _collect(step, state, rng, num_samples, stop)
 
 
 _DEFAULTS: dict[str, dict[str, Any]] = {
@@ -536,6 +592,8 @@ def sample_posterior(
     warmup: int | None = None,
     init: Any = None,
     rationality_prior: RationalityPrior | None = None,
+    target_ess: float | None = None,
+    max_seconds: float | None = None,
     **method_options: Any,
 ) -> PosteriorSamples:
     """Draw reward weights theta from the posterior of Eq. 4 by MCMC.
@@ -557,6 +615,13 @@ def sample_posterior(
             ``(num_chains, k + 1)``, starting theta and beta > 0 in the last column).
         rationality_prior: :class:`GammaPrior` or :class:`LogNormalPrior`: infer beta jointly
             with theta (sampled as log beta; ``rationality`` must then be ``None``).
+        target_ess: stop sampling once the smallest bulk ESS is at least this and the largest
+            R-hat at most 1.01 (beta included), checked at 50, 100, 200, ... draws per chain;
+            ``num_samples`` is then the most draws per chain.
+        max_seconds: stop sampling when this much wall time has passed since the call began
+            (checked after every transition; set-up, Laplace and warm-up are not interrupted).
+            When ``target_ess`` is given and not reached, a ``RuntimeWarning`` says so and
+            ``target_reached`` is ``False``; ``stopped_by`` says what ended the sampling.
         **method_options: options of the method (e.g. ``step_size`` for ``"mh"``).
 
     Returns:
@@ -569,10 +634,19 @@ def sample_posterior(
     rng = as_rng(rng)
     num_samples = check_positive_int(num_samples, "num_samples")
     t0 = time.perf_counter()
+    for name, val in (("target_ess", target_ess), ("max_seconds", max_seconds)):
+        if val is not None and (
+            isinstance(val, bool) or not isinstance(val, int | float) or not val > 0
+        ):
+            raise ConfigError(f"{name} must be a positive number or None, got {val!r}")
+    deadline = None if max_seconds is None else t0 + float(max_seconds)
     ld = make_log_density(
         demo_features, choice_sets, rationality, prior, rationality_prior=rationality_prior
     )
     joint = isinstance(ld, JointLogDensity)
+    budget = None
+    if target_ess is not None or deadline is not None:
+        budget = _Budget(ld, None if target_ess is None else float(target_ess), deadline)
     msgs: list[str] = []
     lap: Laplace | None = None
     if method == "auto":
@@ -613,17 +687,19 @@ def sample_posterior(
     if method in ("mh", "rwmh"):
         if method == "mh":
             opts = {**opts, "target_accept": None, "adapt_cov": False}
-        _, z, acc = _run_rw(ld, rng, num_samples, chains, nwarm, z_init, opts, method == "mh")
+        _, z, acc = _run_rw(
+            ld, rng, num_samples, chains, nwarm, z_init, opts, method == "mh", budget
+        )
     else:
         if lap is None:
             lap = laplace_from_density(ld, rng, check_draws=0)
         lap_z = _gaussian_in_z(lap, ld, rng)
         if method == "imh":
-            _, z, acc = _run_imh(ld, rng, num_samples, chains, nwarm, z_init, opts, lap_z)
+            _, z, acc = _run_imh(ld, rng, num_samples, chains, nwarm, z_init, opts, lap_z, budget)
         else:
             if method == "mala":
                 opts = {**_DEFAULTS["hmc"], **opts, "num_steps": 1, "trajectory_length": 1.0}
-            _, z, acc = _run_hmc(ld, rng, num_samples, chains, nwarm, z_init, opts, lap_z)
+            _, z, acc = _run_hmc(ld, rng, num_samples, chains, nwarm, z_init, opts, lap_z, budget)
         if not lap.converged:
             msgs.append("the Laplace mode search did not converge (the sampler start may be poor)")
     theta = ld.to_theta(z)
@@ -661,6 +737,21 @@ def sample_posterior(
         msgs.append(f"R-hat {rhat_max:.3f}{worst_r} > {RHAT_MAX}: the chains have not mixed")
     if not few and not min_ess >= ESS_MIN:
         msgs.append(f"minimum bulk ESS {min_ess:.0f}{worst_e} < {ESS_MIN:.0f}: draw more samples")
+    stopped_by = "num_samples" if budget is None else budget.reason
+    target_reached = None
+    if target_ess is not None:
+        target_reached = bool(min_ess >= target_ess and rhat_max <= RHAT_MAX)
+        if not target_reached:
+            why = (
+                f"the time budget max_seconds={max_seconds:g} was spent"
+                if stopped_by == "max_seconds"
+                else f"all num_samples={num_samples} draws per chain were drawn"
+            )
+            msgs.append(
+                f"target not reached: min bulk ESS {min_ess:.0f} (target {target_ess:g}), "
+                f"R-hat {rhat_max:.3f} (target <= {RHAT_MAX}) after {draws} draws per chain; "
+                f"{why}"
+            )
     for m in msgs:
         warnings.warn(f"sample_posterior ({method}): {m}", RuntimeWarning, stacklevel=2)
     return PosteriorSamples(
@@ -674,5 +765,7 @@ def sample_posterior(
         seconds=float(seconds),
         ess_per_second=float(min_ess / seconds) if seconds > 0 else float("inf"),
         warnings=tuple(msgs),
+        target_reached=target_reached,
+        stopped_by=stopped_by,
         **extra,
     )
