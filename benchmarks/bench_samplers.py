@@ -109,14 +109,19 @@ def _plan(m: int, quick: bool) -> dict[str, dict]:
             "imh": dict(num_chains=32, num_samples=1000, warmup=100),
             "hmc": dict(num_chains=16, num_samples=1000, warmup=300),
             "auto": dict(num_chains=16, num_samples=1000, warmup=None),
+            # the study's budget: stop at min bulk ESS 400 with R-hat <= 1.01, or after 20 s
+            "auto-budget": dict(
+                num_chains=16, num_samples=8000, warmup=None, target_ess=400, max_seconds=20
+            ),
         }
     else:  # M = 1e6: one short baseline MH run for scale and the auto method only
         plan = {
             "mh": dict(num_samples=200, warmup=50),
             "auto": dict(num_chains=16, num_samples=800, warmup=None),
         }
-    for p in plan.values():
-        p["num_samples"] = max(50, int(p["num_samples"] * scale))
+    for name, p in plan.items():
+        if name != "auto-budget":  # its num_samples is only a cap
+            p["num_samples"] = max(50, int(p["num_samples"] * scale))
     return plan
 
 
@@ -135,6 +140,8 @@ def _run(demos, feats, beta, method, seed, **kw):
 
         kw["rationality_prior"] = GammaPrior(2.0, 2.0 / beta)
         beta = None
+    if method == "auto-budget":
+        method = "auto"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         t0 = time.perf_counter()
@@ -174,6 +181,8 @@ def _row(k, m, beta, method, res, ref, **extra) -> dict:
         within_3_mcse=bool(err.max() <= 3.0),
         converged=bool(rhat <= 1.01 and min_ess >= 100),
         ref_rhat=float(ref.rhat.max()),
+        stopped_by=getattr(res, "stopped_by", None),
+        target_reached=getattr(res, "target_reached", None),
         **extra,
     )
 
@@ -362,7 +371,10 @@ def _print(rows: list[dict]) -> None:
             str(r["k"]),
             f"{r['M']:.0e}",
             f"{r['beta']:g}",
-            r["resolved"] + ("*" if r["method"] == "auto" else ""),
+            r["resolved"]
+            + {"auto": "*", "auto-budget": f"* (budget: {r.get('stopped_by')})"}.get(
+                r["method"], ""
+            ),
             str(r["chains"]),
             f"{r['ess_per_second']:,.0f}",
             f"{r['min_ess']:,.0f}",

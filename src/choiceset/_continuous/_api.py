@@ -198,8 +198,9 @@ class _Budget:
 
     The wall-clock deadline is checked after every transition; the target (min bulk ESS >=
     ``target_ess`` and max R-hat <= :data:`RHAT_MAX`, beta included when it is inferred) is
-    checked in rounds, at 50, 100, 200, ... draws per chain, so the diagnostics cost at most
-    about twice those of the final sample.
+    checked in rounds: first at 50 draws per chain, then after at least 25 % more draws and
+    after enough draws that the diagnostics take at most a quarter of the sampling time
+    between two checks.
     """
 
     def __init__(
@@ -208,6 +209,8 @@ class _Budget:
         self.ld, self.target_ess, self.deadline = ld, target_ess, deadline
         self.next_check = 50
         self.reason = "num_samples"
+        self.last_n = 0
+        self.last_t = time.perf_counter()
 
     def __call__(self, z: np.ndarray, n: int) -> bool:
         if self.deadline is not None and n >= 2 * MIN_DIAGNOSTIC_DRAWS:
@@ -216,11 +219,15 @@ class _Budget:
                 return True
         if self.target_ess is None or n < self.next_check:
             return False
-        self.next_check = 2 * n
+        t0 = time.perf_counter()
+        per_draw = (t0 - self.last_t) / max(1, n - self.last_n)
         ess, rhat, _ = _diagnostics(self.ld, z[:, :n])
+        t1 = time.perf_counter()
         if float(np.min(ess)) >= self.target_ess and float(np.max(rhat)) <= RHAT_MAX:
             self.reason = "target"
             return True
+        gap = max(25, int(np.ceil(0.25 * n)), int(np.ceil(4.0 * (t1 - t0) / max(per_draw, 1e-9))))
+        self.next_check, self.last_n, self.last_t = n + gap, n, t1
         return False
 
 
@@ -616,8 +623,9 @@ def sample_posterior(
         rationality_prior: :class:`GammaPrior` or :class:`LogNormalPrior`: infer beta jointly
             with theta (sampled as log beta; ``rationality`` must then be ``None``).
         target_ess: stop sampling once the smallest bulk ESS is at least this and the largest
-            R-hat at most 1.01 (beta included), checked at 50, 100, 200, ... draws per chain;
-            ``num_samples`` is then the most draws per chain.
+            R-hat at most 1.01 (beta included), checked in rounds from 50 draws per chain on
+            (each round at least 25 % more draws, and the checks at most a quarter of the
+            sampling time); ``num_samples`` is then the most draws per chain.
         max_seconds: stop sampling when this much wall time has passed since the call began
             (checked after every transition; set-up, Laplace and warm-up are not interrupted).
             When ``target_ess`` is given and not reached, a ``RuntimeWarning`` says so and
