@@ -35,15 +35,15 @@ randomness). Two demonstrators, as in Lavaworld: ``"boltzmann"`` (``cartpole-v0`
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from .._errors import ConfigError, ShapeError
 from .._validation import as_float_array, as_rng, check_finite_result
 from ._human import HypothesisMajorHuman
+from ._params import TaskParams, readonly
 from ._registry import MissingExtraError, Task
 
 __all__ = [
@@ -75,7 +75,7 @@ TILT_LOW, TILT_HIGH = UPRIGHT_ANGLE, 18 * 2 * np.pi / 360  # band centred on pi 
 
 
 @dataclass(frozen=True)
-class CartpoleParams:
+class CartpoleParams(TaskParams):
     """Cartpole configuration; every field has a documented default.
 
     Attributes:
@@ -97,6 +97,8 @@ class CartpoleParams:
         demonstrator: ``"boltzmann"`` (default; a Boltzmann-rational pick from Xi_H) or
             ``"intended"`` (a draw aimed at the true reward whatever beta).
     """
+
+    _task: ClassVar[str] = "cartpole"
 
     horizon: int = 200
     side_margin: float = 0.5
@@ -139,28 +141,6 @@ class CartpoleParams:
             raise ConfigError(
                 f"demonstrator must be one of {', '.join(DEMONSTRATORS)}, got {self.demonstrator!r}"
             )
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> CartpoleParams:
-        """Build from a mapping; unknown keys raise ConfigError naming the key."""
-        if not isinstance(data, dict):
-            raise ConfigError(f"cartpole params must be a mapping, got {type(data).__name__}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        for key in data:
-            if key not in known:
-                raise ConfigError(
-                    f"unknown cartpole parameter {key!r}; known: {', '.join(sorted(known))}"
-                )
-        return cls(**data)
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-def _readonly(a: Any) -> np.ndarray:
-    arr = np.array(a, dtype=np.float64)
-    arr.setflags(write=False)
-    return arr
 
 
 def step(state: np.ndarray, u: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -243,11 +223,11 @@ class CartpoleModel:
             raise ConfigError("params must be a CartpoleParams")
         fix = object.__setattr__
         fix(self, "horizon", p.horizon)
-        fix(self, "hypotheses", _readonly(np.eye(4)))
-        fix(self, "input_low", _readonly([-1.0]))
-        fix(self, "input_high", _readonly([1.0]))
-        fix(self, "discrete_inputs", _readonly([[-1.0], [1.0]]))
-        fix(self, "controllers", _readonly(self._library()))
+        fix(self, "hypotheses", readonly(np.eye(4)))
+        fix(self, "input_low", readonly([-1.0]))
+        fix(self, "input_high", readonly([1.0]))
+        fix(self, "discrete_inputs", readonly([[-1.0], [1.0]]))
+        fix(self, "controllers", readonly(self._library()))
 
     # ------------------------------------------------------------------ controllers
     @staticmethod
@@ -424,7 +404,7 @@ class CartpoleHuman(HypothesisMajorHuman):
         w = as_float_array(self.true_weights, "true_weights", ndim=1)
         if w.shape != (4,):
             raise ShapeError(f"true_weights must have shape (4,), got {w.shape}")
-        object.__setattr__(self, "true_weights", _readonly(w))
+        object.__setattr__(self, "true_weights", readonly(w))
 
     @property
     def params(self) -> CartpoleParams:
@@ -438,7 +418,7 @@ class CartpoleHuman(HypothesisMajorHuman):
             if len(self._plans) >= 4096:
                 self._plans.clear()
             c = np.stack([self.model.controller_for(w, ctx) for w in self.model.hypotheses])
-            self._plans[key] = _readonly(c)
+            self._plans[key] = readonly(c)
         return self._plans[key]
 
     def trajectories(self, context: Any, hypothesis: Any, rng: Any) -> np.ndarray:

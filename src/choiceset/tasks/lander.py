@@ -50,7 +50,6 @@ hypothesis, ``draws_per_hypothesis`` draws each; the demonstrators are Lavaworld
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -59,6 +58,7 @@ import numpy as np
 from .._errors import ConfigError, ShapeError
 from .._validation import as_float_array, as_rng, check_finite_result
 from ._human import HypothesisMajorHuman
+from ._params import TaskParams, readonly
 from ._registry import MissingExtraError, Task
 
 __all__ = [
@@ -96,7 +96,7 @@ def _gym() -> Any:
 
 
 @dataclass(frozen=True)
-class LanderParams:
+class LanderParams(TaskParams):
     """Lander configuration; every field has a documented default.
 
     Attributes:
@@ -112,6 +112,8 @@ class LanderParams:
         demonstrator: ``"boltzmann"`` or ``"intended"`` (see the module docstring).
         random_hold_max: longest hold (steps) of the random feasible input patterns. Default 20.
     """
+
+    _task: ClassVar[str] = "lander"
 
     horizon: int = 300
     feature_scale: float = 2.0
@@ -147,27 +149,6 @@ class LanderParams:
             raise ConfigError(
                 f"demonstrator must be one of boltzmann, intended, got {self.demonstrator!r}"
             )
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> LanderParams:
-        if not isinstance(data, dict):
-            raise ConfigError(f"lander params must be a mapping, got {type(data).__name__}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        for key in data:
-            if key not in known:
-                raise ConfigError(
-                    f"unknown lander parameter {key!r}; known: {', '.join(sorted(known))}"
-                )
-        return cls(**data)
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-def _readonly(a: Any) -> np.ndarray:
-    out = np.array(a, dtype=np.float64)
-    out.setflags(write=False)
-    return out
 
 
 def controller_action(s: np.ndarray, mode: str) -> int:
@@ -221,13 +202,13 @@ class LanderModel:
         fix(
             self,
             "hypotheses",
-            _readonly(
+            readonly(
                 [[1.0, 1.0, -1.0, 0.5, 0.2], [0.0, 1.0, -1.0, 0.5, 0.2], [0.0, -1.0, 1.0, 0.0, 0.2]]
             ),
         )
-        fix(self, "input_low", _readonly([0.0, -1.0]))
-        fix(self, "input_high", _readonly([1.0, 1.0]))
-        fix(self, "discrete_inputs", _readonly(LANDER_ACTIONS))
+        fix(self, "input_low", readonly([0.0, -1.0]))
+        fix(self, "input_high", readonly([1.0, 1.0]))
+        fix(self, "discrete_inputs", readonly(LANDER_ACTIONS))
         _gym()  # fail early, naming the extra
 
     # -- the simulator -------------------------------------------------------------------------
@@ -422,7 +403,7 @@ def make_lander_intended(**params: Any) -> Task:
 def _make(params: dict[str, Any], task_id: str) -> Task:
     p = LanderParams.from_dict(params)
     model = LanderModel(p)
-    human = LanderHuman(model, _readonly(model.hypotheses[p.true_index]))
+    human = LanderHuman(model, readonly(model.hypotheses[p.true_index]))
     return Task(
         id=task_id,
         model=model,

@@ -46,9 +46,8 @@ noise draws each. Two demonstrators are built in (``demonstrator``):
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from scipy.optimize import minimize
@@ -62,6 +61,7 @@ from .._validation import (
     check_real,
 )
 from ._human import HypothesisMajorHuman
+from ._params import TaskParams, readonly
 from ._registry import Task
 
 __all__ = [
@@ -78,7 +78,7 @@ DEMONSTRATORS = ("boltzmann", "intended")
 
 
 @dataclass(frozen=True)
-class LavaworldParams:
+class LavaworldParams(TaskParams):
     """Lavaworld configuration; every field has a documented default.
 
     Attributes:
@@ -113,6 +113,8 @@ class LavaworldParams:
             ``"intended"`` (a noise draw of the limited policy aimed at the true reward,
             whatever beta; the paper's simulated person).
     """
+
+    _task: ClassVar[str] = "lavaworld"
 
     horizon: int = 20
     start: tuple[float, float] = (0.0, 0.0)
@@ -207,34 +209,9 @@ class LavaworldParams:
                 f"demonstrator must be one of {', '.join(DEMONSTRATORS)}, got {self.demonstrator!r}"
             )
 
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> LavaworldParams:
-        """Build from a mapping (e.g. parsed TOML/JSON); unknown keys raise ConfigError."""
-        if not isinstance(data, dict):
-            raise ConfigError(f"lavaworld params must be a mapping, got {type(data).__name__}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        for key in data:
-            if key not in known:
-                raise ConfigError(
-                    f"unknown lavaworld parameter {key!r}; known: {', '.join(sorted(known))}"
-                )
-        return cls(**data)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain JSON/TOML-friendly dict (tuples become lists)."""
-        return {
-            k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()
-        }
-
     @property
     def true_index(self) -> int:
         return self.lava_weights.index(self.true_lava_weight)
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -267,16 +244,16 @@ class LavaworldModel:
         fix = object.__setattr__
         fix(self, "horizon", t_len)
         w = np.asarray(p.lava_weights, dtype=np.float64)
-        fix(self, "hypotheses", _readonly(np.stack([np.ones_like(w), w], axis=1)))
-        fix(self, "input_low", _readonly(np.full(2, -p.input_max)))
-        fix(self, "input_high", _readonly(np.full(2, p.input_max)))
+        fix(self, "hypotheses", readonly(np.stack([np.ones_like(w), w], axis=1)))
+        fix(self, "input_low", readonly(np.full(2, -p.input_max)))
+        fix(self, "input_high", readonly(np.full(2, p.input_max)))
         start, goal = np.asarray(p.start), np.asarray(p.goal)
         frac = np.arange(t_len + 1, dtype=np.float64)[:, None] / t_len
-        fix(self, "_straight", _readonly(start + frac * (goal - start)))
+        fix(self, "_straight", readonly(start + frac * (goal - start)))
         gain = np.zeros(t_len)
         gain[:-1] = 1.0 / (t_len - 1 - np.arange(t_len - 1))
-        fix(self, "_gain", _readonly(gain))
-        fix(self, "_decay", _readonly(t_len - np.arange(t_len + 1, dtype=np.float64)))
+        fix(self, "_gain", readonly(gain))
+        fix(self, "_decay", readonly(t_len - np.arange(t_len + 1, dtype=np.float64)))
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -507,7 +484,7 @@ class LavaworldHuman(HypothesisMajorHuman):
         w = as_float_array(self.true_weights, "true_weights", ndim=1)
         if w.shape != (2,):
             raise ShapeError(f"true_weights must have shape (2,), got {w.shape}")
-        object.__setattr__(self, "true_weights", _readonly(w))
+        object.__setattr__(self, "true_weights", readonly(w))
 
     @property
     def params(self) -> LavaworldParams:
@@ -521,7 +498,7 @@ class LavaworldHuman(HypothesisMajorHuman):
             if len(self._plans) >= 4096:
                 self._plans.clear()
             u = np.stack([self.model.plan(w, ctx) for w in self.model.hypotheses])
-            self._plans[key] = _readonly(self.model.rollout(u, ctx))
+            self._plans[key] = readonly(self.model.rollout(u, ctx))
         return self._plans[key]
 
     def policy(self, context: Any, targets: Any, noise: Any) -> np.ndarray:

@@ -1,0 +1,44 @@
+"""What the built-in tasks' parameter dataclasses share (private)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .._errors import ConfigError
+
+
+class TaskParams:
+    """Mixin for a task's frozen parameter dataclass: strict ``from_dict`` and a plain
+    ``to_dict``. Subclasses set ``_task`` (the name used in error messages)."""
+
+    _task: ClassVar[str] = "task"
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Any:
+        """Build from a mapping (e.g. parsed TOML/JSON); unknown keys raise ConfigError."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"{cls._task} params must be a mapping, got {type(data).__name__}")
+        known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        for key in data:
+            if key not in known:
+                raise ConfigError(
+                    f"unknown {cls._task} parameter {key!r}; known: {', '.join(sorted(known))}"
+                )
+        return cls(**data)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON/TOML-friendly dict (tuples become lists)."""
+        return {
+            k: list(v) if isinstance(v, tuple) else v
+            for k, v in dataclasses.asdict(self).items()  # type: ignore[call-overload]
+        }
+
+
+def readonly(a: Any) -> np.ndarray:
+    """A read-only float64 copy."""
+    out = np.array(a, dtype=np.float64)
+    out.setflags(write=False)
+    return out
