@@ -3,8 +3,7 @@
 Every hyperparameter of the generators lives here with a documented default; nothing is a
 module global. The defaults are the same for every task: the transfer parameters are relative
 to the demonstration (multiples of its input-noise level, fractions of its input effort or
-input change), so they need
-no per-task tuning (see ``docs/generators.md``).
+input change), so they need no per-task tuning (see ``docs/generators.md``).
 """
 
 from __future__ import annotations
