@@ -42,3 +42,24 @@ def readonly(a: Any) -> np.ndarray:
     out = np.array(a, dtype=np.float64)
     out.setflags(write=False)
     return out
+
+
+def build_task(
+    task_id: str, params_cls: Any, model_cls: Any, human_cls: Any, params: dict[str, Any]
+) -> Any:
+    """The :class:`~choiceset.tasks.Task` of a built-in task: validated params, the robot's
+    model, and the person holding the true hypothesis' weights (``params.true_index``)."""
+    from ._registry import Task
+
+    p = params_cls.from_dict(params)
+    model = model_cls(p)
+    true = int(p.true_index)
+    human = human_cls(model, readonly(model.hypotheses[true]))
+    return Task(
+        id=task_id,
+        model=model,
+        human=human,
+        true_index=true,
+        sample_contexts=model.sample_contexts,
+        params=p.to_dict(),
+    )

@@ -43,7 +43,7 @@ import numpy as np
 from .._errors import ConfigError, ShapeError
 from .._validation import as_float_array, as_rng, check_finite_result
 from ._human import HypothesisMajorHuman
-from ._params import TaskParams, readonly
+from ._params import TaskParams, build_task, readonly
 from ._registry import MissingExtraError, Task
 
 __all__ = [
@@ -99,6 +99,11 @@ class CartpoleParams(TaskParams):
     """
 
     _task: ClassVar[str] = "cartpole"
+
+    @property
+    def true_index(self) -> int:
+        """Row of the hypotheses that is the person's true reward (``true_hypothesis``)."""
+        return self.true_hypothesis
 
     horizon: int = 200
     side_margin: float = 0.5
@@ -464,17 +469,7 @@ def make_cartpole_intended(**params: Any) -> Task:
 
 
 def _make(params: dict[str, Any], task_id: str) -> Task:
-    p = CartpoleParams.from_dict(params)
-    model = CartpoleModel(p)
-    human = CartpoleHuman(model, model.hypotheses[p.true_hypothesis])
-    return Task(
-        id=task_id,
-        model=model,
-        human=human,
-        true_index=p.true_hypothesis,
-        sample_contexts=model.sample_contexts,
-        params=p.to_dict(),
-    )
+    return build_task(task_id, CartpoleParams, CartpoleModel, CartpoleHuman, params)
 
 
 def make_gym_env(model: CartpoleModel | Task, weights: Any) -> Any:

@@ -58,7 +58,7 @@ import numpy as np
 from .._errors import ConfigError, ShapeError
 from .._validation import as_float_array, as_rng, check_finite_result
 from ._human import HypothesisMajorHuman
-from ._params import TaskParams, readonly
+from ._params import TaskParams, build_task, readonly
 from ._registry import MissingExtraError, Task
 
 __all__ = [
@@ -401,17 +401,7 @@ def make_lander_intended(**params: Any) -> Task:
 
 
 def _make(params: dict[str, Any], task_id: str) -> Task:
-    p = LanderParams.from_dict(params)
-    model = LanderModel(p)
-    human = LanderHuman(model, readonly(model.hypotheses[p.true_index]))
-    return Task(
-        id=task_id,
-        model=model,
-        human=human,
-        true_index=p.true_index,
-        sample_contexts=model.sample_contexts,
-        params=p.to_dict(),
-    )
+    return build_task(task_id, LanderParams, LanderModel, LanderHuman, params)
 
 
 def make_gym_env(task: Task | None = None, hypothesis: int | None = None) -> Any:

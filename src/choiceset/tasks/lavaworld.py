@@ -61,7 +61,7 @@ from .._validation import (
     check_real,
 )
 from ._human import HypothesisMajorHuman
-from ._params import TaskParams, readonly
+from ._params import TaskParams, build_task, readonly
 from ._registry import Task
 
 __all__ = [
@@ -562,14 +562,4 @@ def make_lavaworld_intended(**params: Any) -> Task:
 
 
 def _make(params: dict[str, Any], task_id: str) -> Task:
-    p = LavaworldParams.from_dict(params)
-    model = LavaworldModel(p)
-    human = LavaworldHuman(model, model.hypotheses[p.true_index])
-    return Task(
-        id=task_id,
-        model=model,
-        human=human,
-        true_index=p.true_index,
-        sample_contexts=model.sample_contexts,
-        params=p.to_dict(),
-    )
+    return build_task(task_id, LavaworldParams, LavaworldModel, LavaworldHuman, params)
