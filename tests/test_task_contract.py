@@ -206,3 +206,25 @@ def test_task_contract(task_id, request):
     paths = _references(model, human)
     assert not paths, f"the model references the human via {paths}"
     assert not _references(task.sample_contexts, human), "sample_contexts references the human"
+
+    # --- the robot's own capability (model.robot, when the interface is narrower)
+    robot = tasks.robot_model(model)
+    if robot is not model:
+        assert isinstance(robot, TaskModel), "model.robot lacks TaskModel attributes/methods"
+        assert robot.feature_names == names and int(robot.context_dim) == c
+        np.testing.assert_array_equal(robot.hypotheses, hyp)
+        assert _references(robot, human) == [], "model.robot references the human"
+        ru = robot.random_inputs(b, context, np.random.default_rng(4))
+        rt, rm = int(robot.horizon), int(robot.input_dim)
+        assert ru.shape == (b, rt, rm) and np.all(np.isfinite(ru)) and _in_bounds(ru, robot)
+        rphi = robot.features(robot.rollout(ru, context), context)
+        assert rphi.shape == (b, k) and np.all(np.isfinite(rphi))
+        rplan = robot.plan(hyp[ti], context)
+        assert rplan.shape == (rt, rm) and _in_bounds(rplan, robot)
+        # the robot can do at least what the interface lets the person do
+        r_robot = robot.features(robot.rollout(rplan[None], context), context)[0] @ hyp[ti]
+        r_iface = (
+            model.features(model.rollout(model.plan(hyp[ti], context)[None], context), context)[0]
+            @ hyp[ti]
+        )
+        assert r_robot >= r_iface - 1e-6 * (1 + abs(r_iface))

@@ -27,7 +27,14 @@ from .._choicesets import ChoiceSets
 from .._errors import ConfigError, EmptyError, ShapeError
 from .._threads import single_blas_thread
 from .._validation import as_rng
-from ..tasks._protocol import Demonstration, Rollouts, SimulatedHuman, TaskModel, rollouts
+from ..tasks._protocol import (
+    Demonstration,
+    Rollouts,
+    SimulatedHuman,
+    TaskModel,
+    robot_model,
+    rollouts,
+)
 from ._alternatives import (
     SCOPES,
     Alternatives,
@@ -230,14 +237,18 @@ def _concat_rollouts(batches: Sequence[Rollouts]) -> Rollouts:
 
 @single_blas_thread
 def planner_optima(model: TaskModel, context: np.ndarray) -> Rollouts:
-    """The planner's best trajectory for each of the H hypotheses of ``model.hypotheses``."""
+    """The planner's best trajectory for each of the H hypotheses of ``model.hypotheses``, planned
+    and rolled out with the robot's own capability (:func:`~choiceset.tasks.robot_model`)."""
+    model = robot_model(model)
     hyps = np.asarray(model.hypotheses, dtype=np.float64)
     u = np.stack([np.asarray(model.plan(w, context), dtype=np.float64) for w in hyps])
     return rollouts(model, u, context, generator=["optimum"] * hyps.shape[0])
 
 
 def random_feasible(model: TaskModel, context: np.ndarray, n: int, rng: Any) -> Rollouts:
-    """``n`` broad feasible trajectories in ``context`` (``model.random_inputs``)."""
+    """``n`` broad feasible trajectories in ``context`` (``random_inputs`` of the robot's own
+    capability, :func:`~choiceset.tasks.robot_model`: BIRL's "any feasible trajectory")."""
+    model = robot_model(model)
     u = model.random_inputs(int(n), context, as_rng(rng))
     return rollouts(model, u, context, generator=["random"] * int(n))
 

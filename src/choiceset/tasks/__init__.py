@@ -1,7 +1,7 @@
 """Task interface, registry and the built-in tasks (registered lazily by id)."""
 
 from ._human import boltzmann_choice, boltzmann_log_probs
-from ._protocol import Demonstration, Rollouts, SimulatedHuman, TaskModel, rollouts
+from ._protocol import Demonstration, Rollouts, SimulatedHuman, TaskModel, robot_model, rollouts
 from ._registry import (
     MissingExtraError,
     Task,
@@ -68,6 +68,7 @@ __all__ = [
     "make",
     "register",
     "registered",
+    "robot_model",
     "rollouts",
     "spec",
     "unregister",

@@ -161,6 +161,39 @@ class SimulatedHuman(Protocol):
         ...
 
 
+def robot_model(model: TaskModel) -> TaskModel:
+    """What the robot itself can execute: ``model.robot`` when the task sets one, else ``model``.
+
+    A task whose teleoperation interface is narrower than the robot (one car of three at a time,
+    position-only joystick, a coupled mapping) keeps the interface in the :class:`TaskModel` the
+    generators see (demonstrations and the Noise/Ours counterfactuals live there: the robot
+    knows its own joystick mapping, which is not knowledge of the person) and puts the robot's
+    full capability in an attribute ``robot``: another :class:`TaskModel` with the same
+    ``feature_names``, ``hypotheses`` and ``context_dim`` but its own inputs, ``rollout``,
+    ``plan`` and ``random_inputs``. BIRL's "any feasible trajectory" set, the planner optima and
+    the planner behind Regret use :func:`robot_model`. Where the two coincide (Lavaworld,
+    Cartpole, Lander) a task sets no ``robot`` and nothing changes.
+    """
+    robot = getattr(model, "robot", None)
+    if robot is None:
+        return model
+    if tuple(robot.feature_names) != tuple(model.feature_names):
+        raise ShapeError(
+            f"model.robot.feature_names {tuple(robot.feature_names)} differ from the "
+            f"interface's {tuple(model.feature_names)}"
+        )
+    if np.shape(robot.hypotheses) != np.shape(model.hypotheses) or not np.array_equal(
+        robot.hypotheses, model.hypotheses
+    ):
+        raise ShapeError("model.robot.hypotheses differ from the interface's hypotheses")
+    if int(robot.context_dim) != int(model.context_dim):
+        raise ShapeError(
+            f"model.robot.context_dim {robot.context_dim} differs from the interface's "
+            f"{model.context_dim}"
+        )
+    return robot
+
+
 def rollouts(model: TaskModel, inputs: np.ndarray, context: np.ndarray, **meta: Any) -> Rollouts:
     """Roll inputs out through the model and compute features once: the canonical constructor."""
     u = np.asarray(inputs, dtype=np.float64)
