@@ -55,6 +55,11 @@ _LAZY: dict[str, str] = {
     "risk": "._metrics",
     "weight_error": "._metrics",
     "regret": "._metrics",
+    # demonstrations on disk
+    "save_demonstrations": "._demofile",
+    "load_demonstrations": "._demofile",
+    "DemonstrationFile": "._demofile",
+    "DemonstrationFileError": "._demofile",
     # theory
     "prop4_bound": "._theory",
     "prop4_monte_carlo": "._theory",
@@ -110,6 +115,12 @@ if TYPE_CHECKING:  # pragma: no cover
         laplace,
         make_log_density,
         sample_posterior,
+    )
+    from ._demofile import (  # noqa: F401
+        DemonstrationFile,
+        DemonstrationFileError,
+        load_demonstrations,
+        save_demonstrations,
     )
     from ._metrics import belief_in_true, entropy, regret, risk, weight_error  # noqa: F401
     from ._robust import robust_discrete_posterior, robust_log_likelihood  # noqa: F401
