@@ -1,0 +1,499 @@
+"""The study server: a FastAPI app over one study and its SQLite store (private).
+
+Participants are identified by an HttpOnly, SameSite=Strict cookie holding a random session
+token (only its sha256 is stored); participant URLs carry no identifier, and every participant
+endpoint reads and writes the session's own rows only. The experimenter authenticates with a
+token generated at start-up, sent as ``Authorization: Bearer <token>`` or as a cookie set by a
+one-time login link (``/experimenter/login?code=...``; the code works once).
+
+The participant's position in the study is derived from the database alone (demonstrations
+recorded, learned behaviours, questionnaires answered), so a restarted server resumes every
+session where it was. Learning runs in a worker thread; the page polls.
+"""
+
+# No `from __future__ import annotations`: FastAPI reads the endpoints' annotations, which
+# name classes local to create_app.
+
+import hashlib
+import io
+import json
+import secrets
+import tempfile
+import threading
+import uuid
+import zipfile
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import Depends, FastAPI, HTTPException, Query, Request
+from fastapi import Path as PathParam
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, ConfigDict, Field
+
+from .._errors import ChoiceSetError
+from ._assign import assigned_order
+from ._config import StudyConfig
+from ._db import StudyDB
+from ._runtime import StudyRuntime
+
+__all__ = ["MAX_BODY_BYTES", "StudyServer", "create_app"]
+
+#: Requests with a larger body are refused with 413.
+MAX_BODY_BYTES = 256 * 1024
+WEB = Path(__file__).parent / "web"
+STATIC = WEB / "static"
+PARTICIPANT_COOKIE = "cs_participant"
+EXPERIMENTER_COOKIE = "cs_experimenter"
+_LETTERS = "ABCDEFGH"
+
+
+def _hash(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+class StudyServer:
+    """The study's state shared by the app's endpoints: config, runtime, store and learning."""
+
+    def __init__(
+        self,
+        config: StudyConfig,
+        db_path: str | Path,
+        experimenter_token: str,
+        *,
+        learn_workers: int = 1,
+    ) -> None:
+        self.config = config
+        self.runtime = StudyRuntime(config)
+        self.db = StudyDB(db_path, config.fingerprint, config.title)
+        self.token = experimenter_token
+        self.login_codes: set[str] = set()
+        self._jobs: dict[tuple[str, int], Future[None]] = {}
+        self._errors: dict[tuple[str, int], str] = {}
+        self._lock = threading.Lock()
+        self._pool = ThreadPoolExecutor(max_workers=learn_workers, thread_name_prefix="learn")
+
+    def new_login_code(self) -> str:
+        code = secrets.token_urlsafe(24)
+        self.login_codes.add(code)
+        return code
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        self.db.close()
+
+    # ------------------------------------------------------------------ learning jobs
+    def ensure_learning(self, p: dict[str, Any], task: int) -> str:
+        """``"running"`` (queued or learning), ``"done"`` or ``"error"``; starts the job."""
+        key = (p["id"], task)
+        with self._lock:
+            if key in self._errors:
+                return "error"
+            if len(self.db.learned(p["id"], task)) == len(self.config.learners):
+                return "done"
+            job = self._jobs.get(key)
+            if job is None or job.done():
+                self._jobs[key] = self._pool.submit(self._learn, p, task)
+            return "running"
+
+    def _learn(self, p: dict[str, Any], task: int) -> None:
+        try:
+            demos = self.db.demonstrations(p["id"], task)
+            rows = self.runtime.learn(task, p["seq"], p["learner_order"], demos)
+            self.db.add_learned(p["id"], task, rows)
+        except Exception as exc:  # recorded and shown to the experimenter; never silent
+            self._errors[(p["id"], task)] = f"{type(exc).__name__}: {exc}"
+
+    def resume_learning(self) -> None:
+        """Queue learning for every participant whose demonstrations of a task are complete
+        but whose learned behaviours are missing (after a restart)."""
+        for p in self.db.participants():
+            for i, t in enumerate(self.config.tasks):
+                if self.db.count_demonstrations(p["id"], i) == t.demonstrations:
+                    self.ensure_learning(p, i)
+
+    # ------------------------------------------------------------------ participant state
+    def state(self, p: dict[str, Any]) -> dict[str, Any]:
+        """Where participant ``p`` is, from the database alone."""
+        cfg = self.config
+        for i, t in enumerate(cfg.tasks):
+            base = {"task": i, "tasks": len(cfg.tasks), "title": t.title}
+            n = self.db.count_demonstrations(p["id"], i)
+            if n < t.demonstrations:
+                return {"phase": "demo", **base, "demo": n, "demonstrations": t.demonstrations}
+            status = self.ensure_learning(p, i)
+            if status != "done":
+                return {"phase": "learning", **base, "status": status}
+            answered = self.db.answered(p["id"], i)
+            for pos, j in enumerate(p["learner_order"]):
+                if cfg.learners[j].name not in answered:
+                    return {
+                        "phase": "rate",
+                        **base,
+                        "position": pos,
+                        "label": f"Robot {_LETTERS[pos]}",
+                        "behaviours": len(cfg.learners),
+                    }
+        if p["finished"] is None:
+            self.db.set_finished(p["id"])
+        return {"phase": "done", "tasks": len(cfg.tasks)}
+
+
+def create_app(server: StudyServer) -> FastAPI:
+    """The FastAPI app of ``server`` (see the module doc for the security model)."""
+    cfg, db, rt = server.config, server.db, server.runtime
+    app = FastAPI(title=f"choiceset study: {cfg.title}", docs_url=None, redoc_url=None)
+    vendor = STATIC / "vendor"
+    app.mount("/static", StaticFiles(directory=STATIC, check_dir=True), name="static")
+
+    @app.exception_handler(ChoiceSetError)
+    async def _bad_input(request: Request, exc: ChoiceSetError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=422)
+
+    @app.middleware("http")
+    async def _headers(request: Request, call_next: Any) -> Any:
+        length = request.headers.get("content-length")
+        if length is not None and (not length.isdigit() or int(length) > MAX_BODY_BYTES):
+            return JSONResponse(
+                {"detail": f"request body larger than {MAX_BODY_BYTES} bytes"}, status_code=413
+            )
+        if request.method in ("POST", "PUT") and length is None:
+            return JSONResponse({"detail": "a Content-Length header is required"}, 411)
+        response = await call_next(request)
+        response.headers["X-Content-Type-Options"] = "nosniff"
+        response.headers["X-Frame-Options"] = "DENY"
+        response.headers["Referrer-Policy"] = "no-referrer"
+        response.headers["Cache-Control"] = "no-store"
+        response.headers["Content-Security-Policy"] = (
+            "default-src 'self'; img-src 'self' data:; style-src 'self' 'unsafe-inline'; "
+            "frame-ancestors 'none'"
+        )
+        return response
+
+    # ------------------------------------------------------------------ auth
+    def participant(request: Request) -> dict[str, Any]:
+        token = request.cookies.get(PARTICIPANT_COOKIE) or request.headers.get(
+            "x-participant-token"
+        )
+        p = db.participant_by_token(_hash(token)) if token and len(token) < 200 else None
+        if p is None:
+            raise HTTPException(401, "no participant session: start the study at /")
+        return p
+
+    def experimenter(request: Request) -> None:
+        auth = request.headers.get("authorization", "")
+        token = auth[7:] if auth.lower().startswith("bearer ") else ""
+        token = token or request.cookies.get(EXPERIMENTER_COOKIE, "")
+        if not token or not secrets.compare_digest(token.encode(), server.token.encode()):
+            raise HTTPException(401, "experimenter token missing or wrong")
+
+    Participant = Annotated[dict[str, Any], Depends(participant)]
+
+    def task_index(task: int) -> int:
+        if not 0 <= task < len(cfg.tasks):
+            raise HTTPException(404, f"no task {task} (the study has {len(cfg.tasks)})")
+        return task
+
+    # ------------------------------------------------------------------ pages
+    @app.get("/", include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(STATIC / "index.html")
+
+    @app.get("/experimenter", include_in_schema=False)
+    def experimenter_page(request: Request) -> Response:
+        try:
+            experimenter(request)
+        except HTTPException:
+            return Response(
+                "Experimenter login required: open the login link that "
+                "'choiceset study serve' printed.",
+                status_code=401,
+                media_type="text/plain",
+            )
+        return FileResponse(STATIC / "experimenter.html")
+
+    @app.get("/experimenter/login", include_in_schema=False)
+    def login(code: Annotated[str, Query(max_length=100)]) -> Response:
+        if code not in server.login_codes:
+            return Response(
+                "This login link is not valid (it works once); restart the server for a new one.",
+                status_code=403,
+                media_type="text/plain",
+            )
+        server.login_codes.discard(code)
+        resp = RedirectResponse("/experimenter", status_code=303)
+        resp.set_cookie(
+            EXPERIMENTER_COOKIE, server.token, httponly=True, samesite="strict", path="/"
+        )
+        return resp
+
+    @app.get("/api/health")
+    def health() -> dict[str, Any]:
+        return {"ok": True, "vendor": vendor.is_dir()}
+
+    # ------------------------------------------------------------------ participant API
+    class Strict(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+
+    class ConsentIn(Strict):
+        agree: Literal[True]
+
+    Row = Annotated[list[float], Field(min_length=1, max_length=16)]
+
+    class DemoIn(Strict):
+        index: int = Field(ge=0, le=100)
+        inputs: list[Row] = Field(max_length=5000)
+        device: Literal["gamepad", "keyboard", "script"] = "keyboard"
+
+    class PreviewIn(Strict):
+        inputs: list[Row] = Field(max_length=5000)
+
+    class AnswersIn(Strict):
+        position: int = Field(ge=0, le=10)
+        responses: dict[Annotated[str, Field(max_length=40)], int] = Field(max_length=20)
+        comment: str = Field("", max_length=5000)
+
+    @app.get("/api/study")
+    def study() -> dict[str, Any]:
+        return {
+            "title": cfg.title,
+            "consent": cfg.consent,
+            "tasks": [
+                {"title": t.title, "instructions": t.instructions, "demonstrations": t.demonstrations}
+                for t in cfg.tasks
+            ],
+            "behaviours": len(cfg.learners),
+            "scales": [{"name": s.name, "prompt": s.prompt} for s in cfg.scales],
+            "labels": list(cfg.labels),
+            "comments": cfg.comments,
+        }
+
+    @app.post("/api/consent")
+    def consent(body: ConsentIn, request: Request) -> JSONResponse:
+        token = request.cookies.get(PARTICIPANT_COOKIE)
+        p = db.participant_by_token(_hash(token)) if token and len(token) < 200 else None
+        if p is None:
+            token = secrets.token_urlsafe(32)
+            pid = "P" + uuid.uuid4().hex[:10]
+            n = len(cfg.learners)
+            db.add_participant(
+                pid,
+                _hash(token),
+                lambda seq: assigned_order(seq, n),
+                request.headers.get("user-agent", ""),
+            )
+            p = db.participant(pid)
+            assert p is not None
+        resp = JSONResponse({"participant": p["id"], "state": server.state(p)})
+        assert token is not None
+        resp.set_cookie(
+            PARTICIPANT_COOKIE,
+            token,
+            httponly=True,
+            samesite="strict",
+            max_age=30 * 24 * 3600,
+            path="/",
+        )
+        return resp
+
+    @app.get("/api/state")
+    def state(p: Participant) -> dict[str, Any]:
+        return {"participant": p["id"], "state": server.state(p)}
+
+    @app.get("/api/tasks/{task}/scene")
+    def scene(
+        p: Participant,
+        task: int,
+        demo: Annotated[int | None, Query(ge=0, le=100)] = None,
+        replay: Annotated[int | None, Query(ge=0, le=100)] = None,
+    ) -> dict[str, Any]:
+        i = task_index(task)
+        if (demo is None) == (replay is None):
+            raise HTTPException(422, "give exactly one of demo=<index> or replay=<index>")
+        ctxs = rt.tasks[i].contexts if demo is not None else rt.tasks[i].replay_contexts
+        k = demo if demo is not None else replay
+        assert k is not None
+        if k >= len(ctxs):
+            raise HTTPException(404, f"task {i} has {len(ctxs)} such contexts, not {k + 1}")
+        return rt.scene(i, ctxs[k])
+
+    @app.post("/api/tasks/{task}/preview")
+    def preview(p: Participant, task: int, body: PreviewIn, demo: int = 0) -> dict[str, Any]:
+        i = task_index(task)
+        ctxs = rt.tasks[i].contexts
+        if not 0 <= demo < len(ctxs):
+            raise HTTPException(404, f"task {i} has {len(ctxs)} demonstration contexts")
+        u = rt.check_inputs(i, body.inputs, prefix=True)
+        return {"states": rt.rollout(i, u, ctxs[demo]).tolist()}
+
+    @app.post("/api/tasks/{task}/demonstrations")
+    def demonstration(p: Participant, task: int, body: DemoIn) -> dict[str, Any]:
+        i = task_index(task)
+        t = cfg.tasks[i]
+        if body.index >= t.demonstrations:
+            raise HTTPException(422, f"task {i} has {t.demonstrations} demonstrations")
+        u = rt.check_inputs(i, body.inputs)
+        ctx = rt.tasks[i].contexts[body.index]
+        stored = {d["idx"]: d for d in db.demonstrations(p["id"], i)}
+        if body.index in stored:  # a retry of a stored demonstration is answered, not redone
+            if np.array_equal(np.asarray(stored[body.index]["inputs"]), u):
+                return {"states": stored[body.index]["states"], "state": server.state(p)}
+            raise HTTPException(409, f"demonstration {body.index} of task {i} is already recorded")
+        st = server.state(p)
+        if st["phase"] != "demo" or st["task"] != i or st["demo"] != body.index:
+            raise HTTPException(409, f"not expecting demonstration {body.index} of task {i} now")
+        x = rt.rollout(i, u, ctx)
+        db.add_demonstration(p["id"], i, body.index, ctx.tolist(), u.tolist(), x.tolist(), body.device)
+        return {"states": x.tolist(), "state": server.state(p)}
+
+    @app.get("/api/tasks/{task}/learned")
+    def learned(p: Participant, task: int) -> dict[str, Any]:
+        i = task_index(task)
+        if db.count_demonstrations(p["id"], i) < cfg.tasks[i].demonstrations:
+            raise HTTPException(409, f"task {i}'s demonstrations are not all recorded yet")
+        status = server.ensure_learning(p, i)
+        if status != "done":
+            return {"status": status}
+        out = []
+        for r in db.learned(p["id"], i):
+            out.append(
+                {
+                    "position": r["position"],
+                    "label": f"Robot {_LETTERS[r['position']]}",
+                    "replays": [
+                        {"scene": rt.scene(i, np.asarray(rp["context"])), "states": rp["states"]}
+                        for rp in r["replays"]
+                    ],
+                }
+            )
+        return {"status": "done", "behaviours": sorted(out, key=lambda b: b["position"])}
+
+    @app.post("/api/tasks/{task}/answers")
+    def answers(p: Participant, task: int, body: AnswersIn) -> dict[str, Any]:
+        i = task_index(task)
+        names = [s.name for s in cfg.scales]
+        if sorted(body.responses) != sorted(names):
+            raise HTTPException(422, f"responses must rate exactly the scales {names}")
+        bad = {k: v for k, v in body.responses.items() if not 0 <= v < cfg.points}
+        if bad:
+            raise HTTPException(422, f"answers are 0-based points in [0, {cfg.points - 1}]: {bad}")
+        if body.position >= len(cfg.learners):
+            raise HTTPException(422, f"position must be < {len(cfg.learners)}")
+        learner = cfg.learners[p["learner_order"][body.position]].name
+        st = server.state(p)
+        values = {k: v + 1 for k, v in body.responses.items()}  # stored 1..points
+        if learner in db.answered(p["id"], i):
+            mine = {a["scale"]: a["value"] for a in db.answers(p["id"]) if a["task"] == i
+                    and a["learner"] == learner}
+            if mine == values:
+                return {"state": st}
+            raise HTTPException(409, f"Robot {_LETTERS[body.position]} is already rated")
+        if st["phase"] != "rate" or st["task"] != i or st["position"] != body.position:
+            raise HTTPException(409, f"not expecting answers for position {body.position} now")
+        comment = body.comment.strip() if cfg.comments else ""
+        db.add_answers(p["id"], i, learner, body.position, values, comment or None)
+        return {"state": server.state(p)}
+
+    # ------------------------------------------------------------------ experimenter API
+    Exp = Depends(experimenter)
+
+    @app.get("/api/experimenter/progress", dependencies=[Exp])
+    def progress() -> dict[str, Any]:
+        names = [e.name for e in cfg.learners]
+        rows = []
+        for p in db.participants():
+            st = server.state(p)
+            rows.append(
+                {
+                    "participant": p["id"],
+                    "seq": p["seq"],
+                    "order": [names[j] for j in p["learner_order"]],
+                    "phase": st["phase"],
+                    "task": st.get("task"),
+                    "demonstrations": sum(
+                        db.count_demonstrations(p["id"], i) for i in range(len(cfg.tasks))
+                    ),
+                    "rated": sum(len(db.answered(p["id"], i)) for i in range(len(cfg.tasks))),
+                    "created": p["created"],
+                    "finished": p["finished"],
+                    "errors": [e for (pid, _), e in server._errors.items() if pid == p["id"]],
+                }
+            )
+        return {
+            "title": cfg.title,
+            "participants": rows,
+            "learners": [{"name": e.name, "label": e.label} for e in cfg.learners],
+            "scales": [s.name for s in cfg.scales],
+            "demonstrations_per_participant": sum(t.demonstrations for t in cfg.tasks),
+            "ratings_per_participant": len(cfg.tasks) * len(cfg.learners),
+        }
+
+    @app.get("/api/experimenter/participants/{pid}", dependencies=[Exp])
+    def participant_data(pid: Annotated[str, PathParam(max_length=40)]) -> dict[str, Any]:
+        p = db.participant(pid)
+        if p is None:
+            raise HTTPException(404, f"no participant {pid!r}")
+        return {
+            "participant": p,
+            "state": server.state(p),
+            "demonstrations": db.demonstrations(pid),
+            "learned": db.learned(pid),
+            "answers": db.answers(pid),
+            "comments": db.comments(pid),
+        }
+
+    @app.get("/api/experimenter/stats", dependencies=[Exp])
+    def stats() -> dict[str, Any]:
+        from ._export import statistics
+
+        return statistics(db, cfg)
+
+    @app.get("/api/experimenter/figure.{ext}", dependencies=[Exp])
+    def figure(ext: Literal["png", "svg"]) -> Response:
+        from ._export import ratings_figure
+
+        buf = io.BytesIO()
+        ratings_figure(db, cfg).savefig(buf, format=ext)
+        media = "image/png" if ext == "png" else "image/svg+xml"
+        return Response(buf.getvalue(), media_type=media)
+
+    @app.get("/api/experimenter/export/{name}", dependencies=[Exp])
+    def export(name: str) -> Response:
+        from ._export import export_study, tables
+
+        if name == "study.zip":
+            with tempfile.TemporaryDirectory() as tmp:
+                files = export_study(db, cfg, tmp)
+                buf = io.BytesIO()
+                with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+                    for f in files:
+                        zf.write(f, Path(f).relative_to(tmp).as_posix())
+                return Response(
+                    buf.getvalue(),
+                    media_type="application/zip",
+                    headers={"Content-Disposition": 'attachment; filename="study.zip"'},
+                )
+        stem, _, ext = name.partition(".")
+        frames = tables(db, cfg)
+        if stem not in frames or ext not in ("csv", "parquet"):
+            raise HTTPException(
+                404, f"no export {name!r}: study.zip or {{{', '.join(frames)}}}.{{csv,parquet}}"
+            )
+        if ext == "csv":
+            data = frames[stem].to_csv(index=False).encode()
+            media = "text/csv"
+        else:
+            buf = io.BytesIO()
+            frames[stem].to_parquet(buf, index=False)
+            data, media = buf.getvalue(), "application/vnd.apache.parquet"
+        return Response(
+            data, media_type=media, headers={"Content-Disposition": f'attachment; filename="{name}"'}
+        )
+
+    @app.get("/api/experimenter/study", dependencies=[Exp])
+    def study_file() -> Response:
+        return Response(json.dumps(cfg.raw, default=str), media_type="application/json")
+
+    return app

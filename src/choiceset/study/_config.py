@@ -1,0 +1,378 @@
+"""Study files: a TOML description of a browser study, validated like experiment specs (private).
+
+A study names its tasks (registered task ids with parameters, demonstrations per task and the
+contexts they are recorded in), the learners whose learned behaviour participants rate, and the
+Likert questionnaire. Every key is checked; an error names the file and the key::
+
+    study.toml: tasks[0].demonstrations: must be an integer in [1, 20], got 0
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._errors import ChoiceSetError, ConfigError
+
+__all__ = [
+    "DEFAULT_LABELS",
+    "DEFAULT_SCALES",
+    "LearnerEntry",
+    "Scale",
+    "StudyConfig",
+    "StudyTask",
+    "load_study",
+    "loads_study",
+]
+
+MAX_STUDY_BYTES = 1 << 20
+
+#: The paper's five scales (Sec. V-B); the item wording is ours (the paper gives only the names).
+DEFAULT_SCALES: tuple[tuple[str, str], ...] = (
+    ("Learned", "I am confident the robot learned what I wanted it to do."),
+    ("Intuitive", "The robot's behaviour was intuitive."),
+    ("Extrapolated", "The robot did what I really wanted, beyond what I managed to show it."),
+    ("Deploy", "I would trust this robot to do the task on its own."),
+    ("Prefer", "I would use this robot's learning method again."),
+)
+
+#: The 7 points of the Likert scale (stored as 1..7; jsPsych answers 0..6).
+DEFAULT_LABELS: tuple[str, ...] = (
+    "Strongly disagree",
+    "Disagree",
+    "Somewhat disagree",
+    "Neutral",
+    "Somewhat agree",
+    "Agree",
+    "Strongly agree",
+)
+
+DEFAULT_CONSENT = (
+    "You are invited to take part in a research study on how robots learn from people. "
+    "You will steer a simulated robot with a gamepad or the keyboard a few times, then watch "
+    "what the robot learned and answer a short questionnaire. It takes about 10 minutes. "
+    "We record your inputs and your answers under a random identifier, never your name. "
+    "You may stop at any time."
+)
+
+
+@dataclass(frozen=True)
+class Scale:
+    """One Likert item: its scale name (a column of the results) and the statement shown."""
+
+    name: str
+    prompt: str
+
+
+@dataclass(frozen=True)
+class LearnerEntry:
+    """A learner participants rate: its registered name and the label experimenters see."""
+
+    name: str
+    label: str
+
+
+@dataclass(frozen=True)
+class StudyTask:
+    """One task of the study.
+
+    Attributes:
+        id: registered task id (``"lavaworld-v0"``).
+        title: shown to participants.
+        instructions: shown above the canvas.
+        params: keyword arguments of ``choiceset.tasks.make``.
+        demonstrations: demonstrations each participant records (the paper: 3-5).
+        contexts: ``(demonstrations, c)`` the contexts demonstrations are recorded in (the same
+            for every participant), or ``None`` to draw them from the study seed.
+        replays: number of contexts each learned behaviour is replayed in.
+        replay_contexts: ``(replays, c)`` or ``None`` (drawn from the study seed).
+        step_ms: duration of one input step when teleoperating, in milliseconds.
+    """
+
+    id: str
+    title: str
+    instructions: str
+    params: dict[str, Any]
+    demonstrations: int
+    contexts: tuple[tuple[float, ...], ...] | None
+    replays: int
+    replay_contexts: tuple[tuple[float, ...], ...] | None
+    step_ms: int
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """A validated study (see ``docs/study.md`` for every key)."""
+
+    title: str
+    consent: str
+    seed: int
+    rationality: float
+    tasks: tuple[StudyTask, ...]
+    learners: tuple[LearnerEntry, ...]
+    learner_config: dict[str, Any]
+    scales: tuple[Scale, ...]
+    labels: tuple[str, ...]
+    comments: bool
+    source: str = "<study>"
+    raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def fingerprint(self) -> str:
+        """sha256 of the canonical JSON of the study's content (the database is tied to it)."""
+        blob = json.dumps(self.raw, sort_keys=True, separators=(",", ":"), default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    @property
+    def points(self) -> int:
+        return len(self.labels)
+
+
+def load_study(path: str | Path) -> StudyConfig:
+    """Read and validate a study TOML file; errors name the file and the key."""
+    from ..experiments._spec import _decode
+
+    s = str(path)
+    p = Path(s)
+    if "\x00" in s:
+        raise ConfigError(f"study {s!r}: a path cannot contain NUL bytes")
+    if p.is_dir():
+        raise ConfigError(f"study {s!r}: is a folder, not a study file (give a .toml file)")
+    if not p.is_file():
+        raise ConfigError(f"study {s!r}: no such file")
+    try:
+        data = p.read_bytes()[: MAX_STUDY_BYTES + 1]
+    except OSError as exc:
+        raise ConfigError(f"study {s!r}: cannot read it ({exc.strerror or exc})") from None
+    return loads_study(_decode(data, s), source=s)
+
+
+def loads_study(text: str, *, source: str = "<study>") -> StudyConfig:
+    """Validate a study from TOML text."""
+    from ..experiments._spec import _parse_toml
+
+    return _validate(_parse_toml(text, source), source)
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def _err(src: str, key: str, msg: str) -> ConfigError:
+    return ConfigError(f"{src}: {key}: {msg}")
+
+
+def _keys(src: str, where: str, data: Any, known: set[str]) -> dict[str, Any]:
+    if not isinstance(data, dict):
+        raise _err(src, where, f"must be a table, got {type(data).__name__}")
+    unknown = sorted(set(data) - known)
+    if unknown:
+        prefix = f"{where}." if where else ""
+        raise _err(
+            src, f"{prefix}{unknown[0]}", f"unknown key; known keys: {', '.join(sorted(known))}"
+        )
+    return data
+
+
+def _str(src: str, key: str, value: Any, *, max_len: int = 20000, empty: bool = False) -> str:
+    if not isinstance(value, str):
+        raise _err(src, key, f"must be a string, got {value!r}")
+    if not empty and not value.strip():
+        raise _err(src, key, "must not be empty")
+    if len(value) > max_len:
+        raise _err(src, key, f"at most {max_len} characters, got {len(value)}")
+    return value
+
+
+def _int(src: str, key: str, value: Any, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise _err(src, key, f"must be an integer in [{lo}, {hi}], got {value!r}")
+    return int(value)
+
+
+def _real(src: str, key: str, value: Any, lo: float, hi: float = math.inf) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _err(src, key, f"must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or not lo <= v <= hi:
+        raise _err(src, key, f"must be a finite number in [{lo}, {hi}], got {value!r}")
+    return v
+
+
+def _contexts(src: str, key: str, value: Any, n: int, c: int) -> tuple[tuple[float, ...], ...]:
+    if not isinstance(value, list) or len(value) != n:
+        raise _err(src, key, f"must be a list of {n} contexts (one per recording), got {value!r}")
+    out = []
+    for i, row in enumerate(value):
+        if not isinstance(row, list) or len(row) != c:
+            raise _err(src, f"{key}[{i}]", f"must be a list of {c} numbers, got {row!r}")
+        out.append(tuple(_real(src, f"{key}[{i}]", v, -math.inf) for v in row))
+    return tuple(out)
+
+
+_TOP = {"study", "tasks", "learners", "questionnaire"}
+_STUDY = {"title", "consent", "seed", "rationality"}
+_TASK = {
+    "id",
+    "title",
+    "instructions",
+    "params",
+    "demonstrations",
+    "contexts",
+    "replays",
+    "replay_contexts",
+    "step_ms",
+}
+_LEARNERS = {"names", "labels", "config"}
+_QUESTIONNAIRE = {"scales", "labels", "comments"}
+
+
+def _validate(data: dict[str, Any], src: str) -> StudyConfig:
+    from ..learners import LEARNERS, LearnerConfig
+    from ..tasks import make, registered
+
+    _keys(src, "", data, _TOP)
+    st = _keys(src, "study", data.get("study", {}), _STUDY)
+    title = _str(src, "study.title", st.get("title", "A robot-learning study"), max_len=200)
+    consent = _str(src, "study.consent", st.get("consent", DEFAULT_CONSENT))
+    seed = _int(src, "study.seed", st.get("seed", 0), 0, 2**63 - 1)
+    rationality = _real(src, "study.rationality", st.get("rationality", 1.0), 0.0)
+
+    tasks_raw = data.get("tasks")
+    if not isinstance(tasks_raw, list) or not tasks_raw:
+        raise _err(src, "tasks", "a study needs at least one [[tasks]] table")
+    if len(tasks_raw) > 20:
+        raise _err(src, "tasks", f"at most 20 tasks, got {len(tasks_raw)}")
+    tasks = []
+    for i, t in enumerate(tasks_raw):
+        where = f"tasks[{i}]"
+        t = _keys(src, where, t, _TASK)
+        if "id" not in t:
+            raise _err(src, f"{where}.id", "missing (a registered task id, e.g. lavaworld-v0)")
+        tid = _str(src, f"{where}.id", t["id"], max_len=200)
+        if tid not in registered():
+            raise _err(
+                src, f"{where}.id", f"unknown task {tid!r} (registered: {', '.join(registered())})"
+            )
+        params = t.get("params", {})
+        if not isinstance(params, dict):
+            raise _err(src, f"{where}.params", f"must be a table, got {params!r}")
+        try:
+            task = make(tid, **params)
+        except ChoiceSetError as exc:
+            raise _err(src, f"{where}.params", str(exc)) from None
+        except TypeError as exc:
+            raise _err(src, f"{where}.params", f"invalid task parameter ({exc})") from None
+        model = task.model
+        if int(model.input_dim) != 2 or model.discrete_inputs is not None:
+            raise _err(
+                src,
+                f"{where}.id",
+                f"task {tid!r} has {model.input_dim}-D "
+                f"{'discrete' if model.discrete_inputs is not None else 'continuous'} inputs; "
+                "the study kit teleoperates continuous 2-D inputs (a 2-DoF stick)",
+            )
+        if not (np.all(np.isfinite(model.input_low)) and np.all(np.isfinite(model.input_high))):
+            raise _err(src, f"{where}.id", f"task {tid!r} has unbounded inputs")
+        n_demo = _int(src, f"{where}.demonstrations", t.get("demonstrations", 3), 1, 20)
+        n_rep = _int(src, f"{where}.replays", t.get("replays", 2), 1, 10)
+        c = int(model.context_dim)
+        ctx = t.get("contexts")
+        rctx = t.get("replay_contexts")
+        tasks.append(
+            StudyTask(
+                id=tid,
+                title=_str(src, f"{where}.title", t.get("title", tid), max_len=200),
+                instructions=_str(
+                    src,
+                    f"{where}.instructions",
+                    t.get("instructions", "Steer the robot to the goal."),
+                    max_len=5000,
+                ),
+                params=dict(params),
+                demonstrations=n_demo,
+                contexts=None
+                if ctx is None
+                else _contexts(src, f"{where}.contexts", ctx, n_demo, c),
+                replays=n_rep,
+                replay_contexts=None
+                if rctx is None
+                else _contexts(src, f"{where}.replay_contexts", rctx, n_rep, c),
+                step_ms=_int(src, f"{where}.step_ms", t.get("step_ms", 250), 5, 5000),
+            )
+        )
+
+    lr = _keys(src, "learners", data.get("learners", {}), _LEARNERS)
+    names = lr.get("names", ["birl", "noise", "ours"])
+    if not isinstance(names, list) or not 2 <= len(names) <= 5:
+        raise _err(src, "learners.names", f"must be a list of 2 to 5 learner names, got {names!r}")
+    for j, n in enumerate(names):
+        if not isinstance(n, str) or n not in LEARNERS:
+            raise _err(
+                src, f"learners.names[{j}]", f"unknown learner {n!r} (known: {', '.join(LEARNERS)})"
+            )
+        if LEARNERS[n].needs_human:
+            raise _err(
+                src,
+                f"learners.names[{j}]",
+                f"learner {n!r} needs a simulated person; real participants have no hidden reward",
+            )
+    if len(set(names)) != len(names):
+        raise _err(src, "learners.names", f"names must be distinct, got {names!r}")
+    default_labels = {"birl": "BIRL", "noise": "Noise", "ours": "Ours"}
+    labels = lr.get("labels", [default_labels.get(n, n) for n in names])
+    if not isinstance(labels, list) or len(labels) != len(names):
+        raise _err(src, "learners.labels", f"must be a list of {len(names)} strings")
+    labels = [_str(src, f"learners.labels[{j}]", v, max_len=40) for j, v in enumerate(labels)]
+    lcfg = lr.get("config", {})
+    try:
+        LearnerConfig.from_dict(lcfg)
+    except ChoiceSetError as exc:
+        raise _err(src, "learners.config", str(exc)) from None
+
+    q = _keys(src, "questionnaire", data.get("questionnaire", {}), _QUESTIONNAIRE)
+    scales_raw = q.get("scales")
+    if scales_raw is None:
+        scales = tuple(Scale(n, p) for n, p in DEFAULT_SCALES)
+    else:
+        if not isinstance(scales_raw, list) or not 1 <= len(scales_raw) <= 20:
+            raise _err(src, "questionnaire.scales", "must be a list of 1 to 20 {name, prompt}")
+        out = []
+        for j, s in enumerate(scales_raw):
+            s = _keys(src, f"questionnaire.scales[{j}]", s, {"name", "prompt"})
+            name = _str(src, f"questionnaire.scales[{j}].name", s.get("name"), max_len=40)
+            if not name.isidentifier():
+                raise _err(src, f"questionnaire.scales[{j}].name", f"{name!r} is not a word")
+            out.append(
+                Scale(name, _str(src, f"questionnaire.scales[{j}].prompt", s.get("prompt")))
+            )
+        if len({s.name for s in out}) != len(out):
+            raise _err(src, "questionnaire.scales", "scale names must be distinct")
+        scales = tuple(out)
+    qlabels = q.get("labels", list(DEFAULT_LABELS))
+    if not isinstance(qlabels, list) or not 2 <= len(qlabels) <= 11:
+        raise _err(src, "questionnaire.labels", "must be a list of 2 to 11 point labels")
+    qlabels = [_str(src, f"questionnaire.labels[{j}]", v, max_len=60) for j, v in enumerate(qlabels)]
+    comments = q.get("comments", True)
+    if not isinstance(comments, bool):
+        raise _err(src, "questionnaire.comments", f"must be true or false, got {comments!r}")
+
+    return StudyConfig(
+        title=title,
+        consent=consent,
+        seed=seed,
+        rationality=rationality,
+        tasks=tuple(tasks),
+        learners=tuple(LearnerEntry(n, lab) for n, lab in zip(names, labels, strict=True)),
+        learner_config=dict(lcfg),
+        scales=scales,
+        labels=tuple(qlabels),
+        comments=comments,
+        source=src,
+        raw=data,
+    )

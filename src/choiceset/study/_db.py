@@ -1,0 +1,363 @@
+"""The study's store: one SQLite file per study, WAL journal, versioned migrations (private).
+
+Every finished demonstration, learned behaviour and answer is committed in its own transaction
+before the request that sent it is answered (``synchronous=FULL``), so killing the server loses
+nothing that a participant saw acknowledged. ``PRAGMA user_version`` holds the schema version;
+:data:`MIGRATIONS` are applied in order on open and a file written by a newer version is
+refused. The database is tied to its study by the study's fingerprint (``meta``), so two
+different study files never mix their data in one file.
+
+Arrays are stored as JSON lists (Python's float repr round-trips float64 exactly).
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from .._errors import ConfigError
+
+__all__ = ["MIGRATIONS", "SCHEMA_VERSION", "StudyDB"]
+
+#: Schema migrations; entry i brings a database from version i to i + 1.
+MIGRATIONS: tuple[str, ...] = (
+    """
+    CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+    CREATE TABLE participants (
+        id TEXT PRIMARY KEY,
+        seq INTEGER NOT NULL UNIQUE,
+        token_hash TEXT NOT NULL UNIQUE,
+        learner_order TEXT NOT NULL,
+        created REAL NOT NULL,
+        finished REAL,
+        user_agent TEXT NOT NULL DEFAULT ''
+    );
+    CREATE TABLE demonstrations (
+        participant TEXT NOT NULL REFERENCES participants(id),
+        task INTEGER NOT NULL,
+        idx INTEGER NOT NULL,
+        context TEXT NOT NULL,
+        inputs TEXT NOT NULL,
+        states TEXT NOT NULL,
+        device TEXT NOT NULL,
+        created REAL NOT NULL,
+        PRIMARY KEY (participant, task, idx)
+    );
+    CREATE TABLE learned (
+        participant TEXT NOT NULL REFERENCES participants(id),
+        task INTEGER NOT NULL,
+        learner TEXT NOT NULL,
+        position INTEGER NOT NULL,
+        probs TEXT NOT NULL,
+        weights TEXT NOT NULL,
+        replays TEXT NOT NULL,
+        seconds REAL NOT NULL,
+        created REAL NOT NULL,
+        PRIMARY KEY (participant, task, learner)
+    );
+    CREATE TABLE answers (
+        participant TEXT NOT NULL REFERENCES participants(id),
+        task INTEGER NOT NULL,
+        learner TEXT NOT NULL,
+        position INTEGER NOT NULL,
+        scale TEXT NOT NULL,
+        value INTEGER NOT NULL,
+        created REAL NOT NULL,
+        PRIMARY KEY (participant, task, learner, scale)
+    );
+    CREATE TABLE comments (
+        participant TEXT NOT NULL REFERENCES participants(id),
+        task INTEGER NOT NULL,
+        learner TEXT NOT NULL,
+        text TEXT NOT NULL,
+        created REAL NOT NULL,
+        PRIMARY KEY (participant, task, learner)
+    );
+    """,
+)
+SCHEMA_VERSION = len(MIGRATIONS)
+
+
+class StudyDB:
+    """Thread-safe access to one study's SQLite file (one connection, serialised by a lock)."""
+
+    def __init__(self, path: str | Path, fingerprint: str, title: str = "") -> None:
+        self.path = Path(path)
+        if self.path.is_dir():
+            raise ConfigError(f"database {str(self.path)!r}: is a folder, not a file")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            conn = sqlite3.connect(
+                self.path, check_same_thread=False, isolation_level=None, timeout=30.0
+            )
+            version = conn.execute("PRAGMA user_version").fetchone()[0]
+        except sqlite3.DatabaseError as exc:
+            raise ConfigError(f"database {str(self.path)!r}: not a study database ({exc})") from None
+        if version > SCHEMA_VERSION:
+            conn.close()
+            raise ConfigError(
+                f"database {str(self.path)!r}: schema version {version} is newer than this "
+                f"choiceset's ({SCHEMA_VERSION}); upgrade choiceset"
+            )
+        self._conn = conn
+        self._lock = threading.Lock()
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute("PRAGMA synchronous=FULL")
+        conn.execute("PRAGMA foreign_keys=ON")
+        for v in range(version, SCHEMA_VERSION):  # each migration is one transaction
+            conn.executescript(f"BEGIN; {MIGRATIONS[v]} PRAGMA user_version={v + 1}; COMMIT;")
+        with self.transaction() as cur:
+            row = cur.execute("SELECT value FROM meta WHERE key='fingerprint'").fetchone()
+            if row is None:
+                cur.execute("INSERT INTO meta VALUES ('fingerprint', ?)", (fingerprint,))
+                cur.execute("INSERT INTO meta VALUES ('title', ?)", (title,))
+                cur.execute("INSERT INTO meta VALUES ('created', ?)", (repr(time.time()),))
+            elif row[0] != fingerprint:
+                raise ConfigError(
+                    f"database {str(self.path)!r} holds another study's data (its study file "
+                    "differs from this one); give this study its own --db file"
+                )
+
+    def close(self) -> None:
+        with self._lock:
+            self._conn.close()
+
+    @contextmanager
+    def transaction(self) -> Iterator[sqlite3.Cursor]:
+        """A write transaction (``BEGIN IMMEDIATE`` ... ``COMMIT``), rolled back on error."""
+        with self._lock:
+            cur = self._conn.cursor()
+            if not self._conn.in_transaction:
+                cur.execute("BEGIN IMMEDIATE")
+            try:
+                yield cur
+            except BaseException:
+                if self._conn.in_transaction:
+                    cur.execute("ROLLBACK")
+                raise
+            else:
+                if self._conn.in_transaction:
+                    cur.execute("COMMIT")
+            finally:
+                cur.close()
+
+    def query(self, sql: str, params: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+        with self._lock:
+            return list(self._conn.execute(sql, params).fetchall())
+
+    # ---------------------------------------------------------------- participants
+    def add_participant(
+        self, pid: str, token_hash: str, order_of: Any, user_agent: str
+    ) -> tuple[int, list[int]]:
+        """Enrol a participant; ``order_of(seq)`` gives the learner order of number ``seq``."""
+        with self.transaction() as cur:
+            seq = cur.execute("SELECT COUNT(*) FROM participants").fetchone()[0]
+            order = [int(i) for i in order_of(seq)]
+            cur.execute(
+                "INSERT INTO participants (id, seq, token_hash, learner_order, created, "
+                "user_agent) VALUES (?, ?, ?, ?, ?, ?)",
+                (pid, seq, token_hash, json.dumps(order), time.time(), user_agent[:300]),
+            )
+        return seq, order
+
+    def participant_by_token(self, token_hash: str) -> dict[str, Any] | None:
+        rows = self.query(
+            "SELECT id, seq, learner_order, created, finished FROM participants "
+            "WHERE token_hash = ?",
+            (token_hash,),
+        )
+        return _participant(rows[0]) if rows else None
+
+    def participant(self, pid: str) -> dict[str, Any] | None:
+        rows = self.query(
+            "SELECT id, seq, learner_order, created, finished FROM participants WHERE id = ?",
+            (pid,),
+        )
+        return _participant(rows[0]) if rows else None
+
+    def participants(self) -> list[dict[str, Any]]:
+        rows = self.query(
+            "SELECT id, seq, learner_order, created, finished FROM participants ORDER BY seq"
+        )
+        return [_participant(r) for r in rows]
+
+    def set_finished(self, pid: str) -> None:
+        with self.transaction() as cur:
+            cur.execute(
+                "UPDATE participants SET finished = ? WHERE id = ? AND finished IS NULL",
+                (time.time(), pid),
+            )
+
+    # ---------------------------------------------------------------- demonstrations
+    def add_demonstration(
+        self,
+        pid: str,
+        task: int,
+        idx: int,
+        context: list[float],
+        inputs: list[list[float]],
+        states: list[list[float]],
+        device: str,
+    ) -> bool:
+        """Store one demonstration; ``False`` (nothing written) when it already exists."""
+        with self.transaction() as cur:
+            try:
+                cur.execute(
+                    "INSERT INTO demonstrations VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                    (
+                        pid,
+                        task,
+                        idx,
+                        json.dumps(context),
+                        json.dumps(inputs),
+                        json.dumps(states),
+                        device,
+                        time.time(),
+                    ),
+                )
+            except sqlite3.IntegrityError:
+                return False
+        return True
+
+    def demonstrations(self, pid: str | None = None, task: int | None = None) -> list[dict]:
+        sql = (
+            "SELECT participant, task, idx, context, inputs, states, device, created "
+            "FROM demonstrations"
+        )
+        where, params = _where(participant=pid, task=task)
+        rows = self.query(sql + where + " ORDER BY participant, task, idx", params)
+        keys = ("participant", "task", "idx", "context", "inputs", "states", "device", "created")
+        out = []
+        for r in rows:
+            d = dict(zip(keys, r, strict=True))
+            for k in ("context", "inputs", "states"):
+                d[k] = json.loads(d[k])
+            out.append(d)
+        return out
+
+    def count_demonstrations(self, pid: str, task: int) -> int:
+        return int(
+            self.query(
+                "SELECT COUNT(*) FROM demonstrations WHERE participant = ? AND task = ?",
+                (pid, task),
+            )[0][0]
+        )
+
+    # ---------------------------------------------------------------- learned behaviours
+    def add_learned(self, pid: str, task: int, rows: list[dict[str, Any]]) -> None:
+        """Store every learner's result of one (participant, task) in one transaction."""
+        with self.transaction() as cur:
+            for r in rows:
+                cur.execute(
+                    "INSERT OR REPLACE INTO learned VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (
+                        pid,
+                        task,
+                        r["learner"],
+                        r["position"],
+                        json.dumps(r["probs"]),
+                        json.dumps(r["weights"]),
+                        json.dumps(r["replays"]),
+                        r["seconds"],
+                        time.time(),
+                    ),
+                )
+
+    def learned(self, pid: str | None = None, task: int | None = None) -> list[dict[str, Any]]:
+        where, params = _where(participant=pid, task=task)
+        rows = self.query(
+            "SELECT participant, task, learner, position, probs, weights, replays, seconds "
+            "FROM learned" + where + " ORDER BY participant, task, position",
+            params,
+        )
+        keys = ("participant", "task", "learner", "position", "probs", "weights", "replays")
+        out = []
+        for r in rows:
+            d = dict(zip(keys, r[:7], strict=True))
+            for k in ("probs", "weights", "replays"):
+                d[k] = json.loads(d[k])
+            d["seconds"] = r[7]
+            out.append(d)
+        return out
+
+    # ---------------------------------------------------------------- answers
+    def add_answers(
+        self,
+        pid: str,
+        task: int,
+        learner: str,
+        position: int,
+        values: dict[str, int],
+        comment: str | None,
+    ) -> bool:
+        """Store one questionnaire (all scales and the comment) at once; ``False`` when the
+        participant already answered it (the first answers stand)."""
+        now = time.time()
+        with self.transaction() as cur:
+            done = cur.execute(
+                "SELECT COUNT(*) FROM answers WHERE participant = ? AND task = ? AND learner = ?",
+                (pid, task, learner),
+            ).fetchone()[0]
+            if done:
+                return False
+            for scale, value in values.items():
+                cur.execute(
+                    "INSERT INTO answers VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    (pid, task, learner, position, scale, int(value), now),
+                )
+            if comment is not None:
+                cur.execute(
+                    "INSERT INTO comments VALUES (?, ?, ?, ?, ?)", (pid, task, learner, comment, now)
+                )
+        return True
+
+    def answered(self, pid: str, task: int) -> set[str]:
+        rows = self.query(
+            "SELECT DISTINCT learner FROM answers WHERE participant = ? AND task = ?", (pid, task)
+        )
+        return {r[0] for r in rows}
+
+    def answers(self, pid: str | None = None) -> list[dict[str, Any]]:
+        where, params = _where(participant=pid)
+        rows = self.query(
+            "SELECT participant, task, learner, position, scale, value, created FROM answers"
+            + where
+            + " ORDER BY participant, task, position, scale",
+            params,
+        )
+        keys = ("participant", "task", "learner", "position", "scale", "value", "created")
+        return [dict(zip(keys, r, strict=True)) for r in rows]
+
+    def comments(self, pid: str | None = None) -> list[dict[str, Any]]:
+        where, params = _where(participant=pid)
+        rows = self.query(
+            "SELECT participant, task, learner, text, created FROM comments"
+            + where
+            + " ORDER BY participant, task, learner",
+            params,
+        )
+        keys = ("participant", "task", "learner", "text", "created")
+        return [dict(zip(keys, r, strict=True)) for r in rows]
+
+
+def _participant(row: tuple[Any, ...]) -> dict[str, Any]:
+    return {
+        "id": row[0],
+        "seq": row[1],
+        "learner_order": json.loads(row[2]),
+        "created": row[3],
+        "finished": row[4],
+    }
+
+
+def _where(**cols: Any) -> tuple[str, tuple[Any, ...]]:
+    parts = [(k, v) for k, v in cols.items() if v is not None]
+    if not parts:
+        return "", ()
+    return " WHERE " + " AND ".join(f"{k} = ?" for k, _ in parts), tuple(v for _, v in parts)

@@ -1,0 +1,179 @@
+"""Exports of a study's data (private): tables as CSV and Parquet, demonstrations as the
+project's demonstration files (``choiceset.save_demonstrations``, one per participant and task).
+
+Files (``export_study``):
+
+* ``participants.csv|.parquet``: participant, seq, learner_order (learner names, shown order),
+  created, finished (Unix seconds).
+* ``answers.csv|.parquet``: participant, seq, task, task_id, learner, label, position (0-based
+  rank in the participant's order), scale, value (1..points; jsPsych's 0-based answer + 1).
+* ``comments.csv``: participant, task, learner, label, text.
+* ``learned.csv|.parquet``: participant, task, learner, position, weights and probs (JSON
+  lists), seconds (learning and planning time).
+* ``demonstrations/<participant>_task<i>.npz``: ``load_demonstrations`` reads them back.
+* ``statistics.json`` and ``ratings.png``/``.svg``: :func:`choiceset.study.analyse` and the
+  Fig.-5-like plot.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ._config import StudyConfig
+from ._db import StudyDB
+
+__all__ = ["answers_frame", "export_study", "statistics"]
+
+
+def _labels(cfg: StudyConfig) -> dict[str, str]:
+    return {e.name: e.label for e in cfg.learners}
+
+
+def answers_frame(db: StudyDB, cfg: StudyConfig, pid: str | None = None) -> pd.DataFrame:
+    seqs = {p["id"]: p["seq"] for p in db.participants()}
+    labels = _labels(cfg)
+    rows = [
+        {
+            "participant": a["participant"],
+            "seq": seqs.get(a["participant"]),
+            "task": a["task"],
+            "task_id": cfg.tasks[a["task"]].id,
+            "learner": a["learner"],
+            "label": labels.get(a["learner"], a["learner"]),
+            "position": a["position"],
+            "scale": a["scale"],
+            "value": a["value"],
+        }
+        for a in db.answers(pid)
+    ]
+    cols = ["participant", "seq", "task", "task_id", "learner", "label", "position", "scale"]
+    return pd.DataFrame(rows, columns=[*cols, "value"])
+
+
+def statistics(db: StudyDB, cfg: StudyConfig) -> dict[str, Any]:
+    """:func:`analyse` of the study's answers, learners by their labels."""
+    from ._stats import analyse
+
+    df = answers_frame(db, cfg)
+    df = df.assign(learner=df["label"])
+    out = analyse(df, [e.label for e in cfg.learners], [s.name for s in cfg.scales])
+    out["participants"] = len(db.participants())
+    return out
+
+
+def ratings_figure(db: StudyDB, cfg: StudyConfig) -> Any:
+    from ._stats import figure
+
+    df = answers_frame(db, cfg)
+    df = df.assign(learner=df["label"])
+    return figure(df, [e.label for e in cfg.learners], [s.name for s in cfg.scales], cfg.points)
+
+
+def tables(db: StudyDB, cfg: StudyConfig) -> dict[str, pd.DataFrame]:
+    names = [e.name for e in cfg.learners]
+    labels = _labels(cfg)
+    parts = pd.DataFrame(
+        [
+            {
+                "participant": p["id"],
+                "seq": p["seq"],
+                "learner_order": json.dumps([names[i] for i in p["learner_order"]]),
+                "created": p["created"],
+                "finished": p["finished"],
+            }
+            for p in db.participants()
+        ],
+        columns=["participant", "seq", "learner_order", "created", "finished"],
+    )
+    comments = pd.DataFrame(
+        [{**c, "label": labels.get(c["learner"], c["learner"])} for c in db.comments()],
+        columns=["participant", "task", "learner", "label", "text", "created"],
+    )
+    learned = pd.DataFrame(
+        [
+            {
+                "participant": r["participant"],
+                "task": r["task"],
+                "learner": r["learner"],
+                "position": r["position"],
+                "weights": json.dumps(r["weights"]),
+                "probs": json.dumps(r["probs"]),
+                "seconds": r["seconds"],
+            }
+            for r in db.learned()
+        ],
+        columns=["participant", "task", "learner", "position", "weights", "probs", "seconds"],
+    )
+    return {
+        "participants": parts,
+        "answers": answers_frame(db, cfg),
+        "comments": comments,
+        "learned": learned,
+    }
+
+
+def export_demonstrations(db: StudyDB, cfg: StudyConfig, folder: Path) -> list[Path]:
+    """One demonstration file per (participant, task) with at least one demonstration."""
+    from .._demofile import save_demonstrations
+    from ..tasks import Demonstration
+
+    folder.mkdir(parents=True, exist_ok=True)
+    groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for d in db.demonstrations():
+        groups.setdefault((d["participant"], d["task"]), []).append(d)
+    paths = []
+    for (pid, task), ds in sorted(groups.items()):
+        path = folder / f"{pid}_task{task}.npz"
+        save_demonstrations(
+            path,
+            [Demonstration(d["context"], d["inputs"], d["states"]) for d in ds],
+            task_id=cfg.tasks[task].id,
+            task_params=cfg.tasks[task].params,
+            info={
+                "participant": pid,
+                "study": cfg.title,
+                "task_index": task,
+                "devices": [d["device"] for d in ds],
+                "recorded": [d["created"] for d in ds],
+                "tool": "choiceset study",
+            },
+            overwrite=True,
+        )
+        paths.append(path)
+    return paths
+
+
+def export_study(db: StudyDB, cfg: StudyConfig, out: str | Path) -> list[Path]:
+    """Write every export (see the module doc) into folder ``out``; returns the files."""
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, df in tables(db, cfg).items():
+        p = folder / f"{name}.csv"
+        df.to_csv(p, index=False)
+        written.append(p)
+        if name != "comments":
+            q = folder / f"{name}.parquet"
+            df.to_parquet(q, index=False)
+            written.append(q)
+    written += export_demonstrations(db, cfg, folder / "demonstrations")
+    stats = folder / "statistics.json"
+    stats.write_text(json.dumps(statistics(db, cfg), indent=2, default=_json_default))
+    written.append(stats)
+    fig = ratings_figure(db, cfg)
+    for ext in ("png", "svg"):
+        p = folder / f"ratings.{ext}"
+        fig.savefig(p)
+        written.append(p)
+    return written
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")

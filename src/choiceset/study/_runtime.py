@@ -1,0 +1,219 @@
+"""What the server computes for a study: contexts, scenes, rollouts and learning (private).
+
+* Contexts: each task's demonstration and replay contexts are the study file's, or drawn once
+  from the study seed (``SeedSequence(seed, spawn_key=(task, 0 | 1))``), the same for every
+  participant, so ratings compare learners on equal footing.
+* Scenes: a JSON description of one task in one context for the browser's renderer. The
+  generic part comes from the task's model (horizon, input bounds, the 2-DoF stick mapping and,
+  for affine dynamics, ``G`` and ``c0`` so the page can preview the motion without a round
+  trip); a scene builder registered for the task id's prefix adds what its renderer draws
+  (:func:`register_scene`). A task without a builder is drawn by the generic renderer, a 2-D
+  projection of the first two state coordinates.
+* Rollouts: the server recomputes every recorded trajectory with ``task.model.rollout`` from
+  the participant's inputs; the browser's preview is never trusted.
+* Learning: each learner learns from the participant's demonstrations of a task with
+  ``choiceset.learners.learn`` at the study's rationality; the learned behaviour is the robot
+  planner's optimum for the posterior-mean weights, ``robot_model(model).plan(w, context)``, in
+  each replay context. Seeds: ``SeedSequence(seed, spawn_key=(task, 2, participant seq,
+  learner index))``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._errors import ConfigError, ShapeError
+from ..tasks import Demonstration, Task, TaskModel, make, robot_model
+from ._config import StudyConfig
+
+__all__ = ["SCENES", "StudyRuntime", "register_scene"]
+
+SceneBuilder = Callable[[TaskModel, np.ndarray], dict[str, Any]]
+
+#: Scene builders by task id prefix (the longest matching prefix wins).
+SCENES: dict[str, SceneBuilder] = {}
+
+
+def register_scene(prefix: str, builder: SceneBuilder) -> None:
+    """Register the scene builder (and the browser renderer of the same name) for task ids
+    starting with ``prefix``; the builder returns the extra fields its renderer draws."""
+    if not isinstance(prefix, str) or not prefix:
+        raise ConfigError(f"a scene prefix must be a non-empty string, got {prefix!r}")
+    SCENES[prefix] = builder
+
+
+def _lavaworld_scene(model: TaskModel, context: np.ndarray) -> dict[str, Any]:
+    params = getattr(model, "params", None)
+    start = np.asarray(model.rollout(np.zeros((1, model.horizon, 2)), context)[0, 0])
+    goal = np.asarray(model.rollout(np.zeros((1, model.horizon, 2)), context)[0, -1])
+    return {
+        "start": start.tolist(),
+        "goal": goal.tolist(),
+        "lava": np.asarray(context, dtype=np.float64).tolist(),
+        "lava_radius": float(getattr(params, "lava_distance_unit", 0.3)) / 3.0,
+        "bounds": [[-0.25, 1.25], [-0.25, 1.25]],
+    }
+
+
+register_scene("lavaworld", _lavaworld_scene)
+
+
+def renderer_for(task_id: str) -> str:
+    """The renderer (scene builder) key of a task id: its longest registered prefix."""
+    best = ""
+    for prefix in SCENES:
+        if task_id.startswith(prefix) and len(prefix) > len(best):
+            best = prefix
+    return best or "generic"
+
+
+@dataclass
+class _TaskRuntime:
+    task: Task
+    contexts: np.ndarray  # (N, c)
+    replay_contexts: np.ndarray  # (R, c)
+
+
+class StudyRuntime:
+    """The study's tasks made once, with their contexts; thread-safe (read-only after init)."""
+
+    def __init__(self, config: StudyConfig) -> None:
+        self.config = config
+        self.tasks: list[_TaskRuntime] = []
+        for i, t in enumerate(config.tasks):
+            task = make(t.id, **t.params)
+            ctx = self._contexts(task, t.contexts, t.demonstrations, (i, 0))
+            rep = self._contexts(task, t.replay_contexts, t.replays, (i, 1))
+            self.tasks.append(_TaskRuntime(task, ctx, rep))
+
+    def _contexts(
+        self, task: Task, given: Any, n: int, key: tuple[int, int]
+    ) -> np.ndarray:
+        if given is not None:
+            out = np.asarray(given, dtype=np.float64)
+        else:
+            rng = np.random.default_rng(np.random.SeedSequence(self.config.seed, spawn_key=key))
+            out = np.asarray(task.sample_contexts(n, rng), dtype=np.float64)
+        out.setflags(write=False)
+        return out
+
+    def model(self, task: int) -> TaskModel:
+        return self.tasks[task].task.model
+
+    # ------------------------------------------------------------------ scenes
+    def scene(self, task: int, context: np.ndarray) -> dict[str, Any]:
+        """The JSON scene of ``task`` in ``context`` (see the module doc)."""
+        t = self.config.tasks[task]
+        model = self.model(task)
+        lin = model.linear_dynamics(context)
+        lo, hi = np.asarray(model.input_low), np.asarray(model.input_high)
+        scene: dict[str, Any] = {
+            "task_id": t.id,
+            "renderer": renderer_for(t.id),
+            "horizon": int(model.horizon),
+            "input_dim": int(model.input_dim),
+            "state_dim": int(model.state_dim),
+            "input_low": lo.tolist(),
+            "input_high": hi.tolist(),
+            "context": np.asarray(context).tolist(),
+            "step_ms": t.step_ms,
+            # stick axis 0 (right = +) drives input 0, axis 1 (up = +, the Gamepad API's y
+            # grows downwards) drives input 1; a deflection d in [-1, 1] sends mid + d * half.
+            "stick": {"axes": [0, 1], "sign": [1.0, -1.0], "dead_zone": 0.15},
+            "dynamics": {"kind": "server"}
+            if lin is None
+            else {"kind": "linear", "G": lin[0].tolist(), "c0": lin[1].tolist()},
+        }
+        builder = SCENES.get(scene["renderer"])
+        if builder is not None:
+            scene.update(builder(model, context))
+        else:
+            straight = model.rollout(np.zeros((1, model.horizon, 2)) + (lo + hi) / 2, context)[0]
+            scene["bounds"] = _bounds(straight[:, :2])
+        return scene
+
+    # ------------------------------------------------------------------ rollouts
+    def check_inputs(self, task: int, inputs: Any, *, prefix: bool = False) -> np.ndarray:
+        """``(T, 2)`` float64 inputs within the task's bounds (``prefix``: at most T rows)."""
+        model = self.model(task)
+        try:
+            u = np.asarray(inputs, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ShapeError("inputs must be a list of [u0, u1] number pairs") from None
+        t_len = int(model.horizon)
+        rows_ok = 0 <= u.shape[0] <= t_len if prefix and u.ndim == 2 else u.shape[:1] == (t_len,)
+        if u.ndim != 2 or u.shape[1] != model.input_dim or not rows_ok:
+            want = f"at most {t_len}" if prefix else f"{t_len}"
+            raise ShapeError(
+                f"inputs must have shape ({want}, {model.input_dim}), got {list(u.shape)}"
+            )
+        if not np.all(np.isfinite(u)):
+            raise ShapeError("inputs must be finite numbers")
+        lo, hi = np.asarray(model.input_low), np.asarray(model.input_high)
+        tol = 1e-9 * np.maximum(1.0, np.abs(hi - lo))
+        if np.any(u < lo - tol) or np.any(u > hi + tol):
+            raise ShapeError(f"inputs must lie within the interface's bounds [{lo}, {hi}]")
+        return np.clip(u, lo, hi)
+
+    def rollout(self, task: int, inputs: np.ndarray, context: np.ndarray) -> np.ndarray:
+        """``(T + 1, d)`` states of ``(T, m)`` inputs (a shorter prefix is padded with the
+        interface's neutral input and the matching prefix of states returned)."""
+        model = self.model(task)
+        t_len = int(model.horizon)
+        lo, hi = np.asarray(model.input_low), np.asarray(model.input_high)
+        full = np.broadcast_to((lo + hi) / 2, (t_len, model.input_dim)).copy()
+        full[: inputs.shape[0]] = inputs
+        states = np.asarray(model.rollout(full[None], context))[0]
+        return states[: inputs.shape[0] + 1]
+
+    # ------------------------------------------------------------------ learning
+    def learn(
+        self, task: int, seq: int, order: list[int], demos: list[dict[str, Any]]
+    ) -> list[dict[str, Any]]:
+        """Every learner's belief and replays from one participant's demonstrations of ``task``
+        (pure: the same demonstrations, seed and participant number give the same rows)."""
+        from ..learners import learn
+
+        cfg = self.config
+        model = self.model(task)
+        robot = robot_model(model)
+        rt = self.tasks[task]
+        ds = [Demonstration(d["context"], d["inputs"], d["states"]) for d in demos]
+        hyp = np.asarray(model.hypotheses)
+        rows = []
+        for position, j in enumerate(order):
+            entry = cfg.learners[j]
+            t0 = time.perf_counter()
+            rng = np.random.default_rng(
+                np.random.SeedSequence(cfg.seed, spawn_key=(task, 2, seq, j))
+            )
+            res = learn(entry.name, ds, model, cfg.rationality, rng, cfg.learner_config)
+            probs = np.asarray(res.posterior.probs)
+            weights = probs @ hyp
+            replays = []
+            for ctx in rt.replay_contexts:
+                u = np.asarray(robot.plan(weights, ctx))
+                x = np.asarray(robot.rollout(u[None], ctx))[0]
+                replays.append({"context": ctx.tolist(), "inputs": u.tolist(), "states": x.tolist()})
+            rows.append(
+                {
+                    "learner": entry.name,
+                    "position": position,
+                    "probs": probs.tolist(),
+                    "weights": weights.tolist(),
+                    "replays": replays,
+                    "seconds": time.perf_counter() - t0,
+                }
+            )
+        return rows
+
+
+def _bounds(xy: np.ndarray) -> list[list[float]]:
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = 0.25 * np.maximum(hi - lo, 1e-6).max()
+    return [[float(lo[0] - pad), float(hi[0] + pad)], [float(lo[1] - pad), float(hi[1] + pad)]]

@@ -1,0 +1,103 @@
+"""Scripted participants over HTTP, for load and restart tests and the load benchmark (private).
+
+A simulated participant is an ``httpx.Client`` (its own cookie jar, i.e. its own session) that
+consents, records each demonstration with inputs unique to it (so a crossed write would show),
+waits for learning, and answers every questionnaire; every request's latency is recorded.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ParticipantRun", "expected_inputs", "run_participant"]
+
+
+@dataclass
+class ParticipantRun:
+    """What one simulated participant sent and saw."""
+
+    number: int
+    participant: str = ""
+    inputs: dict[tuple[int, int], list[list[float]]] = field(default_factory=dict)
+    answers: dict[tuple[int, int], dict[str, int]] = field(default_factory=dict)
+    latencies: list[float] = field(default_factory=list)
+    final_phase: str = ""
+
+
+def expected_inputs(number: int, task: int, demo: int, scene: dict[str, Any]) -> list[list[float]]:
+    """Deterministic inputs unique to (participant, task, demo), inside the input bounds."""
+    rng = np.random.default_rng([number, task, demo])
+    lo, hi = np.asarray(scene["input_low"]), np.asarray(scene["input_high"])
+    u = rng.uniform(lo, hi, size=(scene["horizon"], scene["input_dim"]))
+    return [[float(v) for v in row] for row in u]
+
+
+def run_participant(
+    client: Any,
+    number: int,
+    *,
+    stop_after: Callable[[dict[str, Any]], bool] | None = None,
+    run: ParticipantRun | None = None,
+    poll_s: float = 0.05,
+    timeout_s: float = 120.0,
+) -> ParticipantRun:
+    """Drive one participant through the study (or resume one: pass its ``run`` and a client
+    holding its cookie); ``stop_after(state)`` returning true stops early (e.g. mid-session)."""
+    run = run or ParticipantRun(number)
+
+    def call(method: str, url: str, **kw: Any) -> dict[str, Any]:
+        t0 = time.perf_counter()
+        r = client.request(method, url, **kw)
+        run.latencies.append(time.perf_counter() - t0)
+        if r.status_code >= 400:
+            raise RuntimeError(f"{method} {url}: {r.status_code} {r.text[:300]}")
+        return r.json()
+
+    study = call("GET", "/api/study")
+    scales = [s["name"] for s in study["scales"]]
+    points = len(study["labels"])
+    if not run.participant:
+        res = call("POST", "/api/consent", json={"agree": True})
+        run.participant = res["participant"]
+    state = call("GET", "/api/state")["state"]
+    deadline = time.monotonic() + timeout_s
+    while state["phase"] != "done":
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"participant {number} stuck in {state}")
+        if stop_after is not None and stop_after(state):
+            break
+        i = state["task"]
+        if state["phase"] == "demo":
+            k = state["demo"]
+            scene = call("GET", f"/api/tasks/{i}/scene", params={"demo": k})
+            u = expected_inputs(number, i, k, scene)
+            run.inputs[(i, k)] = u
+            state = call(
+                "POST",
+                f"/api/tasks/{i}/demonstrations",
+                json={"index": k, "inputs": u, "device": "script"},
+            )["state"]
+        elif state["phase"] == "learning":
+            if call("GET", f"/api/tasks/{i}/learned")["status"] == "error":
+                raise RuntimeError(f"learning failed for participant {number}")
+            time.sleep(poll_s)
+            state = call("GET", "/api/state")["state"]
+        elif state["phase"] == "rate":
+            pos = state["position"]
+            rng = np.random.default_rng([number, i, pos, 7])
+            resp = {s: int(rng.integers(0, points)) for s in scales}
+            run.answers[(i, pos)] = resp
+            state = call(
+                "POST",
+                f"/api/tasks/{i}/answers",
+                json={"position": pos, "responses": resp, "comment": f"participant {number}"},
+            )["state"]
+        else:  # pragma: no cover - defensive
+            raise RuntimeError(f"unknown phase {state}")
+    run.final_phase = state["phase"]
+    return run

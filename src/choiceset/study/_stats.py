@@ -1,0 +1,207 @@
+"""Statistics of the Likert answers: the within-subjects comparison of the learners (private).
+
+Per scale, on each participant's rating of each learner (averaged over the study's tasks when
+there are several; only participants who rated every learner enter, so the design is
+complete):
+
+* descriptives: mean, standard error (SD / sqrt(n)) and n per learner;
+* omnibus: repeated-measures ANOVA (``pingouin.rm_anova``, with Mauchly's test of sphericity
+  and the Greenhouse-Geisser corrected p value and epsilon; generalised eta squared) and the
+  Friedman test (``pingouin.friedman``; Kendall's W);
+* post hoc: every pair of learners, paired **by participant id** (the ratings are pivoted to a
+  participant x learner table first, so row order never matters): paired t-test and Wilcoxon
+  signed-rank test, each family Holm-corrected per scale; effect sizes: Cohen's d_z (mean
+  paired difference over its SD) and the matched-pairs rank-biserial correlation.
+
+No value leaves as NaN: an undefined statistic (e.g. identical ratings) is ``None``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .._errors import ConfigError, EmptyError
+
+__all__ = ["analyse", "figure", "ratings_table"]
+
+
+def _f(v: Any) -> float | None:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+def ratings_table(answers: pd.DataFrame, scale: str, learners: Sequence[str]) -> pd.DataFrame:
+    """``participant x learner`` mean rating on ``scale`` (complete participants only)."""
+    need = {"participant", "learner", "scale", "value"}
+    if not need <= set(answers.columns):
+        raise ConfigError(f"answers need the columns {sorted(need)}, got {list(answers.columns)}")
+    sub = answers[answers["scale"] == scale]
+    table = sub.pivot_table(index="participant", columns="learner", values="value", aggfunc="mean")
+    table = table.reindex(columns=list(learners))
+    return table.dropna(axis=0, how="any").astype(np.float64)
+
+
+def analyse(
+    answers: pd.DataFrame, learners: Sequence[str], scales: Sequence[str]
+) -> dict[str, Any]:
+    """The statistics of every scale (see the module doc) as a JSON-ready dict."""
+    if len(learners) < 2:
+        raise ConfigError("the comparison needs at least two learners")
+    return {
+        "learners": list(learners),
+        "scales": {s: _scale(ratings_table(answers, s, learners), list(learners)) for s in scales},
+        "method": {
+            "omnibus": "repeated-measures ANOVA (Greenhouse-Geisser, Mauchly) and Friedman",
+            "post_hoc": "paired t and Wilcoxon signed-rank, paired by participant id, Holm",
+            "effect_sizes": "generalised eta^2, Kendall's W, Cohen's d_z, rank-biserial r",
+        },
+    }
+
+
+def _scale(table: pd.DataFrame, learners: list[str]) -> dict[str, Any]:
+    import pingouin as pg
+
+    n = int(table.shape[0])
+    out: dict[str, Any] = {
+        "n": n,
+        "descriptives": {
+            lab: {
+                "mean": _f(table[lab].mean()) if n else None,
+                "se": _f(table[lab].std(ddof=1) / math.sqrt(n)) if n > 1 else None,
+                "n": n,
+            }
+            for lab in learners
+        },
+    }
+    if n < 2:
+        out["note"] = f"{n} complete participant(s); the tests need at least 2"
+        return out
+    long = table.reset_index().melt(id_vars="participant", var_name="learner", value_name="value")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        aov = pg.rm_anova(
+            data=long,
+            dv="value",
+            within="learner",
+            subject="participant",
+            correction=True,
+            detailed=True,
+        )
+        fr = pg.friedman(data=long, dv="value", within="learner", subject="participant")
+    a = aov.iloc[0]
+    out["rm_anova"] = {
+        "F": _f(a.get("F")),
+        "ddof1": _f(a.get("DF")),
+        "ddof2": _f(aov.iloc[1].get("DF")),
+        "p_unc": _f(a.get("p_unc")),
+        "p_gg_corr": _f(a.get("p_GG_corr", a.get("p_unc"))),
+        "eps_gg": _f(a.get("eps")),
+        "sphericity": None if "sphericity" not in a else bool(a["sphericity"]),
+        "mauchly_w": _f(a.get("W_spher")),
+        "mauchly_p": _f(a.get("p_spher")),
+        "ng2": _f(a.get("ng2")),
+    }
+    f0 = fr.iloc[0]
+    out["friedman"] = {
+        "Q": _f(f0.get("Q")),
+        "ddof": _f(f0.get("ddof1")),
+        "p_unc": _f(f0.get("p_unc")),
+        "kendall_w": _f(f0.get("W")),
+    }
+    out["pairwise"] = _pairwise(table, learners)
+    return out
+
+
+def _pairwise(table: pd.DataFrame, learners: list[str]) -> list[dict[str, Any]]:
+    import pingouin as pg
+    from scipy import stats
+
+    rows = []
+    for a, b in itertools.combinations(learners, 2):
+        x, y = table[a].to_numpy(), table[b].to_numpy()
+        d = x - y
+        sd = float(np.std(d, ddof=1))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            t = stats.ttest_rel(x, y)
+            if np.any(d != 0):
+                w = pg.wilcoxon(x, y).iloc[0]
+                w_stat, w_p, rbc = _f(w["W_val"]), _f(w["p_val"]), _f(w["RBC"])
+            else:
+                w_stat, w_p, rbc = None, None, None
+        rows.append(
+            {
+                "A": a,
+                "B": b,
+                "n": len(d),
+                "mean_diff": float(np.mean(d)),
+                "t": _f(t.statistic),
+                "dof": len(d) - 1,
+                "p_t": _f(t.pvalue),
+                "d_z": _f(np.mean(d) / sd) if sd > 0 else None,
+                "wilcoxon_w": w_stat,
+                "p_wilcoxon": w_p,
+                "rank_biserial": rbc,
+            }
+        )
+    for key in ("p_t", "p_wilcoxon"):
+        adj = _holm([r[key] for r in rows])
+        for r, p in zip(rows, adj, strict=True):
+            r[key + "_holm"] = p
+    return rows
+
+
+def _holm(pvals: list[float | None]) -> list[float | None]:
+    """Holm's step-down adjustment of the defined p values (``None`` stays ``None``)."""
+    idx = [i for i, p in enumerate(pvals) if p is not None]
+    m = len(idx)
+    out: list[float | None] = [None] * len(pvals)
+    running = 0.0
+    for rank, i in enumerate(sorted(idx, key=lambda i: pvals[i])):  # type: ignore[arg-type,return-value]
+        p = pvals[i]
+        assert p is not None
+        running = max(running, min(1.0, (m - rank) * p))
+        out[i] = running
+    return out
+
+
+def figure(answers: pd.DataFrame, learners: Sequence[str], scales: Sequence[str], points: int):
+    """A Fig.-5-like bar chart: per scale, each learner's mean rating with standard-error bars."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    if not len(scales):
+        raise EmptyError("no scales to plot")
+    fig = Figure(figsize=(1.6 * len(scales) + 1.5, 3.2), dpi=120)
+    ax = fig.add_subplot(1, 1, 1)
+    width = 0.8 / len(learners)
+    colors = ["#7f7f7f", "#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd"]
+    for j, lab in enumerate(learners):
+        means, ses = [], []
+        for s in scales:
+            col = ratings_table(answers, s, learners).get(lab)
+            vals = col.to_numpy() if col is not None else np.zeros(0)
+            means.append(float(np.mean(vals)) if vals.size else np.nan)
+            ses.append(float(np.std(vals, ddof=1) / np.sqrt(vals.size)) if vals.size > 1 else 0.0)
+        xs = np.arange(len(scales)) + (j - (len(learners) - 1) / 2) * width
+        ax.bar(xs, means, width, yerr=ses, capsize=3, label=lab, color=colors[j % len(colors)])
+    ax.set_xticks(np.arange(len(scales)), list(scales))
+    ax.set_ylim(1, points)
+    ax.set_ylabel(f"rating (1-{points})")
+    ax.legend(frameon=False, ncols=len(learners), loc="upper center", bbox_to_anchor=(0.5, 1.15))
+    for side in ("top", "right"):
+        ax.spines[side].set_visible(False)
+    fig.tight_layout()
+    return fig
