@@ -167,7 +167,7 @@ def create_app(server: StudyServer) -> FastAPI:
         response.headers["Referrer-Policy"] = "no-referrer"
         response.headers["Cache-Control"] = "no-store"
         response.headers["Content-Security-Policy"] = (
-            "default-src 'self'; img-src 'self' data:; style-src 'self' 'unsafe-inline'; "
+            "default-src 'self'; img-src 'self' data:; font-src 'self' data:; style-src 'self' 'unsafe-inline'; "
             "frame-ancestors 'none'"
         )
         return response
@@ -299,8 +299,17 @@ def create_app(server: StudyServer) -> FastAPI:
         return resp
 
     @app.get("/api/state")
-    def state(p: Participant) -> dict[str, Any]:
+    def state(request: Request) -> dict[str, Any]:
+        """The session's state; ``null`` (not an error) before consent."""
+        try:
+            p = participant(request)
+        except HTTPException:
+            return {"participant": None, "state": None}
         return {"participant": p["id"], "state": server.state(p)}
+
+    @app.get("/favicon.ico", include_in_schema=False)
+    def favicon() -> Response:
+        return Response(status_code=204)
 
     @app.get("/api/tasks/{task}/scene")
     def scene(

@@ -35,7 +35,8 @@
 
   // ---------------------------------------------------------------- input: gamepad + keyboard
   const keys = new Set();
-  window.addEventListener("keydown", (e) => { keys.add(e.key.toLowerCase()); if (e.key.startsWith("Arrow") || e.key === " ") e.preventDefault(); });
+  let spaceLatch = false; // a Space press between two polls still starts a run
+  window.addEventListener("keydown", (e) => { keys.add(e.key.toLowerCase()); if (e.key === " ") spaceLatch = true; if (e.key.startsWith("Arrow") || e.key === " ") e.preventDefault(); });
   window.addEventListener("keyup", (e) => keys.delete(e.key.toLowerCase()));
   function gamepad() {
     const pads = navigator.getGamepads ? navigator.getGamepads() : [];
@@ -61,7 +62,9 @@
   }
   function startPressed() {
     const pad = gamepad();
-    return !!(pad && pad.buttons && pad.buttons[0] && pad.buttons[0].pressed) || keys.has(" ");
+    const latch = spaceLatch;
+    spaceLatch = false;
+    return !!(pad && pad.buttons && pad.buttons[0] && pad.buttons[0].pressed) || latch;
   }
   function toInput(scene, d) {
     return d.map((v, i) => {
@@ -122,8 +125,9 @@
     let recording = false, done = false, next = null;
     R.draw(ctx, scene, [{ states: [scene.start || (await preview(scene, st.task, st.demo, []))[0]], agent: true }]);
     // Poll the gamepad every animation frame: stick indicator, device note, Start button.
+    const stickEl = document.getElementById("stick");
     function poll() {
-      if (!document.getElementById("stick")) return;
+      if (!stickEl.isConnected) return;
       const { d, device } = deflection(scene.stick);
       sctx.clearRect(0, 0, 80, 80);
       sctx.strokeStyle = "#999"; sctx.beginPath(); sctx.arc(40, 40, 36, 0, 2 * Math.PI); sctx.stroke();
@@ -245,7 +249,7 @@
     document.getElementById("title").textContent = study.title;
     document.title = study.title;
     let st = null;
-    try { st = (await api("GET", "/api/state")).state; } catch (e) { if (e.status !== 401) throw e; }
+    st = (await api("GET", "/api/state")).state;
     if (st) route(st); else showConsent();
   }
   main().catch(fail);

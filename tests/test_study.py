@@ -1,0 +1,306 @@
+"""The study kit in-process: study files, counterbalancing, store, API validation and
+isolation, statistics against known answers, exports."""
+
+from __future__ import annotations
+
+import io
+import itertools
+import sqlite3
+import warnings
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from choiceset import ConfigError, load_demonstrations
+from choiceset.study import (
+    analyse,
+    assigned_order,
+    example_study,
+    load_study,
+    loads_study,
+    permutation_table,
+)
+from choiceset.study._app import MAX_BODY_BYTES, StudyServer, create_app
+from choiceset.study._db import SCHEMA_VERSION, StudyDB
+from choiceset.study._simulate import run_participant
+
+with warnings.catch_warnings():  # starlette's note on its httpx-based test client
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+STUDY = Path(__file__).parent / "study_quick.toml"
+TOKEN = "experimenter-token"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+@pytest.fixture
+def server(tmp_path):
+    s = StudyServer(load_study(STUDY), tmp_path / "s.sqlite", TOKEN)
+    yield s
+    s.close()
+
+
+@pytest.fixture
+def app(server):
+    return create_app(server)
+
+
+# ------------------------------------------------------------------------- study files
+def test_example_study_is_valid():
+    cfg = load_study(example_study())
+    assert [e.name for e in cfg.learners] == ["birl", "noise", "ours"]
+    assert [s.name for s in cfg.scales] == ["Learned", "Intuitive", "Extrapolated", "Deploy", "Prefer"]
+    assert cfg.points == 7 and cfg.tasks[0].demonstrations == 3
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("[study]\ntitel = 'x'\n[[tasks]]\nid='lavaworld-v0'", r"study\.titel: unknown key"),
+        ("", r"tasks: a study needs at least one"),
+        ("[[tasks]]\nid = 'lavaworl-v0'", r"tasks\[0\]\.id: unknown task 'lavaworl-v0'"),
+        ("[[tasks]]\nid='lavaworld-v0'\ndemonstrations = 0", r"tasks\[0\]\.demonstrations"),
+        ("[[tasks]]\nid='lavaworld-v0'\nparams = {horizon = 1}", r"tasks\[0\]\.params: horizon"),
+        ("[[tasks]]\nid='cartpole-v0'", r"tasks\[0\]\.id: .*discrete"),
+        ("[[tasks]]\nid='lavaworld-v0'\ndemonstrations=2\ncontexts=[[0.5, 0.5]]", r"contexts"),
+        ("[[tasks]]\nid='lavaworld-v0'\n[learners]\nnames=['ours','ideal']", r"simulated person"),
+        ("[[tasks]]\nid='lavaworld-v0'\n[learners]\nnames=['ours','ours']", r"distinct"),
+        ("[[tasks]]\nid='lavaworld-v0'\n[questionnaire]\ncomments='yes'", r"comments"),
+        ("[study]\nrationality = -1\n[[tasks]]\nid='lavaworld-v0'", r"study\.rationality"),
+    ],
+)
+def test_bad_study_files_name_the_key(text, match):
+    with pytest.raises(ConfigError, match=match):
+        loads_study(text, source="s.toml")
+
+
+def test_cli_check_and_bad_file(tmp_path, capsys):
+    from choiceset.cli import main
+
+    with pytest.raises(SystemExit) as ok:
+        main(["study", "check", str(STUDY)])
+    assert ok.value.code == 0
+    assert "ok: 1 task(s)" in capsys.readouterr().out
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[[tasks]]\nid = 'nope'\n")
+    with pytest.raises(SystemExit) as exc:
+        main(["study", "check", str(bad)])
+    assert exc.value.code == 2
+    assert "unknown task 'nope'" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------- counterbalancing
+def test_permutation_table_balances_positions():
+    table = permutation_table(3)
+    assert len(table) == 6 and len(set(table)) == 6
+    orders = [assigned_order(n, 3) for n in range(12)]
+    for pos, learner in itertools.product(range(3), range(3)):
+        assert sum(o[pos] == learner for o in orders) == 4
+    with pytest.raises(ConfigError):
+        assigned_order(-1, 3)
+
+
+# ------------------------------------------------------------------------- store
+def test_db_migrates_and_refuses_other_studies(tmp_path):
+    path = tmp_path / "db.sqlite"
+    StudyDB(path, "a" * 64).close()
+    conn = sqlite3.connect(path)
+    assert conn.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    conn.close()
+    StudyDB(path, "a" * 64).close()  # reopening the same study is fine
+    with pytest.raises(ConfigError, match="another study"):
+        StudyDB(path, "b" * 64)
+    conn = sqlite3.connect(path)
+    conn.execute(f"PRAGMA user_version={SCHEMA_VERSION + 1}")
+    conn.close()
+    with pytest.raises(ConfigError, match="newer"):
+        StudyDB(path, "a" * 64)
+    (tmp_path / "junk.sqlite").write_bytes(b"not a database at all" * 100)
+    with pytest.raises(ConfigError, match="not a study database"):
+        StudyDB(tmp_path / "junk.sqlite", "a" * 64)
+
+
+# ------------------------------------------------------------------------- API
+def _consent(client):
+    r = client.post("/api/consent", json={"agree": True})
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def _inputs(value=0.05, t=20):
+    return [[value, -value]] * t
+
+
+def test_bad_input_is_a_clear_4xx(app):
+    c = TestClient(app)
+    assert c.get("/api/state").json() == {"participant": None, "state": None}
+    assert c.post("/api/consent", json={"agree": False}).status_code == 422
+    _consent(c)
+    post = lambda body: c.post("/api/tasks/0/demonstrations", json=body)  # noqa: E731
+    cases = {
+        "short": ({"index": 0, "inputs": _inputs(t=5)}, 422, "shape (20, 2)"),
+        "3-D": ({"index": 0, "inputs": [[0.0, 0.0, 0.0]] * 20}, 422, "shape"),
+        "out of bounds": ({"index": 0, "inputs": _inputs(0.5)}, 422, "bounds"),
+        "extra key": ({"index": 0, "inputs": _inputs(), "who": "P1"}, 422, "extra"),
+        "wrong index": ({"index": 1, "inputs": _inputs()}, 409, "not expecting"),
+        "index too big": ({"index": 3, "inputs": _inputs()}, 422, "3 demonstrations"),
+        "strings": ({"index": 0, "inputs": [["a", "b"]] * 20}, 422, "float"),
+    }
+    for name, (body, code, text) in cases.items():
+        r = post(body)
+        assert r.status_code == code and text in r.text, (name, r.status_code, r.text)
+    r = c.post(
+        "/api/tasks/0/demonstrations",
+        content=b'{"index": 0, "inputs": [[NaN, 0]' + b", [0, 0]" * 19 + b"]}",
+        headers={"Content-Type": "application/json"},
+    )
+    assert r.status_code == 422
+    assert c.post("/api/tasks/7/demonstrations", json={"index": 0, "inputs": _inputs()}).status_code == 404
+    big = b'{"index": 0, "inputs": [' + b"[0.0, 0.0]," * (MAX_BODY_BYTES // 10) + b"[0, 0]]}"
+    r = c.post("/api/tasks/0/demonstrations", content=big, headers={"Content-Type": "application/json"})
+    assert r.status_code == 413
+    assert c.get("/api/tasks/0/scene", params={"demo": 9}).status_code == 404
+    assert c.get("/api/tasks/0/scene").status_code == 422
+    assert c.get("/api/tasks/0/learned").status_code == 409  # demonstrations not recorded yet
+    r = c.post("/api/tasks/0/answers", json={"position": 0, "responses": {"Learned": 3}})
+    assert r.status_code == 422 and "exactly the scales" in r.text
+    state = c.get("/api/state").json()["state"]
+    assert state["phase"] == "demo" and state["demo"] == 0  # nothing was stored
+
+
+def test_participants_are_isolated_and_experimenter_is_protected(app, server):
+    a, b = TestClient(app), TestClient(app)
+    pa, pb = _consent(a)["participant"], _consent(b)["participant"]
+    assert pa != pb
+    ra = a.post("/api/tasks/0/demonstrations", json={"index": 0, "inputs": _inputs(0.05)})
+    assert ra.status_code == 200
+    assert b.get("/api/state").json()["state"]["demo"] == 0  # b's session is untouched
+    rb = b.post("/api/tasks/0/demonstrations", json={"index": 0, "inputs": _inputs(-0.05)})
+    assert rb.status_code == 200
+    assert server.db.demonstrations(pa)[0]["inputs"] == _inputs(0.05)
+    assert server.db.demonstrations(pb)[0]["inputs"] == _inputs(-0.05)
+    # a retry of the same demonstration is answered, a different one refused
+    again = a.post("/api/tasks/0/demonstrations", json={"index": 0, "inputs": _inputs(0.05)})
+    assert again.status_code == 200
+    other = a.post("/api/tasks/0/demonstrations", json={"index": 0, "inputs": _inputs(0.01)})
+    assert other.status_code == 409
+    # consenting again keeps the session
+    assert _consent(a)["participant"] == pa
+    # a forged cookie is no session; participants cannot reach experimenter endpoints
+    forged = TestClient(app, cookies={"cs_participant": "x" * 40})
+    assert forged.get("/api/state").json()["state"] is None
+    assert forged.get("/api/tasks/0/learned").status_code == 401
+    for url in ("/api/experimenter/progress", f"/api/experimenter/participants/{pa}",
+                "/api/experimenter/stats", "/api/experimenter/export/answers.csv"):
+        assert a.get(url).status_code == 401
+        assert a.get(url, headers={"Authorization": "Bearer wrong"}).status_code == 401
+        assert a.get(url, headers=AUTH).status_code == 200
+    assert a.get("/experimenter").status_code == 401
+
+
+def test_login_link_works_once(app, server):
+    code = server.new_login_code()
+    c = TestClient(app)
+    r = c.get(f"/experimenter/login?code={code}", follow_redirects=False)
+    assert r.status_code == 303 and r.headers["location"] == "/experimenter"
+    assert code not in r.headers["location"]
+    assert c.get("/api/experimenter/progress").status_code == 200  # the cookie
+    assert TestClient(app).get(f"/experimenter/login?code={code}").status_code == 403
+
+
+def test_full_session_export_and_statistics(app, server, tmp_path):
+    runs = []
+    for n in range(3):
+        with TestClient(app) as c:
+            runs.append(run_participant(c, n, poll_s=0.01))
+    c = TestClient(app)
+    zipped = c.get("/api/experimenter/export/study.zip", headers=AUTH)
+    assert zipped.status_code == 200
+    with zipfile.ZipFile(io.BytesIO(zipped.content)) as zf:
+        names = set(zf.namelist())
+        zf.extractall(tmp_path / "export")
+    assert {"answers.csv", "answers.parquet", "statistics.json", "ratings.png"} <= names
+    for r in runs:
+        f = load_demonstrations(tmp_path / "export" / "demonstrations" / f"{r.participant}_task0.npz")
+        assert f.task_id == "lavaworld-v0" and f.info["participant"] == r.participant
+        np.testing.assert_array_equal(np.stack([d.inputs for d in f.demos]),
+                                      np.asarray([r.inputs[(0, k)] for k in range(3)]))
+        # the stored states are the task model's rollout of the inputs
+        from choiceset.tasks import make
+
+        m = make("lavaworld-v0").model
+        for d in f.demos:
+            np.testing.assert_allclose(d.states, m.rollout(d.inputs[None], d.context)[0])
+    answers = pd.read_parquet(tmp_path / "export" / "answers.parquet")
+    assert len(answers) == 3 * 3 * 5 and answers["value"].between(1, 7).all()
+    st = c.get("/api/experimenter/stats", headers=AUTH).json()
+    assert st["scales"]["Prefer"]["n"] == 3 and len(st["scales"]["Prefer"]["pairwise"]) == 3
+    assert c.get("/api/experimenter/figure.svg", headers=AUTH).text.lstrip().startswith("<?xml")
+
+
+# ------------------------------------------------------------------------- statistics
+def _long(table: np.ndarray, learners, ids) -> pd.DataFrame:
+    rows = [
+        {"participant": ids[i], "learner": learners[j], "scale": "Prefer", "value": table[i, j]}
+        for i in range(table.shape[0])
+        for j in range(table.shape[1])
+    ]
+    return pd.DataFrame(rows)
+
+
+def test_statistics_against_known_answers():
+    rng = np.random.default_rng(0)
+    n, learners = 10, ["BIRL", "Noise", "Ours"]
+    y = np.clip(np.round(rng.normal([3.0, 3.5, 5.5], 1.2, size=(n, 3))), 1, 7)
+    ids = [f"P{i:02d}" for i in range(n)]
+    out = analyse(_long(y, learners, ids), learners, ["Prefer"])["scales"]["Prefer"]
+    # repeated-measures ANOVA by hand
+    grand = y.mean()
+    ss_cond = n * np.sum((y.mean(0) - grand) ** 2)
+    ss_subj = 3 * np.sum((y.mean(1) - grand) ** 2)
+    ss_err = np.sum((y - grand) ** 2) - ss_cond - ss_subj
+    f = (ss_cond / 2) / (ss_err / (2 * (n - 1)))
+    assert out["rm_anova"]["F"] == pytest.approx(f, rel=1e-10)
+    assert out["rm_anova"]["p_unc"] == pytest.approx(stats.f.sf(f, 2, 2 * (n - 1)), rel=1e-8)
+    assert out["friedman"]["p_unc"] == pytest.approx(stats.friedmanchisquare(*y.T).pvalue, rel=1e-8)
+    # post hoc: paired t-tests and Holm by hand
+    pairs = list(itertools.combinations(range(3), 2))
+    p = np.array([stats.ttest_rel(y[:, a], y[:, b]).pvalue for a, b in pairs])
+    order = np.argsort(p)
+    holm = np.maximum.accumulate(np.minimum(1, (3 - np.arange(3)) * p[order]))
+    want = np.empty(3)
+    want[order] = holm
+    got = [r["p_t_holm"] for r in out["pairwise"]]
+    np.testing.assert_allclose(got, want, rtol=1e-10)
+    d = y[:, 0] - y[:, 2]
+    assert out["pairwise"][1]["d_z"] == pytest.approx(d.mean() / d.std(ddof=1))
+    assert out["descriptives"]["Ours"]["se"] == pytest.approx(y[:, 2].std(ddof=1) / np.sqrt(n))
+
+
+def test_statistics_pair_by_participant_id_not_row_order():
+    rng = np.random.default_rng(1)
+    y = np.clip(np.round(rng.normal([3.0, 5.0], 1.0, size=(8, 2)) + rng.normal(0, 2, (8, 1))), 1, 7)
+    ids = [f"P{i}" for i in range(8)]
+    df = _long(y, ["A", "B"], ids)
+    shuffled = df.sample(frac=1.0, random_state=0).reset_index(drop=True)
+    a = analyse(df, ["A", "B"], ["Prefer"])["scales"]["Prefer"]["pairwise"][0]
+    b = analyse(shuffled, ["A", "B"], ["Prefer"])["scales"]["Prefer"]["pairwise"][0]
+    assert a["p_t"] == pytest.approx(stats.ttest_rel(y[:, 0], y[:, 1]).pvalue, rel=1e-10)
+    assert b["p_t"] == pytest.approx(a["p_t"], rel=1e-12)
+    assert a["p_t"] != pytest.approx(stats.ttest_ind(y[:, 0], y[:, 1]).pvalue, rel=1e-3)
+
+
+def test_statistics_incomplete_and_constant_data_give_no_nan():
+    df = pd.DataFrame(
+        {"participant": ["a", "a", "b", "b", "c"], "learner": ["X", "Y", "X", "Y", "X"],
+         "scale": "Prefer", "value": [4, 4, 4, 4, 2]}
+    )
+    out = analyse(df, ["X", "Y"], ["Prefer"])["scales"]["Prefer"]
+    assert out["n"] == 2  # c rated only X
+    flat = str(out)
+    assert "nan" not in flat.lower()

@@ -1,0 +1,138 @@
+"""End to end in a real headless browser: one participant with a mocked gamepad (and the
+keyboard) through consent, demonstrations, replays and questionnaires, then the experimenter's
+pages, export and statistics. Playwright drives Debian's ``chromium`` (``/usr/bin/chromium``;
+Playwright's own browser download is never used). Screenshots go to
+``$CHOICESET_STUDY_SCREENSHOTS`` (``make study-screenshots``: docs/figures/study) or a temp dir.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import shutil
+import zipfile
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pandas as pd
+from playwright.sync_api import sync_playwright
+
+from _study_server import start_server
+
+STUDY = Path(__file__).parent / "study_quick.toml"
+CHROMIUM = os.environ.get("CHOICESET_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]
+# navigator.getGamepads() returns one standard pad whose state the test sets in window.__pad.
+MOCK_GAMEPAD = """
+window.__pad = { axes: [0, 0, 0, 0], buttons: Array.from({ length: 17 }, () => ({ pressed: false, value: 0 })) };
+Object.defineProperty(Navigator.prototype, "getGamepads", { configurable: true, value: () => [{
+  id: "Mock gamepad (STANDARD GAMEPAD)", index: 0, connected: true, mapping: "standard",
+  timestamp: performance.now(), axes: window.__pad.axes.slice(), buttons: window.__pad.buttons }] });
+"""
+LIKERT = [[5, 4, 6, 5, 6], [1, 2, 1, 0, 1], [3, 3, 2, 4, 3]]  # per shown robot, 0-based
+
+
+def test_participant_and_experimenter_in_chromium(tmp_path):
+    assert Path(CHROMIUM).is_file(), f"no chromium at {CHROMIUM} (apt-get install -y chromium)"
+    shots = Path(os.environ.get("CHOICESET_STUDY_SCREENSHOTS") or tmp_path / "shots")
+    shots.mkdir(parents=True, exist_ok=True)
+    server = start_server(STUDY, tmp_path / "study.sqlite")
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+            ctx = browser.new_context(viewport={"width": 1000, "height": 760})
+            ctx.add_init_script(MOCK_GAMEPAD)
+            ctx.set_default_timeout(15000)
+            page = ctx.new_page()
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.goto(server.url + "/")
+            page.wait_for_selector("body[data-page=consent]")
+            page.screenshot(path=shots / "consent.png")
+            page.check("#agree")
+            page.click("#consent")
+            # demonstration 1: the gamepad's stick, started with its A button
+            page.wait_for_selector("body[data-page=demo]")
+            page.evaluate("window.__pad.axes = [0.8, -0.5, 0, 0]; window.__pad.buttons[0].pressed = true")
+            page.wait_for_selector("#continue:not([hidden])")
+            page.evaluate("window.__pad.buttons[0].pressed = false")
+            page.screenshot(path=shots / "demonstration.png")
+            page.click("#continue")
+            # demonstration 2: a dead-zone deflection (no input), started with the button
+            page.wait_for_selector("h2:has-text('run 2 of 3')")
+            page.evaluate("window.__pad.axes = [0.1, 0.05, 0, 0]")
+            page.click("#start")
+            page.wait_for_selector("#continue:not([hidden])")
+            page.click("#continue")
+            # demonstration 3: the keyboard (stick at rest), started with Space
+            page.wait_for_selector("h2:has-text('run 3 of 3')")
+            page.evaluate("window.__pad.axes = [0, 0, 0, 0]")
+            page.keyboard.down("ArrowUp")
+            page.keyboard.press("Space")
+            page.wait_for_selector("#continue:not([hidden])")
+            page.keyboard.up("ArrowUp")
+            page.click("#continue")
+            for k, answers in enumerate(LIKERT):
+                page.wait_for_selector("body[data-page=replay]")
+                page.wait_for_selector(f"h2:has-text('({k + 1} of 3)')")
+                if k == 0:
+                    page.wait_for_timeout(400)  # let the replay draw
+                    page.screenshot(path=shots / "replay.png")
+                page.click("#rate")
+                page.wait_for_selector("#jspsych-survey-likert-next")
+                for q, v in enumerate(answers):
+                    page.check(f'input[name="Q{q}"][value="{v}"]')
+                if k == 0:
+                    page.screenshot(path=shots / "questionnaire.png", full_page=True)
+                page.click("#jspsych-survey-likert-next")
+                page.fill("#input-0", f"comment on robot {k}")
+                page.click("#jspsych-survey-text-next")
+            page.wait_for_selector("body[data-page=done]")
+            page.screenshot(path=shots / "done.png")
+            # a reload resumes the finished session rather than starting a new one
+            page.reload()
+            page.wait_for_selector("body[data-page=done]")
+
+            # the experimenter: one-time login link, progress, participant, stats, export
+            exp = ctx.new_page()
+            exp.goto(server.login_url)
+            exp.wait_for_selector("body[data-stats=ready]")
+            exp.wait_for_load_state("networkidle")
+            exp.screenshot(path=shots / "experimenter.png", full_page=True)
+            exp.click("a[data-pid]")
+            exp.wait_for_selector("#participant table")
+            exp.screenshot(path=shots / "experimenter-participant.png", full_page=True)
+            zipped = exp.request.get(server.url + "/api/experimenter/export/study.zip")
+            assert zipped.ok
+            body = zipped.body()
+            assert not errors, errors
+            browser.close()
+        auth = {"Authorization": f"Bearer {server.token}"}
+        pid = httpx.get(server.url + "/api/experimenter/progress", headers=auth).json()
+        pid = pid["participants"][0]["participant"]
+        data = httpx.get(f"{server.url}/api/experimenter/participants/{pid}", headers=auth).json()
+    finally:
+        server.stop()
+    with zipfile.ZipFile(io.BytesIO(body)) as zf:
+        answers = pd.read_csv(zf.open("answers.csv"))
+        assert any(n.startswith("demonstrations/") and n.endswith(".npz") for n in zf.namelist())
+    got = answers.sort_values(["position", "scale"])
+    scales = ["Learned", "Intuitive", "Extrapolated", "Deploy", "Prefer"]
+    for k, row in enumerate(LIKERT):
+        mine = got[got["position"] == k].set_index("scale")["value"]
+        assert [int(mine[s]) for s in scales] == [v + 1 for v in row]  # stored 1..7
+    assert set(answers["participant"]) == {pid}
+    # the stick (0.8, -0.5): y flipped, radial dead zone 0.15 rescaled, times the bound 0.2;
+    # a deflection inside the dead zone sends nothing; the keyboard's up arrow sends (0, 0.2)
+    d0, d1, d2 = data["demonstrations"]
+    m = np.hypot(0.8, 0.5)
+    want = np.array([0.8, 0.5]) * (m - 0.15) / 0.85 / m * 0.2
+    np.testing.assert_allclose(np.asarray(d0["inputs"]), np.tile(want, (20, 1)), rtol=1e-12)
+    np.testing.assert_array_equal(np.asarray(d1["inputs"]), 0.0)
+    np.testing.assert_allclose(np.asarray(d2["inputs"]), np.tile([0.0, 0.2], (20, 1)))
+    assert [d["device"] for d in (d0, d1, d2)] == ["gamepad", "gamepad", "keyboard"]
