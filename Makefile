@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: run test lint bench docs-figures clean
+.PHONY: run test lint bench docs-figures clean study-web study-screenshots
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -16,7 +16,8 @@ run: $(BIN)/activate
 
 # Whole test suite (installs the test, ray and gym extras)
 test: $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[test,ray,gym]"
+	$(BIN)/python -m pip install --quiet -e ".[test,ray,gym,study]"
+	$(BIN)/choiceset study build-web
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q -n 2
@@ -39,3 +40,13 @@ docs-figures: $(BIN)/activate
 
 clean:
 	rm -rf $(VENV) report .pytest_cache
+
+# The study kit's browser files: jsPsych from npm (npm ci), copied into the served vendor folder
+study-web: $(BIN)/activate
+	$(BIN)/python -m pip install --quiet -e ".[study]"
+	$(BIN)/choiceset study build-web
+
+# Screenshots of every study page (docs/figures/study) from the end-to-end browser test
+study-screenshots: study-web
+	$(BIN)/python -m pip install --quiet -e ".[test,study]"
+	CHOICESET_STUDY_SCREENSHOTS=docs/figures/study $(BIN)/python -m pytest -q tests/test_study_browser.py

@@ -44,8 +44,18 @@ def start_server(study: Path, db: Path, timeout: float = 30.0) -> LiveServer:
     port = free_port()
     env = {**os.environ, "PYTHONPATH": str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "choiceset", "study", "serve", str(study), "--port", str(port),
-         "--db", str(db)],
+        [
+            sys.executable,
+            "-m",
+            "choiceset",
+            "study",
+            "serve",
+            str(study),
+            "--port",
+            str(port),
+            "--db",
+            str(db),
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

@@ -53,7 +53,13 @@ def app(server):
 def test_example_study_is_valid():
     cfg = load_study(example_study())
     assert [e.name for e in cfg.learners] == ["birl", "noise", "ours"]
-    assert [s.name for s in cfg.scales] == ["Learned", "Intuitive", "Extrapolated", "Deploy", "Prefer"]
+    assert [s.name for s in cfg.scales] == [
+        "Learned",
+        "Intuitive",
+        "Extrapolated",
+        "Deploy",
+        "Prefer",
+    ]
     assert cfg.points == 7 and cfg.tasks[0].demonstrations == 3
 
 
@@ -160,9 +166,14 @@ def test_bad_input_is_a_clear_4xx(app):
         headers={"Content-Type": "application/json"},
     )
     assert r.status_code == 422
-    assert c.post("/api/tasks/7/demonstrations", json={"index": 0, "inputs": _inputs()}).status_code == 404
+    assert (
+        c.post("/api/tasks/7/demonstrations", json={"index": 0, "inputs": _inputs()}).status_code
+        == 404
+    )
     big = b'{"index": 0, "inputs": [' + b"[0.0, 0.0]," * (MAX_BODY_BYTES // 10) + b"[0, 0]]}"
-    r = c.post("/api/tasks/0/demonstrations", content=big, headers={"Content-Type": "application/json"})
+    r = c.post(
+        "/api/tasks/0/demonstrations", content=big, headers={"Content-Type": "application/json"}
+    )
     assert r.status_code == 413
     assert c.get("/api/tasks/0/scene", params={"demo": 9}).status_code == 404
     assert c.get("/api/tasks/0/scene").status_code == 422
@@ -195,8 +206,12 @@ def test_participants_are_isolated_and_experimenter_is_protected(app, server):
     forged = TestClient(app, cookies={"cs_participant": "x" * 40})
     assert forged.get("/api/state").json()["state"] is None
     assert forged.get("/api/tasks/0/learned").status_code == 401
-    for url in ("/api/experimenter/progress", f"/api/experimenter/participants/{pa}",
-                "/api/experimenter/stats", "/api/experimenter/export/answers.csv"):
+    for url in (
+        "/api/experimenter/progress",
+        f"/api/experimenter/participants/{pa}",
+        "/api/experimenter/stats",
+        "/api/experimenter/export/answers.csv",
+    ):
         assert a.get(url).status_code == 401
         assert a.get(url, headers={"Authorization": "Bearer wrong"}).status_code == 401
         assert a.get(url, headers=AUTH).status_code == 200
@@ -226,10 +241,13 @@ def test_full_session_export_and_statistics(app, server, tmp_path):
         zf.extractall(tmp_path / "export")
     assert {"answers.csv", "answers.parquet", "statistics.json", "ratings.png"} <= names
     for r in runs:
-        f = load_demonstrations(tmp_path / "export" / "demonstrations" / f"{r.participant}_task0.npz")
+        f = load_demonstrations(
+            tmp_path / "export" / "demonstrations" / f"{r.participant}_task0.npz"
+        )
         assert f.task_id == "lavaworld-v0" and f.info["participant"] == r.participant
-        np.testing.assert_array_equal(np.stack([d.inputs for d in f.demos]),
-                                      np.asarray([r.inputs[(0, k)] for k in range(3)]))
+        np.testing.assert_array_equal(
+            np.stack([d.inputs for d in f.demos]), np.asarray([r.inputs[(0, k)] for k in range(3)])
+        )
         # the stored states are the task model's rollout of the inputs
         from choiceset.tasks import make
 
@@ -297,8 +315,12 @@ def test_statistics_pair_by_participant_id_not_row_order():
 
 def test_statistics_incomplete_and_constant_data_give_no_nan():
     df = pd.DataFrame(
-        {"participant": ["a", "a", "b", "b", "c"], "learner": ["X", "Y", "X", "Y", "X"],
-         "scale": "Prefer", "value": [4, 4, 4, 4, 2]}
+        {
+            "participant": ["a", "a", "b", "b", "c"],
+            "learner": ["X", "Y", "X", "Y", "X"],
+            "scale": "Prefer",
+            "value": [4, 4, 4, 4, 2],
+        }
     )
     out = analyse(df, ["X", "Y"], ["Prefer"])["scales"]["Prefer"]
     assert out["n"] == 2  # c rated only X

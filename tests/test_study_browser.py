@@ -23,15 +23,23 @@ from _study_server import start_server
 STUDY = Path(__file__).parent / "study_quick.toml"
 CHROMIUM = os.environ.get("CHOICESET_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
 ]
 # navigator.getGamepads() returns one standard pad whose state the test sets in window.__pad.
 MOCK_GAMEPAD = """
-window.__pad = { axes: [0, 0, 0, 0], buttons: Array.from({ length: 17 }, () => ({ pressed: false, value: 0 })) };
+window.__pad = { axes: [0, 0, 0, 0],
+  buttons: Array.from({ length: 17 }, () => ({ pressed: false, value: 0 })) };
 Object.defineProperty(Navigator.prototype, "getGamepads", { configurable: true, value: () => [{
   id: "Mock gamepad (STANDARD GAMEPAD)", index: 0, connected: true, mapping: "standard",
-  timestamp: performance.now(), axes: window.__pad.axes.slice(), buttons: window.__pad.buttons }] });
+  timestamp: performance.now(), axes: window.__pad.axes.slice(),
+  buttons: window.__pad.buttons }] });
 """
 LIKERT = [[5, 4, 6, 5, 6], [1, 2, 1, 0, 1], [3, 3, 2, 4, 3]]  # per shown robot, 0-based
 
@@ -58,7 +66,9 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
             page.click("#consent")
             # demonstration 1: the gamepad's stick, started with its A button
             page.wait_for_selector("body[data-page=demo]")
-            page.evaluate("window.__pad.axes = [0.8, -0.5, 0, 0]; window.__pad.buttons[0].pressed = true")
+            page.evaluate(
+                "window.__pad.axes = [0.8, -0.5, 0, 0]; window.__pad.buttons[0].pressed = true"
+            )
             page.wait_for_selector("#continue:not([hidden])")
             page.evaluate("window.__pad.buttons[0].pressed = false")
             page.screenshot(path=shots / "demonstration.png")

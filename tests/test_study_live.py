@@ -15,8 +15,11 @@ STUDY = Path(__file__).parent / "study_quick.toml"
 
 
 def _stored(url: str, token: str, pid: str) -> dict:
-    r = httpx.get(f"{url}/api/experimenter/participants/{pid}",
-                  headers={"Authorization": f"Bearer {token}"}, timeout=30)
+    r = httpx.get(
+        f"{url}/api/experimenter/participants/{pid}",
+        headers={"Authorization": f"Bearer {token}"},
+        timeout=30,
+    )
     assert r.status_code == 200, r.text
     return r.json()
 
@@ -37,6 +40,7 @@ def _check(url: str, token: str, run: ParticipantRun) -> None:
 def test_twenty_concurrent_participants(tmp_path):
     server = start_server(STUDY, tmp_path / "study.sqlite")
     try:
+
         def one(n: int) -> ParticipantRun:
             with httpx.Client(base_url=server.url, timeout=60) as c:
                 return run_participant(c, n)
@@ -47,8 +51,10 @@ def test_twenty_concurrent_participants(tmp_path):
         assert len({r.participant for r in runs}) == 20
         for r in runs:
             _check(server.url, server.token, r)
-        prog = httpx.get(f"{server.url}/api/experimenter/progress",
-                         headers={"Authorization": f"Bearer {server.token}"}).json()
+        prog = httpx.get(
+            f"{server.url}/api/experimenter/progress",
+            headers={"Authorization": f"Bearer {server.token}"},
+        ).json()
         rows = prog["participants"]
         assert len(rows) == 20 and all(p["phase"] == "done" for p in rows)
         # counterbalancing: participants 0..17 cover the 6 orders 3 times each
@@ -63,7 +69,9 @@ def test_restart_mid_session_loses_nothing(tmp_path):
     server = start_server(STUDY, db)
     client = httpx.Client(base_url=server.url, timeout=60)
     try:
-        run = run_participant(client, 5, stop_after=lambda s: s["phase"] == "demo" and s["demo"] == 2)
+        run = run_participant(
+            client, 5, stop_after=lambda s: s["phase"] == "demo" and s["demo"] == 2
+        )
         assert len(run.inputs) == 2
     finally:
         server.stop(signal.SIGKILL)  # no clean shutdown
@@ -71,10 +79,17 @@ def test_restart_mid_session_loses_nothing(tmp_path):
     try:
         client = httpx.Client(base_url=server.url, timeout=60, cookies=client.cookies)
         state = client.get("/api/state").json()["state"]
-        assert state == {"phase": "demo", "task": 0, "tasks": 1, "title": "Lavaworld",
-                         "demo": 2, "demonstrations": 3}
-        run = run_participant(client, 5, run=run,
-                              stop_after=lambda s: s["phase"] == "rate" and s["position"] == 1)
+        assert state == {
+            "phase": "demo",
+            "task": 0,
+            "tasks": 1,
+            "title": "Lavaworld",
+            "demo": 2,
+            "demonstrations": 3,
+        }
+        run = run_participant(
+            client, 5, run=run, stop_after=lambda s: s["phase"] == "rate" and s["position"] == 1
+        )
         assert len(run.answers) == 1
     finally:
         server.stop(signal.SIGKILL)

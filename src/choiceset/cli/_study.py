@@ -29,12 +29,20 @@ def _need_extra() -> None:
         )
 
 
+_STUDY = typer.Argument(..., help="The study TOML file.")
+_DB = typer.Option(None, help="SQLite file (default: ./<STUDY stem>.sqlite).")
+_HOST = typer.Option("127.0.0.1", help="Address to listen on.")
+_PORT = typer.Option(8000, min=1, max=65535, help="Port to listen on.")
+_FORCE = typer.Option(False, help="Reinstall even if present.")
+_OUT = typer.Option(..., help="Folder to write the exports into.")
+
+
 @study_app.command("serve")
 def serve(
-    study: Path = typer.Argument(..., help="The study TOML file."),
-    host: str = typer.Option("127.0.0.1", help="Address to listen on."),
-    port: int = typer.Option(8000, min=1, max=65535, help="Port to listen on."),
-    db: Path | None = typer.Option(None, help="SQLite file (default: STUDY with .sqlite)."),
+    study: Path = _STUDY,
+    host: str = _HOST,
+    port: int = _PORT,
+    db: Path | None = _DB,
 ) -> None:
     """Serve a study: prints the participant URL and the experimenter's one-time login URL."""
     _need_extra()
@@ -44,7 +52,7 @@ def serve(
 
 
 @study_app.command("check")
-def check(study: Path = typer.Argument(..., help="The study TOML file.")) -> None:
+def check(study: Path = _STUDY) -> None:
     """Validate a study file and print a summary."""
     from ..study import load_study
 
@@ -57,7 +65,7 @@ def check(study: Path = typer.Argument(..., help="The study TOML file.")) -> Non
 
 
 @study_app.command("build-web")
-def build_web(force: bool = typer.Option(False, help="Reinstall even if present.")) -> None:
+def build_web(force: bool = _FORCE) -> None:
     """Install jsPsych from npm (npm ci) into the package's static vendor folder."""
     from ..study._assets import build_web as build
 
@@ -66,9 +74,9 @@ def build_web(force: bool = typer.Option(False, help="Reinstall even if present.
 
 @study_app.command("export")
 def export(
-    study: Path = typer.Argument(..., help="The study TOML file."),
-    out: Path = typer.Option(..., help="Folder to write the exports into."),
-    db: Path | None = typer.Option(None, help="SQLite file (default: STUDY with .sqlite)."),
+    study: Path = _STUDY,
+    out: Path = _OUT,
+    db: Path | None = _DB,
 ) -> None:
     """Export answers, demonstrations (project format), learned behaviours and statistics."""
     _need_extra()

@@ -167,8 +167,8 @@ def create_app(server: StudyServer) -> FastAPI:
         response.headers["Referrer-Policy"] = "no-referrer"
         response.headers["Cache-Control"] = "no-store"
         response.headers["Content-Security-Policy"] = (
-            "default-src 'self'; img-src 'self' data:; font-src 'self' data:; style-src 'self' 'unsafe-inline'; "
-            "frame-ancestors 'none'"
+            "default-src 'self'; img-src 'self' data:; font-src 'self' data:; "
+            "style-src 'self' 'unsafe-inline'; frame-ancestors 'none'"
         )
         return response
 
@@ -261,7 +261,11 @@ def create_app(server: StudyServer) -> FastAPI:
             "title": cfg.title,
             "consent": cfg.consent,
             "tasks": [
-                {"title": t.title, "instructions": t.instructions, "demonstrations": t.demonstrations}
+                {
+                    "title": t.title,
+                    "instructions": t.instructions,
+                    "demonstrations": t.demonstrations,
+                }
                 for t in cfg.tasks
             ],
             "behaviours": len(cfg.learners),
@@ -354,7 +358,9 @@ def create_app(server: StudyServer) -> FastAPI:
         if st["phase"] != "demo" or st["task"] != i or st["demo"] != body.index:
             raise HTTPException(409, f"not expecting demonstration {body.index} of task {i} now")
         x = rt.rollout(i, u, ctx)
-        db.add_demonstration(p["id"], i, body.index, ctx.tolist(), u.tolist(), x.tolist(), body.device)
+        db.add_demonstration(
+            p["id"], i, body.index, ctx.tolist(), u.tolist(), x.tolist(), body.device
+        )
         return {"states": x.tolist(), "state": server.state(p)}
 
     @app.get("/api/tasks/{task}/learned")
@@ -394,8 +400,11 @@ def create_app(server: StudyServer) -> FastAPI:
         st = server.state(p)
         values = {k: v + 1 for k, v in body.responses.items()}  # stored 1..points
         if learner in db.answered(p["id"], i):
-            mine = {a["scale"]: a["value"] for a in db.answers(p["id"]) if a["task"] == i
-                    and a["learner"] == learner}
+            mine = {
+                a["scale"]: a["value"]
+                for a in db.answers(p["id"])
+                if a["task"] == i and a["learner"] == learner
+            }
             if mine == values:
                 return {"state": st}
             raise HTTPException(409, f"Robot {_LETTERS[body.position]} is already rated")
@@ -498,7 +507,9 @@ def create_app(server: StudyServer) -> FastAPI:
             frames[stem].to_parquet(buf, index=False)
             data, media = buf.getvalue(), "application/vnd.apache.parquet"
         return Response(
-            data, media_type=media, headers={"Content-Disposition": f'attachment; filename="{name}"'}
+            data,
+            media_type=media,
+            headers={"Content-Disposition": f'attachment; filename="{name}"'},
         )
 
     @app.get("/api/experimenter/study", dependencies=[Exp])

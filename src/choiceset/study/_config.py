@@ -348,16 +348,16 @@ def _validate(data: dict[str, Any], src: str) -> StudyConfig:
             name = _str(src, f"questionnaire.scales[{j}].name", s.get("name"), max_len=40)
             if not name.isidentifier():
                 raise _err(src, f"questionnaire.scales[{j}].name", f"{name!r} is not a word")
-            out.append(
-                Scale(name, _str(src, f"questionnaire.scales[{j}].prompt", s.get("prompt")))
-            )
+            out.append(Scale(name, _str(src, f"questionnaire.scales[{j}].prompt", s.get("prompt"))))
         if len({s.name for s in out}) != len(out):
             raise _err(src, "questionnaire.scales", "scale names must be distinct")
         scales = tuple(out)
     qlabels = q.get("labels", list(DEFAULT_LABELS))
     if not isinstance(qlabels, list) or not 2 <= len(qlabels) <= 11:
         raise _err(src, "questionnaire.labels", "must be a list of 2 to 11 point labels")
-    qlabels = [_str(src, f"questionnaire.labels[{j}]", v, max_len=60) for j, v in enumerate(qlabels)]
+    qlabels = [
+        _str(src, f"questionnaire.labels[{j}]", v, max_len=60) for j, v in enumerate(qlabels)
+    ]
     comments = q.get("comments", True)
     if not isinstance(comments, bool):
         raise _err(src, "questionnaire.comments", f"must be true or false, got {comments!r}")

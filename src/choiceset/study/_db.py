@@ -98,7 +98,9 @@ class StudyDB:
             )
             version = conn.execute("PRAGMA user_version").fetchone()[0]
         except sqlite3.DatabaseError as exc:
-            raise ConfigError(f"database {str(self.path)!r}: not a study database ({exc})") from None
+            raise ConfigError(
+                f"database {str(self.path)!r}: not a study database ({exc})"
+            ) from None
         if version > SCHEMA_VERSION:
             conn.close()
             raise ConfigError(
@@ -313,7 +315,8 @@ class StudyDB:
                 )
             if comment is not None:
                 cur.execute(
-                    "INSERT INTO comments VALUES (?, ?, ?, ?, ?)", (pid, task, learner, comment, now)
+                    "INSERT INTO comments VALUES (?, ?, ?, ?, ?)",
+                    (pid, task, learner, comment, now),
                 )
         return True
 

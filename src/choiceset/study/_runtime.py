@@ -91,9 +91,7 @@ class StudyRuntime:
             rep = self._contexts(task, t.replay_contexts, t.replays, (i, 1))
             self.tasks.append(_TaskRuntime(task, ctx, rep))
 
-    def _contexts(
-        self, task: Task, given: Any, n: int, key: tuple[int, int]
-    ) -> np.ndarray:
+    def _contexts(self, task: Task, given: Any, n: int, key: tuple[int, int]) -> np.ndarray:
         if given is not None:
             out = np.asarray(given, dtype=np.float64)
         else:
@@ -199,7 +197,9 @@ class StudyRuntime:
             for ctx in rt.replay_contexts:
                 u = np.asarray(robot.plan(weights, ctx))
                 x = np.asarray(robot.rollout(u[None], ctx))[0]
-                replays.append({"context": ctx.tolist(), "inputs": u.tolist(), "states": x.tolist()})
+                replays.append(
+                    {"context": ctx.tolist(), "inputs": u.tolist(), "states": x.tolist()}
+                )
             rows.append(
                 {
                     "learner": entry.name,

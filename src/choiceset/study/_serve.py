@@ -10,9 +10,9 @@ __all__ = ["default_db_path", "make_server", "serve"]
 
 
 def default_db_path(study_path: str | Path) -> Path:
-    """``<study>.sqlite`` beside the study file: one database file per study."""
-    p = Path(study_path)
-    return p.with_suffix(".sqlite") if p.suffix else p.with_name(p.name + ".sqlite")
+    """``./<study file stem>.sqlite`` in the working directory: one database file per study
+    (never inside an installed package, where the shipped example lives)."""
+    return Path.cwd() / (Path(study_path).stem + ".sqlite")
 
 
 def make_server(study_path: str | Path, db: str | Path | None = None, token: str | None = None):

@@ -126,7 +126,7 @@ def _pairwise(table: pd.DataFrame, learners: list[str]) -> list[dict[str, Any]]:
     import pingouin as pg
     from scipy import stats
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for a, b in itertools.combinations(learners, 2):
         x, y = table[a].to_numpy(), table[b].to_numpy()
         d = x - y
@@ -155,7 +155,7 @@ def _pairwise(table: pd.DataFrame, learners: list[str]) -> list[dict[str, Any]]:
             }
         )
     for key in ("p_t", "p_wilcoxon"):
-        adj = _holm([r[key] for r in rows])
+        adj = _holm([None if r[key] is None else float(r[key]) for r in rows])
         for r, p in zip(rows, adj, strict=True):
             r[key + "_holm"] = p
     return rows
