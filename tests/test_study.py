@@ -50,6 +50,12 @@ def app(server):
 
 
 # ------------------------------------------------------------------------- study files
+def test_public_names_resolve():
+    import choiceset.study as study
+
+    assert all(hasattr(study, n) for n in study.__all__)
+
+
 def test_example_study_is_valid():
     cfg = load_study(example_study())
     assert [e.name for e in cfg.learners] == ["birl", "noise", "ours"]

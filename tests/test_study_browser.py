@@ -19,6 +19,7 @@ import pandas as pd
 from playwright.sync_api import sync_playwright
 
 from _study_server import start_server
+from choiceset.study._simulate import run_participant
 
 STUDY = Path(__file__).parent / "study_quick.toml"
 CHROMIUM = os.environ.get("CHOICESET_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
@@ -108,13 +109,17 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
             page.reload()
             page.wait_for_selector("body[data-page=done]")
 
+            # five scripted participants more, so the statistics have data to test
+            for n in range(1, 6):
+                with httpx.Client(base_url=server.url, timeout=60) as c:
+                    assert run_participant(c, n).final_phase == "done"
             # the experimenter: one-time login link, progress, participant, stats, export
             exp = ctx.new_page()
             exp.goto(server.login_url)
             exp.wait_for_selector("body[data-stats=ready]")
             exp.wait_for_load_state("networkidle")
             exp.screenshot(path=shots / "experimenter.png", full_page=True)
-            exp.click("a[data-pid]")
+            exp.click("a[data-pid] >> nth=0")
             exp.wait_for_selector("#participant table")
             exp.screenshot(path=shots / "experimenter-participant.png", full_page=True)
             zipped = exp.request.get(server.url + "/api/experimenter/export/study.zip")
@@ -124,12 +129,13 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
             browser.close()
         auth = {"Authorization": f"Bearer {server.token}"}
         pid = httpx.get(server.url + "/api/experimenter/progress", headers=auth).json()
-        pid = pid["participants"][0]["participant"]
+        pid = next(p["participant"] for p in pid["participants"] if p["seq"] == 0)
         data = httpx.get(f"{server.url}/api/experimenter/participants/{pid}", headers=auth).json()
     finally:
         server.stop()
     with zipfile.ZipFile(io.BytesIO(body)) as zf:
         answers = pd.read_csv(zf.open("answers.csv"))
+        answers = answers[answers["seq"] == 0]
         assert any(n.startswith("demonstrations/") and n.endswith(".npz") for n in zf.namelist())
     got = answers.sort_values(["position", "scale"])
     scales = ["Learned", "Intuitive", "Extrapolated", "Deploy", "Prefer"]

@@ -91,7 +91,7 @@ class StudyServer:
         with self._lock:
             if key in self._errors:
                 return "error"
-            if len(self.db.learned(p["id"], task)) == len(self.config.learners):
+            if self.db.count_learned(p["id"], task) == len(self.config.learners):
                 return "done"
             job = self._jobs.get(key)
             if job is None or job.done():

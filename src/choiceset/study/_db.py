@@ -85,7 +85,9 @@ SCHEMA_VERSION = len(MIGRATIONS)
 
 
 class StudyDB:
-    """Thread-safe access to one study's SQLite file (one connection, serialised by a lock)."""
+    """Thread-safe access to one study's SQLite file: writes go through one connection,
+    serialised by a lock; reads use one connection per thread (WAL readers never wait for
+    a writer)."""
 
     def __init__(self, path: str | Path, fingerprint: str, title: str = "") -> None:
         self.path = Path(path)
@@ -109,6 +111,8 @@ class StudyDB:
             )
         self._conn = conn
         self._lock = threading.Lock()
+        self._local = threading.local()
+        self._readers: list[sqlite3.Connection] = []
         conn.execute("PRAGMA journal_mode=WAL")
         conn.execute("PRAGMA synchronous=FULL")
         conn.execute("PRAGMA foreign_keys=ON")
@@ -128,7 +132,22 @@ class StudyDB:
 
     def close(self) -> None:
         with self._lock:
+            for r in self._readers:
+                r.close()
+            self._readers.clear()
             self._conn.close()
+
+    def _reader(self) -> sqlite3.Connection:
+        conn = getattr(self._local, "conn", None)
+        if conn is None:
+            conn = sqlite3.connect(
+                self.path, check_same_thread=False, isolation_level=None, timeout=30.0
+            )
+            conn.execute("PRAGMA query_only=ON")
+            self._local.conn = conn
+            with self._lock:
+                self._readers.append(conn)
+        return conn
 
     @contextmanager
     def transaction(self) -> Iterator[sqlite3.Cursor]:
@@ -150,8 +169,8 @@ class StudyDB:
                 cur.close()
 
     def query(self, sql: str, params: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
-        with self._lock:
-            return list(self._conn.execute(sql, params).fetchall())
+        """Rows of a read-only statement (this thread's reader connection)."""
+        return list(self._reader().execute(sql, params).fetchall())
 
     # ---------------------------------------------------------------- participants
     def add_participant(
@@ -270,6 +289,13 @@ class StudyDB:
                         time.time(),
                     ),
                 )
+
+    def count_learned(self, pid: str, task: int) -> int:
+        return int(
+            self.query(
+                "SELECT COUNT(*) FROM learned WHERE participant = ? AND task = ?", (pid, task)
+            )[0][0]
+        )
 
     def learned(self, pid: str | None = None, task: int | None = None) -> list[dict[str, Any]]:
         where, params = _where(participant=pid, task=task)

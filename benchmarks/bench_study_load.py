@@ -1,0 +1,96 @@
+"""Load on a live study server: N concurrent scripted participants, each a full session.
+
+Starts ``choiceset study serve`` (uvicorn, SQLite WAL store) on a free port with the tests'
+quick Lavaworld study (3 demonstrations, BIRL / Noise / Ours, one replay context), runs N
+participants at once (threads, one ``httpx.Client`` each) through consent, demonstrations,
+learning (polled every 50 ms) and questionnaires, and reports requests/s and the latency
+percentiles of every request, and of the writes alone (demonstrations and answers). Learning
+runs in the server's single worker thread, so the sessions' wall time grows with N.
+
+    python benchmarks/bench_study_load.py [--participants 20] [--study PATH]
+
+Writes benchmarks/results/study_load.json. Never asserts on time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from choiceset.study._simulate import ParticipantRun, run_participant, start_server
+
+HERE = Path(__file__).resolve().parent
+STUDY = HERE.parent / "tests" / "study_quick.toml"
+
+
+class _Timed(httpx.Client):
+    """A client that records (path, seconds) of every request."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.log: list[tuple[str, str, float]] = []
+
+    def request(self, method, url, **kw):
+        t0 = time.perf_counter()
+        r = super().request(method, url, **kw)
+        self.log.append((method, str(url), time.perf_counter() - t0))
+        return r
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--participants", type=int, default=20)
+    ap.add_argument("--study", type=Path, default=STUDY)
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        server = start_server(args.study, Path(tmp) / "load.sqlite")
+        try:
+            logs: list[list[tuple[str, str, float]]] = []
+
+            def one(n: int) -> ParticipantRun:
+                with _Timed(base_url=server.url, timeout=120) as c:
+                    run = run_participant(c, n)
+                    logs.append(c.log)
+                    return run
+
+            t0 = time.perf_counter()
+            with ThreadPoolExecutor(args.participants) as pool:
+                runs = list(pool.map(one, range(args.participants)))
+            wall = time.perf_counter() - t0
+        finally:
+            server.stop()
+    assert all(r.final_phase == "done" for r in runs)
+    every = np.array([s for log in logs for _, _, s in log])
+    writes = np.array([s for log in logs for m, u, s in log if m == "POST"])
+    row = {
+        "participants": args.participants,
+        "requests": int(every.size),
+        "wall_s": wall,
+        "requests_per_s": every.size / wall,
+        "latency_ms": {q: float(np.percentile(every, q)) * 1e3 for q in (50, 95, 99)},
+        "write_latency_ms": {q: float(np.percentile(writes, q)) * 1e3 for q in (50, 95, 99)},
+        "max_latency_ms": float(every.max()) * 1e3,
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+    }
+    print(
+        f"{row['participants']} participants, {row['requests']} requests in {wall:.2f} s: "
+        f"{row['requests_per_s']:.0f} requests/s; latency p50 {row['latency_ms'][50]:.1f} ms, "
+        f"p95 {row['latency_ms'][95]:.1f} ms, p99 {row['latency_ms'][99]:.1f} ms; writes p50 "
+        f"{row['write_latency_ms'][50]:.1f} ms, p95 {row['write_latency_ms'][95]:.1f} ms"
+    )
+    out = HERE / "results" / "study_load.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(row, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
