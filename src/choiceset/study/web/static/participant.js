@@ -203,9 +203,11 @@
       const c = document.createElement("canvas"); c.width = 360; c.height = 360; holder.appendChild(c); return c;
     });
     const stepMs = Math.max(5, Math.round(b.replays[0].scene.step_ms / 2));
-    animate(canvases, b, stepMs);
+    const rate = document.getElementById("rate");
+    rate.disabled = true; // rate after watching the behaviour once
+    animate(canvases, b, stepMs).then(() => { rate.disabled = false; });
     document.getElementById("replay").addEventListener("click", () => animate(canvases, b, stepMs));
-    document.getElementById("rate").addEventListener("click", () => questionnaire(st, b));
+    rate.addEventListener("click", () => questionnaire(st, b));
   }
 
   function questionnaire(st, b) {
