@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import tempfile
 import time
@@ -50,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--participants", type=int, default=20)
     ap.add_argument("--study", type=Path, default=STUDY)
     args = ap.parse_args(argv)
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         server = start_server(args.study, Path(tmp) / "load.sqlite")
         try:
@@ -79,12 +81,15 @@ def main(argv: list[str] | None = None) -> int:
         "write_latency_ms": {q: float(np.percentile(writes, q)) * 1e3 for q in (50, 95, 99)},
         "max_latency_ms": float(every.max()) * 1e3,
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "cpus": os.cpu_count(),
+        "load_average_1min": [load_before, os.getloadavg()[0]],  # before, after
     }
     print(
         f"{row['participants']} participants, {row['requests']} requests in {wall:.2f} s: "
         f"{row['requests_per_s']:.0f} requests/s; latency p50 {row['latency_ms'][50]:.1f} ms, "
         f"p95 {row['latency_ms'][95]:.1f} ms, p99 {row['latency_ms'][99]:.1f} ms; writes p50 "
-        f"{row['write_latency_ms'][50]:.1f} ms, p95 {row['write_latency_ms'][95]:.1f} ms"
+        f"{row['write_latency_ms'][50]:.1f} ms, p95 {row['write_latency_ms'][95]:.1f} ms "
+        f"({row['cpus']} CPUs, 1-min load average {load_before:.1f} before)"
     )
     out = HERE / "results" / "study_load.json"
     out.parent.mkdir(exist_ok=True)

@@ -332,3 +332,23 @@ def test_statistics_incomplete_and_constant_data_give_no_nan():
     assert out["n"] == 2  # c rated only X
     flat = str(out)
     assert "nan" not in flat.lower()
+
+
+def test_scene_dynamics_and_preview_match_the_model(app):
+    from choiceset.tasks import make
+
+    c = TestClient(app)
+    _consent(c)
+    scene = c.get("/api/tasks/0/scene", params={"demo": 1}).json()
+    assert scene["renderer"] == "lavaworld" and scene["horizon"] == 20
+    model = make("lavaworld-v0").model
+    u = np.random.default_rng(0).uniform(-0.2, 0.2, size=(20, 2))
+    ctx = np.asarray(scene["context"])
+    want = model.rollout(u[None], ctx)[0]
+    g, c0 = np.asarray(scene["dynamics"]["G"]), np.asarray(scene["dynamics"]["c0"])
+    np.testing.assert_allclose((g @ u.reshape(-1) + c0).reshape(21, 2), want, atol=1e-12)
+    # the server preview of a prefix: the first t + 1 states (causal dynamics)
+    r = c.post("/api/tasks/0/preview", params={"demo": 1}, json={"inputs": u[:7].tolist()})
+    np.testing.assert_allclose(np.asarray(r.json()["states"]), want[:8], atol=1e-12)
+    too_long = c.post("/api/tasks/0/preview", json={"inputs": [[0.0, 0.0]] * 21})
+    assert too_long.status_code == 422 and "at most 20" in too_long.text
