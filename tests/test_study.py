@@ -352,3 +352,45 @@ def test_scene_dynamics_and_preview_match_the_model(app):
     np.testing.assert_allclose(np.asarray(r.json()["states"]), want[:8], atol=1e-12)
     too_long = c.post("/api/tasks/0/preview", json={"inputs": [[0.0, 0.0]] * 21})
     assert too_long.status_code == 422 and "at most 20" in too_long.text
+
+
+PLUGIN_STUDY = Path(__file__).parent / "study_plugin" / "study.toml"
+
+
+def test_plugin_task_renderer_and_server_preview(tmp_path):
+    cfg = load_study(PLUGIN_STUDY)
+    assert [t.id for t in cfg.tasks] == ["lavaworld-v0", "toy-tanh-v0"]
+    server = StudyServer(cfg, tmp_path / "p.sqlite", TOKEN)
+    try:
+        c = TestClient(create_app(server))
+        assert c.get("/api/study").json()["renderers"] == ["/plugins/renderer0.js"]
+        js = c.get("/plugins/renderer0.js")
+        assert js.status_code == 200 and 'Renderers.register("toy-"' in js.text
+        assert c.get("/plugins/renderer1.js").status_code == 404
+        _consent(c)
+        scene = c.get("/api/tasks/1/scene", params={"demo": 0}).json()
+        assert scene["renderer"] == "generic" and scene["dynamics"] == {"kind": "server"}
+        (x0, x1), (y0, y1) = scene["bounds"]
+        assert x1 - x0 > 6 * np.tanh(1.0) and y1 - y0 > 6 * np.tanh(1.0)  # the corners' reach
+        empty = c.post("/api/tasks/1/preview", json={"inputs": []})
+        assert empty.json()["states"] == [scene["context"]]
+        two = c.post("/api/tasks/1/preview", json={"inputs": [[1.0, -1.0], [0.5, 0.0]]}).json()
+        steps = np.diff(np.asarray(two["states"]), axis=0)
+        np.testing.assert_allclose(steps, np.tanh([[1.0, -1.0], [0.5, 0.0]]), atol=1e-12)
+    finally:
+        server.close()
+
+
+@pytest.mark.parametrize(
+    ("study", "match"),
+    [
+        ("[study]\nplugins = ['missing.py']", r"study\.plugins\[0\]: no such file"),
+        ("[study]\nplugins = ['no_such_module_xyz']", r"study\.plugins: cannot import"),
+        ("[study]\nrenderers = ['toy.css']", r"study\.renderers\[0\]: must be a \.js file"),
+        ("[study]\nrenderers = ['nope.js']", r"study\.renderers\[0\]: no such file"),
+    ],
+)
+def test_bad_plugins_name_the_key(study, match):
+    text = study + "\n[[tasks]]\nid = 'lavaworld-v0'\n"
+    with pytest.raises(ConfigError, match=match):
+        loads_study(text, source="s.toml", base_dir=PLUGIN_STUDY.parent)

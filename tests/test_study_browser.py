@@ -21,7 +21,7 @@ from playwright.sync_api import sync_playwright
 from _study_server import start_server
 from choiceset.study._simulate import run_participant
 
-STUDY = Path(__file__).parent / "study_quick.toml"
+STUDY = Path(__file__).parent / "study_plugin" / "study.toml"
 CHROMIUM = os.environ.get("CHOICESET_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = [
     "--headless",
@@ -88,9 +88,15 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
             page.wait_for_selector("#continue:not([hidden])")
             page.keyboard.up("ArrowUp")
             page.click("#continue")
-            for k, answers in enumerate(LIKERT):
+            for k, answers in enumerate(LIKERT + LIKERT):
+                if k == 3:  # the toy task: one run with the stick, previewed by the server
+                    page.wait_for_selector("h2:has-text('Toy: run 1 of 1')")
+                    page.evaluate("window.__pad.axes = [-0.9, 0, 0, 0]")
+                    page.click("#start")
+                    page.wait_for_selector("#continue:not([hidden])")
+                    page.click("#continue")
                 page.wait_for_selector("body[data-page=replay]")
-                page.wait_for_selector(f"h2:has-text('({k + 1} of 3)')")
+                page.wait_for_selector(f"h2:has-text('({k % 3 + 1} of 3)')")
                 if k == 0:
                     page.wait_for_timeout(400)  # let the replay draw
                     page.screenshot(path=shots / "replay.png")
@@ -135,7 +141,7 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
         server.stop()
     with zipfile.ZipFile(io.BytesIO(body)) as zf:
         answers = pd.read_csv(zf.open("answers.csv"))
-        answers = answers[answers["seq"] == 0]
+        answers = answers[(answers["seq"] == 0) & (answers["task"] == 0)]
         assert any(n.startswith("demonstrations/") and n.endswith(".npz") for n in zf.namelist())
     got = answers.sort_values(["position", "scale"])
     scales = ["Learned", "Intuitive", "Extrapolated", "Deploy", "Prefer"]
@@ -145,7 +151,12 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
     assert set(answers["participant"]) == {pid}
     # the stick (0.8, -0.5): y flipped, radial dead zone 0.15 rescaled, times the bound 0.2;
     # a deflection inside the dead zone sends nothing; the keyboard's up arrow sends (0, 0.2)
-    d0, d1, d2 = data["demonstrations"]
+    d0, d1, d2, toy = data["demonstrations"]
+    assert toy["task"] == 1 and toy["device"] == "gamepad"
+    m1 = (0.9 - 0.15) / 0.85  # the toy's bound is 1: inputs (-m1, 0), states x + tanh(u)
+    np.testing.assert_allclose(np.asarray(toy["inputs"]), np.tile([-m1, 0.0], (6, 1)))
+    steps = np.diff(np.asarray(toy["states"]), axis=0)
+    np.testing.assert_allclose(steps, np.tile([np.tanh(-m1), 0.0], (6, 1)), atol=1e-12)
     m = np.hypot(0.8, 0.5)
     want = np.array([0.8, 0.5]) * (m - 0.15) / 0.85 / m * 0.2
     np.testing.assert_allclose(np.asarray(d0["inputs"]), np.tile(want, (20, 1)), rtol=1e-12)

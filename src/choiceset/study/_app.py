@@ -272,7 +272,14 @@ def create_app(server: StudyServer) -> FastAPI:
             "scales": [{"name": s.name, "prompt": s.prompt} for s in cfg.scales],
             "labels": list(cfg.labels),
             "comments": cfg.comments,
+            "renderers": [f"/plugins/renderer{i}.js" for i in range(len(cfg.renderers))],
         }
+
+    @app.get("/plugins/renderer{index}.js", include_in_schema=False)
+    def renderer_file(index: int) -> FileResponse:
+        if not 0 <= index < len(cfg.renderers):
+            raise HTTPException(404, f"no renderer {index}")
+        return FileResponse(cfg.renderers[index], media_type="text/javascript")
 
     @app.post("/api/consent")
     def consent(body: ConsentIn, request: Request) -> JSONResponse:

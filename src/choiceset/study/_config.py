@@ -120,6 +120,8 @@ class StudyConfig:
     scales: tuple[Scale, ...]
     labels: tuple[str, ...]
     comments: bool
+    plugins: tuple[str, ...] = ()
+    renderers: tuple[Path, ...] = ()
     source: str = "<study>"
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
@@ -150,14 +152,17 @@ def load_study(path: str | Path) -> StudyConfig:
         data = p.read_bytes()[: MAX_STUDY_BYTES + 1]
     except OSError as exc:
         raise ConfigError(f"study {s!r}: cannot read it ({exc.strerror or exc})") from None
-    return loads_study(_decode(data, s), source=s)
+    return loads_study(_decode(data, s), source=s, base_dir=p.resolve().parent)
 
 
-def loads_study(text: str, *, source: str = "<study>") -> StudyConfig:
-    """Validate a study from TOML text."""
+def loads_study(
+    text: str, *, source: str = "<study>", base_dir: str | Path | None = None
+) -> StudyConfig:
+    """Validate a study from TOML text; relative plugin and renderer files are resolved
+    against ``base_dir`` (default: the working directory)."""
     from ..experiments._spec import _parse_toml
 
-    return _validate(_parse_toml(text, source), source)
+    return _validate(_parse_toml(text, source), source, Path(base_dir or Path.cwd()))
 
 
 # --------------------------------------------------------------------------------------------
@@ -216,7 +221,7 @@ def _contexts(src: str, key: str, value: Any, n: int, c: int) -> tuple[tuple[flo
 
 
 _TOP = {"study", "tasks", "learners", "questionnaire"}
-_STUDY = {"title", "consent", "seed", "rationality"}
+_STUDY = {"title", "consent", "seed", "rationality", "plugins", "renderers"}
 _TASK = {
     "id",
     "title",
@@ -232,12 +237,41 @@ _LEARNERS = {"names", "labels", "config"}
 _QUESTIONNAIRE = {"scales", "labels", "comments"}
 
 
-def _validate(data: dict[str, Any], src: str) -> StudyConfig:
+def _files(src: str, key: str, value: Any, base: Path, suffix: str) -> list[str]:
+    """Plugin modules / ``.py`` files (``suffix=".py"``) or ``.js`` files, resolved
+    against ``base``; a ``.js`` entry must be a file, a ``.py`` entry a file or a module."""
+    if not isinstance(value, list):
+        raise _err(src, key, f"must be a list of strings, got {value!r}")
+    out = []
+    for i, v in enumerate(value):
+        where = f"{key}[{i}]"
+        v = _str(src, where, v, max_len=1000)
+        if "\x00" in v:
+            raise _err(src, where, "a path cannot contain NUL bytes")
+        if suffix == ".js" and not v.endswith(".js"):
+            raise _err(src, where, f"must be a .js file, got {v!r}")
+        if v.endswith(suffix):
+            path = Path(v) if Path(v).is_absolute() else base / v
+            if not path.is_file():
+                raise _err(src, where, f"no such file {str(path)!r}")
+            v = str(path.resolve())
+        out.append(v)
+    return out
+
+
+def _validate(data: dict[str, Any], src: str, base: Path) -> StudyConfig:
+    from ..experiments._cells import import_plugins
     from ..learners import LEARNERS, LearnerConfig
     from ..tasks import make, registered
 
     _keys(src, "", data, _TOP)
     st = _keys(src, "study", data.get("study", {}), _STUDY)
+    plugins = _files(src, "study.plugins", st.get("plugins", []), base, ".py")
+    try:
+        import_plugins(plugins)  # they may register tasks, learners and scene builders
+    except ChoiceSetError as exc:
+        raise _err(src, "study.plugins", str(exc)) from None
+    renderers = _files(src, "study.renderers", st.get("renderers", []), base, ".js")
     title = _str(src, "study.title", st.get("title", "A robot-learning study"), max_len=200)
     consent = _str(src, "study.consent", st.get("consent", DEFAULT_CONSENT))
     seed = _int(src, "study.seed", st.get("seed", 0), 0, 2**63 - 1)
@@ -373,6 +407,8 @@ def _validate(data: dict[str, Any], src: str) -> StudyConfig:
         scales=scales,
         labels=tuple(qlabels),
         comments=comments,
+        plugins=tuple(plugins),
+        renderers=tuple(Path(r) for r in renderers),
         source=src,
         raw=data,
     )

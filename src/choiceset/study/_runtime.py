@@ -130,9 +130,11 @@ class StudyRuntime:
         builder = SCENES.get(scene["renderer"])
         if builder is not None:
             scene.update(builder(model, context))
-        else:
-            straight = model.rollout(np.zeros((1, model.horizon, 2)) + (lo + hi) / 2, context)[0]
-            scene["bounds"] = _bounds(straight[:, :2])
+        else:  # the reach of constant inputs at the box's centre and corners
+            corners = np.array([(lo + hi) / 2, lo, hi, [lo[0], hi[1]], [hi[0], lo[1]]])
+            u = np.repeat(corners[:, None, :], model.horizon, axis=1)
+            states = np.asarray(model.rollout(u, context))
+            scene["bounds"] = _bounds(states[..., :2].reshape(-1, 2))
         return scene
 
     # ------------------------------------------------------------------ rollouts
@@ -143,6 +145,8 @@ class StudyRuntime:
             u = np.asarray(inputs, dtype=np.float64)
         except (TypeError, ValueError):
             raise ShapeError("inputs must be a list of [u0, u1] number pairs") from None
+        if prefix and u.size == 0:
+            u = u.reshape(0, int(model.input_dim))
         t_len = int(model.horizon)
         rows_ok = 0 <= u.shape[0] <= t_len if prefix and u.ndim == 2 else u.shape[:1] == (t_len,)
         if u.ndim != 2 or u.shape[1] != model.input_dim or not rows_ok:
@@ -215,5 +219,5 @@ class StudyRuntime:
 
 def _bounds(xy: np.ndarray) -> list[list[float]]:
     lo, hi = xy.min(axis=0), xy.max(axis=0)
-    pad = 0.25 * np.maximum(hi - lo, 1e-6).max()
+    pad = 0.1 * max(float(np.max(hi - lo)), 1e-6)
     return [[float(lo[0] - pad), float(hi[0] + pad)], [float(lo[1] - pad), float(hi[1] + pad)]]

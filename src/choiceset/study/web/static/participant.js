@@ -248,6 +248,13 @@
 
   async function main() {
     study = await api("GET", "/api/study");
+    for (const src of study.renderers) { // the study's own renderers (same origin)
+      await new Promise((ok, bad) => {
+        const el = document.createElement("script");
+        el.src = src; el.onload = ok; el.onerror = () => bad(new Error(`cannot load ${src}`));
+        document.head.appendChild(el);
+      });
+    }
     document.getElementById("title").textContent = study.title;
     document.title = study.title;
     let st = null;

@@ -54,7 +54,13 @@
   const registry = { generic, lavaworld };
   window.Renderers = {
     registry,
-    get(scene) { return registry[scene.renderer] || generic; },
+    // the longest registered prefix of the task id, else the scene's renderer, else generic
+    get(scene) {
+      let best = "";
+      for (const name of Object.keys(registry))
+        if (scene.task_id && scene.task_id.startsWith(name) && name.length > best.length) best = name;
+      return registry[best] || registry[scene.renderer] || generic;
+    },
     register(name, renderer) { registry[name] = renderer; },
   };
 })();
