@@ -291,6 +291,11 @@ def test_statistics_against_known_answers():
     f = (ss_cond / 2) / (ss_err / (2 * (n - 1)))
     assert out["rm_anova"]["F"] == pytest.approx(f, rel=1e-10)
     assert out["rm_anova"]["p_unc"] == pytest.approx(stats.f.sf(f, 2, 2 * (n - 1)), rel=1e-8)
+    from choiceset.study._stats import _rm_anova_uncorrected  # the fallback agrees
+
+    by_hand = _rm_anova_uncorrected(y)
+    for key in ("F", "p_unc", "ng2"):
+        assert by_hand[key] == pytest.approx(out["rm_anova"][key], rel=1e-8)
     assert out["friedman"]["p_unc"] == pytest.approx(stats.friedmanchisquare(*y.T).pvalue, rel=1e-8)
     # post hoc: paired t-tests and Holm by hand
     pairs = list(itertools.combinations(range(3), 2))
@@ -377,6 +382,19 @@ def test_plugin_task_renderer_and_server_preview(tmp_path):
         two = c.post("/api/tasks/1/preview", json={"inputs": [[1.0, -1.0], [0.5, 0.0]]}).json()
         steps = np.diff(np.asarray(two["states"]), axis=0)
         np.testing.assert_allclose(steps, np.tanh([[1.0, -1.0], [0.5, 0.0]]), atol=1e-12)
+        # two scripted participants: pooled statistics (mean over tasks) and per task
+        for n in range(2):
+            with TestClient(create_app(server)) as pc:
+                assert run_participant(pc, n, poll_s=0.01).final_phase == "done"
+        st = c.get("/api/experimenter/stats", headers=AUTH).json()
+        assert [b["task_id"] for b in st["by_task"]] == ["lavaworld-v0", "toy-tanh-v0"]
+        a = pd.DataFrame(server.db.answers())
+        a = a[a["scale"] == "Deploy"]
+        mean = a.groupby(["participant", "learner"])["value"].mean().groupby("learner").mean()
+        assert st["scales"]["Deploy"]["descriptives"]["Ours"]["mean"] == pytest.approx(mean["ours"])
+        t1 = a[a["task"] == 1].groupby("learner")["value"].mean()
+        by1 = st["by_task"][1]["scales"]["Deploy"]["descriptives"]
+        assert by1["Noise"]["mean"] == pytest.approx(t1["noise"])
     finally:
         server.close()
 

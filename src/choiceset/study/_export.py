@@ -61,8 +61,14 @@ def statistics(db: StudyDB, cfg: StudyConfig) -> dict[str, Any]:
 
     df = answers_frame(db, cfg)
     df = df.assign(learner=df["label"])
-    out = analyse(df, [e.label for e in cfg.learners], [s.name for s in cfg.scales])
+    labels, scales = [e.label for e in cfg.learners], [s.name for s in cfg.scales]
+    out = analyse(df, labels, scales)
     out["participants"] = len(db.participants())
+    if len(cfg.tasks) > 1:  # the pooled analysis averages over tasks; each task on its own
+        out["by_task"] = [
+            {"task": i, "task_id": t.id, **analyse(df[df["task"] == i], labels, scales)}
+            for i, t in enumerate(cfg.tasks)
+        ]
     return out
 
 

@@ -87,30 +87,35 @@ def _scale(table: pd.DataFrame, learners: list[str]) -> dict[str, Any]:
         out["note"] = f"{n} complete participant(s); the tests need at least 2"
         return out
     long = table.reset_index().melt(id_vars="participant", var_name="learner", value_name="value")
+    kw = {"data": long, "dv": "value", "within": "learner", "subject": "participant"}
+    notes = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        aov = pg.rm_anova(
-            data=long,
-            dv="value",
-            within="learner",
-            subject="participant",
-            correction=True,
-            detailed=True,
-        )
-        fr = pg.friedman(data=long, dv="value", within="learner", subject="participant")
-    a = aov.iloc[0]
-    out["rm_anova"] = {
-        "F": _f(a.get("F")),
-        "ddof1": _f(a.get("DF")),
-        "ddof2": _f(aov.iloc[1].get("DF")),
-        "p_unc": _f(a.get("p_unc")),
-        "p_gg_corr": _f(a.get("p_GG_corr", a.get("p_unc"))),
-        "eps_gg": _f(a.get("eps")),
-        "sphericity": None if "sphericity" not in a else bool(a["sphericity"]),
-        "mauchly_w": _f(a.get("W_spher")),
-        "mauchly_p": _f(a.get("p_spher")),
-        "ng2": _f(a.get("ng2")),
-    }
+        try:
+            aov = pg.rm_anova(**kw, correction=True, detailed=True)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            # pingouin fails on degenerate data (e.g. 2 participants, 3 learners)
+            notes.append(f"pingouin's rm_anova failed ({type(exc).__name__}): uncorrected F")
+            aov = None
+        fr = pg.friedman(**kw)
+    if notes:
+        out["note"] = "; ".join(notes)
+    if aov is not None:
+        a = aov.iloc[0]
+        out["rm_anova"] = {
+            "F": _f(a.get("F")),
+            "ddof1": _f(a.get("DF")),
+            "ddof2": _f(aov.iloc[1].get("DF")),
+            "p_unc": _f(a.get("p_unc")),
+            "p_gg_corr": _f(a.get("p_GG_corr", a.get("p_unc"))),
+            "eps_gg": _f(a.get("eps")),
+            "sphericity": None if "sphericity" not in a else bool(a["sphericity"]),
+            "mauchly_w": _f(a.get("W_spher")),
+            "mauchly_p": _f(a.get("p_spher")),
+            "ng2": _f(a.get("ng2")),
+        }
+    else:
+        out["rm_anova"] = _rm_anova_uncorrected(table.to_numpy())
     f0 = fr.iloc[0]
     out["friedman"] = {
         "Q": _f(f0.get("Q")),
@@ -120,6 +125,32 @@ def _scale(table: pd.DataFrame, learners: list[str]) -> dict[str, Any]:
     }
     out["pairwise"] = _pairwise(table, learners)
     return out
+
+
+def _rm_anova_uncorrected(y: np.ndarray) -> dict[str, Any]:
+    """One-way repeated-measures ANOVA of an ``(n, L)`` table from its sums of squares."""
+    from scipy import stats
+
+    n, k = y.shape
+    grand = y.mean()
+    ss_cond = n * float(np.sum((y.mean(0) - grand) ** 2))
+    ss_subj = k * float(np.sum((y.mean(1) - grand) ** 2))
+    ss_err = float(np.sum((y - grand) ** 2)) - ss_cond - ss_subj
+    d1, d2 = k - 1, (k - 1) * (n - 1)
+    f = (ss_cond / d1) / (ss_err / d2) if ss_err > 0 else None
+    total = ss_cond + ss_subj + ss_err
+    return {
+        "F": _f(f),
+        "ddof1": float(d1),
+        "ddof2": float(d2),
+        "p_unc": None if f is None else _f(stats.f.sf(f, d1, d2)),
+        "p_gg_corr": None,
+        "eps_gg": None,
+        "sphericity": None,
+        "mauchly_w": None,
+        "mauchly_p": None,
+        "ng2": _f(ss_cond / total) if total > 0 else None,
+    }
 
 
 def _pairwise(table: pd.DataFrame, learners: list[str]) -> list[dict[str, Any]]:

@@ -142,13 +142,14 @@
       recording = true; startBtn.disabled = true;
       const inputs = []; let usedPad = false;
       status.textContent = "Recording…";
+      const t0 = performance.now(); // a fixed pace: step t is sampled at t0 + t * step_ms
       for (let t = 0; t < scene.horizon; t++) {
         const { d, device } = deflection(scene.stick);
         if (device === "gamepad") usedPad = true;
         inputs.push(toInput(scene, d));
         const xs = await preview(scene, st.task, st.demo, inputs);
         R.draw(ctx, scene, [{ states: xs, agent: true }]);
-        await sleep(scene.step_ms);
+        await sleep(Math.max(0, t0 + (t + 1) * scene.step_ms - performance.now()));
       }
       status.textContent = "Saving…";
       try {
