@@ -412,3 +412,20 @@ def test_bad_plugins_name_the_key(study, match):
     text = study + "\n[[tasks]]\nid = 'lavaworld-v0'\n"
     with pytest.raises(ConfigError, match=match):
         loads_study(text, source="s.toml", base_dir=PLUGIN_STUDY.parent)
+
+
+def test_withdraw_deletes_a_participant_and_enrolment_continues(app, server):
+    a, b = TestClient(app), TestClient(app)
+    pa = _consent(a)["participant"]
+    pb = _consent(b)["participant"]
+    a.post("/api/tasks/0/demonstrations", json={"index": 0, "inputs": _inputs()})
+    assert a.post(f"/api/experimenter/participants/{pa}/withdraw").status_code == 401
+    r = a.post(f"/api/experimenter/participants/{pa}/withdraw", headers=AUTH)
+    assert r.status_code == 200 and r.json()["deleted_rows"] == 2
+    assert server.db.participant(pa) is None and server.db.demonstrations(pa) == []
+    assert a.get("/api/state").json()["state"] is None  # the session ended
+    assert server.db.participant(pb) is not None
+    c = TestClient(app)
+    _consent(c)
+    assert sorted(p["seq"] for p in server.db.participants()) == [1, 2]  # numbers never reused
+    assert a.post("/api/experimenter/participants/nobody/withdraw", headers=AUTH).status_code == 404

@@ -469,6 +469,15 @@ def create_app(server: StudyServer) -> FastAPI:
             "comments": db.comments(pid),
         }
 
+    @app.post("/api/experimenter/participants/{pid}/withdraw", dependencies=[Exp])
+    def withdraw(pid: Annotated[str, PathParam(max_length=40)]) -> dict[str, Any]:
+        """Delete a participant's data (they withdrew); their session ends with it."""
+        if db.participant(pid) is None:
+            raise HTTPException(404, f"no participant {pid!r}")
+        with server._lock:
+            server._errors = {k: v for k, v in server._errors.items() if k[0] != pid}
+        return {"participant": pid, "deleted_rows": db.withdraw(pid)}
+
     @app.get("/api/experimenter/stats", dependencies=[Exp])
     def stats() -> dict[str, Any]:
         from ._export import statistics

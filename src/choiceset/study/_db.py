@@ -178,7 +178,7 @@ class StudyDB:
     ) -> tuple[int, list[int]]:
         """Enrol a participant; ``order_of(seq)`` gives the learner order of number ``seq``."""
         with self.transaction() as cur:
-            seq = cur.execute("SELECT COUNT(*) FROM participants").fetchone()[0]
+            seq = cur.execute("SELECT COALESCE(MAX(seq) + 1, 0) FROM participants").fetchone()[0]
             order = [int(i) for i in order_of(seq)]
             cur.execute(
                 "INSERT INTO participants (id, seq, token_hash, learner_order, created, "
@@ -207,6 +207,15 @@ class StudyDB:
             "SELECT id, seq, learner_order, created, finished FROM participants ORDER BY seq"
         )
         return [_participant(r) for r in rows]
+
+    def withdraw(self, pid: str) -> int:
+        """Delete every row of a participant (all tables, one transaction); rows deleted."""
+        n = 0
+        with self.transaction() as cur:
+            for table in ("comments", "answers", "learned", "demonstrations"):
+                n += cur.execute(f"DELETE FROM {table} WHERE participant = ?", (pid,)).rowcount
+            n += cur.execute("DELETE FROM participants WHERE id = ?", (pid,)).rowcount
+        return n
 
     def set_finished(self, pid: str) -> None:
         with self.transaction() as cur:

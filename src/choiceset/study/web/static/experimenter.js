@@ -34,7 +34,16 @@
       (${esc([...new Set(d.demonstrations.map((x) => x.device))].join(", "))}).</p>` +
       table(["task", "learner", "position", "posterior-mean weights", "seconds"], learned) +
       table(["task", "learner", "position", "scale", "value (1-7)"], answers) +
-      d.comments.map((c) => `<p class="muted">${esc(c.learner)}: “${esc(c.text)}”</p>`).join("");
+      d.comments.map((c) => `<p class="muted">${esc(c.learner)}: “${esc(c.text)}”</p>`).join("") +
+      `<p><button id="withdraw">Withdraw ${esc(pid)} (delete all their data)</button></p>`;
+    $("withdraw").addEventListener("click", async () => {
+      if (!window.confirm(`Delete every record of ${pid}? This cannot be undone.`)) return;
+      const r = await fetch(`/api/experimenter/participants/${encodeURIComponent(pid)}/withdraw`,
+        { method: "POST", credentials: "same-origin", headers: { "Content-Type": "application/json" }, body: "{}" });
+      if (!r.ok) { fail(new Error(`withdraw failed: HTTP ${r.status}`)); return; }
+      $("participant").innerHTML = `<p class="muted">${esc(pid)} withdrawn: their data is deleted.</p>`;
+      progress().then(stats).catch(fail);
+    });
   }
   function exports() {
     const names = ["study.zip", "answers.csv", "answers.parquet", "participants.csv", "learned.csv", "comments.csv"];
