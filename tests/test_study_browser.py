@@ -107,7 +107,11 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
                 if k == 0:
                     page.screenshot(path=shots / "questionnaire.png", full_page=True)
                 page.click("#jspsych-survey-likert-next")
-                page.fill("#input-0", f"comment on robot {k}")
+                if k == 0:  # real key events: Space and the arrows type here
+                    page.locator("#input-0").press_sequentially("left, right (ok)")
+                    page.keyboard.press("ArrowLeft")
+                else:
+                    page.fill("#input-0", f"comment on robot {k}")
                 page.click("#jspsych-survey-text-next")
             page.wait_for_selector("body[data-page=done]")
             page.screenshot(path=shots / "done.png")
@@ -151,6 +155,8 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
     assert set(answers["participant"]) == {pid}
     # the stick (0.8, -0.5): y flipped, radial dead zone 0.15 rescaled, times the bound 0.2;
     # a deflection inside the dead zone sends nothing; the keyboard's up arrow sends (0, 0.2)
+    comments = {(c["task"], c["text"]) for c in data["comments"]}
+    assert (0, "left, right (ok)") in comments and len(comments) == 6
     d0, d1, d2, toy = data["demonstrations"]
     assert toy["task"] == 1 and toy["device"] == "gamepad"
     m1 = (0.9 - 0.15) / 0.85  # the toy's bound is 1: inputs (-m1, 0), states x + tanh(u)

@@ -36,7 +36,13 @@
   // ---------------------------------------------------------------- input: gamepad + keyboard
   const keys = new Set();
   let spaceLatch = false; // a Space press between two polls still starts a run
-  window.addEventListener("keydown", (e) => { keys.add(e.key.toLowerCase()); if (e.key === " ") spaceLatch = true; if (e.key.startsWith("Arrow") || e.key === " ") e.preventDefault(); });
+  // Keys steer only on the demonstration page (elsewhere they type and scroll as usual).
+  window.addEventListener("keydown", (e) => {
+    if (document.body.dataset.page !== "demo") return;
+    keys.add(e.key.toLowerCase());
+    if (e.key === " ") spaceLatch = true;
+    if (e.key.startsWith("Arrow") || e.key === " ") e.preventDefault();
+  });
   window.addEventListener("keyup", (e) => keys.delete(e.key.toLowerCase()));
   function gamepad() {
     const pads = navigator.getGamepads ? navigator.getGamepads() : [];
@@ -111,6 +117,7 @@
     const task = study.tasks[st.task];
     const scene = await api("GET", `/api/tasks/${st.task}/scene?demo=${st.demo}`);
     const R = Renderers.get(scene);
+    keys.clear(); spaceLatch = false;
     page("demo", `<h2>${esc(task.title)}: run ${st.demo + 1} of ${st.demonstrations}</h2>
       <p>${esc(task.instructions)}</p>
       <div class="row"><canvas id="scene" width="480" height="480"></canvas>
