@@ -3,38 +3,41 @@
 from __future__ import annotations
 
 import signal
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
 
 from _study_server import start_server
+from choiceset.study import load_study
+from choiceset.study._app import StudyServer, create_app
 from choiceset.study._simulate import ParticipantRun, run_participant
 
 STUDY = Path(__file__).parent / "study_quick.toml"
 
 
-def _stored(url: str, token: str, pid: str) -> dict:
-    r = httpx.get(
-        f"{url}/api/experimenter/participants/{pid}",
-        headers={"Authorization": f"Bearer {token}"},
-        timeout=30,
-    )
-    assert r.status_code == 200, r.text
-    return r.json()
-
-
-def _check(url: str, token: str, run: ParticipantRun) -> None:
-    data = _stored(url, token, run.participant)
+def _check(get, run: ParticipantRun) -> None:
+    """``get(path)``: an experimenter GET returning the JSON body."""
+    data = get(f"/api/experimenter/participants/{run.participant}")
     demos = {(d["task"], d["idx"]): d["inputs"] for d in data["demonstrations"]}
-    assert demos == {k: v for k, v in run.inputs.items()}  # exact float64 round trip
+    assert demos == dict(run.inputs)  # exact float64 round trip
     order = data["participant"]["learner_order"]
-    got = {}
+    got: dict = {}
     for a in data["answers"]:
         got.setdefault((a["task"], a["position"]), {})[a["scale"]] = a["value"] - 1
     assert got == run.answers
     assert {c["text"] for c in data["comments"]} == {f"participant {run.number}"}
     assert sorted(r["position"] for r in data["learned"]) == list(range(len(order)))
+
+
+def _http_get(server):
+    def get(path: str) -> dict:
+        r = httpx.get(server.url + path, headers={"Authorization": f"Bearer {server.token}"})
+        assert r.status_code == 200, r.text
+        return r.json()
+
+    return get
 
 
 def test_twenty_concurrent_participants(tmp_path):
@@ -50,7 +53,7 @@ def test_twenty_concurrent_participants(tmp_path):
         assert all(r.final_phase == "done" for r in runs)
         assert len({r.participant for r in runs}) == 20
         for r in runs:
-            _check(server.url, server.token, r)
+            _check(_http_get(server), r)
         prog = httpx.get(
             f"{server.url}/api/experimenter/progress",
             headers={"Authorization": f"Bearer {server.token}"},
@@ -93,12 +96,18 @@ def test_restart_mid_session_loses_nothing(tmp_path):
         assert len(run.answers) == 1
     finally:
         server.stop(signal.SIGKILL)
-    server = start_server(STUDY, db)
+    # the third start in-process (same database, same session cookie): faster, same code path
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from fastapi.testclient import TestClient
+
+    srv = StudyServer(load_study(STUDY), db, "token")
     try:
-        client = httpx.Client(base_url=server.url, timeout=60, cookies=client.cookies)
-        assert client.get("/api/state").json()["state"]["position"] == 1
-        run = run_participant(client, 5, run=run)
+        srv.resume_learning()
+        c = TestClient(create_app(srv), cookies=dict(client.cookies))
+        assert c.get("/api/state").json()["state"]["position"] == 1
+        run = run_participant(c, 5, run=run)
         assert run.final_phase == "done"
-        _check(server.url, server.token, run)
+        _check(lambda path: c.get(path, headers={"Authorization": "Bearer token"}).json(), run)
     finally:
-        server.stop()
+        srv.close()
