@@ -55,6 +55,23 @@ register(
     "(upright) with the same reaction limit; beta enters only the learner.",
 )
 
+register(
+    "swarm-v0",
+    "choiceset.tasks.swarm:make_swarm",
+    extra="bullet",
+    requires=("pybullet",),
+    description="Three PyBullet race cars through a course of cubes; the person steers one car "
+    "at a time, the others keep their last command (Boltzmann picks).",
+)
+register(
+    "swarm-intended-v0",
+    "choiceset.tasks.swarm:make_swarm_intended",
+    extra="bullet",
+    requires=("pybullet",),
+    description="Swarm with the paper's demonstrator: always plans for the true reward within "
+    "the one-car limit; beta enters only the learner.",
+)
+
 __all__ = [
     "Demonstration",
     "MissingExtraError",
