@@ -22,6 +22,7 @@ from typing import Any
 
 from .._errors import ConfigError
 from ._claims import GROUP_COLUMNS, compute_claims, setting_label, theory_claims
+from ._compare import compared_section
 from ._spec import METHODS
 from ._store import ResultsStore, atomic_write_bytes
 
@@ -325,6 +326,7 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
             + _html_table(shown, "verdict")
         )
     sections.append("<h2>Simulations</h2>" + ("".join(figures_html) or "<p>No results.</p>"))
+    sections.append(compared_section(table, manifest, out))
     sections.append(_theory_section(theory, theory_df))
     skipped = manifest.get("tasks_skipped", [])
     if skipped:

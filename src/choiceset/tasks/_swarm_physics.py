@@ -57,19 +57,35 @@ class TwinConstants:
 TWIN = TwinConstants()
 
 
+def _outside(xy: np.ndarray, obstacles: np.ndarray, half: float) -> tuple[np.ndarray, ...]:
+    """Per obstacle ``(..., n)``: how far outside the square a point is along x and along y
+    (negative inside), broadcast over the few obstacles (one ufunc call per operation)."""
+    dx = np.abs(xy[..., 0:1] - obstacles[:, 0]) - half
+    dy = np.abs(xy[..., 1:2] - obstacles[:, 1]) - half
+    return dx, dy
+
+
 def obstacle_gap(xy: np.ndarray, obstacles: np.ndarray, half: float) -> np.ndarray:
     """``(...,)`` distance from points ``(..., 2)`` to the nearest square obstacle's surface
     (squares of half-side ``half`` centred at ``(n, 2)`` ``obstacles``; box distance, negative
-    inside). Elementwise over the few obstacles: reductions over a tiny axis are slow."""
-    best = np.full(xy.shape[:-1], np.inf)
-    x, y = xy[..., 0], xy[..., 1]
-    for ox, oy in obstacles:
-        dx = np.abs(x - ox) - half
-        dy = np.abs(y - oy) - half
-        inside = np.maximum(dx, dy)
-        out = np.hypot(np.maximum(dx, 0.0), np.maximum(dy, 0.0))
-        np.minimum(best, np.where(inside < 0, inside, out), out=best)
-    return best
+    inside)."""
+    if obstacles.shape[0] == 0:
+        return np.full(xy.shape[:-1], np.inf)
+    dx, dy = _outside(xy, obstacles, half)
+    inside = np.maximum(dx, dy)
+    out = np.hypot(np.maximum(dx, 0.0), np.maximum(dy, 0.0))
+    return np.min(np.where(inside < 0, inside, out), axis=-1)
+
+
+def within(xy: np.ndarray, obstacles: np.ndarray, half: float, radius: float) -> np.ndarray:
+    """``(...,)`` whether points ``(..., 2)`` lie within ``radius`` of some square obstacle
+    (``obstacle_gap(...) <= radius``, cheaper: squared distances only)."""
+    if obstacles.shape[0] == 0:
+        return np.zeros(xy.shape[:-1], dtype=bool)
+    dx, dy = _outside(xy, obstacles, half)
+    np.maximum(dx, 0.0, out=dx)
+    np.maximum(dy, 0.0, out=dy)
+    return np.any(dx * dx + dy * dy <= radius * radius, axis=-1)
 
 
 @dataclass(frozen=True)
@@ -88,8 +104,8 @@ class World:
 
     def stopped(self, xy: np.ndarray) -> np.ndarray:
         """``(...,)`` True where a car at ``(..., 2)`` has crashed or parked."""
-        crash = obstacle_gap(xy, self.obstacles, self.obstacle_half) <= self.car_radius
-        return crash | (np.hypot(xy[..., 0], xy[..., 1]) <= self.goal_radius)
+        crash = within(xy, self.obstacles, self.obstacle_half, self.car_radius)
+        return crash | (xy[..., 0] ** 2 + xy[..., 1] ** 2 <= self.goal_radius**2)
 
     def initial_state(self, batch: int) -> np.ndarray:
         """``(batch, 3, 6)`` cars at their starts, at rest, holding the initial command."""

@@ -342,6 +342,7 @@ class _SwarmBase:
             "sparse": "tab:blue",
             "consistent": "tab:purple",
             "birl": "tab:red",
+            "optimum": "tab:green",
         }
         order = sorted(trajectories, key=lambda k: k == "demo")
         palette = iter(("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray"))
@@ -361,6 +362,7 @@ class _SwarmBase:
                         alpha=1.0 if demo else 0.5,
                         label=kind if (b == 0 and c == 0) else None,
                         zorder=3 if demo else 2,
+                        ls="--" if kind == "optimum" else "-",
                     )
         ax.plot(world.starts[:, 0], world.starts[:, 1], "k^", ms=6)
         ax.set_aspect("equal")
