@@ -13,10 +13,10 @@ import pytest
 
 pytest.importorskip("pybullet")
 
-from choiceset import tasks  # noqa: E402
-from choiceset._errors import ConfigError  # noqa: E402
-from choiceset.tasks import _swarm_physics as phys  # noqa: E402
-from choiceset.tasks.swarm import (  # noqa: E402
+from choiceset import tasks
+from choiceset._errors import ConfigError
+from choiceset.tasks import _swarm_physics as phys
+from choiceset.tasks.swarm import (
     SWARM_COMMANDS,
     SWARM_INPUTS,
     SwarmModel,
