@@ -1,5 +1,7 @@
 # Set-up and the two top-level jobs. Both create or refresh .venv and install what they need.
-PYTHON ?= python3
+# PyBullet (the bullet extra, the Swarm task) has a wheel for CPython 3.11; elsewhere pip builds it
+# from source (about 16 minutes on 2 cores), so prefer python3.11 where it is installed.
+PYTHON ?= $(shell command -v python3.11 2>/dev/null || echo python3)
 VENV ?= .venv
 BIN := $(VENV)/bin
 
@@ -11,12 +13,12 @@ $(BIN)/activate:
 
 # Main job: reproduce the paper's figures and claims into ./report
 run: $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[gym]"
+	$(BIN)/python -m pip install --quiet -e ".[gym,bullet]"
 	$(BIN)/choiceset reproduce --out report
 
-# Whole test suite (installs the test, ray and gym extras)
+# Whole test suite (installs the test, ray, gym and bullet extras)
 test: $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[test,ray,gym]"
+	$(BIN)/python -m pip install --quiet -e ".[test,ray,gym,bullet]"
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q -n 2
@@ -31,7 +33,7 @@ bench: $(BIN)/activate
 
 # Regenerate the figures shown in docs/ from a fresh quick reproduction
 docs-figures: $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[gym]"
+	$(BIN)/python -m pip install --quiet -e ".[gym,bullet]"
 	rm -rf build/docs-report
 	$(BIN)/choiceset reproduce --out build/docs-report
 	mkdir -p docs/figures

@@ -122,10 +122,17 @@ def twin_step(state: np.ndarray, world: World, c: TwinConstants = TWIN) -> np.nd
     Each car follows its held command (``state[..., 4:6]``) through ``twin_substeps`` fixed
     integration substeps; a stopped car (crashed or parked) keeps its pose with zero speed.
     The events are checked once per command period, at its end, as in :func:`bullet_rollout`."""
+    return twin_step_live(state, ~world.stopped(state[..., 0:2]), world, c)[0]
+
+
+def twin_step_live(
+    state: np.ndarray, live: np.ndarray, world: World, c: TwinConstants = TWIN
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`twin_step` given which cars are still moving (``~world.stopped`` of the state's
+    positions, e.g. carried from the previous step); returns the new state and its mask."""
     s = np.array(state, dtype=np.float64, copy=True)
     h = world.dt / world.twin_substeps
     keep = np.exp(-h / c.tau)
-    live = ~world.stopped(s[..., 0:2])
     v_cmd = np.where(live, np.clip(s[..., 4], 0.0, 1.0) * c.v_max, 0.0)
     turn = np.tan(np.clip(s[..., 5], -1.0, 1.0) * c.steer_max) / c.wheelbase
     x, y, yaw, v = s[..., 0], s[..., 1], s[..., 2], np.where(live, s[..., 3], 0.0)
@@ -135,8 +142,9 @@ def twin_step(state: np.ndarray, world: World, c: TwinConstants = TWIN) -> np.nd
         x = x + v * np.cos(yaw) * h
         y = y + v * np.sin(yaw) * h
     s[..., 0], s[..., 1], s[..., 2] = x, y, yaw
-    s[..., 3] = np.where(world.stopped(s[..., 0:2]), 0.0, v)
-    return s
+    stopped = world.stopped(s[..., 0:2])
+    s[..., 3] = np.where(stopped, 0.0, v)
+    return s, ~stopped
 
 
 def twin_rollout(commands: np.ndarray, world: World) -> np.ndarray:
@@ -147,10 +155,11 @@ def twin_rollout(commands: np.ndarray, world: World) -> np.ndarray:
     B, T = commands.shape[:2]
     out = np.empty((B, T + 1, N_CARS, CAR_DIM))
     s = world.initial_state(B)
+    live = ~world.stopped(s[..., 0:2])
     out[:, 0] = s
     for t in range(T):  # time is sequential; everything else is batched
         s[..., 4:6] = commands[:, t]
-        s = twin_step(s, world)
+        s, live = twin_step_live(s, live, world)
         out[:, t + 1] = s
     return out
 

@@ -316,8 +316,9 @@ class _SwarmBase:
         s[..., 4:6] = commands
         L = self.params.lookahead
         xy = np.empty((B, K, L, cars.shape[1], 2))
+        live = np.repeat(~world.stopped(cars[..., 0:2])[:, None], K, axis=1)
         for t in range(L):
-            s = phys.twin_step(s, world)
+            s, live = phys.twin_step_live(s, live, world)
             xy[:, :, t] = s[..., 0:2]
         goal, clear, prog = self._terms(xy, world, None if d0 is None else d0[:, None])
         w = weights[:, None, None, :]
