@@ -335,7 +335,7 @@ def test_manifest_reports_resolved_hyperparameters():
 
     config = load_spec("paper-quick").to_dict()
     skipped = {"cartpole-v0", "cartpole-intended-v0", "lander-v0", "lander-intended-v0"}
-    hp = resolved_hyperparameters(config, skipped=skipped | {"swarm-v0"})
+    hp = resolved_hyperparameters(config, skipped=skipped | {"swarm-v0", "swarm-intended-v0"})
     task, intended = hp["tasks"]
     assert task["id"] == "lavaworld-v0" and task["params"]["visibility_radius"] == 0.3
     assert intended["id"] == "lavaworld-intended-v0"

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .._errors import ConfigError
+from .._errors import ChoiceSetError, ConfigError
 
 __all__ = ["compared_section", "compared_trajectories"]
 
@@ -113,7 +113,10 @@ def compared_section(table: Any, manifest: dict[str, Any], out: Path) -> str:
             continue
         seen.add(key)
         params = json.loads(key[1] or "{}")
-        model = make(key[0], **params).model
+        try:  # a plugin's task not imported here, or its extra missing: no picture
+            model = make(key[0], **params).model
+        except (ChoiceSetError, ImportError):
+            continue
         if not callable(getattr(model, "draw", None)):
             continue
         gens = json.loads(str(row.get("generators", "{}")) or "{}")
