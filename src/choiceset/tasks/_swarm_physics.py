@@ -1,9 +1,10 @@
 """Swarm's two simulators of the same three race cars (private).
 
 * :func:`twin_rollout`: a kinematic bicycle model in NumPy, vectorised over trajectories and
-  cars, with a first-order speed lag; its constants (:data:`TWIN`) were fitted to PyBullet's
-  bundled ``racecar/racecar.urdf`` on this module's :func:`bullet_rollout` (the agreement is
-  measured by a test and reported in ``docs/tasks.md``).
+  cars, with a first-order speed lag; its constants (:data:`TWIN`) were measured on PyBullet's
+  bundled ``racecar/racecar.urdf`` stepped by this module's :func:`bullet_rollout` (steady
+  speed and turn rates; the agreement is checked by a test, measured by
+  ``benchmarks/bench_swarm.py`` and reported in ``docs/tasks.md``).
 * :func:`bullet_rollout`: the same commands through PyBullet (``p.DIRECT``, one physics client
   per process, created lazily and closed at exit or by :func:`close_client`), the world rebuilt
   from scratch for every trajectory (``resetSimulation``), so a rollout depends only on its
@@ -35,7 +36,7 @@ CAR_DIM = 6
 
 @dataclass(frozen=True)
 class TwinConstants:
-    """The kinematic twin's constants (fitted to PyBullet's racecar, see ``docs/tasks.md``).
+    """The kinematic twin's constants (measured on PyBullet's racecar, see ``docs/tasks.md``).
 
     Attributes:
         v_max: speed (m/s) at speed command 1 (PyBullet: wheel target velocity ``wheel_omega``).

@@ -13,7 +13,7 @@ there for the rest of the episode. Time is simulation time: ``horizon`` commands
 seconds each (default 32 x 0.25 s = 8 s).
 
 **Dynamics** (``physics``): ``"twin"`` (default) is the kinematic bicycle model of
-:mod:`._swarm_physics`, whose constants were fitted to PyBullet's racecar, vectorised over
+:mod:`._swarm_physics`, whose constants were measured on PyBullet's racecar, vectorised over
 trajectories and cars; ``"bullet"`` steps the same commands in PyBullet itself (``p.DIRECT``,
 60 Hz, one world rebuilt per trajectory), about 3 orders of magnitude slower. Whichever is
 chosen *is* the task's dynamics (``model.rollout``), deterministic in its inputs; the measured
@@ -56,7 +56,8 @@ tasks (``"boltzmann"`` or the paper's ``"intended"``).
 
 **The robot's planner** (``robot.plan``): the same search for every car at every step, all three
 at once (the features are sums over cars and the twin's cars do not interact, so the search
-separates per car). The interface's ``plan`` searches the 45 (car, command) pairs per step.
+separates per car), or the interface's plan where that scores better (the robot can execute it
+too). The interface's ``plan`` searches the 45 (car, command) pairs per step.
 """
 
 from __future__ import annotations
@@ -119,7 +120,7 @@ class SwarmParams(TaskParams):
         draws_per_hypothesis: runs per hypothesis in Xi_H. Default 8.
         true_index: the person's true hypothesis (0 = goal and avoid). Default 0.
         demonstrator: ``"boltzmann"`` or ``"intended"``.
-        physics: ``"twin"`` (the fitted NumPy model) or ``"bullet"`` (PyBullet). Default twin.
+        physics: ``"twin"`` (the NumPy kinematic twin) or ``"bullet"`` (PyBullet). Default twin.
         random_hold_max: longest hold (steps) of the random feasible commands. Default 8.
         twin_substeps: integration substeps of the twin per command. Default 5.
         physics_hz: PyBullet's fixed physics rate (Hz). Default 60.
