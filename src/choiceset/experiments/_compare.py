@@ -107,7 +107,8 @@ def compared_section(table: Any, manifest: dict[str, Any], out: Path) -> str:
     learners = tuple(config.get("learners", ("ours", "birl")))
     parts = []
     seen: set[tuple[str, str]] = set()
-    for _, row in table.iterrows():
+    cols = [c for c in ("task", "task_params", "generators") if c in table.columns]
+    for _, row in table[cols].drop_duplicates(subset=cols[:2]).iterrows():
         key = (str(row["task"]), str(row.get("task_params", "{}")))
         if key in seen:
             continue
