@@ -55,6 +55,30 @@ register(
     "(upright) with the same reaction limit; beta enters only the learner.",
 )
 
+# The user study's Franka Panda tasks (PyBullet's bundled model; kinematics in NumPy).
+for _name, _what in (
+    ("constraint", "trash into a bin behind a post; the joystick moves position only"),
+    ("precision", "stack a marker; noise is injected into the robot's motion"),
+    ("coupling", "carry a cup upright; moving across the table also tilts it"),
+):
+    register(
+        f"arm-{_name}-v0",
+        f"choiceset.tasks.arm:make_{_name}",
+        extra="bullet",
+        requires=("pybullet",),
+        description=f"Franka Panda, 2-DoF joystick at 10 Hz: {_what} (Boltzmann-rational picks "
+        "from the limited choice set; participant=p for person p).",
+    )
+    register(
+        f"arm-{_name}-intended-v0",
+        f"choiceset.tasks.arm:make_{_name}_intended",
+        extra="bullet",
+        requires=("pybullet",),
+        description=f"Arm {_name.capitalize()} with the paper's demonstrator: always aims at the "
+        "true reward within the limitation; beta enters only the learner.",
+    )
+del _name, _what
+
 __all__ = [
     "Demonstration",
     "MissingExtraError",

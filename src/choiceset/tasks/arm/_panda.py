@@ -1,0 +1,201 @@
+"""Franka Panda kinematics in plain NumPy, read from PyBullet's bundled URDF (private).
+
+The chain ``panda_link0 -> ... -> panda_link7 -> panda_link8 -> panda_hand ->
+panda_grasptarget`` is parsed from ``pybullet_data/franka_panda/panda.urdf`` (the text file;
+PyBullet itself is not imported). The seven arm joints are revolute about their frame's z axis;
+the two finger joints are prismatic and do not move the grasp target, so the tool point
+(``panda_grasptarget``, 0.105 m beyond the hand flange, between the fingertips) depends on the
+seven arm joints only.
+
+Everything is batched over a leading axis of B configurations: forward kinematics and the
+geometric Jacobian cost a handful of ``(B, 3, 3)`` products per joint, and
+:func:`damped_pinv_step` solves the ``(B, 6, 6)`` damped least-squares systems at once.
+"""
+
+from __future__ import annotations
+
+import functools
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..._errors import ConfigError
+
+__all__ = [
+    "HOME",
+    "PandaChain",
+    "cross",
+    "damped_pinv_step",
+    "panda",
+    "urdf_path",
+]
+
+#: A comfortable configuration: the tool points straight down 0.49 m in front of the base.
+HOME = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785398163397])
+
+
+def urdf_path() -> Path:
+    """The bundled ``franka_panda/panda.urdf`` of the ``pybullet_data`` package."""
+    try:
+        import pybullet_data  # type: ignore[import-untyped]
+    except ImportError:  # pragma: no cover - the task registry checks the extra first
+        raise ConfigError("the arm tasks need pybullet: pip install 'choiceset[bullet]'") from None
+    return Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
+
+
+def _rpy(rpy: np.ndarray) -> np.ndarray:
+    """URDF roll-pitch-yaw to a rotation matrix, ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def _attr(element: ET.Element, child: str, name: str) -> str:
+    """Attribute ``name`` of the first ``child`` of a URDF element (a clear error if absent)."""
+    node = element.find(child)
+    value = None if node is None else node.get(name)
+    if value is None:
+        raise ConfigError(f"URDF joint {element.get('name')!r} lacks <{child} {name}=...>")
+    return value
+
+
+def _vec(text: str | None) -> np.ndarray:
+    return np.array([float(v) for v in (text or "0 0 0").split()], dtype=np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class PandaChain:
+    """The arm's kinematic chain (seven revolute joints about their local z axes).
+
+    Attributes:
+        origin_rot: ``(7, 3, 3)`` fixed rotation of each joint frame in its parent link.
+        origin_pos: ``(7, 3)`` fixed offset of each joint frame in its parent link.
+        tool_rot, tool_pos: fixed transform from ``panda_link7`` to the grasp target.
+        lower, upper: ``(7,)`` joint limits (rad).
+        velocity: ``(7,)`` joint speed limits (rad/s).
+        names: the joint names.
+    """
+
+    origin_rot: np.ndarray
+    origin_pos: np.ndarray
+    tool_rot: np.ndarray
+    tool_pos: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    names: tuple[str, ...]
+
+    @classmethod
+    def from_urdf(cls, path: str | Path, tool_link: str = "panda_grasptarget") -> PandaChain:
+        """Parse the serial chain from ``panda_link0`` to ``tool_link``."""
+        root = ET.parse(str(path)).getroot()
+        by_child = {_attr(j, "child", "link"): j for j in root.iter("joint")}
+        chain = []
+        link = tool_link
+        while link in by_child:
+            j = by_child[link]
+            chain.append(j)
+            link = _attr(j, "parent", "link")
+        chain.reverse()
+        rots, poss, lows, ups, vels, names = [], [], [], [], [], []
+        tool_r, tool_p = np.eye(3), np.zeros(3)
+        fixed_seen = False
+        for j in chain:
+            o = j.find("origin")
+            r = _rpy(_vec(o.get("rpy") if o is not None else None))
+            t = _vec(o.get("xyz") if o is not None else None)
+            if j.get("type") == "revolute":
+                if fixed_seen:
+                    raise ConfigError("fixed joints between revolute joints are not supported")
+                axis = _vec(_attr(j, "axis", "xyz"))
+                if not np.allclose(axis, [0, 0, 1]):
+                    raise ConfigError(f"joint {j.get('name')} does not turn about z")
+                rots.append(r)
+                poss.append(t)
+                lows.append(float(_attr(j, "limit", "lower")))
+                ups.append(float(_attr(j, "limit", "upper")))
+                vels.append(float(_attr(j, "limit", "velocity")))
+                names.append(str(j.get("name")))
+            elif j.get("type") == "fixed":
+                fixed_seen = True
+                tool_p = tool_p + tool_r @ t
+                tool_r = tool_r @ r
+            else:
+                raise ConfigError(f"unsupported joint type {j.get('type')!r} in the arm chain")
+        if len(names) != 7:
+            raise ConfigError(f"expected 7 revolute joints, found {len(names)}")
+        ro = lambda a: _ro(np.asarray(a, dtype=np.float64))  # noqa: E731
+        return cls(
+            ro(rots), ro(poss), ro(tool_r), ro(tool_p), ro(lows), ro(ups), ro(vels), tuple(names)
+        )
+
+    def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Forward kinematics of ``(B, 7)`` joint angles.
+
+        Returns:
+            ``(p, R, z, o)``: tool position ``(B, 3)``, tool rotation ``(B, 3, 3)``, the joint
+            axes ``(B, 7, 3)`` and joint origins ``(B, 7, 3)`` in the base frame.
+        """
+        b = q.shape[0]
+        # columns layout: cols[j] is the (B, 3) j-th column of the rotation, so each fixed
+        # joint offset is one small (3, 3) @ (3, 3B) product (faster than batched 4 x 4
+        # products, or a prefix scan over them, for B above a dozen)
+        cols = np.zeros((3, b, 3))
+        cols[0, :, 0] = cols[1, :, 1] = cols[2, :, 2] = 1.0
+        pos = np.zeros((b, 3))
+        axes = np.empty((b, 7, 3))
+        origins = np.empty((b, 7, 3))
+        c, s = np.cos(q), np.sin(q)
+        for i in range(7):
+            flat = cols.reshape(3, -1)
+            pos = pos + (self.origin_pos[i] @ flat).reshape(b, 3)
+            a = (self.origin_rot[i].T @ flat).reshape(3, b, 3)
+            origins[:, i] = pos
+            axes[:, i] = a[2]
+            ci, si = c[:, i : i + 1], s[:, i : i + 1]
+            cols = np.stack([a[0] * ci + a[1] * si, a[1] * ci - a[0] * si, a[2]])
+        flat = cols.reshape(3, -1)
+        p = pos + (self.tool_pos @ flat).reshape(b, 3)
+        tool = (self.tool_rot.T @ flat).reshape(3, b, 3)
+        return p, tool.transpose(1, 2, 0), axes, origins
+
+    def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(p, R, J)``: tool pose and the ``(B, 6, 7)`` geometric Jacobian (linear rows first,
+        then angular, in the base frame) of ``(B, 7)`` joint angles."""
+        p, rot, z, o = self.forward(q)
+        lin = cross(z, p[:, None, :] - o)  # (B, 7, 3)
+        return p, rot, np.concatenate([lin, z], axis=-1).transpose(0, 2, 1)
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis (of size 3), faster than ``np.cross`` on small batches."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+@functools.lru_cache(maxsize=1)
+def panda() -> PandaChain:
+    """The bundled Panda's chain (parsed once per process)."""
+    return PandaChain.from_urdf(urdf_path())
+
+
+def damped_pinv_step(jac: np.ndarray, twist: np.ndarray, damping: float) -> np.ndarray:
+    """Joint velocities ``J^T (J J^T + damping^2 I)^-1 v`` for ``(B, 6, 7)`` Jacobians and
+    ``(B, 6)`` twists: the damped least-squares (Levenberg-Marquardt) inverse of real
+    teleoperation stacks, well behaved near singularities."""
+    jjt = jac @ jac.transpose(0, 2, 1)
+    jjt = jjt + (damping * damping) * np.eye(jac.shape[1])
+    y = np.linalg.solve(jjt, twist[..., None])
+    return (jac.transpose(0, 2, 1) @ y)[..., 0]
