@@ -65,6 +65,9 @@ def _register() -> None:
     app.command("tasks")(_registry.tasks)
     app.command("learners")(_registry.learners)
     app.add_typer(_experiments.spec_app, name="spec")
+    from . import _teleop
+
+    app.command("teleop")(_teleop.teleop)
 
 
 _register()

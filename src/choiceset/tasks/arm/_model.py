@@ -65,6 +65,7 @@ class ArmParams(TaskParams):
         coupling_gain: Coupling's roll per metre moved across the table (rad/m). Default 1.2.
         planner_population, planner_iterations, planner_basis: the cross-entropy planner's
             population (48), iterations (6) and number of hat functions per input (5).
+        planner_polish: rounds of finite-difference gradient ascent after it (3).
     """
 
     _task: ClassVar[str] = "arm"
@@ -83,6 +84,7 @@ class ArmParams(TaskParams):
     planner_population: int = 48
     planner_iterations: int = 6
     planner_basis: int = 5
+    planner_polish: int = 3
 
     def __post_init__(self) -> None:
         def integer(name: str, minimum: int, none: bool = False) -> None:
@@ -106,6 +108,7 @@ class ArmParams(TaskParams):
         integer("planner_population", 8)
         integer("planner_iterations", 1)
         integer("planner_basis", 2)
+        integer("planner_polish", 0)
         for name in ("control_hz", "damping", "feature_scale", "motion_noise", "coupling_gain"):
             v = check_real(getattr(self, name), name, nonfinite=ConfigError)
             object.__setattr__(self, name, v)
@@ -388,8 +391,34 @@ class ArmModel:
                 seeds.append(s)
         if self._interface is not None:
             seeds.append(self.scene.embed(self._interface.plan(theta, ctx), ctx))
-        u, _ = self._cem(theta, ctx, np.stack(seeds))
+        u, r = self._cem(theta, ctx, np.stack(seeds))
+        u = self._polish(u, r, ctx, theta)
         return check_finite_result(np.clip(u, self.input_low, self.input_high), "arm plan")
+
+    def _polish(self, u: np.ndarray, r: float, ctx: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """``planner_polish`` rounds of projected gradient ascent on the full ``(T, m)`` inputs:
+        a central finite-difference gradient (one batched rollout of ``2 T m + 1``), then the
+        best of 8 step sizes (one batched rollout); a round that does not improve stops."""
+        n = u.size
+        lo, hi = self.input_low, self.input_high
+        h = 1e-4 * float(hi[0])
+        for _ in range(self.params.planner_polish):
+            e = (h * np.eye(n)).reshape(n, *u.shape)
+            plus, minus = np.clip(u + e, lo, hi), np.clip(u - e, lo, hi)
+            rr = self._reward(np.concatenate([plus, minus]), ctx, theta)
+            delta = (plus - minus).reshape(n, n).diagonal()
+            g = ((rr[:n] - rr[n:]) / np.where(delta > 0, delta, 1.0)).reshape(u.shape)
+            scale = float(np.max(np.abs(g)))
+            if not scale > 0:
+                break
+            steps = float(hi[0]) * 0.5 ** np.arange(1, 9)
+            cand = np.clip(u + steps[:, None, None] * (g / scale), lo, hi)
+            rc = self._reward(cand, ctx, theta)
+            i = int(np.argmax(rc))
+            if not rc[i] > r:
+                break
+            u, r = cand[i], float(rc[i])
+        return u
 
     def random_inputs(self, n: int, context: Any, rng: Any) -> np.ndarray:
         """``(n, T, m)`` broad feasible inputs: random hat-function coefficients, uniform

@@ -39,7 +39,7 @@ HOME = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785398163397])
 def urdf_path() -> Path:
     """The bundled ``franka_panda/panda.urdf`` of the ``pybullet_data`` package."""
     try:
-        import pybullet_data  # type: ignore[import-untyped]
+        import pybullet_data
     except ImportError:  # pragma: no cover - the task registry checks the extra first
         raise ConfigError("the arm tasks need pybullet: pip install 'choiceset[bullet]'") from None
     return Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
