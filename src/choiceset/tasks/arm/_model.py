@@ -49,8 +49,10 @@ class ArmParams(TaskParams):
         horizon: T control steps. Default 20 (2 s at 10 Hz).
         control_hz: control rate. Default 10.
         damping: lambda of the damped pseudo-inverse. Default 0.05.
-        feature_scale: common multiplier of the features (nats per feature unit at beta = 1).
-            Default 10.
+        feature_scale: common multiplier of the features (nats per feature unit at beta = 1);
+            ``None`` is the task's calibrated default (Constraint 120, Precision 40, Coupling
+            150: the best run of the nominal person's choice set then beats its median one by
+            about 5 nats under the true reward, Lavaworld's rule; see docs/tasks.md).
         true_index: row of the hypotheses that is the person's reward; ``None`` is the task's
             documented true reward.
         participant: ``None`` (a nominal person) or an integer p: person p of the study, with
@@ -74,7 +76,7 @@ class ArmParams(TaskParams):
     horizon: int = 20
     control_hz: float = 10.0
     damping: float = 0.05
-    feature_scale: float = 10.0
+    feature_scale: float | None = None
     true_index: int | None = None
     participant: int | None = None
     demonstrator: str = "boltzmann"
@@ -109,6 +111,8 @@ class ArmParams(TaskParams):
         integer("planner_iterations", 1)
         integer("planner_basis", 2)
         integer("planner_polish", 0)
+        if self.feature_scale is None:
+            object.__setattr__(self, "feature_scale", SCENES[self.task].feature_scale)
         for name in ("control_hz", "damping", "feature_scale", "motion_noise", "coupling_gain"):
             v = check_real(getattr(self, name), name, nonfinite=ConfigError)
             object.__setattr__(self, name, v)
@@ -280,6 +284,11 @@ class ArmModel:
             fix(robot, "_interface", self)  # the robot knows its own joystick's planner
             fix(self, "robot", robot)
 
+    @property
+    def scale(self) -> float:
+        """The feature scale in use (``params.feature_scale``)."""
+        return float(self.params.feature_scale)  # type: ignore[arg-type]
+
     # ---------------------------------------------------------------- checks
     def _context(self, context: Any) -> np.ndarray:
         ctx = as_float_array(context, "context", ndim=1)
@@ -317,7 +326,7 @@ class ArmModel:
                 f"states must have shape (B, {self.horizon + 1}, {STATE_DIM}), got {x.shape}"
             )
         phi = self.scene.features(x, ctx, self.horizon, self.params.dt)
-        return check_finite_result(self.params.feature_scale * phi, "arm features")
+        return check_finite_result(self.scale * phi, "arm features")
 
     def linear_dynamics(self, context: Any) -> None:
         """The arm's dynamics are nonlinear: ``None``."""
@@ -333,7 +342,7 @@ class ArmModel:
     def _reward(self, u: np.ndarray, ctx: np.ndarray, theta: np.ndarray) -> np.ndarray:
         x = self._engine.rollout(u, ctx)
         phi = self.scene.features(x, ctx, self.horizon, self.params.dt)
-        return self.params.feature_scale * (phi @ theta)
+        return self.scale * (phi @ theta)
 
     def _cem(
         self, theta: np.ndarray, ctx: np.ndarray, seeds: np.ndarray

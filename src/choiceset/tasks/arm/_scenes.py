@@ -52,6 +52,8 @@ class Scene:
     speed: ClassVar[float] = 0.35
     robot_input_dim: ClassVar[int] = 2
     robot_bound: ClassVar[float] = 1.0
+    #: default feature scale (nats per feature unit at beta = 1), see ArmParams.
+    feature_scale: ClassVar[float] = 10.0
     #: unit of the effort feature: the straight start-to-goal path's energy is ``1 / T``.
     effort_unit: ClassVar[float] = 0.25
 
@@ -171,6 +173,7 @@ class Constraint(Scene):
     """
 
     name: ClassVar[str] = "constraint"
+    feature_scale: ClassVar[float] = 120.0
     feature_names: ClassVar[tuple[str, str, str]] = ("drop", "clearance", "effort")
     hypothesis_axis: ClassVar[int] = 1
     hypothesis_values: ClassVar[tuple[float, ...]] = (0.0, 0.5, 1.0, 2.0)
@@ -247,6 +250,7 @@ class Precision(Scene):
     """
 
     name: ClassVar[str] = "precision"
+    feature_scale: ClassVar[float] = 40.0
     feature_names: ClassVar[tuple[str, str, str]] = ("placement", "gentle", "effort")
     hypothesis_axis: ClassVar[int] = 0
     hypothesis_values: ClassVar[tuple[float, ...]] = (0.25, 0.5, 1.0, 2.0)
@@ -330,6 +334,7 @@ class Coupling(Scene):
     """
 
     name: ClassVar[str] = "coupling"
+    feature_scale: ClassVar[float] = 150.0
     feature_names: ClassVar[tuple[str, str, str]] = ("goal", "upright", "effort")
     hypothesis_axis: ClassVar[int] = 1
     hypothesis_values: ClassVar[tuple[float, ...]] = (0.0, 0.5, 1.0, 2.0)
