@@ -13,6 +13,8 @@ from ._model import (
     Participant,
     participant_traits,
 )
+from ._teleop import TeleopResult
+from ._teleop import record as teleoperate
 from ._tasks import (
     make_constraint,
     make_constraint_intended,
@@ -27,6 +29,7 @@ __all__ = [
     "ArmModel",
     "ArmParams",
     "Participant",
+    "TeleopResult",
     "make_constraint",
     "make_constraint_intended",
     "make_coupling",
@@ -34,4 +37,5 @@ __all__ = [
     "make_precision",
     "make_precision_intended",
     "participant_traits",
+    "teleoperate",
 ]
