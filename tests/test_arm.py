@@ -337,3 +337,12 @@ def test_teleop_gamepad_without_a_controller(monkeypatch):
         pad.start(0)
         assert np.all(np.abs(pad.read(0)) <= 1.0)
         pad.close()
+
+
+def test_plan_many_is_plan_per_row(made):
+    task = made["arm-coupling-v0"]
+    for model in (task.model, task.model.robot):
+        ctx = task.sample_contexts(1, np.random.default_rng(8))[0]
+        w = np.vstack([model.hypotheses[:2], [[-0.3, 0.9, 0.3]]])
+        many = model.plan_many(w, ctx)
+        np.testing.assert_array_equal(many, np.stack([model.plan(v, ctx) for v in w]))

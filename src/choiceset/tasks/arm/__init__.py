@@ -13,8 +13,6 @@ from ._model import (
     Participant,
     participant_traits,
 )
-from ._teleop import TeleopResult
-from ._teleop import record as teleoperate
 from ._tasks import (
     make_constraint,
     make_constraint_intended,
@@ -23,6 +21,8 @@ from ._tasks import (
     make_precision,
     make_precision_intended,
 )
+from ._teleop import TeleopResult
+from ._teleop import record as teleoperate
 
 __all__ = [
     "ArmHuman",

@@ -339,95 +339,121 @@ class ArmModel:
         u = np.einsum("tk,nkm->ntm", self._basis, coef)
         return np.clip(u, self.input_low, self.input_high)
 
-    def _reward(self, u: np.ndarray, ctx: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        x = self._engine.rollout(u, ctx)
-        phi = self.scene.features(x, ctx, self.horizon, self.params.dt)
-        return self.scale * (phi @ theta)
+    def _rewards(self, u: np.ndarray, ctx: np.ndarray, thetas: np.ndarray) -> np.ndarray:
+        """``(H, N)`` rewards of ``(H, N, T, m)`` inputs, group h under ``thetas[h]``, in one
+        batched rollout."""
+        h, n = u.shape[:2]
+        x = self._engine.rollout(u.reshape(h * n, *u.shape[2:]), ctx)
+        phi = self.scene.features(x, ctx, self.horizon, self.params.dt).reshape(h, n, -1)
+        return self.scale * np.einsum("hnk,hk->hn", phi, thetas)
 
     def _cem(
-        self, theta: np.ndarray, ctx: np.ndarray, seeds: np.ndarray
-    ) -> tuple[np.ndarray, float]:
-        """Cross-entropy search over the hat-function coefficients; ``seeds`` ``(S, T, m)``
-        are evaluated in the first population. Deterministic (a fixed internal seed)."""
+        self, thetas: np.ndarray, ctx: np.ndarray, seeds: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Cross-entropy search over the hat-function coefficients for H weight vectors at once
+        (one batched rollout per round for all of them); ``seeds`` ``(H, S, T, m)`` join the
+        first population. Deterministic (a fixed internal seed). Returns the best ``(H, T, m)``
+        inputs and their ``(H,)`` rewards."""
         p = self.params
         g = np.random.default_rng(20240601)
-        k, m = p.planner_basis, self.input_dim
+        n_h, k, m = thetas.shape[0], p.planner_basis, self.input_dim
         half = float(self.input_high[0])
-        mean, std = np.zeros((k, m)), np.full((k, m), 0.6 * half)
+        mean, std = np.zeros((n_h, k, m)), np.full((n_h, k, m), 0.6 * half)
         n_elite = max(2, p.planner_population // 6)
-        best_u, best_r = seeds[0], -np.inf
+        best_u, best_r = seeds[:, 0].copy(), np.full(n_h, -np.inf)
+        rows = np.arange(n_h)[:, None]
+        pinv = np.linalg.pinv(self._basis)  # (K, T): least-squares coefficients of inputs
         for it in range(p.planner_iterations):
-            coef = mean + std * g.standard_normal((p.planner_population, k, m))
-            u = self._smooth(coef)
+            z = g.standard_normal((p.planner_population, k, m))
+            coef = mean[:, None] + std[:, None] * z[None]  # (H, P, K, m)
+            u = self._smooth(coef.reshape(-1, k, m)).reshape(n_h, -1, self.horizon, m)
             if it == 0:
-                u = np.concatenate([seeds, u])
-                coef = np.concatenate([np.zeros((len(seeds), k, m)), coef])
-            r = self._reward(u, ctx, theta)
-            i = int(np.argmax(r))
-            if r[i] > best_r:
-                best_u, best_r = u[i], float(r[i])
-            elite = np.argsort(-r)[:n_elite]
-            if it == 0:  # seeds have no coefficients: fit them by least squares
-                fit = np.linalg.lstsq(
-                    self._basis, u[elite].transpose(1, 0, 2).reshape(self.horizon, -1), rcond=None
-                )[0]
-                ecoef = fit.reshape(k, n_elite, m).transpose(1, 0, 2)
-            else:
-                ecoef = coef[elite]
-            mean = ecoef.mean(axis=0)
-            std = np.maximum(ecoef.std(axis=0), 0.05 * half)
+                u = np.concatenate([seeds, u], axis=1)
+                coef = np.concatenate([np.einsum("kt,hstm->hskm", pinv, seeds), coef], axis=1)
+            r = self._rewards(u, ctx, thetas)
+            i = np.argmax(r, axis=1)
+            better = r[np.arange(n_h), i] > best_r
+            best_u[better] = u[np.arange(n_h), i][better]
+            best_r[better] = r[np.arange(n_h), i][better]
+            elite = np.argsort(-r, axis=1, kind="stable")[:, :n_elite]
+            ecoef = coef[rows, elite]  # (H, E, K, m)
+            mean = ecoef.mean(axis=1)
+            std = np.maximum(ecoef.std(axis=1), 0.05 * half)
         return best_u, best_r
 
-    @single_blas_thread
-    def plan(self, weights: Any, context: Any) -> np.ndarray:
-        """Best ``(T, m)`` inputs for any reward weights ``(3,)``.
+    def _polish(
+        self, u: np.ndarray, r: np.ndarray, ctx: np.ndarray, thetas: np.ndarray
+    ) -> np.ndarray:
+        """``planner_polish`` rounds of projected gradient ascent on the full ``(T, m)`` inputs
+        of each of the H plans: a central finite-difference gradient (one batched rollout of
+        ``2 H T m`` trajectories), then the best of 8 step sizes (one batched
+        rollout); a plan whose round does not improve keeps its inputs."""
+        n_h, n = u.shape[0], u[0].size
+        lo, hi = self.input_low, self.input_high
+        h = 1e-4 * float(hi[0])
+        e = (h * np.eye(n)).reshape(n, *u.shape[1:])
+        steps = float(hi[0]) * 0.5 ** np.arange(1, 9)
+        u, r = u.copy(), r.copy()
+        for _ in range(self.params.planner_polish):
+            plus = np.clip(u[:, None] + e, lo, hi)
+            minus = np.clip(u[:, None] - e, lo, hi)
+            rr = self._rewards(np.concatenate([plus, minus], axis=1), ctx, thetas)
+            delta = (plus - minus).reshape(n_h, n, n).diagonal(axis1=1, axis2=2)
+            g = (rr[:, :n] - rr[:, n:]) / np.where(delta > 0, delta, 1.0)
+            scale = np.max(np.abs(g), axis=1)
+            if not np.any(scale > 0):
+                break
+            d = (g / np.where(scale > 0, scale, 1.0)[:, None]).reshape(u.shape)
+            cand = np.clip(u[:, None] + steps[None, :, None, None] * d[:, None], lo, hi)
+            rc = self._rewards(cand, ctx, thetas)
+            i = np.argmax(rc, axis=1)
+            better = rc[np.arange(n_h), i] > r
+            if not np.any(better):
+                break
+            u[better] = cand[np.arange(n_h), i][better]
+            r[better] = rc[np.arange(n_h), i][better]
+        return u
 
-        Cross-entropy search over ``planner_basis`` hat functions per input (population
-        ``planner_population``, ``planner_iterations`` rounds, a fixed internal seed), seeded
-        with standing still and straight full-deflection pushes. The robot's capability is
-        also seeded with its embedding of the interface's plan, so it is never worse than
-        what the joystick can do.
-        """
+    def plan_many(self, weights: Any, context: Any) -> np.ndarray:
+        """``(H, T, m)`` plans for ``(H, 3)`` weight vectors, searched together (the same
+        answer as :meth:`plan` for each row, at a fraction of the cost)."""
         ctx = self._context(context)
-        theta = as_float_array(weights, "weights", ndim=1)
-        if theta.shape != (3,):
-            raise ShapeError(f"weights must have shape (3,), got {theta.shape}")
+        thetas = as_float_array(weights, "weights", ndim=2)
+        if thetas.shape[1] != 3 or thetas.shape[0] == 0:
+            raise ShapeError(f"weights must have shape (H, 3) with H >= 1, got {thetas.shape}")
+        return self._plan_batch(thetas, ctx)
+
+    @single_blas_thread
+    def _plan_batch(self, thetas: np.ndarray, ctx: np.ndarray) -> np.ndarray:
         seeds = [np.zeros((self.horizon, self.input_dim))]
         for axis in range(min(2, self.input_dim)):
             for sign in (-1.0, 1.0):
                 s = np.zeros((self.horizon, self.input_dim))
                 s[:, axis] = sign
                 seeds.append(s)
+        seed_arr = np.broadcast_to(np.stack(seeds), (len(thetas), len(seeds), *seeds[0].shape))
         if self._interface is not None:
-            seeds.append(self.scene.embed(self._interface.plan(theta, ctx), ctx))
-        u, r = self._cem(theta, ctx, np.stack(seeds))
-        u = self._polish(u, r, ctx, theta)
+            joystick = self.scene.embed(self._interface._plan_batch(thetas, ctx), ctx)
+            seed_arr = np.concatenate([seed_arr, joystick[:, None]], axis=1)
+        u, r = self._cem(thetas, ctx, np.ascontiguousarray(seed_arr))
+        u = self._polish(u, r, ctx, thetas)
         return check_finite_result(np.clip(u, self.input_low, self.input_high), "arm plan")
 
-    def _polish(self, u: np.ndarray, r: float, ctx: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        """``planner_polish`` rounds of projected gradient ascent on the full ``(T, m)`` inputs:
-        a central finite-difference gradient (one batched rollout of ``2 T m + 1``), then the
-        best of 8 step sizes (one batched rollout); a round that does not improve stops."""
-        n = u.size
-        lo, hi = self.input_low, self.input_high
-        h = 1e-4 * float(hi[0])
-        for _ in range(self.params.planner_polish):
-            e = (h * np.eye(n)).reshape(n, *u.shape)
-            plus, minus = np.clip(u + e, lo, hi), np.clip(u - e, lo, hi)
-            rr = self._reward(np.concatenate([plus, minus]), ctx, theta)
-            delta = (plus - minus).reshape(n, n).diagonal()
-            g = ((rr[:n] - rr[n:]) / np.where(delta > 0, delta, 1.0)).reshape(u.shape)
-            scale = float(np.max(np.abs(g)))
-            if not scale > 0:
-                break
-            steps = float(hi[0]) * 0.5 ** np.arange(1, 9)
-            cand = np.clip(u + steps[:, None, None] * (g / scale), lo, hi)
-            rc = self._reward(cand, ctx, theta)
-            i = int(np.argmax(rc))
-            if not rc[i] > r:
-                break
-            u, r = cand[i], float(rc[i])
-        return u
+    def plan(self, weights: Any, context: Any) -> np.ndarray:
+        """Best ``(T, m)`` inputs for any reward weights ``(3,)``.
+
+        Cross-entropy search over ``planner_basis`` hat functions per input (population
+        ``planner_population``, ``planner_iterations`` rounds, a fixed internal seed), seeded
+        with standing still and straight full-deflection pushes, then ``planner_polish``
+        rounds of finite-difference gradient ascent on the full inputs. The robot's capability
+        is also seeded with its embedding of the interface's plan, so it is never worse than
+        what the joystick can do.
+        """
+        ctx = self._context(context)
+        theta = as_float_array(weights, "weights", ndim=1)
+        if theta.shape != (3,):
+            raise ShapeError(f"weights must have shape (3,), got {theta.shape}")
+        return self._plan_batch(theta[None], ctx)[0]
 
     def random_inputs(self, n: int, context: Any, rng: Any) -> np.ndarray:
         """``(n, T, m)`` broad feasible inputs: random hat-function coefficients, uniform
@@ -537,7 +563,7 @@ class ArmHuman(HypothesisMajorHuman):
             if len(self._plans) >= 1024:
                 self._plans.clear()
             free = self.model.scene.noise_free(ctx)
-            u = np.stack([self.model.plan(w, free) for w in self.model.hypotheses])
+            u = self.model.plan_many(self.model.hypotheses, free)
             self._plans[key] = np.concatenate(
                 [u.reshape(len(u), -1), self.model.rollout(u, free).reshape(len(u), -1)], -1
             )

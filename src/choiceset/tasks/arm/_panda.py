@@ -142,27 +142,24 @@ class PandaChain:
             axes ``(B, 7, 3)`` and joint origins ``(B, 7, 3)`` in the base frame.
         """
         b = q.shape[0]
-        # columns layout: cols[j] is the (B, 3) j-th column of the rotation, so each fixed
-        # joint offset is one small (3, 3) @ (3, 3B) product (faster than batched 4 x 4
-        # products, or a prefix scan over them, for B above a dozen)
-        cols = np.zeros((3, b, 3))
-        cols[0, :, 0] = cols[1, :, 1] = cols[2, :, 2] = 1.0
-        pos = np.zeros((b, 3))
+        # frame layout: rows 0-2 of ``m`` are the (B, 3) columns of the rotation, row 3 the
+        # origin, so each joint's fixed offset is one (4, 4) @ (4, 3B) product and its turn
+        # about z mixes rows 0 and 1 only (fewer NumPy calls than batched 4 x 4 products)
+        m = np.zeros((4, b, 3))
+        m[0, :, 0] = m[1, :, 1] = m[2, :, 2] = 1.0
         axes = np.empty((b, 7, 3))
         origins = np.empty((b, 7, 3))
-        c, s = np.cos(q), np.sin(q)
+        c = np.cos(q).T[:, None, :, None]  # (7, 1, B, 1)
+        s = np.sin(q).T[:, :, None]
+        s = np.stack([s, -s], axis=1)  # (7, 2, B, 1)
+        offsets = _offsets(self)
         for i in range(7):
-            flat = cols.reshape(3, -1)
-            pos = pos + (self.origin_pos[i] @ flat).reshape(b, 3)
-            a = (self.origin_rot[i].T @ flat).reshape(3, b, 3)
-            origins[:, i] = pos
+            a = (offsets[i] @ m.reshape(4, -1)).reshape(4, b, 3)
             axes[:, i] = a[2]
-            ci, si = c[:, i : i + 1], s[:, i : i + 1]
-            cols = np.stack([a[0] * ci + a[1] * si, a[1] * ci - a[0] * si, a[2]])
-        flat = cols.reshape(3, -1)
-        p = pos + (self.tool_pos @ flat).reshape(b, 3)
-        tool = (self.tool_rot.T @ flat).reshape(3, b, 3)
-        return p, tool.transpose(1, 2, 0), axes, origins
+            origins[:, i] = a[3]
+            m = np.concatenate([a[:2] * c[i] + a[1::-1] * s[i], a[2:]])
+        a = (offsets[7] @ m.reshape(4, -1)).reshape(4, b, 3)
+        return a[3], a[:3].transpose(1, 2, 0), axes, origins
 
     def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(p, R, J)``: tool pose and the ``(B, 6, 7)`` geometric Jacobian (linear rows first,
@@ -170,6 +167,26 @@ class PandaChain:
         p, rot, z, o = self.forward(q)
         lin = cross(z, p[:, None, :] - o)  # (B, 7, 3)
         return p, rot, np.concatenate([lin, z], axis=-1).transpose(0, 2, 1)
+
+
+_OFFSETS: dict[int, np.ndarray] = {}
+
+
+def _offsets(chain: PandaChain) -> np.ndarray:
+    """``(8, 4, 4)`` per joint (and the tool): ``[[O^T, 0], [t^T, 1]]``, which maps the rows
+    ``[R e_0, R e_1, R e_2, p]`` of a frame to those of the frame offset by ``(O, t)``."""
+    key = id(chain)
+    if key not in _OFFSETS:
+        rots = [*chain.origin_rot, chain.tool_rot]
+        poss = [*chain.origin_pos, chain.tool_pos]
+        k = np.zeros((8, 4, 4))
+        for i, (o, t) in enumerate(zip(rots, poss, strict=True)):
+            k[i, :3, :3] = o.T
+            k[i, 3, :3] = t
+            k[i, 3, 3] = 1.0
+        k.setflags(write=False)
+        _OFFSETS[key] = k
+    return _OFFSETS[key]
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
