@@ -144,12 +144,15 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
     ths = np.where(small, 1.0, th)
     a = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
     b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
-    w0, w1, w2 = w[..., 0] * a, w[..., 1] * a, w[..., 2] * a
-    k = np.stack(
-        [np.zeros_like(w0), -w2, w1, w2, np.zeros_like(w0), -w0, -w1, w0, np.zeros_like(w0)], -1
-    )
-    out = k.reshape(*w.shape[:-1], 3, 3) + (b[..., None, None] * w[..., :, None]) * w[..., None, :]
-    out += np.cos(th)[..., None, None] * np.eye(3)
+    out = (b[:, None, None] * w[:, :, None]) * w[:, None, :]
+    aw = a[:, None] * w
+    out[:, 0, 1] -= aw[:, 2]
+    out[:, 0, 2] += aw[:, 1]
+    out[:, 1, 2] -= aw[:, 0]
+    out[:, 1, 0] += aw[:, 2]
+    out[:, 2, 0] -= aw[:, 1]
+    out[:, 2, 1] += aw[:, 0]
+    out += np.cos(th)[:, None, None] * np.eye(3)
     return out
 
 

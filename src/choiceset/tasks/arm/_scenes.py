@@ -9,6 +9,7 @@ states ``[q (7), tool position (3), tool z axis (3)]``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -57,6 +58,20 @@ class Scene:
     #: unit of the effort feature: the straight start-to-goal path's energy is ``1 / T``.
     effort_unit: ClassVar[float] = 0.25
 
+    @functools.cached_property
+    def _start(self) -> np.ndarray:
+        return np.asarray(self.start, dtype=np.float64)
+
+    @functools.cached_property
+    def _axes(self) -> np.ndarray:
+        """``(2, 3)`` tool velocity at full deflection of each joystick axis."""
+        return self.speed * np.asarray(self.joystick, dtype=np.float64)
+
+    @functools.cached_property
+    def _free(self) -> np.ndarray:
+        """``(3,)`` 1 on the world axes the joystick does not drive."""
+        return 1.0 - np.abs(np.asarray(self.joystick, dtype=np.float64)).sum(axis=0)
+
     def hypotheses(self) -> np.ndarray:
         """``(H, 3)`` unit-norm weights: ``base`` with ``hypothesis_axis`` set to each value."""
         h = np.tile(np.asarray(self.base, dtype=np.float64), (len(self.hypothesis_values), 1))
@@ -86,20 +101,18 @@ class Scene:
     # ---- commands: (B, m) inputs -> linear velocity (B, 3), commanded angular velocity (B, 3)
     def hold(self, p: np.ndarray, t: int, horizon: int, dt: float) -> np.ndarray:
         """``(B, 3)`` velocity that holds the axes the joystick does not drive."""
-        target = np.asarray(self.start, dtype=np.float64)
-        free = 1.0 - np.abs(np.asarray(self.joystick)).sum(axis=0)
-        return free * (target - p) * (0.5 / dt)
+        return self._free * (self._start - p) * (0.5 / dt)
 
     def interface_command(
         self, u: np.ndarray, p: np.ndarray, ctx: np.ndarray, t: int, horizon: int, dt: float
     ) -> tuple[np.ndarray, np.ndarray]:
-        v = self.speed * (u @ np.asarray(self.joystick)) + self.hold(p, t, horizon, dt)
+        v = u @ self._axes + self.hold(p, t, horizon, dt)
         return v, np.zeros_like(v)
 
     def robot_command(
         self, u: np.ndarray, p: np.ndarray, ctx: np.ndarray, t: int, horizon: int, dt: float
     ) -> tuple[np.ndarray, np.ndarray]:
-        v = self.speed * (u[:, :2] @ np.asarray(self.joystick)) + self.hold(p, t, horizon, dt)
+        v = u[:, :2] @ self._axes + self.hold(p, t, horizon, dt)
         return v, np.zeros_like(v)
 
     def embed(self, u: np.ndarray, ctx: np.ndarray) -> np.ndarray:
@@ -278,7 +291,7 @@ class Precision(Scene):
         return out
 
     def hold(self, p: np.ndarray, t: int, horizon: int, dt: float) -> np.ndarray:
-        s = np.asarray(self.start)
+        s = self._start
         z_next = s[2] + (self.place_height - s[2]) * (t + 1) / horizon
         v = np.zeros_like(p)
         v[:, 2] = (z_next - p[:, 2]) / dt
