@@ -339,10 +339,15 @@ def test_teleop_gamepad_without_a_controller(monkeypatch):
         pad.close()
 
 
-def test_plan_many_is_plan_per_row(made):
+def test_plan_many_rows_compete_and_are_deterministic(made):
     task = made["arm-coupling-v0"]
-    for model in (task.model, task.model.robot):
-        ctx = task.sample_contexts(1, np.random.default_rng(8))[0]
-        w = np.vstack([model.hypotheses[:2], [[-0.3, 0.9, 0.3]]])
-        many = model.plan_many(w, ctx)
-        np.testing.assert_array_equal(many, np.stack([model.plan(v, ctx) for v in w]))
+    model = task.model
+    ctx = task.sample_contexts(1, np.random.default_rng(8))[0]
+    w = np.vstack([model.hypotheses[:2], [[-0.3, 0.9, 0.3]]])
+    many = model.plan_many(w, ctx)
+    np.testing.assert_array_equal(many, model.plan_many(w, ctx))
+    r = model.features(model.rollout(many, ctx), ctx) @ w.T  # (plan, weights)
+    assert np.all(np.diag(r) >= r.max(axis=0) - 1e-9)  # each row is the best row for its w
+    lib = model.library(ctx)
+    r_lib = model.features(model.rollout(lib, ctx), ctx) @ w.T
+    assert np.all(np.diag(r) >= r_lib.max(axis=0) - 1e-9)  # and beats every hypothesis' plan

@@ -67,7 +67,7 @@ class ArmParams(TaskParams):
         coupling_gain: Coupling's roll per metre moved across the table (rad/m). Default 1.2.
         planner_population, planner_iterations, planner_basis: the cross-entropy planner's
             population (48), iterations (6) and number of hat functions per input (5).
-        planner_polish: rounds of finite-difference gradient ascent after it (3).
+        planner_polish: rounds of finite-difference gradient ascent after it (10).
     """
 
     _task: ClassVar[str] = "arm"
@@ -86,7 +86,7 @@ class ArmParams(TaskParams):
     planner_population: int = 48
     planner_iterations: int = 6
     planner_basis: int = 5
-    planner_polish: int = 3
+    planner_polish: int = 10
 
     def __post_init__(self) -> None:
         def integer(name: str, minimum: int, none: bool = False) -> None:
@@ -261,6 +261,7 @@ class ArmModel:
     _interface: ArmModel | None = field(init=False, default=None, repr=False)
     _engine: _Engine = field(init=False, repr=False)
     _basis: np.ndarray = field(init=False, repr=False)
+    _library: dict[bytes, np.ndarray] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -418,28 +419,56 @@ class ArmModel:
         return u
 
     def plan_many(self, weights: Any, context: Any) -> np.ndarray:
-        """``(H, T, m)`` plans for ``(H, 3)`` weight vectors, searched together (the same
-        answer as :meth:`plan` for each row, at a fraction of the cost)."""
+        """``(H, T, m)`` plans for ``(H, 3)`` weight vectors, searched together at a fraction
+        of the cost of H :meth:`plan` calls (each row at least as good as the other rows'
+        plans under its weights)."""
         ctx = self._context(context)
         thetas = as_float_array(weights, "weights", ndim=2)
         if thetas.shape[1] != 3 or thetas.shape[0] == 0:
             raise ShapeError(f"weights must have shape (H, 3) with H >= 1, got {thetas.shape}")
         return self._plan_batch(thetas, ctx)
 
+    def library(self, context: Any) -> np.ndarray:
+        """``(H, T, m)`` the plans of the task's hypotheses in this context (cached per
+        context): seeds of every later plan, so that a plan for any weights is at least as
+        good under them as each hypothesis' plan."""
+        ctx = self._context(context)
+        key = ctx.tobytes()
+        if key not in self._library:
+            if len(self._library) >= 512:
+                self._library.clear()
+            lib = self._plan_batch(np.asarray(self.hypotheses), ctx, use_library=False)
+            lib.setflags(write=False)
+            self._library[key] = lib
+        return self._library[key]
+
     @single_blas_thread
-    def _plan_batch(self, thetas: np.ndarray, ctx: np.ndarray) -> np.ndarray:
+    def _plan_batch(
+        self, thetas: np.ndarray, ctx: np.ndarray, use_library: bool = True
+    ) -> np.ndarray:
         seeds = [np.zeros((self.horizon, self.input_dim))]
         for axis in range(min(2, self.input_dim)):
             for sign in (-1.0, 1.0):
                 s = np.zeros((self.horizon, self.input_dim))
                 s[:, axis] = sign
                 seeds.append(s)
+        if use_library:
+            seeds.extend(self.library(ctx))
         seed_arr = np.broadcast_to(np.stack(seeds), (len(thetas), len(seeds), *seeds[0].shape))
         if self._interface is not None:
-            joystick = self.scene.embed(self._interface._plan_batch(thetas, ctx), ctx)
+            iface = self._interface
+            plans = iface._plan_batch(thetas, ctx) if use_library else iface.library(ctx)
+            joystick = self.scene.embed(plans, ctx)
             seed_arr = np.concatenate([seed_arr, joystick[:, None]], axis=1)
         u, r = self._cem(thetas, ctx, np.ascontiguousarray(seed_arr))
         u = self._polish(u, r, ctx, thetas)
+        # every row's plan competes for every row's weights (one rollout of the H plans)
+        x = self._engine.rollout(np.clip(u, self.input_low, self.input_high), ctx)
+        phi = self.scene.features(x, ctx, self.horizon, self.params.dt)
+        best = np.argmax(phi @ thetas.T, axis=0)  # first on ties: a row keeps its own if equal
+        own = (phi @ thetas.T)[np.arange(len(thetas)), np.arange(len(thetas))]
+        better = (phi @ thetas.T)[best, np.arange(len(thetas))] > own
+        u = np.where(better[:, None, None], u[best], u)
         return check_finite_result(np.clip(u, self.input_low, self.input_high), "arm plan")
 
     def plan(self, weights: Any, context: Any) -> np.ndarray:
@@ -447,10 +476,11 @@ class ArmModel:
 
         Cross-entropy search over ``planner_basis`` hat functions per input (population
         ``planner_population``, ``planner_iterations`` rounds, a fixed internal seed), seeded
-        with standing still and straight full-deflection pushes, then ``planner_polish``
-        rounds of finite-difference gradient ascent on the full inputs. The robot's capability
-        is also seeded with its embedding of the interface's plan, so it is never worse than
-        what the joystick can do.
+        with standing still, straight full-deflection pushes and the plans of the task's
+        hypotheses in this context (:meth:`library`), then ``planner_polish`` rounds of
+        finite-difference gradient ascent on the full inputs. The robot's capability is also
+        seeded with its embedding of the interface's plan, so it is never worse than what the
+        joystick can do. Deterministic: the same weights and context give the same plan.
         """
         ctx = self._context(context)
         theta = as_float_array(weights, "weights", ndim=1)

@@ -174,8 +174,8 @@ class Constraint(Scene):
     swing the trash beside the post into the bin while its hand stays clear.
 
     Features:
-        drop: minus the horizontal distance from the trash tip to the bin centre at the last
-            step, in units of 10 cm.
+        drop: minus the squared horizontal distance from the trash tip to the bin centre at
+            the last step, in units of (10 cm)^2.
         clearance: minus the mean over the T + 1 steps of ``exp(-d^2 / (2 r^2))`` with ``d`` the
             hand's horizontal distance to the post and r = 8 cm (0: far from the post,
             -1: touching it).
@@ -186,7 +186,7 @@ class Constraint(Scene):
     """
 
     name: ClassVar[str] = "constraint"
-    feature_scale: ClassVar[float] = 120.0
+    feature_scale: ClassVar[float] = 330.0
     feature_names: ClassVar[tuple[str, str, str]] = ("drop", "clearance", "effort")
     hypothesis_axis: ClassVar[int] = 1
     hypothesis_values: ClassVar[tuple[float, ...]] = (0.0, 0.5, 1.0, 2.0)
@@ -222,7 +222,7 @@ class Constraint(Scene):
 
     def features(self, x: np.ndarray, ctx: np.ndarray, horizon: int, dt: float) -> np.ndarray:
         tip = x[..., -1, P] + self.trash_length * x[..., -1, Z]
-        drop = -_smooth_norm(tip[..., :2] - ctx[:2]) / 0.1
+        drop = -np.sum((tip[..., :2] - ctx[:2]) ** 2, axis=-1) / 0.1**2
         d2 = np.sum((x[..., P][..., :2] - ctx[2:4]) ** 2, axis=-1)
         clearance = -np.mean(np.exp(-d2 / (2 * self.post_radius**2)), axis=-1)
         return np.stack([drop, clearance, self.effort(x)], axis=-1)
@@ -251,8 +251,8 @@ class Precision(Scene):
     exact; inputs up to 1.5 so that it can reproduce any noisy interface motion).
 
     Features:
-        placement: minus the horizontal distance of the marker to the tower's axis at the
-            last step, in units of 5 cm.
+        placement: minus the squared horizontal distance of the marker to the tower's axis at
+            the last step, in units of (5 cm)^2.
         gentle: minus the mean horizontal speed over the last 5 steps (the final descent),
             in units of the top speed.
         effort: minus the tool path energy.
@@ -263,7 +263,7 @@ class Precision(Scene):
     """
 
     name: ClassVar[str] = "precision"
-    feature_scale: ClassVar[float] = 40.0
+    feature_scale: ClassVar[float] = 50.0
     feature_names: ClassVar[tuple[str, str, str]] = ("placement", "gentle", "effort")
     hypothesis_axis: ClassVar[int] = 0
     hypothesis_values: ClassVar[tuple[float, ...]] = (0.25, 0.5, 1.0, 2.0)
@@ -312,7 +312,7 @@ class Precision(Scene):
 
     def features(self, x: np.ndarray, ctx: np.ndarray, horizon: int, dt: float) -> np.ndarray:
         p = x[..., P]
-        placement = -_smooth_norm(p[..., -1, :2] - ctx[:2]) / 0.05
+        placement = -np.sum((p[..., -1, :2] - ctx[:2]) ** 2, axis=-1) / 0.05**2
         step = _smooth_norm(np.diff(p[..., -self.descent_steps - 1 :, :2], axis=-2))
         gentle = -np.mean(step, axis=-1) / (self.speed * dt)
         return np.stack([placement, gentle, self.effort(x)], axis=-1)
@@ -337,7 +337,8 @@ class Coupling(Scene):
     uncoupled plus a third input, the roll rate about x (up to 1 rad/s).
 
     Features:
-        goal: minus the distance of the cup to the goal at the last step, in units of 10 cm.
+        goal: minus the squared distance of the cup to the goal at the last step, in units of
+            (10 cm)^2.
         upright: minus the mean over the T + 1 steps of ``(1 - cos tilt) / (1 - cos 30 deg)``
             (0: upright throughout; -1: tilted 30 degrees throughout).
         effort: minus the tool path energy.
@@ -347,7 +348,7 @@ class Coupling(Scene):
     """
 
     name: ClassVar[str] = "coupling"
-    feature_scale: ClassVar[float] = 150.0
+    feature_scale: ClassVar[float] = 500.0
     feature_names: ClassVar[tuple[str, str, str]] = ("goal", "upright", "effort")
     hypothesis_axis: ClassVar[int] = 1
     hypothesis_values: ClassVar[tuple[float, ...]] = (0.0, 0.5, 1.0, 2.0)
@@ -390,7 +391,7 @@ class Coupling(Scene):
 
     def features(self, x: np.ndarray, ctx: np.ndarray, horizon: int, dt: float) -> np.ndarray:
         p = x[..., P]
-        goal = -_smooth_norm(p[..., -1, 1:] - ctx) / 0.1
+        goal = -np.sum((p[..., -1, 1:] - ctx) ** 2, axis=-1) / 0.1**2
         cos_tilt = -x[..., Z][..., 2]
         upright = -np.mean(1.0 - cos_tilt, axis=-1) / (1.0 - np.cos(np.pi / 6))
         return np.stack([goal, upright, self.effort(x)], axis=-1)
