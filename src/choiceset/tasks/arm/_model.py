@@ -50,8 +50,8 @@ class ArmParams(TaskParams):
         control_hz: control rate. Default 10.
         damping: lambda of the damped pseudo-inverse. Default 0.05.
         feature_scale: common multiplier of the features (nats per feature unit at beta = 1);
-            ``None`` is the task's calibrated default (Constraint 120, Precision 40, Coupling
-            150: the best run of the nominal person's choice set then beats its median one by
+            ``None`` is the task's calibrated default (Constraint 330, Precision 50, Coupling
+            500: the best run of the nominal person's choice set then beats its median one by
             about 5 nats under the true reward, Lavaworld's rule; see docs/tasks.md).
         true_index: row of the hypotheses that is the person's reward; ``None`` is the task's
             documented true reward.
@@ -67,7 +67,7 @@ class ArmParams(TaskParams):
         coupling_gain: Coupling's roll per metre moved across the table (rad/m). Default 1.2.
         planner_population, planner_iterations, planner_basis: the cross-entropy planner's
             population (48), iterations (6) and number of hat functions per input (5).
-        planner_polish: rounds of finite-difference gradient ascent after it (10).
+        planner_polish: rounds of finite-difference gradient ascent after it (5).
     """
 
     _task: ClassVar[str] = "arm"
@@ -86,7 +86,7 @@ class ArmParams(TaskParams):
     planner_population: int = 48
     planner_iterations: int = 6
     planner_basis: int = 5
-    planner_polish: int = 10
+    planner_polish: int = 5
 
     def __post_init__(self) -> None:
         def integer(name: str, minimum: int, none: bool = False) -> None:
