@@ -211,6 +211,11 @@ class _Viewer:
 
         self.p = p
         self.client = p.connect(p.GUI if gui else p.DIRECT)
+        if self.client < 0:
+            raise ConfigError(
+                "cannot open the PyBullet window (no display?); record headless with "
+                "--headless --input script:PATH"
+            )
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
         self.arm = p.loadURDF(
             "franka_panda/panda.urdf", useFixedBase=True, physicsClientId=self.client
