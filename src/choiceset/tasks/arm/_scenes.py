@@ -53,6 +53,8 @@ class Scene:
     speed: ClassVar[float] = 0.35
     robot_input_dim: ClassVar[int] = 2
     robot_bound: ClassVar[float] = 1.0
+    #: where :meth:`draw` puts its legend (clear of the scene's objects).
+    legend_loc: ClassVar[str] = "best"
     #: default feature scale (nats per feature unit at beta = 1), see ArmParams.
     feature_scale: ClassVar[float] = 10.0
     #: unit of the effort feature: the straight start-to-goal path's energy is ``1 / T``.
@@ -154,7 +156,7 @@ class Scene:
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc=self.legend_loc)
 
     def _scene(self, ax: Any, ctx: np.ndarray) -> None:
         g = self.goal_of(ctx)
@@ -186,6 +188,7 @@ class Constraint(Scene):
     """
 
     name: ClassVar[str] = "constraint"
+    legend_loc: ClassVar[str] = "lower right"
     feature_scale: ClassVar[float] = 330.0
     feature_names: ClassVar[tuple[str, str, str]] = ("drop", "clearance", "effort")
     hypothesis_axis: ClassVar[int] = 1
