@@ -8,12 +8,14 @@ import matplotlib
 import numpy as np
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-import choiceset.tasks as tasks  # noqa: E402
+import choiceset.tasks as tasks
 
 fig, axes = plt.subplots(1, 3, figsize=(12, 4))
-for ax, task_id in zip(axes, ("arm-constraint-v0", "arm-precision-v0", "arm-coupling-v0")):
+for ax, task_id in zip(
+    axes, ("arm-constraint-v0", "arm-precision-v0", "arm-coupling-v0"), strict=True
+):
     task = tasks.make(task_id, participant=0)
     model, w = task.model, task.true_weights
     ctx = task.sample_contexts(1, np.random.default_rng(3))[0]
