@@ -18,6 +18,7 @@ SCRIPTS = (
     "bench_robust.py",
     "bench_engine.py",
     "bench_swarm.py",
+    "bench_arm.py",
 )
 
 

@@ -69,6 +69,10 @@ def _register() -> None:
 
     app.add_typer(_study.study_app, name="study")
 
+    from . import _teleop
+
+    app.command("teleop")(_teleop.teleop)
+
 
 _register()
 
