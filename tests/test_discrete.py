@@ -300,3 +300,38 @@ def test_fast_path_is_identical_to_unclipped_unblocked(monkeypatch, layout, scal
         np.testing.assert_array_equal(got[1], ref[1])
         np.testing.assert_allclose(got[1], one_block[1], rtol=1e-14)
         np.testing.assert_allclose(got[0], one_block[0], rtol=1e-14, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("layout", ["shared", "few_large", "many_small"])
+def test_shift_free_form_equals_the_max_shifted_form(monkeypatch, layout):
+    """Hypotheses whose rewards stay within +-_SHIFT_FREE_BOUND skip the max subtraction; the
+    log-likelihood is the same as with it, and a mix of both forms in one call (large-norm
+    hypotheses take the shifted form) is consistent with either."""
+    import choiceset._likelihood as lik
+
+    rng = np.random.default_rng(11)
+    k, n = 5, 3
+    if layout == "shared":
+        sets = rng.normal(size=(2500, k))
+        demos = sets[rng.choice(2500, size=n, replace=False)]
+    else:
+        size = 600 if layout == "few_large" else 15
+        sets = [rng.normal(size=(size, k)) for _ in range(n)]
+        demos = np.array([s[rng.integers(size)] for s in sets])
+    hyps = rng.normal(size=(40, k))
+    hyps /= np.linalg.norm(hyps, axis=1, keepdims=True)
+    hyps[::7] *= 1e4  # beta |w| |Phi - ref| far above the bound: the shifted form
+    d, c = prepare(demos, sets)
+    for beta in (0.3, 1.0, 2.0):
+        gap, spread = lik.loglik_parts(hyps, d, c, beta)
+        monkeypatch.setattr(lik, "_SHIFT_FREE_BOUND", -1.0)  # every hypothesis shifted
+        gap_s, spread_s = lik.loglik_parts(hyps, d, c, beta)
+        monkeypatch.undo()
+        ll, ll_s = beta * gap - spread, beta * gap_s - spread_s
+        np.testing.assert_allclose(ll, ll_s, rtol=1e-13, atol=1e-11)
+        big = np.zeros(len(hyps), bool)
+        big[::7] = True
+        np.testing.assert_array_equal(gap[big], gap_s[big])  # same form, same numbers
+        assert np.all(gap_s <= 0)  # the shifted form's gap: demos vs each set's best
+        post = cs.discrete_posterior(demos, sets, hyps, beta)
+        np.testing.assert_allclose(post.log_likelihood, ll_s, rtol=1e-13, atol=1e-11)

@@ -143,15 +143,22 @@ class ChoiceSets:
 def first_match(rows: np.ndarray, row: np.ndarray) -> int:
     """Index of the first of ``rows`` (M, k) equal to ``row`` (k,) (``==`` per entry), or -1.
 
-    Prunes candidates one column at a time: one pass over the first column instead of a full
-    (M, k) comparison per query.
+    Prunes candidates one column at a time while many remain (features with many ties), then
+    compares the few left in one go: one pass over the first column instead of a full (M, k)
+    comparison per query.
     """
     cand = np.flatnonzero(rows[:, 0] == row[0]) if rows.shape[1] else np.arange(rows.shape[0])
-    for j in range(1, rows.shape[1]):
-        if cand.size == 0:
-            break
+    j = 1
+    while cand.size > _FEW_CANDIDATES and j < rows.shape[1]:
         cand = cand[rows[cand, j] == row[j]]
+        j += 1
+    if cand.size and j < rows.shape[1]:
+        cand = cand[np.all(rows[cand, j:] == row[j:], axis=1)]
     return int(cand[0]) if cand.size else -1
+
+
+#: :func:`first_match` compares whole rows once at most this many candidates are left.
+_FEW_CANDIDATES = 32
 
 
 def _nesting_depth(x: Any) -> int:

@@ -26,13 +26,21 @@ from ._validation import as_float_array, as_matrix, check_finite_result, check_r
 #: Largest number of float64 entries materialised at once for the (M, H) reward matrix.
 _BLOCK_ENTRIES = 1 << 22
 
-#: Entries of the reused reward buffer of :func:`loglik_parts` (2 MiB: stays in cache; 32 MiB
-#: blocks were ~1.5x slower, with bit-identical results).
-_DISCRETE_BLOCK_ENTRIES = 1 << 18
+#: Entries of the reused reward buffer of :func:`loglik_parts` (8 MiB: near the cache; at
+#: H 1000, M 10^4, k 16 blocks of 0.5 / 1 / 2 / 4 / 8 / 16 MiB took 1.79 / 1.43 / 1.29 / 1.21 /
+#: 1.17 / 1.17x the GEMM + exp floor (one shared set, N(0, 1) features, beta 1); the block size
+#: changes no result beyond BLAS's rounding of the rewards).
+_DISCRETE_BLOCK_ENTRIES = 1 << 20
 
 #: Exponents below this are raised to it before ``exp`` (exp(-700) ~ 1e-304, still a normal
 #: float; ``exp`` is slow on inputs below about -708).
 _EXP_FLOOR = -700.0
+
+#: Largest ``beta * |w| * max_j |Phi_j - ref|`` for which :func:`loglik_parts` exponentiates
+#: rewards directly, without subtracting each set's maximum first: every exponent then lies
+#: in [-600, 600], where ``exp`` is exact to rounding, fast (no subnormals) and a sum of up to
+#: e^100 such terms stays finite.
+_SHIFT_FREE_BOUND = 600.0
 
 #: One product per choice set when the used sets hold at least this many rows on average.
 _SET_LOOP_MIN_SIZE = 256
@@ -181,26 +189,37 @@ def loglik_parts(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The log-likelihood split as ``beta * gap - spread``, both ``(H,)``, for any finite beta.
 
-    With ``r`` the rewards (computed once, without beta) and ``m_g`` the largest reward of
-    set g, ``gap = sum_i (r(xi_i) - m_g(i)) <= 0`` is exactly 0 when every demonstration is
-    the best member of its set, and ``spread = sum_g n_g log sum_{C_g} exp(beta (r - m_g))``
-    lies in ``[0, sum_g n_g log |C_g|]``. Beta multiplies reward *differences* only, so nothing
-    cancels at huge beta: the small spread term is never absorbed into a huge ``beta * r``.
-    NaN (an overflowing reward) raises :class:`NumericalError`; an overflowing ``beta * gap``
-    is an exact ``-inf``.
+    Rewards ``r`` are computed on demo-shifted features (each set shifted by its first
+    demonstration's features, so that demonstration has reward exactly 0 and every set's sum
+    below holds a term ``exp(0) = 1``). Two exact forms, chosen per hypothesis:
+
+    * bounded (``beta * |w| * max_j |Phi_j - ref| <= _SHIFT_FREE_BOUND``, the usual case):
+      ``gap = sum_i r(xi_i)`` and ``spread = sum_g n_g log sum_{C_g} exp(beta r)``. Every
+      exponent lies in ``[-bound, bound]``, so nothing overflows or underflows and no max
+      subtraction is needed: one product, one ``exp`` and one sum per block.
+    * otherwise, with ``m_g`` the largest reward of set g, ``gap = sum_i (r(xi_i) - m_g(i))
+      <= 0`` (exactly 0 when every demonstration is the best member of its set) and
+      ``spread = sum_g n_g log sum_{C_g} exp(beta (r - m_g))`` in ``[0, sum_g n_g log |C_g|]``.
+      Beta multiplies reward *differences* only, so nothing cancels at huge beta: the small
+      spread term is never absorbed into a huge ``beta * r``.
+
+    Both give the same ``beta * gap - spread`` (up to rounding); which form a hypothesis gets
+    depends only on its own norm, never on the blocking. NaN (an overflowing reward) raises
+    :class:`NumericalError`; an overflowing ``beta * gap`` is an exact ``-inf``.
 
     Speed: the ``(h_block, M)`` rewards are computed into one reused buffer of
     ``_DISCRETE_BLOCK_ENTRIES`` floats (a few MiB, cache-resident, instead of one large
-    temporary per block), ``beta = 1`` skips the multiplication, and exponents below
-    ``_EXP_FLOOR`` are raised to it only where a cheap bound says they can occur (see
-    :func:`_per_set_sums`).
+    temporary per block), ``beta = 1`` skips the multiplication, and in the second form
+    exponents below ``_EXP_FLOOR`` are raised to it only where a cheap bound says they can
+    occur (see :func:`_per_set_sums`).
     """
     h = w.shape[0]
     used = cs.demos_per_set > 0  # sets nobody chose from do not enter the likelihood
     n = cs.demos_per_set[used].astype(np.float64)
     if beta == 0.0:  # every choice uniform: exact, whatever the rewards
         return np.zeros(h), np.full(h, float(n @ np.log(cs.sizes[used])))
-    _, feats = demo_shifted(demos, cs)
+    ref = _set_reference(demos, cs)
+    feats = cs.features - (ref[0] if cs.num_sets == 1 else np.repeat(ref, cs.sizes, axis=0))
     rows = _demo_rows(demos, cs)
     gap = np.empty(h)
     spread = np.empty(h)
@@ -211,25 +230,87 @@ def loglik_parts(
     # skipped); many small sets: one product over all rows and segmented reductions
     per_set = cs.num_sets == 1 or int(sizes[used].sum()) >= _SET_LOOP_MIN_SIZE * used_sets.size
     width = int(sizes[used].max()) if per_set else feats.shape[0]
+    buf = np.empty((max(2, min(h, _DISCRETE_BLOCK_ENTRIES // max(width, 1))) + 1) * width)
+    with np.errstate(invalid="ignore", over="ignore"):
+        wnorm = np.sqrt((w * w).sum(axis=1))
+        # the largest |Phi_j - ref_g| over the rows that enter the products: |r_j| is at most
+        # |w| times it, and the spread between two rewards at most twice it
+        radius = np.sqrt(_row_norms_sq(feats, offs, used_sets, per_set).max())
+        reach = beta * radius * wnorm  # NaN or inf for overflowing weights: second form
+    free = np.flatnonzero(reach <= _SHIFT_FREE_BOUND)
+    groups: list[tuple[np.ndarray | None, bool]]
+    if free.size == h:
+        groups = [(None, True)]
+    else:
+        groups = [(free, True), (np.flatnonzero(~(reach <= _SHIFT_FREE_BOUND)), False)]
+    with np.errstate(invalid="ignore", over="ignore"):
+        for idx, shift_free in groups:
+            wg = w if idx is None else w[idx]
+            if wg.shape[0] == 0:
+                continue
+            gg, sg = _parts_of(wg, feats, cs, rows, used_sets, per_set, width, buf, beta,
+                               shift_free, 2.0 * beta * radius)  # fmt: skip
+            if idx is None:
+                gap, spread = gg, sg
+            else:
+                gap[idx], spread[idx] = gg, sg
+    if np.any(np.isnan(gap)) or not np.all(np.isfinite(spread)):
+        raise NumericalError(
+            "log-likelihood is not finite: a reward theta . Phi overflows float64 "
+            "(inputs are out of the supported range)"
+        )
+    return gap, spread
+
+
+def _row_norms_sq(
+    feats: np.ndarray, offs: np.ndarray, used_sets: np.ndarray, per_set: bool
+) -> np.ndarray:
+    """Squared norms of the rows of the used sets (all rows for the segmented layout)."""
+    if not per_set:
+        return np.einsum("ij,ij->i", feats, feats)
+    return np.concatenate(
+        [np.einsum("ij,ij->i", f, f) for f in (feats[offs[g] : offs[g + 1]] for g in used_sets)]
+    )
+
+
+def _parts_of(
+    w: np.ndarray,
+    feats: np.ndarray,
+    cs: ChoiceSets,
+    rows: np.ndarray,
+    used_sets: np.ndarray,
+    per_set: bool,
+    width: int,
+    buf: np.ndarray,
+    beta: float,
+    shift_free: bool,
+    reach_per_norm: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(gap, spread)`` of :func:`loglik_parts` for the hypotheses ``w``, all in one form."""
+    h = w.shape[0]
+    used = cs.demos_per_set > 0
+    n = cs.demos_per_set[used].astype(np.float64)
+    gap = np.empty(h)
+    spread = np.empty(h)
     # blocks of at least two rows: a one-row product takes BLAS's matrix-vector path, whose
     # rounding differs from the matrix-matrix kernel (a lone last row joins the block before)
     step = max(2, min(h, _DISCRETE_BLOCK_ENTRIES // max(width, 1)))
     bounds = [*range(0, h, step), h]
     if len(bounds) > 2 and bounds[-1] - bounds[-2] == 1:
         del bounds[-2]
-    buf = np.empty((step + 1) * width)
-    # |r_j - r_l| <= ||w|| * diameter of the set: where beta * ||w|| * diameter stays above
-    # _EXP_FLOOR no exponent can fall below it and the clipping pass is skipped
-    with np.errstate(invalid="ignore", over="ignore"):
+    if shift_free:
+        # the demonstrations' own rewards, without beta (gap = their sum); the products
+        # below take beta * w, so their entries are the exponents themselves
+        gap[:] = (w @ feats[rows].T).sum(axis=1)
+        wb = w if beta == 1.0 else beta * w
+    else:
         wnorm = np.sqrt((w * w).sum(axis=1))
-        diam = 0.0  # the largest set diameter (all rows together bound it for many sets)
-        for a, b in ((offs[g], offs[g + 1]) for g in used_sets) if per_set else [(0, None)]:
-            f = feats[a:b]
-            diam = max(diam, 2.0 * float(np.sqrt(((f - f.mean(axis=0)) ** 2).sum(axis=1).max())))
-        reach_of_w = beta * diam
-    with np.errstate(invalid="ignore", over="ignore"):
-        for lo, hi in itertools.pairwise(bounds):
-            clip = not reach_of_w * float(wnorm[lo:hi].max()) < -_EXP_FLOOR  # True for NaN
+    for lo, hi in itertools.pairwise(bounds):
+        if shift_free:
+            s = _shift_free_sums(wb[lo:hi], feats, cs, used_sets, per_set, buf)
+        else:
+            # beta (r_j - max r) >= -beta |w| * 2 radius: clip only where that can pass -700
+            clip = not reach_per_norm * float(wnorm[lo:hi].max()) < -_EXP_FLOOR  # True for NaN
             if per_set:
                 m, s, rd = _per_set_sums(w[lo:hi], feats, cs, rows, used_sets, buf, beta, clip)
             else:
@@ -238,13 +319,35 @@ def loglik_parts(
                 rd = r[:, rows]  # (h_block, N) each demonstration's own reward
                 m, s = _segmented_sums(r, cs, beta, clip)
             gap[lo:hi] = (rd - m[:, cs.demo_set]).sum(axis=1)
-            spread[lo:hi] = np.log(s[:, used]) @ n
-    if np.any(np.isnan(gap)) or not np.all(np.isfinite(spread)):
-        raise NumericalError(
-            "log-likelihood is not finite: a reward theta . Phi overflows float64 "
-            "(inputs are out of the supported range)"
-        )
+        spread[lo:hi] = np.log(s[:, used]) @ n
     return gap, spread
+
+
+def _shift_free_sums(
+    wb: np.ndarray,
+    feats: np.ndarray,
+    cs: ChoiceSets,
+    used_sets: np.ndarray,
+    per_set: bool,
+    buf: np.ndarray,
+) -> np.ndarray:
+    """``(h_block, G)`` sums ``sum_{C_g} exp(wb . Phi)`` (unused sets hold 1), for weights
+    ``wb = beta * w`` whose exponents are known to stay within ``+-_SHIFT_FREE_BOUND``."""
+    hb = wb.shape[0]
+    if not per_set:
+        r = buf[: hb * feats.shape[0]].reshape(hb, feats.shape[0])
+        np.matmul(wb, feats.T, out=r)
+        np.exp(r, out=r)
+        return np.add.reduceat(r, cs.offsets[:-1], axis=1)
+    s = np.ones((hb, cs.num_sets))
+    offs = cs.offsets
+    for g in used_sets:
+        a, b = int(offs[g]), int(offs[g + 1])
+        r = buf[: hb * (b - a)].reshape(hb, b - a)
+        np.matmul(wb, feats[a:b].T, out=r)
+        np.exp(r, out=r)
+        s[:, g] = r.sum(axis=1)
+    return s
 
 
 def _per_set_sums(
