@@ -118,3 +118,19 @@ def test_windowed_sum_equals_every_factor_at_every_node(rho: float, scale: float
         got = _log_p_one(z, rho)
         ref = _log_p_one_direct(z, rho)
         np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-11)
+
+
+def test_decaying_sums_match_the_sequential_recurrence():
+    """The blocked closed form of y[q] = e^-h (x[q] + y[q-1]) equals the plain recurrence."""
+    from choiceset._robust import _decaying_sums
+
+    rng = np.random.default_rng(5)
+    for q, h in ((1, 0.2), (7, 0.2), (400, 0.05), (1500, 0.3)):
+        x = rng.exponential(size=(q, 3)) * np.exp(5 * rng.normal(size=(q, 3)))
+        ref = np.empty_like(x)
+        prev = np.zeros(3)
+        e = np.exp(-h)
+        for i in range(q):
+            prev = e * x[i] + e * prev
+            ref[i] = prev
+        np.testing.assert_allclose(_decaying_sums(x, h), ref, rtol=1e-13, atol=0)

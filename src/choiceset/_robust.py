@@ -110,7 +110,6 @@ def _log_p_one(z: np.ndarray, rho: float) -> np.ndarray:
     h = _step(rho)
     if m * (m * -math.log1p(-rho) + _DIGITS + 4.0) / h <= 5e3:  # small sets: every node
         return _log_p_one_direct(z, rho)
-    from scipy.signal import lfilter
     from scipy.special import logsumexp
 
     log1m = math.log1p(-rho)
@@ -151,12 +150,40 @@ def _log_p_one(z: np.ndarray, rho: float) -> np.ndarray:
     tail = np.where(far, v * np.exp(np.where(far, -(qlo - (q_n - 1)) * h, 0.0)), 0.0).sum(axis=0)
     x = w[1:][::-1].copy()  # W(q + 1) for q = Q-1 .. 0
     x[0] += tail * math.exp(h)  # so that D(Q - 1) = tail
-    e = math.exp(-h)
-    d_rev = lfilter([e], [1.0, -e], x, axis=0)
+    d_rev = _decaying_sums(x, h)
     logf -= rho * d_rev[::-1]
     g = (s - np.exp(s))[:, None] + logf
     out = logsumexp(g, axis=0) + math.log(h)
     return np.asarray(np.minimum(out, 0.0))  # a probability: rounding above 0 is clipped
+
+
+#: Length of the blocks of :func:`_decaying_sums`, in units of the decay: within a block the
+#: weights e^{h j} grow to at most e^30, so the positive partial sums lose nothing to range.
+_DECAY_BLOCK = 30.0
+
+
+def _decaying_sums(x: np.ndarray, h: float) -> np.ndarray:
+    """``y[q] = e^{-h} (x[q] + y[q - 1])`` along axis 0 (``y[-1] = 0``), for ``x >= 0``.
+
+    The first-order recurrence in closed form, block by block: ``y[a + i] = e^{-h (i + 1)}
+    (y[a - 1] + sum_{j <= i} e^{h j} x[a + j])``; one cumulative sum per block of ``30 / h``
+    nodes (all terms positive, so no cancellation; the same values as a sequential filter to
+    a few ulps). NumPy only: ``scipy.signal.lfilter`` would cost a 0.35 s import per process.
+    """
+    q = x.shape[0]
+    y = np.empty_like(x)
+    span = max(1, int(_DECAY_BLOCK / h))
+    grow = np.exp(h * np.arange(span))[:, None]
+    decay = np.exp(-h * np.arange(1, span + 1))[:, None]
+    carry = np.zeros(x.shape[1:])
+    for a in range(0, q, span):
+        b = min(q, a + span)
+        part = np.cumsum(x[a:b] * grow[: b - a], axis=0)
+        part += carry
+        part *= decay[: b - a]
+        y[a:b] = part
+        carry = part[-1]
+    return y
 
 
 def _log_p_one_direct(z: np.ndarray, rho: float) -> np.ndarray:
