@@ -172,7 +172,10 @@ def run_experiment(
             ]
         store.write_manifest(manifest)
         try:
-            for key, cell, result in _iterate(todo, spec.plugins, engine, jobs, address, progress):
+            lock = store.lock_fds()
+            for key, cell, result in _iterate(
+                todo, spec.plugins, engine, jobs, address, progress, lock
+            ):
                 store.write_cell(cell, result)
                 computed.add(key)
             table, metas = store.consolidate(keys)
@@ -273,19 +276,26 @@ def _iterate(
     jobs: int,
     address: str | None,
     show: bool,
+    close_fds: tuple[int, ...] = (),
 ) -> Iterator[tuple[str, dict, dict]]:
     if not todo:
         return
-    with _progress(len(todo), show) as advance:
-        if engine == "ray":
-            source = _run_ray(todo, plugins, jobs, address)
-        elif jobs == 1:
-            source = ((k, c, _execute_single_threaded(c, plugins)) for k, c in todo)
-        else:
-            source = _run_pool(todo, plugins, jobs)
-        for item in source:
-            yield item
-            advance()
+    # a forking pool starts its workers before the progress bar starts its refresh thread
+    pool = _start_pool(jobs, plugins, close_fds) if engine != "ray" and jobs > 1 else None
+    try:
+        with _progress(len(todo), show) as advance:
+            if engine == "ray":
+                source = _run_ray(todo, plugins, jobs, address)
+            elif pool is None:
+                source = ((k, c, _execute_single_threaded(c, plugins)) for k, c in todo)
+            else:
+                source = _run_pool(pool, todo, plugins, jobs)
+            for item in source:
+                yield item
+                advance()
+    finally:
+        if pool is not None:  # after _run_pool's own shutdown this finds nothing left to stop
+            _stop_pool(pool)
 
 
 def _watch_parent(parent: int) -> None:  # pragma: no cover - runs in workers
@@ -295,10 +305,18 @@ def _watch_parent(parent: int) -> None:  # pragma: no cover - runs in workers
             os._exit(1)  # the run was killed: do not keep computing orphaned cells
 
 
-def _worker_init(parent: int, plugins: tuple[str, ...]) -> None:  # pragma: no cover - worker
+def _worker_init(
+    parent: int, plugins: tuple[str, ...], inherited_fds: tuple[int, ...] = ()
+) -> None:  # pragma: no cover - runs in workers
     # Ctrl-C reaches the whole process group: the parent saves what finished and stops the
     # workers; a worker must not die printing its own traceback
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a forked worker inherits the parent's SIGTERM handler (which raises RunInterrupt): the
+    # parent's terminate() must end the worker
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    for fd in inherited_fds:  # e.g. the results folder's lock: only the parent holds it
+        with contextlib.suppress(OSError):
+            os.close(fd)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     from ._cells import import_plugins
 
@@ -341,18 +359,43 @@ def _execute_single_threaded(cell: dict, plugins: tuple[str, ...]) -> dict:
         return execute_cell(cell, plugins)
 
 
-def _run_pool(
-    todo: list[tuple[str, dict]], plugins: tuple[str, ...], jobs: int
-) -> Iterator[tuple[str, dict, dict]]:
-    ctx = multiprocessing.get_context("spawn")
-    queue = list(reversed(todo))
+def start_method() -> str:
+    """How the local pool starts workers: ``"fork"`` on Linux while this process runs no other
+    thread, else ``"spawn"``.
+
+    A forked worker starts in milliseconds with every module the parent imported; a spawned
+    one starts a fresh interpreter and imports numpy, scipy and choiceset again (0.3-0.5 s per
+    worker, most of the serial part of a short run). Forking a process that runs other threads
+    can copy a lock held by one of them, so then (and off Linux) workers are spawned.
+    """
+    if sys.platform.startswith("linux") and threading.active_count() == 1:
+        return "fork"
+    return "spawn"
+
+
+def _start_pool(
+    jobs: int, plugins: tuple[str, ...], close_fds: tuple[int, ...] = ()
+) -> ProcessPoolExecutor:
+    """A pool of ``jobs`` single-threaded workers (started now when forking); a forked worker
+    first closes its copies of ``close_fds`` (the results folder's lock stays the parent's)."""
+    method = start_method()
+    ctx = multiprocessing.get_context(method)
     with _single_threaded_children():
         pool = ProcessPoolExecutor(
             max_workers=jobs,
             mp_context=ctx,
             initializer=_worker_init,
-            initargs=(os.getpid(), plugins),
+            initargs=(os.getpid(), plugins, close_fds),
         )
+        if method == "fork":  # forks every worker now, while no other thread runs here
+            pool.submit(os.getpid).result()
+    return pool
+
+
+def _run_pool(
+    pool: ProcessPoolExecutor, todo: list[tuple[str, dict]], plugins: tuple[str, ...], jobs: int
+) -> Iterator[tuple[str, dict, dict]]:
+    queue = list(reversed(todo))
     pending: dict[Any, tuple[str, dict]] = {}
     clean = False
     try:
@@ -384,7 +427,7 @@ def _run_pool(
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
     """Cancel queued cells and stop the workers now (do not wait for running cells)."""
-    processes = list(getattr(pool, "_processes", {}).values())
+    processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in processes:
         with contextlib.suppress(Exception):

@@ -275,6 +275,10 @@ class ResultsStore:
             raise ConfigError(f"{self.folder}: another run is writing to this folder") from None
         self._lock_fh = fh
 
+    def lock_fds(self) -> tuple[int, ...]:
+        """File descriptors of the held lock (a forked worker closes its copies)."""
+        return () if self._lock_fh is None else (self._lock_fh.fileno(),)
+
     def _unlock(self) -> None:
         if self._lock_fh is not None:
             self._lock_fh.close()
