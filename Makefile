@@ -27,7 +27,7 @@ lint: $(BIN)/activate
 
 bench: $(BIN)/activate
 	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
-	$(BIN)/python benchmarks/run_all.py
+	$(BIN)/python benchmarks/run_all.py --nuts --all
 
 # Regenerate the figures shown in docs/ from a fresh quick reproduction
 docs-figures: $(BIN)/activate

@@ -178,10 +178,11 @@ def _lse_anchor(demos: np.ndarray, feats: np.ndarray, hyps: np.ndarray, beta: fl
     return ll - (top + np.log(np.exp(ll - top).sum()))
 
 
-def _floor(hyps: np.ndarray, feats: np.ndarray) -> None:
-    """One blocked GEMM (2 MiB reused buffer) plus exp of every entry (inputs ~N(0, 1))."""
+def _floor(hyps: np.ndarray, feats: np.ndarray, block_entries: int = 1 << 18) -> None:
+    """One blocked GEMM (reused buffer of ``block_entries`` floats, 2 MiB by default) plus the
+    in-place exp of every entry (inputs ~N(0, 1)): no max, no sum, no log."""
     h, m = hyps.shape[0], feats.shape[0]
-    step = max(2, (1 << 18) // m)
+    step = max(2, block_entries // m)
     buf = np.empty(step * m)
     for lo in range(0, h, step):
         hi = min(h, lo + step)
@@ -210,7 +211,8 @@ def bench_anchors(repeats: int, seed: int) -> list:
                           - discrete_posterior(demos, feats, hyps, beta).log_probs))
         )  # fmt: skip
         fns = {
-            "floor": lambda w=hyps, f=bench_feats: _floor(w, f),
+            "floor_2MiB": lambda w=hyps, f=bench_feats: _floor(w, f, 1 << 18),
+            "floor_8MiB": lambda w=hyps, f=bench_feats: _floor(w, f, 1 << 20),
             "numpy_lse": lambda d=demos, f=feats, w=hyps, b=beta: _lse_anchor(d, f, w, b),
             "shared": lambda d=demos, f=feats, w=hyps, b=beta: discrete_posterior(d, f, w, b),
             "per_demo": lambda d=demos_pd, f=sets, w=hyps, b=beta: discrete_posterior(d, f, w, b),
@@ -222,14 +224,28 @@ def bench_anchors(repeats: int, seed: int) -> list:
                 fn()
                 times[name].append(time.perf_counter() - t0)
         med = {name: float(np.median(t)) for name, t in times.items()}
+        # the floor is the faster of the two block sizes (their medians, same run)
+        med["floor"] = min(med["floor_2MiB"], med["floor_8MiB"])
+        spread = {name: [float(min(t)), float(max(t))] for name, t in times.items()}
+        # the research loop, timed on a few hypotheses and extrapolated per element
+        h_loop = 3 if repeats <= 5 else 6
+        t0 = time.perf_counter()
+        loop_posterior(demos, feats, hyps[:h_loop], beta)
+        loop_s = (time.perf_counter() - t0) / h_loop * h
         rows.append(
             {
                 "data": label,
                 **ANCHOR_SHAPE,
                 "beta": beta,
+                "repeats": repeats,
                 "exp_inputs_below_-708": below,
                 "max_abs_logprob_diff_vs_numpy": err,
                 "seconds": med,
+                "min_max_seconds": spread,
+                "loop_seconds_extrapolated": loop_s,
+                "loop_hypotheses_timed": h_loop,
+                "loop_over_shared": loop_s / med["shared"],
+                "loop_over_floor": loop_s / med["floor"],
                 "shared_over_floor": med["shared"] / med["floor"],
                 "per_demo_over_floor": med["per_demo"] / med["floor"],
                 "per_demo_over_shared": med["per_demo"] / med["shared"],
@@ -286,25 +302,36 @@ def _print(result: dict) -> None:
             f"{r['time_over_floor']:.1f}x",
         )
     console.print(t2)
+    console.print(anchor_table(result["anchors"]))
+
+
+def anchor_table(anchors: list[dict]) -> Any:
+    """The anchors at H 1000, M 10^4, k 16 as a rich table (also used by ``run_all.py``)."""
+    from rich.table import Table
+
     t3 = Table(
-        title="anchors at H 1000, M 10^4, k 16, N 5 (medians of interleaved repeats; goals: "
-        "shared <= 1.2x floor, per-demo <= 1.5x shared)"
+        title="discrete posterior, H 1000, M 10^4, k 16, N 5 (medians of "
+        f"{anchors[0].get('repeats', '?')} interleaved repeats; floor = the faster of the "
+        "2 / 8 MiB GEMM + exp; goals: shared <= 1.2x floor, per-demo <= 1.5x shared)"
     )
-    for col in ("data", "exp in < -708", "floor", "numpy LSE", "shared", "per-demo",
-                "shared/floor", "per-demo/floor", "per-demo/shared", "numpy/shared"):  # fmt: skip
+    for col in ("data", "exp in < -708", "floor 2 / 8 MiB", "numpy LSE", "shared", "per-demo",
+                "loop (extrap.)", "shared/floor", "per-demo/shared", "numpy/shared",
+                "loop/shared"):  # fmt: skip
         t3.add_column(col, justify="right")
-    for r in result["anchors"]:
+    for r in anchors:
         sec = r["seconds"]
         t3.add_row(
             r["data"],
             f"{100 * r['exp_inputs_below_-708']:.1f} %",
-            *(f"{sec[n] * 1e3:.1f} ms" for n in ("floor", "numpy_lse", "shared", "per_demo")),
+            f"{sec['floor_2MiB'] * 1e3:.1f} / {sec['floor_8MiB'] * 1e3:.1f} ms",
+            *(f"{sec[n] * 1e3:.1f} ms" for n in ("numpy_lse", "shared", "per_demo")),
+            f"{r['loop_seconds_extrapolated']:.2f} s",
             f"{r['shared_over_floor']:.2f}x",
-            f"{r['per_demo_over_floor']:.2f}x",
             f"{r['per_demo_over_shared']:.2f}x",
             f"{r['numpy_over_shared']:.2f}x",
+            f"{r['loop_over_shared']:.0f}x",
         )
-    console.print(t3)
+    return t3
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -315,7 +342,28 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument(
         "--loop-cap", type=int, default=None, help="max reward evaluations of the loop per cell"
     )
+    parser.add_argument(
+        "--anchors-only", action="store_true", help="only the H 1000, M 10^4, k 16 anchors"
+    )
+    parser.add_argument("--repeats", type=int, default=None, help="interleaved anchor repeats")
     args = parser.parse_args(argv)
+    machine = {
+        "platform": platform.platform(),
+        "numpy": np.__version__,
+        "cpu_count": os.cpu_count(),
+        "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+    }
+    anchor_repeats = args.repeats or (5 if args.quick else 15)
+    if args.anchors_only:
+        result = {"machine": machine, "anchors": bench_anchors(anchor_repeats, args.seed)}
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2))
+        from rich.console import Console
+
+        Console(width=max(Console().width, 150)).print(anchor_table(result["anchors"]))
+        print(f"wrote {out}")
+        return result
     if args.quick:
         grid = {"H": [6, 100], "M": [100, 1000], "k": [2, 16]}
         cap, repeats = args.loop_cap or 20_000, 2
@@ -325,12 +373,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         cap, repeats = args.loop_cap or 200_000, 3
         bw_args = {"nbytes": 128 << 20, "m": 1_000_000, "k": 16, "hs": [1, 6, 100]}
     result = {
-        "machine": {
-            "platform": platform.platform(),
-            "numpy": np.__version__,
-            "cpu_count": os.cpu_count(),
-            "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
-        },
+        "machine": machine,
         "settings": {
             "quick": args.quick,
             "loop_cap": cap,
@@ -342,7 +385,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "vs_loop": bench_vs_loop(grid, cap, repeats, args.seed),
         "loop_check": _correctness(args.seed),
         "bandwidth": bench_bandwidth(repeats=repeats, seed=args.seed, **bw_args),
-        "anchors": bench_anchors(5 if args.quick else 15, args.seed),
+        "anchors": bench_anchors(anchor_repeats, args.seed),
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import tempfile
 import time
@@ -32,6 +33,14 @@ def _instrument() -> dict[str, float]:
 
     marks: dict[str, float] = {}
     iterate, consolidate = _engine._iterate, _store.ResultsStore.consolidate
+    start_pool = _engine._start_pool
+
+    def timed_start_pool(*a: Any, **kw: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return start_pool(*a, **kw)
+        finally:
+            marks["pool_start_s"] = time.perf_counter() - t0
 
     def timed_iterate(*a: Any, **kw: Any) -> Any:
         marks["iter_start"] = time.perf_counter()
@@ -52,8 +61,47 @@ def _instrument() -> dict[str, float]:
             marks["consolidate_s"] = time.perf_counter() - t0
 
     _engine._iterate = timed_iterate  # type: ignore[assignment]
+    _engine._start_pool = timed_start_pool  # type: ignore[assignment]
     _store.ResultsStore.consolidate = timed_consolidate  # type: ignore[method-assign]
     return marks
+
+
+#: The issue's goal for ``--jobs 2`` against ``--jobs 1`` on 2 cores, specs of >= 10 cells.
+GOAL_SPEEDUP = 1.85
+
+
+def engine_table(out: dict) -> Any:
+    """The jobs table of one benchmark run (also printed by ``run_all.py``)."""
+    from rich.table import Table
+
+    base = min(out["runs"], key=int)
+    t = Table(
+        title=f"experiment engine: {out['spec']} / {out['task']}, {out['cells']} cells, medians "
+        f"of {out.get('repeats', '?')} alternating runs; workers start by "
+        f"{out.get('start_method', '?')}; goal: jobs 2 >= {GOAL_SPEEDUP:g}x jobs 1 on 2 cores"
+    )
+    for col in ("jobs", "wall s (min-max)", "speed-up (paired)", "before cells", "pool start",
+                "first result +", "after cells", "cells s vs cell walls / jobs",
+                "cell slowdown", "engine-bound speed-up", "goal met"):  # fmt: skip
+        t.add_column(col, justify="right")
+    for jobs, run in sorted(out["runs"].items(), key=lambda kv: int(kv[0])):
+        ph = run["phases_s"]
+        paired = run.get("paired_speedups")
+        t.add_row(
+            str(jobs),
+            f"{run['wall_s']:.1f} ({min(run['walls_s']):.1f}-{max(run['walls_s']):.1f})",
+            f"x{run['speedup']:.2f}"
+            + (f" ({', '.join(f'{v:.2f}' for v in paired)})" if paired else ""),
+            f"{ph['before_cells_s']:.2f}",
+            f"{ph.get('pool_start_s', 0.0):.2f}",
+            f"{ph['first_result_overhead_s']:.2f}",
+            f"{ph['after_cells_s']:.2f}",
+            f"{ph['cells_s']:.1f} vs {run['cell_wall_sum_s'] / int(jobs):.1f}",
+            f"x{run['cell_slowdown']:.2f}",
+            "-" if str(jobs) == str(base) else f"x{run['engine_bound_speedup']:.2f}",
+            "-" if str(jobs) == str(base) else ("yes" if run["speedup"] >= GOAL_SPEEDUP else "no"),
+        )
+    return t
 
 
 def main() -> None:
@@ -68,9 +116,11 @@ def main() -> None:
     )
     ap.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--json", action="store_true", help="print JSON instead of text")
+    ap.add_argument("--out", default=None, help="also write the JSON to this file")
     args = ap.parse_args()
 
     from choiceset.experiments import load_spec, run_experiment
+    from choiceset.experiments._engine import start_method
 
     marks = _instrument()
 
@@ -83,18 +133,26 @@ def main() -> None:
         else tuple(sorted(args.rationalities)),
         tasks=tuple(t for t in spec.tasks if t.id == args.task),
     )
-    out: dict = {"spec": args.spec, "task": args.task, "cells": args.repetitions, "runs": {}}
+    out: dict = {
+        "spec": args.spec,
+        "task": args.task,
+        "cells": args.repetitions,
+        "repeats": args.repeats,
+        "runs": {},
+    }
     tables = []
     samples: dict[int, list[dict]] = {j: [] for j in args.jobs}
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(args.repeats):
             for jobs in args.jobs:
                 marks.clear()
+                load_before = os.getloadavg()[0]
                 t0 = time.perf_counter()
                 r = run_experiment(
                     spec, jobs=jobs, output=Path(tmp) / f"j{jobs}-{rep}", progress=False
                 )
                 t1 = time.perf_counter()
+                load_after = os.getloadavg()[0]
                 per_cell = list(r.manifest["timings"]["per_cell"].values())
                 split = {}
                 for k in ("generate", "plan", "infer", "simulate"):
@@ -108,6 +166,7 @@ def main() -> None:
                     "cells_s": marks["iter_end"] - marks["iter_start"],
                     "consolidate_s": marks["consolidate_s"],
                     "after_cells_s": t1 - marks["iter_end"],
+                    "pool_start_s": marks.get("pool_start_s", 0.0),
                 }
                 samples[jobs].append(
                     {
@@ -116,6 +175,7 @@ def main() -> None:
                         "cell_wall_sum_s": sum(c["wall_s"] for c in per_cell),
                         "split_s": split,
                         "phases_s": phases,
+                        "load_1min": [load_before, load_after],
                     }
                 )
                 if rep == 0:
@@ -132,6 +192,7 @@ def main() -> None:
             k: statistics.median(x["phases_s"][k] for x in runs) for k in runs[0]["phases_s"]
         }
         med["walls_s"] = [x["wall_s"] for x in runs]
+        med["load_1min"] = [x["load_1min"] for x in runs]
         out["runs"][jobs] = med
     base_run = out["runs"][args.jobs[0]]
     base = base_run["wall_s"]
@@ -143,16 +204,28 @@ def main() -> None:
         serial = run["wall_s"] - run["phases_s"]["cells_s"]
         run["engine_bound_speedup"] = base / (serial + base_run["cell_wall_sum_s"] / jobs)
         run["cell_slowdown"] = run["cell_wall_sum_s"] / base_run["cell_wall_sum_s"]
+    if len(args.jobs) > 1:  # paired ratios: run rep of the first job count over the same rep
+        for jobs in args.jobs[1:]:
+            out["runs"][jobs]["paired_speedups"] = [
+                a["wall_s"] / b["wall_s"]
+                for a, b in zip(samples[args.jobs[0]], samples[jobs], strict=True)
+            ]
+    out["start_method"] = start_method()
+    out["cpu_count"] = os.cpu_count()
     out["identical_tables"] = all(t.equals(tables[0]) for t in tables)
     out["differing_columns"] = sorted(
         {c for t in tables[1:] for c in t.columns if not t[c].equals(tables[0][c])}
     )
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(out, indent=2))
     if args.json:
         print(json.dumps(out, indent=2))
         return
     print(
         f"{args.spec} / {args.task}: {args.repetitions} cells, {spec.n_demos} demos, "
-        f"betas {list(spec.rationalities)}, medians of {args.repeats} alternating run(s)"
+        f"betas {list(spec.rationalities)}, medians of {args.repeats} alternating run(s); "
+        f"workers start by {out['start_method']}; {os.cpu_count()} cores"
     )
     for jobs, run in out["runs"].items():
         split = ", ".join(f"{k} {v:.2f}s" for k, v in run["split_s"].items())
@@ -161,7 +234,16 @@ def main() -> None:
         print(
             f"  jobs={jobs}: wall {run['wall_s']:.1f}s, speed-up x{run['speedup']:.2f}, "
             f"per cell {run['cell_wall_s']:.2f}s ({split})\n"
-            f"          serial part: before cells {ph['before_cells_s']:.2f}s, first result "
+            f"          walls {', '.join(f'{w:.1f}' for w in run['walls_s'])}s, "
+            f"1-min load before/after {', '.join(f'{a:.1f}/{b:.1f}' for a, b in run['load_1min'])}"
+            + (
+                f", paired speed-ups {', '.join(f'x{v:.2f}' for v in run['paired_speedups'])}"
+                if "paired_speedups" in run
+                else ""
+            )
+            + "\n"
+            f"          serial part: before cells {ph['before_cells_s']:.2f}s, pool start "
+            f"{ph['pool_start_s']:.2f}s, first result "
             f"+{ph['first_result_overhead_s']:.2f}s (spawn, imports, warm-up), after cells "
             f"{ph['after_cells_s']:.2f}s (consolidate {ph['consolidate_s']:.2f}s); cells "
             f"{ph['cells_s']:.1f}s vs sum of cell walls / jobs {ideal:.1f}s\n"

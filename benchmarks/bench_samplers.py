@@ -48,6 +48,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -262,6 +263,21 @@ def _jax_logdensity(demos, feats, beta):
     return logdensity
 
 
+#: NUTS runs of ``--nuts`` (label, library, dense mass, key); ``--issue`` keeps the ones in
+#: :data:`ISSUE_NUTS` (the second BlackJAX call reuses the compiled function; NumPyro re-traces
+#: part of it on a second call, which is why its first call is the one kept).
+NUTS_RUNS = (
+    ("blackjax-nuts (+compile)", "blackjax", False, 0),
+    ("blackjax-nuts", "blackjax", False, 1),
+    ("numpyro-nuts (+compile)", "numpyro", False, 0),
+    ("numpyro-nuts", "numpyro", False, 1),
+    ("numpyro-nuts-dense (+compile)", "numpyro", True, 0),
+    ("numpyro-nuts-dense", "numpyro", True, 1),
+)
+ISSUE_NUTS = ("blackjax-nuts (+compile)", "blackjax-nuts", "numpyro-nuts-dense (+compile)")
+SELECTED_NUTS: tuple[str, ...] = tuple(r[0] for r in NUTS_RUNS)
+
+
 def _bench_nuts(k, m, beta, demos, feats, ref, quick) -> list[dict]:
     rows: list[dict] = []
     try:
@@ -298,6 +314,8 @@ def _bench_nuts(k, m, beta, demos, feats, ref, quick) -> list[dict]:
             return np.asarray(pos), float(np.mean(np.asarray(acc)))
 
         for label, key in (("blackjax-nuts (+compile)", 0), ("blackjax-nuts", 1)):
+            if label not in SELECTED_NUTS:
+                continue
             t0 = time.perf_counter()
             pos, acc = run_blackjax(jax.random.PRNGKey(key))
             sec = time.perf_counter() - t0
@@ -320,6 +338,8 @@ def _bench_nuts(k, m, beta, demos, feats, ref, quick) -> list[dict]:
             )
             name = "numpyro-nuts" + ("-dense" if dense else "")
             for label, key in ((name + " (+compile)", 0), (name, 1)):
+                if label not in SELECTED_NUTS:
+                    continue
                 init = 0.1 * np.random.default_rng(key).standard_normal((chains, k))
                 t0 = time.perf_counter()
                 mc.run(
@@ -335,6 +355,138 @@ def _bench_nuts(k, m, beta, demos, feats, ref, quick) -> list[dict]:
     except ImportError:
         pass
     return rows
+
+
+# -- the issue's five regimes against the anchors, with repeats ------------------------------
+#: (k, M, beta) of the performance goals: ours >= 10x the best converged anchor, and at
+#: k 16, M 10^4, beta 10 also under 20 s of wall time.
+ISSUE_ROWS = ((4, 100, 1.0), (16, 100, 10.0), (4, 10_000, 1.0), (16, 10_000, 10.0),
+              (16, 1_000_000, 1.0))  # fmt: skip
+GOAL_RATIO = 10.0
+GOAL_WALL = {(16, 10_000, 10.0): 20.0}
+OURS = ("auto", "auto-budget")
+NUMPY_ANCHORS = ("rwmh", "mh")  # 64-chain NumPy random-walk MH; the paper's one-chain MH
+
+
+def _ok(r: dict) -> bool:
+    return bool(r["converged"] and r["within_3_mcse"])
+
+
+def _issue_plan(m: int) -> dict[str, dict]:
+    plan = {name: opts for name, opts in _plan(m, quick=False).items()
+            if name in OURS or name in NUMPY_ANCHORS}  # fmt: skip
+    if m > 10_000:  # a short 64-chain RWMH for scale (1000 + 1000 steps would take minutes)
+        plan["rwmh"] = dict(num_chains=64, num_samples=200, warmup=200)
+    return plan
+
+
+def bench_issue(repeats: int, nuts: bool, big_repeats: int = 1) -> tuple[list[dict], list[dict]]:
+    """Every row of :data:`ISSUE_ROWS`: ours and the NumPy anchors ``repeats`` times
+    interleaved (seeds 1..repeats; ``big_repeats`` at M = 10^6), the NUTS anchors once."""
+    rows: list[dict] = []
+    summary: list[dict] = []
+    for k, m, beta in ISSUE_ROWS:
+        demos, feats = synthetic_posterior(k, m, beta, seed=0)
+        problem = describe_problem(k, m, beta, demos, feats)
+        print(problem, flush=True)
+        # reference: 4x longer HMC (2x longer auto at M = 10^6), another seed
+        ref_method, times = ("hmc", 4) if m <= 10_000 else ("auto", 2)
+        rp = dict(_plan(m, False)[ref_method])
+        rp["num_samples"] *= times
+        ref = _run(demos, feats, beta, ref_method, 999, **rp)
+        plan = _issue_plan(m)
+        block: list[dict] = []
+        for rep in range(repeats if m <= 10_000 else big_repeats):
+            for method, opts in plan.items():
+                res = _run(demos, feats, beta, method, 1 + rep, **opts)
+                block.append(_row(k, m, beta, method, res, ref, repeat=rep))
+        if nuts and m <= 10_000:
+            block.extend(_bench_nuts(k, m, beta, demos, feats, ref, quick=True))
+        for r in block:
+            r["problem"] = problem
+        _print(block)
+        rows.extend(block)
+        summary.append(_summarise(k, m, beta, block, problem))
+    return rows, summary
+
+
+def _summarise(k: int, m: int, beta: float, block: list[dict], problem: str) -> dict:
+    by: dict[str, list[dict]] = {}
+    for r in block:
+        by.setdefault(r["method"], []).append(r)
+    med = {}
+    for name, rs in by.items():
+        ess_s = [r["ess_per_second"] for r in rs]
+        med[name] = {
+            "resolved": rs[0]["resolved"],
+            "ess_per_second": float(np.median(ess_s)),
+            "ess_per_second_min_max": [float(min(ess_s)), float(max(ess_s))],
+            "wall_s": float(np.median([r["seconds"] for r in rs])),
+            "wall_s_max": float(max(r["seconds"] for r in rs)),
+            "rhat_max": float(max(r["rhat"] for r in rs)),
+            "ok": sum(_ok(r) for r in rs),
+            "runs": len(rs),
+            "stopped_by": rs[0].get("stopped_by"),
+        }
+    anchors = {n: v for n, v in med.items() if n not in OURS}
+    converged = {n: v for n, v in anchors.items() if 2 * v["ok"] > v["runs"]}
+    pool = converged or anchors
+    best = max(pool, key=lambda n: pool[n]["ess_per_second"])
+    out = {"k": k, "M": m, "beta": beta, "problem": problem, "methods": med,
+           "best_anchor": best, "best_anchor_converged": bool(converged)}  # fmt: skip
+    for name in OURS:
+        if name in med:
+            ratio = med[name]["ess_per_second"] / pool[best]["ess_per_second"]
+            wall_goal = GOAL_WALL.get((k, m, beta))
+            out[f"{name}_ratio"] = ratio
+            out[f"{name}_meets_goal"] = bool(
+                ratio >= GOAL_RATIO
+                and 2 * med[name]["ok"] > med[name]["runs"]
+                and (wall_goal is None or med[name]["wall_s"] < wall_goal)
+            )
+    return out
+
+
+def summary_table(summary: list[dict], repeats: str = "") -> Any:
+    """The issue's goals table (also printed by ``run_all.py``)."""
+    from rich.table import Table
+
+    t = Table(
+        title="samplers vs the best converged anchor (ESS/s = min bulk ESS / wall s of the "
+        "call, set-up, Laplace, warm-up, compile and diagnostics included; medians"
+        f"{repeats}; ok = R-hat <= 1.01, ESS >= 100, means within 3 MCSE of a long reference; "
+        f"goal >= {GOAL_RATIO:g}x, and < 20 s wall at k 16, M 1e4, beta 10)"
+    )
+    for col in ("k, M, beta", "auto: ESS/s (min-max) picks", "wall s", "ok",
+                "budget: ESS/s", "wall s", "best anchor", "anchor ESS/s", "anchor wall s",
+                "ratio auto / budget", "goal met"):  # fmt: skip
+        t.add_column(col, justify="right")
+    for r in summary:
+        a, best = r["methods"]["auto"], r["methods"][r["best_anchor"]]
+        b = r["methods"].get("auto-budget")
+        anchor = r["best_anchor"] + ("" if r["best_anchor_converged"] else " (NOT converged)")
+        ratios = f"{r['auto_ratio']:.1f}x" + (
+            f" / {r['auto-budget_ratio']:.1f}x" if b is not None else ""
+        )
+        met = ("yes" if r["auto_meets_goal"] else "no") + (
+            f" / {'yes' if r['auto-budget_meets_goal'] else 'no'}" if b is not None else ""
+        )
+        lo, hi = a["ess_per_second_min_max"]
+        t.add_row(
+            f"{r['k']}, {r['M']:.0e}, {r['beta']:g}",
+            f"{a['ess_per_second']:,.0f} ({lo:,.0f}-{hi:,.0f}) {a['resolved']}",
+            f"{a['wall_s']:.1f}",
+            f"{a['ok']}/{a['runs']}",
+            "-" if b is None else f"{b['ess_per_second']:,.0f} ({b['ok']}/{b['runs']} ok)",
+            "-" if b is None else f"{b['wall_s']:.1f}",
+            anchor,
+            f"{best['ess_per_second']:,.1f} ({best['ok']}/{best['runs']} ok, "
+            f"R-hat {best['rhat_max']:.2f})",
+            f"{best['wall_s']:.1f}",
+            ratios,
+            met,
+        )
+    return t
 
 
 def _print(rows: list[dict]) -> None:
@@ -399,6 +551,15 @@ def main(argv: list[str] | None = None) -> None:
         "--big-betas", default="1", help="betas of the M = 1e6 rows (default 1, as the issue)"
     )
     ap.add_argument("--nuts", action="store_true", help="also run BlackJAX / NumPyro NUTS")
+    ap.add_argument(
+        "--issue",
+        action="store_true",
+        help="the five goal regimes: ours and NumPy anchors --repeats times, NUTS once",
+    )
+    ap.add_argument("--repeats", type=int, default=3, help="--issue: interleaved repeats")
+    ap.add_argument(
+        "--big-repeats", type=int, default=1, help="--issue: repeats at M = 10^6 (slow)"
+    )
     ap.add_argument("--joint", action="store_true", help="infer beta (Gamma(2, 2/beta) prior)")
     ap.add_argument("--prior", choices=("gaussian", "sphere"), default="gaussian")
     ap.add_argument(
@@ -412,7 +573,10 @@ def main(argv: list[str] | None = None) -> None:
     JOINT, PRIOR, DEMOS = args.joint, args.prior, args.demos
     if args.joint and args.nuts:
         ap.error("--nuts compares fixed-beta posteriors only")
-    if args.out == ap.get_default("out"):  # default file name by variant
+    default_out = args.out == ap.get_default("out")
+    if args.issue and default_out:
+        args.out = str(Path(args.out).with_name("samplers_issue.json"))
+    elif default_out:  # default file name by variant
         tag = "".join(
             [
                 f"_{args.prior}" if args.prior != "gaussian" else "",
@@ -422,6 +586,31 @@ def main(argv: list[str] | None = None) -> None:
         )
         args.out = str(Path(args.out).with_name(f"samplers{tag}.json"))
     warnings.simplefilter("ignore")
+    if args.issue:
+        global SELECTED_NUTS
+        SELECTED_NUTS = ISSUE_NUTS
+        t0 = time.perf_counter()
+        rows, summary = bench_issue(args.repeats, args.nuts, args.big_repeats)
+        from rich.console import Console
+
+        Console(width=200).print(summary_table(summary, f" of {args.repeats} repeats"))
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        meta = dict(
+            seconds=time.perf_counter() - t0,
+            machine=platform.platform(),
+            python=platform.python_version(),
+            command=" ".join(["python benchmarks/bench_samplers.py", *(argv or sys.argv[1:])]),
+            blas_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
+            repeats=args.repeats,
+            big_repeats=args.big_repeats,
+            nuts=list(ISSUE_NUTS) if args.nuts else [],
+            demos=args.demos,
+            seconds_note="ess_per_second and seconds: wall time of the call, diagnostics included",
+        )
+        out.write_text(json.dumps({"meta": meta, "rows": rows, "summary": summary}, indent=1))
+        print(f"wrote {out}")
+        return
     ms = args.ms or ("100,10000" if args.quick else "100,10000,1000000")
     rows: list[dict] = []
     t0 = time.perf_counter()

@@ -1,34 +1,168 @@
-"""Run every benchmark in one go (``make bench``); pass ``--quick`` for a short smoke run.
+"""Run the benchmarks in one go (``make bench``) and print the three goal tables side by side.
 
-Each benchmark prints its own side-by-side table and writes JSON under benchmarks/results/.
-Benchmarks never assert on time; they measure ratios within one run on one machine.
+    python benchmarks/run_all.py            # the three goal tables: samplers, discrete, engine
+    python benchmarks/run_all.py --nuts     # with the NUTS anchors (needs the `bench` extra)
+    python benchmarks/run_all.py --all      # also every other benchmark (generators, robust,
+                                            # the full discrete grid)
+    python benchmarks/run_all.py --quick    # a short smoke run (fewer repeats)
+
+Each benchmark runs in its own process, one after the other (never side by side, so that they
+do not compete for the cores), writes its JSON under ``benchmarks/results/`` and prints its own
+tables; at the end the three goal tables are printed together with the machine description and
+the machine's load, and the whole summary is saved as ``benchmarks/results/run_all.txt`` and
+``run_all.json``. Benchmarks never assert on time: read the ratios within one run, not the
+absolute numbers (on a shared machine the load of other users changes them).
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import os
+import platform
 import subprocess
 import sys
+import time
 from pathlib import Path
 
+# one BLAS thread in every benchmark process (each script also sets this itself)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 HERE = Path(__file__).resolve().parent
-SCRIPTS = (
-    "bench_discrete.py",
-    "bench_samplers.py",
-    "bench_generators.py",
-    "bench_robust.py",
-    "bench_engine.py",
-)
+RESULTS = HERE / "results"
+OTHERS = ("bench_generators.py", "bench_robust.py")
+
+
+def machine() -> dict:
+    """What the numbers were measured on."""
+    import numpy as np
+    import scipy
+
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return {
+        "platform": platform.platform(),
+        "cpu": cpu,
+        "cores": cores,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+    }
+
+
+def _load() -> float:
+    return os.getloadavg()[0]
+
+
+def _run(script: str, *args: str) -> tuple[int, float, list[float]]:
+    """Run one benchmark script; return its status, wall seconds and 1-min load before/after."""
+    cmd = [sys.executable, str(HERE / script), *args]
+    print(f"\n=== {script} {' '.join(args)} ===", flush=True)
+    before = _load()
+    t0 = time.perf_counter()
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
+    status = subprocess.call(cmd, env=env)
+    return status, time.perf_counter() - t0, [before, _load()]
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    quick = ["--quick"] if "--quick" in args else []
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
+    ap.add_argument("--nuts", action="store_true", help="NUTS anchors (the `bench` extra)")
+    ap.add_argument("--all", action="store_true", help="also the other benchmarks")
+    args = ap.parse_args(argv)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    reps = 1 if args.quick else 3
+    tag = "_quick" if args.quick else ""
+    files = {
+        "samplers": RESULTS / f"samplers_issue{tag}.json",
+        "discrete": RESULTS / f"discrete_anchors{tag}.json",
+        "engine": RESULTS / f"engine{tag}.json",
+    }
+    info = {"machine": machine(), "load_1min_start": _load(), "runs": {}}
+    t_all = time.perf_counter()
+    plan = [
+        ("samplers", "bench_samplers.py",
+         ["--issue", "--repeats", str(reps), "--out", str(files["samplers"])]
+         + (["--nuts"] if args.nuts else [])),
+        ("discrete", "bench_discrete.py",
+         ["--anchors-only", "--repeats", "5" if args.quick else "15",
+          "--out", str(files["discrete"])]),
+        ("engine", "bench_engine.py",
+         ["--repeats", str(reps), "--out", str(files["engine"])]),
+    ]  # fmt: skip
     status = 0
-    for script in SCRIPTS:
-        extra = quick if script != "bench_engine.py" else []
-        print(f"\n=== {script} {' '.join(extra)} ===", flush=True)
-        status |= subprocess.call([sys.executable, str(HERE / script), *extra])
+    for name, script, extra in plan:
+        rc, wall, load = _run(script, *extra)
+        info["runs"][name] = {"status": rc, "wall_s": wall, "load_1min": load, "args": extra}
+        status |= rc
+    if args.all:
+        rc, wall, load = _run("bench_discrete.py", *(["--quick"] if args.quick else []))
+        status |= rc
+        for script in OTHERS:
+            rc, wall, load = _run(script, *(["--quick"] if args.quick else []))
+            info["runs"][script] = {"status": rc, "wall_s": wall, "load_1min": load}
+            status |= rc
+    info["load_1min_end"] = _load()
+    info["seconds"] = time.perf_counter() - t_all
+    _summary(info, files, args)
     return status
+
+
+def _summary(info: dict, files: dict[str, Path], args: argparse.Namespace) -> None:
+    sys.path.insert(0, str(HERE))
+    from rich.console import Console
+
+    import bench_discrete
+    import bench_engine
+    import bench_samplers
+
+    txt = RESULTS / ("run_all_quick.txt" if args.quick else "run_all.txt")  # beside the JSONs
+    console = Console(width=200, record=True)
+    m = info["machine"]
+    console.print(
+        f"\n=== run_all: the three goal tables, one run ({info['seconds'] / 60:.1f} min) ===\n"
+        f"machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, Python {m['python']}, "
+        f"NumPy {m['numpy']}, SciPy {m['scipy']}, BLAS threads {m['blas_threads'] or 'default'}\n"
+        f"contention: 1-min load average {info['load_1min_start']:.1f} at the start, "
+        f"{info['load_1min_end']:.1f} at the end; per benchmark (before/after): "
+        + ", ".join(
+            f"{n} {r['load_1min'][0]:.1f}/{r['load_1min'][1]:.1f}" for n, r in info["runs"].items()
+        )
+        + ". A load above 0 is other users' work on the same cores: read the ratios (measured "
+        "side by side, interleaved), not the absolute times."
+    )
+    data = {}
+    for name, path in files.items():
+        if not path.exists():
+            console.print(f"[red]{name}: no results ({path} missing)[/red]")
+            continue
+        data[name] = json.loads(path.read_text())
+    if "samplers" in data:
+        reps = data["samplers"]["meta"].get("repeats")
+        console.print(bench_samplers.summary_table(data["samplers"]["summary"], f" of {reps}"))
+        if not data["samplers"]["meta"].get("nuts"):
+            console.print("  (no NUTS anchors: run with --nuts and the `bench` extra installed)")
+    if "discrete" in data:
+        console.print(bench_discrete.anchor_table(data["discrete"]["anchors"]))
+    if "engine" in data:
+        console.print(bench_engine.engine_table(data["engine"]))
+    txt.write_text(console.export_text())
+    info["files"] = {k: str(v) for k, v in files.items()}
+    txt.with_suffix(".json").write_text(json.dumps(info, indent=2))
+    print(f"wrote {txt} and {txt.with_suffix('.json')}")
 
 
 if __name__ == "__main__":
