@@ -985,3 +985,32 @@ def test_budget_options_are_checked(grid_case, bad):
     for name in ("target_ess", "max_seconds"):
         with pytest.raises(cs.ConfigError, match=name):
             cs.sample_posterior(demos, feats, beta, prior=prior, rng=0, **{name: bad})
+
+
+@pytest.mark.parametrize("shape", [(1, 9, 2), (1, 50, 3), (4, 101, 3), (16, 200, 5), (64, 37, 2)])
+def test_diagnostics_equal_arviz(shape):
+    """The NumPy bulk ESS, rank R-hat and MCSE of the mean are ArviZ's, to rounding: on
+    autocorrelated draws with exact ties (rounded values, like MH rejections) and a constant
+    coordinate."""
+    import warnings
+
+    from choiceset._continuous._diagnostics import az, summarize
+
+    rng = np.random.default_rng(sum(shape))
+    x = rng.normal(size=shape)
+    x = 0.1 * np.cumsum(x, axis=1) + x
+    x[..., -1] = np.round(x[..., -1])
+    if shape[2] > 2:
+        x[..., 1] = 0.5  # constant
+    c, n, k = shape
+    half = n // 2
+    split = x if c > 1 else x[0, : 2 * half].reshape(2, half, k)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = az.convert_to_dataset({"t": x})
+        ess = az.ess(ds, method="bulk")["t"].values
+        rhat = az.rhat(az.convert_to_dataset({"t": split}))["t"].values
+        mcse = az.mcse(ds, method="mean")["t"].values
+    got = summarize(x)
+    for mine, theirs in zip(got, (ess, rhat, mcse), strict=True):
+        np.testing.assert_allclose(mine, theirs, rtol=1e-12, atol=0, equal_nan=True)

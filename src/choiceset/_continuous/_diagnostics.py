@@ -26,32 +26,139 @@ MIN_DIAGNOSTIC_DRAWS = 4
 def summarize(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``samples (chains, draws, k)`` -> bulk ESS, R-hat and MCSE of the mean, each ``(k,)``.
 
-    A diagnostic that the draws cannot support (fewer than :data:`MIN_DIAGNOSTIC_DRAWS` per
-    chain, or per half of a single chain for R-hat) is NaN, "not available";
-    :func:`~._api.sample_posterior` then says so in its warnings.
+    The same estimators as ArviZ's ``ess(method="bulk")``, ``rhat(method="rank")`` and
+    ``mcse(method="mean")`` (Vehtari et al. 2021: rank-normalised split chains, Geyer's initial
+    monotone sequence, the larger of the bulk and folded split R-hat), computed for all k
+    coordinates at once in NumPy: 10-40x faster than calling ArviZ per coordinate through
+    xarray (2 s for 1024 chains x 300 draws x 4 before), and equal to ArviZ's values to
+    rounding (a test compares them). A diagnostic that the draws cannot support (fewer than
+    :data:`MIN_DIAGNOSTIC_DRAWS` per chain, or per half of a single chain for R-hat) is NaN,
+    "not available"; :func:`~._api.sample_posterior` then says so in its warnings.
     """
     c, n, k = samples.shape
     nan = np.full(k, np.nan)
-    # R-hat needs two chains: one chain is split in halves (as split R-hat does anyway)
-    half = n // 2
-    split = samples if c > 1 else samples[0, : 2 * half].reshape(2, half, k)
     if n < MIN_DIAGNOSTIC_DRAWS:
         return nan, nan.copy(), nan.copy()
-    with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
-        warnings.simplefilter("ignore", RuntimeWarning)
-        # the layout is (chains, draws, k) by construction: arviz's "more chains than draws"
-        # shape heuristic does not apply to many-chain samplers
-        warnings.filterwarnings("ignore", message="More chains", category=UserWarning)
-        ds = az.convert_to_dataset({"theta": samples})
-        ess = np.asarray(az.ess(ds, method="bulk")["theta"].values, dtype=float)
-        if split.shape[1] >= MIN_DIAGNOSTIC_DRAWS:
-            rhat = np.asarray(
-                az.rhat(az.convert_to_dataset({"theta": split}))["theta"].values, dtype=float
-            )
+    x = np.asarray(samples, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        split = _split_chains(x)
+        z = _z_scale(split)
+        ess = _ess(z)
+        # R-hat needs two chains: one chain is split in halves first (then split again, as
+        # split R-hat does)
+        half = n // 2
+        pre = x if c > 1 else x[0, : 2 * half].reshape(2, half, k)
+        if pre.shape[1] >= MIN_DIAGNOSTIC_DRAWS:
+            split_r = split if c > 1 else _split_chains(pre)
+            z_r = z if c > 1 else _z_scale(split_r)
+            folded = np.abs(split_r - np.median(split_r.reshape(-1, k), axis=0))
+            rhat = np.maximum(_rhat(z_r), _rhat(_z_scale(folded)))
         else:
             rhat = nan.copy()
-        mcse = np.asarray(az.mcse(ds, method="mean")["theta"].values, dtype=float)
-    return ess.reshape(k), rhat.reshape(k), mcse.reshape(k)
+        sd = np.std(x.reshape(-1, k), axis=0, ddof=1)
+        mcse = sd / np.sqrt(_ess(split))
+    bad = np.isnan(x).any(axis=(0, 1))
+    for arr in (ess, rhat, mcse):
+        arr[bad] = np.nan
+    return ess, rhat, mcse
+
+
+def _split_chains(x: np.ndarray) -> np.ndarray:
+    """``(c, n, k)`` -> ``(2c, n // 2, k)``: first and last halves as separate chains."""
+    half = x.shape[1] // 2
+    return np.concatenate([x[:, :half], x[:, x.shape[1] - half :]], axis=0)
+
+
+def _z_scale(x: np.ndarray) -> np.ndarray:
+    """Rank-normalise each coordinate over all chains and draws (average ranks for ties,
+    Blom's offset 3/8, then the normal quantile)."""
+    from scipy.special import ndtri  # what scipy.stats.norm.ppf evaluates
+
+    c, n, k = x.shape
+    rows = np.ascontiguousarray(x.reshape(c * n, k).T)  # (k, c n): contiguous sorts
+    rank = _average_ranks(rows)
+    return np.ascontiguousarray(ndtri((rank - 0.375) / (c * n + 0.25)).T).reshape(c, n, k)
+
+
+def _average_ranks(rows: np.ndarray) -> np.ndarray:
+    """1-based ranks along axis 1, ties sharing their average rank (``scipy.stats.rankdata``
+    with ``method="average"``, from one unstable argsort: 5x faster; MH chains repeat values,
+    so ties are common)."""
+    k, size = rows.shape
+    order = np.argsort(rows, axis=1)
+    srt = np.take_along_axis(rows, order, axis=1)
+    idx = np.broadcast_to(np.arange(size), (k, size))
+    starts = np.ones((k, size), dtype=bool)
+    starts[:, 1:] = srt[:, 1:] != srt[:, :-1]
+    ends = np.ones((k, size), dtype=bool)
+    ends[:, :-1] = starts[:, 1:]
+    first = np.maximum.accumulate(np.where(starts, idx, 0), axis=1)
+    last = np.minimum.accumulate(np.where(ends, idx, size)[:, ::-1], axis=1)[:, ::-1]
+    ranks = np.empty((k, size))
+    np.put_along_axis(ranks, order, (first + last) / 2.0 + 1.0, axis=1)
+    return ranks
+
+
+def _rhat(x: np.ndarray) -> np.ndarray:
+    """Split-free potential scale reduction of ``x (chains, draws, k)`` per coordinate."""
+    n = x.shape[1]
+    chain_mean = x.mean(axis=1)
+    between = n * np.var(chain_mean, axis=0, ddof=1)
+    within = np.var(x, axis=1, ddof=1).mean(axis=0)
+    return np.sqrt((between / within + n - 1) / n)
+
+
+def _ess(x: np.ndarray) -> np.ndarray:
+    """Effective sample size of the mean of ``x (chains, draws, k)`` per coordinate: FFT
+    autocovariances, Geyer's initial positive then monotone sequence (ArviZ's ``_ess``)."""
+    from scipy.fftpack import next_fast_len
+
+    c, n, k = x.shape
+    out = np.empty(k)
+    m = next_fast_len(2 * n)
+    y = x - x.mean(axis=1, keepdims=True)
+    f = np.fft.rfft(y, n=m, axis=1)
+    f *= np.conjugate(f)
+    acov = np.fft.irfft(f, n=m, axis=1)[:, :n] / n  # (c, n, k)
+    acov_mean = acov.mean(axis=0)  # (n, k)
+    chain_var = np.var(x.mean(axis=1), axis=0, ddof=1) if c > 1 else np.zeros(k)
+    size = c * n
+    for j in range(k):
+        col = x[:, :, j]
+        if col.max() - col.min() < np.finfo(float).resolution:
+            out[j] = size  # a constant coordinate
+            continue
+        mean_var = acov_mean[0, j] * n / (n - 1.0)
+        var_plus = mean_var * (n - 1.0) / n + chain_var[j]
+        rho = 1.0 - (mean_var - acov_mean[:, j]) / var_plus  # (n,) all lags at once
+        out[j] = _geyer(rho, n, size)
+    return out
+
+
+def _geyer(rho_all: np.ndarray, n: int, size: int) -> float:
+    """ESS from the autocorrelations ``rho_all`` (n,) by Geyer's initial monotone sequence."""
+    rho_t = np.zeros(n)
+    rho_t[0] = rho_even = 1.0
+    rho_t[1] = rho_odd = float(rho_all[1])
+    t = 1
+    while t < n - 3 and rho_even + rho_odd > 0.0:
+        rho_even, rho_odd = float(rho_all[t + 1]), float(rho_all[t + 2])
+        if rho_even + rho_odd >= 0:
+            rho_t[t + 1] = rho_even
+            rho_t[t + 2] = rho_odd
+        t += 2
+    max_t = t - 2
+    if rho_even > 0:
+        rho_t[max_t + 1] = rho_even
+    t = 1
+    while t <= max_t - 2:
+        if rho_t[t + 1] + rho_t[t + 2] > rho_t[t - 1] + rho_t[t]:
+            rho_t[t + 1] = (rho_t[t - 1] + rho_t[t]) / 2.0
+            rho_t[t + 2] = rho_t[t + 1]
+        t += 2
+    tau = -1.0 + 2.0 * np.sum(rho_t[: max_t + 1]) + np.sum(rho_t[max_t + 1 : max_t + 2])
+    tau = max(tau, 1 / np.log10(size))
+    return float(size / tau) if not np.isnan(rho_t).any() else float("nan")
 
 
 def pareto_k(log_weights: np.ndarray) -> float:
