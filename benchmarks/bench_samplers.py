@@ -145,10 +145,12 @@ def _run(demos, feats, beta, method, seed, **kw):
         method = "auto"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = cs.sample_posterior(demos, feats, beta, prior=prior, method=method, rng=seed, **kw)
         wall = time.perf_counter() - t0  # diagnostics included
-    object.__setattr__(res, "wall_seconds", wall)  # a frozen dataclass: benchmark-only field
+        cpu = time.process_time() - c0
+    object.__setattr__(res, "wall_seconds", wall)  # a frozen dataclass: benchmark-only fields
+    object.__setattr__(res, "cpu_seconds", cpu)
     return res
 
 
@@ -156,6 +158,7 @@ def _row(k, m, beta, method, res, ref, **extra) -> dict:
     err = np.abs(res.mean - ref.mean) / np.sqrt(res.mcse**2 + ref.mcse**2)
     rhat, min_ess = float(res.rhat.max()), float(res.ess.min())
     wall = float(getattr(res, "wall_seconds", res.seconds))
+    cpu = float(getattr(res, "cpu_seconds", np.nan))
     if getattr(res, "rationality_samples", None) is not None:
         b_err = abs(res.rationality_mean - ref.rationality_mean) / np.hypot(
             res.rationality_mcse, ref.rationality_mcse
@@ -172,6 +175,10 @@ def _row(k, m, beta, method, res, ref, **extra) -> dict:
         chains=res.num_chains,
         draws=res.num_draws,
         ess_per_second=min_ess / wall,
+        # CPU seconds of this process, all its threads (JAX's included): much less sensitive
+        # than wall time to other users' load on a shared machine
+        ess_per_cpu_second=min_ess / cpu,
+        cpu_seconds=cpu,
         ess_per_sampling_second=res.ess_per_second,
         min_ess=min_ess,
         rhat=rhat,
@@ -236,13 +243,16 @@ def bench_one(k: int, m: int, beta: float, quick: bool, nuts: bool = False) -> l
 class _Timed:
     """A PosteriorSamples-like record of an external sampler's draws (for :func:`_row`)."""
 
-    def __init__(self, method: str, samples: np.ndarray, seconds: float, acceptance: float):
+    def __init__(
+        self, method: str, samples: np.ndarray, seconds: float, acceptance: float, cpu: float
+    ):
         from choiceset._continuous._diagnostics import summarize
 
         self.method, self.samples, self.seconds = method, samples, seconds
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         self.ess, self.rhat, self.mcse = summarize(samples)
         self.wall_seconds = seconds + time.perf_counter() - t0  # the same diagnostics counted
+        self.cpu_seconds = cpu + time.process_time() - c0
         self.mean = samples.reshape(-1, samples.shape[2]).mean(axis=0)
         self.num_chains, self.num_draws = samples.shape[:2]
         self.acceptance = acceptance
@@ -316,10 +326,10 @@ def _bench_nuts(k, m, beta, demos, feats, ref, quick) -> list[dict]:
         for label, key in (("blackjax-nuts (+compile)", 0), ("blackjax-nuts", 1)):
             if label not in SELECTED_NUTS:
                 continue
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             pos, acc = run_blackjax(jax.random.PRNGKey(key))
-            sec = time.perf_counter() - t0
-            rows.append(_row(k, m, beta, label, _Timed(label, pos, sec, acc), ref))
+            sec, cpu = time.perf_counter() - t0, time.process_time() - c0
+            rows.append(_row(k, m, beta, label, _Timed(label, pos, sec, acc, cpu), ref))
     except ImportError:
         pass
     try:
@@ -341,16 +351,16 @@ def _bench_nuts(k, m, beta, demos, feats, ref, quick) -> list[dict]:
                 if label not in SELECTED_NUTS:
                     continue
                 init = 0.1 * np.random.default_rng(key).standard_normal((chains, k))
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 mc.run(
                     jax.random.PRNGKey(key),
                     init_params=jax.numpy.asarray(init),
                     extra_fields=("accept_prob",),
                 )
                 pos = np.asarray(mc.get_samples(group_by_chain=True))
-                sec = time.perf_counter() - t0
+                sec, cpu = time.perf_counter() - t0, time.process_time() - c0
                 acc = float(np.mean(mc.get_extra_fields()["accept_prob"]))
-                rows.append(_row(k, m, beta, label, _Timed(label, pos, sec, acc), ref))
+                rows.append(_row(k, m, beta, label, _Timed(label, pos, sec, acc, cpu), ref))
         del numpyro
     except ImportError:
         pass
@@ -418,6 +428,7 @@ def _summarise(k: int, m: int, beta: float, block: list[dict], problem: str) -> 
     for name, rs in by.items():
         ess_s = [r["ess_per_second"] for r in rs]
         med[name] = {
+            "ess_per_cpu_second": float(np.median([r["ess_per_cpu_second"] for r in rs])),
             "resolved": rs[0]["resolved"],
             "ess_per_second": float(np.median(ess_s)),
             "ess_per_second_min_max": [float(min(ess_s)), float(max(ess_s))],
@@ -439,6 +450,9 @@ def _summarise(k: int, m: int, beta: float, block: list[dict], problem: str) -> 
             ratio = med[name]["ess_per_second"] / pool[best]["ess_per_second"]
             wall_goal = GOAL_WALL.get((k, m, beta))
             out[f"{name}_ratio"] = ratio
+            out[f"{name}_cpu_ratio"] = (
+                med[name]["ess_per_cpu_second"] / pool[best]["ess_per_cpu_second"]
+            )
             out[f"{name}_meets_goal"] = bool(
                 ratio >= GOAL_RATIO
                 and 2 * med[name]["ok"] > med[name]["runs"]
@@ -455,11 +469,13 @@ def summary_table(summary: list[dict], repeats: str = "") -> Any:
         title="samplers vs the best converged anchor (ESS/s = min bulk ESS / wall s of the "
         "call, set-up, Laplace, warm-up, compile and diagnostics included; medians"
         f"{repeats}; ok = R-hat <= 1.01, ESS >= 100, means within 3 MCSE of a long reference; "
-        f"goal >= {GOAL_RATIO:g}x, and < 20 s wall at k 16, M 1e4, beta 10)"
+        f"goal >= {GOAL_RATIO:g}x, and < 20 s wall at k 16, M 1e4, beta 10; 'per CPU s': the "
+        "same ratios from ESS per CPU second of the process, less sensitive to other users' "
+        "load)"
     )
     for col in ("k, M, beta", "auto: ESS/s (min-max) picks", "wall s", "ok",
                 "budget: ESS/s", "wall s", "best anchor", "anchor ESS/s", "anchor wall s",
-                "ratio auto / budget", "goal met"):  # fmt: skip
+                "ratio auto / budget", "per CPU s", "goal met"):  # fmt: skip
         t.add_column(col, justify="right")
     for r in summary:
         a, best = r["methods"]["auto"], r["methods"][r["best_anchor"]]
@@ -467,6 +483,9 @@ def summary_table(summary: list[dict], repeats: str = "") -> Any:
         anchor = r["best_anchor"] + ("" if r["best_anchor_converged"] else " (NOT converged)")
         ratios = f"{r['auto_ratio']:.1f}x" + (
             f" / {r['auto-budget_ratio']:.1f}x" if b is not None else ""
+        )
+        cpu_ratios = f"{r['auto_cpu_ratio']:.1f}x" + (
+            f" / {r['auto-budget_cpu_ratio']:.1f}x" if b is not None else ""
         )
         met = ("yes" if r["auto_meets_goal"] else "no") + (
             f" / {'yes' if r['auto-budget_meets_goal'] else 'no'}" if b is not None else ""
@@ -484,6 +503,7 @@ def summary_table(summary: list[dict], repeats: str = "") -> Any:
             f"R-hat {best['rhat_max']:.2f})",
             f"{best['wall_s']:.1f}",
             ratios,
+            cpu_ratios,
             met,
         )
     return t
@@ -512,6 +532,7 @@ def _print(rows: list[dict]) -> None:
         "R-hat",
         "wall s",
         "sampling s",
+        "CPU s",
         "acc",
         "|err|/MCSE",
         "ok",
@@ -533,6 +554,7 @@ def _print(rows: list[dict]) -> None:
             f"{r['rhat']:.3f}",
             f"{r['seconds']:.2f}",
             f"{r['sampling_seconds']:.2f}",
+            f"{r.get('cpu_seconds', float('nan')):.2f}",
             f"{r['acceptance']:.2f}",
             f"{r['max_err_mcse']:.1f}",
             "yes" if ok else "no",
