@@ -376,3 +376,24 @@ repetitions = 1
     spec.write_text(bad)
     with pytest.raises(ConfigError, match=r"tasks\[1\].repetitions"):
         load_spec(spec)
+
+
+def test_workers_are_forked_only_without_other_threads():
+    """Forking copies no other thread's held lock: with a second thread alive (or off Linux)
+    the pool spawns its workers; a lone thread on Linux forks them."""
+    import threading
+
+    from choiceset.experiments._engine import start_method
+
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        assert start_method() == "spawn"
+    finally:
+        stop.set()
+        t.join()
+    code = "from choiceset.experiments._engine import start_method; print(start_method())"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == ("fork" if sys.platform.startswith("linux") else "spawn")
