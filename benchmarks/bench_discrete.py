@@ -218,10 +218,13 @@ def bench_anchors(repeats: int, seed: int) -> list:
             "per_demo": lambda d=demos_pd, f=sets, w=hyps, b=beta: discrete_posterior(d, f, w, b),
         }
         times: dict[str, list[float]] = {name: [] for name in fns}
-        for _ in range(repeats):  # interleaved: every candidate sees the same machine load
-            for name, fn in fns.items():
+        names = list(fns)
+        for rep in range(repeats):  # interleaved: every candidate sees the same machine load
+            # rotated each repeat, so that no candidate always follows the NumPy form's 80 MB
+            # temporary (which leaves the caches and the allocator cold for the next one)
+            for name in names[rep % len(names) :] + names[: rep % len(names)]:
                 t0 = time.perf_counter()
-                fn()
+                fns[name]()
                 times[name].append(time.perf_counter() - t0)
         med = {name: float(np.median(t)) for name, t in times.items()}
         # the floor is the faster of the two block sizes (their medians, same run)

@@ -78,7 +78,8 @@ def engine_table(out: dict) -> Any:
     t = Table(
         title=f"experiment engine: {out['spec']} / {out['task']}, {out['cells']} cells, medians "
         f"of {out.get('repeats', '?')} alternating runs; workers start by "
-        f"{out.get('start_method', '?')}; goal: jobs 2 >= {GOAL_SPEEDUP:g}x jobs 1 on 2 cores"
+        f"{out.get('start_method', '?')}; goal: jobs 2 >= {GOAL_SPEEDUP:g}x jobs 1 on 2 cores; "
+        f"then the HTML report, serial: {out.get('report_s', float('nan')):.2f} s"
     )
     for col in ("jobs", "wall s (min-max)", "speed-up (paired)", "before cells", "pool start",
                 "first result +", "after cells", "cells s vs cell walls / jobs",
@@ -180,6 +181,13 @@ def main() -> None:
                 )
                 if rep == 0:
                     tables.append(r.table)
+        # the HTML report of the last run (what `choiceset run` and `reproduce` do next; not
+        # part of run_experiment, and the same whatever --jobs)
+        from choiceset.experiments import build_report
+
+        t0 = time.perf_counter()
+        build_report(r.folder, Path(tmp) / "report")
+        report_s = time.perf_counter() - t0
     for jobs, runs in samples.items():
         med = {
             key: statistics.median(x[key] for x in runs)
@@ -210,6 +218,7 @@ def main() -> None:
                 a["wall_s"] / b["wall_s"]
                 for a, b in zip(samples[args.jobs[0]], samples[jobs], strict=True)
             ]
+    out["report_s"] = report_s
     out["start_method"] = start_method()
     out["cpu_count"] = os.cpu_count()
     out["identical_tables"] = all(t.equals(tables[0]) for t in tables)
@@ -252,6 +261,7 @@ def main() -> None:
             f"cell speed: x{run['engine_bound_speedup']:.2f}"
         )
     print(f"  identical tables: {out['identical_tables']} {out['differing_columns'] or ''}")
+    print(f"  then the HTML report (serial, the same for every --jobs): {report_s:.2f}s")
 
 
 if __name__ == "__main__":
