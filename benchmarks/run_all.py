@@ -31,7 +31,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-OTHERS = ("bench_generators.py", "bench_robust.py")
+#: Further benchmarks of ``--all`` (a script missing from this checkout is skipped).
+OTHERS = ("bench_generators.py", "bench_robust.py", "bench_swarm.py")
 
 
 def machine() -> dict:
@@ -111,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.all:
         rc, wall, load = _run("bench_discrete.py", *(["--quick"] if args.quick else []))
         status |= rc
-        for script in OTHERS:
+        for script in (s for s in OTHERS if (HERE / s).exists()):
             rc, wall, load = _run(script, *(["--quick"] if args.quick else []))
             info["runs"][script] = {"status": rc, "wall_s": wall, "load_1min": load}
             status |= rc
