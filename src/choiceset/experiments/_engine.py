@@ -385,7 +385,9 @@ def _start_pool(
             max_workers=jobs,
             mp_context=ctx,
             initializer=_worker_init,
-            initargs=(os.getpid(), plugins, close_fds),
+            # only a forked worker holds copies of the parent's descriptors; in a spawned one
+            # the same numbers may be its own files
+            initargs=(os.getpid(), plugins, close_fds if method == "fork" else ()),
         )
         if method == "fork":  # forks every worker now, while no other thread runs here
             pool.submit(os.getpid).result()
