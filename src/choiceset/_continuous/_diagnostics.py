@@ -29,11 +29,12 @@ def summarize(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     The same estimators as ArviZ's ``ess(method="bulk")``, ``rhat(method="rank")`` and
     ``mcse(method="mean")`` (Vehtari et al. 2021: rank-normalised split chains, Geyer's initial
     monotone sequence, the larger of the bulk and folded split R-hat), computed for all k
-    coordinates at once in NumPy: 10-40x faster than calling ArviZ per coordinate through
-    xarray (2 s for 1024 chains x 300 draws x 4 before), and equal to ArviZ's values to
-    rounding (a test compares them). A diagnostic that the draws cannot support (fewer than
-    :data:`MIN_DIAGNOSTIC_DRAWS` per chain, or per half of a single chain for R-hat) is NaN,
-    "not available"; :func:`~._api.sample_posterior` then says so in its warnings.
+    coordinates at once in NumPy (1.2-4.6x faster than ArviZ through xarray, measured side by
+    side: 0.58 s against 1.06 s at 1024 chains x 300 draws x 4, 0.01 s against 0.05 s at
+    16 x 100 x 17), and equal to ArviZ's values to rounding (a test compares them). A
+    diagnostic that the draws cannot support (fewer than :data:`MIN_DIAGNOSTIC_DRAWS` per
+    chain, or per half of a single chain for R-hat) is NaN, "not available";
+    :func:`~._api.sample_posterior` then says so in its warnings.
     """
     c, n, k = samples.shape
     nan = np.full(k, np.nan)
