@@ -6,7 +6,7 @@ attribute outside the TaskModel protocol.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -167,6 +167,79 @@ def gauss_newton(
         u, cur = cand[k], float(vals[k])
         mu = mu / 4.0 if k == 0 else mu * 2.0**k
     return u, cur
+
+
+def gauss_newton_many(
+    model: TaskModel,
+    context: np.ndarray,
+    target: np.ndarray,
+    u0: np.ndarray,
+    subsolves: Sequence[Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]],
+    merits: Sequence[Callable[[np.ndarray, np.ndarray], np.ndarray]],
+    iters: int,
+    fd_step: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`gauss_newton` for P independent problems in lockstep: ``u0`` ``(P, n)``, one
+    subproblem solver and one merit per problem; returns ``(U (P, n), merits (P,))``.
+
+    Each problem follows exactly the iterations :func:`gauss_newton` would take on its own (its
+    own damping, steps and stopping rule); only the rollouts are shared: per iteration one
+    batched rollout evaluates the finite-difference Jacobians of every problem still running
+    and one evaluates all their step candidates, so a nonlinear task pays 2 rollout calls per
+    iteration instead of 2 P.
+    """
+    U = np.array(u0, dtype=np.float64, copy=True)
+    P, n = U.shape
+    if len(subsolves) != P or len(merits) != P:
+        raise ShapeError(f"need one subsolve and one merit per problem ({P})")
+    X0 = rollout_flat(model, U, context)
+    cur = np.array([float(merits[i](X0[i : i + 1], U[i : i + 1])[0]) for i in range(P)])
+    steps = 0.5 ** np.arange(12)
+    mu: list[float | None] = [None] * P
+    running = np.ones(P, dtype=bool)
+    eye = np.eye(n)
+    for _ in range(iters):
+        act = [int(i) for i in np.flatnonzero(running)]
+        if not act:
+            break
+        # one rollout: every running problem's point and its 2n central-difference neighbours
+        H = fd_step * np.maximum(1.0, np.abs(U[act]))  # (a, n)
+        pts = np.concatenate(
+            [
+                np.concatenate([U[i][None], U[i] + np.diag(h), U[i] - np.diag(h)])
+                for i, h in zip(act, H, strict=True)
+            ]
+        )
+        X = rollout_flat(model, pts, context).reshape(len(act), 2 * n + 1, -1)
+        cands = []
+        for j, i in enumerate(act):
+            J = (X[j, 1 : n + 1] - X[j, n + 1 :]).T / (2.0 * H[j])
+            u = U[i]
+            if mu[i] is None:
+                mu[i] = 1e-4 * max(float(np.sum(J * J)) / n, 1e-12)
+            r = np.sqrt(float(mu[i]))  # type: ignore[arg-type]
+            u_sub = subsolves[i](
+                np.vstack([J, r * eye]),
+                np.concatenate([X[j, 0] - J @ u, np.zeros(n)]),
+                np.concatenate([target, r * u]),
+                u,
+            )
+            cands.append(u + steps[:, None] * (u_sub - u)[None])
+        C = np.concatenate(cands)
+        XC = rollout_flat(model, C, context).reshape(len(act), steps.size, -1)
+        for j, i in enumerate(act):
+            vals = merits[i](XC[j], cands[j])
+            k = int(np.argmin(vals))
+            m_i = float(mu[i])  # type: ignore[arg-type]
+            if not vals[k] < cur[i] - 1e-12 * max(1.0, abs(cur[i])):
+                if m_i > 1e12:
+                    running[i] = False
+                    continue
+                mu[i] = m_i * 16.0
+                continue
+            U[i], cur[i] = cands[j][k], float(vals[k])
+            mu[i] = m_i / 4.0 if k == 0 else m_i * 2.0**k
+    return U, cur
 
 
 def build(

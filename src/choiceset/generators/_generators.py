@@ -367,6 +367,12 @@ def _sparse(
         params_left: tuple[float, ...] = ()
     else:
         params_left = tuple(params)
+    # nonlinear g: every parameter's Gauss-Newton problem runs in lockstep (shared rollouts)
+    gn_u0: list[np.ndarray] = []
+    gn_sub: list[Any] = []
+    gn_merit: list[Any] = []
+    gn_lasts: list[dict[str, Any] | None] = []
+    gn_slots: list[int] = []
     for p in params_left:
         if by_lambda:
             lam = float(p)
@@ -384,10 +390,12 @@ def _sparse(
                 def merit_lam(X, U, lam=lam):
                     return np.sum((X - target) ** 2, 1) + lam * np.sum(np.abs(U), 1) ** 2
 
-                u, _ = C.gauss_newton(
-                    model, ctx, target, u_demo, sub_lam, merit_lam, cfg.gn_iters, cfg.fd_step
-                )
-                cert = np.nan
+                gn_slots.append(len(sols))
+                gn_u0.append(u_demo)
+                gn_sub.append(sub_lam)
+                gn_merit.append(merit_lam)
+                gn_lasts.append(None)
+                u, cert = u_demo, np.nan  # replaced below
         else:
             budget = (1.0 - float(p)) * effort
             if lin is not None:
@@ -410,14 +418,24 @@ def _sparse(
                 def merit_budget(X, U):
                     return np.sum((X - target) ** 2, 1)
 
-                u0 = (1.0 - float(p)) * u_demo  # feasible: inside the budget and the box
-                u, _ = C.gauss_newton(
-                    model, ctx, target, u0, sub_budget, merit_budget, cfg.gn_iters, cfg.fd_step
-                )
-                lam, cert = last["lam"], np.nan
+                gn_slots.append(len(sols))
+                gn_u0.append((1.0 - float(p)) * u_demo)  # feasible: inside budget and box
+                gn_sub.append(sub_budget)
+                gn_merit.append(merit_budget)
+                gn_lasts.append(last)
+                u, lam, cert = u_demo, 0.0, np.nan  # replaced below
         sols.append(u)
         lams.append(lam)
         certs.append(cert)
+    if gn_slots:
+        U_gn, _ = C.gauss_newton_many(
+            model, ctx, target, np.stack(gn_u0), gn_sub, gn_merit, cfg.gn_iters, cfg.fd_step
+        )
+        for j, slot in enumerate(gn_slots):
+            sols[slot] = U_gn[j]
+            lst = gn_lasts[j]
+            if lst is not None:
+                lams[slot] = lst["lam"]
     measure = lambda U: np.sum(np.abs(U), axis=(1, 2))  # noqa: E731 - ||U||_1
     return _finish(
         demo,
