@@ -617,3 +617,46 @@ def test_default_noisy_deformations_are_white_and_sized_by_the_noise_level() -> 
     rms = np.sqrt(np.mean((out.inputs - demo.inputs) ** 2, axis=(1, 2)))
     np.testing.assert_allclose(rms / ref, np.repeat(cfg.scales, cfg.samples))
     assert set(out.meta["param_name"]) == {"scale_noise"}
+
+
+def test_gauss_newton_many_equals_one_at_a_time():
+    """Lockstep Gauss-Newton takes each problem's own iterations: the same answers as solving
+    the problems one by one (bit for bit), with shared rollouts."""
+    import choiceset.generators._common as C
+    from choiceset.generators._sparse import solve_sparse_budget
+
+    model = TanhMass()
+    rng = np.random.default_rng(5)
+    ctx = np.zeros(model.context_dim)
+    u = rng.uniform(-1.5, 1.5, size=(model.horizon, model.input_dim))
+    target = model.rollout(u[None], ctx)[0].reshape(-1)
+    u_flat = u.reshape(-1)
+    low, high = np.minimum(0.0, u_flat), np.maximum(0.0, u_flat)
+    effort = float(np.abs(u_flat).sum())
+
+    def problem(frac):
+        budget = frac * effort
+
+        def sub(J, c0, tg, x):
+            return solve_sparse_budget(J, c0, tg, budget, low, high, tol=1e-10, max_iter=500)[0]
+
+        def merit(X, U):
+            return np.sum((X - target) ** 2, 1)
+
+        return frac * u_flat, sub, merit
+
+    probs = [problem(f) for f in (0.2, 0.5, 0.8)]
+    one = [C.gauss_newton(model, ctx, target, u0, s, m, 15, 1e-6) for u0, s, m in probs]
+    U, cur = C.gauss_newton_many(
+        model,
+        ctx,
+        target,
+        np.stack([p[0] for p in probs]),
+        [p[1] for p in probs],
+        [p[2] for p in probs],
+        15,
+        1e-6,
+    )
+    for i, (u_i, c_i) in enumerate(one):
+        np.testing.assert_array_equal(U[i], u_i)
+        assert cur[i] == c_i
