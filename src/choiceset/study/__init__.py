@@ -19,6 +19,7 @@ from ._config import (
     loads_study,
 )
 from ._runtime import SCENES, StudyRuntime, register_scene
+from . import _arm  # noqa: F401  (registers the arm tasks' scene, "arm-")
 
 __all__ = [
     "DEFAULT_LABELS",

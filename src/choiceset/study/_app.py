@@ -346,7 +346,8 @@ def create_app(server: StudyServer) -> FastAPI:
         if not 0 <= demo < len(ctxs):
             raise HTTPException(404, f"task {i} has {len(ctxs)} demonstration contexts")
         u = rt.check_inputs(i, body.inputs, prefix=True)
-        return {"states": rt.rollout(i, u, ctxs[demo]).tolist()}
+        x = rt.rollout(i, u, ctxs[demo])
+        return {"states": x.tolist(), **rt.trace(i, x)}
 
     @app.post("/api/tasks/{task}/demonstrations")
     def demonstration(p: Participant, task: int, body: DemoIn) -> dict[str, Any]:
@@ -359,7 +360,8 @@ def create_app(server: StudyServer) -> FastAPI:
         stored = {d["idx"]: d for d in db.demonstrations(p["id"], i)}
         if body.index in stored:  # a retry of a stored demonstration is answered, not redone
             if np.array_equal(np.asarray(stored[body.index]["inputs"]), u):
-                return {"states": stored[body.index]["states"], "state": server.state(p)}
+                x = stored[body.index]["states"]
+                return {"states": x, **rt.trace(i, x), "state": server.state(p)}
             raise HTTPException(409, f"demonstration {body.index} of task {i} is already recorded")
         st = server.state(p)
         if st["phase"] != "demo" or st["task"] != i or st["demo"] != body.index:
@@ -368,7 +370,7 @@ def create_app(server: StudyServer) -> FastAPI:
         db.add_demonstration(
             p["id"], i, body.index, ctx.tolist(), u.tolist(), x.tolist(), body.device
         )
-        return {"states": x.tolist(), "state": server.state(p)}
+        return {"states": x.tolist(), **rt.trace(i, x), "state": server.state(p)}
 
     @app.get("/api/tasks/{task}/learned")
     def learned(p: Participant, task: int) -> dict[str, Any]:
@@ -385,7 +387,11 @@ def create_app(server: StudyServer) -> FastAPI:
                     "position": r["position"],
                     "label": f"Robot {_LETTERS[r['position']]}",
                     "replays": [
-                        {"scene": rt.scene(i, np.asarray(rp["context"])), "states": rp["states"]}
+                        {
+                            "scene": rt.scene(i, np.asarray(rp["context"])),
+                            "states": rp["states"],
+                            **rt.trace(i, rp["states"]),
+                        }
                         for rp in r["replays"]
                     ],
                 }

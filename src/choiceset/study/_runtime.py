@@ -34,17 +34,31 @@ from ._config import StudyConfig
 __all__ = ["SCENES", "StudyRuntime", "register_scene"]
 
 SceneBuilder = Callable[[TaskModel, np.ndarray], dict[str, Any]]
+TraceBuilder = Callable[[TaskModel, np.ndarray], dict[str, Any]]
 
 #: Scene builders by task id prefix (the longest matching prefix wins).
 SCENES: dict[str, SceneBuilder] = {}
+#: Trace builders by the same prefixes: extra JSON fields for every rolled-out state sequence.
+TRACES: dict[str, TraceBuilder] = {}
 
 
-def register_scene(prefix: str, builder: SceneBuilder) -> None:
+def register_scene(
+    prefix: str, builder: SceneBuilder, *, trace: TraceBuilder | None = None
+) -> None:
     """Register the scene builder (and the browser renderer of the same name) for task ids
-    starting with ``prefix``; the builder returns the extra fields its renderer draws."""
+    starting with ``prefix``; the builder returns the extra fields its renderer draws.
+    ``trace(model, states)`` (optional) returns extra fields sent with every ``(n, d)`` state
+    sequence the server rolls out for the task (previews, demonstrations, replays), e.g. a
+    projection of the states the renderer draws."""
     if not isinstance(prefix, str) or not prefix:
         raise ConfigError(f"a scene prefix must be a non-empty string, got {prefix!r}")
+    if trace is not None and not callable(trace):
+        raise ConfigError(f"a scene trace must be callable, got {trace!r}")
     SCENES[prefix] = builder
+    if trace is None:
+        TRACES.pop(prefix, None)
+    else:
+        TRACES[prefix] = trace
 
 
 def _lavaworld_scene(model: TaskModel, context: np.ndarray) -> dict[str, Any]:
@@ -136,6 +150,11 @@ class StudyRuntime:
             states = np.asarray(model.rollout(u, context))
             scene["bounds"] = _bounds(states[..., :2].reshape(-1, 2))
         return scene
+
+    def trace(self, task: int, states: Any) -> dict[str, Any]:
+        """The registered trace's fields of ``(n, d)`` states of ``task`` (``{}`` if none)."""
+        fn = TRACES.get(renderer_for(self.config.tasks[task].id))
+        return {} if fn is None else fn(self.model(task), np.asarray(states, dtype=np.float64))
 
     # ------------------------------------------------------------------ rollouts
     def check_inputs(self, task: int, inputs: Any, *, prefix: bool = False) -> np.ndarray:

@@ -78,7 +78,8 @@
       return Math.min(hi, Math.max(lo, (lo + hi) / 2 + v * (hi - lo) / 2));
     });
   }
-  // States of an input prefix: affine dynamics locally (x = G u + c0), else the server.
+  // States of an input prefix: affine dynamics locally (x = G u + c0), else the server
+  // (whose answer may add the scene's trace of the states, e.g. the arm's tool path).
   async function preview(scene, task, demo, inputs) {
     const T = scene.horizon, m = scene.input_dim, d = scene.state_dim;
     if (scene.dynamics.kind === "linear") {
@@ -95,9 +96,9 @@
         }
         xs.push(x);
       }
-      return xs;
+      return { states: xs };
     }
-    return (await api("POST", `/api/tasks/${task}/preview?demo=${demo}`, { inputs })).states;
+    return await api("POST", `/api/tasks/${task}/preview?demo=${demo}`, { inputs });
   }
 
   // ---------------------------------------------------------------- pages
@@ -130,7 +131,7 @@
     const status = document.getElementById("status");
     const startBtn = document.getElementById("start"), contBtn = document.getElementById("continue");
     let recording = false, done = false, next = null;
-    R.draw(ctx, scene, [{ states: [scene.start || (await preview(scene, st.task, st.demo, []))[0]], agent: true }]);
+    R.draw(ctx, scene, [{ states: [scene.start || (await preview(scene, st.task, st.demo, [])).states[0]], agent: true }]);
     // Poll the gamepad every animation frame: stick indicator, device note, Start button.
     const stickEl = document.getElementById("stick");
     function poll() {
@@ -155,14 +156,14 @@
         if (device === "gamepad") usedPad = true;
         inputs.push(toInput(scene, d));
         const xs = await preview(scene, st.task, st.demo, inputs);
-        R.draw(ctx, scene, [{ states: xs, agent: true }]);
+        R.draw(ctx, scene, [{ ...xs, agent: true }]);
         await sleep(Math.max(0, t0 + (t + 1) * scene.step_ms - performance.now()));
       }
       status.textContent = "Saving…";
       try {
         const res = await api("POST", `/api/tasks/${st.task}/demonstrations`,
           { index: st.demo, inputs, device: usedPad ? "gamepad" : "keyboard" });
-        R.draw(ctx, scene, [{ states: res.states, agent: true }]);
+        R.draw(ctx, scene, [{ ...res, state: undefined, agent: true }]);
         done = true; next = res.state;
         status.textContent = `Run ${st.demo + 1} saved.`;
         contBtn.hidden = false; contBtn.focus();
@@ -188,7 +189,7 @@
     for (let t = 1; t <= T; t++) {
       behaviour.replays.forEach((rp, k) => {
         const c = canvases[k]; if (!c.isConnected) return;
-        Renderers.get(rp.scene).draw(c.getContext("2d"), rp.scene, [{ states: rp.states.slice(0, t), agent: true, color: "#ff7f0e" }]);
+        Renderers.get(rp.scene).draw(c.getContext("2d"), rp.scene, [{ ...rp, states: rp.states.slice(0, t), agent: true, color: "#ff7f0e" }]);
       });
       await sleep(stepMs);
     }
