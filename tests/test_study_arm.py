@@ -1,31 +1,29 @@
 """The study kit's arm tasks in-process: the example study, the scene of each arm task
 (shapes, finite numbers, the tool path and cup tilt equal to ``task.model.rollout``'s states),
-the server's preview and recorded demonstration with their trace, and the learned replays
-(the robot's own plans, rolled out by ``robot_model(model)``)."""
+the server's preview and recorded demonstration with their trace. The learned replays (the
+robot's own plans) are checked in tests/test_study_arm_browser.py."""
 
 from __future__ import annotations
 
 import json
 import math
-import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from _study_arm import TASKS, arm_study
+from _study_arm import EXAMPLE, TASKS, arm_study
 from choiceset import ConfigError
 from choiceset.study import load_study, loads_study, register_scene
 from choiceset.study._app import StudyServer, create_app
 from choiceset.study._arm import arm_scene
-from choiceset.tasks import make, robot_model
+from choiceset.tasks import make
 
 with warnings.catch_warnings():  # starlette's note on its httpx-based test client
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
 
-EXAMPLE = Path(__file__).parents[1] / "src" / "choiceset" / "study" / "examples" / "arm.toml"
+
 P, Z = slice(7, 10), slice(10, 13)
 
 
@@ -78,7 +76,10 @@ def test_scene_preview_and_demonstration_follow_the_rollout(server):
     assert scene["input_low"] == [-1.0, -1.0] and scene["input_high"] == [1.0, 1.0]
     assert scene["view"] == ("side" if kind == 2 else "top")
     assert scene["layout"] == {"position": [7, 10], "axis": [10, 13]}
-    rest = np.asarray(model.rollout(np.zeros((1, 20, 2)), ctx))[0]
+    known = ctx.copy()
+    if kind == 1:  # Precision: the participant cannot foresee the injected noise
+        known[2:] = 0.0
+    rest = np.asarray(model.rollout(np.zeros((1, 20, 2)), known))[0]
     np.testing.assert_array_equal(np.asarray(scene["start"]), rest[0])
     np.testing.assert_array_equal(np.asarray(scene["rest"]["states"]), rest)
     np.testing.assert_array_equal(np.asarray(scene["rest"]["path"]), rest[:, P])
@@ -125,37 +126,6 @@ def test_scene_preview_and_demonstration_follow_the_rollout(server):
         json={"index": 0, "inputs": u.tolist(), "device": "script"},
     ).json()
     assert again["path"] == res["path"]
-
-
-@pytest.mark.parametrize("server", [(2, 1)], ids=["arm-coupling-v0"], indirect=True)
-def test_learned_replays_are_the_robots_plans(server):
-    """One arm task's learned behaviours: the replays are ``robot_model(model).plan`` of the
-    posterior-mean weights, rolled out by the robot's model, with the trace of its states."""
-    c = TestClient(create_app(server))
-    pid = c.post("/api/consent", json={"agree": True}).json()["participant"]
-    u = np.tile([0.8, 0.3], (20, 1))
-    r = c.post("/api/tasks/0/demonstrations", json={"index": 0, "inputs": u.tolist()})
-    assert r.status_code == 200, r.text
-    deadline = time.monotonic() + 60
-    while (out := c.get("/api/tasks/0/learned").json())["status"] == "running":
-        assert time.monotonic() < deadline
-        time.sleep(0.05)
-    assert out["status"] == "done", out
-    robot = robot_model(make("arm-coupling-v0").model)
-    learned = {r["position"]: r for r in server.db.learned(pid, 0)}
-    assert sorted(learned) == [0, 1, 2]
-    for b in out["behaviours"]:
-        row = learned[b["position"]]
-        (rp,) = b["replays"]
-        rctx = np.asarray(rp["scene"]["context"])
-        np.testing.assert_array_equal(rctx, server.runtime.tasks[0].replay_contexts[0])
-        plan = np.asarray(robot.plan(np.asarray(row["weights"]), rctx))
-        assert plan.shape == (20, 3)  # the robot's own controller: y, z and the roll rate
-        np.testing.assert_array_equal(np.asarray(row["replays"][0]["inputs"]), plan)
-        x = np.asarray(robot.rollout(plan[None], rctx))[0]
-        np.testing.assert_array_equal(np.asarray(rp["states"]), x)
-        np.testing.assert_array_equal(np.asarray(rp["path"]), x[:, P])
-        assert len(rp["tilt_deg"]) == 21 and all(math.isfinite(v) for v in rp["tilt_deg"])
 
 
 def test_arm_scene_refuses_other_models():

@@ -7,6 +7,7 @@ with progress, exports and statistics. Needs the ``study`` extra
 (``pip install 'choiceset[study]'``); see ``docs/study.md``.
 """
 
+from . import _arm  # noqa: F401  (registers the arm tasks' scene, "arm-")
 from ._assign import assigned_order, permutation_table
 from ._config import (
     DEFAULT_LABELS,
@@ -19,7 +20,6 @@ from ._config import (
     loads_study,
 )
 from ._runtime import SCENES, StudyRuntime, register_scene
-from . import _arm  # noqa: F401  (registers the arm tasks' scene, "arm-")
 
 __all__ = [
     "DEFAULT_LABELS",

@@ -6,9 +6,10 @@ scene builder sends the view (top-down ``x, y`` for Constraint and Precision, si
 for Coupling, the plane the joystick moves the tool in), the objects of the context (bin and
 post, tower, cup goal) in that plane, the joystick's mapping (which world axis each stick
 axis moves, at what speed), the start state and the path the tool takes with the stick at
-rest. The trace adds, to every rolled-out state sequence the server sends (previews,
-recorded demonstrations, replays), the tool path, the trash tip (Constraint) and the cup's
-tilt in degrees (Coupling), all computed from ``task.model.rollout``'s states on the server.
+rest (Precision: without the injected motion noise, which the participant cannot foresee).
+The trace adds, to every rolled-out state sequence the server sends (previews, recorded
+demonstrations, replays), the tool path, the trash tip (Constraint) and the cup's tilt in
+degrees (Coupling), all computed from ``task.model.rollout``'s states on the server.
 """
 
 from __future__ import annotations
@@ -92,8 +93,10 @@ def arm_scene(model: TaskModel, context: np.ndarray) -> dict[str, Any]:
     view, plane = _VIEWS[scene.name]
     t_len = int(model.horizon)
     lo, hi = np.asarray(model.input_low), np.asarray(model.input_high)
+    # the stick at rest, in the context the participant can know (Precision: without the
+    # injected motion noise, which they cannot foresee)
     rest_u = np.broadcast_to((lo + hi) / 2, (1, t_len, model.input_dim))
-    rest = np.asarray(model.rollout(rest_u, ctx))[0]  # the stick at rest
+    rest = np.asarray(model.rollout(rest_u, scene.noise_free(ctx)))[0]
     goal = np.asarray(scene.goal_of(ctx), dtype=np.float64)
     objects = _objects(scene, ctx)
     # the view: the rest path, the goal and the objects, 15 cm around them

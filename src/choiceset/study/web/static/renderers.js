@@ -98,8 +98,9 @@
         if (o.label) {
           const at = o.at || o.points[0];
           const [u, v] = f.px(o.shape === "line" ? [f.x0 + 0.02, at[1]] : at);
+          const r = o.r ? o.r * f.scale : 0;
           ctx.fillStyle = "#333"; ctx.font = "12px sans-serif";
-          ctx.fillText(o.label, u + 8, v - 8);
+          ctx.fillText(o.label, u + 0.8 * r + 4, v - 0.8 * r - 4);
         }
         ctx.restore();
       }
@@ -142,8 +143,10 @@
       // the joystick's mapping (what each stick axis moves) and the drawn axes
       ctx.fillStyle = "#444"; ctx.font = "12px sans-serif";
       const J = scene.joystick.labels;
-      ctx.fillText(`stick → ${J[0]}, stick ↑ ${J[1]} (up to ${(100 * scene.joystick.speed).toFixed(0)} cm/s)`, 10, H - 10);
-      ctx.fillText(`${side ? "side" : "top"} view: ${scene.axis_names[0]} →, ${scene.axis_names[1]} ↑`, W - 150, H - 10);
+      ctx.fillText(`stick → ${J[0]}, ↑ ${J[1]} (up to ${(100 * scene.joystick.speed).toFixed(0)} cm/s)`, 10, H - 10);
+      ctx.textAlign = "right";
+      ctx.fillText(`${side ? "side" : "top"} view (${scene.axis_names[0]} →, ${scene.axis_names[1]} ↑)`, W - 10, 20);
+      ctx.textAlign = "left";
     },
   };
   const registry = { generic, lavaworld, "arm-": arm };
