@@ -51,4 +51,4 @@ study-web: $(BIN)/activate
 # Screenshots of every study page (docs/figures/study) from the end-to-end browser test
 study-screenshots: study-web
 	$(BIN)/python -m pip install --quiet -e ".[test,study]"
-	CHOICESET_STUDY_SCREENSHOTS=docs/figures/study $(BIN)/python -m pytest -q tests/test_study_browser.py
+	CHOICESET_STUDY_SCREENSHOTS=docs/figures/study $(BIN)/python -m pytest -q tests/test_study_browser.py tests/test_study_arm_browser.py

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -50,7 +51,11 @@ def _numbers(obj):
 
 def test_example_arm_study_checks(capsys):
     from choiceset.cli import main
+    from choiceset.study import example_study
 
+    assert Path(example_study("arm")) == EXAMPLE
+    with pytest.raises(ConfigError, match="no example study 'lava'"):
+        example_study("lava")
     cfg = load_study(EXAMPLE)
     assert tuple(t.id for t in cfg.tasks) == TASKS
     assert [e.name for e in cfg.learners] == ["birl", "noise", "ours"]

@@ -77,7 +77,8 @@ def test_arm_demonstration_in_chromium(tmp_path, task_id, replay):
                 f"Array(20).fill({_mapped().tolist()}) }}) }}).then((r) => r.json())"
             )["path"][-1]
             p = [last[k] for k in scene["plane"]]
-            u, v = int((p[0] - x0) * s), int(w - (p[1] - y0) * s)
+            # 5 px right of the centre: on the hand's disc (7 px), beside the trash (4 px)
+            u, v = int((p[0] - x0) * s) + 5, int(w - (p[1] - y0) * s)
             rgba = page.evaluate(
                 f"Array.from(document.getElementById('scene').getContext('2d')"
                 f".getImageData({u}, {v}, 1, 1).data)"

@@ -42,11 +42,18 @@ __all__ = [
 ]
 
 
-def example_study() -> str:
-    """Path of the shipped example study (Lavaworld, BIRL / Noise / Ours)."""
+def example_study(name: str = "lavaworld") -> str:
+    """Path of a shipped example study: ``"lavaworld"`` (Lavaworld, BIRL / Noise / Ours) or
+    ``"arm"`` (the three Franka Panda arm tasks, the same learners; extra ``bullet``)."""
     from pathlib import Path
 
-    return str(Path(__file__).parent / "examples" / "lavaworld.toml")
+    from .._errors import ConfigError
+
+    examples = Path(__file__).parent / "examples"
+    known = sorted(p.stem for p in examples.glob("*.toml"))
+    if name not in known:
+        raise ConfigError(f"no example study {name!r} (shipped: {', '.join(known)})")
+    return str(examples / f"{name}.toml")
 
 
 def __getattr__(name: str):  # the server, statistics and exports import the study extra lazily

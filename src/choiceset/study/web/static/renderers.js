@@ -123,10 +123,6 @@
       }
       if (last) {
         const { tr, color } = last, t = tr.n - 1, p = tr.path[t], a = tr.axis[t];
-        if (tr.tip) { // the trash, held out along the tool's z axis
-          path(ctx, f, [pr(p), pr(tr.tip[t])], "#6b4f2a", 4);
-          disc(ctx, f, pr(tr.tip[t]), 0, "#6b4f2a", 5);
-        }
         if (side) { // the cup: a mug drawn along its axis
           const [u, v] = f.px(pr(p)), th = Math.atan2(-a[i0], -a[i1]); // 0: upright
           ctx.save(); ctx.translate(u, v); ctx.rotate(th);
@@ -136,6 +132,10 @@
           ctx.restore();
         }
         disc(ctx, f, pr(p), 0, color, 7);
+        if (tr.tip) { // the trash, held out along the tool's z axis (under the hand when upright)
+          path(ctx, f, [pr(p), pr(tr.tip[t])], "#6b4f2a", 3);
+          disc(ctx, f, pr(tr.tip[t]), 0, "#6b4f2a", 4);
+        }
         ctx.fillStyle = "#222"; ctx.font = "13px sans-serif";
         const info = tr.tilt ? `cup tilt ${tr.tilt[t].toFixed(0)}°` : `tool height ${(100 * p[2]).toFixed(0)} cm`;
         ctx.fillText(info, 10, 20);
