@@ -37,6 +37,7 @@ from ._spec import (
     shipped_spec_text,
 )
 from ._store import ResultsStore, StoreError, fingerprint
+from ._study import STUDY_CLAIMS, StudyEntry, study_claims, study_summary
 
 __all__ = [
     "CLAIMS",
@@ -44,12 +45,14 @@ __all__ = [
     "METHODS",
     "SCHEMA_VERSION",
     "SHIPPED_SPECS",
+    "STUDY_CLAIMS",
     "Claim",
     "ExperimentSpec",
     "ReproduceResult",
     "ResultsStore",
     "RunResult",
     "StoreError",
+    "StudyEntry",
     "TaskEntry",
     "TheoryConfig",
     "available_tasks",
@@ -73,6 +76,8 @@ __all__ = [
     "run_experiment",
     "run_theory",
     "shipped_spec_text",
+    "study_claims",
+    "study_summary",
     "summary_table",
     "theory_claims",
 ]

@@ -204,3 +204,13 @@ def _repetition_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[s
 
 
 register_cell_kind("repetition", _repetition_cell)
+
+
+def _study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, float]]:
+    """Built-in cell kind: one participant of a ``[[studies]]`` entry (continuous rewards)."""
+    from ._study import study_cell
+
+    return study_cell(cell)
+
+
+register_cell_kind("study", _study_cell)

@@ -328,9 +328,12 @@ def compute_claims(table: Any, alpha: float = 0.05) -> Any:
     """The claims table (pandas DataFrame with :data:`CLAIM_COLUMNS`) of a results table."""
     import pandas as pd
 
+    from ._study import split_study_rows, study_claims
+
+    table, study = split_study_rows(table)  # study rows: their own claims, appended
     rows = []
     cols = [c for c in GROUP_COLUMNS if c in table.columns]
-    for gkey, group in table.groupby(cols, sort=True):
+    for gkey, group in table.groupby(cols, sort=True) if len(table) and cols else ():
         gkey = gkey if isinstance(gkey, tuple) else (gkey,)
         info = dict(zip(cols, gkey, strict=True))
         label = setting_label(info.get("task_params", ""), info.get("generators", ""))
@@ -404,7 +407,11 @@ def compute_claims(table: Any, alpha: float = 0.05) -> Any:
                 detail=detail,
             )
             rows.append(row)
-    return pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))
+    out = pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))
+    if len(study):
+        more = study_claims(study, alpha)
+        out = pd.concat([out, more], ignore_index=True) if len(out) else more
+    return out
 
 
 def theory_claims(theory: list[dict[str, Any]]) -> Any:

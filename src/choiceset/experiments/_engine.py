@@ -27,6 +27,7 @@ from ..tasks import MissingExtraError
 from ._cells import SCHEMA_VERSION, cell_key, execute_cell, expand_cells
 from ._spec import ExperimentSpec, load_spec, task_unavailable
 from ._store import ResultsStore, atomic_write_bytes, fingerprint
+from ._study import available_studies, expand_study_cells, studies_hyperparameters
 
 if TYPE_CHECKING:
     from rich.progress import Progress
@@ -147,12 +148,16 @@ def run_experiment(
         raise ConfigError("address: only used with the ray engine (add --engine ray)")
     session = _ray_session(address, jobs) if engine == "ray" else contextlib.nullcontext()
     ok, skipped = available_tasks(spec)
+    ok_studies, skipped_studies = available_studies(spec)
+    skipped += [s for s in skipped_studies if s not in skipped]
     if tasks is not None:
-        unknown = sorted(set(tasks) - {t.id for t in spec.tasks})
+        entries = {t.id for t in spec.tasks} | {s.id for s in spec.studies}
+        unknown = sorted(set(tasks) - entries)
         if unknown:
             raise ConfigError(f"tasks: {unknown[0]!r} is not a task of spec {spec.source}")
         ok = [t for t in ok if t in tasks]
-    cells = expand_cells(spec, ok)
+        ok_studies = [t for t in ok_studies if t in tasks]
+    cells = expand_cells(spec, ok) + expand_study_cells(spec, ok_studies)
     keys = [cell_key(c) for c in cells]
     by_key = dict(zip(keys, cells, strict=True))
     config = spec.to_dict()
@@ -650,6 +655,7 @@ def resolved_hyperparameters(config: dict[str, Any], skipped: set[str]) -> dict[
     """
     if config.get("experiment", {}).get("kind", "repetition") != "repetition":
         return {}
+    studies = studies_hyperparameters(config) if config.get("studies") else {}
     from ..generators import GeneratorConfig
     from ..learners import LearnerConfig
     from ..tasks import make
@@ -664,6 +670,7 @@ def resolved_hyperparameters(config: dict[str, Any], skipped: set[str]) -> dict[
         "tasks": tasks,
         "generators": [GeneratorConfig.from_dict(dict(g)).to_dict() for g in gens],
         "learner_config": LearnerConfig.from_dict(dict(config.get("learner_config", {}))).to_dict(),
+        **studies,
     }
 
 

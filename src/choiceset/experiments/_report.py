@@ -260,10 +260,13 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
 
         pd.DataFrame(theory_rows).to_csv(out / "tables" / "theory.csv", index=False)
 
+    from ._study import split_study_rows, study_section
+
+    sim_table, study_table = split_study_rows(table)
     sections = []
     figures_html = []
-    if len(table):
-        summary = summary_table(table)
+    if len(sim_table):
+        summary = summary_table(sim_table)
         summary.to_csv(out / "tables" / "summary.csv", index=False)
         cols = [c for c in GROUP_COLUMNS if c in summary.columns]
         used: set[str] = set()
@@ -281,7 +284,7 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
             n_reps = int(group["n"].max())
             show = group[["method", "rationality", "n", *_mean_se_cols(group)]].copy()
             show["method"] = [METHODS.get(m, m) for m in show["method"]]
-            rows = table
+            rows = sim_table
             for c in cols:
                 rows = rows[rows[c] == info[c]]
             figures_html.append(
@@ -325,6 +328,8 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
             + _html_table(shown, "verdict")
         )
     sections.append("<h2>Simulations</h2>" + ("".join(figures_html) or "<p>No results.</p>"))
+    if len(study_table):
+        sections.append(study_section(study_table, out))
     sections.append(_theory_section(theory, theory_df))
     skipped = manifest.get("tasks_skipped", [])
     if skipped:

@@ -32,6 +32,7 @@ def select_tasks(spec: ExperimentSpec, names: list[str] | None) -> list[str] | N
     if not names:
         return None
     entries = [t.id for t in spec.tasks]
+    entries += [s.id for s in spec.studies if s.id not in entries]
     out = []
     for name in names:
         tid = resolve_task_id(name)

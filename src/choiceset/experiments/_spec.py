@@ -67,6 +67,8 @@ _TOP_KEYS = {
     "generators",
     "learner_config",
     "theory",
+    "studies",
+    "sampler_options",
 }
 _EXPERIMENT_KEYS = {"name", "seed", "repetitions", "output", "kind", "plugins"}
 _TASK_KEYS = {"id", "params", "optional", "repetitions"}
@@ -115,6 +117,10 @@ class ExperimentSpec:
         learner_config: dict for ``LearnerConfig.from_dict``.
         theory: the theory-check settings used by ``reproduce``.
         source: where the spec came from (used in error messages).
+        studies: ``[[studies]]`` entries (:class:`StudyEntry`): simulated user studies with
+            continuous rewards, one ``"study"`` cell per participant.
+        sampler_options: ``[sampler_options.<sampler>]``: the samplers' budgets, shared by
+            every study.
     """
 
     name: str
@@ -131,10 +137,12 @@ class ExperimentSpec:
     learner_config: dict[str, Any]
     theory: TheoryConfig
     source: str = "<spec>"
+    studies: tuple[Any, ...] = ()
+    sampler_options: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not self.tasks:
-            raise ConfigError(f"{self.source}: tasks: at least one task is required")
+        if not self.tasks and not self.studies:
+            raise ConfigError(f"{self.source}: tasks: at least one task or study is required")
         if not self.learners:
             raise ConfigError(f"{self.source}: learners: at least one learner is required")
         if not self.rationalities:
@@ -172,6 +180,13 @@ class ExperimentSpec:
                 "num_worlds": self.theory.num_worlds,
                 "seed": self.theory.seed,
             },
+            # only when present, so the fingerprints of specs without studies do not change
+            **({"studies": [s.to_dict() for s in self.studies]} if self.studies else {}),
+            **(
+                {"sampler_options": {k: dict(v) for k, v in self.sampler_options.items()}}
+                if self.sampler_options
+                else {}
+            ),
         }
 
     def to_toml(self) -> str:
@@ -492,10 +507,16 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
             f"unknown cell kind {kind!r} (registered: {', '.join(sorted(cell_kinds()))})",
         )
 
+    from ._study import parse_sampler_options, parse_studies
+
+    studies = parse_studies(data.get("studies"), src)
+    sampler_options = parse_sampler_options(data.get("sampler_options"), src)
     tasks_raw = data.get("tasks")
-    if tasks_raw is None:
+    if tasks_raw is None and studies:
+        tasks_raw = []
+    elif tasks_raw is None:
         raise _err(src, "tasks", "missing: add at least one [[tasks]] entry with an id")
-    if not isinstance(tasks_raw, list) or not tasks_raw:
+    elif not isinstance(tasks_raw, list) or not tasks_raw:
         raise _err(src, "tasks", "must be a non-empty array of tables ([[tasks]])")
     from ..tasks import registered
 
@@ -572,7 +593,9 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
         ),
         seed=_int(src, "theory.seed", th.get("seed", 0), 0, 2**63 - 1),
     )
-    n_cells = len(gens) * sum(t.repetitions or reps for t in tasks)
+    n_cells = len(gens) * (
+        sum(t.repetitions or reps for t in tasks) + sum(st.participants for st in studies)
+    )
     if n_cells > LIMITS["cells"]:
         raise _err(
             src,
@@ -595,6 +618,8 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
         learner_config=dict(lc),
         theory=theory,
         source=src,
+        studies=studies,
+        sampler_options=sampler_options,
     )
 
 

@@ -27,6 +27,7 @@ from ._builders import (
     demo_features,
 )
 from ._config import LearnerConfig
+from ._continuous import SAMPLERS, ContinuousLearnResult, learn_continuous
 from ._registry import (
     BUILTIN_LEARNERS,
     LEARNERS,
@@ -55,11 +56,13 @@ __all__ = [
     "OURS_KINDS",
     "PURPOSES",
     "ROW_KEYS",
+    "SAMPLERS",
     "SCOPES",
     "TIMING_KEYS",
     "Alternatives",
     "AlternativesRequest",
     "ChoiceSetInfo",
+    "ContinuousLearnResult",
     "LearnResult",
     "Learner",
     "LearnerConfig",
@@ -73,6 +76,7 @@ __all__ = [
     "demo_features",
     "get_learner",
     "learn",
+    "learn_continuous",
     "learner_stream",
     "register_learner",
     "repetition_streams",

@@ -1,0 +1,681 @@
+"""Simulated user studies with continuous rewards: ``[[studies]]``, the ``"study"`` cell kind,
+Error and Regret, the Fig.-4-style figure and the paired claims (private).
+
+A study entry names a registered task and how many simulated participants it has; each
+participant gives a few demonstrations (``demos``, an integer or an inclusive ``[lo, hi]``
+range drawn per participant), every learner of the entry builds its choice sets from them with
+its registered alternatives function (the very sets of the discrete learner) and each sampler
+of ``samplers`` draws theta on the unit sphere (:class:`~choiceset.SpherePrior`) with
+:func:`choiceset.sample_posterior`. One cell is one (task, participant): cells parallelise
+over participants, and every learner and sampler of a participant sees the same
+demonstrations (paired by participant).
+
+Participants: a task factory with a ``participant`` keyword argument (``make(task_id,
+participant=p)``) makes a distinct simulated person per integer ``p``; a task without it is
+the same person for every participant, with the participant's own random streams (contexts,
+demonstrations, counterfactuals, sampler). Which one applies is read from the factory's
+signature (:func:`accepts_participant`) and recorded in the ``participant_aware`` column.
+
+Metrics (per participant, learner and sampler):
+
+* ``error`` = || theta*/|theta*| - theta_hat/|theta_hat| || with theta_hat the posterior mean
+  (:func:`choiceset.weight_error`): between unit vectors, in [0, 2];
+* ``regret`` = mean over the participant's contexts of ``u . Phi(xi*) - u . Phi(xi_R)``, with
+  ``u`` the unit true weights, ``xi*`` the robot planner's trajectory for ``u`` and ``xi_R``
+  its trajectory for theta_hat, both planned and rolled out with the robot's own capability
+  (:func:`choiceset.tasks.robot_model`). Planners are approximate, so a regret can be slightly
+  negative; it is not clipped.
+
+Seeding: ``root = SeedSequence(seed, spawn_key=(task_hash(task), STUDY_KEY, participant))``;
+keyed children ``0`` (number of demonstrations), ``1`` (contexts), ``2, j`` (demonstration
+j), ``3, *learner.stream`` (a learner: ``0`` its choice sets, ``1, sha(sampler)`` a sampler).
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+import numbers
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._errors import ConfigError
+
+#: Spawn-key component that separates study streams from the repetition streams of a task.
+STUDY_KEY = 0x5354
+
+#: Default learners of a study entry (the paper's Fig. 4).
+STUDY_LEARNERS: tuple[str, ...] = ("ours", "noise", "birl")
+
+_STUDY_KEYS = {
+    "id",
+    "params",
+    "optional",
+    "participants",
+    "demos",
+    "rationality",
+    "learner_rationality",
+    "learners",
+    "samplers",
+}
+MAX_PARTICIPANTS = 10_000
+MAX_STUDY_DEMOS = 1_000
+
+#: Rows of a study cell carry this in their ``cell_kind`` column (simulation rows have none).
+STUDY_ROW_KIND = "study"
+
+
+@dataclass(frozen=True)
+class StudyEntry:
+    """One ``[[studies]]`` entry (see ``docs/experiments.md``).
+
+    Attributes:
+        id: registered task id.
+        params: the task's keyword parameters.
+        optional: skip (and report) the entry when the task is not registered or its extra is
+            missing, instead of an error.
+        participants: simulated participants (cells), numbered ``0 .. participants - 1``.
+        demos: ``(lo, hi)``: each participant gives between lo and hi demonstrations (drawn
+            uniformly per participant; ``lo == hi`` for a fixed number).
+        rationality: the simulated person's beta (``human.demonstrate``).
+        learner_rationality: the learners' beta in Eq. 3 (default: ``rationality``).
+        learners: learner names (Boltzmann likelihood).
+        samplers: ``"auto"`` and/or ``"mh"`` (:data:`choiceset.learners.SAMPLERS`).
+    """
+
+    id: str
+    params: dict[str, Any] = field(default_factory=dict)
+    optional: bool = False
+    participants: int = 10
+    demos: tuple[int, int] = (3, 5)
+    rationality: float = 1.0
+    learner_rationality: float | None = None
+    learners: tuple[str, ...] = STUDY_LEARNERS
+    samplers: tuple[str, ...] = ("auto",)
+
+    @property
+    def beta_learner(self) -> float:
+        return self.rationality if self.learner_rationality is None else self.learner_rationality
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "id": self.id,
+            "params": dict(self.params),
+            "optional": self.optional,
+            "participants": self.participants,
+            "demos": list(self.demos),
+            "rationality": self.rationality,
+            "learners": list(self.learners),
+            "samplers": list(self.samplers),
+        }
+        if self.learner_rationality is not None:
+            out["learner_rationality"] = self.learner_rationality
+        return out
+
+
+# -- spec parsing --------------------------------------------------------------------------
+
+
+def _err(src: str, key: str, msg: str) -> ConfigError:
+    return ConfigError(f"{src}: {key}: {msg}")
+
+
+def _int(src: str, key: str, v: Any, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+        raise _err(src, key, f"must be an integer >= {lo}, got {v!r}")
+    if not lo <= int(v) <= hi:
+        raise _err(src, key, f"must lie in [{lo}, {hi}], got {v}")
+    return int(v)
+
+
+def _names(src: str, key: str, v: Any, known: Sequence[str], what: str) -> tuple[str, ...]:
+    if not isinstance(v, list) or not v:
+        raise _err(src, key, f"must be a non-empty list of {what} names, got {v!r}")
+    out: list[str] = []
+    for i, m in enumerate(v):
+        if not isinstance(m, str) or m not in known:
+            raise _err(src, f"{key}[{i}]", f"unknown {what} {m!r} (known: {', '.join(known)})")
+        if m in out:
+            raise _err(src, f"{key}[{i}]", f"duplicate {what} {m!r}")
+        out.append(m)
+    return tuple(out)
+
+
+def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
+    """Validated ``[[studies]]`` entries; every error is one line naming the key."""
+    from ..learners import LEARNERS
+    from ..learners._continuous import SAMPLERS
+    from ._spec import _beta, _check_int_bounds, _check_keys, _resolve_task_id, _table
+
+    if raw is None:
+        return ()
+    if not isinstance(raw, list) or not raw:
+        raise _err(src, "studies", "must be a non-empty array of tables ([[studies]])")
+    continuous = [m for m, lr in LEARNERS.items() if lr.likelihood == "boltzmann"]
+    out = []
+    for i, t in enumerate(raw):
+        where = f"studies[{i}]"
+        t = _table(src, where, t)
+        _check_keys(src, where, t, _STUDY_KEYS)
+        if "id" not in t:
+            raise _err(src, f"{where}.id", "missing")
+        tid = t["id"]
+        if not isinstance(tid, str) or not tid:
+            raise _err(src, f"{where}.id", f"must be a non-empty string, got {tid!r}")
+        params = _table(src, f"{where}.params", t.get("params", {}))
+        _check_int_bounds(src, f"{where}.params", params, "tasks.params")
+        optional = t.get("optional", False)
+        if not isinstance(optional, bool):
+            raise _err(src, f"{where}.optional", f"must be true or false, got {optional!r}")
+        resolved = _resolve_task_id(tid)
+        if resolved is None and not optional:
+            from ..tasks import registered
+
+            known = ", ".join(sorted(registered())) or "none"
+            raise _err(src, f"{where}.id", f"unknown task {tid!r} (registered: {known})")
+        parts = _int(src, f"{where}.participants", t.get("participants", 10), 1, MAX_PARTICIPANTS)
+        d = t.get("demos", [3, 5])
+        if isinstance(d, list):
+            if len(d) != 2:
+                raise _err(src, f"{where}.demos", f"must be an integer or [lo, hi], got {d!r}")
+            lo = _int(src, f"{where}.demos[0]", d[0], 1, MAX_STUDY_DEMOS)
+            hi = _int(src, f"{where}.demos[1]", d[1], 1, MAX_STUDY_DEMOS)
+            if hi < lo:
+                raise _err(src, f"{where}.demos", f"hi ({hi}) must be >= lo ({lo})")
+        else:
+            lo = hi = _int(src, f"{where}.demos", d, 1, MAX_STUDY_DEMOS)
+        beta = _beta(src, f"{where}.rationality", t.get("rationality", 1.0))
+        lbeta = (
+            None
+            if "learner_rationality" not in t
+            else _beta(src, f"{where}.learner_rationality", t["learner_rationality"])
+        )
+        learners = _names(
+            src, f"{where}.learners", t.get("learners", list(STUDY_LEARNERS)), continuous, "learner"
+        )
+        samplers = _names(
+            src, f"{where}.samplers", t.get("samplers", ["auto"]), SAMPLERS, "sampler"
+        )
+        out.append(
+            StudyEntry(
+                resolved or tid,
+                dict(params),
+                optional,
+                parts,
+                (lo, hi),
+                beta,
+                lbeta,
+                learners,
+                samplers,
+            )
+        )
+    keys = [(s.id, json.dumps(s.params, sort_keys=True)) for s in out]
+    if len(set(keys)) != len(keys):
+        raise _err(src, "studies", "the same task id with the same params appears twice")
+    return tuple(out)
+
+
+def parse_sampler_options(raw: Any, src: str) -> dict[str, dict[str, Any]]:
+    """Validated ``[sampler_options.<sampler>]`` tables (budgets shared by every study)."""
+    from ..learners._continuous import SAMPLERS, check_sampler_options
+    from ._spec import _table
+
+    raw = _table(src, "sampler_options", raw if raw is not None else {})
+    out = {}
+    for name, opts in raw.items():
+        if name not in SAMPLERS:
+            raise _err(
+                src, f"sampler_options.{name}", f"unknown sampler (known: {', '.join(SAMPLERS)})"
+            )
+        opts = _table(src, f"sampler_options.{name}", opts)
+        try:
+            out[name] = check_sampler_options(name, opts)
+        except ConfigError as exc:
+            raise _err(src, f"sampler_options.{name}", str(exc)) from None
+    return out
+
+
+def available_studies(spec: Any) -> tuple[list[str], list[tuple[str, str]]]:
+    """Study task ids that can run here and ``(id, reason)`` of optional ones that cannot."""
+    from ..tasks import MissingExtraError, registered
+    from ._spec import task_unavailable
+
+    reg = registered()
+    ok, skipped = [], []
+    for s in getattr(spec, "studies", ()):
+        if s.id not in reg:
+            skipped.append((s.id, "not registered in this version of choiceset"))
+            continue
+        why = task_unavailable(s.id)
+        if why is None:
+            ok.append(s.id)
+        elif s.optional:
+            skipped.append((s.id, why))
+        else:
+            raise MissingExtraError(f"{spec.source}: study task {s.id!r} {why}")
+    return ok, skipped
+
+
+def expand_study_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[str, Any]]:
+    """One ``"study"`` cell per (study entry, generator setting, participant)."""
+    from ._cells import SCHEMA_VERSION
+
+    cells = []
+    for s in getattr(spec, "studies", ()):
+        if tasks is not None and s.id not in tasks:
+            continue
+        opts = {name: dict(spec.sampler_options.get(name, {})) for name in s.samplers}
+        for gen in spec.generators:
+            for p in range(s.participants):
+                cells.append(
+                    {
+                        "schema": SCHEMA_VERSION,
+                        "kind": "study",
+                        "task": s.id,
+                        "task_params": dict(s.params),
+                        "generators": dict(gen),
+                        "learner_config": dict(spec.learner_config),
+                        "learners": list(s.learners),
+                        "samplers": list(s.samplers),
+                        "sampler_options": opts,
+                        "rationality": s.rationality,
+                        "learner_rationality": s.beta_learner,
+                        "demos": list(s.demos),
+                        "seed": spec.seed,
+                        "participant": p,
+                        "repetition": p,
+                    }
+                )
+    return cells
+
+
+# -- the cell ------------------------------------------------------------------------------
+
+
+def accepts_participant(task_id: str) -> bool:
+    """Whether the task's factory takes a ``participant`` keyword (a distinct simulated person
+    per integer); a factory with only ``**kwargs`` does not count."""
+    import importlib
+
+    from ..tasks import spec as task_spec
+
+    s = task_spec(task_id)
+    factory = s.factory
+    if factory is None:
+        module, _, attr = s.entry_point.partition(":")
+        factory = getattr(importlib.import_module(module), attr)
+    try:
+        params = inspect.signature(factory).parameters
+    except (TypeError, ValueError):  # pragma: no cover - builtins without a signature
+        return False
+    p = params.get("participant")
+    return p is not None and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+
+
+def _keyed(ss: np.random.SeedSequence, *key: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, *map(int, key)))
+
+
+def _unit(v: Any) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64).reshape(-1)
+    n = float(np.linalg.norm(v))
+    if not np.isfinite(n) or n == 0.0:
+        raise ConfigError("the task's true weights have norm 0; Error and Regret need a direction")
+    return v / n
+
+
+def _finite(v: Any) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+@dataclass(frozen=True)
+class Participant:
+    """One simulated participant's session: their task and demonstrations (for tests and
+    notebooks; :func:`study_cell` rebuilds it from the cell)."""
+
+    task: Any
+    demos: tuple[Any, ...]
+    aware: bool
+    root: np.random.SeedSequence
+
+
+def participant_session(cell: dict[str, Any]) -> Participant:
+    """Make the task for the cell's participant and draw their demonstrations."""
+    from ..learners import task_hash
+    from ..tasks import make
+    from ..tasks._protocol import Demonstration
+
+    task_id = cell["task"]
+    p = int(cell["participant"])
+    aware = accepts_participant(task_id)
+    root = np.random.SeedSequence(int(cell["seed"]), spawn_key=(task_hash(task_id), STUDY_KEY, p))
+    params = dict(cell["task_params"] or {})
+    tk = make(task_id, **params, participant=p) if aware else make(task_id, **params)
+    lo, hi = (int(x) for x in cell["demos"])
+    n = int(np.random.default_rng(_keyed(root, 0)).integers(lo, hi + 1))
+    contexts = np.asarray(tk.sample_contexts(n, np.random.default_rng(_keyed(root, 1))), float)
+    demos = []
+    for j in range(n):
+        g = np.random.default_rng(_keyed(root, 2, j))
+        u = np.asarray(tk.human.demonstrate(contexts[j], float(cell["rationality"]), g), float)
+        x = tk.model.rollout(u[None], contexts[j])[0]
+        demos.append(Demonstration(contexts[j], u, x))
+    return Participant(tk, tuple(demos), aware, root)
+
+
+def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, float]]:
+    """The ``"study"`` cell kind: one participant, every learner and sampler of the entry."""
+    from .._metrics import weight_error
+    from .._threads import single_blas_thread
+    from ..learners import get_learner
+    from ..learners._builders import demo_features, resolve_generator_config
+    from ..learners._config import LearnerConfig
+    from ..learners._continuous import build_choice_sets, continuous_learner, sample_sphere
+    from ..learners._registry import name_hash
+    from ..tasks import robot_model, rollouts
+
+    @single_blas_thread
+    def run() -> tuple[list[dict[str, Any]], dict[str, float]]:
+        t_start = time.perf_counter()
+        timings = {"simulate": 0.0, "generate": 0.0, "plan": 0.0, "infer": 0.0}
+        t0 = time.perf_counter()
+        ses = participant_session(cell)
+        tk, demos = ses.task, list(ses.demos)
+        model = tk.model
+        robot = robot_model(model)
+        timings["simulate"] = time.perf_counter() - t0
+        cfg = LearnerConfig.from_dict(dict(cell["learner_config"] or {}))
+        if cell["generators"]:
+            cfg = replace(cfg, generators=cell["generators"])
+        cfg = replace(cfg, generators=resolve_generator_config(cfg))
+        true_u = _unit(tk.true_weights)
+        k = true_u.size
+        feats = demo_features(demos, model)
+
+        def planned(w: np.ndarray, c: np.ndarray) -> np.ndarray:
+            return rollouts(robot, robot.plan(w, c), c).features[0]
+
+        t0 = time.perf_counter()
+        star = [float(true_u @ planned(true_u, d.context)) for d in demos]
+        timings["plan"] += time.perf_counter() - t0
+        rows = []
+        for name in cell["learners"]:
+            lr = continuous_learner(name)
+            lss = _keyed(ses.root, 3, *lr.stream)
+            human = tk.human if get_learner(name).needs_human else None
+            cs, info, gen_s = build_choice_sets(
+                name, demos, model, np.random.default_rng(_keyed(lss, 0)), cfg, human=human
+            )
+            timings["generate"] += gen_s
+            for sampler in cell["samplers"]:
+                opts = dict(cell["sampler_options"].get(sampler, {}))
+                g = np.random.default_rng(_keyed(lss, 1, name_hash(sampler)))
+                t0 = time.perf_counter()
+                ps = sample_sphere(feats, cs, float(cell["learner_rationality"]), sampler, g, opts)
+                sample_s = time.perf_counter() - t0
+                timings["infer"] += sample_s
+                err = weight_error(true_u, ps.mean)
+                hat = _unit(ps.mean)
+                t0 = time.perf_counter()
+                got = [float(true_u @ planned(hat, d.context)) for d in demos]
+                timings["plan"] += time.perf_counter() - t0
+                regret = float(np.mean(np.subtract(star, got)))
+                row: dict[str, Any] = {
+                    "cell_kind": STUDY_ROW_KIND,
+                    "task": cell["task"],
+                    "method": name,
+                    "sampler": sampler,
+                    "sampler_method": ps.method,
+                    "participant": int(cell["participant"]),
+                    "participant_aware": bool(ses.aware),
+                    "seed": int(cell["seed"]),
+                    "n_demos": len(demos),
+                    "rationality": float(cell["rationality"]),
+                    "learner_rationality": float(cell["learner_rationality"]),
+                    "error": float(err),
+                    "regret": regret,
+                    "rhat_max": _finite(np.max(ps.rhat)),
+                    "ess_min": _finite(np.min(ps.ess)),
+                    "target_ess": opts.get("target_ess"),
+                    "target_reached": ps.target_reached,
+                    "stopped_by": ps.stopped_by,
+                    "acceptance": _finite(ps.acceptance),
+                    "num_chains": ps.num_chains,
+                    "num_draws": ps.num_draws,
+                    "sampler_s": float(ps.seconds),
+                    "generate_s": float(gen_s),
+                    "choice_set_size": float(info.mean_size),
+                    "warnings": "; ".join(ps.warnings),
+                }
+                for f in range(k):
+                    row[f"mean_w{f}"] = float(hat[f])
+                    row[f"true_w{f}"] = float(true_u[f])
+                rows.append(row)
+        timings["total"] = time.perf_counter() - t_start
+        return rows, timings
+
+    return run()
+
+
+# -- analysis ------------------------------------------------------------------------------
+
+
+def split_study_rows(table: Any) -> tuple[Any, Any]:
+    """``(simulation rows, study rows)`` of a results table (pandas); study rows are tagged
+    ``cell_kind == "study"``, and each part keeps only its own columns."""
+    if "cell_kind" not in table.columns:
+        return table, table.iloc[0:0]
+    is_study = (table["cell_kind"] == STUDY_ROW_KIND).fillna(False).to_numpy(bool)
+    sim = table[~is_study].dropna(axis=1, how="all")
+    study = table[is_study].dropna(axis=1, how="all")
+    return sim.reset_index(drop=True), study.reset_index(drop=True)
+
+
+METRICS: tuple[tuple[str, str], ...] = (("error", "Error"), ("regret", "Regret"))
+STUDY_GROUP = ("task", "task_params", "generators", "sampler")
+
+
+#: The paper's user-study claims: (text, metric, a, b); each is "a lower than b".
+STUDY_CLAIMS: tuple[tuple[str, str, str, str], ...] = (
+    ("Ours has lower Error than Noise", "error", "ours", "noise"),
+    ("Ours has lower Error than BIRL", "error", "ours", "birl"),
+    ("Ours has lower Regret than Noise", "regret", "ours", "noise"),
+    ("Ours has lower Regret than BIRL", "regret", "ours", "birl"),
+)
+
+
+def _setting(info: dict[str, Any]) -> str:
+    from ._claims import setting_label
+
+    label = setting_label(info.get("task_params", ""), info.get("generators", ""))
+    return "; ".join(x for x in (label, f"study, sampler {info['sampler']}") if x)
+
+
+def study_claims(study: Any, alpha: float = 0.05) -> Any:
+    """Claims rows (the columns of the simulation claims) of study rows: per task setting and
+    sampler, "Ours lower than B" on Error and Regret, paired by participant; the verdict's test
+    is the two-sided Wilcoxon signed-rank test, a paired t-test p beside it; underpowered below
+    6 participants."""
+    import pandas as pd
+
+    from ._claims import CLAIM_COLUMNS, MIN_WILCOXON_N, _verdict, paired_stats
+
+    rows: list[dict[str, Any]] = []
+    if not len(study):
+        return pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))
+    cols = [c for c in STUDY_GROUP if c in study.columns]
+    for gkey, group in study.groupby(cols, sort=True):
+        gkey = gkey if isinstance(gkey, tuple) else (gkey,)
+        info = dict(zip(cols, gkey, strict=True))
+        methods = set(group["method"])
+        for text, metric, a, b in STUDY_CLAIMS:
+            row: dict[str, Any] = {"task": info["task"], "setting": _setting(info), "claim": text}
+            if a not in methods or b not in methods:
+                missing = ", ".join(m for m in (a, b) if m not in methods)
+                row.update(
+                    effect=math.nan,
+                    se=math.nan,
+                    n=0,
+                    wilcoxon_p=math.nan,
+                    ttest_p=math.nan,
+                    verdict="not tested",
+                    by_beta="",
+                    detail=f"learner(s) {missing} not run",
+                )
+                rows.append(row)
+                continue
+            wide = group.pivot_table(
+                index="participant", columns="method", values=metric, aggfunc="mean"
+            )
+            d = (wide[a] - wide[b]).dropna().to_numpy(np.float64)
+            s = paired_stats(d)
+            verdict = _verdict(s, -1, alpha)
+            detail = (
+                f"mean over participants of {metric}({a}) - {metric}({b}) (claimed < 0), "
+                f"n = {d.size} participants; two-sided Wilcoxon signed-rank (verdict), paired t "
+                "beside it"
+            )
+            if "note" in s:
+                detail += f"; {s['note']}"
+            if verdict == "underpowered":
+                detail += f"; a two-sided Wilcoxon test needs at least {MIN_WILCOXON_N} pairs"
+            row.update(
+                effect=s["effect"],
+                se=s["se"],
+                n=s["n"],
+                wilcoxon_p=s["wilcoxon_p"],
+                ttest_p=s["ttest_p"],
+                verdict=verdict,
+                by_beta=f"{int(np.sum(d < 0))}/{d.size} participants",
+                detail=detail,
+            )
+            rows.append(row)
+    return pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))
+
+
+def study_summary(study: Any) -> Any:
+    """Per (task setting, sampler, learner): mean and SE over participants of Error and Regret,
+    the worst R-hat and smallest ESS over participants, the share of cells whose ESS target was
+    reached, and the mean seconds of choice-set generation and sampling per participant."""
+    import pandas as pd
+
+    if not len(study):
+        return pd.DataFrame()
+    cols = [c for c in STUDY_GROUP if c in study.columns]
+    out = []
+    for gkey, g in study.groupby([*cols, "method"], sort=True):
+        gkey = gkey if isinstance(gkey, tuple) else (gkey,)
+        row = dict(zip([*cols, "method"], gkey, strict=True))
+        n = int(g["participant"].nunique())
+        row["n"] = n
+        for metric, _ in METRICS:
+            v = g[metric].to_numpy(float)
+            row[f"{metric}_mean"] = float(v.mean())
+            row[f"{metric}_se"] = float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else 0.0
+        row["rhat_max"] = float(g["rhat_max"].max()) if "rhat_max" in g else math.nan
+        row["ess_min"] = float(g["ess_min"].min()) if "ess_min" in g else math.nan
+        reached = g["target_reached"] if "target_reached" in g else None
+        row["target_reached"] = (
+            f"{int(reached.fillna(False).astype(bool).sum())}/{len(g)}"
+            if reached is not None and reached.notna().any()
+            else "no target"
+        )
+        row["sampler_method"] = ",".join(sorted(set(g["sampler_method"])))
+        row["sampler_s"] = float(g["sampler_s"].mean())
+        row["generate_s"] = float(g["generate_s"].mean())
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+_COLORS = {"ours": "#d95f02", "noise": "#7570b3", "birl": "#1b9e77", "ideal": "#333333"}
+
+
+def plot_study(summary: Any, stem: Path) -> list[Path]:
+    """The Fig.-4-style figure: one row per task (and setting), Error and Regret as bars per
+    learner (one group per sampler), error bars +-1 standard error over participants."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from ._spec import METHODS
+
+    keys = [c for c in ("task", "task_params", "generators") if c in summary.columns]
+    groups = list(summary.groupby(keys, sort=True))
+    fig = Figure(figsize=(8.0, 2.4 * len(groups) + 0.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = np.atleast_2d(fig.subplots(len(groups), 2, squeeze=False))
+    for r, (gkey, g) in enumerate(groups):
+        gkey = gkey if isinstance(gkey, tuple) else (gkey,)
+        task = str(gkey[0])
+        samplers = sorted(set(g["sampler"]))
+        methods = [m for m in METHODS if m in set(g["method"])]
+        methods += sorted(set(g["method"]) - set(methods))
+        width = 0.8 / max(1, len(methods))
+        for c, (metric, label) in enumerate(METRICS):
+            ax = axes[r, c]
+            for i, m in enumerate(methods):
+                sub = g[g["method"] == m].set_index("sampler").reindex(samplers)
+                x = np.arange(len(samplers)) + (i - (len(methods) - 1) / 2) * width
+                ax.bar(
+                    x,
+                    sub[f"{metric}_mean"].to_numpy(float),
+                    width,
+                    yerr=sub[f"{metric}_se"].to_numpy(float),
+                    color=_COLORS.get(m, "#999999"),
+                    capsize=3,
+                    label=METHODS.get(m, m),
+                )
+            ax.set_xticks(np.arange(len(samplers)), [f"sampler {s}" for s in samplers])
+            ax.set_ylabel(label)
+            ax.set_title(f"{task}: {label}", fontsize=9)
+            ax.grid(axis="y", alpha=0.3)
+        axes[r, 0].legend(fontsize=7, frameon=False)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    fig.savefig(paths[0], dpi=130)
+    fig.savefig(paths[1], metadata={"Date": None})
+    return paths
+
+
+def study_section(study: Any, out: Path) -> str:
+    """The report's user-study section (figure, Error/Regret and diagnostics table); writes
+    ``figures/study.png|svg`` and ``tables/study.csv``."""
+    from ._report import _html_table
+    from ._spec import METHODS
+
+    if not len(study):
+        return ""
+    summary = study_summary(study)
+    summary.to_csv(out / "tables" / "study.csv", index=False)
+    png, svg = plot_study(summary, out / "figures" / "study")
+    show = summary.drop(columns=[c for c in ("task_params", "generators") if c in summary])
+    show["method"] = [METHODS.get(m, m) for m in show["method"]]
+    n = int(summary["n"].max())
+    return (
+        "<h2>User study in simulation (continuous rewards)</h2><p>Per task and learner: Error"
+        " ||θ/|θ| − θ̂/|θ̂|||, θ̂ the posterior mean on the unit sphere, and Regret"
+        " u·Φ(ξ*) − u·Φ(ξ_R) averaged over each participant's contexts (u the unit true"
+        " weights, ξ* and ξ_R the robot planner's trajectories for u and θ̂). Bars: mean over"
+        f" participants (up to {n}), error bars ±1 standard error. Claims are in the claims"
+        " table (paired by participant).</p>"
+        f'<p><img src="figures/{png.name}" alt="user study"><br><small>'
+        f'<a href="figures/{svg.name}">SVG</a>; <a href="tables/study.csv">CSV</a></small></p>'
+        "<p><small>rhat_max: the largest R-hat over the participants' posteriors; ess_min: the"
+        " smallest bulk ESS; target_reached: cells whose ESS target was met; sampler_s and"
+        " generate_s: mean seconds per participant cell for sampling and for building the"
+        " choice sets.</small></p>" + _html_table(show)
+    )
+
+
+def studies_hyperparameters(spec_dict: dict[str, Any]) -> dict[str, Any]:
+    """The studies' resolved settings for the manifest (sampler options included)."""
+    return {
+        "studies": spec_dict.get("studies", []),
+        "sampler_options": spec_dict.get("sampler_options", {}),
+    }
