@@ -56,7 +56,7 @@ def _root(
 
 
 def _register() -> None:
-    from . import _experiments, _registry, _theory
+    from . import _experiments, _learn, _registry, _theory
 
     app.command("theory")(_theory.theory)
     app.command("run")(_experiments.run)
@@ -64,6 +64,7 @@ def _register() -> None:
     app.command("reproduce")(_experiments.reproduce)
     app.command("tasks")(_registry.tasks)
     app.command("learners")(_registry.learners)
+    app.command("learn")(_learn.learn)
     app.add_typer(_experiments.spec_app, name="spec")
 
 
