@@ -208,7 +208,7 @@ def reproduce(
         v = str(row["verdict"])
         table.add_row(
             str(row["task"]),
-            str(row["claim"]),
+            str(row["claim"]) + (f" [{row['setting']}]" if row.get("setting") else ""),
             f"{_num(row['effect'])} ± {_num(row['se'])}",
             _num(row["wilcoxon_p"]),
             str(row["by_beta"]),
@@ -230,10 +230,15 @@ def _print_learner_summary(console: Console, table: object) -> None:
     from rich.table import Table
 
     from ..experiments import METHODS
+    from ..experiments._study import split_study_rows
 
-    if not isinstance(table, pd.DataFrame) or table.empty or "belief_true" not in table:
+    if not isinstance(table, pd.DataFrame) or table.empty:
         return
-    sub = table[table["rationality"] > 0]
+    sim, study = split_study_rows(table)
+    _print_study_summary(console, study)
+    if sim.empty or "belief_true" not in sim:
+        return
+    sub = sim[sim["rationality"] > 0]
     cols = [c for c in ("belief_true", "entropy", "choice_set_size") if c in sub.columns]
     means = sub.groupby(["task", "method"], sort=True)[cols].mean()
     order = {m: i for i, m in enumerate(METHODS)}
@@ -246,6 +251,31 @@ def _print_learner_summary(console: Console, table: object) -> None:
             str(task),
             METHODS.get(str(method), str(method)),
             *(_num(float(row[c])) if c in row else "–" for c in cols),
+        )
+    console.print(out)
+
+
+def _print_study_summary(console: Console, study: object) -> None:
+    """Per study task, sampler and learner: mean Error and Regret over participants."""
+    from rich.table import Table
+
+    from ..experiments import METHODS, study_summary
+
+    summary = study_summary(study)
+    if not len(summary):
+        return
+    out = Table(title="User study (means ± se over participants)")
+    for col in ("task", "sampler", "learner", "Error", "Regret", "max R-hat", "min ESS"):
+        out.add_column(col)
+    for _, row in summary.iterrows():
+        out.add_row(
+            str(row["task"]),
+            str(row["sampler"]),
+            METHODS.get(str(row["method"]), str(row["method"])),
+            f"{_num(row['error_mean'])} ± {_num(row['error_se'])}",
+            f"{_num(row['regret_mean'])} ± {_num(row['regret_se'])}",
+            _num(row["rhat_max"]),
+            _num(row["ess_min"]),
         )
     console.print(out)
 

@@ -16,6 +16,7 @@ Both write ``summary.json``. A bad file, task or learner name prints one line an
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +62,7 @@ def _check_fit(path: str, demos: list[Any], model: Any) -> None:
             )
 
 
-def _table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:
+def _table(header: tuple[str, ...], rows: Sequence[tuple[str, ...]]) -> None:
     from ._registry import _print_table
 
     _print_table(header, rows)
@@ -215,11 +216,11 @@ def learn(
             sampler_options={"num_samples": num_samples},
         )
         ps = res_c.samples
-        rows = [
+        crows = [
             (n, f"{ps.mean[i]:.4f}", f"{ps.sd[i]:.4f}", f"{ps.rhat[i]:.4f}", f"{ps.ess[i]:.0f}")
             for i, n in enumerate(names)
         ]
-        _table(("feature", "mean", "sd", "R-hat", "ESS"), rows)
+        _table(("feature", "mean", "sd", "R-hat", "ESS"), crows)
         hat = res_c.mean_direction
         typer.echo(
             f"sampler {sampler} ({ps.method}), {ps.num_chains} chain(s) x {ps.num_draws} draws, "

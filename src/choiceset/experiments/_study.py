@@ -434,6 +434,7 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
                     "sampler": sampler,
                     "sampler_method": ps.method,
                     "participant": int(cell["participant"]),
+                    "repetition": int(cell["participant"]),
                     "participant_aware": bool(ses.aware),
                     "seed": int(cell["seed"]),
                     "n_demos": len(demos),
