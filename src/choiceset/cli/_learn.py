@@ -151,6 +151,10 @@ def learn(
     if sampler not in SAMPLERS:
         raise ConfigError(f"--sampler: unknown sampler {sampler!r}; known: {', '.join(SAMPLERS)}")
     lr = get_learner(learner)
+    if continuous:
+        from ..learners._continuous import continuous_learner
+
+        continuous_learner(learner)
     if lr.needs_human:
         raise ConfigError(
             f"learner {learner!r} needs the simulated person's true choice set, which recorded "

@@ -516,7 +516,7 @@ def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
         tasks_raw = []
     elif tasks_raw is None:
         raise _err(src, "tasks", "missing: add at least one [[tasks]] entry with an id")
-    elif not isinstance(tasks_raw, list) or not tasks_raw:
+    elif not isinstance(tasks_raw, list) or (not tasks_raw and not studies):
         raise _err(src, "tasks", "must be a non-empty array of tables ([[tasks]])")
     from ..tasks import registered
 

@@ -444,6 +444,7 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
                     "regret": regret,
                     "rhat_max": _finite(np.max(ps.rhat)),
                     "ess_min": _finite(np.min(ps.ess)),
+                    "mcse_max": _finite(np.max(ps.mcse)),
                     "target_ess": opts.get("target_ess"),
                     "target_reached": ps.target_reached,
                     "stopped_by": ps.stopped_by,
