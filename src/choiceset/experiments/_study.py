@@ -475,9 +475,17 @@ def split_study_rows(table: Any) -> tuple[Any, Any]:
     if "cell_kind" not in table.columns:
         return table, table.iloc[0:0]
     is_study = (table["cell_kind"] == STUDY_ROW_KIND).fillna(False).to_numpy(bool)
-    sim = table[~is_study].dropna(axis=1, how="all")
-    study = table[is_study].dropna(axis=1, how="all")
-    return sim.reset_index(drop=True), study.reset_index(drop=True)
+    if not is_study.any():
+        return table.drop(columns="cell_kind"), table.iloc[0:0]
+    if is_study.all():
+        return table.iloc[0:0], table
+    sim, study = table[~is_study], table[is_study]
+    in_sim = sim.notna().any(axis=0)
+    in_study = study.notna().any(axis=0)
+    # a column that only the other kind of row fills is not this part's; shared ones stay
+    sim_cols = [c for c in table.columns if c != "cell_kind" and (in_sim[c] or not in_study[c])]
+    study_cols = [c for c in table.columns if in_study[c] or not in_sim[c]]
+    return sim[sim_cols].reset_index(drop=True), study[study_cols].reset_index(drop=True)
 
 
 METRICS: tuple[tuple[str, str], ...] = (("error", "Error"), ("regret", "Regret"))
