@@ -17,6 +17,7 @@ SCRIPTS = (
     "bench_generators.py",
     "bench_robust.py",
     "bench_engine.py",
+    "bench_study.py",
 )
 
 
