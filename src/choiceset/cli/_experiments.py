@@ -208,7 +208,7 @@ def reproduce(
         v = str(row["verdict"])
         table.add_row(
             str(row["task"]),
-            str(row["claim"]) + (f" [{row['setting']}]" if row.get("setting") else ""),
+            str(row["claim"]) + (f" ({row['setting']})" if row.get("setting") else ""),
             f"{_num(row['effect'])} ± {_num(row['se'])}",
             _num(row["wilcoxon_p"]),
             str(row["by_beta"]),
