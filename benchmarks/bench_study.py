@@ -78,16 +78,18 @@ def main() -> None:
             gen = float(np.mean([r["generate_s"] for r in sub]))
             smp = float(np.mean([r["sampler_s"] for r in sub]))
             met = sum(bool(r["target_reached"]) for r in sub)
+            has_target = any(r["target_reached"] is not None for r in sub)
             rh = max((r["rhat_max"] for r in sub if r["rhat_max"] is not None), default=np.nan)
             ran = ",".join(sorted({r["sampler_method"] for r in sub}))
             entry["learners"][f"{m}/{s}"] = {
                 "generate_s": gen,
                 "sampler_s": smp,
                 "sampler_method": ran,
-                "target_met": f"{met}/{len(sub)}",
+                "target_met": f"{met}/{len(sub)}" if has_target else "no target",
                 "rhat_max": rh,
             }
-            print(f"  {m:8} {s:7} {ran:8} {gen:10.3f} {smp:9.3f} {met:>5}/{len(sub):<4} {rh:9.3f}")
+            tm = f"{met}/{len(sub)}" if has_target else "-"
+            print(f"  {m:8} {s:7} {ran:8} {gen:10.3f} {smp:9.3f} {tm:>10} {rh:9.3f}")
         out["tasks"][task] = entry
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2, default=str))
