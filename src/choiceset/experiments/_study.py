@@ -679,13 +679,62 @@ def study_section(study: Any, out: Path) -> str:
         "<p><small>rhat_max: the largest R-hat over the participants' posteriors; ess_min: the"
         " smallest bulk ESS; target_reached: cells whose ESS target was met; sampler_s and"
         " generate_s: mean seconds per participant cell for sampling and for building the"
-        " choice sets.</small></p>" + _html_table(show)
+        " choice sets.</small></p>"
+        + _html_table(show)
+        + "<details><summary>every participant cell</summary>"
+        + _html_table(_cell_rows(study))
+        + "</details>"
     )
 
 
+def _cell_rows(study: Any) -> Any:
+    cols = [
+        "task",
+        "participant",
+        "n_demos",
+        "method",
+        "sampler",
+        "sampler_method",
+        "error",
+        "regret",
+        "rhat_max",
+        "ess_min",
+        "target_reached",
+        "stopped_by",
+        "num_draws",
+        "sampler_s",
+        "generate_s",
+    ]
+    keep = [c for c in cols if c in study.columns]
+    return study[keep].sort_values(["task", "participant", "method", "sampler"])
+
+
+def resolved_sampler_options(sampler: str, given: dict[str, Any] | None) -> dict[str, Any]:
+    """``given`` with :func:`choiceset.sample_posterior`'s defaults filled in (for reports);
+    values chosen per problem are described in words."""
+    from .._continuous._api import _DEFAULTS, _WARMUP
+
+    if sampler == "mh":
+        base: dict[str, Any] = {
+            "num_samples": 1000,
+            "num_chains": 1,
+            "warmup": _WARMUP["mh"],
+            **_DEFAULTS["mh"],
+        }
+    else:
+        base = {
+            "num_samples": 1000,
+            "num_chains": "by problem size (256 up to 1000 choice-set rows, 64, 16)",
+            "warmup": f"by method (imh {_WARMUP['imh']}, hmc {_WARMUP['hmc']})",
+        }
+    return {**base, **dict(given or {})}
+
+
 def studies_hyperparameters(spec_dict: dict[str, Any]) -> dict[str, Any]:
-    """The studies' resolved settings for the manifest (sampler options included)."""
+    """The studies' settings for the manifest, the samplers' defaults filled in."""
+    names = sorted({s for st in spec_dict.get("studies", []) for s in st.get("samplers", [])})
+    given = spec_dict.get("sampler_options", {})
     return {
         "studies": spec_dict.get("studies", []),
-        "sampler_options": spec_dict.get("sampler_options", {}),
+        "sampler_options": {n: resolved_sampler_options(n, given.get(n)) for n in names},
     }
