@@ -104,6 +104,8 @@ def test_study_spec_loads_round_trips_and_expands(tmp_path):
         ('samplers = ["nuts"]', TINY, "studies[0].samplers[0]"),
         ("colour = 1", TINY, "studies[0].colour"),
         ("rationality = -1", TINY, "studies[0].rationality"),
+        ("params = { horizon = -3 }", TINY, "studies[0].params"),
+        ("params = { colour = 3 }", TINY, "studies[0].params"),
         ("", "[sampler_options.auto]\nstep_size = 0.1", "sampler_options.auto"),
         ("", "[sampler_options.mh]\nnum_samples = 0", "sampler_options.mh"),
         ("", "[sampler_options.hmc]\nnum_samples = 5", "sampler_options.hmc"),

@@ -151,7 +151,14 @@ def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
     """Validated ``[[studies]]`` entries; every error is one line naming the key."""
     from ..learners import LEARNERS
     from ..learners._continuous import SAMPLERS
-    from ._spec import _beta, _check_int_bounds, _check_keys, _resolve_task_id, _table
+    from ._spec import (
+        _beta,
+        _check_int_bounds,
+        _check_keys,
+        _check_task_params,
+        _resolve_task_id,
+        _table,
+    )
 
     if raw is None:
         return ()
@@ -179,6 +186,8 @@ def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
 
             known = ", ".join(sorted(registered())) or "none"
             raise _err(src, f"{where}.id", f"unknown task {tid!r} (registered: {known})")
+        if resolved is not None:
+            _check_task_params(src, where, resolved, params)
         parts = _int(src, f"{where}.participants", t.get("participants", 10), 1, MAX_PARTICIPANTS)
         d = t.get("demos", [3, 5])
         if isinstance(d, list):
