@@ -174,17 +174,28 @@ def test_participant_keyword_makes_distinct_people():
     def factory(participant: int = 0, **params):
         return make_lavaworld_intended(noise_std=0.005 * (1 + participant), **params)
 
+    def from_params(**params):  # a factory taking **params, its params record "participant"
+        import dataclasses
+
+        p = params.pop("participant", None)
+        task = factory(participant=p or 0, **params)
+        return dataclasses.replace(task, params={**task.params, "participant": p})
+
     register("study-people-v0", factory)
+    register("study-people-params-v0", from_params)
     try:
         assert accepts_participant("study-people-v0")
+        assert accepts_participant("study-people-params-v0")
         assert not accepts_participant("lavaworld-intended-v0")
-        text = study_spec(Path("/nonexistent"), study='id = "study-people-v0"')
-        c0, c1 = expand_study_cells(loads_spec(text))
-        s0, s1 = participant_session(c0), participant_session(c1)
-        assert s0.aware and s0.task.params["noise_std"] == 0.005
-        assert s1.task.params["noise_std"] == 0.010
+        for tid in ("study-people-v0", "study-people-params-v0"):
+            text = study_spec(Path("/nonexistent"), study=f'id = "{tid}"')
+            c0, c1 = expand_study_cells(loads_spec(text))
+            s0, s1 = participant_session(c0), participant_session(c1)
+            assert s0.aware and s0.task.params["noise_std"] == 0.005
+            assert s1.task.params["noise_std"] == 0.010
     finally:
         unregister("study-people-v0")
+        unregister("study-people-params-v0")
 
 
 def test_study_posterior_mean_matches_quadrature_on_the_circle():

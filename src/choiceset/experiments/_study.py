@@ -10,11 +10,12 @@ of ``samplers`` draws theta on the unit sphere (:class:`~choiceset.SpherePrior`)
 over participants, and every learner and sampler of a participant sees the same
 demonstrations (paired by participant).
 
-Participants: a task factory with a ``participant`` keyword argument (``make(task_id,
+Participants: a task that takes a ``participant`` parameter (``make(task_id,
 participant=p)``) makes a distinct simulated person per integer ``p``; a task without it is
 the same person for every participant, with the participant's own random streams (contexts,
 demonstrations, counterfactuals, sampler). Which one applies is read from the factory's
-signature (:func:`accepts_participant`) and recorded in the ``participant_aware`` column.
+signature or, for a factory taking ``**params``, from the parameters the task records
+(:func:`accepts_participant`), and is recorded in the ``participant_aware`` column.
 
 Metrics (per participant, learner and sampler):
 
@@ -307,24 +308,40 @@ def expand_study_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[s
 # -- the cell ------------------------------------------------------------------------------
 
 
-def accepts_participant(task_id: str) -> bool:
-    """Whether the task's factory takes a ``participant`` keyword (a distinct simulated person
-    per integer); a factory with only ``**kwargs`` does not count."""
+_AWARE: dict[tuple[str, str], bool] = {}
+
+
+def accepts_participant(task_id: str, params: dict[str, Any] | None = None) -> bool:
+    """Whether ``make(task_id, participant=p)`` makes simulated person ``p``: the factory has a
+    ``participant`` keyword parameter, or (a factory taking ``**params``) the task made with
+    ``params`` records a ``participant`` parameter in ``task.params`` (its parameter dataclass
+    has that field). Cached per process."""
     import importlib
 
+    from ..tasks import make
     from ..tasks import spec as task_spec
 
+    key = (task_id, json.dumps(params or {}, sort_keys=True))
+    if key in _AWARE:
+        return _AWARE[key]
     s = task_spec(task_id)
     factory = s.factory
     if factory is None:
         module, _, attr = s.entry_point.partition(":")
         factory = getattr(importlib.import_module(module), attr)
     try:
-        params = inspect.signature(factory).parameters
+        sig = inspect.signature(factory).parameters
     except (TypeError, ValueError):  # pragma: no cover - builtins without a signature
-        return False
-    p = params.get("participant")
-    return p is not None and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+        sig = {}  # type: ignore[assignment]
+    p = sig.get("participant")
+    if p is not None and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY):
+        aware = True
+    elif any(q.kind == q.VAR_KEYWORD for q in sig.values()):
+        aware = "participant" in dict(make(task_id, **(params or {})).params)
+    else:
+        aware = False
+    _AWARE[key] = aware
+    return aware
 
 
 def _keyed(ss: np.random.SeedSequence, *key: int) -> np.random.SeedSequence:
@@ -363,9 +380,9 @@ def participant_session(cell: dict[str, Any]) -> Participant:
 
     task_id = cell["task"]
     p = int(cell["participant"])
-    aware = accepts_participant(task_id)
-    root = np.random.SeedSequence(int(cell["seed"]), spawn_key=(task_hash(task_id), STUDY_KEY, p))
     params = dict(cell["task_params"] or {})
+    aware = accepts_participant(task_id, params)
+    root = np.random.SeedSequence(int(cell["seed"]), spawn_key=(task_hash(task_id), STUDY_KEY, p))
     tk = make(task_id, **params, participant=p) if aware else make(task_id, **params)
     lo, hi = (int(x) for x in cell["demos"])
     n = int(np.random.default_rng(_keyed(root, 0)).integers(lo, hi + 1))
