@@ -396,6 +396,21 @@ def participant_session(cell: dict[str, Any]) -> Participant:
     return Participant(tk, tuple(demos), aware, root)
 
 
+def planned_features(robot: Any, weights: np.ndarray, context: np.ndarray) -> np.ndarray:
+    """``(n, k)`` features of the robot's planned trajectories for ``(n, k)`` reward weights in
+    one context: one ``robot.plan_many(weights, context)`` call when the model has it (a
+    batched search, the same answer as ``plan`` per row), else ``plan`` per row; rolled out
+    together."""
+    from ..tasks import rollouts
+
+    many = getattr(robot, "plan_many", None)
+    if callable(many):
+        u = np.asarray(many(weights, context), dtype=np.float64)
+    else:
+        u = np.stack([np.asarray(robot.plan(w, context), dtype=np.float64) for w in weights])
+    return rollouts(robot, u, context).features
+
+
 def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, float]]:
     """The ``"study"`` cell kind: one participant, every learner and sampler of the entry."""
     from .._metrics import weight_error
@@ -405,7 +420,7 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
     from ..learners._config import LearnerConfig
     from ..learners._continuous import build_choice_sets, continuous_learner, sample_sphere
     from ..learners._registry import name_hash
-    from ..tasks import robot_model, rollouts
+    from ..tasks import robot_model
 
     @single_blas_thread
     def run() -> tuple[list[dict[str, Any]], dict[str, float]]:
@@ -424,14 +439,8 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
         true_u = _unit(tk.true_weights)
         k = true_u.size
         feats = demo_features(demos, model)
-
-        def planned(w: np.ndarray, c: np.ndarray) -> np.ndarray:
-            return rollouts(robot, robot.plan(w, c), c).features[0]
-
-        t0 = time.perf_counter()
-        star = [float(true_u @ planned(true_u, d.context)) for d in demos]
-        timings["plan"] += time.perf_counter() - t0
         rows = []
+        hats = []
         for name in cell["learners"]:
             lr = continuous_learner(name)
             lss = _keyed(ses.root, 3, *lr.stream)
@@ -445,14 +454,9 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
                 g = np.random.default_rng(_keyed(lss, 1, name_hash(sampler)))
                 t0 = time.perf_counter()
                 ps = sample_sphere(feats, cs, float(cell["learner_rationality"]), sampler, g, opts)
-                sample_s = time.perf_counter() - t0
-                timings["infer"] += sample_s
-                err = weight_error(true_u, ps.mean)
+                timings["infer"] += time.perf_counter() - t0
                 hat = _unit(ps.mean)
-                t0 = time.perf_counter()
-                got = [float(true_u @ planned(hat, d.context)) for d in demos]
-                timings["plan"] += time.perf_counter() - t0
-                regret = float(np.mean(np.subtract(star, got)))
+                hats.append(hat)
                 row: dict[str, Any] = {
                     "cell_kind": STUDY_ROW_KIND,
                     "task": cell["task"],
@@ -466,8 +470,8 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
                     "n_demos": len(demos),
                     "rationality": float(cell["rationality"]),
                     "learner_rationality": float(cell["learner_rationality"]),
-                    "error": float(err),
-                    "regret": regret,
+                    "error": float(weight_error(true_u, ps.mean)),
+                    "regret": 0.0,  # below, once every theta_hat is known
                     "rhat_max": _finite(np.max(ps.rhat)),
                     "ess_min": _finite(np.min(ps.ess)),
                     "mcse_max": _finite(np.max(ps.mcse)),
@@ -486,6 +490,17 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
                     row[f"mean_w{f}"] = float(hat[f])
                     row[f"true_w{f}"] = float(true_u[f])
                 rows.append(row)
+        # Regret: per context, the robot's plans for the true direction and every theta_hat
+        # (one batched search when the robot's model has plan_many)
+        t0 = time.perf_counter()
+        weights = np.vstack([true_u, *hats])
+        lost = np.zeros(len(hats))
+        for d in demos:
+            r = true_u @ planned_features(robot, weights, d.context).T  # (1 + n,)
+            lost += r[0] - r[1:]
+        for row, value in zip(rows, lost / len(demos), strict=True):
+            row["regret"] = float(value)
+        timings["plan"] += time.perf_counter() - t0
         timings["total"] = time.perf_counter() - t_start
         return rows, timings
 
