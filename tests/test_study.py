@@ -331,3 +331,25 @@ def test_learn_bad_inputs_print_one_line_and_exit_2(lava_file, tmp_path, capsys)
         code, text = run_cli(["learn", *args, "--out", str(tmp_path / "x")], capsys)
         assert code == 2, (args, text)
         assert len(text.strip().splitlines()) == 1, text
+
+
+def test_regret_plans_use_a_batched_planner_when_the_model_has_one():
+    from choiceset.experiments._study import planned_features
+
+    model = make("lavaworld-intended-v0").model
+    calls = []
+
+    class Batched:
+        def __getattr__(self, name):
+            return getattr(model, name)
+
+        def plan_many(self, weights, context):
+            calls.append(len(weights))
+            return np.stack([model.plan(w, context) for w in weights])
+
+    w = np.array([[1.0, 1.0], [1.0, 0.2], [0.3, 1.0]]) / np.sqrt(2)
+    ctx = model.sample_contexts(1, np.random.default_rng(0))[0]
+    plain = planned_features(model, w, ctx)
+    batched = planned_features(Batched(), w, ctx)
+    assert calls == [3] and plain.shape == (3, 2)
+    np.testing.assert_array_equal(plain, batched)
