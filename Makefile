@@ -1,9 +1,11 @@
 # Set-up and the two top-level jobs. Both create or refresh .venv and install what they need.
-PYTHON ?= python3
+# PyBullet (the bullet extra, the Swarm task) has a wheel for CPython 3.11; elsewhere pip builds it
+# from source (about 16 minutes on 2 cores), so prefer python3.11 where it is installed.
+PYTHON ?= $(shell command -v python3.11 2>/dev/null || echo python3)
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: run test lint bench docs-figures clean
+.PHONY: run test lint bench docs-figures clean study-web study-screenshots
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -11,12 +13,13 @@ $(BIN)/activate:
 
 # Main job: reproduce the paper's figures and claims into ./report
 run: $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[gym]"
+	$(BIN)/python -m pip install --quiet -e ".[gym,bullet]"
 	$(BIN)/choiceset reproduce --out report
 
-# Whole test suite (installs the test, ray and gym extras)
+# Whole test suite (installs the test, ray, gym, bullet and study extras)
 test: $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[test,ray,gym]"
+	$(BIN)/python -m pip install --quiet -e ".[test,ray,gym,bullet,study]"
+	$(BIN)/choiceset study build-web
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q -n 2
@@ -27,11 +30,11 @@ lint: $(BIN)/activate
 
 bench: $(BIN)/activate
 	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
-	$(BIN)/python benchmarks/run_all.py
+	$(BIN)/python benchmarks/run_all.py --nuts --all
 
 # Regenerate the figures shown in docs/ from a fresh quick reproduction
 docs-figures: $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[gym]"
+	$(BIN)/python -m pip install --quiet -e ".[gym,bullet]"
 	rm -rf build/docs-report
 	$(BIN)/choiceset reproduce --out build/docs-report
 	mkdir -p docs/figures
@@ -39,3 +42,13 @@ docs-figures: $(BIN)/activate
 
 clean:
 	rm -rf $(VENV) report .pytest_cache
+
+# The study kit's browser files: jsPsych from npm (npm ci), copied into the served vendor folder
+study-web: $(BIN)/activate
+	$(BIN)/python -m pip install --quiet -e ".[study]"
+	$(BIN)/choiceset study build-web
+
+# Screenshots of every study page (docs/figures/study) from the end-to-end browser test
+study-screenshots: study-web
+	$(BIN)/python -m pip install --quiet -e ".[test,study]"
+	CHOICESET_STUDY_SCREENSHOTS=docs/figures/study $(BIN)/python -m pytest -q tests/test_study_browser.py

@@ -66,6 +66,13 @@ def _register() -> None:
     app.command("learners")(_registry.learners)
     app.command("learn")(_learn.learn)
     app.add_typer(_experiments.spec_app, name="spec")
+    from . import _study
+
+    app.add_typer(_study.study_app, name="study")
+
+    from . import _teleop
+
+    app.command("teleop")(_teleop.teleop)
 
 
 _register()

@@ -22,6 +22,7 @@ from typing import Any
 
 from .._errors import ConfigError
 from ._claims import GROUP_COLUMNS, compute_claims, setting_label, theory_claims
+from ._compare import compared_section
 from ._spec import METHODS
 from ._store import ResultsStore, atomic_write_bytes
 
@@ -330,6 +331,7 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
     sections.append("<h2>Simulations</h2>" + ("".join(figures_html) or "<p>No results.</p>"))
     if len(study_table):
         sections.append(study_section(study_table, out))
+    sections.append(compared_section(sim_table, manifest, out))
     sections.append(_theory_section(theory, theory_df))
     skipped = manifest.get("tasks_skipped", [])
     if skipped:
