@@ -32,7 +32,13 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 #: Further benchmarks of ``--all`` (a script missing from this checkout is skipped).
-OTHERS = ("bench_generators.py", "bench_robust.py", "bench_swarm.py", "bench_arm.py")
+OTHERS = (
+    "bench_generators.py",
+    "bench_robust.py",
+    "bench_swarm.py",
+    "bench_arm.py",
+    "bench_study.py",
+)
 
 
 def machine() -> dict:
