@@ -942,6 +942,18 @@ def test_target_ess_stops_early_and_matches_grid(grid_case, method):
     _check_moments(res, mean, var)
 
 
+def test_target_ess_is_reproducible(grid_case):
+    """The ESS checks are spaced by draw count, never by time: same seed, same draws, even with
+    another process competing for the core."""
+    demos, feats, beta, prior, _, _ = grid_case
+    kw = dict(prior=prior, method="imh", num_samples=20_000, num_chains=8, target_ess=300)
+    a = cs.sample_posterior(demos, feats, beta, rng=3, **kw)
+    _ = np.linalg.svd(np.random.default_rng(0).normal(size=(300, 300)))  # perturb the timing
+    b = cs.sample_posterior(demos, feats, beta, rng=3, **kw)
+    assert a.stopped_by == b.stopped_by == "target"
+    np.testing.assert_array_equal(a.samples, b.samples)
+
+
 @pytest.mark.filterwarnings("ignore:sample_posterior")
 def test_target_not_reached_is_reported(grid_case):
     demos, feats, beta, prior, _, _ = grid_case

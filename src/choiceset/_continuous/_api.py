@@ -198,9 +198,10 @@ class _Budget:
 
     The wall-clock deadline is checked after every transition; the target (min bulk ESS >=
     ``target_ess`` and max R-hat <= :data:`RHAT_MAX`, beta included when it is inferred) is
-    checked in rounds: first at 50 draws per chain, then after at least 25 % more draws and
-    after enough draws that the diagnostics take at most a quarter of the sampling time
-    between two checks.
+    checked in rounds fixed by the draw count alone: first at 50 draws per chain, then after
+    25 % more draws (at least 25), so the diagnostics cost a bounded fraction of the sampling
+    and a run with ``target_ess`` and no ``max_seconds`` stops at the same draw on any machine
+    (same seed, same numbers). Only ``max_seconds`` depends on the machine's speed.
     """
 
     def __init__(
@@ -209,8 +210,6 @@ class _Budget:
         self.ld, self.target_ess, self.deadline = ld, target_ess, deadline
         self.next_check = 50
         self.reason = "num_samples"
-        self.last_n = 0
-        self.last_t = time.perf_counter()
 
     def __call__(self, z: np.ndarray, n: int) -> bool:
         if self.deadline is not None and n >= 2 * MIN_DIAGNOSTIC_DRAWS:
@@ -219,15 +218,11 @@ class _Budget:
                 return True
         if self.target_ess is None or n < self.next_check:
             return False
-        t0 = time.perf_counter()
-        per_draw = (t0 - self.last_t) / max(1, n - self.last_n)
         ess, rhat, _ = _diagnostics(self.ld, z[:, :n])
-        t1 = time.perf_counter()
         if float(np.min(ess)) >= self.target_ess and float(np.max(rhat)) <= RHAT_MAX:
             self.reason = "target"
             return True
-        gap = max(25, int(np.ceil(0.25 * n)), int(np.ceil(4.0 * (t1 - t0) / max(per_draw, 1e-9))))
-        self.next_check, self.last_n, self.last_t = n + gap, n, t1
+        self.next_check = n + max(25, int(np.ceil(0.25 * n)))
         return False
 
 
