@@ -238,10 +238,19 @@ def _concat_rollouts(batches: Sequence[Rollouts]) -> Rollouts:
 @single_blas_thread
 def planner_optima(model: TaskModel, context: np.ndarray) -> Rollouts:
     """The planner's best trajectory for each of the H hypotheses of ``model.hypotheses``, planned
-    and rolled out with the robot's own capability (:func:`~choiceset.tasks.robot_model`)."""
+    and rolled out with the robot's own capability (:func:`~choiceset.tasks.robot_model`); one
+    ``plan_many(weights (H, k), context) -> (H, T, m)`` call when the model offers that
+    optional batched planner, else H ``plan`` calls."""
     model = robot_model(model)
     hyps = np.asarray(model.hypotheses, dtype=np.float64)
-    u = np.stack([np.asarray(model.plan(w, context), dtype=np.float64) for w in hyps])
+    many = getattr(model, "plan_many", None)  # optional: H plans searched together
+    if callable(many):
+        u = np.asarray(many(hyps, context), dtype=np.float64)
+        want = (hyps.shape[0], int(model.horizon), int(model.input_dim))
+        if u.shape != want:
+            raise ShapeError(f"plan_many must return {want} plans, got shape {u.shape}")
+    else:
+        u = np.stack([np.asarray(model.plan(w, context), dtype=np.float64) for w in hyps])
     return rollouts(model, u, context, generator=["optimum"] * hyps.shape[0])
 
 
