@@ -556,7 +556,7 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
     6 participants."""
     import pandas as pd
 
-    from ._claims import CLAIM_COLUMNS, MIN_WILCOXON_N, _verdict, paired_stats
+    from ._claims import CLAIM_COLUMNS, MIN_WILCOXON_N, _not_tested, _verdict, paired_stats
 
     rows: list[dict[str, Any]] = []
     if not len(study):
@@ -570,17 +570,7 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
             row: dict[str, Any] = {"task": info["task"], "setting": _setting(info), "claim": text}
             if a not in methods or b not in methods:
                 missing = ", ".join(m for m in (a, b) if m not in methods)
-                row.update(
-                    effect=math.nan,
-                    se=math.nan,
-                    n=0,
-                    wilcoxon_p=math.nan,
-                    ttest_p=math.nan,
-                    verdict="not tested",
-                    by_beta="",
-                    detail=f"learner(s) {missing} not run",
-                )
-                rows.append(row)
+                rows.append(_not_tested(row, f"learner(s) {missing} not run"))
                 continue
             wide = group.pivot_table(
                 index="participant", columns="method", values=metric, aggfunc="mean"

@@ -28,7 +28,7 @@ from .._validation import as_rng, check_rationality
 from ..tasks._protocol import Demonstration, SimulatedHuman, TaskModel
 from ._builders import ChoiceSetInfo, demo_features
 from ._config import LearnerConfig
-from ._registry import get_learner
+from ._registry import build_sets, get_learner
 
 #: The samplers a study or ``choiceset learn --continuous`` can name: the library's default
 #: (``"auto"``: Laplace check, then independence MH or HMC) and the paper's
@@ -132,14 +132,7 @@ def build_choice_sets(
     lr = continuous_learner(name)
     cfg = LearnerConfig.from_dict(config) if not isinstance(config, LearnerConfig) else config
     t0 = time.perf_counter()
-    if lr.needs_human:
-        if human is None:
-            raise ConfigError(f"learner {name!r} needs the simulated human (human=...)")
-        cs, info = lr.build(demos, model, human, rng, cfg)
-    else:
-        if human is not None:
-            raise ConfigError(f"learner {name!r} must not be given the human")
-        cs, info = lr.build(demos, model, rng, cfg)
+    cs, info = build_sets(lr, demos, model, rng, cfg, human)
     return cs, info, time.perf_counter() - t0
 
 

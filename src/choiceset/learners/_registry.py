@@ -293,6 +293,25 @@ class LearnResult:
 
 
 @single_blas_thread
+def build_sets(
+    learner: Learner,
+    demos: Sequence[Demonstration],
+    model: TaskModel,
+    rng: Any,
+    cfg: LearnerConfig,
+    human: SimulatedHuman | None = None,
+) -> tuple[ChoiceSets, ChoiceSetInfo]:
+    """``learner``'s choice sets for ``demos``: ``human`` is required for a learner with
+    ``needs_human`` (Ideal) and refused for every other learner."""
+    if learner.needs_human:
+        if human is None:
+            raise ConfigError(f"learner {learner.name!r} needs the simulated human (human=...)")
+        return learner.build(demos, model, human, rng, cfg)
+    if human is not None:
+        raise ConfigError(f"learner {learner.name!r} must not be given the human")
+    return learner.build(demos, model, rng, cfg)
+
+
 def learn(
     name: str,
     demos: Sequence[Demonstration],
@@ -311,14 +330,7 @@ def learn(
     """
     learner = get_learner(name)
     cfg = LearnerConfig.from_dict(config) if not isinstance(config, LearnerConfig) else config
-    if learner.needs_human:
-        if human is None:
-            raise ConfigError(f"learner {name!r} needs the simulated human (human=...)")
-        cs, info = learner.build(demos, model, human, rng, cfg)
-    else:
-        if human is not None:
-            raise ConfigError(f"learner {name!r} must not be given the human")
-        cs, info = learner.build(demos, model, rng, cfg)
+    cs, info = build_sets(learner, demos, model, rng, cfg, human)
     feats = demo_features(demos, model)
     post = learner.posterior(feats, cs, np.asarray(model.hypotheses), rationality, cfg, prior)
     return LearnResult(post, cs, info)
