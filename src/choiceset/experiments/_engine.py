@@ -86,11 +86,21 @@ def available_tasks(spec: ExperimentSpec) -> tuple[list[str], list[tuple[str, st
     Raises:
         MissingExtraError: a non-optional task needs an extra that is not installed.
     """
-    from ..tasks import registered
+
+    return split_available(spec.tasks, str(spec.source), "task")
+
+
+def split_available(
+    entries: Any, source: str, what: str
+) -> tuple[list[str], list[tuple[str, str]]]:
+    """Split spec entries (each with ``id`` and ``optional``) into the ids that can run here and
+    ``(id, reason)`` of the optional ones that cannot; a non-optional one that cannot raises
+    :class:`~choiceset.tasks.MissingExtraError` naming ``what`` ("task", "study task")."""
+    from ..tasks import MissingExtraError, registered
 
     reg = registered()
     ok, skipped = [], []
-    for entry in spec.tasks:
+    for entry in entries:
         if entry.id not in reg:
             skipped.append((entry.id, "not registered in this version of choiceset"))
             continue
@@ -100,7 +110,7 @@ def available_tasks(spec: ExperimentSpec) -> tuple[list[str], list[tuple[str, st
         elif entry.optional:
             skipped.append((entry.id, why))
         else:
-            raise MissingExtraError(f"{spec.source}: task {entry.id!r} {why}")
+            raise MissingExtraError(f"{source}: {what} {entry.id!r} {why}")
     return ok, skipped
 
 

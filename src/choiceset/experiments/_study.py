@@ -253,23 +253,9 @@ def parse_sampler_options(raw: Any, src: str) -> dict[str, dict[str, Any]]:
 
 def available_studies(spec: Any) -> tuple[list[str], list[tuple[str, str]]]:
     """Study task ids that can run here and ``(id, reason)`` of optional ones that cannot."""
-    from ..tasks import MissingExtraError, registered
-    from ._spec import task_unavailable
+    from ._engine import split_available
 
-    reg = registered()
-    ok, skipped = [], []
-    for s in getattr(spec, "studies", ()):
-        if s.id not in reg:
-            skipped.append((s.id, "not registered in this version of choiceset"))
-            continue
-        why = task_unavailable(s.id)
-        if why is None:
-            ok.append(s.id)
-        elif s.optional:
-            skipped.append((s.id, why))
-        else:
-            raise MissingExtraError(f"{spec.source}: study task {s.id!r} {why}")
-    return ok, skipped
+    return split_available(getattr(spec, "studies", ()), str(spec.source), "study task")
 
 
 def expand_study_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[str, Any]]:
