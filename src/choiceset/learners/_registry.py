@@ -292,7 +292,6 @@ class LearnResult:
     info: ChoiceSetInfo
 
 
-@single_blas_thread
 def build_sets(
     learner: Learner,
     demos: Sequence[Demonstration],
@@ -312,6 +311,7 @@ def build_sets(
     return learner.build(demos, model, rng, cfg)
 
 
+@single_blas_thread
 def learn(
     name: str,
     demos: Sequence[Demonstration],
