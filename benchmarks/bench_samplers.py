@@ -92,7 +92,9 @@ def _plan(m: int, quick: bool) -> dict[str, dict]:
     Chains per regime: at M = 1e2 an evaluation is Python overhead, so many chains (1024 IMH,
     256 HMC) are nearly free; at M >= 1e4 the cost is proportional to chains x M, so few,
     longer chains (16-32) waste less on warm-up and give R-hat enough draws per chain
-    (R-hat - 1 is about 1 / (2 ESS per split chain) even for a converged sampler).
+    (R-hat - 1 is about 1 / (2 ESS per split chain) even for a converged sampler). The
+    ``auto`` rows at M >= 1e4 take the library's default chains (``default_chains``), i.e.
+    what a user who names no ``num_chains`` gets.
     """
     scale = 0.5 if quick else 1.0
     if m <= 100:
@@ -109,16 +111,17 @@ def _plan(m: int, quick: bool) -> dict[str, dict]:
             "rwmh": dict(num_chains=64, num_samples=1000, warmup=1000),
             "imh": dict(num_chains=32, num_samples=1000, warmup=100),
             "hmc": dict(num_chains=16, num_samples=1000, warmup=300),
-            "auto": dict(num_chains=16, num_samples=1000, warmup=None),
+            # the library's default chains (default_chains: 8 at k 16, 16 at k 4)
+            "auto": dict(num_chains=None, num_samples=1000, warmup=None),
             # the study's budget: stop at min bulk ESS 400 with R-hat <= 1.01, or after 20 s
             "auto-budget": dict(
-                num_chains=16, num_samples=8000, warmup=None, target_ess=400, max_seconds=20
+                num_chains=None, num_samples=8000, warmup=None, target_ess=400, max_seconds=20
             ),
         }
     else:  # M = 1e6: one short baseline MH run for scale and the auto method only
         plan = {
             "mh": dict(num_samples=200, warmup=50),
-            "auto": dict(num_chains=16, num_samples=800, warmup=None),
+            "auto": dict(num_chains=None, num_samples=800, warmup=None),  # default: 8 chains
         }
     for name, p in plan.items():
         if name != "auto-budget":  # its num_samples is only a cap

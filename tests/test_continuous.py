@@ -422,7 +422,8 @@ def test_default_chains_by_regime():
     from choiceset._continuous._api import default_chains
 
     assert default_chains("mh", 10**6) == 1
-    assert [default_chains("hmc", m) for m in (100, 10**4, 10**6)] == [256, 64, 16]
+    assert [default_chains("hmc", m, 16) for m in (100, 1000, 10**4, 10**6)] == [256, 64, 8, 8]
+    assert [default_chains("imh", m, 3) for m in (100, 1044, 10**4)] == [256, 256, 32]
 
 
 def test_weighted_proposal_fit_recovers_moments():

@@ -32,6 +32,13 @@ _BLOCK_ENTRIES = 1 << 22
 #: changes no result beyond BLAS's rounding of the rewards).
 _DISCRETE_BLOCK_ENTRIES = 1 << 20
 
+#: Columns per tile of a large set in the direct (shift-free) form: the (h_block, tile)
+#: rewards of one tile (about 0.8 MiB at 100 hypotheses) are exponentiated and summed while
+#: they are still in the L2 cache. Measured at H 1000, M 10^4, k 16 (N(0, 1), beta 1), with
+#: the sum included: 1.08-1.12x the GEMM + exp floor with tiles of 512-1024 columns, against
+#: 1.17-1.23x for whole rows.
+_SUM_TILE = 1024
+
 #: Exponents below this are raised to it before ``exp`` (exp(-700) ~ 1e-304, still a normal
 #: float; ``exp`` is slow on inputs below about -708).
 _EXP_FLOOR = -700.0
@@ -343,10 +350,21 @@ def _shift_free_sums(
     offs = cs.offsets
     for g in used_sets:
         a, b = int(offs[g]), int(offs[g + 1])
-        r = buf[: hb * (b - a)].reshape(hb, b - a)
-        np.matmul(wb, feats[a:b].T, out=r)
-        np.exp(r, out=r)
-        s[:, g] = r.sum(axis=1)
+        if b - a <= 2 * _SUM_TILE:
+            r = buf[: hb * (b - a)].reshape(hb, b - a)
+            np.matmul(wb, feats[a:b].T, out=r)
+            np.exp(r, out=r)
+            s[:, g] = r.sum(axis=1)
+            continue
+        # column tiles: each tile's exp and sum run while it is still in the L2 cache
+        acc = np.zeros(hb)
+        for c0 in range(a, b, _SUM_TILE):
+            c1 = min(b, c0 + _SUM_TILE)
+            r = buf[: hb * (c1 - c0)].reshape(hb, c1 - c0)
+            np.matmul(wb, feats[c0:c1].T, out=r)
+            np.exp(r, out=r)
+            acc += r.sum(axis=1)
+        s[:, g] = acc
     return s
 
 

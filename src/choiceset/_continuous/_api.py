@@ -561,20 +561,31 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 
-def default_chains(method: str, rows: int) -> int:
-    """Chains run together when ``num_chains`` is not given, by regime.
+#: Default chains: as many as make one batched evaluation touch about this many
+#: ``chains x rows x k`` feature entries (see :func:`default_chains`).
+CHAIN_WORK = 1 << 20
 
-    ``"mh"`` is one chain. The many-chain methods use 256 chains for small problems (at most
-    1,000 choice-set rows: a batched evaluation costs Python overhead, so more chains are
-    nearly free), 64 up to 10^5 rows, and 16 above (each evaluation then costs memory
-    bandwidth in proportion to the chains, and fewer, longer chains waste less on warm-up and
-    give R-hat its per-chain effective sample size).
+
+def default_chains(method: str, rows: int, dim: int = 1) -> int:
+    """Chains run together when ``num_chains`` is not given, by the cost of an evaluation.
+
+    ``"mh"`` is one chain. The many-chain methods run the largest power of two of chains, from
+    8 to 256, for which one batched evaluation touches at most :data:`CHAIN_WORK` (about a
+    million) ``chains x rows x k`` feature entries. Small problems get 256 chains (an evaluation
+    is then mostly Python overhead, so more chains are nearly free); above about a million
+    entries an evaluation's time grows in proportion to the chains (memory bandwidth), so more
+    chains only multiply the draws and the wall time of ``num_samples`` per chain without
+    raising ESS per second, and the default falls to 8 (still enough chains for R-hat).
+    Measured at k 16, M 1e4, beta 10 (HMC, 1000 draws per chain, one core): 4 / 8 / 16 chains
+    take 8.9 / 14.9 / 25.9 s for 142 / 195 / 215 ESS/s; the default there is 8.
     """
     if method == "mh":
         return 1
-    if rows <= 1_000:
-        return 256
-    return 64 if rows <= 100_000 else 16
+    work = max(1, int(rows)) * max(1, int(dim))
+    chains = 256
+    while chains > 8 and chains * work > CHAIN_WORK:
+        chains //= 2
+    return chains
 
 
 _WARMUP = {"mh": 1000, "rwmh": 1000, "hmc": 300, "mala": 500, "imh": 100}
@@ -611,7 +622,8 @@ def sample_posterior(
         rng: numpy Generator, SeedSequence or int seed (required; same seed, same draws).
         num_samples: draws kept per chain after warm-up.
         num_chains: chains run together (default: :func:`default_chains`, i.e. 1 for
-            ``"mh"``, else 256 / 64 / 16 for up to 1e3 / 1e5 / more choice-set rows).
+            ``"mh"``, else 8 to 256 by the cost of one evaluation: 256 for small problems,
+            8 from about 10^6 / 16 choice-set rows x k entries per chain on).
         warmup: warm-up (adaptation/burn-in) iterations per chain (default: per method).
         init: optional ``(num_chains, k)`` starting theta (with ``rationality_prior``:
             ``(num_chains, k + 1)``, starting theta and beta > 0 in the last column).
@@ -664,7 +676,7 @@ def sample_posterior(
     if "reset_stuck" in opts and opts["reset_stuck"] is None:  # default: on when beta is inferred
         opts["reset_stuck"] = joint
     chains = (
-        default_chains(method, ld.rows)
+        default_chains(method, ld.rows, ld.dim)
         if num_chains is None
         else check_positive_int(num_chains, "num_chains")
     )

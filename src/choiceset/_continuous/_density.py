@@ -30,6 +30,11 @@ from ._rationality import LOG_BETA_BOUND, RationalityPrior, check_rationality_pr
 #: Largest (rows x chains) reward block materialised at once.
 _BLOCK_ENTRIES = 1 << 20
 
+#: Rewards bounded by this in absolute value are exponentiated without subtracting their
+#: maximum first (as in :mod:`choiceset._likelihood`); at k 16, M 1e4, 16 chains this saves
+#: the max and the subtraction, about a tenth of an evaluation.
+_SHIFT_FREE_BOUND = 600.0
+
 
 class _Kernel:
     """Precomputed, validated likelihood terms; all methods take ``W`` of shape (C, k)."""
@@ -50,6 +55,8 @@ class _Kernel:
         self.row_set = np.repeat(np.arange(self.G), cs.sizes)  # (M,)
         self.row_n = self.n_g[self.row_set]  # (M,)
         self.sizes = cs.sizes
+        # largest |Phi_j - ref|: rewards of weights bw satisfy |r_j| <= |bw| * radius
+        self.radius = float(np.sqrt(np.einsum("ij,ij->i", self.F, self.F).max()))
         # segment layout for segment_exp_sums (None: one set, a plain max/sum)
         self._segments = (None, None) if self.G == 1 else (self.offsets[:-1], self.sizes)
 
@@ -67,6 +74,12 @@ class _Kernel:
     def _rows_per_block(self, c: int) -> int:
         return max(256, _BLOCK_ENTRIES // max(c, 1))
 
+    def _shift_free(self, bw: np.ndarray) -> bool:
+        """Whether every reward of the weights ``bw`` (C, k) lies within +-600 (then ``exp``
+        needs no max subtraction: exact to rounding, no overflow, no subnormals)."""
+        top = float(np.sqrt(np.einsum("ck,ck->c", bw, bw).max())) * self.radius
+        return top <= _SHIFT_FREE_BOUND
+
     def _rewards(self, bw: np.ndarray, a: int = 0, b: int | None = None) -> np.ndarray:
         """``(C, b - a)`` rewards ``beta W @ F[a:b].T`` (a fresh, C-contiguous buffer)."""
         fb = self.F if (a == 0 and b is None) else self.F[a:b]
@@ -81,7 +94,14 @@ class _Kernel:
         c = bw.shape[0]
         rows = self._rows_per_block(c)
         if self.M <= rows:
-            m, s = segment_exp_sums(self._rewards(bw), *self._segments)
+            r = self._rewards(bw)
+            if self._shift_free(bw):  # every exponent in [-600, 600]: exp directly
+                np.exp(r, out=r)
+                starts = self._segments[0]
+                if starts is None:
+                    return np.log(r.sum(axis=1, keepdims=True))
+                return np.log(np.add.reduceat(r, starts, axis=1))
+            m, s = segment_exp_sums(r, *self._segments)
             return m + np.log(s)
         acc = np.full((c, self.G), -np.inf)
         for a, b, starts, ids in self._blocks(rows):
@@ -101,7 +121,16 @@ class _Kernel:
         rows = self._rows_per_block(c)
         if self.M <= rows:
             r = self._rewards(bw)
-            m, s = segment_exp_sums(r, *self._segments)  # r <- shifted exponentials
+            if self._shift_free(bw):  # every exponent in [-600, 600]: exp directly
+                np.exp(r, out=r)
+                starts = self._segments[0]
+                if starts is None:
+                    s = r.sum(axis=1, keepdims=True)
+                else:
+                    s = np.add.reduceat(r, starts, axis=1)
+                m = np.zeros_like(s)
+            else:
+                m, s = segment_exp_sums(r, *self._segments)  # r <- shifted exponentials
             if self.G == 1:
                 expected = r @ self.F
                 expected *= (self.n_g[0] / s[:, 0])[:, None]
