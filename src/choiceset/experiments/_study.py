@@ -741,7 +741,7 @@ def resolved_sampler_options(sampler: str, given: dict[str, Any] | None) -> dict
     else:
         base = {
             "num_samples": 1000,
-            "num_chains": "by problem size (256 up to 1000 choice-set rows, 64, 16)",
+            "num_chains": "by the cost of one evaluation (default_chains: 8 to 256)",
             "warmup": f"by method (imh {_WARMUP['imh']}, hmc {_WARMUP['hmc']})",
         }
     return {**base, **dict(given or {})}
