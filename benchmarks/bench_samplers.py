@@ -413,8 +413,8 @@ def bench_issue(repeats: int, nuts: bool, big_repeats: int = 1) -> tuple[list[di
             for method, opts in plan.items():
                 res = _run(demos, feats, beta, method, 1 + rep, **opts)
                 block.append(_row(k, m, beta, method, res, ref, repeat=rep))
-        if nuts and m <= 10_000:
-            block.extend(_bench_nuts(k, m, beta, demos, feats, ref, quick=True))
+        if nuts and m <= 10_000:  # 4 chains x 1000 draws: enough for R-hat <= 1.01
+            block.extend(_bench_nuts(k, m, beta, demos, feats, ref, quick=False))
         for r in block:
             r["problem"] = problem
         _print(block)

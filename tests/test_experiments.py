@@ -397,3 +397,22 @@ def test_workers_are_forked_only_without_other_threads():
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.stdout.strip() == ("fork" if sys.platform.startswith("linux") else "spawn")
+
+
+def test_pool_starts_each_group_once_then_the_longest_first():
+    """The pool's order: one probe cell per (kind, task) group in the given order, then the
+    group measured longest; every cell is started exactly once."""
+    from choiceset.experiments._engine import _LongestFirst
+
+    todo = [(f"{t}{i}", {"kind": "repetition", "task": t}) for t in "abc" for i in range(3)]
+    todo.append(("s0", {"kind": "study", "task": "a"}))
+    order = _LongestFirst(todo)
+    probes = [order.pop()[0] for _ in range(4)]
+    assert probes == ["a0", "b0", "c0", "s0"]
+    for name, wall in (("a0", 1.0), ("b0", 5.0), ("c0", 2.0), ("s0", 9.0)):
+        order.done(dict(todo[[k for k, _ in todo].index(name)][1]), wall)
+    rest = []
+    while order:
+        rest.append(order.pop()[0])
+    assert rest == ["b1", "b2", "c1", "c2", "a1", "a2"]
+    assert sorted(probes + rest) == sorted(k for k, _ in todo)

@@ -409,21 +409,64 @@ def _start_pool(
     return pool
 
 
+def _cost_group(cell: dict) -> tuple[str, str]:
+    """Cells of one group (cell kind, task) are assumed to cost about the same."""
+    return (str(cell.get("kind", "")), str(cell.get("task", "")))
+
+
+class _LongestFirst:
+    """The order in which the pool starts cells: measured longest first.
+
+    The first cell of every (cell kind, task) group is started first, in the given order (a
+    probe of the group's cost); after that the next cell is one of the group whose finished
+    cells took longest on average, so the run ends on short cells instead of leaving one worker
+    alone with a long one. Groups still being probed count as the longest known. The order
+    changes nothing but the wall time: every cell's numbers depend only on the cell.
+    """
+
+    def __init__(self, todo: list[tuple[str, dict]]) -> None:
+        self.queues: dict[tuple[str, str], list[tuple[str, dict]]] = {}
+        for k, c in todo:
+            self.queues.setdefault(_cost_group(c), []).append((k, c))
+        self.unprobed = list(self.queues)  # first cells not started yet, in the given order
+        self.cost: dict[tuple[str, str], list[float]] = {}
+
+    def __bool__(self) -> bool:
+        return any(self.queues.values())
+
+    def done(self, cell: dict, wall_s: float) -> None:
+        self.cost.setdefault(_cost_group(cell), []).append(float(wall_s))
+
+    def pop(self) -> tuple[str, dict]:
+        while self.unprobed:
+            g = self.unprobed.pop(0)
+            if self.queues[g]:
+                return self.queues[g].pop(0)
+        known = {g: sum(v) / len(v) for g, v in self.cost.items()}
+        top = max(known.values(), default=0.0)
+        left = [g for g, q in self.queues.items() if q]
+        g = max(left, key=lambda g: known.get(g, top))  # ties: the given order
+        return self.queues[g].pop(0)
+
+
 def _run_pool(
     pool: ProcessPoolExecutor, todo: list[tuple[str, dict]], plugins: tuple[str, ...], jobs: int
 ) -> Iterator[tuple[str, dict, dict]]:
-    queue = list(reversed(todo))
+    queue = _LongestFirst(todo)
     pending: dict[Any, tuple[str, dict]] = {}
     clean = False
     try:
         while queue or pending:
-            while queue and len(pending) < 4 * jobs:
+            # one cell queued beyond the busy workers: the order is decided as late as possible
+            while queue and len(pending) < jobs + 1:
                 k, c = queue.pop()
                 pending[pool.submit(_execute_single_threaded, c, plugins)] = (k, c)
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
                 k, c = pending.pop(fut)
-                yield k, c, fut.result()
+                out = fut.result()
+                queue.done(c, out["wall_s"])
+                yield k, c, out
         clean = True
     except GeneratorExit:
         raise
