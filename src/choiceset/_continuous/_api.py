@@ -31,10 +31,23 @@ Methods (``method=``):
     half and at the end of warm-up) to the importance-weighted moments of all the proposals
     made so far (truncated IS weights p/q), shrunk towards the Laplace fit as if it were
     ``laplace_weight * k`` (default 10 k) effective draws, then frozen.
+``"grid"``
+    For a :class:`SpherePrior` with fixed beta and k <= 4 (:mod:`._grid`): a deterministic
+    branch-and-bound refinement of the cube-sphere into cells, each with a rigorous upper
+    bound of the log-likelihood (concavity of Eq. 4 in theta), then many-chain independence
+    MH whose proposal draws a cell with probability proportional to area x exp(bound), a
+    direction uniformly in the cell's face box and a chi_k radius: the weights p/q are bounded,
+    so the chain is uniformly ergodic and its acceptance is about the proposal's efficiency.
+    Options: ``initial_level`` (default 2: 4^(k-1) boxes per face), ``efficiency`` (0.7: the
+    refinement's target of the estimated efficiency), ``margin`` (40 nats: cells whose bound is
+    that far below the best value are never split), ``max_cells`` (200,000 leaves) and
+    ``max_depth`` (24 levels); warm-up 20. The record's ``grid`` says what the refinement did;
+    a warning says when a budget stopped it before the target.
 ``"auto"``
-    Fits the Laplace approximation and runs its importance-sampling check (256 draws): if the
-    relative IS effective sample size is at least 0.5 and the PSIS Pareto k at most 0.7, the
-    posterior is close to Gaussian and ``"imh"`` is used; otherwise ``"hmc"``.
+    A :class:`SpherePrior` with fixed beta and k <= 3 uses ``"grid"`` (no Laplace fit).
+    Otherwise fits the Laplace approximation and runs its importance-sampling check (256
+    draws): if the relative IS effective sample size is at least 0.5 and the PSIS Pareto k at
+    most 0.7, the posterior is close to Gaussian and ``"imh"`` is used; otherwise ``"hmc"``.
 
 With ``rationality_prior`` (and ``rationality=None``) every method samples x = (z, log beta)
 in R^(k+1) from :class:`~._density.JointLogDensity` (Jacobian of log beta included, analytic
@@ -58,6 +71,14 @@ from .._errors import ConfigError, NumericalError, UnknownNameError
 from .._validation import as_matrix, as_rng, check_positive_int
 from ._density import JointLogDensity, LogDensity, make_log_density
 from ._diagnostics import ESS_MIN, MIN_DIAGNOSTIC_DRAWS, RHAT_MAX, summarize
+from ._grid import (
+    AUTO_MAX_DIM,
+    GRID_DEFAULTS,
+    GridInfo,
+    GridProposal,
+    build_grid,
+    check_grid_target,
+)
 from ._laplace import Laplace, laplace_from_density
 from ._priors import Prior, SpherePrior
 from ._rationality import LOG_BETA_BOUND, RationalityPrior
@@ -108,6 +129,8 @@ class PosteriorSamples:
             were reached (``None`` without a target).
         stopped_by: what ended the sampling: ``"num_samples"``, ``"target"`` or
             ``"max_seconds"``.
+        grid: for ``method="grid"``, what its refinement did (:class:`GridInfo`: cells,
+            depth, efficiency, evaluations, rounds, stopped_by, seconds), else ``None``.
     """
 
     samples: np.ndarray
@@ -126,6 +149,7 @@ class PosteriorSamples:
     rationality_mcse: float = float("nan")
     target_reached: bool | None = None
     stopped_by: str = "num_samples"
+    grid: GridInfo | None = None
 
     def __post_init__(self) -> None:
         s = np.array(self.samples, dtype=float, copy=True)
@@ -294,6 +318,11 @@ _OPTION_RULES: dict[str, tuple[str, float, float, bool, bool]] = {
     "scale": ("real", 0.0, np.inf, False, False),
     "refit": ("bool", 0.0, 0.0, True, False),
     "laplace_weight": ("real", 0.0, np.inf, True, False),
+    "initial_level": ("int", 0, np.inf, True, False),
+    "efficiency": ("real", 0.0, 1.0, False, False),
+    "margin": ("real", 0.0, np.inf, False, False),
+    "max_cells": ("int", 1, np.inf, True, False),
+    "max_depth": ("int", 1, np.inf, True, False),
 }
 
 
@@ -544,6 +573,25 @@ def _run_imh(
     return _collect(step, state, rng, num_samples, stop)
 
 
+def _run_grid(
+    ld: LogDensity,
+    rng: np.random.Generator,
+    num_samples: int,
+    num_chains: int,
+    warmup: int,
+    init: np.ndarray | None,
+    prop: GridProposal,
+    stop: Callable[[np.ndarray, int], bool] | None = None,
+) -> tuple[Any, np.ndarray, float]:
+    """Independence MH with the grid's fixed proposal; chains start from proposal draws."""
+    z0 = prop.sample(rng, num_chains) if init is None else init
+    state = imh_init(z0, ld.value_unchecked, prop)
+    for _ in range(warmup):  # burn-in only: the proposal is fixed
+        state, _ = imh_step(rng, state, ld.value_unchecked, prop)
+    step = lambda g, s: imh_step(g, s, ld.value_unchecked, prop)  # noqa: E731
+    return _collect(step, state, rng, num_samples, stop)
+
+
 _DEFAULTS: dict[str, dict[str, Any]] = {
     "mh": {"step_size": 0.05},
     "rwmh": {"step_size": 0.1, "target_accept": 0.234, "adapt_cov": False},
@@ -558,6 +606,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
     },
     "mala": {"step_size": None, "target_accept": 0.574, "jitter": 0.2, "reset_stuck": None},
     "imh": {"df": 20.0, "scale": 1.0, "refit": True, "laplace_weight": 10.0},
+    "grid": dict(GRID_DEFAULTS),
 }
 
 
@@ -577,7 +626,7 @@ def default_chains(method: str, rows: int) -> int:
     return 64 if rows <= 100_000 else 16
 
 
-_WARMUP = {"mh": 1000, "rwmh": 1000, "hmc": 300, "mala": 500, "imh": 100}
+_WARMUP = {"mh": 1000, "rwmh": 1000, "hmc": 300, "mala": 500, "imh": 100, "grid": 20}
 METHODS = ("auto", *_DEFAULTS)
 
 
@@ -606,8 +655,8 @@ def sample_posterior(
             arrays.
         rationality: beta >= 0 (fixed, as in the paper); ``None`` with ``rationality_prior``.
         prior: :class:`GaussianPrior`, :class:`SpherePrior` or :class:`BoxPrior`.
-        method: ``"auto"``, ``"mh"``, ``"rwmh"``, ``"hmc"``, ``"mala"`` or ``"imh"`` (see the
-            module documentation for what each does and its options).
+        method: ``"auto"``, ``"mh"``, ``"rwmh"``, ``"hmc"``, ``"mala"``, ``"imh"`` or
+            ``"grid"`` (see the module documentation for what each does and its options).
         rng: numpy Generator, SeedSequence or int seed (required; same seed, same draws).
         num_samples: draws kept per chain after warm-up.
         num_chains: chains run together (default: :func:`default_chains`, i.e. 1 for
@@ -655,12 +704,25 @@ def sample_posterior(
     if method == "auto":
         if method_options:
             raise ConfigError("method='auto' takes no method options; name the method instead")
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            lap = laplace_from_density(ld, rng, check_draws=256)
-        near_gaussian = lap.pareto_k <= AUTO_PARETO_K and lap.ess_fraction >= AUTO_ESS_FRACTION
-        method = "imh" if near_gaussian else "hmc"
+        if (
+            isinstance(ld, LogDensity)
+            and isinstance(ld.prior, SpherePrior)
+            and ld.dim <= AUTO_MAX_DIM
+        ):
+            method = "grid"
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                lap = laplace_from_density(ld, rng, check_draws=256)
+            near_gaussian = lap.pareto_k <= AUTO_PARETO_K and lap.ess_fraction >= AUTO_ESS_FRACTION
+            method = "imh" if near_gaussian else "hmc"
+    if method == "grid":
+        check_grid_target(ld, ld.prior)
     opts = _options(method, method_options, _DEFAULTS[method])
+    grid_prop: GridProposal | None = None
+    if method == "grid":
+        assert isinstance(ld, LogDensity)
+        grid_prop = build_grid(ld, opts)
     if "reset_stuck" in opts and opts["reset_stuck"] is None:  # default: on when beta is inferred
         opts["reset_stuck"] = joint
     chains = (
@@ -687,7 +749,17 @@ def sample_posterior(
             if isinstance(prior, SpherePrior):
                 z_init = z_init * np.sqrt(ld.dim)
 
-    if method in ("mh", "rwmh"):
+    if grid_prop is not None:
+        assert isinstance(ld, LogDensity)  # check_grid_target refused the joint density
+        _, z, acc = _run_grid(ld, rng, num_samples, chains, nwarm, z_init, grid_prop, budget)
+        info = grid_prop.info
+        if info.stopped_by != "efficiency":
+            msgs.append(
+                f"the grid refinement stopped ({info.stopped_by}: {info.cells} cells, depth "
+                f"{info.depth}) at estimated efficiency {info.efficiency:.2f} < target "
+                f"{float(opts['efficiency']):g}; the draws are exact but mix more slowly"
+            )
+    elif method in ("mh", "rwmh"):
         if method == "mh":
             opts = {**opts, "target_accept": None, "adapt_cov": False}
         _, z, acc = _run_rw(
@@ -770,5 +842,6 @@ def sample_posterior(
         warnings=tuple(msgs),
         target_reached=target_reached,
         stopped_by=stopped_by,
+        grid=None if grid_prop is None else grid_prop.info,
         **extra,
     )

@@ -22,7 +22,7 @@ too; the warm-up schedules that use them are in :mod:`._api`.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from scipy.linalg import solve_triangular
@@ -177,6 +177,16 @@ class TProposal(NamedTuple):
         return self._log_kernel(np.einsum("ck,ck->c", y, y))
 
 
+class Proposal(Protocol):
+    """What the independence sampler needs of a proposal (:class:`TProposal`, the grid's)."""
+
+    def sample_and_log_prob(
+        self, rng: np.random.Generator, n: int
+    ) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def log_prob(self, x: np.ndarray) -> np.ndarray: ...
+
+
 class IMHState(NamedTuple):
     position: np.ndarray  # (C, k)
     logdensity: np.ndarray  # (C,)
@@ -237,7 +247,7 @@ def fit_proposal_weighted(
     return TProposal(mean, safe_cholesky(cov * inflate**2), df)
 
 
-def imh_init(position: np.ndarray, logdensity_fn: LogDensityFn, proposal: TProposal) -> IMHState:
+def imh_init(position: np.ndarray, logdensity_fn: LogDensityFn, proposal: Proposal) -> IMHState:
     position = np.array(position, dtype=np.float64, ndmin=2)
     return IMHState(position, logdensity_fn(position), proposal.log_prob(position))
 
@@ -246,7 +256,7 @@ def imh_step(
     rng: np.random.Generator,
     state: IMHState,
     logdensity_fn: LogDensityFn,
-    proposal: TProposal,
+    proposal: Proposal,
 ) -> tuple[IMHState, IMHInfo]:
     """Propose a fresh independent draw for every chain; accept with the weight ratio."""
     prop, lq = proposal.sample_and_log_prob(rng, state.position.shape[0])
