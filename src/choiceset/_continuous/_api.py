@@ -41,8 +41,8 @@ Methods (``method=``):
     Options: ``initial_level`` (default 2: 4^(k-1) boxes per face), ``efficiency`` (0.7: the
     refinement's target of the estimated efficiency), ``margin`` (40 nats: cells whose bound is
     that far below the best value are never split), ``max_cells`` (200,000 leaves) and
-    ``max_depth`` (24 levels); warm-up 20. The record's ``grid`` says what the refinement did;
-    a warning says when a budget stopped it before the target.
+    ``max_depth`` (24 levels for k <= 3, 18 for k = 4); warm-up 20. The record's ``grid``
+    says what the refinement did; a warning says when a budget stopped it before the target.
 ``"auto"``
     A :class:`SpherePrior` with fixed beta and k <= 3 uses ``"grid"`` (no Laplace fit).
     Otherwise fits the Laplace approximation and runs its importance-sampling check (256
@@ -322,7 +322,7 @@ _OPTION_RULES: dict[str, tuple[str, float, float, bool, bool]] = {
     "efficiency": ("real", 0.0, 1.0, False, False),
     "margin": ("real", 0.0, np.inf, False, False),
     "max_cells": ("int", 1, np.inf, True, False),
-    "max_depth": ("int", 1, np.inf, True, False),
+    "max_depth": ("int", 1, np.inf, True, True),
 }
 
 

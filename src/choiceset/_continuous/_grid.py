@@ -76,7 +76,7 @@ GRID_DEFAULTS: dict[str, Any] = {
     "efficiency": 0.7,
     "margin": 40.0,
     "max_cells": 200_000,
-    "max_depth": 24,
+    "max_depth": None,  # the most a leaf key allows, at most 24 (k=3: 24, k=4: 18)
 }
 
 _GL_POINTS = 4  # Gauss-Legendre points per side for the cells' areas ...
@@ -321,6 +321,18 @@ def _key_bits(k: int, max_depth: int) -> int:
     return (k - 1) * max_depth
 
 
+def _head_bits(k: int, max_depth: int) -> int:
+    return int(np.ceil(np.log2(2 * k * (max_depth + 1))))
+
+
+def default_depth(k: int) -> int:
+    """The default ``max_depth``: 24 levels, or fewer where a leaf's key needs it (k >= 4)."""
+    d = 24
+    while (k - 1) * d + _head_bits(k, d) > 62:
+        d -= 1
+    return d
+
+
 def check_depth(k: int, initial_level: int, max_depth: int) -> None:
     """A leaf's key (face, level, box index) must fit in 63 bits."""
     if initial_level > max_depth:
@@ -328,9 +340,8 @@ def check_depth(k: int, initial_level: int, max_depth: int) -> None:
             f"option 'initial_level' of method 'grid' ({initial_level}) exceeds 'max_depth' "
             f"({max_depth})"
         )
-    head = int(np.ceil(np.log2(2 * k * (max_depth + 1))))
-    if _key_bits(k, max_depth) + head > 62:
-        most = (62 - head) // (k - 1)
+    if _key_bits(k, max_depth) + _head_bits(k, max_depth) > 62:
+        most = default_depth(k)
         raise ConfigError(
             f"option 'max_depth' of method 'grid' is {max_depth}; with k={k} at most {most} "
             "levels are supported"
@@ -410,7 +421,7 @@ def build_grid(ld: LogDensity, opts: dict[str, Any]) -> GridProposal:
     t0 = time.perf_counter()
     k = ld.dim
     level0 = int(opts["initial_level"])
-    max_depth = int(opts["max_depth"])
+    max_depth = default_depth(k) if opts["max_depth"] is None else int(opts["max_depth"])
     target = float(opts["efficiency"])
     margin = float(opts["margin"])
     max_cells = int(opts["max_cells"])
