@@ -31,8 +31,8 @@ from ._config import LearnerConfig
 from ._registry import build_sets, get_learner
 
 #: The samplers a study or ``choiceset learn --continuous`` can name: the library's default
-#: (``"auto"``: Laplace check, then independence MH or HMC) and the paper's
-#: Metropolis-Hastings (``"mh"``: one random-walk chain, fixed step).
+#: (``"auto"``: ``"grid"`` for k <= 3, else a Laplace check, then independence MH or HMC) and
+#: the paper's Metropolis-Hastings (``"mh"``: one random-walk chain, fixed step).
 SAMPLERS: tuple[str, ...] = ("auto", "mh")
 
 #: Budget keys of :func:`choiceset.sample_posterior` accepted for every sampler.
