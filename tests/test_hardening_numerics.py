@@ -382,7 +382,7 @@ def _finite(*arrays):
 @settings(max_examples=80, deadline=None, suppress_health_check=list(HealthCheck))
 @given(
     _problems(),
-    st.sampled_from(["auto", "mh", "rwmh", "hmc", "mala", "imh"]),
+    st.sampled_from(["auto", "mh", "rwmh", "hmc", "mala", "imh", "grid"]),
     st.sampled_from([1, 2, 5]),
     st.sampled_from([1, 2, 3]),
     st.sampled_from([0, 1, 4]),
