@@ -35,10 +35,14 @@ Refinement (branch and bound)
     estimated mass of a cell is area * exp(f_lo) with f_lo the smallest of those values, its
     bound area * exp(UB); the *efficiency* is sum(area exp(f_lo)) / sum(area exp(UB)) (a
     pessimistic estimate of the acceptance rate: a cliff anywhere in a cell lowers f_lo).
-    Each round splits the cells with the largest gaps area (exp(UB) - exp(f_lo)) (the
-    smallest set holding half of the total gap), never cells whose bound is more than
-    ``margin`` nats below the best value seen (their mass is exp(-margin) relative, i.e. zero
-    in float64 arithmetic) and never beyond ``max_depth``; it stops when the efficiency
+    Each round splits (1) every cell whose bound exceeds the best value seen by more than
+    1 nat (log-scale phase: with slopes of 1e4 nats/rad the first bounds are thousands of nats
+    too high, and a split by mass alone would split one cell per round) and (2) the cells
+    with the largest gaps area (exp(UB) - exp(f_lo)): the smallest set holding half of the
+    total gap, plus every cell whose gap exceeds the mean gap. It never splits a cell whose
+    bound is more than ``margin`` nats below the best value seen (its mass is exp(-margin)
+    relative, i.e. zero in float64 arithmetic) nor beyond ``max_depth``; it stops when the
+    efficiency
     reaches ``efficiency``, when ``max_cells`` leaves exist, or when no cell may be split.
     Cells are never dropped: the proposal covers the whole sphere, so the sampler is exact
     (a frozen cell merely keeps its coarse, still valid, bound).
@@ -48,8 +52,9 @@ Sampling
     a proposal draws a cell with probability pi_c = area_c exp(UB_c) / sum, u uniformly in the
     cell's box, and r ~ chi_k independently; the radial parts of target and proposal are
     identical, so log p(z) - log q(z) = f(u) - log q_dir(u) + const. ``log_prob`` of any z
-    locates its cell (face = argmax |u_i|, then the leaf at the deepest level whose box
-    contains the point), which :func:`~._samplers.imh_init` needs for user-given ``init``.
+    locates its cell (face = argmax |u_i|, then the one leaf whose integer box index at its
+    own level contains the face parameters: a sorted-key lookup per level), which
+    :func:`~._samplers.imh_init` needs for user-given ``init``.
 """
 
 from __future__ import annotations
@@ -167,8 +172,8 @@ def _gl_rule(k: int) -> tuple[np.ndarray, np.ndarray]:
 def cell_log_area(lo: np.ndarray, side: np.ndarray, k: int) -> np.ndarray:
     """``(n,)`` log spherical area of boxes ``[lo, lo + side]`` (n, k - 1), i.e. the integral
     of (1 + |p|^2)^(-k/2) over the box, by a tensor Gauss-Legendre rule (4 points per side,
-    composite on sub-boxes of side <= 1/4: relative error below 1e-8, smaller for finer
-    cells)."""
+    composite on sub-boxes of side <= 1/4: relative error below 1e-9 against the closed form
+    of k = 3 at every level)."""
     nodes, weights = _gl_rule(k)
     out = np.empty(side.shape[0])
     for s in np.unique(side):
