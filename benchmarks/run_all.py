@@ -38,6 +38,7 @@ OTHERS = (
     "bench_swarm.py",
     "bench_arm.py",
     "bench_study.py",
+    "bench_sphere.py",
 )
 
 
