@@ -21,6 +21,7 @@ error), the grid's cells and estimated efficiency, the acceptance rate. Never as
 
     python benchmarks/bench_sphere.py                      # 3 arm tasks x p0-2 + Lavaworld p0
     python benchmarks/bench_sphere.py --tasks arm-constraint-v0 --participants 0 --hmc-draws 1000
+    python benchmarks/bench_sphere.py --quick                  # participant 0, short HMC
 
 Writes benchmarks/results/sphere.json (``--out``).
 """
@@ -135,7 +136,14 @@ def main() -> None:
     ap.add_argument("--hmc-draws", type=int, default=250)
     ap.add_argument("--reference", type=int, default=1_000_000)
     ap.add_argument("--out", default=str(Path(__file__).with_name("results") / "sphere.json"))
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="a smoke run: participant 0, 100 HMC draws, 250,000 reference directions",
+    )
     args = ap.parse_args()
+    if args.quick:
+        args.participants, args.hmc_draws, args.reference = "0", 100, 250_000
     tasks = [t for t in args.tasks.split(",") if t]
     parts = [int(p) for p in args.participants.split(",")]
     methods = args.methods.split(",")
