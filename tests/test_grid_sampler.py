@@ -321,3 +321,27 @@ def test_auto_picks_grid_only_for_low_dimensional_spheres():
     assert g.method != "grid" and g.grid is None
     assert s16.method in ("imh", "hmc")
     assert joint.method in ("imh", "hmc")
+
+
+def test_circle_posterior_matches_quadrature_and_target_ess_stops_early():
+    """k = 2 (Lavaworld's width): a cliff-walled arc, exact moments by 2e5 equally spaced
+    angles (the periodic trapezoid rule); a target ESS ends the sampling early."""
+    rng = np.random.default_rng(4)
+    feats = 1e3 * rng.standard_normal((12, 2))
+    args = (feats[:2] + 200.0, [feats[:6], feats[6:]], 1.0)
+    ld = cs.make_log_density(*args, cs.SpherePrior(2))
+    a = 2 * np.pi * (np.arange(200_000) + 0.5) / 200_000
+    u = np.column_stack([np.cos(a), np.sin(a)])
+    ll = ld.log_likelihood(u)
+    w = np.exp(ll - ll.max())
+    ref = np.concatenate([w @ u, w @ _pairs(u)]) / w.sum()
+    res = cs.sample_posterior(*args, prior=cs.SpherePrior(2), method="grid", rng=2, num_samples=300)
+    x = np.concatenate([res.samples, _pairs(res.samples)], axis=2)
+    _, _, mcse = summarize(x)
+    est = x.reshape(-1, x.shape[2]).mean(axis=0)
+    assert res.rhat.max() < 1.01 and res.grid.stopped_by == "efficiency"
+    assert np.all(np.abs(est - ref) <= 4 * mcse + 1e-9), (est - ref, mcse)
+    short = cs.sample_posterior(
+        *args, prior=cs.SpherePrior(2), method="grid", rng=2, num_samples=2000, target_ess=400
+    )
+    assert short.stopped_by == "target" and short.target_reached and short.num_draws < 2000
