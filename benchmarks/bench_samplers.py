@@ -593,9 +593,20 @@ def main(argv: list[str] | None = None) -> None:
         default="boltzmann",
         help="how the demos are drawn (uniform: the earlier, easier problem)",
     )
+    ap.add_argument(
+        "--one-core",
+        action="store_true",
+        help="pin this process (ours and the NUTS anchors alike) to one CPU core",
+    )
     args = ap.parse_args(argv)
     global JOINT, PRIOR, DEMOS
     JOINT, PRIOR, DEMOS = args.joint, args.prior, args.demos
+    if args.one_core:
+        # equal resources: NumPy runs one BLAS thread, but XLA's CPU client starts a thread
+        # pool that spreads one NUTS run over every core the process may use (measured: 1.5
+        # CPU-s per wall second on 2 cores); one core for the whole process makes both sides
+        # single-core
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     if args.joint and args.nuts:
         ap.error("--nuts compares fixed-beta posteriors only")
     default_out = args.out == ap.get_default("out")
@@ -631,6 +642,7 @@ def main(argv: list[str] | None = None) -> None:
             big_repeats=args.big_repeats,
             nuts=list(ISSUE_NUTS) if args.nuts else [],
             demos=args.demos,
+            cores=len(os.sched_getaffinity(0)),
             seconds_note="ess_per_second and seconds: wall time of the call, diagnostics included",
         )
         out.write_text(json.dumps({"meta": meta, "rows": rows, "summary": summary}, indent=1))

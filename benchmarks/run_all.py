@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     t_all = time.perf_counter()
     plan = [
         ("samplers", "bench_samplers.py",
-         ["--issue", "--repeats", str(reps), "--out", str(files["samplers"])]
+         ["--issue", "--repeats", str(reps), "--out", str(files["samplers"]), "--one-core"]
          + (["--nuts"] if args.nuts else [])),
         ("discrete", "bench_discrete.py",
          ["--anchors-only", "--repeats", "5" if args.quick else "15",
@@ -159,8 +159,13 @@ def _summary(info: dict, files: dict[str, Path], args: argparse.Namespace) -> No
             continue
         data[name] = json.loads(path.read_text())
     if "samplers" in data:
-        reps = data["samplers"]["meta"].get("repeats")
-        console.print(bench_samplers.summary_table(data["samplers"]["summary"], f" of {reps}"))
+        meta = data["samplers"]["meta"]
+        reps = meta.get("repeats")
+        cores = meta.get("cores")
+        where = f" of {reps}"
+        if cores:
+            where += f"; the process (ours and NUTS) on {cores} core(s)"
+        console.print(bench_samplers.summary_table(data["samplers"]["summary"], where))
         if not data["samplers"]["meta"].get("nuts"):
             console.print("  (no NUTS anchors: run with --nuts and the `bench` extra installed)")
     if "discrete" in data:
