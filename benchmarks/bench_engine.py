@@ -133,6 +133,7 @@ def main() -> None:
         if args.rationalities is None
         else tuple(sorted(args.rationalities)),
         tasks=tuple(t for t in spec.tasks if t.id == args.task),
+        studies=(),  # only the task's repetition cells: exactly --repetitions cells
     )
     out: dict = {
         "spec": args.spec,

@@ -90,6 +90,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
     ap.add_argument("--nuts", action="store_true", help="NUTS anchors (the `bench` extra)")
     ap.add_argument("--all", action="store_true", help="also the other benchmarks")
+    ap.add_argument(
+        "--rerun",
+        choices=("samplers", "discrete", "engine"),
+        action="append",
+        default=None,
+        help="rerun only this part (repeatable) and print the tables with the saved others",
+    )
     args = ap.parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
     reps = 1 if args.quick else 3
@@ -112,6 +119,15 @@ def main(argv: list[str] | None = None) -> int:
          ["--repeats", str(reps), "--out", str(files["engine"])]),
     ]  # fmt: skip
     status = 0
+    if args.rerun:  # keep the saved record of the parts not rerun
+        saved = RESULTS / ("run_all_quick.json" if args.quick else "run_all.json")
+        if saved.exists():
+            old = json.loads(saved.read_text())
+            info["runs"] = {n: r for n, r in old.get("runs", {}).items() if n not in args.rerun}
+            info["rerun"] = sorted(set(args.rerun))
+            info["load_1min_start"] = old.get("load_1min_start", info["load_1min_start"])
+            info["first_run_seconds"] = old.get("seconds")
+        plan = [p for p in plan if p[0] in args.rerun]
     for name, script, extra in plan:
         rc, wall, load = _run(script, *extra)
         info["runs"][name] = {"status": rc, "wall_s": wall, "load_1min": load, "args": extra}
@@ -125,6 +141,9 @@ def main(argv: list[str] | None = None) -> int:
             status |= rc
     info["load_1min_end"] = _load()
     info["seconds"] = time.perf_counter() - t_all
+    if info.get("first_run_seconds"):
+        info["rerun_seconds"] = info["seconds"]
+        info["seconds"] = info["first_run_seconds"]
     _summary(info, files, args)
     return status
 
@@ -151,6 +170,12 @@ def _summary(info: dict, files: dict[str, Path], args: argparse.Namespace) -> No
         )
         + ". A load above 0 is other users' work on the same cores: read the ratios (measured "
         "side by side, interleaved), not the absolute times."
+        + (
+            f" Rerun later, alone: {', '.join(info['rerun'])} (the other tables are the saved "
+            "ones of the run)."
+            if info.get("rerun")
+            else ""
+        )
     )
     data = {}
     for name, path in files.items():
