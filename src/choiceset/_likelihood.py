@@ -75,7 +75,7 @@ def prepare(
 
 
 def segment_exp_sums(
-    x: np.ndarray, starts: np.ndarray | None, sizes: np.ndarray | None
+    x: np.ndarray, starts: np.ndarray | None, sizes: np.ndarray | None, shift: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-segment max ``m`` and sum ``s`` of ``exp(x - m)`` over column segments of ``x``.
 
@@ -85,7 +85,18 @@ def segment_exp_sums(
     (C, M) layout keeps every reduction contiguous and the in-place exp avoids temporaries
     (2-4x faster than (M, C) at large M). The one shared primitive of the discrete and the
     continuous likelihoods.
+
+    ``shift=False`` exponentiates ``x`` directly and returns ``m = 0``: exact and faster (no
+    max, no subtraction) when the caller knows every entry lies within
+    +-:data:`_SHIFT_FREE_BOUND`.
     """
+    if not shift:
+        np.exp(x, out=x)
+        if starts is None:
+            s = x.sum(axis=1, keepdims=True)
+        else:
+            s = np.add.reduceat(x, starts, axis=1)
+        return np.zeros_like(s), s
     if starts is None:
         m = x.max(axis=1, keepdims=True)
         x -= m
@@ -350,16 +361,12 @@ def _shift_free_sums(
     offs = cs.offsets
     for g in used_sets:
         a, b = int(offs[g]), int(offs[g + 1])
-        if b - a <= 2 * _SUM_TILE:
-            r = buf[: hb * (b - a)].reshape(hb, b - a)
-            np.matmul(wb, feats[a:b].T, out=r)
-            np.exp(r, out=r)
-            s[:, g] = r.sum(axis=1)
-            continue
-        # column tiles: each tile's exp and sum run while it is still in the L2 cache
+        # column tiles (one for a set of at most 2 tiles): each tile's exp and sum run while
+        # it is still in the L2 cache
+        tile = b - a if b - a <= 2 * _SUM_TILE else _SUM_TILE
         acc = np.zeros(hb)
-        for c0 in range(a, b, _SUM_TILE):
-            c1 = min(b, c0 + _SUM_TILE)
+        for c0 in range(a, b, tile):
+            c1 = min(b, c0 + tile)
             r = buf[: hb * (c1 - c0)].reshape(hb, c1 - c0)
             np.matmul(wb, feats[c0:c1].T, out=r)
             np.exp(r, out=r)

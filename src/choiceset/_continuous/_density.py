@@ -22,18 +22,13 @@ from scipy.special import expit
 
 from .._choicesets import ChoiceSets
 from .._errors import ConfigError, NumericalError, ShapeError
-from .._likelihood import demo_shifted, prepare, segment_exp_sums
+from .._likelihood import _SHIFT_FREE_BOUND, demo_shifted, prepare, segment_exp_sums
 from .._validation import as_float_array, as_matrix, check_finite_result, check_rationality
 from ._priors import BoxPrior, GaussianPrior, Prior, SpherePrior, check_prior
 from ._rationality import LOG_BETA_BOUND, RationalityPrior, check_rationality_prior
 
 #: Largest (rows x chains) reward block materialised at once.
 _BLOCK_ENTRIES = 1 << 20
-
-#: Rewards bounded by this in absolute value are exponentiated without subtracting their
-#: maximum first (as in :mod:`choiceset._likelihood`); at k 16, M 1e4, 16 chains this saves
-#: the max and the subtraction, about a tenth of an evaluation.
-_SHIFT_FREE_BOUND = 600.0
 
 
 class _Kernel:
@@ -76,7 +71,8 @@ class _Kernel:
 
     def _shift_free(self, bw: np.ndarray) -> bool:
         """Whether every reward of the weights ``bw`` (C, k) lies within +-600 (then ``exp``
-        needs no max subtraction: exact to rounding, no overflow, no subnormals)."""
+        needs no max subtraction: exact to rounding, no overflow, no subnormals; at k 16,
+        M 1e4, 8 chains this saves about a tenth of an evaluation)."""
         top = float(np.sqrt(np.einsum("ck,ck->c", bw, bw).max())) * self.radius
         return top <= _SHIFT_FREE_BOUND
 
@@ -95,13 +91,8 @@ class _Kernel:
         rows = self._rows_per_block(c)
         if self.M <= rows:
             r = self._rewards(bw)
-            if self._shift_free(bw):  # every exponent in [-600, 600]: exp directly
-                np.exp(r, out=r)
-                starts = self._segments[0]
-                if starts is None:
-                    return np.log(r.sum(axis=1, keepdims=True))
-                return np.log(np.add.reduceat(r, starts, axis=1))
-            m, s = segment_exp_sums(r, *self._segments)
+            starts, sizes = self._segments
+            m, s = segment_exp_sums(r, starts, sizes, not self._shift_free(bw))
             return m + np.log(s)
         acc = np.full((c, self.G), -np.inf)
         for a, b, starts, ids in self._blocks(rows):
@@ -121,16 +112,9 @@ class _Kernel:
         rows = self._rows_per_block(c)
         if self.M <= rows:
             r = self._rewards(bw)
-            if self._shift_free(bw):  # every exponent in [-600, 600]: exp directly
-                np.exp(r, out=r)
-                starts = self._segments[0]
-                if starts is None:
-                    s = r.sum(axis=1, keepdims=True)
-                else:
-                    s = np.add.reduceat(r, starts, axis=1)
-                m = np.zeros_like(s)
-            else:
-                m, s = segment_exp_sums(r, *self._segments)  # r <- shifted exponentials
+            starts, sizes = self._segments
+            # r <- the (shifted, unless every exponent is within +-600) exponentials
+            m, s = segment_exp_sums(r, starts, sizes, not self._shift_free(bw))
             if self.G == 1:
                 expected = r @ self.F
                 expected *= (self.n_g[0] / s[:, 0])[:, None]
