@@ -1027,3 +1027,136 @@ def test_diagnostics_equal_arviz(shape):
     got = summarize(x)
     for mine, theirs in zip(got, (ess, rhat, mcse), strict=True):
         np.testing.assert_allclose(mine, theirs, rtol=1e-12, atol=0, equal_nan=True)
+
+
+# -- the truncated (screened) log-partition at high rationality ------------------------------
+def _mp_reference(sets, refs, counts, beta, w):
+    """log-partitions (C, G) of the sets shifted by their reference demo ``refs[g]`` and
+    sum_g n_g E_softmax_g[Phi - ref_g] (C, k), in 50-digit arithmetic."""
+    import mpmath
+
+    mp = mpmath.mpf
+    with mpmath.workdps(50):
+        lse = np.zeros((w.shape[0], len(sets)))
+        exp = np.zeros(w.shape)
+        for c, wc in enumerate(w):
+            for g, (feats, ref, n_g) in enumerate(zip(sets, refs, counts, strict=True)):
+                rows = [[mp(float(b)) - mp(float(o)) for b, o in zip(row, ref, strict=True)]
+                        for row in feats]  # fmt: skip
+                r = [mp(beta) * mpmath.fsum(mp(float(a)) * b for a, b in zip(wc, row, strict=True))
+                     for row in rows]  # fmt: skip
+                top = max(r)
+                e = [mpmath.exp(x - top) for x in r]
+                s = mpmath.fsum(e)
+                lse[c, g] = float(top + mpmath.log(s))
+                for j in range(w.shape[1]):
+                    num = mpmath.fsum(ei * row[j] for ei, row in zip(e, rows, strict=True))
+                    exp[c, j] += float(n_g * num / s)
+    return lse, exp
+
+
+@pytest.mark.parametrize("per_demo", [False, True])
+def test_truncated_log_partition_matches_arbitrary_precision(per_demo):
+    """At high beta the kernel sums only the terms within log M + 37 nats of each set's
+    largest, screened by a float32 product with a rigorous rounding margin: values and
+    expectations equal a 50-digit reference to rounding, and the value-only path agrees."""
+    rng = np.random.default_rng(4)
+    k, m = 3, 400
+    sets = [3.0 * rng.standard_normal((m, k)) for _ in range(3 if per_demo else 1)]
+    if per_demo:  # one demonstration in each set
+        demos = np.stack([sets[0][3], sets[1][7], sets[2][11]])
+    else:
+        demos = sets[0][[3, 7, 11, 13, 17]]
+    beta = 12.0
+    w = rng.standard_normal((4, k)) * 2.0
+    ld = cs.make_log_density(
+        demos, sets if per_demo else sets[0], beta, cs.GaussianPrior(np.zeros(k))
+    )
+    kern = ld._kernel
+    screened = kern._truncated(beta * w, expected=True)
+    assert screened is not None  # the truncated form is the one under test
+    refs, counts = (demos, [1, 1, 1]) if per_demo else (demos[:1], [5])
+    ref_lse, ref_exp = _mp_reference(sets, refs, counts, beta, w)
+    lse, expected = kern.logz_and_expected(w)
+    np.testing.assert_allclose(lse, ref_lse, rtol=1e-14, atol=1e-12)
+    scale = np.abs(ref_exp).max()
+    np.testing.assert_allclose(expected, ref_exp, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_array_equal(kern.logz(w), lse)
+
+
+def test_truncated_form_is_used_only_where_it_pays(monkeypatch):
+    """Low beta (nothing within reach of the depth) and a spread-out softmax (more than 5 % of
+    the terms kept) take the dense forms; both agree with the truncated form where it is on."""
+    rng = np.random.default_rng(5)
+    feats = rng.standard_normal((2000, 4))
+    demos = feats[:5]
+    prior = cs.GaussianPrior(np.zeros(4))
+    low = cs.make_log_density(demos, feats, 0.5, prior)._kernel
+    assert low._truncated(0.5 * rng.standard_normal((3, 4)), expected=True) is None
+    high = cs.make_log_density(demos, feats, 1.0, prior)._kernel
+    w_far = 40.0 * rng.standard_normal((3, 4))  # concentrated softmax
+    w_near = np.full((3, 4), 4.0)  # spread > depth, but most terms kept
+    assert high._truncated(w_far, expected=True) is not None
+    assert high._truncated(w_near, expected=True) is None
+    on = high.logz_and_expected(w_far)
+    monkeypatch.setattr(_density._Kernel, "_truncated", lambda self, bw, expected: None)
+    off = high.logz_and_expected(w_far)
+    np.testing.assert_allclose(on[0], off[0], rtol=1e-14)
+    np.testing.assert_allclose(on[1], off[1], rtol=1e-12, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def high_beta_case():
+    """A 2-D posterior at beta 60 from Boltzmann-drawn demos (the truncated kernel's regime:
+    most evaluations keep under 5 % of the terms), with its exact moments by quadrature on a
+    fine grid around the mode."""
+    rng = np.random.default_rng(21)
+    feats = rng.standard_normal((400, 2))
+    theta = np.array([0.6, -0.8])
+    logits = 60.0 * feats @ theta
+    p = np.exp(logits - logits.max())
+    demos = feats[rng.choice(400, size=5, p=p / p.sum())]
+    prior = cs.GaussianPrior(np.zeros(2))
+    ld = cs.make_log_density(demos, feats, 60.0, prior)
+    x = np.linspace(-6, 6, 241)
+    g = np.stack(np.meshgrid(x, x, indexing="ij"), axis=-1).reshape(-1, 2)
+    lp = ld(g)
+    centre = g[np.argmax(lp)]
+    x0 = np.linspace(centre[0] - 3, centre[0] + 3, 601)
+    x1 = np.linspace(centre[1] - 3, centre[1] + 3, 601)
+    g = np.stack(np.meshgrid(x0, x1, indexing="ij"), axis=-1).reshape(-1, 2)
+    lp = ld(g)
+    w = np.exp(lp - lp.max())
+    w /= w.sum()
+    mean = w @ g
+    var = w @ (g - mean) ** 2
+    return demos, feats, prior, mean, var
+
+
+@pytest.mark.parametrize("method", ["hmc", "imh", "rwmh"])
+def test_high_beta_moments_match_grid_with_the_truncated_kernel(
+    high_beta_case, method, monkeypatch
+):
+    demos, feats, prior, mean, var = high_beta_case
+    calls = {"all": 0, "truncated": 0}
+    orig = _density._Kernel._truncated
+
+    def counting(self, bw, expected):
+        out = orig(self, bw, expected)
+        calls["all"] += 1
+        calls["truncated"] += out is not None
+        return out
+
+    monkeypatch.setattr(_density._Kernel, "_truncated", counting)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = cs.sample_posterior(
+            demos, feats, 60.0, prior=prior, method=method, rng=7, num_samples=500, num_chains=32
+        )
+    assert calls["truncated"] > 0.3 * calls["all"]
+    if method == "imh":
+        assert any("have not mixed" in str(w.message) for w in caught)
+        return
+    assert res.method != "imh"
+    assert np.all(res.rhat < 1.05)
+    _check_moments(res, mean, var)

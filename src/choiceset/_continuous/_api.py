@@ -707,7 +707,6 @@ def sample_posterior(
     ld = make_log_density(
         demo_features, choice_sets, rationality, prior, rationality_prior=rationality_prior
     )
-    joint = isinstance(ld, JointLogDensity)
     budget = None
     if target_ess is not None or deadline is not None:
         budget = _Budget(ld, None if target_ess is None else float(target_ess), deadline)
@@ -735,8 +734,8 @@ def sample_posterior(
     if method == "grid":
         assert isinstance(ld, LogDensity)
         grid_prop = build_grid(ld, opts)
-    if "reset_stuck" in opts and opts["reset_stuck"] is None:  # default: on when beta is inferred
-        opts["reset_stuck"] = joint
+    if "reset_stuck" in opts and opts["reset_stuck"] is None:  # default: on
+        opts["reset_stuck"] = True
     chains = (
         default_chains(method, ld.rows, ld.dim)
         if num_chains is None

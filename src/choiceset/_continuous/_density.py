@@ -30,6 +30,21 @@ from ._rationality import LOG_BETA_BOUND, RationalityPrior, check_rationality_pr
 #: Largest (rows x chains) reward block materialised at once.
 _BLOCK_ENTRIES = 1 << 20
 
+#: A term of a set's log-sum-exp more than ``log(M) + _DROP_NATS`` below the set's largest is
+#: left out of the sum: all such terms together weigh less than e^-37 < 2^-53 of the largest
+#: (which contributes exactly 1), so leaving them out changes the sum by less than half an
+#: ulp, i.e. it is exact to rounding, as a float64 sum of them would be.
+_DROP_NATS = 37.0
+
+#: The truncated form is used when at most this fraction of the (chains x rows) rewards is
+#: kept (measured break-even at k 16, M 1e4, 8 chains: about 7 %).
+_SPARSE_MAX_FRACTION = 0.05
+
+#: Bound factor of the float32 screen's rounding (u = 2^-24, with a safety factor of 2) and the
+#: largest reward it is used for (float32 range).
+_SCREEN_ERR = 2.0 * 2.0**-24
+_SCREEN_MAX_REWARD = 1e30
+
 
 class _Kernel:
     """Precomputed, validated likelihood terms; all methods take ``W`` of shape (C, k)."""
@@ -54,6 +69,9 @@ class _Kernel:
         self.radius = float(np.sqrt(np.einsum("ij,ij->i", self.F, self.F).max()))
         # segment layout for segment_exp_sums (None: one set, a plain max/sum)
         self._segments = (None, None) if self.G == 1 else (self.offsets[:-1], self.sizes)
+        # the truncation depth in nats (see _DROP_NATS)
+        self._drop = float(np.log(max(1, int(self.sizes.max())))) + _DROP_NATS
+        self._f32t_cache: np.ndarray | None = None
 
     @lru_cache(maxsize=8)  # noqa: B019 - one kernel per posterior, few block sizes
     def _blocks(self, rows: int) -> tuple[tuple[int, int, np.ndarray, np.ndarray], ...]:
@@ -76,6 +94,69 @@ class _Kernel:
         top = float(np.sqrt(np.einsum("ck,ck->c", bw, bw).max())) * self.radius
         return top <= _SHIFT_FREE_BOUND
 
+    @property
+    def _f32t(self) -> np.ndarray:
+        """``(k, M)`` float32 copy of the features, transposed (for the screening product)."""
+        if self._f32t_cache is None:
+            self._f32t_cache = np.ascontiguousarray(self.F.T, dtype=np.float32)
+        return self._f32t_cache
+
+    def _truncated(
+        self, bw: np.ndarray, expected: bool
+    ) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """The log-partitions ``(C, G)`` (and, with ``expected``, ``(C, k)`` sum_g n_g
+        E_softmax_g[Phi]) of the weights ``bw`` (C, k), summing only the terms within
+        ``self._drop`` nats of their set's largest (exact to rounding, see :data:`_DROP_NATS`);
+        ``None`` when that would keep more than :data:`_SPARSE_MAX_FRACTION` of the terms (the
+        dense forms are then faster) or nothing can be dropped.
+
+        At high rationality the softmax of every set is concentrated on a few rows (k 16,
+        M 1e4, beta 10, at posterior draws: about 1 % of them). A float32 product screens the
+        rows: its rounding error is at most ``(k + 2) u |bw| max|Phi|`` (u = 2^-24, any
+        summation order), and a row is kept unless it lies more than the depth plus twice that
+        bound (times a safety factor of 2) below the screened maximum, so every row the exact
+        rule keeps is kept. The kept rows' rewards, maxima, sums and expectations are then
+        computed in float64 as in the dense form; the dense ``exp`` and the second product over
+        all rows are left out.
+        """
+        c = bw.shape[0]
+        nb = np.sqrt(np.einsum("ck,ck->c", bw, bw))
+        top = float(nb.max()) * self.radius
+        # rewards spread over at most 2 |bw| radius: below the depth nothing can be dropped;
+        # above float32's range (or not finite) the screen is not used
+        if not (self._drop < 2.0 * top < _SCREEN_MAX_REWARD):
+            return None
+        r = bw.astype(np.float32) @ self._f32t  # (C, M), finite: |r| <= top
+        slack = self._drop + 2.0 * (_SCREEN_ERR * (self.k + 2) * self.radius) * nb + 1e-30
+        if self.G == 1:
+            thr = (r.max(axis=1) - slack).astype(np.float32)
+            keep = r >= np.nextafter(thr, np.float32(-np.inf))[:, None]
+        else:
+            starts, sizes = self._segments
+            thr = (np.maximum.reduceat(r, starts, axis=1) - slack[:, None]).astype(np.float32)
+            keep = r >= np.repeat(np.nextafter(thr, np.float32(-np.inf)), sizes, axis=1)
+        idx = np.flatnonzero(keep)  # sorted by chain, then row
+        n = idx.size
+        if n > _SPARSE_MAX_FRACTION * keep.size:
+            return None
+        ci = idx // self.M
+        cj = idx - ci * self.M
+        fk = self.F.take(cj, axis=0)  # (n, k) kept rows
+        rv = np.einsum("nk,nk->n", fk, bw[ci])  # their float64 rewards
+        # (chain, set) groups are contiguous in this order, and none is empty (its maximum)
+        cg = ci if self.G == 1 else ci * self.G + self.row_set[cj]
+        first = np.searchsorted(cg, np.arange(c * self.G))
+        mx = np.maximum.reduceat(rv, first)
+        v = np.exp(rv - mx[cg])
+        ssum = np.add.reduceat(v, first)
+        lse = (mx + np.log(ssum)).reshape(c, self.G)
+        if not expected:
+            return lse, None
+        ng = self.n_g[0] if self.G == 1 else self.n_g[self.row_set[cj]]
+        p = np.zeros((c, n))
+        p[ci, np.arange(n)] = v * (ng / ssum[cg])
+        return lse, p @ fk
+
     def _rewards(self, bw: np.ndarray, a: int = 0, b: int | None = None) -> np.ndarray:
         """``(C, b - a)`` rewards ``beta W @ F[a:b].T`` (a fresh, C-contiguous buffer)."""
         fb = self.F if (a == 0 and b is None) else self.F[a:b]
@@ -90,6 +171,9 @@ class _Kernel:
         c = bw.shape[0]
         rows = self._rows_per_block(c)
         if self.M <= rows:
+            sparse = self._truncated(bw, expected=False)
+            if sparse is not None:
+                return sparse[0]
             r = self._rewards(bw)
             starts, sizes = self._segments
             m, s = segment_exp_sums(r, starts, sizes, not self._shift_free(bw))
@@ -111,6 +195,9 @@ class _Kernel:
         c = bw.shape[0]
         rows = self._rows_per_block(c)
         if self.M <= rows:
+            sparse = self._truncated(bw, expected=True)
+            if sparse is not None:
+                return sparse  # type: ignore[return-value]
             r = self._rewards(bw)
             starts, sizes = self._segments
             # r <- the (shifted, unless every exponent is within +-600) exponentials
