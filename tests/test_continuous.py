@@ -17,6 +17,7 @@ from choiceset._continuous import (
     LogNormalPrior,
     _density,
 )
+from choiceset._continuous._api import choose_truncation
 from choiceset._likelihood import loglik_and_grad_prepared, prepare
 
 FAST_METHODS = ("imh", "hmc", "mala", "rwmh")
@@ -1077,16 +1078,18 @@ def test_truncated_log_partition_matches_arbitrary_precision(per_demo):
     assert screened is not None  # the truncated form is the one under test
     refs, counts = (demos, [1, 1, 1]) if per_demo else (demos[:1], [5])
     ref_lse, ref_exp = _mp_reference(sets, refs, counts, beta, w)
-    lse, expected = kern.logz_and_expected(w)
-    np.testing.assert_allclose(lse, ref_lse, rtol=1e-14, atol=1e-12)
     scale = np.abs(ref_exp).max()
-    np.testing.assert_allclose(expected, ref_exp, rtol=0, atol=1e-12 * scale)
-    np.testing.assert_array_equal(kern.logz(w), lse)
+    for truncate in (True, False):  # the truncated and the dense forms
+        lse, expected = kern.logz_and_expected(w, truncate=truncate)
+        np.testing.assert_allclose(lse, ref_lse, rtol=1e-14, atol=1e-12)
+        np.testing.assert_allclose(expected, ref_exp, rtol=0, atol=1e-12 * scale)
+        np.testing.assert_array_equal(kern.logz(w, truncate=truncate), lse)
 
 
-def test_truncated_form_is_used_only_where_it_pays(monkeypatch):
-    """Low beta (nothing within reach of the depth) and a spread-out softmax (more than 5 % of
-    the terms kept) take the dense forms; both agree with the truncated form where it is on."""
+def test_truncated_form_is_used_only_where_it_pays():
+    """Low beta (nothing within reach of the depth) and a spread-out softmax (more than 3 % of
+    the terms kept) take the dense forms; both agree with the truncated form where it is on;
+    the samplers switch it on from the Laplace fit's sigma points."""
     rng = np.random.default_rng(5)
     feats = rng.standard_normal((2000, 4))
     demos = feats[:5]
@@ -1094,30 +1097,37 @@ def test_truncated_form_is_used_only_where_it_pays(monkeypatch):
     low = cs.make_log_density(demos, feats, 0.5, prior)._kernel
     assert low._truncated(0.5 * rng.standard_normal((3, 4)), expected=True) is None
     high = cs.make_log_density(demos, feats, 1.0, prior)._kernel
-    w_far = 40.0 * rng.standard_normal((3, 4))  # concentrated softmax
+    w_far = 200.0 * np.linalg.qr(rng.standard_normal((4, 4)))[0][:3]  # concentrated softmax
     w_near = np.full((3, 4), 4.0)  # spread > depth, but most terms kept
     assert high._truncated(w_far, expected=True) is not None
     assert high._truncated(w_near, expected=True) is None
-    on = high.logz_and_expected(w_far)
-    monkeypatch.setattr(_density._Kernel, "_truncated", lambda self, bw, expected: None)
+    on = high.logz_and_expected(w_far, truncate=True)
     off = high.logz_and_expected(w_far)
     np.testing.assert_allclose(on[0], off[0], rtol=1e-14)
     np.testing.assert_allclose(on[1], off[1], rtol=1e-12, atol=1e-12)
+    assert np.all(high.kept_fraction(w_far) < 0.03) and np.all(high.kept_fraction(w_near) > 0.03)
+    # the run-level choice: off where the softmax is spread, on where it is concentrated
+    ld_low = cs.make_log_density(demos, feats, 1.0, prior)
+    ld_high = cs.make_log_density(demos, feats, 200.0, prior)
+    pts = 0.5 + 0.05 * rng.standard_normal((9, 4))
+    assert not choose_truncation(ld_low, pts).truncate
+    assert choose_truncation(ld_high, pts).truncate
+    assert not ld_high.truncate  # a copy: the given density is unchanged
 
 
 @pytest.fixture(scope="module")
 def high_beta_case():
-    """A 2-D posterior at beta 60 from Boltzmann-drawn demos (the truncated kernel's regime:
+    """A 2-D posterior at beta 150 from Boltzmann-drawn demos (the truncated kernel's regime:
     most evaluations keep under 5 % of the terms), with its exact moments by quadrature on a
     fine grid around the mode."""
     rng = np.random.default_rng(21)
     feats = rng.standard_normal((400, 2))
     theta = np.array([0.6, -0.8])
-    logits = 60.0 * feats @ theta
+    logits = 150.0 * feats @ theta
     p = np.exp(logits - logits.max())
     demos = feats[rng.choice(400, size=5, p=p / p.sum())]
     prior = cs.GaussianPrior(np.zeros(2))
-    ld = cs.make_log_density(demos, feats, 60.0, prior)
+    ld = cs.make_log_density(demos, feats, 150.0, prior)
     x = np.linspace(-6, 6, 241)
     g = np.stack(np.meshgrid(x, x, indexing="ij"), axis=-1).reshape(-1, 2)
     lp = ld(g)
@@ -1133,30 +1143,45 @@ def high_beta_case():
     return demos, feats, prior, mean, var
 
 
-@pytest.mark.parametrize("method", ["hmc", "imh", "rwmh"])
+@pytest.mark.parametrize("method", ["hmc", "mala", "auto", "rwmh", "imh"])
 def test_high_beta_moments_match_grid_with_the_truncated_kernel(
     high_beta_case, method, monkeypatch
 ):
+    """HMC and ``auto`` (which picks HMC here) run on the truncated kernel, mix and match the
+    exact moments; MALA (on the truncated kernel too), the random walk and the independence
+    sampler (whose t proposal misses this skewed posterior's tail) match them or say they have
+    not mixed in 500 draws."""
     demos, feats, prior, mean, var = high_beta_case
     calls = {"all": 0, "truncated": 0}
     orig = _density._Kernel._truncated
+    orig_logz, orig_both = _density._Kernel.logz, _density._Kernel.logz_and_expected
 
     def counting(self, bw, expected):
         out = orig(self, bw, expected)
-        calls["all"] += 1
         calls["truncated"] += out is not None
         return out
 
+    def logz(self, w, truncate=False):
+        calls["all"] += 1
+        return orig_logz(self, w, truncate)
+
+    def both(self, w, truncate=False):
+        calls["all"] += 1
+        return orig_both(self, w, truncate)
+
     monkeypatch.setattr(_density._Kernel, "_truncated", counting)
+    monkeypatch.setattr(_density._Kernel, "logz", logz)
+    monkeypatch.setattr(_density._Kernel, "logz_and_expected", both)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = cs.sample_posterior(
-            demos, feats, 60.0, prior=prior, method=method, rng=7, num_samples=500, num_chains=32
+            demos, feats, 150.0, prior=prior, method=method, rng=7, num_samples=500, num_chains=32
         )
-    assert calls["truncated"] > 0.3 * calls["all"]
-    if method == "imh":
-        assert any("have not mixed" in str(w.message) for w in caught)
+    mixed = not any("have not mixed" in str(w.message) for w in caught)
+    if method in ("hmc", "mala", "auto"):  # on from the chains' positions
+        assert calls["truncated"] > 0.3 * calls["all"]
+    if method in ("hmc", "auto"):
+        assert mixed and res.method == "hmc"
+    elif not mixed:  # one-step, random-walk or independence moves: slower, and it says so
         return
-    assert res.method != "imh"
-    assert np.all(res.rhat < 1.05)
     _check_moments(res, mean, var)

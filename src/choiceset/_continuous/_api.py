@@ -69,7 +69,7 @@ from scipy.stats import chi
 
 from .._errors import ConfigError, NumericalError, UnknownNameError
 from .._validation import as_matrix, as_rng, check_positive_int
-from ._density import JointLogDensity, LogDensity, make_log_density
+from ._density import JointLogDensity, LogDensity, make_log_density, with_truncation
 from ._diagnostics import ESS_MIN, MIN_DIAGNOSTIC_DRAWS, RHAT_MAX, summarize
 from ._grid import (
     AUTO_MAX_DIM,
@@ -389,6 +389,37 @@ def _gaussian_in_z(
     return z.mean(axis=0), pooled_cov(z)
 
 
+#: The truncated log-partition is on for the next phase of a run when it keeps at most this
+#: fraction of the terms (median over the points it is decided at): 2 % where the features
+#: fill at least 1 MiB (2^17 float64 entries: the dense products are then bound by packing the
+#: features, not by arithmetic), 1 % below. Measured (k 16, beta 10, one core): at M 1e4 the
+#: truncated form is 1.5-1.6x faster than the dense one with 1.2 % kept; at M 1e3 and 3e3 it
+#: is 0.65-0.82x with 2.5-2.9 % kept and 1.4-2.8x with 0.3 % kept.
+TRUNCATE_MAX_KEPT = (0.01, 0.02)
+TRUNCATE_LARGE_FEATURES = 1 << 17
+
+
+def choose_truncation(
+    ld: LogDensity | JointLogDensity, points: np.ndarray
+) -> LogDensity | JointLogDensity:
+    """The density with the truncated log-partition on when, at the ``points`` (n, dim), it
+    would keep at most :data:`TRUNCATE_MAX_KEPT` of the terms (median over the points).
+
+    The samplers decide at the start (the Gaussian fit's mean and the points one standard
+    deviation out along its Cholesky axes, see :func:`_sigma_points`) and again at the chains'
+    positions at the end of every warm-up window (the fit can sit far from the bulk of a skewed
+    posterior). The choice, like the truncation itself, changes numbers only at rounding, and
+    it depends on the chains' states only, so the same seed gives the same numbers.
+    """
+    large = ld.rows * ld.dim >= TRUNCATE_LARGE_FEATURES
+    limit = TRUNCATE_MAX_KEPT[int(large)]
+    return with_truncation(ld, bool(np.median(ld.kept_fraction(points)) <= limit))
+
+
+def _sigma_points(mean_z: np.ndarray, chol: np.ndarray) -> np.ndarray:
+    return np.vstack([mean_z, mean_z + chol.T, mean_z - chol.T])
+
+
 def _enough(points: list[np.ndarray], dim: int) -> bool:
     """Whether pooled warm-up points ``[(C, dim), ...]`` can estimate a covariance (more points
     than dimensions; with fewer the current metric is kept)."""
@@ -466,6 +497,7 @@ def _run_hmc(
     """
     mean_z, cov_z = lap_z
     chol = safe_cholesky(cov_z)
+    ld = choose_truncation(ld, _sigma_points(mean_z, chol))
     if init is None:
         init = _in_support(ld, mean_z + rng.standard_normal((num_chains, ld.dim)) @ chol.T, mean_z)
     vg = ld.value_and_grad_unchecked
@@ -506,6 +538,9 @@ def _run_hmc(
                 window_len = 0
         if w1 <= i < w3:
             keep.append(state.position)
+        if i + 1 in (w1, w2, w3, warmup):
+            ld = choose_truncation(ld, state.position)
+            vg = ld.value_and_grad_unchecked
         if i + 1 in (w2, w3) and _enough(keep, ld.dim):
             chol = safe_cholesky(pooled_cov(np.concatenate(keep)))
             state = hmc_init(state.position, vg)
@@ -550,6 +585,7 @@ def _run_imh(
     scale = float(opts["scale"])
     cov = cov_z * (df - 2) / df if np.isfinite(df) and df > 2 else cov_z
     prop = TProposal(mean_z, safe_cholesky(cov * scale**2), df)
+    ld = choose_truncation(ld, _sigma_points(mean_z, safe_cholesky(cov_z)))
     z0 = _in_support(ld, prop.sample(rng, num_chains), mean_z) if init is None else init
     state = imh_init(z0, ld.value_unchecked, prop)
     refits = (warmup // 2, warmup) if opts["refit"] else ()
@@ -559,6 +595,8 @@ def _run_imh(
         state, info = imh_step(rng, state, ld.value_unchecked, prop)
         xs.append(info.proposal)
         lws.append(info.log_weight)
+        if i + 1 in (warmup // 2, warmup):  # at the points it evaluates: the proposals
+            ld = choose_truncation(ld, np.concatenate(xs[-4:]))
         if i + 1 in refits:  # all warm-up proposals so far, each weighted against its own q
             prop = fit_proposal_weighted(
                 np.concatenate(xs),

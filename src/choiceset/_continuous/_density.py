@@ -13,7 +13,7 @@ once per evaluation.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any
 
@@ -36,9 +36,10 @@ _BLOCK_ENTRIES = 1 << 20
 #: ulp, i.e. it is exact to rounding, as a float64 sum of them would be.
 _DROP_NATS = 37.0
 
-#: The truncated form is used when at most this fraction of the (chains x rows) rewards is
-#: kept (measured break-even at k 16, M 1e4, 8 chains: about 7 %).
-_SPARSE_MAX_FRACTION = 0.05
+#: Where it is on, the truncated form is used for an evaluation when it keeps at most this
+#: fraction of the (chains x rows) terms; otherwise that evaluation takes the dense form
+#: (measured break-even at k 4-32, M 3e3-1e5, 8-64 chains: 2-3 % kept).
+_SPARSE_MAX_FRACTION = 0.03
 
 #: Bound factor of the float32 screen's rounding (u = 2^-24, with a safety factor of 2) and the
 #: largest reward it is used for (float32 range).
@@ -101,6 +102,31 @@ class _Kernel:
             self._f32t_cache = np.ascontiguousarray(self.F.T, dtype=np.float32)
         return self._f32t_cache
 
+    def _screen(self, bw: np.ndarray) -> np.ndarray | None:
+        """``(C, M)`` mask of the rows the truncated form keeps for the weights ``bw`` (C, k)
+        (a superset of those within the depth of their set's largest), or ``None`` where
+        nothing can be dropped or the rewards leave float32's range (see :meth:`_truncated`)."""
+        nb = np.sqrt(np.einsum("ck,ck->c", bw, bw))
+        top = float(nb.max()) * self.radius
+        # rewards spread over at most 2 |bw| radius: below the depth nothing can be dropped;
+        # above float32's range (or not finite) the screen is not used
+        if not (self._drop < 2.0 * top < _SCREEN_MAX_REWARD):
+            return None
+        r = bw.astype(np.float32) @ self._f32t  # (C, M), finite: |r| <= top
+        slack = self._drop + 2.0 * (_SCREEN_ERR * (self.k + 2) * self.radius) * nb + 1e-30
+        if self.G == 1:
+            thr = (r.max(axis=1) - slack).astype(np.float32)
+            return r >= np.nextafter(thr, np.float32(-np.inf))[:, None]
+        starts, sizes = self._segments
+        thr = (np.maximum.reduceat(r, starts, axis=1) - slack[:, None]).astype(np.float32)
+        return r >= np.repeat(np.nextafter(thr, np.float32(-np.inf)), sizes, axis=1)
+
+    def kept_fraction(self, W: np.ndarray) -> np.ndarray:
+        """``(C,)`` fraction of the terms the truncated form would keep at the weights ``W``
+        (C, k) (1 where it cannot drop any): what :func:`choose_truncation` decides on."""
+        keep = self._screen(self.beta * W) if self.M * W.shape[0] <= _BLOCK_ENTRIES else None
+        return np.ones(W.shape[0]) if keep is None else keep.mean(axis=1)
+
     def _truncated(
         self, bw: np.ndarray, expected: bool
     ) -> tuple[np.ndarray, np.ndarray | None] | None:
@@ -119,30 +145,18 @@ class _Kernel:
         computed in float64 as in the dense form; the dense ``exp`` and the second product over
         all rows are left out.
         """
-        c = bw.shape[0]
-        nb = np.sqrt(np.einsum("ck,ck->c", bw, bw))
-        top = float(nb.max()) * self.radius
-        # rewards spread over at most 2 |bw| radius: below the depth nothing can be dropped;
-        # above float32's range (or not finite) the screen is not used
-        if not (self._drop < 2.0 * top < _SCREEN_MAX_REWARD):
+        keep = self._screen(bw)
+        if keep is None:
             return None
-        r = bw.astype(np.float32) @ self._f32t  # (C, M), finite: |r| <= top
-        slack = self._drop + 2.0 * (_SCREEN_ERR * (self.k + 2) * self.radius) * nb + 1e-30
-        if self.G == 1:
-            thr = (r.max(axis=1) - slack).astype(np.float32)
-            keep = r >= np.nextafter(thr, np.float32(-np.inf))[:, None]
-        else:
-            starts, sizes = self._segments
-            thr = (np.maximum.reduceat(r, starts, axis=1) - slack[:, None]).astype(np.float32)
-            keep = r >= np.repeat(np.nextafter(thr, np.float32(-np.inf)), sizes, axis=1)
-        idx = np.flatnonzero(keep)  # sorted by chain, then row
-        n = idx.size
+        c = bw.shape[0]
+        n = np.count_nonzero(keep)
         if n > _SPARSE_MAX_FRACTION * keep.size:
             return None
+        idx = np.flatnonzero(keep)  # sorted by chain, then row
         ci = idx // self.M
         cj = idx - ci * self.M
         fk = self.F.take(cj, axis=0)  # (n, k) kept rows
-        rv = np.einsum("nk,nk->n", fk, bw[ci])  # their float64 rewards
+        rv = np.einsum("nk,nk->n", fk, bw.take(ci, axis=0))  # their float64 rewards
         # (chain, set) groups are contiguous in this order, and none is empty (its maximum)
         cg = ci if self.G == 1 else ci * self.G + self.row_set[cj]
         first = np.searchsorted(cg, np.arange(c * self.G))
@@ -153,9 +167,8 @@ class _Kernel:
         if not expected:
             return lse, None
         ng = self.n_g[0] if self.G == 1 else self.n_g[self.row_set[cj]]
-        p = np.zeros((c, n))
-        p[ci, np.arange(n)] = v * (ng / ssum[cg])
-        return lse, p @ fk
+        fk *= (v * (ng / ssum[cg]))[:, None]
+        return lse, np.add.reduceat(fk, first[:: self.G], axis=0)
 
     def _rewards(self, bw: np.ndarray, a: int = 0, b: int | None = None) -> np.ndarray:
         """``(C, b - a)`` rewards ``beta W @ F[a:b].T`` (a fresh, C-contiguous buffer)."""
@@ -165,13 +178,14 @@ class _Kernel:
     # -- log partition and its gradient -----------------------------------------------------
     # Layout: rewards are (C, M) with M contiguous, so max / subtract / exp / sum run in place
     # over contiguous rows (about 3x faster than the (M, C) layout at M >= 1e4).
-    def logz(self, W: np.ndarray) -> np.ndarray:
-        """``(C, G)`` log-partition of every set for the C weight vectors ``W`` (C, k)."""
+    def logz(self, W: np.ndarray, truncate: bool = False) -> np.ndarray:
+        """``(C, G)`` log-partition of every set for the C weight vectors ``W`` (C, k); with
+        ``truncate`` the truncated form where it keeps few terms (:meth:`_truncated`)."""
         bw = self.beta * W
         c = bw.shape[0]
         rows = self._rows_per_block(c)
         if self.M <= rows:
-            sparse = self._truncated(bw, expected=False)
+            sparse = self._truncated(bw, expected=False) if truncate else None
             if sparse is not None:
                 return sparse[0]
             r = self._rewards(bw)
@@ -185,7 +199,9 @@ class _Kernel:
             acc[:, ids] = np.logaddexp(acc[:, ids], m + np.log(s))
         return acc
 
-    def logz_and_expected(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def logz_and_expected(
+        self, W: np.ndarray, truncate: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``(C, G)`` log-partitions and ``(C, k)`` sum_g n_g E_{softmax_g}[Phi].
 
         One pass over the features: the shifted exponentials of the value are reused for the
@@ -195,7 +211,7 @@ class _Kernel:
         c = bw.shape[0]
         rows = self._rows_per_block(c)
         if self.M <= rows:
-            sparse = self._truncated(bw, expected=True)
+            sparse = self._truncated(bw, expected=True) if truncate else None
             if sparse is not None:
                 return sparse  # type: ignore[return-value]
             r = self._rewards(bw)
@@ -235,11 +251,13 @@ class _Kernel:
         return lse, expected
 
     # -- log-likelihood in theta space -------------------------------------------------------
-    def loglik(self, W: np.ndarray) -> np.ndarray:
-        return self.beta * (W @ self.sum_phi) - self.logz(W) @ self.n_g
+    def loglik(self, W: np.ndarray, truncate: bool = False) -> np.ndarray:
+        return self.beta * (W @ self.sum_phi) - self.logz(W, truncate) @ self.n_g
 
-    def loglik_and_grad(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        lse, expected = self.logz_and_expected(W)
+    def loglik_and_grad(
+        self, W: np.ndarray, truncate: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
+        lse, expected = self.logz_and_expected(W, truncate)
         ll = self.beta * (W @ self.sum_phi) - lse @ self.n_g
         return ll, self.beta * (self.sum_phi[None, :] - expected)
 
@@ -279,15 +297,23 @@ class LogDensity:
         prior: the prior.
         rationality: beta >= 0.
         dim: k.
+        truncate: whether evaluations use the truncated log-partition where it keeps few
+            terms (exact to rounding; faster at high rationality, slower where the softmax is
+            spread out); :func:`with_truncation` sets it, the samplers choose it per posterior.
     """
 
     prior: Prior
     rationality: float
     _kernel: _Kernel = field(repr=False)
+    truncate: bool = False
 
     @property
     def dim(self) -> int:
         return self._kernel.k
+
+    def kept_fraction(self, z: Any) -> np.ndarray:
+        """``(C,)`` fraction of the log-partition terms the truncated form keeps at ``z``."""
+        return self._kernel.kept_fraction(self.to_theta(self._z(z)))
 
     @property
     def rows(self) -> int:
@@ -320,32 +346,32 @@ class LogDensity:
         """:meth:`__call__` without input validation (for samplers; z is a finite (C, k))."""
         kern, prior = self._kernel, self.prior
         if isinstance(prior, GaussianPrior):
-            out = kern.loglik(z) + _gauss_logp(prior, z)
+            out = kern.loglik(z, self.truncate) + _gauss_logp(prior, z)
         elif isinstance(prior, BoxPrior):
-            out = kern.loglik(prior.to_theta(z)) + _box_logjac(z).sum(axis=1)
+            out = kern.loglik(prior.to_theta(z), self.truncate) + _box_logjac(z).sum(axis=1)
         else:
             r = np.linalg.norm(z, axis=1)
-            out = kern.loglik(z / r[:, None]) - 0.5 * r**2
+            out = kern.loglik(z / r[:, None], self.truncate) - 0.5 * r**2
         return _finite(out)
 
     def value_and_grad_unchecked(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`value_and_grad` without input validation (for samplers)."""
         kern, prior = self._kernel, self.prior
         if isinstance(prior, GaussianPrior):
-            ll, g = kern.loglik_and_grad(z)
+            ll, g = kern.loglik_and_grad(z, self.truncate)
             d = z - prior.mean
             pd = d @ prior._prec if prior._diag is None else d * prior._diag
             val = ll + prior._norm - 0.5 * np.einsum("ck,ck->c", d, pd)
             grad = g - pd
         elif isinstance(prior, BoxPrior):
             s = expit(z)
-            ll, g = kern.loglik_and_grad(prior.low + prior._width * s)
+            ll, g = kern.loglik_and_grad(prior.low + prior._width * s, self.truncate)
             val = ll + _box_logjac(z).sum(axis=1)
             grad = g * (prior._width * s * (1 - s)) + (1 - 2 * s)
         else:
             r = np.linalg.norm(z, axis=1)
             u = z / r[:, None]
-            ll, g = kern.loglik_and_grad(u)
+            ll, g = kern.loglik_and_grad(u, self.truncate)
             tang = g - u * np.einsum("ck,ck->c", u, g)[:, None]
             val, grad = ll - 0.5 * r**2, tang / r[:, None] - z
         return _finite(val), grad
@@ -416,12 +442,18 @@ class JointLogDensity:
 
     Attributes:
         prior: the prior of theta. rationality_prior: the prior of beta.
-        dim: k + 1. theta_dim: k.
+        dim: k + 1. theta_dim: k. truncate: as for :class:`LogDensity`.
     """
 
     prior: Prior
     rationality_prior: RationalityPrior
     _kernel: _Kernel = field(repr=False)
+    truncate: bool = False
+
+    def kept_fraction(self, x: Any) -> np.ndarray:
+        """``(C,)`` fraction of the log-partition terms the truncated form keeps at ``x``."""
+        x = self._x(x)
+        return self._kernel.kept_fraction(self.to_rationality(x)[:, None] * self.to_theta(x))
 
     rationality = None  # inferred, not fixed
 
@@ -483,14 +515,14 @@ class JointLogDensity:
 
     def value_unchecked(self, x: np.ndarray) -> np.ndarray:
         theta, extra, s, beta, ok = self._split(x)
-        ll = self._kernel.loglik(beta[:, None] * theta)
+        ll = self._kernel.loglik(beta[:, None] * theta, self.truncate)
         out = ll + extra + self.rationality_prior.log_prob_log_beta(s)
         return _finite(np.where(ok, out, -np.inf))
 
     def value_and_grad_unchecked(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k, prior, rp = self.theta_dim, self.prior, self.rationality_prior
         theta, extra, s, beta, ok = self._split(x)
-        ll, g1 = self._kernel.loglik_and_grad(beta[:, None] * theta)  # gradient in w, beta = 1
+        ll, g1 = self._kernel.loglik_and_grad(beta[:, None] * theta, self.truncate)  # in w, beta 1
         grad = np.empty_like(x)
         g = g1 * beta[:, None]  # gradient in theta
         z = x[:, :k]
@@ -551,6 +583,11 @@ class JointLogDensity:
         t = as_matrix(theta, "theta", width=self.theta_dim)
         b = np.broadcast_to(as_float_array(rationality, "rationality"), (t.shape[0],))
         return _finite(self._kernel.loglik(b[:, None] * t))
+
+
+def with_truncation(ld: LogDensity | JointLogDensity, on: bool) -> LogDensity | JointLogDensity:
+    """The same density with the truncated log-partition on or off (same kernel)."""
+    return ld if ld.truncate == on else replace(ld, truncate=on)
 
 
 def make_log_density(
