@@ -102,30 +102,38 @@ class _Kernel:
             self._f32t_cache = np.ascontiguousarray(self.F.T, dtype=np.float32)
         return self._f32t_cache
 
-    def _screen(self, bw: np.ndarray) -> np.ndarray | None:
-        """``(C, M)`` mask of the rows the truncated form keeps for the weights ``bw`` (C, k)
-        (a superset of those within the depth of their set's largest), or ``None`` where
-        nothing can be dropped or the rewards leave float32's range (see :meth:`_truncated`)."""
+    def _screen(self, bw: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(keep, top)``: the ``(C, M)`` mask of the rows the truncated form keeps for the
+        weights ``bw`` (C, k) (a superset of those within the depth of their set's largest) and
+        the screened maxima ``(C, G)`` (within the rounding bound of the exact ones), or
+        ``None`` where nothing can be dropped or the rewards leave float32's range (see
+        :meth:`_truncated`)."""
         nb = np.sqrt(np.einsum("ck,ck->c", bw, bw))
-        top = float(nb.max()) * self.radius
         # rewards spread over at most 2 |bw| radius: below the depth nothing can be dropped;
         # above float32's range (or not finite) the screen is not used
-        if not (self._drop < 2.0 * top < _SCREEN_MAX_REWARD):
+        if not (self._drop < 2.0 * float(nb.max()) * self.radius < _SCREEN_MAX_REWARD):
             return None
-        r = bw.astype(np.float32) @ self._f32t  # (C, M), finite: |r| <= top
-        slack = self._drop + 2.0 * (_SCREEN_ERR * (self.k + 2) * self.radius) * nb + 1e-30
+        r = bw.astype(np.float32) @ self._f32t  # (C, M), finite: |r| <= |bw| radius
+        slack = self._drop + (2.0 * _SCREEN_ERR * (self.k + 2) * self.radius) * nb + 1e-30
         if self.G == 1:
-            thr = (r.max(axis=1) - slack).astype(np.float32)
-            return r >= np.nextafter(thr, np.float32(-np.inf))[:, None]
+            top = r.max(axis=1, keepdims=True)  # (C, 1)
+            thr = np.nextafter((top - slack[:, None]).astype(np.float32), np.float32(-np.inf))
+            return r >= thr, top
         starts, sizes = self._segments
-        thr = (np.maximum.reduceat(r, starts, axis=1) - slack[:, None]).astype(np.float32)
-        return r >= np.repeat(np.nextafter(thr, np.float32(-np.inf)), sizes, axis=1)
+        top = np.maximum.reduceat(r, starts, axis=1)  # (C, G)
+        thr = np.nextafter((top - slack[:, None]).astype(np.float32), np.float32(-np.inf))
+        return r >= np.repeat(thr, sizes, axis=1), top
 
     def kept_fraction(self, W: np.ndarray) -> np.ndarray:
         """``(C,)`` fraction of the terms the truncated form would keep at the weights ``W``
         (C, k) (1 where it cannot drop any): what :func:`choose_truncation` decides on."""
-        keep = self._screen(self.beta * W) if self.M * W.shape[0] <= _BLOCK_ENTRIES else None
-        return np.ones(W.shape[0]) if keep is None else keep.mean(axis=1)
+        out = np.ones(W.shape[0])
+        step = max(1, _BLOCK_ENTRIES // self.M)
+        for a in range(0, W.shape[0], step):
+            screen = self._screen(self.beta * W[a : a + step])
+            if screen is not None:
+                out[a : a + step] = screen[0].mean(axis=1)
+        return out
 
     def _truncated(
         self, bw: np.ndarray, expected: bool
@@ -138,36 +146,47 @@ class _Kernel:
 
         At high rationality the softmax of every set is concentrated on a few rows (k 16,
         M 1e4, beta 10, at posterior draws: about 1 % of them). A float32 product screens the
-        rows: its rounding error is at most ``(k + 2) u |bw| max|Phi|`` (u = 2^-24, any
-        summation order), and a row is kept unless it lies more than the depth plus twice that
-        bound (times a safety factor of 2) below the screened maximum, so every row the exact
-        rule keeps is kept. The kept rows' rewards, maxima, sums and expectations are then
-        computed in float64 as in the dense form; the dense ``exp`` and the second product over
-        all rows are left out.
+        rows: its rounding error is at most ``e = (k + 2) u |bw| max|Phi|`` (u = 2^-24, any
+        summation order), and a row is kept unless it lies more than the depth plus ``2 e``
+        (with a safety factor of 2 on e) below the screened maximum, so every row the exact
+        rule keeps is kept. The kept rows' rewards are computed in float64 and exponentiated
+        shifted by the screened maximum (which exceeds every exact reward by at most e, so
+        nothing overflows and the largest term is about 1); the dense ``exp`` and the second
+        product over all rows are left out.
         """
-        keep = self._screen(bw)
-        if keep is None:
+        screen = self._screen(bw)
+        if screen is None:
+            return None
+        keep, top = screen
+        if np.count_nonzero(keep) > _SPARSE_MAX_FRACTION * keep.size:
             return None
         c = bw.shape[0]
-        n = np.count_nonzero(keep)
-        if n > _SPARSE_MAX_FRACTION * keep.size:
-            return None
         idx = np.flatnonzero(keep)  # sorted by chain, then row
         ci = idx // self.M
         cj = idx - ci * self.M
         fk = self.F.take(cj, axis=0)  # (n, k) kept rows
         rv = np.einsum("nk,nk->n", fk, bw.take(ci, axis=0))  # their float64 rewards
+        if self.G == 1:
+            shift = top[:, 0].astype(np.float64)
+            first = np.searchsorted(ci, np.arange(c))
+            v = np.exp(rv - shift[ci])
+            ssum = np.add.reduceat(v, first)
+            lse = (shift + np.log(ssum))[:, None]
+            if not expected:
+                return lse, None
+            fk *= (v * (self.n_g[0] / ssum)[ci])[:, None]
+            return lse, np.add.reduceat(fk, first, axis=0)
         # (chain, set) groups are contiguous in this order, and none is empty (its maximum)
-        cg = ci if self.G == 1 else ci * self.G + self.row_set[cj]
+        g = self.row_set[cj]
+        cg = ci * self.G + g
+        shift = top.astype(np.float64).ravel()
         first = np.searchsorted(cg, np.arange(c * self.G))
-        mx = np.maximum.reduceat(rv, first)
-        v = np.exp(rv - mx[cg])
+        v = np.exp(rv - shift[cg])
         ssum = np.add.reduceat(v, first)
-        lse = (mx + np.log(ssum)).reshape(c, self.G)
+        lse = (shift + np.log(ssum)).reshape(c, self.G)
         if not expected:
             return lse, None
-        ng = self.n_g[0] if self.G == 1 else self.n_g[self.row_set[cj]]
-        fk *= (v * (ng / ssum[cg]))[:, None]
+        fk *= (v * (self.n_g[g] / ssum[cg]))[:, None]
         return lse, np.add.reduceat(fk, first[:: self.G], axis=0)
 
     def _rewards(self, bw: np.ndarray, a: int = 0, b: int | None = None) -> np.ndarray:
