@@ -1001,11 +1001,13 @@ def test_budget_options_are_checked(grid_case, bad):
             cs.sample_posterior(demos, feats, beta, prior=prior, rng=0, **{name: bad})
 
 
+@pytest.mark.parametrize("ties", ["many", "few"])
 @pytest.mark.parametrize("shape", [(1, 9, 2), (1, 50, 3), (4, 101, 3), (16, 200, 5), (64, 37, 2)])
-def test_diagnostics_equal_arviz(shape):
+def test_diagnostics_equal_arviz(shape, ties):
     """The NumPy bulk ESS, rank R-hat and MCSE of the mean are ArviZ's, to rounding: on
-    autocorrelated draws with exact ties (rounded values, like MH rejections) and a constant
-    coordinate."""
+    autocorrelated draws with many exact ties (rounded values, like MH rejections) and a
+    constant coordinate, or with a few ties only (a handful of repeated values, as folding
+    about the median gives)."""
     import warnings
 
     from choiceset._continuous._diagnostics import az, summarize
@@ -1013,9 +1015,15 @@ def test_diagnostics_equal_arviz(shape):
     rng = np.random.default_rng(sum(shape))
     x = rng.normal(size=shape)
     x = 0.1 * np.cumsum(x, axis=1) + x
-    x[..., -1] = np.round(x[..., -1])
-    if shape[2] > 2:
-        x[..., 1] = 0.5  # constant
+    if ties == "many":
+        x[..., -1] = np.round(x[..., -1])
+        if shape[2] > 2:
+            x[..., 1] = 0.5  # constant
+    else:  # three values repeated once or twice each in the first coordinate
+        flat = x[..., 0].reshape(-1)
+        flat[[1, 2, 3]] = flat[0]
+        flat[-1] = flat[-2]
+        x[..., 0] = flat.reshape(x.shape[:2])
     c, n, k = shape
     half = n // 2
     split = x if c > 1 else x[0, : 2 * half].reshape(2, half, k)

@@ -76,28 +76,48 @@ def _z_scale(x: np.ndarray) -> np.ndarray:
     from scipy.special import ndtri  # what scipy.stats.norm.ppf evaluates
 
     c, n, k = x.shape
-    rows = np.ascontiguousarray(x.reshape(c * n, k).T)  # (k, c n): contiguous sorts
-    rank = _average_ranks(rows)
-    return np.ascontiguousarray(ndtri((rank - 0.375) / (c * n + 0.25)).T).reshape(c, n, k)
-
-
-def _average_ranks(rows: np.ndarray) -> np.ndarray:
-    """1-based ranks along axis 1, ties sharing their average rank (``scipy.stats.rankdata``
-    with ``method="average"``, from one unstable argsort: 5x faster; MH chains repeat values,
-    so ties are common)."""
-    k, size = rows.shape
+    size = c * n
+    rows = np.ascontiguousarray(x.reshape(size, k).T)  # (k, c n): contiguous sorts
     order = np.argsort(rows, axis=1)
     srt = np.take_along_axis(rows, order, axis=1)
-    idx = np.broadcast_to(np.arange(size), (k, size))
     starts = np.ones((k, size), dtype=bool)
     starts[:, 1:] = srt[:, 1:] != srt[:, :-1]
+    ties = size - np.count_nonzero(starts, axis=1)  # (k,) entries equal to their predecessor
+    if np.all(ties <= size // 100):  # few ties (HMC, IMH; folding makes one): fix them up
+        base = ndtri((np.arange(1.0, size + 1.0) - 0.375) / (size + 0.25))
+        scores = np.broadcast_to(base, (k, size))
+        if ties.any():
+            scores = scores.copy()
+            for j in np.flatnonzero(ties):
+                _average_tied(scores[j], np.flatnonzero(~starts[j]), size)
+    else:  # many ties (random-walk chains repeat every rejected value)
+        scores = ndtri((_sorted_average_ranks(starts) - 0.375) / (size + 0.25))
+    z = np.empty((k, size))
+    np.put_along_axis(z, order, scores, axis=1)
+    return np.ascontiguousarray(z.T).reshape(c, n, k)
+
+
+def _average_tied(scores: np.ndarray, tied: np.ndarray, size: int) -> None:
+    """Give every run of equal sorted values the score of its average rank, in place:
+    ``tied`` holds the sorted positions equal to their predecessor (a run a..b has a + 1..b)."""
+    from scipy.special import ndtri
+
+    breaks = np.flatnonzero(np.diff(tied) > 1)
+    for lo, hi in zip(np.r_[0, breaks + 1], np.r_[breaks, tied.size - 1], strict=True):
+        a, b = int(tied[lo]) - 1, int(tied[hi])
+        scores[a : b + 1] = ndtri(((a + b) / 2.0 + 1.0 - 0.375) / (size + 0.25))
+
+
+def _sorted_average_ranks(starts: np.ndarray) -> np.ndarray:
+    """1-based average ranks (``scipy.stats.rankdata(method="average")``) of sorted rows, in
+    sorted order; ``starts`` marks the entries that differ from their predecessor."""
+    k, size = starts.shape
+    idx = np.broadcast_to(np.arange(size), (k, size))
     ends = np.ones((k, size), dtype=bool)
     ends[:, :-1] = starts[:, 1:]
     first = np.maximum.accumulate(np.where(starts, idx, 0), axis=1)
     last = np.minimum.accumulate(np.where(ends, idx, size)[:, ::-1], axis=1)[:, ::-1]
-    ranks = np.empty((k, size))
-    np.put_along_axis(ranks, order, (first + last) / 2.0 + 1.0, axis=1)
-    return ranks
+    return (first + last) / 2.0 + 1.0
 
 
 def _rhat(x: np.ndarray) -> np.ndarray:
