@@ -643,9 +643,9 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "target_accept": 0.75,
         "max_steps": 64,
         "jitter": 0.25,
-        "reset_stuck": None,
+        "reset_stuck": True,
     },
-    "mala": {"step_size": None, "target_accept": 0.574, "jitter": 0.2, "reset_stuck": None},
+    "mala": {"step_size": None, "target_accept": 0.574, "jitter": 0.2, "reset_stuck": True},
     "imh": {"df": 20.0, "scale": 1.0, "refit": True, "laplace_weight": 10.0},
     "grid": dict(GRID_DEFAULTS),
 }
@@ -776,7 +776,7 @@ def sample_posterior(
     if method == "grid":
         assert isinstance(ld, LogDensity)
         grid_prop = build_grid(ld, opts)
-    if "reset_stuck" in opts and opts["reset_stuck"] is None:  # default: on
+    if "reset_stuck" in opts and opts["reset_stuck"] is None:  # None: the default, on
         opts["reset_stuck"] = True
     chains = (
         default_chains(method, ld.rows, ld.dim)
