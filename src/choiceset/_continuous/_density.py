@@ -47,6 +47,24 @@ _SCREEN_ERR = 2.0 * 2.0**-24
 _SCREEN_MAX_REWARD = 1e30
 
 
+#: Column block of the products ``(C, k) @ (k, M)``: OpenBLAS runs one such product with
+#: M = 1e4 (k 16, 8 chains) at half the speed of the same product in blocks of up to 4096
+#: columns (float32: 64 us against 30-33 us; float64: 100-116 us against 68-74 us).
+_PRODUCT_BLOCK = 4096
+
+
+def _matmul_blocked(a: np.ndarray, bt: np.ndarray) -> np.ndarray:
+    """``a (C, k) @ bt (k, M)`` computed in column blocks of :data:`_PRODUCT_BLOCK`."""
+    m = bt.shape[1]
+    if m <= _PRODUCT_BLOCK:
+        return a @ bt
+    out = np.empty((a.shape[0], m), dtype=np.result_type(a, bt))
+    for lo in range(0, m, _PRODUCT_BLOCK):
+        hi = min(m, lo + _PRODUCT_BLOCK)
+        np.matmul(a, bt[:, lo:hi], out=out[:, lo:hi])
+    return out
+
+
 class _Kernel:
     """Precomputed, validated likelihood terms; all methods take ``W`` of shape (C, k)."""
 
@@ -73,6 +91,7 @@ class _Kernel:
         # the truncation depth in nats (see _DROP_NATS)
         self._drop = float(np.log(max(1, int(self.sizes.max())))) + _DROP_NATS
         self._f32t_cache: np.ndarray | None = None
+        self._ft_cache: np.ndarray | None = None
 
     @lru_cache(maxsize=8)  # noqa: B019 - one kernel per posterior, few block sizes
     def _blocks(self, rows: int) -> tuple[tuple[int, int, np.ndarray, np.ndarray], ...]:
@@ -113,7 +132,7 @@ class _Kernel:
         # above float32's range (or not finite) the screen is not used
         if not (self._drop < 2.0 * float(nb.max()) * self.radius < _SCREEN_MAX_REWARD):
             return None
-        r = bw.astype(np.float32) @ self._f32t  # (C, M), finite: |r| <= |bw| radius
+        r = _matmul_blocked(bw.astype(np.float32), self._f32t)  # (C, M), |r| <= |bw| radius
         slack = self._drop + (2.0 * _SCREEN_ERR * (self.k + 2) * self.radius) * nb + 1e-30
         if self.G == 1:
             top = r.max(axis=1, keepdims=True)  # (C, 1)
@@ -191,8 +210,25 @@ class _Kernel:
 
     def _rewards(self, bw: np.ndarray, a: int = 0, b: int | None = None) -> np.ndarray:
         """``(C, b - a)`` rewards ``beta W @ F[a:b].T`` (a fresh, C-contiguous buffer)."""
-        fb = self.F if (a == 0 and b is None) else self.F[a:b]
-        return bw @ fb.T
+        if a == 0 and b is None:  # all rows: the contiguous transpose, in column blocks
+            return _matmul_blocked(bw, self._ft)
+        return bw @ self.F[a:b].T
+
+    @property
+    def _ft(self) -> np.ndarray:
+        """``(k, M)`` contiguous transpose of the features (the blocked products)."""
+        if self._ft_cache is None:
+            self._ft_cache = np.ascontiguousarray(self.F.T)
+        return self._ft_cache
+
+    def _weighted_rows(self, p: np.ndarray) -> np.ndarray:
+        """``p (C, M) @ F (M, k)``, accumulated over row blocks of :data:`_PRODUCT_BLOCK`
+        (one product over M = 1e4 rows runs at half the speed of the blocks: 116 us against
+        60 us at k 16, 8 chains)."""
+        acc = p[:, :_PRODUCT_BLOCK] @ self.F[:_PRODUCT_BLOCK]
+        for lo in range(_PRODUCT_BLOCK, self.M, _PRODUCT_BLOCK):
+            acc += p[:, lo : lo + _PRODUCT_BLOCK] @ self.F[lo : lo + _PRODUCT_BLOCK]
+        return acc
 
     # -- log partition and its gradient -----------------------------------------------------
     # Layout: rewards are (C, M) with M contiguous, so max / subtract / exp / sum run in place
@@ -238,11 +274,11 @@ class _Kernel:
             # r <- the (shifted, unless every exponent is within +-600) exponentials
             m, s = segment_exp_sums(r, starts, sizes, not self._shift_free(bw))
             if self.G == 1:
-                expected = r @ self.F
+                expected = self._weighted_rows(r)
                 expected *= (self.n_g[0] / s[:, 0])[:, None]
                 return m + np.log(s), expected
             r *= np.repeat(self.n_g[None, :] / s, self.sizes, axis=1)
-            return m + np.log(s), r @ self.F
+            return m + np.log(s), self._weighted_rows(r)
         if self.G == 1:  # one streaming pass with online rescaling
             run_m = np.full(c, -np.inf)
             run_s = np.zeros(c)
