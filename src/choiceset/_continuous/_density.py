@@ -139,6 +139,7 @@ class _Kernel:
             thr = np.nextafter((top - slack[:, None]).astype(np.float32), np.float32(-np.inf))
             return r >= thr, top
         starts, sizes = self._segments
+        assert starts is not None and sizes is not None  # G > 1: the sets' layout
         top = np.maximum.reduceat(r, starts, axis=1)  # (C, G)
         thr = np.nextafter((top - slack[:, None]).astype(np.float32), np.float32(-np.inf))
         return r >= np.repeat(thr, sizes, axis=1), top
