@@ -30,10 +30,12 @@ def _problem(k: int, m: int, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]
     return feats[rng.choice(m, size=n)], feats
 
 
-def _grid_moments(ld: cs.LogDensity, lim: float = 6.0, n: int = 481):
-    """Exact posterior mean and variance of theta in 2-D by quadrature on a fine grid."""
-    x = np.linspace(-lim, lim, n)
-    g = np.stack(np.meshgrid(x, x, indexing="ij"), axis=-1).reshape(-1, 2)
+def _grid_moments(ld: cs.LogDensity, lim: float = 6.0, n: int = 481, centre=(0.0, 0.0)):
+    """Exact posterior mean and variance of theta in 2-D by quadrature on a fine grid of
+    half-width ``lim`` around ``centre``."""
+    x0 = np.linspace(centre[0] - lim, centre[0] + lim, n)
+    x1 = np.linspace(centre[1] - lim, centre[1] + lim, n)
+    g = np.stack(np.meshgrid(x0, x1, indexing="ij"), axis=-1).reshape(-1, 2)
     lp = ld(g)
     w = np.exp(lp - lp.max())
     w /= w.sum()
@@ -1126,7 +1128,7 @@ def test_truncated_form_is_used_only_where_it_pays():
 @pytest.fixture(scope="module")
 def high_beta_case():
     """A 2-D posterior at beta 150 from Boltzmann-drawn demos (the truncated kernel's regime:
-    most evaluations keep under 5 % of the terms), with its exact moments by quadrature on a
+    most evaluations keep under 3 % of the terms), with its exact moments by quadrature on a
     fine grid around the mode."""
     rng = np.random.default_rng(21)
     feats = rng.standard_normal((400, 2))
@@ -1136,18 +1138,10 @@ def high_beta_case():
     demos = feats[rng.choice(400, size=5, p=p / p.sum())]
     prior = cs.GaussianPrior(np.zeros(2))
     ld = cs.make_log_density(demos, feats, 150.0, prior)
+    _, _, w = _grid_moments(ld, lim=6.0, n=241)  # coarse: where the mode is
+    i, j = np.unravel_index(np.argmax(w), w.shape)
     x = np.linspace(-6, 6, 241)
-    g = np.stack(np.meshgrid(x, x, indexing="ij"), axis=-1).reshape(-1, 2)
-    lp = ld(g)
-    centre = g[np.argmax(lp)]
-    x0 = np.linspace(centre[0] - 3, centre[0] + 3, 601)
-    x1 = np.linspace(centre[1] - 3, centre[1] + 3, 601)
-    g = np.stack(np.meshgrid(x0, x1, indexing="ij"), axis=-1).reshape(-1, 2)
-    lp = ld(g)
-    w = np.exp(lp - lp.max())
-    w /= w.sum()
-    mean = w @ g
-    var = w @ (g - mean) ** 2
+    mean, var, _ = _grid_moments(ld, lim=3.0, n=601, centre=(x[i], x[j]))
     return demos, feats, prior, mean, var
 
 

@@ -118,7 +118,7 @@ class _Kernel:
     def _f32t(self) -> np.ndarray:
         """``(k, M)`` float32 copy of the features, transposed (for the screening product)."""
         if self._f32t_cache is None:
-            self._f32t_cache = np.ascontiguousarray(self.F.T, dtype=np.float32)
+            self._f32t_cache = self._ft.astype(np.float32)
         return self._f32t_cache
 
     def _screen(self, bw: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -186,18 +186,8 @@ class _Kernel:
         cj = idx - ci * self.M
         fk = self.F.take(cj, axis=0)  # (n, k) kept rows
         rv = np.einsum("nk,nk->n", fk, bw.take(ci, axis=0))  # their float64 rewards
-        if self.G == 1:
-            shift = top[:, 0].astype(np.float64)
-            first = np.searchsorted(ci, np.arange(c))
-            v = np.exp(rv - shift[ci])
-            ssum = np.add.reduceat(v, first)
-            lse = (shift + np.log(ssum))[:, None]
-            if not expected:
-                return lse, None
-            fk *= (v * (self.n_g[0] / ssum)[ci])[:, None]
-            return lse, np.add.reduceat(fk, first, axis=0)
         # (chain, set) groups are contiguous in this order, and none is empty (its maximum)
-        g = self.row_set[cj]
+        g = self.row_set[cj] if self.G > 1 else 0
         cg = ci * self.G + g
         shift = top.astype(np.float64).ravel()
         first = np.searchsorted(cg, np.arange(c * self.G))
