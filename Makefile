@@ -5,7 +5,7 @@ PYTHON ?= $(shell command -v python3.11 2>/dev/null || echo python3)
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: run test lint bench docs-figures clean study-web study-screenshots
+.PHONY: run test lint bench docs-figures clean study-web study-screenshots system-deps
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -16,8 +16,13 @@ run: $(BIN)/activate
 	$(BIN)/python -m pip install --quiet -e ".[gym,bullet]"
 	$(BIN)/choiceset reproduce --out report
 
-# Whole test suite (installs the test, ray, gym, bullet and study extras)
-test: $(BIN)/activate
+# Debian's chromium and npm for the study kit's browser tests (apt-get when allowed, else one
+# line naming the packages and the command)
+system-deps:
+	bash tools/system-deps.sh
+
+# Whole test suite (installs chromium and npm, then the test, ray, gym, bullet and study extras)
+test: system-deps $(BIN)/activate
 	$(BIN)/python -m pip install --quiet -e ".[test,ray,gym,bullet,study]"
 	$(BIN)/choiceset study build-web
 	$(BIN)/ruff check src tests benchmarks
