@@ -313,6 +313,32 @@ def test_learn_continuous_exports_inference_data(lava_file, tmp_path, capsys):
     assert {"posterior.png", "posterior.svg", "posterior.nc"} <= set(summary["files"])
 
 
+def test_learn_runs_never_overwrite_each_other(lava_file, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for _ in range(2):
+        code, text = run_cli(["learn", str(lava_file)], capsys)
+        assert code == 0, text
+    args = ["learn", str(lava_file), "--continuous", "--sampler", "mh", "--num-samples", "300"]
+    code, text = run_cli(args, capsys)
+    assert code == 0, text
+    assert "NOT converged" in text and "mh: 1 chain(s) x 300 draws" in text
+    made = sorted(p.name for p in tmp_path.iterdir() if (p / "summary.json").is_file())
+    assert made == ["lava-ours-continuous", "lava-ours-discrete", "lava-ours-discrete-2"]
+    summary = json.loads((tmp_path / "lava-ours-continuous" / "summary.json").read_text())
+    assert summary["converged"] is False and summary["min_ess"] < 100
+    # an --out that holds a result is refused (one line, exit 2) unless --overwrite is given
+    before = (tmp_path / "lava-ours-discrete" / "summary.json").read_bytes()
+    code, text = run_cli(["learn", str(lava_file), "--out", "lava-ours-discrete"], capsys)
+    assert code == 2 and "--overwrite" in text and len(text.strip().splitlines()) == 1
+    assert (tmp_path / "lava-ours-discrete" / "summary.json").read_bytes() == before
+    code, text = run_cli(
+        ["learn", str(lava_file), "--out", "lava-ours-discrete", "--overwrite", "--seed", "3"],
+        capsys,
+    )
+    assert code == 0, text
+    assert json.loads((tmp_path / "lava-ours-discrete" / "summary.json").read_text())["seed"] == 3
+
+
 def test_learn_bad_inputs_print_one_line_and_exit_2(lava_file, tmp_path, capsys):
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip")

@@ -139,7 +139,14 @@ def learn(
         1000, "--num-samples", min=1, help="Continuous: draws kept per chain."
     ),
     out: str | None = typer.Option(
-        None, "--out", "-o", help="Output folder (default: ./<file>-<learner>-posterior)."
+        None,
+        "--out",
+        "-o",
+        help="Output folder (default: ./<file>-<learner>-<discrete|continuous>, numbered -2, "
+        "-3, ... when a result is already there).",
+    ),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="Replace the result already in --out."
     ),
 ) -> None:
     """Learn from recorded demonstrations; print the posterior and write plots and a summary."""
@@ -165,8 +172,7 @@ def learn(
     model = task.model
     dlist = list(f.demos)
     _check_fit(demos, dlist, model)
-    folder = Path(out) if out else Path.cwd() / f"{Path(demos).stem}-{learner}-posterior"
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = output_folder(demos, learner, continuous, out, overwrite)
     names = tuple(str(n) for n in model.feature_names)
     summary: dict[str, Any] = {
         "file": str(demos),
@@ -226,11 +232,10 @@ def learn(
         ]
         _table(("feature", "mean", "sd", "R-hat", "ESS"), crows)
         hat = res_c.mean_direction
-        typer.echo(
-            f"sampler {sampler} ({ps.method}), {ps.num_chains} chain(s) x {ps.num_draws} draws, "
-            f"{ps.seconds:.2f} s; theta_hat (unit posterior mean) = "
-            "[" + ", ".join(f"{v:.4f}" for v in hat) + "]"
-        )
+        typer.echo(sampler_line(sampler, ps))
+        converged, verdict = convergence_line(ps)
+        typer.echo(verdict)
+        typer.echo("theta_hat (unit posterior mean) = [" + ", ".join(f"{v:.4f}" for v in hat) + "]")
         for w in ps.warnings:
             typer.echo(f"warning: {w}")
         files = _pair_plot(names, ps.flat, folder)
@@ -248,11 +253,80 @@ def learn(
             rhat=ps.rhat.tolist(),
             ess=ps.ess.tolist(),
             warnings=list(ps.warnings),
+            converged=converged,
+            max_rhat=float(np.max(ps.rhat)),
+            min_ess=float(np.min(ps.ess)),
+            grid=None if ps.grid is None else dict(ps.grid._asdict()),
             choice_set_size=float(res_c.info.mean_size),
             files=[*files, "summary.json"],
         )
     _write_json(folder / "summary.json", summary)
     typer.echo(f"wrote {', '.join(summary['files'])} to {folder}")
+
+
+#: Convergence thresholds reported by ``learn`` (the library's own checks, ``docs/continuous.md``).
+RHAT_MAX, ESS_MIN = 1.01, 100.0
+
+
+def output_folder(
+    demos: str, learner: str, continuous: bool, out: str | None, overwrite: bool
+) -> Path:
+    """The folder of this run: never one that already holds a result, unless ``overwrite``.
+
+    Without ``--out`` the folder is ``./<file stem>-<learner>-<discrete|continuous>``, or the
+    first free ``...-2``, ``...-3``; an ``--out`` that already holds a ``summary.json`` is
+    refused without ``--overwrite``.
+    """
+    if out:
+        folder = Path(out)
+        if (folder / "summary.json").exists() and not overwrite:
+            raise ConfigError(
+                f"--out {out}: a result is already there (summary.json); choose another folder "
+                "or pass --overwrite"
+            )
+    else:
+        mode = "continuous" if continuous else "discrete"
+        base = Path.cwd() / f"{Path(demos).stem}-{learner}-{mode}"
+        folder, n = base, 1
+        while (folder / "summary.json").exists() and not overwrite:
+            n += 1
+            folder = base.with_name(f"{base.name}-{n}")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot create the output folder {str(folder)!r} ({exc})") from None
+    return folder
+
+
+def sampler_line(asked: str, ps: Any) -> str:
+    """What ran, in words: the resolved method, its chains and draws, its cost."""
+    total = ps.num_chains * ps.num_draws
+    head = f"sampler {asked}" + (f" -> {ps.method}" if ps.method != asked else "")
+    if ps.grid is not None:
+        g = ps.grid
+        how = (
+            f"branch-and-bound proposal ({g.cells} cells, depth {g.depth}, estimated acceptance "
+            f"{g.efficiency:.2f}) with independence MH: {ps.num_chains} parallel chains x "
+            f"{ps.num_draws} draws = {total} draws, acceptance {ps.acceptance:.2f}"
+        )
+    else:
+        how = (
+            f"{ps.num_chains} chain(s) x {ps.num_draws} draws = {total} draws, acceptance "
+            f"{ps.acceptance:.2f}"
+        )
+    return f"{head}: {how}; {ps.seconds:.2f} s"
+
+
+def convergence_line(ps: Any) -> tuple[bool, str]:
+    """``(converged, line)``: max R-hat <= 1.01 and min bulk ESS >= 100, or what failed."""
+    rhat, ess = float(np.max(ps.rhat)), float(np.min(ps.ess))
+    ok = rhat <= RHAT_MAX and ess >= ESS_MIN
+    if ok:
+        return True, f"converged: max R-hat {rhat:.3f} <= {RHAT_MAX}, min ESS {ess:.0f} >= 100"
+    return False, (
+        f"NOT converged: max R-hat {rhat:.3f} (needs <= {RHAT_MAX}), min ESS {ess:.0f} (needs >= "
+        "100); the posterior summary is unreliable: raise --num-samples or use --sampler auto"
+    )
 
 
 def _export_netcdf(ps: Any, names: tuple[str, ...], folder: Path) -> str:
