@@ -159,6 +159,28 @@ def test_prior_handling():
     assert np.isfinite(post.entropy)
 
 
+def test_prior_is_normalised_in_log_space():
+    # beta * gap = 1e6 nats for hypothesis 0 beats a prior ratio of 1e330 (760 nats)
+    post = cs.discrete_posterior([[1.0]], [[0.0]], [[1.0], [-1.0]], 1e6, prior=[1e-320, 1e10])
+    assert post.probs.tolist() == [1.0, 0.0] and post.map_index == 0
+    # and the prior itself keeps its exact log: log(1e-320 / (1e-320 + 1e10))
+    flat = cs.discrete_posterior([[0.0]], [[0.0]], [[1.0], [-1.0]], 1.0, prior=[1e-320, 1e10])
+    np.testing.assert_allclose(flat.log_probs, [np.log(1e-320) - np.log(1e10), 0.0], rtol=1e-14)
+
+
+@pytest.mark.parametrize(
+    ("args", "what"),
+    [
+        (([["1.0"]], [[0.0]], [[1.0]], 1.0), "demo features"),
+        (([[1.0]], np.array([[0.0]], dtype=object).astype(str), [[1.0]], 1.0), "text"),
+        (([[1.0]], [[0.0]], [[1.0]], "1.0"), "rationality"),
+    ],
+)
+def test_numeric_text_is_refused(args, what):
+    with pytest.raises(cs.ChoiceSetError, match=what):
+        cs.discrete_posterior(*args)
+
+
 def test_caller_arrays_are_not_frozen():
     hyps = np.eye(2)
     feats = np.eye(2)

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.special import logsumexp
 
 from ._errors import ConfigError, NumericalError, ShapeError
 from ._likelihood import as_float_array_weights, combine_parts, loglik_parts, prepare
@@ -76,12 +77,13 @@ def _log_prior(prior: Any, h: int) -> np.ndarray:
         raise ShapeError(f"prior has {p.shape[0]} entries for {h} hypotheses")
     if np.any(p < 0):
         raise ConfigError("prior must be non-negative")
-    top = p.max()
-    if top <= 0:
+    if p.max() <= 0:
         raise ConfigError("prior must have a positive sum (it is all zeros)")
-    p = p / top  # scale first so that huge weights cannot overflow the sum
+    # normalised in log space: a tiny weight beside a huge one (1e-320 and 1e10) keeps its
+    # exact log instead of underflowing to zero in p / p.sum()
     with np.errstate(divide="ignore"):
-        return np.log(p / p.sum())
+        logp = np.log(p)
+    return logp - logsumexp(logp)
 
 
 def discrete_posterior(

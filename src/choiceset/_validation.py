@@ -19,6 +19,14 @@ def as_float_array(x: Any, name: str, ndim: int | None = None) -> np.ndarray:
     """
     try:
         raw = np.asarray(x)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError(f"{name} must be a numeric array ({exc})") from None
+    if _has_text(raw):
+        raise ShapeError(
+            f"{name} must be a numeric array, got text (dtype {raw.dtype}); convert strings "
+            "to numbers explicitly"
+        )
+    try:
         complex_input = np.iscomplexobj(raw) or (
             raw.dtype == object and any(isinstance(v, complex) for v in raw.flat)
         )
@@ -38,6 +46,13 @@ def as_float_array(x: Any, name: str, ndim: int | None = None) -> np.ndarray:
         raise NonFiniteError(f"{name} contains {bad} NaN or infinite value(s)")
     # np.ascontiguousarray would turn a 0-d array into shape (1,): keep the caller's shape
     return arr if arr.flags.c_contiguous else np.array(arr, order="C")
+
+
+def _has_text(raw: np.ndarray) -> bool:
+    """Strings or bytes anywhere in ``raw``: numeric text ("1.0") is never read as a number."""
+    if raw.dtype.kind in "USa":
+        return True
+    return raw.dtype == object and any(isinstance(v, str | bytes) for v in raw.flat)
 
 
 def as_matrix(x: Any, name: str, width: int | None = None, allow_empty: bool = False) -> np.ndarray:
@@ -70,6 +85,8 @@ MAX_RATIONALITY = 1e12
 def check_rationality(beta: Any, name: str = "rationality") -> float:
     """Rationality beta must be a finite real number in ``[0, MAX_RATIONALITY]``."""
     if isinstance(beta, bool) or not isinstance(beta, numbers.Real | np.floating | np.integer):
+        if isinstance(beta, str | bytes | np.str_ | np.bytes_):
+            raise ConfigError(f"{name} must be a real number >= 0, got the text {beta!r}")
         if isinstance(beta, complex | np.complexfloating):
             raise ConfigError(f"{name} must be a real number >= 0, got complex {beta!r}")
         try:
@@ -92,7 +109,7 @@ def check_rationality(beta: Any, name: str = "rationality") -> float:
 def check_real(value: Any, name: str, nonfinite: type[ChoiceSetError] = NonFiniteError) -> float:
     """A finite real scalar (bools refused); NaN/inf raise ``nonfinite`` (ConfigError for
     configuration values, NonFiniteError for data)."""
-    if isinstance(value, bool):
+    if isinstance(value, bool | str | bytes | np.str_ | np.bytes_):
         raise ConfigError(f"{name} must be a real number, got {value!r}")
     try:
         v = float(value)
