@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import ChoiceSetError, ConfigError, EmptyError, ShapeError
+from ._safeio import check_npz, regular_file
 from .tasks._protocol import Demonstration
 
 FORMAT = "choiceset.demonstrations"
@@ -148,7 +149,8 @@ def save_demonstrations(
 def load_demonstrations(path: str | os.PathLike[str]) -> DemonstrationFile:
     """Read a file written by :func:`save_demonstrations` (or by any tool that follows the
     format in this module's documentation), checking every key, dtype and shape."""
-    p = Path(path)
+    p = regular_file(path, "demonstration .npz file", DemonstrationFileError)
+    check_npz(p, DemonstrationFileError, what="demonstration .npz file")
     try:
         with np.load(p, allow_pickle=False) as z:
             missing = [k for k in _KEYS if k not in z.files]

@@ -3,7 +3,9 @@
 Every bad input ends the same way: one line ``choiceset: error: ...`` on stderr and exit
 status 2 (usage errors of the option parser included). Ctrl-C and SIGTERM print one line and
 exit with 130 and 143; an unexpected internal error prints one line and exits with 1 (set
-``CHOICESET_DEBUG=1`` for its traceback).
+``CHOICESET_DEBUG=1`` for its traceback). Python warnings raised while a command runs are
+collected and printed after a successful command's output, once each, one line each; a failed
+command prints only its error line.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import os
 import signal
 import sys
 import threading
+import warnings
 from collections.abc import Iterator
 from typing import Any
 
@@ -124,8 +127,9 @@ def main(argv: list[str] | None = None) -> None:
     from ..experiments._engine import RunInterrupt
 
     args = sys.argv[1:] if argv is None else list(argv)
+    caught: list[warnings.WarningMessage] = []
     try:
-        with _signals_as_exceptions():
+        with _signals_as_exceptions(), warnings.catch_warnings(record=True) as caught:
             code = app(args=args, standalone_mode=False, prog_name="choiceset")
     except click_exc.NoArgsIsHelpError as exc:
         if not args:  # plain `choiceset`: the overview, not an error
@@ -169,4 +173,17 @@ def main(argv: list[str] | None = None) -> None:
             f"{type(exc).__name__}: {_message(exc)} (set CHOICESET_DEBUG=1 for the traceback)",
             EXIT_INTERNAL_ERROR,
         ) from None
+    _print_warnings(caught)
     raise SystemExit(code if isinstance(code, int) else 0)
+
+
+def _print_warnings(caught: list[warnings.WarningMessage]) -> None:
+    """Warnings of a successful command, once each, one line each, after its output (a failed
+    command prints its one error line only)."""
+    seen: set[tuple[str, str]] = set()
+    for w in caught:
+        key = (w.category.__name__, one_line(str(w.message)))
+        if key in seen:
+            continue
+        seen.add(key)
+        print(f"choiceset: warning: {key[0]}: {key[1]}", file=sys.stderr, flush=True)

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import ChoiceSetError, UnknownNameError
+from .._safeio import import_quietly
 from ._protocol import SimulatedHuman, TaskModel
 
 
@@ -153,7 +154,7 @@ def make(id: str, **kwargs: Any) -> Task:
     s = spec(id)
     for mod in s.requires:
         try:
-            importlib.import_module(mod)
+            import_quietly(mod)  # PyBullet prints a banner from C on import
         except ImportError:
             raise MissingExtraError(
                 f"task {id!r} needs {mod!r}: install it with  pip install 'choiceset[{s.extra}]'"

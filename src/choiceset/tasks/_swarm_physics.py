@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from .._safeio import import_quietly
 from ._registry import MissingExtraError
 
 N_CARS = 3
@@ -174,7 +175,7 @@ _STEERING = (4, 6)
 
 def _pybullet() -> Any:
     try:
-        import pybullet
+        pybullet = import_quietly("pybullet")  # its C banner never reaches the terminal
         import pybullet_data  # noqa: F401
     except ImportError:
         raise MissingExtraError(
