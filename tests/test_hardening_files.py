@@ -133,3 +133,33 @@ def test_python_warnings_are_one_line_after_a_successful_command(tmp_path):
     assert code == 0, err
     lines = err.strip().splitlines()
     assert lines == ["choiceset: warning: UserWarning: a third-party note spread over two lines"]
+
+
+def test_spec_on_stdin_is_read_bounded_and_closed_stdin_is_an_error(tmp_path):
+    full = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    with open("/dev/zero", "rb") as zero:
+        proc = subprocess.run(
+            [sys.executable, "-m", "choiceset", "run", "-"],
+            cwd=tmp_path,
+            env=full,
+            stdin=zero,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    assert proc.returncode == 2 and "a spec is at most" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    closed = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys; sys.stdin.close(); from choiceset.cli import main; main(['run', '-'])",
+        ],
+        cwd=tmp_path,
+        env=full,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert closed.returncode == 2 and "standard input is closed" in closed.stderr
+    assert len(closed.stderr.strip().splitlines()) == 1

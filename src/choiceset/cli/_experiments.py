@@ -96,8 +96,16 @@ def _load(spec: str) -> ExperimentSpec:
     from ..experiments import load_spec, loads_spec
 
     if spec == "-":
-        stream = getattr(sys.stdin, "buffer", None)
-        data = stream.read() if stream is not None else sys.stdin.read()
+        from .._errors import ConfigError
+        from ..experiments._spec import MAX_SPEC_BYTES
+
+        if sys.stdin is None or getattr(sys.stdin, "closed", False):
+            raise ConfigError("spec -: standard input is closed; give a spec file instead")
+        stream = getattr(sys.stdin, "buffer", sys.stdin)
+        try:  # at most one byte past the limit: endless input (/dev/zero) is never read whole
+            data = stream.read(MAX_SPEC_BYTES + 1)
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"spec -: cannot read standard input ({exc})") from None
         return loads_spec(data, source="<stdin>")
     return load_spec(_check_path("spec", spec))
 
