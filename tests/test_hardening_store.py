@@ -76,7 +76,16 @@ def reference(tmp_path: Path, spec: Path):
 
 @pytest.mark.parametrize(
     "damage",
-    ["truncate", "garbage", "empty", "other-cell", "other-experiment", "extra-rows"],
+    [
+        "truncate",
+        "garbage",
+        "empty",
+        "other-cell",
+        "other-experiment",
+        "extra-rows",
+        "edited-name",
+        "edited-value",
+    ],
 )
 def test_a_bad_cell_file_is_quarantined_and_recomputed(tmp_path, capsys, damage):
     spec = make_spec(tmp_path)
@@ -97,13 +106,22 @@ def test_a_bad_cell_file_is_quarantined_and_recomputed(tmp_path, capsys, damage)
             load_spec(make_spec(tmp_path, "other", "other.toml", seed=8)), jobs=1, progress=False
         )
         victim.write_bytes(cell_files(other.folder)[0].read_bytes())
-    else:  # the right cell's metadata, but rows appended (a merged or edited file)
+    elif damage == "extra-rows":  # the right cell's metadata, but rows appended (merged)
         import pyarrow as pa
 
         t = pq.read_table(victim)
         meta = t.schema.metadata
         bigger = pa.concat_tables([t, t]).replace_schema_metadata(meta)
         pq.write_table(bigger, victim)
+    else:  # one value edited in place, metadata kept: only the rows' checksum can tell
+        import pyarrow as pa
+
+        t = pq.read_table(victim)
+        col = "method" if damage == "edited-name" else "belief_true"
+        values = t.column(col).to_pylist()
+        values[0] = "no3se" if damage == "edited-name" else values[0] * 0.5 + 0.25
+        edited = t.set_column(t.column_names.index(col), col, pa.array(values))
+        pq.write_table(edited.replace_schema_metadata(t.schema.metadata), victim)
     bad_bytes = victim.read_bytes()
     capsys.readouterr()
 

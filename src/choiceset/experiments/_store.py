@@ -4,7 +4,8 @@ Layout of a results folder::
 
     manifest.json          spec, resolved config, fingerprint, versions, machine, timings
     spec.toml              the resolved config as TOML (copy, edit, rerun)
-    cells/<ab>/<key>.parquet   rows of one finished cell; its metadata holds cell + timings
+    cells/<ab>/<key>.parquet   rows of one finished cell; its metadata holds cell, timings and
+                               the rows' sha256 checksum (verified on every read)
     results.parquet        every cell's rows, sorted canonically (rebuilt by each run)
     theory.json            theory-check results (written by ``reproduce``)
 
@@ -379,6 +380,7 @@ class ResultsStore:
             "cell": cell,
             "n_rows": table.num_rows,
             "columns": sorted(table.column_names),
+            "rows_sha256": rows_digest(table),
             "timings": result["timings"],
             "wall_s": result["wall_s"],
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -487,6 +489,15 @@ class ResultsStore:
         self.read_results()
 
 
+def rows_digest(table: Any) -> str:
+    """sha256 of a cell table's rows as canonical JSON (columns sorted, shortest float repr):
+    the checksum a cell file carries in its metadata and is verified against on every read."""
+    import hashlib
+
+    rows = table.select(sorted(table.column_names)).to_pylist()
+    return hashlib.sha256(canonical_json(rows).encode("utf-8")).hexdigest()
+
+
 def _cell_problem(
     key: str, cell: dict[str, Any] | None, table: Any, meta: dict[str, Any]
 ) -> str | None:
@@ -521,4 +532,12 @@ def _cell_problem(
         reps = set(table.column("repetition").to_pylist())
         if reps and reps != {saved_cell.get("repetition")}:
             return "holds rows of another repetition"
+    digest = meta.get("rows_sha256")  # cell files written before checksums have none
+    if digest is not None:
+        try:
+            actual_digest = rows_digest(table)
+        except (TypeError, ValueError):
+            return "its rows cannot be checksummed (altered values)"
+        if actual_digest != digest:
+            return "its rows differ from the checksum they were written with (altered)"
     return None
