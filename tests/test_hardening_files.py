@@ -163,3 +163,17 @@ def test_spec_on_stdin_is_read_bounded_and_closed_stdin_is_an_error(tmp_path):
     )
     assert closed.returncode == 2 and "standard input is closed" in closed.stderr
     assert len(closed.stderr.strip().splitlines()) == 1
+
+
+def test_deeply_nested_meta_is_one_line_and_exit_2(tmp_path):
+    meta = '{"format": "choiceset.demonstrations", "format_version": 1, "task_id": "lavaworld-v0",'
+    meta += ' "info": ' + "[" * 100_000 + "]" * 100_000 + "}"
+    np.savez(
+        tmp_path / "deep.npz",
+        contexts=np.zeros((1, 2)),
+        inputs=np.zeros((1, 3, 2)),
+        states=np.zeros((1, 4, 4)),
+        meta=np.array(meta),
+    )
+    code, out, err = cli(["learn", "deep.npz"], tmp_path)
+    assert code == 2 and "nested too deeply" in err and len(err.strip().splitlines()) == 1, err

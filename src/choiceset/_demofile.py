@@ -167,6 +167,8 @@ def load_demonstrations(path: str | os.PathLike[str]) -> DemonstrationFile:
         meta = json.loads(str(arrays["meta"][()]))
     except (ValueError, TypeError) as exc:
         raise DemonstrationFileError(f"{p}: meta is not JSON ({exc})") from None
+    except RecursionError:
+        raise DemonstrationFileError(f"{p}: meta is JSON nested too deeply to read") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise DemonstrationFileError(f"{p}: meta.format is not {FORMAT!r}")
     if meta.get("format_version") != FORMAT_VERSION:

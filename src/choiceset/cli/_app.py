@@ -163,8 +163,14 @@ def main(argv: list[str] | None = None) -> None:
         raise _fail("error: ", _message(exc), EXIT_INPUT_ERROR) from None
     except (OSError, UnicodeError) as exc:
         raise _fail("error: ", _message(exc), EXIT_INPUT_ERROR) from None
+    except RecursionError:
+        raise _fail(
+            "error: ", "the input is nested too deeply to read (JSON or TOML)", EXIT_INPUT_ERROR
+        ) from None
     except MemoryError:
-        raise _fail("error: ", "out of memory (reduce the sizes in the spec)", 1) from None
+        raise _fail(
+            "error: ", "out of memory (the input asks for more than this machine has)", 1
+        ) from None
     except Exception as exc:
         if os.environ.get("CHOICESET_DEBUG"):
             raise
