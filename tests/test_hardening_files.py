@@ -175,5 +175,5 @@ def test_deeply_nested_meta_is_one_line_and_exit_2(tmp_path):
         states=np.zeros((1, 4, 4)),
         meta=np.array(meta),
     )
-    code, out, err = cli(["learn", "deep.npz"], tmp_path)
+    code, _, err = cli(["learn", "deep.npz"], tmp_path)
     assert code == 2 and "nested too deeply" in err and len(err.strip().splitlines()) == 1, err
