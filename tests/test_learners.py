@@ -690,3 +690,21 @@ def test_ours_extrapolates_on_lavaworld(task):
     assert np.all(np.diff(mean) > 0), mean  # rises with beta
     assert mean[-1] > 0.75, mean  # most of the belief on the true reward at beta = 2
     assert np.all(ours.mean(axis=0) > noise.mean(axis=0) + 0.1)  # above Noise at every beta
+
+
+def test_run_repetition_proper_score_columns_and_the_truth_parameter():
+    kw = dict(learners=("ideal", "birl-optima"), rationalities=[0.0, 5.0], n_demos=2, seed=3)
+    by_truth = run_repetition("lavaworld-v0", task_params={"truth": 2}, **kw)
+    by_name = run_repetition("lavaworld-v0", task_params={"truth": "lava=0.4"}, **kw)
+    legacy = run_repetition("lavaworld-v0", task_params={"true_lava_weight": 0.4}, **kw)
+    assert by_truth.rows == by_name.rows == legacy.rows  # truth= is the legacy field's alias
+    for r in by_truth.rows:
+        assert r["truth"] == r["true_index"] == 2
+        assert r["log_belief"] == r["log_belief_true"] and math.isfinite(r["log_belief"])
+        assert 0.0 <= r["map_hit"] <= 1.0
+        if r["rationality"] == 0.0:  # a flat posterior: the MAP hit is exactly chance
+            assert r["map_hit"] == pytest.approx(1 / 6, rel=1e-12)
+        else:
+            assert r["map_hit"] == float(r["map_correct"]) or 0 < r["map_hit"] < 1
+    default = run_repetition("lavaworld-v0", **kw)
+    assert {r["truth"] for r in default.rows} == {5}

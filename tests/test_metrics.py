@@ -138,3 +138,72 @@ def test_regret_nonnegative_for_exact_planner(seed):
     rng = np.random.default_rng(seed)
     traj = rng.normal(size=(10, 3))
     assert regret(rng.normal(size=3), rng.normal(size=3), _plan_over(traj)) >= 0.0
+
+
+# ---------------------------------------------------------------- proper scores
+
+
+def _two_hypothesis_post(beta):
+    """One demo (1, 0) among {(0, 1), (1, 0), (0.6, 0.6)}, hypotheses e0 and e1: the
+    posterior is b(e1) = 1 / (1 + e^beta) in closed form (the partition functions agree)."""
+    feats = np.array([[0.0, 1.0], [1.0, 0.0], [0.6, 0.6]])
+    return cs.discrete_posterior(feats[1:2], feats, np.eye(2), beta)
+
+
+@pytest.mark.parametrize("beta", [0.0, 0.5, 3.0, 40.0, 800.0, 5000.0])
+def test_log_belief_in_true_closed_form_and_finite_when_belief_underflows(beta):
+    post = _two_hypothesis_post(beta)
+    softplus = float(np.logaddexp(0.0, beta))  # log(1 + e^beta)
+    np.testing.assert_allclose(cs.log_belief_in_true(post, 1), -softplus, rtol=1e-12)
+    expect = -np.logaddexp(0.0, -beta)  # normalised in log space: absolute error ~1e-16
+    np.testing.assert_allclose(cs.log_belief_in_true(post, 0), expect, rtol=1e-12, atol=1e-15)
+    if beta >= 800:
+        assert belief_in_true(post, 1) == 0.0  # underflows; the log score does not
+        assert np.isfinite(cs.log_belief_in_true(post, 1))
+
+
+def test_log_belief_in_true_of_probability_vectors():
+    assert cs.log_belief_in_true(np.full(4, 0.25), 2) == pytest.approx(-np.log(4))
+    assert cs.log_belief_in_true([0.5, 0.5, 0.0], 2) == -np.inf  # an exact zero, honestly
+    with pytest.raises(cs.ShapeError):
+        cs.log_belief_in_true([0.5, 0.5], 2)
+    with pytest.raises(cs.ConfigError):
+        cs.log_belief_in_true([0.5, 0.5], True)
+    with pytest.raises(cs.ConfigError):
+        cs.log_belief_in_true([0.5, 0.6], 0)
+
+
+def test_map_hit_counts_ties_fractionally():
+    assert cs.map_hit([0.1, 0.7, 0.2], 1) == 1.0
+    assert cs.map_hit([0.1, 0.7, 0.2], 0) == 0.0
+    assert cs.map_hit(np.full(5, 0.2), 3) == pytest.approx(0.2)  # flat: exactly chance
+    assert cs.map_hit([0.4, 0.4, 0.2], 0) == 0.5
+    assert cs.map_hit([0.4, 0.4, 0.2], 2) == 0.0
+    assert cs.map_hit(_two_hypothesis_post(0.0), 0) == 0.5  # beta = 0: a flat posterior
+    assert cs.map_hit(_two_hypothesis_post(2.0), 0) == 1.0
+    with pytest.raises(cs.ConfigError):
+        cs.map_hit([0.5, 0.5], 0, tol=-1.0)
+
+
+def test_posterior_mean_error_is_the_angle():
+    assert cs.posterior_mean_error([1.0, 0.0], [3.0, 0.0]) == 0.0
+    assert cs.posterior_mean_error([1.0, 0.0], [1.0, 1.0]) == pytest.approx(np.pi / 4)
+    assert cs.posterior_mean_error([1.0, 0.0], [0.0, -2.0]) == pytest.approx(np.pi / 2)
+    assert cs.posterior_mean_error([1.0, 0.0], [-1.0, 0.0]) == pytest.approx(np.pi)
+    # tiny angles are exact (no arccos of a rounded cosine)
+    assert cs.posterior_mean_error([1.0, 0.0], [1.0, 1e-9]) == pytest.approx(1e-9, rel=1e-6)
+    # samples are averaged before normalising: mean (1, 1) / 2
+    samples = np.array([[[1.0, 0.0], [0.0, 1.0]]])
+    assert cs.posterior_mean_error([1.0, 0.0], samples) == pytest.approx(np.pi / 4)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        t, e = rng.standard_normal(3), rng.standard_normal((50, 3))
+        a = cs.posterior_mean_error(t, e)
+        assert 2 * np.sin(a / 2) == pytest.approx(weight_error(t, e), rel=1e-12)
+    post = _two_hypothesis_post(3.0)
+    b1 = 1 / (1 + np.exp(3.0))
+    assert cs.posterior_mean_error([1.0, 0.0], post) == pytest.approx(np.arctan2(b1, 1 - b1))
+    with pytest.raises(cs.ConfigError):
+        cs.posterior_mean_error([0.0, 0.0], [1.0, 0.0])
+    with pytest.raises(cs.NumericalError):
+        cs.posterior_mean_error([1.0, 0.0], [[1.0, 0.0], [-1.0, 0.0]])

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 import choiceset.tasks as tasks
+from choiceset import ConfigError
 from choiceset.tasks import (
     Demonstration,
     MissingExtraError,
@@ -228,3 +229,70 @@ def test_task_contract(task_id, request):
             @ hyp[ti]
         )
         assert r_robot >= r_iface - 1e-6 * (1 + abs(r_iface))
+
+
+@pytest.mark.parametrize("task_id", [*sorted(tasks.registered()), EXAMPLE_ID])
+def test_truth_is_a_parameter_of_every_task(task_id, request):
+    """``make(id, truth=h)`` makes hypothesis h the truth, by index and by name, records it in
+    ``params`` (JSON) and hands the simulated person h's weights; no truth changes nothing."""
+    if task_id == EXAMPLE_ID:
+        request.getfixturevalue("example_registered")
+    try:
+        base = tasks.make(task_id)
+    except MissingExtraError as exc:
+        pytest.skip(f"{task_id}: optional extra not installed ({exc})")
+    assert "truth" not in base.params
+    assert tasks.make(task_id, truth=None).params == base.params
+    hyp = base.model.hypotheses
+    names = tasks.hypothesis_names(base.model)
+    for h in range(hyp.shape[0]):
+        for truth in (h, np.int64(h)) + ((names[h],) if names is not None else ()):
+            task = tasks.make(task_id, truth=truth)
+            assert task.true_index == h
+            np.testing.assert_array_equal(task.true_weights, hyp[h])
+            np.testing.assert_array_equal(np.asarray(task.human.true_weights), hyp[h])
+            np.testing.assert_array_equal(task.model.hypotheses, hyp)
+            recorded = json.loads(json.dumps(task.params))["truth"]
+            assert recorded == (truth if isinstance(truth, str) else int(truth))
+            assert tasks.make(task_id, **task.params).true_index == h  # params round-trip
+    with pytest.raises(ConfigError, match="out of range"):
+        tasks.make(task_id, truth=hyp.shape[0])
+    with pytest.raises(ConfigError, match="truth"):
+        tasks.make(task_id, truth="no-such-hypothesis")
+
+
+# the legacy field of each built-in task, and its value for hypothesis 0 / the last one
+LEGACY = {
+    "lavaworld-v0": ("true_lava_weight", 0.0, 1.0),
+    "cartpole-v0": ("true_hypothesis", 0, 3),
+    "lander-v0": ("true_index", 0, 2),
+    "swarm-v0": ("true_index", 0, 2),
+    "arm-precision-v0": ("true_index", 0, 3),
+}
+
+
+@pytest.mark.parametrize("task_id", sorted(LEGACY))
+def test_legacy_truth_fields_are_aliases(task_id):
+    field, first, last = LEGACY[task_id]
+    try:
+        n_h = tasks.make(task_id).model.hypotheses.shape[0]
+    except MissingExtraError as exc:
+        pytest.skip(f"{task_id}: optional extra not installed ({exc})")
+    assert tasks.make(task_id, **{field: first}).true_index == 0
+    assert tasks.make(task_id, **{field: last}).true_index == n_h - 1
+    assert tasks.make(task_id, **{field: last}, truth=n_h - 1).true_index == n_h - 1
+    with pytest.raises(ConfigError, match="conflicts"):
+        tasks.make(task_id, **{field: first}, truth=n_h - 1)
+
+
+def test_a_factory_without_truth_is_refused_by_name():
+    def make_plain():
+        return tasks.make("lavaworld-v0")
+
+    tasks.register("plain_truthless-v0", make_plain)
+    try:
+        assert tasks.make("plain_truthless-v0").true_index == 5
+        with pytest.raises(ConfigError, match="does not take truth"):
+            tasks.make("plain_truthless-v0", truth=1)
+    finally:
+        tasks.unregister("plain_truthless-v0")

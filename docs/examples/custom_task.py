@@ -1,4 +1,4 @@
-"""A complete custom task in under 100 lines: a 1-D reach with a person who holds inputs steady.
+"""A complete custom task in 100 lines: a 1-D reach with a person who holds inputs steady.
 
 Run it:  python docs/examples/custom_task.py
 Learn on it with every learner:  choiceset run docs/examples/custom_task_spec.toml
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from choiceset.tasks import Task, make, register
+from choiceset.tasks import Task, make, register, resolve_truth
 
 
 class ReachModel:  # implements choiceset.tasks.TaskModel: what the robot knows
@@ -24,6 +24,7 @@ class ReachModel:  # implements choiceset.tasks.TaskModel: what the robot knows
         self.horizon, self.input_dim, self.state_dim, self.context_dim = horizon, 1, 1, 1
         self.feature_names = ("effort", "miss")
         self.hypotheses = np.array([[1.0, 0.1], [1.0, 1.0], [1.0, 10.0]])  # (H, k)
+        self.hypothesis_names = ("w=0.1", "w=1", "w=10")  # optional: make(id, truth="w=1")
         self.input_low, self.input_high = np.array([-1.0]), np.array([1.0])  # (m,) bounds
         self.discrete_inputs = None  # continuous inputs
 
@@ -72,14 +73,17 @@ class SteadyHuman:  # implements choiceset.tasks.SimulatedHuman; the robot never
         return xi_h[rng.choice(len(r), p=np.exp(z) / np.exp(z).sum())]
 
 
-def make_reach(true_index: int = 2) -> Task:
+def make_reach(true_index: int = 2, truth: int | str | None = None) -> Task:
     model = ReachModel()
+    if truth is not None:  # make("reach-v0", truth=h): by index or hypothesis name
+        true_index = resolve_truth(model, truth)
+    params = {"true_index": true_index, **({} if truth is None else {"truth": truth})}
     human = SteadyHuman(model, model.hypotheses[true_index])
 
     def sample_contexts(n, rng):  # (n, c): the target position
         return rng.uniform(1.0, 3.0, size=(n, 1))
 
-    return Task("reach-v0", model, human, true_index, sample_contexts, {"true_index": true_index})
+    return Task("reach-v0", model, human, true_index, sample_contexts, params)
 
 
 # Register the factory itself. Idempotent: a spec plugin is imported again by every worker

@@ -51,6 +51,9 @@ _LAZY: dict[str, str] = {
     "robust_discrete_posterior": "._robust",
     # metrics
     "belief_in_true": "._metrics",
+    "log_belief_in_true": "._metrics",
+    "map_hit": "._metrics",
+    "posterior_mean_error": "._metrics",
     "entropy": "._metrics",
     "risk": "._metrics",
     "weight_error": "._metrics",
@@ -122,6 +125,15 @@ if TYPE_CHECKING:  # pragma: no cover
         load_demonstrations,
         save_demonstrations,
     )
-    from ._metrics import belief_in_true, entropy, regret, risk, weight_error  # noqa: F401
+    from ._metrics import (  # noqa: F401
+        belief_in_true,
+        entropy,
+        log_belief_in_true,
+        map_hit,
+        posterior_mean_error,
+        regret,
+        risk,
+        weight_error,
+    )
     from ._robust import robust_discrete_posterior, robust_log_likelihood  # noqa: F401
     from ._theory import TheoryResult, prop4_bound, prop4_monte_carlo, run_theory_checks  # noqa: F401

@@ -1,4 +1,6 @@
-"""Evaluation metrics of the paper: belief in the true reward, entropy, risk, weight error, regret.
+"""Evaluation metrics of the paper: belief in the true reward, entropy, risk, weight error, regret;
+and proper scores of a belief: the log belief in the truth, the MAP hit and the error of the
+posterior mean.
 
 All functions validate their inputs (raising :class:`~choiceset.ChoiceSetError` subclasses) and
 return plain Python floats.
@@ -42,11 +44,82 @@ def belief_in_true(posterior_or_probs: Any, true_index: int) -> float:
         true_index: index of the true hypothesis in ``[0, H)``.
     """
     p, _ = _as_probs(posterior_or_probs)
+    return float(p[_check_index(true_index, p.size)])
+
+
+def _check_index(true_index: Any, n: int) -> int:
     if isinstance(true_index, bool) or not isinstance(true_index, numbers.Integral):
         raise ConfigError(f"true_index must be an integer, got {true_index!r}")
-    if not 0 <= int(true_index) < p.size:
-        raise ShapeError(f"true_index {true_index} is out of range for {p.size} hypotheses")
-    return float(p[int(true_index)])
+    if not 0 <= int(true_index) < n:
+        raise ShapeError(f"true_index {true_index} is out of range for {n} hypotheses")
+    return int(true_index)
+
+
+def _as_log_probs(posterior_or_probs: Any) -> np.ndarray:
+    """``(H,)`` normalised log probabilities: a DiscretePosterior's own (exact in log space,
+    finite where the probability underflows) or the log of a probability vector."""
+    p, logp = _as_probs(posterior_or_probs)
+    if logp is not None:
+        return logp
+    with np.errstate(divide="ignore"):
+        return np.log(p)
+
+
+def log_belief_in_true(posterior_or_probs: Any, true_index: int) -> float:
+    """log b(theta*), the logarithmic score of a belief (a strictly proper scoring rule).
+
+    For a :class:`DiscretePosterior` it is read from the log posterior, so it stays finite (and
+    exact) when the belief itself underflows to 0, e.g. a confidently wrong learner at high
+    beta scores ``-1e4`` rather than ``-inf``. For a probability vector it is ``log p[i]``
+    (``-inf`` only for an exact zero). The flat prior scores ``-log H``.
+
+    Args:
+        posterior_or_probs: a :class:`DiscretePosterior` or an ``(H,)`` probability vector.
+        true_index: index of the true hypothesis in ``[0, H)``.
+    """
+    logp = _as_log_probs(posterior_or_probs)
+    return float(logp[_check_index(true_index, logp.size)])
+
+
+def map_hit(posterior_or_probs: Any, true_index: int, tol: float = 1e-12) -> float:
+    """Whether the MAP hypothesis is the truth, with ties counted fractionally.
+
+    The MAP set is every hypothesis whose log probability is within ``tol`` nats of the
+    largest; the hit is ``1 / |MAP set|`` when the truth is in it, else 0. So a flat belief
+    scores exactly chance (``1 / H``) and an argmax that breaks ties by position cannot favour
+    any hypothesis. In [0, 1].
+    """
+    logp = _as_log_probs(posterior_or_probs)
+    i = _check_index(true_index, logp.size)
+    t = check_real(tol, "tol")
+    if t < 0:
+        raise ConfigError(f"tol must be >= 0, got {t}")
+    top = logp >= logp.max() - t
+    return float(1.0 / np.count_nonzero(top)) if top[i] else 0.0
+
+
+def posterior_mean_error(true_weights: Any, estimate: Any) -> float:
+    """The angle (radians, in ``[0, pi]``) between theta* and the posterior mean.
+
+    ``estimate`` is the ``(k,)`` posterior mean, ``(..., k)`` posterior samples (averaged
+    before normalising, as in :func:`weight_error`) or a :class:`DiscretePosterior` (its
+    mean). Only directions matter. Computed as ``2 atan2(|u - v|, |u + v|)`` for the unit
+    vectors ``u, v``, exact near 0 and near pi (no ``arccos`` of a rounded cosine); it is
+    related to :func:`weight_error` by ``weight_error = 2 sin(angle / 2)``.
+
+    Raises:
+        ConfigError: the true weights are the zero vector.
+        NumericalError: the posterior mean is the zero vector.
+    """
+    t = as_float_array(true_weights, "true_weights", ndim=1)
+    if t.size == 0:
+        raise ShapeError("true_weights is empty")
+    if isinstance(estimate, DiscretePosterior):
+        estimate = estimate.mean
+    e = _weights(estimate, "estimate", k=t.size)
+    tu = _unit(t, "true_weights", ConfigError)
+    eu = _unit(e, "the posterior mean", NumericalError)
+    return float(2.0 * np.arctan2(_norm(tu - eu), _norm(tu + eu)))
 
 
 def entropy(posterior_or_probs: Any) -> float:

@@ -39,6 +39,7 @@ import numpy as np
 from .._choicesets import ChoiceSets
 from .._discrete import discrete_posterior
 from .._errors import ConfigError, EmptyError, ShapeError
+from .._metrics import log_belief_in_true, map_hit
 from .._threads import single_blas_thread
 from .._validation import check_positive_int, check_rationality
 from ..tasks._human import boltzmann_indices
@@ -69,6 +70,9 @@ ROW_KEYS: tuple[str, ...] = (
     "choice_set_size_max",
     "alt_stats",
     "birl_size_belief",
+    "log_belief",
+    "map_hit",
+    "truth",
 )
 
 #: BIRL's random-set sizes of the size-sensitivity diagnostic, as multiples of its own size.
@@ -82,7 +86,11 @@ class RepetitionResult:
     Attributes:
         rows: one dict per (method, rationality), methods in the requested order, betas in the
             requested order. Keys: :data:`ROW_KEYS` and ``mean_w0 .. mean_w{k-1}`` (posterior
-            mean weights). ``risk`` is entropy minus Ideal's entropy at the same beta, ``None`` when
+            mean weights). ``log_belief`` is the log score log b(theta*) (equal to
+            ``log_belief_true``), ``map_hit`` the MAP hit with ties counted fractionally
+            (:func:`~choiceset.map_hit`; ``map_correct`` breaks ties by position) and ``truth``
+            the true hypothesis' index (equal to ``true_index``; set by ``task_params["truth"]``).
+            ``risk`` is entropy minus Ideal's entropy at the same beta, ``None`` when
             Ideal is not run (a null in Parquet, NaN in pandas; rows hold no float NaN).
         timings: seconds spent in ``"simulate"`` (contexts, Xi_H, demo draws), ``"generate"``
             (counterfactuals and BIRL's random sets), ``"plan"`` (planner calls), ``"infer"``
@@ -449,6 +457,11 @@ def run_repetition(
                 if m == "birl" and birl_curve is not None
                 else ""
             )
+            # proper scores (choiceset._metrics): the log score, read in log space (finite when
+            # the belief underflows), and the MAP hit with ties counted fractionally
+            row["log_belief"] = log_belief_in_true(post, tk.true_index)
+            row["map_hit"] = map_hit(post, tk.true_index)
+            row["truth"] = int(tk.true_index)
             rows_by_method[m].append(row)
     if ideal_entropy:
         for m in names:

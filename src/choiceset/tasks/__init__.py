@@ -12,6 +12,7 @@ from ._registry import (
     spec,
     unregister,
 )
+from ._truth import hypothesis_names, resolve_truth
 
 # Built-in tasks. Entry points are imported only when a task is made.
 register(
@@ -105,9 +106,11 @@ __all__ = [
     "TaskSpec",
     "boltzmann_choice",
     "boltzmann_log_probs",
+    "hypothesis_names",
     "make",
     "register",
     "registered",
+    "resolve_truth",
     "robot_model",
     "rollouts",
     "spec",

@@ -15,6 +15,12 @@ class TaskParams:
     ``to_dict``. Subclasses set ``_task`` (the name used in error messages)."""
 
     _task: ClassVar[str] = "task"
+    #: the field that holds the person's true hypothesis (the legacy alias of ``truth``).
+    _truth_field: ClassVar[str] = "true_index"
+
+    def truth_value(self, index: int) -> Any:
+        """The value of ``_truth_field`` that makes hypothesis ``index`` the truth."""
+        return int(index)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Any:
@@ -48,11 +54,14 @@ def build_task(
     task_id: str, params_cls: Any, model_cls: Any, human_cls: Any, params: dict[str, Any]
 ) -> Any:
     """The :class:`~choiceset.tasks.Task` of a built-in task: validated params, the robot's
-    model, and the person holding the true hypothesis' weights (``params.true_index``)."""
-    from ._registry import Task
+    model, and the person holding the true hypothesis' weights (``params.true_index``).
 
-    p = params_cls.from_dict(params)
-    model = model_cls(p)
+    ``params`` may hold ``truth`` (a hypothesis index or name, :func:`apply_truth`); it is then
+    recorded in ``Task.params``, which is otherwise ``p.to_dict()`` unchanged."""
+    from ._registry import Task
+    from ._truth import apply_truth
+
+    p, model, truth = apply_truth(params_cls, model_cls, params)
     true = int(p.true_index)
     human = human_cls(model, readonly(model.hypotheses[true]))
     return Task(
@@ -61,5 +70,5 @@ def build_task(
         human=human,
         true_index=true,
         sample_contexts=model.sample_contexts,
-        params=p.to_dict(),
+        params=p.to_dict() if truth is None else {**p.to_dict(), "truth": truth},
     )

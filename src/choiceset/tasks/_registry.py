@@ -10,8 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from .._errors import ChoiceSetError, UnknownNameError
+from .._errors import ChoiceSetError, ConfigError, UnknownNameError
 from ._protocol import SimulatedHuman, TaskModel
+from ._truth import resolve_truth
 
 
 class MissingExtraError(ChoiceSetError):
@@ -149,7 +150,13 @@ def spec(id: str) -> TaskSpec:
 
 
 def make(id: str, **kwargs: Any) -> Task:
-    """Instantiate a registered task; keyword arguments override the registered defaults."""
+    """Instantiate a registered task; keyword arguments override the registered defaults.
+
+    ``truth`` (every built-in task; optional for user tasks) picks the person's true reward:
+    a row index of ``model.hypotheses`` or one of the model's ``hypothesis_names``. It is
+    recorded in ``task.params["truth"]``; ``truth=None`` (or no ``truth``) keeps the task's
+    default truth and its ``params`` unchanged. The task is checked to hold the truth asked for.
+    """
     s = spec(id)
     for mod in s.requires:
         try:
@@ -168,7 +175,27 @@ def make(id: str, **kwargs: Any) -> Task:
                 f"task {id!r}: cannot import its entry point {s.entry_point!r} ({exc})"
             ) from None
     params = {**s.kwargs, **kwargs}
-    task = factory(**params)
+    truth = params.get("truth")
+    if truth is None:
+        params.pop("truth", None)
+    elif isinstance(truth, np.integer):
+        params["truth"] = truth = int(truth)  # recorded in task.params: plain JSON
+    try:
+        task = factory(**params)
+    except TypeError as exc:
+        if truth is not None and "truth" in str(exc):
+            raise ConfigError(
+                f"task {id!r} does not take truth= (its factory {s.entry_point!r} has no "
+                "'truth' keyword; see docs/tasks.md, 'The truth as a parameter')"
+            ) from None
+        raise
     if not isinstance(task, Task):  # pragma: no cover - programming error in a factory
         raise ChoiceSetError(f"entry point of {id!r} did not return a Task")
+    if truth is not None:
+        want = resolve_truth(task.model, truth)
+        if int(task.true_index) != want:
+            raise ChoiceSetError(
+                f"task {id!r} was made with truth={truth!r} (hypothesis {want}) but its "
+                f"true_index is {task.true_index}: its factory ignores truth="
+            )
     return task

@@ -99,6 +99,7 @@ class CartpoleParams(TaskParams):
     """
 
     _task: ClassVar[str] = "cartpole"
+    _truth_field: ClassVar[str] = "true_hypothesis"
 
     @property
     def true_index(self) -> int:
@@ -319,6 +320,11 @@ class CartpoleModel:
         if theta.shape != (4,):
             raise ShapeError(f"weights must have shape (4,), got {theta.shape}")
         return theta
+
+    @property
+    def hypothesis_names(self) -> tuple[str, ...]:
+        """One name per hypothesis (the feature each one rewards), for ``truth=``."""
+        return tuple(self.feature_names)
 
     def sample_contexts(self, n: int, rng: Any) -> np.ndarray:
         """``(n, 4)`` initial states, uniform in ``[-0.05, 0.05]^4`` (Gymnasium's reset)."""

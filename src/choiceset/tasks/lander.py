@@ -230,6 +230,11 @@ class LanderModel:
             raise ShapeError(f"lander context is the (1,) integer reset seed, got {ctx}")
         return int(ctx[0])
 
+    @property
+    def hypothesis_names(self) -> tuple[str, ...]:
+        """One name per hypothesis (the controller it prefers: pad, anywhere, crash)."""
+        return CONTROLLERS
+
     def sample_contexts(self, n: int, rng: Any) -> np.ndarray:
         """``(n, 1)`` reset seeds (the terrain and the initial push), uniform in [0, 2^31)."""
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:

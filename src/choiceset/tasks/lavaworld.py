@@ -115,6 +115,7 @@ class LavaworldParams(TaskParams):
     """
 
     _task: ClassVar[str] = "lavaworld"
+    _truth_field: ClassVar[str] = "true_lava_weight"
 
     horizon: int = 20
     start: tuple[float, float] = (0.0, 0.0)
@@ -213,6 +214,10 @@ class LavaworldParams(TaskParams):
     def true_index(self) -> int:
         return self.lava_weights.index(self.true_lava_weight)
 
+    def truth_value(self, index: int) -> float:
+        """``true_lava_weight`` of hypothesis ``index``: ``lava_weights[index]``."""
+        return self.lava_weights[int(index)]
+
 
 @dataclass(frozen=True, eq=False)
 class LavaworldModel:
@@ -277,6 +282,11 @@ class LavaworldModel:
         if ctx.shape != (2,):
             raise ShapeError(f"lavaworld context is the (2,) lava position, got shape {ctx.shape}")
         return ctx
+
+    @property
+    def hypothesis_names(self) -> tuple[str, ...]:
+        """One name per hypothesis, ``"lava=<w>"`` (e.g. ``"lava=0.4"``), for ``truth=``."""
+        return tuple(f"lava={float(w)!r}" for w in self.params.lava_weights)
 
     def sample_contexts(self, n: int, rng: Any) -> np.ndarray:
         """``(n, 2)`` lava positions, uniform in ``[lava_low, lava_high]^2``."""

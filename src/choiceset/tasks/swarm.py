@@ -239,6 +239,11 @@ class _SwarmBase:
             physics_hz=p.physics_hz,
         )
 
+    @property
+    def hypothesis_names(self) -> tuple[str, ...]:
+        """One name per hypothesis (``HYPOTHESIS_NAMES``), for ``truth=``."""
+        return HYPOTHESIS_NAMES
+
     def sample_contexts(self, n: int, rng: Any) -> np.ndarray:
         """``(n, 2 n_obstacles)`` courses: cube centres uniform in [-1.8, 1.8] x [-3.2, -0.9]."""
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:

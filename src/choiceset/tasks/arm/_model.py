@@ -307,6 +307,14 @@ class ArmModel:
             )
         return u
 
+    @property
+    def hypothesis_names(self) -> tuple[str, ...]:
+        """One name per hypothesis, ``"<feature>=<weight>"`` of the varied feature before
+        normalisation (e.g. ``"clearance=0.5"``), for ``truth=``."""
+        s = self.scene
+        axis = s.feature_names[s.hypothesis_axis]
+        return tuple(f"{axis}={float(v)!r}" for v in s.hypothesis_values)
+
     def sample_contexts(self, n: int, rng: Any) -> np.ndarray:
         """``(n, c)`` episode contexts (see the scene's documentation)."""
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
@@ -641,8 +649,9 @@ class ArmHuman(HypothesisMajorHuman):
 
 def make_arm(task_id: str, **params: Any) -> Task:
     """Build an arm task: validated :class:`ArmParams`, the model (with ``robot``), the person."""
-    p = ArmParams.from_dict(params)
-    model = ArmModel(p)
+    from .._truth import apply_truth
+
+    p, model, truth = apply_truth(ArmParams, ArmModel, params)
     true = model.scene.true_index() if p.true_index is None else int(p.true_index)
     human = ArmHuman(
         model, readonly(model.hypotheses[true]), participant_traits(p.participant, p.task)
@@ -653,5 +662,5 @@ def make_arm(task_id: str, **params: Any) -> Task:
         human=human,
         true_index=true,
         sample_contexts=model.sample_contexts,
-        params=p.to_dict(),
+        params=p.to_dict() if truth is None else {**p.to_dict(), "truth": truth},
     )
