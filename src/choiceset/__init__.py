@@ -60,6 +60,12 @@ _LAZY: dict[str, str] = {
     "load_demonstrations": "._demofile",
     "DemonstrationFile": "._demofile",
     "DemonstrationFileError": "._demofile",
+    # recorded trajectories (choiceset.trajectories)
+    "Trajectory": ".trajectories",
+    "TrajectoryModel": ".trajectories",
+    "LearningTask": ".trajectories",
+    "load_trajectories": ".trajectories",
+    "save_trajectories": ".trajectories",
     # theory
     "prop4_bound": "._theory",
     "prop4_monte_carlo": "._theory",
@@ -67,7 +73,7 @@ _LAZY: dict[str, str] = {
     "TheoryResult": "._theory",
 }
 
-_SUBPACKAGES = ("tasks", "generators", "learners", "experiments", "cli")
+_SUBPACKAGES = ("tasks", "generators", "learners", "experiments", "cli", "trajectories", "robots")
 
 
 def __getattr__(name: str) -> Any:
@@ -125,3 +131,10 @@ if TYPE_CHECKING:  # pragma: no cover
     from ._metrics import belief_in_true, entropy, regret, risk, weight_error  # noqa: F401
     from ._robust import robust_discrete_posterior, robust_log_likelihood  # noqa: F401
     from ._theory import TheoryResult, prop4_bound, prop4_monte_carlo, run_theory_checks  # noqa: F401
+    from .trajectories import (  # noqa: F401
+        LearningTask,
+        Trajectory,
+        TrajectoryModel,
+        load_trajectories,
+        save_trajectories,
+    )

@@ -74,6 +74,11 @@ def _register() -> None:
 
     app.command("teleop")(_teleop.teleop)
 
+    from . import _import  # recordings: import and the learning-only task check
+
+    app.command("import")(_import.import_recordings)
+    app.command("check-task")(_import.check_task)
+
 
 _register()
 

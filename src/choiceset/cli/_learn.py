@@ -1,7 +1,10 @@
 """``choiceset learn DEMOS.npz``: learn from recorded demonstrations of a registered task.
 
-Rebuilds the robot's model from the file's ``task_id`` and ``task_params``, builds the chosen
-learner's choice sets from the demonstrations, and prints and plots the posterior:
+Rebuilds the robot's model from the file's ``task_id`` and ``task_params`` (or, with
+``--task``, from a task file or ``module:factory``, which also reads trajectory files and
+CSV/Parquet tables of recordings), builds each chosen learner's choice sets from the
+demonstrations (``--learner ours,noise,birl``: several, side by side), and prints and plots
+the posterior:
 
 * discrete (default): the belief over the task's reward hypotheses (Eq. 4), a table of
   hypotheses with probabilities and ``posterior.png|svg`` (a bar plot);
@@ -126,14 +129,35 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
     atomic_write_bytes(path, json.dumps(data, indent=2).encode("utf-8"))
 
 
+_DEMOS = typer.Argument(
+    ...,
+    metavar="DEMOS...",
+    help="A demonstration file; with --task also trajectory files, CSV/Parquet tables of "
+    "recordings or folders of them.",
+)
+
+
 def learn(
-    demos: str = typer.Argument(..., metavar="DEMOS.npz", help="A demonstration file."),
-    learner: str = typer.Option("ours", "--learner", "-l", help="Learner name (see learners)."),
+    demos: list[str] = _DEMOS,
+    learner: str = typer.Option(
+        "ours", "--learner", "-l", help="Learner name (see learners); several comma-separated."
+    ),
+    task_spec: str | None = typer.Option(
+        None,
+        "--task",
+        "-t",
+        help="Your task: a task file (.toml) or module:factory (also path/file.py:factory).",
+    ),
     continuous: bool = typer.Option(
         False, "--continuous", help="Continuous theta on the unit sphere (MCMC)."
     ),
     sampler: str = typer.Option("auto", "--sampler", help="auto (default) or mh (the paper's)."),
-    rationality: float = typer.Option(1.0, "--rationality", "-b", help="beta of Eq. 3."),
+    rationality: float | None = typer.Option(
+        None,
+        "--rationality",
+        "-b",
+        help="beta of Eq. 3 (default: the beta the recordings carry, else 1).",
+    ),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of counterfactuals and sampler."),
     num_samples: int = typer.Option(
         1000, "--num-samples", min=1, help="Continuous: draws kept per chain."
@@ -143,50 +167,173 @@ def learn(
         "--out",
         "-o",
         help="Output folder (default: ./<file>-<learner>-<discrete|continuous>, numbered -2, "
-        "-3, ... when a result is already there).",
+        "-3, ... when a result is already there; several learners: one sub-folder each).",
     ),
     overwrite: bool = typer.Option(
         False, "--overwrite", help="Replace the result already in --out."
     ),
 ) -> None:
     """Learn from recorded demonstrations; print the posterior and write plots and a summary."""
-    from .._demofile import load_demonstrations
     from .._validation import check_rationality
     from ..learners import SAMPLERS, get_learner
 
-    beta = check_rationality(rationality)
     if sampler not in SAMPLERS:
         raise ConfigError(f"--sampler: unknown sampler {sampler!r}; known: {', '.join(SAMPLERS)}")
-    lr = get_learner(learner)
-    if continuous:
-        from ..learners._continuous import continuous_learner
+    names_l = [n.strip() for n in learner.split(",") if n.strip()]
+    if not names_l:
+        raise ConfigError("--learner: give at least one learner name")
+    if len(set(names_l)) != len(names_l):
+        raise ConfigError(f"--learner: {learner!r} names a learner twice")
+    for name in names_l:
+        lr = get_learner(name)
+        if continuous:
+            from ..learners._continuous import continuous_learner
 
-        continuous_learner(learner)
-    if lr.needs_human:
-        raise ConfigError(
-            f"learner {learner!r} needs the simulated person's true choice set, which recorded "
-            "demonstrations do not have; choose another learner"
-        )
-    f = load_demonstrations(demos)
-    task = _task(f.task_id, dict(f.task_params))
-    model = task.model
-    dlist = list(f.demos)
-    _check_fit(demos, dlist, model)
-    folder = output_folder(demos, learner, continuous, out, overwrite)
+            continuous_learner(name)
+        if lr.needs_human:
+            raise ConfigError(
+                f"learner {name!r} needs the simulated person's true choice set, which recorded "
+                "demonstrations do not have; choose another learner"
+            )
+    if rationality is not None:
+        check_rationality(rationality)
+    loaded = _load(demos, task_spec)
+    if rationality is None:  # the beta the recordings carry, else 1
+        rationality = 1.0 if loaded.rationality is None else loaded.rationality
+    beta = check_rationality(rationality)
+    model = loaded.model
+    dlist = loaded.demos
+    _check_fit(loaded.label, dlist, model)
     names = tuple(str(n) for n in model.feature_names)
-    summary: dict[str, Any] = {
-        "file": str(demos),
-        "task_id": task.id,
-        "task_params": dict(f.task_params),
-        "learner": learner,
-        "rationality": beta,
-        "seed": seed,
-        "n_demos": len(dlist),
-        "feature_names": list(names),
-    }
+    folders = {}  # all checked before anything is printed or learned
+    for name in names_l:
+        sub = str(Path(out) / name) if out and len(names_l) > 1 else out
+        folders[name] = output_folder(loaded.stem, name, continuous, sub, overwrite)
     typer.echo(
-        f"{task.id}: {len(dlist)} demonstration(s), learner {learner}, beta = {beta:g}, seed {seed}"
+        f"{loaded.task_id}: {len(dlist)} demonstration(s), learner {', '.join(names_l)}, "
+        f"beta = {beta:g}, seed {seed}"
     )
+    results: dict[str, np.ndarray] = {}
+    for name in names_l:
+        folder = folders[name]
+        if len(names_l) > 1:
+            typer.echo(f"-- {name}")
+        summary: dict[str, Any] = {
+            "file": loaded.label,
+            "inputs": loaded.paths,
+            "task_id": loaded.task_id,
+            "task_params": loaded.task_params,
+            "learner": name,
+            "rationality": beta,
+            "seed": seed,
+            "n_demos": len(dlist),
+            "feature_names": list(names),
+        }
+        results[name] = _learn_one(
+            name, dlist, model, beta, seed, continuous, sampler, num_samples, folder, summary
+        )
+    if len(names_l) > 1:
+        _compare(names_l, names, model, results, continuous)
+
+
+class _Loaded:
+    """What ``learn`` learns from: the model, the demonstrations and where they came from."""
+
+    def __init__(
+        self,
+        model: Any,
+        demos: list[Any],
+        task_id: str,
+        task_params: dict[str, Any],
+        paths: list[str],
+        rationality: float | None,
+    ) -> None:
+        self.model, self.demos, self.task_id = model, demos, task_id
+        self.task_params, self.paths, self.rationality = task_params, paths, rationality
+        self.label = paths[0] if len(paths) == 1 else f"{len(paths)} files"
+        self.stem = paths[0] if len(paths) == 1 else task_id
+
+
+def _load(paths: list[str], task_spec: str | None) -> _Loaded:
+    from .._demofile import load_demonstrations
+
+    if task_spec is None:
+        if len(paths) != 1:
+            raise ConfigError(
+                f"{len(paths)} files given: several files (trajectories, tables, folders) need "
+                "--task, a task file or module:factory"
+            )
+        f = load_demonstrations(paths[0])
+        task = _task(f.task_id, dict(f.task_params))
+        return _Loaded(task.model, list(f.demos), task.id, dict(f.task_params), paths, None)
+    from ..trajectories import load_task
+
+    task = load_task(task_spec)
+    files = _expand(paths)
+    demos, betas = _read_for_task(files, task)
+    if len(set(betas)) > 1:
+        raise ConfigError("the recordings carry different rationalities (beta); pass --rationality")
+    beta = betas[0] if betas else None
+    return _Loaded(task.model, demos, task.id, dict(task.params), [str(f) for f in files], beta)
+
+
+_TABLES = (".csv", ".parquet", ".pq")
+
+
+def _expand(paths: list[str]) -> list[Path]:
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found = sorted(
+                f for f in p.iterdir() if f.is_file() and f.suffix.lower() in (".npz", *_TABLES)
+            )
+            if not found:
+                raise ConfigError(f"{p}: the folder holds no .npz, .csv or .parquet files")
+            out.extend(found)
+        else:
+            out.append(p)
+    return out
+
+
+def _read_for_task(files: list[Path], task: Any) -> tuple[list[Any], list[float | None]]:
+    from .._demofile import load_demonstrations
+    from ..trajectories import is_trajectory_file, load_trajectories, read_table
+
+    demos: list[Any] = []
+    betas: list[float | None] = []
+    for f in files:
+        if f.suffix.lower() in _TABLES:
+            trajs = read_table(f, **dict(task.table))
+        elif is_trajectory_file(f):
+            trajs = load_trajectories(f)
+        else:
+            d = list(load_demonstrations(f).demos)
+            demos.extend(d)
+            betas.extend([None] * len(d))
+            continue
+        demos.extend(task.demonstrations(trajs))
+        betas.extend(t.rationality for t in trajs)
+    known = [b for b in betas if b is not None]
+    if known and len(known) != len(betas):
+        raise ConfigError("some recordings carry a rationality (beta) and some do not")
+    return demos, betas
+
+
+def _learn_one(
+    learner: str,
+    dlist: list[Any],
+    model: Any,
+    beta: float,
+    seed: int,
+    continuous: bool,
+    sampler: str,
+    num_samples: int,
+    folder: Path,
+    summary: dict[str, Any],
+) -> np.ndarray:
+    """One learner: print its posterior, write its figures and ``summary.json``; returns the
+    probabilities (discrete) or the unit posterior mean (continuous)."""
+    names = tuple(summary["feature_names"])
     if not continuous:
         from ..learners import learn as learn_discrete
 
@@ -213,6 +360,7 @@ def learn(
             choice_set_size=float(res.info.mean_size),
             files=[*files, "summary.json"],
         )
+        result = probs
     else:
         from ..learners import learn_continuous
 
@@ -260,8 +408,35 @@ def learn(
             choice_set_size=float(res_c.info.mean_size),
             files=[*files, "summary.json"],
         )
+        result = np.asarray(hat, dtype=np.float64)
     _write_json(folder / "summary.json", summary)
     typer.echo(f"wrote {', '.join(summary['files'])} to {folder}")
+    return result
+
+
+def _compare(
+    learners: list[str],
+    names: tuple[str, ...],
+    model: Any,
+    results: dict[str, np.ndarray],
+    continuous: bool,
+) -> None:
+    """The learners side by side: probability per hypothesis, or theta_hat per feature."""
+    typer.echo("-- all learners")
+    if continuous:
+        rows = [(n, *(f"{results[lr][i]:.4f}" for lr in learners)) for i, n in enumerate(names)]
+        _table(("feature (theta_hat)", *learners), rows)
+        return
+    hyps = np.asarray(model.hypotheses, dtype=np.float64)
+    rows = [
+        (
+            str(i),
+            "[" + ", ".join(f"{w:g}" for w in hyps[i]) + "]",
+            *(f"{results[lr][i]:.4f}" for lr in learners),
+        )
+        for i in range(hyps.shape[0])
+    ]
+    _table(("hypothesis", "weights (" + ", ".join(names) + ")", *learners), rows)
 
 
 #: Convergence thresholds reported by ``learn`` (the library's own checks, ``docs/continuous.md``).

@@ -1,0 +1,1 @@
+"""Robot kinematics as public API: :mod:`choiceset.robots.panda` (Franka Panda)."""
