@@ -21,9 +21,9 @@ run: $(BIN)/activate
 system-deps:
 	bash tools/system-deps.sh
 
-# Whole test suite (installs chromium and npm, then the test, ray, gym, bullet and study extras)
+# Whole test suite (installs chromium and npm, then the test, ray, gym, bullet, study, ros and hdf5 extras)
 test: system-deps $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[test,ray,gym,bullet,study]"
+	$(BIN)/python -m pip install --quiet -e ".[test,ray,gym,bullet,study,ros,hdf5]"
 	$(BIN)/choiceset study build-web
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy

@@ -63,6 +63,8 @@ class TrajectoryModel:
             length) to bring a recording to ``waypoints``.
         tolerance: how far (state units) a recording may lie outside the bounds before it is an
             error; within it, it is clipped onto them.
+        upsample: accept recordings with fewer samples than ``waypoints`` (default: refused,
+            since interpolated waypoints carry no noise and change the noise level).
         plan_population, plan_iterations, seed: the planner's sampling budget and seed.
     """
 
@@ -75,6 +77,7 @@ class TrajectoryModel:
     state_names: tuple[str, ...] = ()
     resample: str = "time"
     tolerance: float = 1e-3
+    upsample: bool = False
     plan_population: int = 96
     plan_iterations: int = 12
     seed: int = 0
@@ -257,8 +260,8 @@ class TrajectoryModel:
 
     def demonstration(self, trajectory: Trajectory) -> Demonstration:
         """One recording as a :class:`~choiceset.tasks.Demonstration` of this model: resampled
-        to ``waypoints`` (by ``resample``), checked against the bounds (clipped within
-        ``tolerance``, else a :class:`ConfigError` naming the column)."""
+        to ``waypoints`` (by ``resample``; never up unless ``upsample``), checked against the
+        bounds (clipped within ``tolerance``, else a :class:`ConfigError` naming the column)."""
         if not isinstance(trajectory, Trajectory):
             raise ConfigError(f"expected a Trajectory, got {type(trajectory).__name__}")
         if trajectory.state_dim != self.state_dim:
@@ -273,6 +276,13 @@ class TrajectoryModel:
                     f"the recording's state columns {list(trajectory.state_names)} are not the "
                     f"model's {list(self.state_names)}"
                 )
+        if len(trajectory) < self.waypoints and not self.upsample:
+            raise ConfigError(
+                f"the recording has {len(trajectory)} samples, fewer than the model's "
+                f"{self.waypoints} waypoints: resampling up invents straight segments (and the "
+                "noise level the generators size their deformations by collapses); use at most "
+                f"{len(trajectory)} waypoints, or upsample=True"
+            )
         if self.resample == "time":
             r = resample_time(trajectory, self.waypoints)
         else:
