@@ -97,8 +97,8 @@ def read_table(
 
     Args:
         time: the time column (``time_unit``: ``s``, ``ms``, ``us`` or ``ns``).
-        states: the state columns, in order (default: every numeric column that is not time,
-            demo, a velocity or a channel).
+        states: the state columns, in order (default: every column that is not time, demo,
+            a velocity or a channel).
         velocities: velocity columns, one per state (optional).
         channels: extra columns kept as named channels (gripper, buttons).
         demo: a column with a demonstration id: one trajectory per id, in order of first
@@ -106,6 +106,8 @@ def read_table(
     """
     p = Path(path)
     df = _read_frame(p)
+    if len(df) == 0:
+        raise RecordingImportError(f"{p}: the table has no rows")
     if time_unit not in TIME_UNITS:
         raise RecordingImportError(f"time_unit must be one of {', '.join(TIME_UNITS)}")
     chans = _names(channels) or []
@@ -114,7 +116,7 @@ def read_table(
     cols = [str(c) for c in df.columns]
     st = _names(states)
     if st is None:
-        st = [c for c in cols if c not in used and df[c].dtype.kind in "fiub"]
+        st = [c for c in cols if c not in used]  # every other column (non-numeric: an error)
     need = [time, *st, *(vel or []), *chans, *([demo] if demo else [])]
     missing = [c for c in need if c not in cols]
     if missing:
@@ -125,8 +127,6 @@ def read_table(
         raise RecordingImportError(f"{p}: no state columns")
     if vel is not None and len(vel) != len(st):
         raise RecordingImportError(f"{p}: {len(vel)} velocity columns for {len(st)} states")
-    if len(df) == 0:
-        raise RecordingImportError(f"{p}: the table has no rows")
     for c in [time, *st, *(vel or []), *chans]:
         if df[c].dtype.kind not in "fiub":
             raise RecordingImportError(f"{p}: column {c!r} is not numeric ({df[c].dtype})")
