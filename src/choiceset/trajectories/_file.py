@@ -101,14 +101,16 @@ def save_trajectories(
         meta_json = json.dumps(meta, sort_keys=True, allow_nan=False)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"info must be JSON-serialisable (finite numbers): {exc}") from None
-    arrays: dict[str, np.ndarray] = {
+    arrays: dict[str, Any] = {
         "offsets": np.concatenate([[0], np.cumsum([len(t) for t in trajs])]).astype(np.int64),
         "time": np.concatenate([t.time for t in trajs]),
         "states": np.concatenate([t.states for t in trajs]),
         "meta": np.array(meta_json),
     }
     if first.velocities is not None:
-        arrays["velocities"] = np.concatenate([t.velocities for t in trajs])  # type: ignore[misc]
+        arrays["velocities"] = np.concatenate(
+            [t.velocities for t in trajs if t.velocities is not None]
+        )
     for name in first.channels:
         arrays[f"channel/{name}"] = np.concatenate([t.channels[name] for t in trajs])
     target = Path(path)

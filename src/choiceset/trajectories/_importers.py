@@ -208,11 +208,14 @@ def read_rosbag(
             raise RecordingImportError(
                 f"{p}: several JointState topics ({', '.join(topics)}); choose one with topic="
             )
-        stamps, pos, vel, names_seen = [], [], [], None
-        order = _names(joints)
+        stamps: list[int] = []
+        pos: list[np.ndarray] = []
+        vel: list[np.ndarray | None] = []
+        names_seen: list[str] | None = None
+        order: list[str] = _names(joints) or []
         for conn, t_bag, raw in reader.messages(connections=conns):
             try:
-                msg = reader.deserialize(raw, conn.msgtype)
+                msg: Any = reader.deserialize(raw, conn.msgtype)
             except Exception as exc:
                 raise RecordingImportError(f"{p}: a message cannot be decoded ({exc})") from None
             names = [str(n) for n in msg.name]
@@ -245,8 +248,8 @@ def read_rosbag(
     if len(pos) < 2:
         raise RecordingImportError(f"{p}: {len(pos)} JointState message(s); need at least 2")
     t = (np.asarray(stamps, dtype=np.int64) - stamps[0]) * 1e-9
-    v_all = None if any(v is None for v in vel) else np.stack(vel)  # type: ignore[arg-type]
-    assert order is not None
+    v_ok = [v for v in vel if v is not None]
+    v_all = np.stack(v_ok) if len(v_ok) == len(vel) else None
     return [
         _traj(
             str(p),

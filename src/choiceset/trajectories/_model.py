@@ -130,6 +130,12 @@ class TrajectoryModel:
     # -- the TaskModel protocol ---------------------------------------------------------------
 
     @property
+    def offset(self) -> np.ndarray:
+        """``origin`` as an array (always set after construction)."""
+        assert self.origin is not None
+        return self.origin
+
+    @property
     def horizon(self) -> int:
         return self.waypoints - 1
 
@@ -151,11 +157,11 @@ class TrajectoryModel:
 
     @property
     def input_low(self) -> np.ndarray:
-        return self.lower - self.origin
+        return self.lower - self.offset
 
     @property
     def input_high(self) -> np.ndarray:
-        return self.upper - self.origin
+        return self.upper - self.offset
 
     @property
     def discrete_inputs(self) -> None:
@@ -176,7 +182,7 @@ class TrajectoryModel:
             raise ShapeError(f"inputs must have shape (B, {T}, {d}), got {u.shape}")
         x = np.empty((u.shape[0], T + 1, d))
         x[:, 0] = self._ctx(context)
-        x[:, 1:] = u + self.origin
+        x[:, 1:] = u + self.offset
         return x
 
     def features(self, states: np.ndarray, context: np.ndarray) -> np.ndarray:
@@ -191,7 +197,7 @@ class TrajectoryModel:
         T, d = self.horizon, self.state_dim
         G = np.zeros(((T + 1) * d, T * d))
         G[d:] = np.eye(T * d)
-        c0 = np.concatenate([self._ctx(context), np.tile(self.origin, T)])
+        c0 = np.concatenate([self._ctx(context), np.tile(self.offset, T)])
         return G, c0
 
     # -- planning and BIRL's broad set --------------------------------------------------------
@@ -206,7 +212,7 @@ class TrajectoryModel:
     def _paths(self, coef: np.ndarray, start: np.ndarray) -> np.ndarray:
         """``(P, K, d)`` coefficients -> ``(P, T, d)`` inputs inside the bounds."""
         x = start + np.einsum("tk,pkd->ptd", self._basis(), coef)
-        return np.clip(x, self.lower, self.upper) - self.origin
+        return np.clip(x, self.lower, self.upper) - self.offset
 
     def plan(self, weights: np.ndarray, context: np.ndarray) -> np.ndarray:
         """Best ``(T, d)`` inputs for reward weights ``(k,)``: the cross-entropy method over
@@ -254,7 +260,7 @@ class TrajectoryModel:
             0.1 * (self.upper - self.lower) * rng.standard_normal((n, self._basis().shape[1], d)),
         )
         x = start + s * (goal - start)[:, None, :] + detour
-        return np.clip(x, self.lower, self.upper) - self.origin
+        return np.clip(x, self.lower, self.upper) - self.offset
 
     # -- recordings -> demonstrations --------------------------------------------------------
 
@@ -298,7 +304,7 @@ class TrajectoryModel:
                 f"{self.tolerance:g})"
             )
         x = np.clip(x, self.lower, self.upper)
-        return Demonstration(x[0], x[1:] - self.origin, x)
+        return Demonstration(x[0], x[1:] - self.offset, x)
 
     def demonstrations(self, trajectories: Sequence[Trajectory]) -> list[Demonstration]:
         """:meth:`demonstration` of each recording, in order (errors name the recording)."""

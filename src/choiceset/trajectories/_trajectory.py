@@ -149,7 +149,7 @@ class Trajectory:
 
     def replace(self, **changes: Any) -> Trajectory:
         """A copy with some fields changed (validated again)."""
-        kw = {
+        kw: dict[str, Any] = {
             "time": self.time,
             "states": self.states,
             "velocities": self.velocities,
