@@ -132,3 +132,19 @@ def test_bad_inputs_print_one_line_and_exit_2(csv_folder, tmp_path, capsys):
         assert code == 2, (args, text)
         assert len(text.strip().splitlines()) == 1, text
         assert text.startswith("choiceset: error:"), text
+
+
+def test_demonstration_files_name_a_known_task(csv_folder, tmp_path, capsys):
+    import choiceset as cs
+    from choiceset.trajectories import load_task, read_table
+
+    task = load_task(TASK)
+    trajs = read_table(sorted(csv_folder.glob("*.csv"))[0], **dict(task.table))
+    demos = task.demonstrations(trajs)
+    with pytest.raises(cs.UnknownNameError, match="unknown task 'my-task-v0'"):
+        cs.save_demonstrations(tmp_path / "d", demos, task_id="my-task-v0")
+    # a learning task's reference is a valid task id: learn needs no --task then
+    p = cs.save_demonstrations(tmp_path / "d", demos, task_id=TASK)
+    code, text = run_cli(["learn", p, "-l", "noise", "-o", tmp_path / "o"], capsys)
+    assert code == 0, text
+    assert "panda-cup: 1 demonstration(s)" in text

@@ -13,9 +13,10 @@ key                dtype, shape        meaning
 =================  ==================  ==================================================
 
 ``meta`` holds ``format``, ``format_version``, ``task_id`` (a registered id such as
-``"lavaworld-v0"``), ``task_params`` (the keyword arguments the task was made with, a JSON
-object) and ``info`` (free JSON: participant id, recording tool, input device, timestamps, ...).
-All demonstrations of one file share the task and its horizon T.
+``"lavaworld-v0"``, or a learning task: ``"module:factory"`` or a task file ``"*.toml"``, see
+:func:`choiceset.trajectories.load_task`), ``task_params`` (the keyword arguments the task
+was made with, a JSON object) and ``info`` (free JSON: participant id, recording tool, input
+device, timestamps, ...). All demonstrations of one file share the task and its horizon T.
 
 Writes are atomic (a temporary file in the same folder, fsynced, renamed over the target), so a
 file is either complete or absent; an existing file is never overwritten unless
@@ -36,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import ChoiceSetError, ConfigError, EmptyError, ShapeError
+from ._errors import ChoiceSetError, ConfigError, EmptyError, ShapeError, UnknownNameError
 from .tasks._protocol import Demonstration
 
 FORMAT = "choiceset.demonstrations"
@@ -76,6 +77,21 @@ def _json(obj: Any, what: str) -> str:
         raise ConfigError(f"{what} must be JSON-serialisable (finite numbers): {exc}") from None
 
 
+def _check_task_id(task_id: str) -> None:
+    """A registered task id, or a learning task's ``module:factory`` or ``*.toml`` file."""
+    if ":" in task_id or task_id.endswith(".toml"):
+        return
+    from .tasks import registered
+
+    known = registered()
+    if task_id not in known:
+        raise UnknownNameError(
+            f"unknown task {task_id!r}: save demonstrations of a registered task (one of "
+            f"{', '.join(sorted(known))}) or of a learning task given as module:factory or a "
+            "task file (.toml)"
+        )
+
+
 def save_demonstrations(
     path: str | os.PathLike[str],
     demos: Sequence[Demonstration],
@@ -99,6 +115,7 @@ def save_demonstrations(
             raise ShapeError(f"demos[{i}] is a {type(d).__name__}, not a Demonstration")
     if not isinstance(task_id, str) or not task_id:
         raise ConfigError(f"task_id must be a non-empty string, got {task_id!r}")
+    _check_task_id(task_id)
     first = demos[0]
     for i, d in enumerate(demos[1:], start=1):
         for name in ("context", "inputs", "states"):

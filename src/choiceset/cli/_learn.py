@@ -264,6 +264,11 @@ def _load(paths: list[str], task_spec: str | None) -> _Loaded:
                 "--task, a task file or module:factory"
             )
         f = load_demonstrations(paths[0])
+        if ":" in f.task_id or f.task_id.endswith(".toml"):  # a learning task's reference
+            from ..trajectories import load_task
+
+            lt = load_task(f.task_id)
+            return _Loaded(lt.model, list(f.demos), lt.id, dict(f.task_params), paths, None)
         task = _task(f.task_id, dict(f.task_params))
         return _Loaded(task.model, list(f.demos), task.id, dict(f.task_params), paths, None)
     from ..trajectories import load_task
