@@ -183,3 +183,12 @@ def test_normalise_time():
     np.testing.assert_allclose(n.velocities, tr.velocities * 2.0)
     np.testing.assert_array_equal(n.states, tr.states)
     assert n.info["time_normalised"] == {"duration_s": 2.0}
+
+
+@pytest.mark.parametrize("module", ["choiceset.trajectories", "choiceset.robots.panda"])
+def test_public_names_resolve(module):
+    import importlib
+
+    mod = importlib.import_module(module)
+    assert [n for n in mod.__all__ if not hasattr(mod, n)] == []
+    assert cs.Trajectory is Trajectory and cs.load_trajectories is load_trajectories
