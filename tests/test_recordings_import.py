@@ -271,11 +271,19 @@ def test_malformed_lerobot(tmp_path):
         (tmp_path / "ds", {}, "strictly increasing|at least"),
     ]
     # a dataset whose episode is a single repeated timestamp: the Trajectory check names it
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     p = tmp_path / "ds" / "data" / "chunk-000" / "episode_000000.parquet"
     tab = pq.read_table(p)
     pq.write_table(tab.set_column(2, "timestamp", [np.zeros(5, dtype=np.float32)]), p)
+    ragged = tmp_path / "ragged"
+    _write_lerobot(ragged, [np.zeros((4, 7))])
+    f = ragged / "data" / "chunk-000" / "episode_000000.parquet"
+    tab = pq.read_table(f)
+    lists = pa.array([[0.0] * 7, [0.0] * 6, [0.0] * 7, [0.0] * 7], type=pa.list_(pa.float32()))
+    pq.write_table(tab.set_column(0, "observation.state", lists), f)
+    cases.append((ragged, {}, "equal-length lists"))
     for path, kw, msg in cases:
         with pytest.raises(RecordingImportError, match=msg) as err:
             read_lerobot(path, **kw)

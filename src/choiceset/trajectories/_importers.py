@@ -361,6 +361,33 @@ def _lerobot_names(info: Mapping[str, Any], key: str, d: int) -> tuple[str, ...]
     return tuple(f"{key}.{j}" for j in range(d))
 
 
+def _column(f: Path, tab: Any, name: str, ndim: int) -> np.ndarray:
+    """Column ``name`` of a pyarrow table as float64: ``(n,)`` numbers, or ``(n, d)`` from a
+    column of equal-length lists (without a Python loop over rows)."""
+    import pyarrow as pa
+
+    col = tab.column(name).combine_chunks()
+    try:
+        if ndim == 1:
+            return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+        if pa.types.is_fixed_size_list(col.type):
+            d = int(col.type.list_size)
+        elif pa.types.is_list(col.type) or pa.types.is_large_list(col.type):
+            lens = np.diff(col.offsets.to_numpy())
+            if lens.size and np.any(lens != lens[0]):
+                raise ValueError("lists of different lengths")
+            d = int(lens[0]) if lens.size else 0
+        else:
+            raise ValueError(f"type {col.type}")
+        if col.null_count:
+            raise ValueError("missing rows")
+        values = np.asarray(col.flatten().to_numpy(zero_copy_only=False), dtype=np.float64)
+        return values.reshape(len(col), d)
+    except (ValueError, TypeError, pa.ArrowException) as exc:
+        kind = "numbers" if ndim == 1 else "equal-length lists of numbers"
+        raise RecordingImportError(f"{f}: column {name!r} must hold {kind} ({exc})") from None
+
+
 def read_lerobot(
     root: str | os.PathLike[str],
     *,
@@ -403,33 +430,35 @@ def read_lerobot(
                 f"{f}: missing column(s) {', '.join(missing)} (columns: "
                 f"{', '.join(tab.column_names)})"
             )
-        parts.append((f, tab.select(cols).to_pydict()))
+        parts.append(
+            (
+                f,
+                {
+                    "episode_index": _column(f, tab, "episode_index", 1).astype(np.int64),
+                    "timestamp": _column(f, tab, "timestamp", 1),
+                    key: _column(f, tab, key, 2),
+                    **({velocity_key: _column(f, tab, velocity_key, 2)} if velocity_key else {}),
+                },
+            )
+        )
     out = []
-    by_ep: dict[int, list[tuple[Path, dict[str, Any], np.ndarray]]] = {}
-    for f, d in parts:
-        ep = np.asarray(d["episode_index"], dtype=np.int64)
+    by_ep: dict[int, list[tuple[dict[str, np.ndarray], np.ndarray]]] = {}
+    for _, d in parts:
+        ep = d["episode_index"]
         for e in np.unique(ep):
-            by_ep.setdefault(int(e), []).append((f, d, np.flatnonzero(ep == e)))
+            by_ep.setdefault(int(e), []).append((d, ep == e))
     wanted = sorted(by_ep) if episodes is None else [int(e) for e in episodes]
     for e in wanted:
         if e not in by_ep:
             raise RecordingImportError(f"{r}: no episode {e} (episodes: {sorted(by_ep)})")
         src = f"{r} [episode {e}]"
-        t_parts, x_parts, v_parts = [], [], []
-        for f, d, rows in by_ep[e]:
-            try:
-                x_parts.append(np.asarray([d[key][i] for i in rows], dtype=np.float64))
-                if velocity_key:
-                    v_parts.append(np.asarray([d[velocity_key][i] for i in rows], dtype=np.float64))
-            except (TypeError, ValueError):
-                raise RecordingImportError(
-                    f"{f}: column {key!r} must hold equal-length lists of numbers"
-                ) from None
-            t_parts.append(np.asarray(d["timestamp"], dtype=np.float64)[rows])
+        t_parts = [d["timestamp"][rows] for d, rows in by_ep[e]]
+        x_parts = [d[key][rows] for d, rows in by_ep[e]]
+        v_parts = [d[velocity_key][rows] for d, rows in by_ep[e]] if velocity_key else []
+        if len({x.shape[1] for x in x_parts}) != 1:
+            raise RecordingImportError(f"{src}: {key} has different widths in different files")
         t = np.concatenate(t_parts)
         x = np.concatenate(x_parts)
-        if x.ndim != 2:
-            raise RecordingImportError(f"{src}: {key} must give (T, d) states, got {x.shape}")
         order = np.argsort(t, kind="stable")
         out.append(
             _traj(
