@@ -16,7 +16,7 @@ from choiceset.trajectories import load_trajectories
 EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples" / "recordings"
 TASK = str(EXAMPLES / "panda_cup.toml")
 sys.path.insert(0, str(EXAMPLES))
-from record_panda import simulate, write_csv  # noqa: E402
+from record_panda import write_csv  # noqa: E402
 
 
 def run_cli(args: list[str], capsys) -> tuple[int, str]:
@@ -60,7 +60,7 @@ def test_worked_example_three_learners_in_one_command(csv_folder, tmp_path, caps
 
 def test_import_then_learn_from_csv_and_a_ros2_bag(csv_folder, tmp_path, capsys):
     pytest.importorskip("rosbags", reason="the ROS 2 importer needs the ros extra")
-    from test_recordings_import import _write_bag
+    from record_panda import write_bags
 
     lib = tmp_path / "lib"
     code, text = run_cli(["import", "csv", *sorted(csv_folder.glob("*.csv")), "-o", lib,
@@ -69,15 +69,11 @@ def test_import_then_learn_from_csv_and_a_ros2_bag(csv_folder, tmp_path, capsys)
     assert "imported 4 trajectory(ies)" in text
     files = sorted(lib.glob("*.npz"))
     assert len(files) == 4 and load_trajectories(files[0])[0].rationality == 5.0
-    # the same motions as ROS 2 bags of sensor_msgs/JointState
-    bags = []
-    for i, (t, q) in enumerate(simulate(4, 100.0, seed=0)):
-        bags.append(tmp_path / f"bag{i}")
-        _write_bag(bags[-1], t, q, np.zeros_like(q), names=[f"panda_joint{j}" for j in range(1, 8)])
+    bags = write_bags(tmp_path / "bags", n=4, rate=100.0, seed=0)  # the same motions
     code, text = run_cli(["import", "rosbag", *bags, "-o", tmp_path / "fromros"], capsys)
     assert code == 0, text
     a = load_trajectories(files[0])[0]
-    b = load_trajectories(tmp_path / "fromros" / "bag0.npz")[0]
+    b = load_trajectories(tmp_path / "fromros" / "demo_01.npz")[0]
     np.testing.assert_allclose(a.states, b.states, atol=1e-6)  # CSV keeps 6 decimals
     for src in (lib, tmp_path / "fromros"):
         out = tmp_path / f"post-{src.name}"

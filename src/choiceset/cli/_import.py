@@ -94,10 +94,11 @@ def import_recordings(
             target, trajs, info={"imported_from": str(src), "format": fmt}, overwrite=overwrite
         )
         total += len(trajs)
-        lengths = [len(t) for t in trajs]
+        lengths = sorted({len(t) for t in trajs})
+        span = f"{lengths[0]}" if len(lengths) == 1 else f"{lengths[0]}-{lengths[-1]}"
         typer.echo(
-            f"{src}: {len(trajs)} trajectory(ies), {min(lengths)}-{max(lengths)} samples, "
-            f"{trajs[0].state_dim} states -> {written}"
+            f"{src}: {len(trajs)} trajectory(ies), {span} samples, {trajs[0].state_dim} states "
+            f"-> {written}"
         )
     typer.echo(f"imported {total} trajectory(ies) into {folder}")
 
