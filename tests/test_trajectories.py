@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import choiceset as cs
 from choiceset.trajectories import (
@@ -192,3 +194,33 @@ def test_public_names_resolve(module):
     mod = importlib.import_module(module)
     assert [n for n in mod.__all__ if not hasattr(mod, n)] == []
     assert cs.Trajectory is Trajectory and cs.load_trajectories is load_trajectories
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(3, 60),
+    waypoints=st.integers(2, 30),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_resampling_properties(n, waypoints, seed):
+    """Any timing: interpolation equals np.interp per column, motion linear in time is kept
+    exactly, arc-length waypoints are evenly spaced along the path and timing-invariant."""
+    from choiceset.trajectories import interpolate
+
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.01, 0.2, n))
+    x = np.cumsum(rng.normal(size=(n, 3)), axis=0)
+    q = rng.uniform(t[0], t[-1], 17)
+    ref = np.stack([np.interp(q, t, x[:, j]) for j in range(3)], axis=1)
+    np.testing.assert_allclose(interpolate(t, x, q), ref, atol=1e-9)
+    a, b = rng.normal(size=3), rng.normal(size=3)
+    lin = resample_time(Trajectory(t, a + t[:, None] * b), waypoints)
+    np.testing.assert_allclose(lin.states, a + lin.time[:, None] * b, atol=1e-9)
+    tr = Trajectory(t, x)
+    r = resample_arc_length(tr, waypoints)
+    steps = np.diff(arc_length(r.states))
+    total = arc_length(x)[-1]
+    assert np.all(steps <= total / (waypoints - 1) + 1e-9)  # chords never exceed the arc
+    np.testing.assert_allclose(r.states[[0, -1]], x[[0, -1]])
+    retimed = Trajectory(np.cumsum(rng.uniform(0.01, 0.2, n)), x)  # same path, new clock
+    np.testing.assert_allclose(resample_arc_length(retimed, waypoints).states, r.states, atol=1e-9)
