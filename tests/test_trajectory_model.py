@@ -69,6 +69,17 @@ def test_panda_kinematics_are_public():
         panda.forward_kinematics(np.zeros(6))
 
 
+def test_panda_features_share_one_kinematics_pass_and_agree_with_separate_calls():
+    m = _model()
+    x = m.rollout(m.random_inputs(5, panda.HOME, np.random.default_rng(2)), panda.HOME)
+    joint = m.features(x, panda.HOME)
+    alone = np.stack([f(x.copy()) for f in m.feature_set], axis=1)
+    np.testing.assert_array_equal(joint, alone)
+    pos = panda.forward_kinematics(x)[0]
+    np.testing.assert_allclose(joint[:, 2], pos[..., 2].mean(axis=1))
+    np.testing.assert_allclose(joint[:, 0], np.linalg.norm(pos[:, -1] - TARGET, axis=1))
+
+
 def test_model_is_an_affine_task_model_and_passes_the_learning_only_contract():
     m = _model()
     assert isinstance(m, TaskModel) and m.horizon == 10 and m.input_dim == 7

@@ -9,7 +9,9 @@ constant); the ones here are ready to use. Per-waypoint quantities are reduced o
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import contextlib
+import contextvars
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -141,13 +143,36 @@ def constant(value: float = 1.0, name: str = "constant") -> Feature:
 # -- the Panda's end-effector features (joint-space states, the 7 arm joints first) ----------
 
 
+_KINEMATICS: contextvars.ContextVar[dict[Any, Any] | None] = contextvars.ContextVar(
+    "choiceset_kinematics", default=None
+)
+
+
+@contextlib.contextmanager
+def shared_kinematics() -> Iterator[None]:
+    """Within this block, Panda features of the same states array share one forward-kinematics
+    evaluation (the model's ``features`` uses it: k features cost one FK, not k)."""
+    token = _KINEMATICS.set({})
+    try:
+        yield
+    finally:
+        _KINEMATICS.reset(token)
+
+
 def _tool(x: np.ndarray, joints: Any) -> tuple[np.ndarray, np.ndarray]:
     from ..robots.panda import forward_kinematics
 
+    cache = _KINEMATICS.get()
+    key = (id(x), repr(joints))
+    if cache is not None and key in cache:
+        return cache[key][1]
     q = x[..., joints]
     if q.shape[-1] != 7:
         raise ShapeError(f"Panda features need 7 joint columns, got {q.shape[-1]}")
-    return forward_kinematics(q)
+    out = forward_kinematics(q)
+    if cache is not None:
+        cache[key] = (x, out)  # holding x keeps its id unique while the block runs
+    return out
 
 
 def _joints(joints: Sequence[int] | None) -> Any:

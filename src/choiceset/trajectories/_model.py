@@ -28,7 +28,7 @@ import numpy as np
 from .._errors import ChoiceSetError, ConfigError, EmptyError, ShapeError
 from .._validation import as_matrix
 from ..tasks._protocol import Demonstration
-from ._features import Feature
+from ._features import Feature, shared_kinematics
 from ._resample import resample_arc_length, resample_time
 from ._trajectory import Trajectory
 
@@ -191,7 +191,8 @@ class TrajectoryModel:
             raise ShapeError(
                 f"states must have shape (B, {self.waypoints}, {self.state_dim}), got {x.shape}"
             )
-        return np.stack([f(x) for f in self.feature_set], axis=1)
+        with shared_kinematics():  # one forward-kinematics pass for all Panda features
+            return np.stack([f(x) for f in self.feature_set], axis=1)
 
     def linear_dynamics(self, context: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         T, d = self.horizon, self.state_dim
