@@ -80,6 +80,18 @@ def test_panda_features_share_one_kinematics_pass_and_agree_with_separate_calls(
     np.testing.assert_allclose(joint[:, 0], np.linalg.norm(pos[:, -1] - TARGET, axis=1))
 
 
+def test_planner_is_batched_deterministic_and_beats_standing_still():
+    m = _model(11)
+    many = m.plan_many(m.hypotheses, panda.HOME)
+    one = np.stack([m.plan(w, panda.HOME) for w in m.hypotheses])
+    np.testing.assert_array_equal(many, one)  # the batched search is the same search
+    r = np.sum(m.features(m.rollout(many, panda.HOME), panda.HOME) * m.hypotheses, axis=1)
+    still = m.features(m.rollout(np.zeros((1, 10, 7)), panda.HOME), panda.HOME)[0]
+    assert np.all(r >= m.hypotheses @ still - 1e-12)
+    assert r[0] > -0.02  # "reach the target": within 2 cm
+    assert r[1] > -0.2  # reach it keeping the cup upright (the demonstrations get ~ -0.08)
+
+
 def test_model_is_an_affine_task_model_and_passes_the_learning_only_contract():
     m = _model()
     assert isinstance(m, TaskModel) and m.horizon == 10 and m.input_dim == 7

@@ -19,6 +19,7 @@ from ..tasks.arm._panda import damped_pinv_step, panda
 
 __all__ = [
     "BASE_FRAME",
+    "BLOCK",
     "HOME",
     "JOINT_NAMES",
     "damped_pinv_step",
@@ -60,10 +61,20 @@ def velocity_limits() -> np.ndarray:
     return np.array(panda().velocity)
 
 
+#: Configurations per forward-kinematics pass: the batched chain keeps its working set in the
+#: CPU cache up to a few thousand configurations (about 2 us each) and slows down several-fold
+#: beyond, so larger batches are evaluated in blocks of this size.
+BLOCK = 2048
+
+
 def forward_kinematics(q: Any) -> tuple[np.ndarray, np.ndarray]:
     """Tool position ``(..., 3)`` (m) and rotation ``(..., 3, 3)`` of joint angles ``(..., 7)``."""
     flat, lead = _q(q)
-    p, rot, _, _ = panda().forward(flat)
+    chain = panda()
+    p = np.empty((flat.shape[0], 3))
+    rot = np.empty((flat.shape[0], 3, 3))
+    for a in range(0, flat.shape[0], BLOCK):  # blocks of configurations, each one batched
+        p[a : a + BLOCK], rot[a : a + BLOCK], _, _ = chain.forward(flat[a : a + BLOCK])
     return p.reshape(*lead, 3), rot.reshape(*lead, 3, 3)
 
 
@@ -71,7 +82,10 @@ def jacobian(q: Any) -> np.ndarray:
     """Geometric Jacobian ``(..., 6, 7)`` of the tool point (linear rows, then angular; base
     frame) at joint angles ``(..., 7)``."""
     flat, lead = _q(q)
-    _, _, jac = panda().jacobian(flat)
+    chain = panda()
+    jac = np.empty((flat.shape[0], 6, 7))
+    for a in range(0, flat.shape[0], BLOCK):
+        jac[a : a + BLOCK] = chain.jacobian(flat[a : a + BLOCK])[2]
     return jac.reshape(*lead, 6, 7)
 
 

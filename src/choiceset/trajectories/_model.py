@@ -65,7 +65,8 @@ class TrajectoryModel:
             error; within it, it is clipped onto them.
         upsample: accept recordings with fewer samples than ``waypoints`` (default: refused,
             since interpolated waypoints carry no noise and change the noise level).
-        plan_population, plan_iterations, seed: the planner's sampling budget and seed.
+        plan_population, plan_iterations, plan_refine, seed: the planner's budget (samples
+            per round and rounds of the cross-entropy method, refinement steps) and its seed.
     """
 
     waypoints: int
@@ -78,8 +79,9 @@ class TrajectoryModel:
     resample: str = "time"
     tolerance: float = 1e-3
     upsample: bool = False
-    plan_population: int = 96
-    plan_iterations: int = 12
+    plan_population: int = 64
+    plan_iterations: int = 8
+    plan_refine: int = 40
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -122,10 +124,10 @@ class TrajectoryModel:
             raise ConfigError(f"resample must be one of {RESAMPLING}, got {self.resample!r}")
         if not (np.isfinite(self.tolerance) and self.tolerance >= 0):
             raise ConfigError(f"tolerance must be a finite number >= 0, got {self.tolerance!r}")
-        for key in ("plan_population", "plan_iterations"):
+        for key, low in (("plan_population", 1), ("plan_iterations", 0), ("plan_refine", 0)):
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ConfigError(f"{key} must be an integer >= 1, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ConfigError(f"{key} must be an integer >= {low}, got {v!r}")
 
     # -- the TaskModel protocol ---------------------------------------------------------------
 
@@ -220,32 +222,67 @@ class TrajectoryModel:
         smooth deformations of the standing-still path (derivative-free, so indicator and count
         features work), deterministic for given weights and start."""
         w = np.asarray(weights, dtype=np.float64)
-        if w.shape != (len(self.feature_set),) or not np.all(np.isfinite(w)):
+        if w.shape != (len(self.feature_set),):
             raise ShapeError(f"weights must be {len(self.feature_set)} finite values")
+        return self.plan_many(w[None], context)[0]
+
+    def plan_many(self, weights: np.ndarray, context: np.ndarray) -> np.ndarray:
+        """:meth:`plan` for ``(H, k)`` weights at once, ``(H, T, d)``: the H searches run in
+        lockstep (one feature evaluation per step for all of them); each gives exactly what
+        :meth:`plan` gives for its weights.
+
+        Two stages over the coefficients of smooth deformations of standing still: the
+        cross-entropy method (``plan_iterations`` rounds of ``plan_population`` samples, the
+        best so far always kept), then ``plan_refine`` steps of a local random search around
+        the best (``plan_population // 2`` perturbations per step, taken only when one
+        improves the reward; the step grows after a success and shrinks after a failure).
+        Derivative-free throughout: kinks (a maximum over the path), indicators and counts
+        are fine.
+        """
+        W = np.asarray(weights, dtype=np.float64)
+        k = len(self.feature_set)
+        if W.ndim != 2 or W.shape[1] != k or not np.all(np.isfinite(W)):
+            raise ShapeError(f"weights must be finite (H, {k}), got shape {W.shape}")
         start = self._ctx(context)
-        key = zlib.crc32(w.tobytes() + start.tobytes())
-        rng = np.random.default_rng([int(self.seed), key])
+        H, P = W.shape[0], self.plan_population
+        rngs = [
+            np.random.default_rng([int(self.seed), zlib.crc32(w.tobytes() + start.tobytes())])
+            for w in W
+        ]
         K, d = self._basis().shape[1], self.state_dim
         span = self.upper - self.lower
-        mean = np.zeros((K, d))
-        sd = np.broadcast_to(0.25 * span, (K, d)).copy()
-        best_u = self._paths(mean[None], start)[0]
-        best_r = float(self._reward(best_u[None], start, w)[0])
-        n_elite = max(4, self.plan_population // 8)
+        best_c = np.zeros((H, K, d))  # standing still
+        best_r = self._score(best_c[:, None], start, W)[:, 0]
+        mean, sd = best_c.copy(), np.broadcast_to(0.1 * span, (H, K, d)).copy()
+        n_elite = max(4, P // 8)
+        rows = np.arange(H)
         for _ in range(self.plan_iterations):
-            coef = mean + sd * rng.standard_normal((self.plan_population, K, d))
-            u = self._paths(coef, start)
-            r = self._reward(u, start, w)
-            order = np.argsort(-r, kind="stable")[:n_elite]
-            if r[order[0]] > best_r:
-                best_r, best_u = float(r[order[0]]), u[order[0]]
-            elite = coef[order]
-            mean = elite.mean(axis=0)
-            sd = elite.std(axis=0) + 1e-3 * span
-        return best_u
+            z = np.stack([g.standard_normal((P, K, d)) for g in rngs])  # (H, P, K, d)
+            coef = np.concatenate([best_c[:, None], mean[:, None] + sd[:, None] * z], axis=1)
+            r = self._score(coef, start, W)  # (H, P + 1)
+            order = np.argsort(-r, axis=1, kind="stable")[:, :n_elite]
+            best_r, best_c = r[rows, order[:, 0]], coef[rows, order[:, 0]]
+            elite = coef[rows[:, None], order]  # (H, E, K, d)
+            mean = elite.mean(axis=1)
+            sd = elite.std(axis=1) + 1e-3 * span
+        scale = np.full(H, 0.05)  # local search: a step size per search, in units of span
+        for _ in range(self.plan_refine):
+            z = np.stack([g.standard_normal((P // 2, K, d)) for g in rngs])  # (H, L, K, d)
+            trial = best_c[:, None] + (scale[:, None, None, None] * span) * z
+            r_t = self._score(trial, start, W)
+            j = np.argmax(r_t, axis=1)
+            better = r_t[rows, j] > best_r + 1e-12 * np.maximum(1.0, np.abs(best_r))
+            best_c = np.where(better[:, None, None], trial[rows, j], best_c)
+            best_r = np.where(better, r_t[rows, j], best_r)
+            scale = np.where(better, scale * 1.5, scale * 0.6)
+        return self._paths(best_c, start)
 
-    def _reward(self, u: np.ndarray, start: np.ndarray, w: np.ndarray) -> np.ndarray:
-        return self.features(self.rollout(u, start), start) @ w
+    def _score(self, coef: np.ndarray, start: np.ndarray, W: np.ndarray) -> np.ndarray:
+        """``(H, P)`` rewards of ``(H, P, K, d)`` deformation coefficients (row h with W[h])."""
+        H, P = coef.shape[:2]
+        u = self._paths(coef.reshape(H * P, *coef.shape[2:]), start)
+        f = self.features(self.rollout(u, start), start)
+        return np.einsum("hpk,hk->hp", f.reshape(H, P, -1), W)
 
     def random_inputs(self, n: int, context: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """``(n, T, d)`` broad feasible paths from the start: towards a goal drawn uniformly

@@ -153,7 +153,7 @@ FEATURE_KINDS: dict[str, Callable[..., F.Feature]] = {
 _ROBOTS = ("panda",)
 _TASK_KEYS = {
     "id", "robot", "waypoints", "resample", "origin", "lower", "upper", "state_names",
-    "tolerance", "upsample", "plan_population", "plan_iterations", "seed",
+    "tolerance", "upsample", "plan_population", "plan_iterations", "plan_refine", "seed",
 }  # fmt: skip
 _TABLE_KEYS = {"time", "states", "velocities", "channels", "demo", "time_unit", "units", "frame",
                "space", "rationality"}  # fmt: skip
