@@ -124,10 +124,10 @@ class TrajectoryModel:
             raise ConfigError(f"resample must be one of {RESAMPLING}, got {self.resample!r}")
         if not (np.isfinite(self.tolerance) and self.tolerance >= 0):
             raise ConfigError(f"tolerance must be a finite number >= 0, got {self.tolerance!r}")
-        for key, low in (("plan_population", 1), ("plan_iterations", 0), ("plan_refine", 0)):
+        for key, least in (("plan_population", 2), ("plan_iterations", 0), ("plan_refine", 0)):
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
-                raise ConfigError(f"{key} must be an integer >= {low}, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, int) or v < least:
+                raise ConfigError(f"{key} must be an integer >= {least}, got {v!r}")
 
     # -- the TaskModel protocol ---------------------------------------------------------------
 
