@@ -279,6 +279,26 @@ def test_task_file_builds_the_model_and_names_its_mistakes(tmp_path):
         with pytest.raises(cs.ConfigError, match=msg) as err:
             load_task(_toml(tmp_path, head + body))
         assert "task.toml" in str(err.value)
+    # a feature written in Python, next to the task file
+    (tmp_path / "feats.py").write_text(
+        "import numpy as np\n"
+        "def spread(x):\n"
+        "    return x[..., 0].max(axis=1) - x[..., 0].min(axis=1)\n"
+        "def above(level):\n"
+        "    return lambda x: np.mean(x[..., 0] > level, axis=1)\n"
+    )
+    py = load_task(
+        _toml(
+            tmp_path,
+            head
+            + '[[features]]\nkind = "python"\nname = "spread"\nfunction = "feats.py:spread"\n'
+            + '[[features]]\nkind = "python"\nname = "up"\nfunction = "feats.py:above"\n'
+            + "level = 0.5\n[hypotheses]\nweights = [[1, 0, 0], [0, 1, 1]]\n",
+        )
+    )
+    x = np.zeros((1, 21, 1))
+    x[0, :, 0] = np.linspace(0, 1, 21)
+    np.testing.assert_allclose(py.model.features(x, x[0, 0]), [[0.5, 1.0, 10 / 21]])
     with pytest.raises(cs.ConfigError, match="not a TOML"):
         load_task(_toml(tmp_path, "[task"))
     with pytest.raises(cs.ConfigError, match="robot"):
