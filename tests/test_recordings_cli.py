@@ -144,3 +144,17 @@ def test_demonstration_files_name_a_known_task(csv_folder, tmp_path, capsys):
     code, text = run_cli(["learn", p, "-l", "noise", "-o", tmp_path / "o"], capsys)
     assert code == 0, text
     assert "panda-cup: 1 demonstration(s)" in text
+
+
+def test_continuous_posterior_from_recordings(csv_folder, tmp_path, capsys):
+    import arviz as az
+
+    out = tmp_path / "c"
+    args = ["learn", "--task", TASK, csv_folder, "-l", "ours", "--continuous", "-b", "5"]
+    code, text = run_cli([*args, "-o", out], capsys)
+    assert code == 0, text
+    assert "converged" in text and "theta_hat" in text
+    idata = az.from_netcdf(out / "posterior.nc")
+    assert list(idata.posterior["feature"].values) == ["to_target", "tilt", "height"]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["mode"] == "continuous" and s["theta_hat"][1] < 0  # keep the cup upright
