@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -236,22 +237,25 @@ def learn(
         _compare(names_l, names, model, results, continuous)
 
 
+@dataclass(frozen=True)
 class _Loaded:
     """What ``learn`` learns from: the model, the demonstrations and where they came from."""
 
-    def __init__(
-        self,
-        model: Any,
-        demos: list[Any],
-        task_id: str,
-        task_params: dict[str, Any],
-        paths: list[str],
-        rationality: float | None,
-    ) -> None:
-        self.model, self.demos, self.task_id = model, demos, task_id
-        self.task_params, self.paths, self.rationality = task_params, paths, rationality
-        self.label = paths[0] if len(paths) == 1 else f"{len(paths)} files"
-        self.stem = paths[0] if len(paths) == 1 else task_id
+    model: Any
+    demos: list[Any]
+    task_id: str
+    task_params: dict[str, Any]
+    paths: list[str]
+    rationality: float | None
+
+    @property
+    def label(self) -> str:
+        return self.paths[0] if len(self.paths) == 1 else f"{len(self.paths)} files"
+
+    @property
+    def stem(self) -> str:
+        """What the default output folder is named after: the file, or the task."""
+        return self.paths[0] if len(self.paths) == 1 else self.task_id
 
 
 def _load(paths: list[str], task_spec: str | None) -> _Loaded:
