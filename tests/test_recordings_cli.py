@@ -158,3 +158,20 @@ def test_continuous_posterior_from_recordings(csv_folder, tmp_path, capsys):
     assert list(idata.posterior["feature"].values) == ["to_target", "tilt", "height"]
     s = json.loads((out / "summary.json").read_text())
     assert s["mode"] == "continuous" and s["theta_hat"][1] < 0  # keep the cup upright
+
+
+def test_import_splits_a_session_at_a_button(tmp_path, capsys):
+    import pandas as pd
+
+    t = np.arange(40) * 0.01
+    df = pd.DataFrame({"time": t, "a": np.sin(t), "b": np.cos(t)})
+    df["button"] = ((t > 0.05) & (t < 0.15)) | (t > 0.25)
+    df["button"] = df["button"].astype(float)
+    df.to_csv(tmp_path / "session.csv", index=False)
+    args = ["import", "csv", tmp_path / "session.csv", "-o", tmp_path / "o", "--channels"]
+    code, text = run_cli([*args, "button", "--split-on", "button"], capsys)
+    assert code == 0, text
+    segs = load_trajectories(tmp_path / "o" / "session.npz")
+    assert [len(s) for s in segs] == [9, 14] and segs[0].state_names == ("a", "b")
+    code, text = run_cli([*args, "button", "--split-on", "grip", "--overwrite"], capsys)
+    assert code == 2 and "no channel 'grip'" in text and len(text.strip().splitlines()) == 1

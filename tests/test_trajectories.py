@@ -224,3 +224,21 @@ def test_resampling_properties(n, waypoints, seed):
     np.testing.assert_allclose(r.states[[0, -1]], x[[0, -1]])
     retimed = Trajectory(np.cumsum(rng.uniform(0.01, 0.2, n)), x)  # same path, new clock
     np.testing.assert_allclose(resample_arc_length(retimed, waypoints).states, r.states, atol=1e-9)
+
+
+def test_split_by_channel():
+    from choiceset.trajectories import split_by_channel
+
+    t = np.arange(12) * 0.1
+    button = np.array([0, 1, 1, 1, 0, 0, 1, 0, 1, 1, 1, 1], dtype=float)
+    tr = Trajectory(t, np.arange(24.0).reshape(12, 2), channels={"button": button},
+                    info={"source": "session.csv"})  # fmt: skip
+    a, b = split_by_channel(tr, "button")  # the single-sample run is dropped
+    np.testing.assert_array_equal(a.time, t[1:4])
+    np.testing.assert_array_equal(b.states, tr.states[8:12])
+    assert b.info["segment"] == 1 and b.info["source"] == "session.csv [segment 1]"
+    assert len(split_by_channel(tr, "button", min_samples=4)) == 1
+    with pytest.raises(cs.ConfigError, match="no channel 'grip'"):
+        split_by_channel(tr, "grip")
+    with pytest.raises(cs.ConfigError, match=r"session\.csv: channel 'button' is never above"):
+        split_by_channel(tr, "button", threshold=2.0)

@@ -55,10 +55,15 @@ def import_recordings(
     rationality: float | None = typer.Option(
         None, "--rationality", "-b", help="The demonstrators' beta, when known."
     ),
+    split_on: str | None = typer.Option(
+        None,
+        "--split-on",
+        help="A channel (e.g. a button): one demonstration per run of samples where it is on.",
+    ),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
     """Import recordings (CSV/Parquet, ROS 2 bags, robomimic HDF5, LeRobot) as trajectories."""
-    from ..trajectories import FORMATS, read_recordings, save_trajectories
+    from ..trajectories import FORMATS, read_recordings, save_trajectories, split_by_channel
 
     if fmt not in FORMATS:
         raise ConfigError(f"unknown format {fmt!r}; known: {', '.join(FORMATS)}")
@@ -88,6 +93,8 @@ def import_recordings(
     total = 0
     for src in paths:
         trajs = read_recordings(fmt, src, **opts, rationality=rationality)
+        if split_on:
+            trajs = [seg for t in trajs for seg in split_by_channel(t, split_on)]
         name = Path(src.rstrip("/")).name
         target = folder / (Path(name).stem if Path(name).suffix else name)
         written = save_trajectories(

@@ -4,7 +4,7 @@
   timestamps, states, optional velocities and named channels, units, frame, beta and
   provenance, in an ``.npz`` format (no pickle);
 - :func:`resample_time`, :func:`resample_arc_length`, :func:`normalise_time`: explicit time
-  normalisation and resampling;
+  normalisation and resampling; :func:`split_by_channel`: one recording into demonstrations;
 - :class:`TrajectoryModel`: a :class:`~choiceset.tasks.TaskModel` over waypoint paths, no
   simulator; :class:`Feature` and ready features (generic and the Panda's end effector);
 - :class:`LearningTask`, :func:`load_task`: a task to learn from, with no simulated person;
@@ -54,6 +54,7 @@ from ._resample import (
     normalise_time,
     resample_arc_length,
     resample_time,
+    split_by_channel,
 )
 from ._task import FEATURE_KINDS, LearningTask, as_learning_task, load_task, task_from_toml
 from ._trajectory import SPACES, Trajectory
@@ -98,6 +99,7 @@ __all__ = [
     "resample_time",
     "roughness",
     "save_trajectories",
+    "split_by_channel",
     "state_value",
     "task_from_toml",
     "tool_tilt",

@@ -115,3 +115,44 @@ def normalise_time(traj: Trajectory) -> Trajectory:
     v = None if traj.velocities is None else traj.velocities * dur
     info = {**dict(traj.info), "time_normalised": {"duration_s": dur}}
     return traj.replace(time=t, velocities=v, info=info)
+
+
+def split_by_channel(
+    traj: Trajectory, channel: str, *, threshold: float = 0.5, min_samples: int = 2
+) -> list[Trajectory]:
+    """The runs of samples where ``channel`` is above ``threshold`` (a button held, a
+    recording flag), each as its own trajectory, in order; runs shorter than ``min_samples``
+    are dropped. ``info`` gets ``segment`` (its index) and ``source`` names the run.
+
+    Raises :class:`ConfigError` for an unknown channel or when no run is long enough.
+    """
+    if channel not in traj.channels:
+        known = ", ".join(sorted(traj.channels)) or "none"
+        raise ConfigError(f"no channel {channel!r} to split on (channels: {known})")
+    if isinstance(min_samples, bool) or not isinstance(min_samples, int) or min_samples < 2:
+        raise ConfigError(f"min_samples must be an integer >= 2, got {min_samples!r}")
+    on = np.asarray(traj.channels[channel]) > float(threshold)
+    edges = np.diff(np.concatenate([[0], on.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    keep = (stops - starts) >= min_samples
+    starts, stops = starts[keep], stops[keep]
+    src = str(traj.info.get("source", "the recording"))
+    if starts.size == 0:
+        raise ConfigError(
+            f"{src}: channel {channel!r} is never above {threshold:g} for {min_samples} "
+            "samples in a row; nothing to split"
+        )
+    out = []
+    for i, (a, b) in enumerate(zip(starts, stops, strict=True)):
+        sl = slice(int(a), int(b))
+        info = {**dict(traj.info), "segment": i, "source": f"{src} [segment {i}]"}
+        out.append(
+            traj.replace(
+                time=traj.time[sl],
+                states=traj.states[sl],
+                velocities=None if traj.velocities is None else traj.velocities[sl],
+                channels={k: v[sl] for k, v in traj.channels.items()},
+                info=info,
+            )
+        )
+    return out
