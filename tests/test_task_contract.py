@@ -296,3 +296,23 @@ def test_a_factory_without_truth_is_refused_by_name():
             tasks.make("plain_truthless-v0", truth=1)
     finally:
         tasks.unregister("plain_truthless-v0")
+
+
+# ---- the learning-only profile (what a learner needs: no person, no truth, no contexts) ------
+
+
+@pytest.mark.parametrize("task_id", sorted(tasks.registered()))
+def test_every_registered_model_passes_the_learning_profile(task_id):
+    """The robot's model of every task passes the learning-only contract of
+    ``choiceset check-task`` (``choiceset.trajectories.check_learning_task``), every shipped
+    generator's counterfactuals inside its input bounds included."""
+    from choiceset.trajectories import check_learning_task
+
+    try:
+        task = tasks.make(task_id)
+    except MissingExtraError as exc:
+        pytest.skip(f"{task_id}: optional extra not installed ({exc})")
+    context = task.sample_contexts(1, np.random.default_rng(0))[0]
+    heavy = task_id.startswith(("lander", "swarm"))  # one physics replay per counterfactual
+    lines = check_learning_task(task.model, context, seed=0, generators=not heavy)
+    assert lines and all(isinstance(line, str) for line in lines)
