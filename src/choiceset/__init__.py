@@ -70,7 +70,7 @@ _LAZY: dict[str, str] = {
     "TheoryResult": "._theory",
 }
 
-_SUBPACKAGES = ("tasks", "generators", "learners", "experiments", "cli")
+_SUBPACKAGES = ("tasks", "generators", "learners", "experiments", "worlds", "cli")
 
 
 def __getattr__(name: str) -> Any:

@@ -65,6 +65,9 @@ def _register() -> None:
     app.command("tasks")(_registry.tasks)
     app.command("learners")(_registry.learners)
     app.command("learn")(_learn.learn)
+    from . import _worlds
+
+    app.command("worlds")(_worlds.worlds)
     app.add_typer(_experiments.spec_app, name="spec")
     from . import _study
 

@@ -72,6 +72,19 @@ register(
     description="Swarm with the paper's demonstrator: always plans for the true reward within "
     "the one-car limit; beta enters only the learner.",
 )
+# Procedurally generated worlds (choiceset.worlds): world=i, seed=s pick one.
+register(
+    "world-v0",
+    "choiceset.worlds:make_world",
+    description="A generated world: random affine dynamics, features and reward directions; a "
+    "person with a random limitation (Boltzmann-rational picks); world=i, seed=s.",
+)
+register(
+    "world-intended-v0",
+    "choiceset.worlds:make_world_intended",
+    description="A generated world with the paper's person: always aims at the true reward "
+    "within the limitation; beta enters only the learner.",
+)
 # The user study's Franka Panda tasks (PyBullet's bundled model; kinematics in NumPy).
 for _name, _what in (
     ("constraint", "trash into a bin behind a post; the joystick moves position only"),
