@@ -234,7 +234,9 @@ def test_task_contract(task_id, request):
 @pytest.mark.parametrize("task_id", [*sorted(tasks.registered()), EXAMPLE_ID])
 def test_truth_is_a_parameter_of_every_task(task_id, request):
     """``make(id, truth=h)`` makes hypothesis h the truth, by index and by name, records it in
-    ``params`` (JSON) and hands the simulated person h's weights; no truth changes nothing."""
+    ``params`` (JSON) and hands the simulated person h's weights; no truth changes nothing.
+    Every shipped task and the docs example support it; a user task (e.g. one a test
+    registers) either supports it or is refused by name."""
     if task_id == EXAMPLE_ID:
         request.getfixturevalue("example_registered")
     try:
@@ -243,6 +245,13 @@ def test_truth_is_a_parameter_of_every_task(task_id, request):
         pytest.skip(f"{task_id}: optional extra not installed ({exc})")
     assert "truth" not in base.params
     assert tasks.make(task_id, truth=None).params == base.params
+    shipped = task_id == EXAMPLE_ID or tasks.spec(task_id).entry_point.startswith("choiceset.")
+    if not shipped:  # optional for user tasks: supported, or refused by name
+        try:
+            tasks.make(task_id, truth=0)
+        except ConfigError as exc:
+            assert "does not take truth" in str(exc)
+            return
     hyp = base.model.hypotheses
     names = tasks.hypothesis_names(base.model)
     for h in range(hyp.shape[0]):

@@ -12,7 +12,8 @@ A world is drawn from ``SeedSequence(seed, spawn_key=(world,))`` and nothing els
   point, a Gaussian bump), ``region`` (time near a random point), ``speed`` (minus the mean
   squared step) and ``progress`` (mean position along a random direction). Each is divided by
   its standard deviation over :meth:`WorldModel.random_inputs` rollouts of calibration contexts
-  and multiplied by ``feature_scale``.
+  and multiplied by ``feature_scale``, set so that the robot's plans beat its median random
+  trajectory by :data:`PLAN_MARGIN` = 1 nat at beta = 1 (robot-side only).
 * **Hypotheses**: H in 4..8 random unit directions in R^k, at least 35 degrees apart
   (rejection sampling): not a one-parameter family. The truth is a random one of them.
 * **Context**: the start ``x_0 ~ N(0, I_d)``.
@@ -24,10 +25,10 @@ A world is drawn from ``SeedSequence(seed, spawn_key=(world,))`` and nothing els
     mixing matrix (rows of L1 norm 1);
   - ``noise``: execution noise of standard deviation 0.2-0.4 on every input;
   - ``delay``: decides every ``h`` (2 or 3) steps and holds the input in between;
-  - ``lookahead``: optimises only the next ``L`` (2 or 3) steps, replanning every step;
+  - ``lookahead``: optimises only the next ``L`` (2 or 3) steps, replanning every ``L - 1``;
   - ``effort``: can push each input only to ``cap`` (0.25-0.5) of its range;
   - ``vision``: does not see a random point (goal, clearance, region) until within a radius of
-    it (0.5-1.0), planning without its feature until then, replanning every 2 steps.
+    it (0.5-1.0), planning without its feature until then, replanning every 3 steps.
 
   Every person also has a small execution noise (0.03), so their runs of one hypothesis
   differ. Their choice set Xi_H is the limited policy run for every hypothesis,
