@@ -229,7 +229,9 @@ def benchmark(
 def summarize(table: Any, by: Sequence[str] = ()) -> Any:
     """Per (person, rationality, method): the comparison of the module doc, as a DataFrame.
 
-    Per world a learner's score is its mean over repetitions; shares are over worlds. ``by``
+    Per world a learner's score is its mean over repetitions; shares are over worlds. A row's
+    own ``beats_<method>`` is missing (NaN in pandas, null in JSON), as are ``share_of_ideal``
+    and ``confidently_wrong`` when Ideal did not run. ``by``
     adds grouping columns of the table, e.g. ``("limitation",)`` for one comparison per kind
     of person.
     """
