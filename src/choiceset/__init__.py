@@ -76,7 +76,16 @@ _LAZY: dict[str, str] = {
     "TheoryResult": "._theory",
 }
 
-_SUBPACKAGES = ("tasks", "generators", "learners", "experiments", "cli", "trajectories", "robots")
+_SUBPACKAGES = (
+    "tasks",
+    "generators",
+    "learners",
+    "experiments",
+    "worlds",
+    "cli",
+    "trajectories",
+    "robots",
+)
 
 
 def __getattr__(name: str) -> Any:
