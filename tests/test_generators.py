@@ -16,12 +16,16 @@ from choiceset import ConfigError, ShapeError, UnknownNameError
 from choiceset.generators import (
     ConsistentConfig,
     GeneratorConfig,
+    MirrorConfig,
     NoisyConfig,
     SparseConfig,
     consistent_inputs,
     deformation_basis,
     generate_counterfactuals,
+    input_noise_level,
+    mirror_discrete,
     noisy_deformations,
+    smooth_change,
     solve_consistent,
     solve_sparse,
     sparse_inputs,
@@ -486,6 +490,12 @@ def test_config_round_trip_json() -> None:
         ({"sparse": {"dominated": 1}}, "sparse.dominated"),
         ({"noisy": []}, "noisy"),
         ({"sparse": {"tol": 0}}, "sparse.tol"),
+        ({"mirror": {"of": ["noisy"]}}, "mirror.of"),
+        ({"mirror": {"of": "sparse"}}, "mirror.of"),
+        ({"mirror": {"step": 0}}, "mirror.step"),
+        ({"mirror": {"keep_noise": 1}}, "mirror.keep_noise"),
+        ({"mirror": {"gains": [1.0]}}, r"mirror.gains\[0\]"),
+        ({"mirror": {"bogus": 1}}, "mirror.bogus"),
     ],
 )
 def test_config_errors_name_the_key(d: dict, key: str) -> None:
@@ -523,7 +533,9 @@ def test_on_the_registered_lavaworld_task() -> None:
     ctx = task.sample_contexts(1, rng)[0]
     u = task.human.demonstrate(ctx, 5.0, rng)  # the harness makes the demo, not the generator
     demo = Demonstration(ctx, u, model.rollout(u[None], ctx)[0])
-    out = generate_counterfactuals(demo, Guarded(model), rng=1)
+    # the paper's Eq. 5 / 6 solutions (keep_noise off): fractions achieved, certified
+    paper = GeneratorConfig(mirror=MirrorConfig(keep_noise=False))
+    out = generate_counterfactuals(demo, Guarded(model), rng=1, config=paper)
     np.testing.assert_array_equal(out.states, model.rollout(out.inputs, ctx))
     assert np.all(out.inputs >= model.input_low) and np.all(out.inputs <= model.input_high)
     gen = out.meta["generator"]
@@ -532,6 +544,14 @@ def test_on_the_registered_lavaworld_task() -> None:
     )
     scale = float(np.sum(demo.states**2))
     assert np.all(out.meta["certificate"][gen == "sparse"] <= 1e-8 * scale)
+    # the default keeps the demo's execution noise: the change from the demo is smooth
+    dflt = generate_counterfactuals(demo, Guarded(model), rng=1)
+    assert len(dflt) == len(out)
+    assert np.all(dflt.inputs >= model.input_low) and np.all(dflt.inputs <= model.input_high)
+    simple = dflt.meta["generator"] != "noisy"
+    kept = np.mean([input_noise_level(c) for c in dflt.inputs[simple] - demo.inputs[None]])
+    removed = np.mean([input_noise_level(c) for c in out.inputs[simple] - demo.inputs[None]])
+    assert kept < 0.5 * removed  # the Eq. 5 / 6 solutions take much of the tremor out
 
 
 # -- "similar or simpler than what this person did": causal, dominated, noisier ---------------
@@ -660,3 +680,105 @@ def test_gauss_newton_many_equals_one_at_a_time():
     for i, (u_i, c_i) in enumerate(one):
         np.testing.assert_array_equal(U[i], u_i)
         assert cur[i] == c_i
+
+
+# -- two-sided counterfactuals (mirror section) ---------------------------------------------
+
+TWO_SIDED = GeneratorConfig(mirror=MirrorConfig(of=("sparse", "consistent")))
+SCALED = GeneratorConfig(mirror=MirrorConfig(gains=(0.5, 1.5)))
+
+
+def _affine_optimum_task() -> tuple[PointMass, Demonstration, np.ndarray, int]:
+    """An affine task with a known optimum: reward w x_final - effort, w in (0.5, 1, 1.5); the
+    demonstration is the optimum for w = 1 (u = (w / 2, 0) at every step)."""
+    hyps = np.array([[w, 0.0, -1.0] for w in (0.5, 1.0, 1.5)])
+    model = PointMass(horizon=10, bound=1.0, hypotheses=hyps)
+    u = np.tile([0.5, 0.0], (10, 1))
+    ctx = np.zeros(2)
+    return model, Demonstration(ctx, u, model.rollout(u[None], ctx)[0]), hyps, 1
+
+
+@pytest.mark.parametrize("cfg", [TWO_SIDED, SCALED], ids=["mirror", "scaled"])
+def test_two_sided_alternatives_beat_the_demo_above_and_below_the_truth(cfg) -> None:
+    model, demo, hyps, true = _affine_optimum_task()
+    out = generate_counterfactuals(demo, model, 0, cfg, kinds=("sparse", "consistent"))
+    r_demo = model.features(demo.states[None], demo.context)[0] @ hyps.T
+    beats = out.features @ hyps.T > r_demo[None] + 1e-9  # (n, H)
+    assert not beats[:, true].any()  # the demo is the optimum of the true reward
+    assert beats[:, :true].any() and beats[:, true + 1 :].any()  # evidence on both sides
+    # the paper's one-sided sets only ever beat the demo under the lower weight
+    one = generate_counterfactuals(demo, model, 0, kinds=("sparse", "consistent"))
+    assert not (one.features @ hyps.T > r_demo[None] + 1e-9)[:, true + 1 :].any()
+
+
+@pytest.mark.parametrize("model", MODELS, ids=["linear", "discrete", "nonlinear"])
+def test_mirrors_are_feasible_deterministic_and_reflect_the_change(model: PointMass) -> None:
+    demo = make_demo(model, np.random.default_rng(21))
+    a = generate_counterfactuals(demo, model, 5, TWO_SIDED)
+    b = generate_counterfactuals(demo, model, 5, TWO_SIDED)
+    np.testing.assert_array_equal(a.inputs, b.inputs)
+    np.testing.assert_array_equal(a.states, model.rollout(a.inputs, demo.context))
+    assert np.all(a.inputs >= model.input_low) and np.all(a.inputs <= model.input_high)
+    if model.discrete_inputs is not None:
+        rows = {tuple(r) for r in model.discrete_inputs}
+        assert all(tuple(u) in rows for u in a.inputs.reshape(-1, 2))
+    names = a.meta["param_name"]
+    mir = np.array([str(n).startswith("mirror_") for n in names])
+    assert mir.any() and len(a) <= TWO_SIDED.count("noisy") + 2 * 4 + 2 * 4
+    u = demo.inputs
+    assert not np.any(np.all(a.inputs[mir] == u[None], axis=(1, 2)))  # no copy of the demo
+    if model.discrete_inputs is None:
+        for kind in ("sparse", "consistent"):
+            base = a.inputs[(a.meta["generator"] == kind) & ~mir]
+            ref = np.clip(u[None] + (u[None] - base), model.input_low, model.input_high)
+            np.testing.assert_allclose(a.inputs[(a.meta["generator"] == kind) & mir], ref)
+
+
+def test_mirror_discrete_reflects_timing_in_time() -> None:
+    u = np.array([[0.0], [0.0], [0.0], [1.0], [1.0], [1.0], [0.0], [0.0]])
+    late = u.copy()
+    late[3:5] = 0.0  # the switch at 3 made 2 steps later
+    np.testing.assert_array_equal(
+        mirror_discrete(u, late)[:, 0], [0, 1, 1, 1, 1, 1, 0, 0]
+    )  # ... and 2 steps earlier
+    early = u.copy()
+    early[5] = 0.0  # let go one step early
+    np.testing.assert_array_equal(mirror_discrete(u, early)[:, 0], [0, 0, 0, 1, 1, 1, 1, 0])
+
+
+def test_smooth_change_removes_white_noise_only() -> None:
+    rng = np.random.default_rng(22)
+    T, sigma = 200, 0.01
+    t = np.linspace(0, 1, T)[:, None]
+    smooth = np.hstack([np.sin(3 * t), t**2])
+    r = smooth + sigma * rng.standard_normal((T, 2))
+    S = smooth_change(r[None])[0]
+    removed = np.sqrt(np.mean((r - S) ** 2))
+    assert removed == pytest.approx(input_noise_level(r), rel=1e-6)
+    assert np.sqrt(np.mean((S - smooth) ** 2)) < 0.5 * sigma
+    np.testing.assert_array_equal(smooth_change(np.zeros((1, T, 2))), np.zeros((1, T, 2)))
+    # the same intent at twice the control rate: the same split (no step count involved)
+    T2 = 2 * T
+    t2 = np.linspace(0, 1, T2)[:, None]
+    r2 = np.hstack([np.sin(3 * t2), t2**2]) + sigma * rng.standard_normal((T2, 2))
+    S2 = smooth_change(r2[None])[0]
+    assert np.sqrt(np.mean((S2 - np.hstack([np.sin(3 * t2), t2**2])) ** 2)) < 0.5 * sigma
+
+
+def test_mirror_config_round_trip_and_defaults() -> None:
+    m = MirrorConfig()
+    assert m.of == () and m.keep_noise is True and m.gains == ()
+    cfg = GeneratorConfig(mirror=MirrorConfig(of=["consistent", "sparse"], gains=[0.5]))
+    assert cfg.mirror.of == ("sparse", "consistent")
+    assert GeneratorConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    assert cfg.count("sparse") == 8 and cfg.count("scaled") == 1
+    assert GeneratorConfig().count("sparse") == 4
+
+
+def test_two_sided_generators_touch_only_the_task_model_protocol() -> None:
+    base = PointMass()
+    demo = make_demo(base, np.random.default_rng(23))
+    guarded = Guarded(base)
+    cfg = GeneratorConfig(mirror=MirrorConfig(of=("sparse", "consistent"), gains=(0.5, 1.5)))
+    assert len(generate_counterfactuals(demo, guarded, 0, cfg)) > 0
+    assert not guarded.touched & {"plan", "hypotheses"}

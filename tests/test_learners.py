@@ -214,6 +214,40 @@ def test_ours_has_all_three_kinds_and_noise_only_noisy_of_equal_size():
     assert ours.sizes.max() <= 1 + ours_count(cfg)
 
 
+def test_noise_is_smooth_deformations_sized_from_the_demo_and_independent_of_ours():
+    """The Noise baseline (the paper's D-REX-like one): xi' = g(U + A sigma) with A the smooth
+    (order 3) deformation shape, sized as fractions of the demo's input RMS, whatever Ours'
+    generator config says."""
+    from choiceset.generators import deformation_basis
+    from choiceset.learners._builders import noise_alternatives
+
+    task = make_tiny_task()
+    (demo,) = _demos(task, 1, 1.0, seed=8)
+    model = task.model
+    r = noise_alternatives(demo, model, 3, LearnerConfig(), 12)
+    assert len(r) == 12 and set(r.meta["generator"]) == {"noisy"}
+    assert set(r.meta["param_name"]) == {"scale_rms"}
+    assert set(r.meta["param"]) <= {0.25, 0.5, 1.0}
+    # each deformation lies in the span of the smooth shape A (up to the input box)
+    T = model.horizon
+    A = deformation_basis(T, 3)
+    d = (r.inputs - demo.inputs[None]).reshape(len(r), T, -1)
+    inside = np.all((r.inputs > model.input_low) & (r.inputs < model.input_high), axis=(1, 2))
+    for k in np.flatnonzero(inside):
+        z = np.linalg.solve(A, d[k])
+        rough = np.sum(np.diff(d[k], 2, axis=0) ** 2) / max(np.sum(d[k] ** 2), 1e-300)
+        white = np.sum(np.diff(z, 2, axis=0) ** 2) / max(np.sum(z**2), 1e-300)
+        assert rough < white  # smoother than the white sigma it came from
+    other = LearnerConfig(generators={"noisy": {"scales": [1.0], "order": 0}})
+    r2 = noise_alternatives(demo, model, 3, other, 12)
+    np.testing.assert_array_equal(r.inputs, r2.inputs)  # Ours' config does not move Noise
+    white = LearnerConfig(noise_deformations={"order": 0, "scales": [4.0], "reference": "noise"})
+    assert not np.array_equal(noise_alternatives(demo, model, 3, white, 12).inputs, r.inputs)
+    cfg = LearnerConfig.from_dict({"noise_deformations": {"order": 0}})
+    assert LearnerConfig.from_dict(cfg.to_dict()) == cfg
+    assert "noise_deformations" not in LearnerConfig().to_dict()
+
+
 def test_builders_are_deterministic_in_the_seed():
     task = make_tiny_task()
     demos = _demos(task, 2, 1.0, seed=7)
@@ -671,22 +705,27 @@ def test_alternative_stats_counts_and_masses_on_a_known_set():
 
 
 @pytest.mark.parametrize("task", ["lavaworld-v0", "lavaworld-intended-v0"])
-def test_ours_extrapolates_on_lavaworld(task):
-    """The paper's headline, with its shape, on a few repetitions: Ours' belief in the true
-    reward rises with beta and stays above Noise's at every beta > 0 (each repetition redraws
-    contexts, demonstrations and counterfactuals; nothing is seeded to pass)."""
-    betas = [0.25, 1.0, 2.0]
-    reps = 3
-    ours = np.zeros((reps, len(betas)))
-    noise = np.zeros((reps, len(betas)))
-    for r in range(reps):
-        rows = run_repetition(
-            task, learners=("ours", "noise"), rationalities=betas, n_demos=5, repetition=r
-        ).rows
-        for row in rows:
-            target = ours if row["method"] == "ours" else noise
-            target[r, betas.index(row["rationality"])] = row["belief_true"]
-    mean = ours.mean(axis=0)
-    assert np.all(np.diff(mean) > 0), mean  # rises with beta
-    assert mean[-1] > 0.75, mean  # most of the belief on the true reward at beta = 2
-    assert np.all(ours.mean(axis=0) > noise.mean(axis=0) + 0.1)  # above Noise at every beta
+def test_ours_learns_whatever_the_person_wants_on_lavaworld(task):
+    """The truth permuted: averaged over EVERY lava weight of the grid as the person's true
+    reward (two repetitions each, the first two; nothing is seeded to pass), Ours' MAP hits the
+    truth more often than chance and its mean log belief in the truth is above the flat
+    prior's at beta = 5. A learner that always answers one weight (e.g. the grid's largest,
+    which the paper's one-sided sets drift to) fails both: its MAP hit rate is chance and its
+    log belief in the other truths is far below the prior's."""
+    weights = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+    hits, logb = [], []
+    for w in weights:
+        for r in range(2):
+            (row,) = run_repetition(
+                task,
+                task_params={"true_lava_weight": w},
+                learners=("ours",),
+                rationalities=[5.0],
+                n_demos=10,
+                repetition=r,
+            ).rows
+            hits.append(bool(row["map_correct"]))
+            logb.append(max(float(row["log_belief_true"]), np.log(1e-300)))
+    chance = 1.0 / len(weights)
+    assert np.mean(hits) > chance, hits
+    assert np.mean(logb) > np.log(chance), logb

@@ -18,7 +18,7 @@ serve every task. See ``docs/generators.md``.
 """
 
 from ._basis import deformation_basis
-from ._config import ConsistentConfig, GeneratorConfig, NoisyConfig, SparseConfig
+from ._config import ConsistentConfig, GeneratorConfig, MirrorConfig, NoisyConfig, SparseConfig
 from ._consistent import solve_consistent
 from ._generators import (
     DISCRETE_LOG_LAMBDAS,
@@ -30,7 +30,9 @@ from ._generators import (
     generate_counterfactuals,
     hold_segments,
     input_noise_level,
+    mirror_discrete,
     noisy_deformations,
+    smooth_change,
     sparse_inputs,
 )
 from ._sparse import solve_sparse, solve_sparse_budgets
@@ -41,6 +43,7 @@ __all__ = [
     "SLIPS_PER_SCALE",
     "ConsistentConfig",
     "GeneratorConfig",
+    "MirrorConfig",
     "NoisyConfig",
     "SparseConfig",
     "causal_filter_matrix",
@@ -50,7 +53,9 @@ __all__ = [
     "generate_counterfactuals",
     "hold_segments",
     "input_noise_level",
+    "mirror_discrete",
     "noisy_deformations",
+    "smooth_change",
     "solve_consistent",
     "solve_sparse",
     "solve_sparse_budgets",

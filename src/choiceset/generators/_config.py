@@ -240,16 +240,94 @@ class ConsistentConfig(_Section):
         return len(self.lambdas) if self.lambdas is not None else len(self.change_fractions)
 
 
+MIRROR_KINDS = ("sparse", "consistent")
+
+
+@dataclass(frozen=True)
+class MirrorConfig(_Section):
+    """Two-sided counterfactuals: each sparse / consistent counterfactual reflected through the
+    demonstration, so the choice set holds *more* as well as *less* of what the person did.
+
+    A sparse or consistent counterfactual U_s is "less of what the person did" (a smaller or
+    later change of course). Alone, such alternatives can only ever tell the robot that the
+    person wanted *at least* as much of what they did (every one penalises only the rewards
+    that prefer less), so the posterior drifts to the edge of the hypothesis set. The mirror
+    of U_s is the same change made the other way: on a continuous interface
+    ``U_m = clip(U + step * (U - U_s))`` (more input where, when and in the direction the
+    person gave input; within the input box), on a discrete interface the same timing change
+    reflected in time (a switch the counterfactual delays by d steps is made d steps earlier;
+    an input it lets go of d steps early is held d steps longer). See ``docs/generators.md``
+    for the measurements with the truth permuted.
+
+    Attributes:
+        of: which generators' counterfactuals are mirrored, a subset of
+            ``("sparse", "consistent")``. Default both. An empty list gives the paper's
+            one-sided sets.
+        step: the reflection's size ``step`` as a multiple of the counterfactual's own change
+            ``U - U_s``. Default 1.0 (the mirror image).
+        keep_noise: continuous interfaces: a sparse / consistent counterfactual changes the
+            person's *intent*, not their execution: the change ``U - U_s`` is replaced by its
+            smooth part ``S(U - U_s)`` (a second-difference smoother whose strength is set so
+            that the part it removes has the white-noise level estimated from ``U - U_s``
+            itself, see :func:`~choiceset.generators.smooth_change`), so the counterfactual
+            ``U - S(U - U_s)`` and its mirror ``U + step * S(U - U_s)`` keep the demo's own
+            input noise and neither is a better-executed copy of the demonstration. Applies
+            to every sparse and consistent counterfactual (mirrored or not). Default ``True``;
+            ``False`` (with ``of = []``) gives the paper's sets.
+    """
+
+    section: ClassVar[str] = "mirror"
+    of: tuple[str, ...] = ()
+    step: float = 1.0
+    keep_noise: bool = True
+    gains: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        of = self.of
+        if isinstance(of, str | bytes) or not hasattr(of, "__iter__"):
+            raise ConfigError(f"mirror.of must be a list of generator names, got {of!r}")
+        names = list(of)
+        for n in names:
+            if n not in MIRROR_KINDS:
+                raise ConfigError(
+                    f"mirror.of: unknown generator {n!r} (known: {', '.join(MIRROR_KINDS)})"
+                )
+        if len(set(names)) != len(names):
+            raise ConfigError(f"mirror.of contains duplicates: {names}")
+        object.__setattr__(self, "of", tuple(k for k in MIRROR_KINDS if k in names))
+        object.__setattr__(self, "step", _positive(self.step, "mirror.step"))
+        g = self.gains
+        if isinstance(g, str | bytes) or not hasattr(g, "__iter__"):
+            raise ConfigError(f"mirror.gains must be a list of numbers, got {g!r}")
+        gains = tuple(_real(v, f"mirror.gains[{i}]") for i, v in enumerate(g))
+        for i, v in enumerate(gains):
+            if v <= 0 or v == 1.0:
+                raise ConfigError(f"mirror.gains[{i}] must be > 0 and != 1, got {v}")
+        object.__setattr__(self, "gains", gains)
+        if not isinstance(self.keep_noise, bool):
+            raise ConfigError(f"mirror.keep_noise must be true or false, got {self.keep_noise!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "of": list(self.of),
+            "step": self.step,
+            "keep_noise": self.keep_noise,
+            "gains": list(self.gains),
+        }
+
+
 _SECTIONS: dict[str, type[_Section]] = {
     "noisy": NoisyConfig,
     "sparse": SparseConfig,
     "consistent": ConsistentConfig,
+    "mirror": MirrorConfig,
 }
 
 
 @dataclass(frozen=True)
 class GeneratorConfig:
-    """All three generators' settings: ``noisy``, ``sparse``, ``consistent``.
+    """All three generators' settings: ``noisy``, ``sparse``, ``consistent``, and ``mirror``
+    (which of the sparse / consistent counterfactuals are also reflected through the demo).
 
     ``from_dict`` is strict (unknown keys or bad types raise :class:`ConfigError` naming the
     key, e.g. ``sparse.effort_fractions[1]``); ``to_dict`` gives plain lists/floats/ints that
@@ -259,6 +337,14 @@ class GeneratorConfig:
     noisy: NoisyConfig = field(default_factory=NoisyConfig)
     sparse: SparseConfig = field(default_factory=SparseConfig)
     consistent: ConsistentConfig = field(default_factory=ConsistentConfig)
+    mirror: MirrorConfig = field(default_factory=MirrorConfig)
+
+    def count(self, kind: str) -> int:
+        """Nominal counterfactuals of ``kind`` per demonstration, the mirrors included."""
+        if kind == "scaled":
+            return len(self.mirror.gains)
+        base = int(getattr(self, kind).count)
+        return 2 * base if kind in self.mirror.of else base
 
     def __post_init__(self) -> None:
         for name, cls in _SECTIONS.items():

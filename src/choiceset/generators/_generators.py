@@ -20,7 +20,13 @@ from .._validation import as_rng
 from ..tasks._protocol import Demonstration, Rollouts, TaskModel
 from . import _common as C
 from ._basis import deformation_basis
-from ._config import ConsistentConfig, GeneratorConfig, NoisyConfig, SparseConfig
+from ._config import (
+    ConsistentConfig,
+    GeneratorConfig,
+    MirrorConfig,
+    NoisyConfig,
+    SparseConfig,
+)
 from ._consistent import _Consistent, total_change
 from ._sparse import solve_sparse, solve_sparse_budget, solve_sparse_budgets
 
@@ -652,6 +658,166 @@ def _consistent(
     )
 
 
+# -- mirrors: the other side of a sparse / consistent counterfactual ------------------------
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``[(start, stop), ...]`` the maximal runs of True in a ``(T,)`` mask."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def mirror_discrete(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The time mirror of the discrete counterfactual ``v`` of the demo inputs ``u`` (T, m).
+
+    Every maximal run ``[s, e)`` of steps where ``v`` differs from ``u`` is a timing change:
+    if ``v`` keeps the input held before a switch of ``u`` at ``s`` (a later switch), the
+    mirror makes that switch ``e - s`` steps earlier (``u[s]`` from ``s - (e - s)``); else, if
+    ``u`` switches at ``e`` (``v`` let go early), the mirror holds ``u[e - 1]`` for ``e - s``
+    steps past ``e``. Other runs are left as in ``u``. Every value is one ``u`` used.
+    """
+    T = u.shape[0]
+    out = u.copy()
+    diff = np.any(v != u, axis=1)
+    for s, e in _runs(diff):
+        d = e - s
+        if s > 0 and np.any(u[s] != u[s - 1]) and np.all(v[s:e] == u[s - 1]):
+            out[max(0, s - d) : s] = u[s]
+        elif e < T and np.any(u[e] != u[e - 1]):
+            out[e : min(T, e + d)] = u[e - 1]
+    return out
+
+
+def smooth_change(R: Any) -> np.ndarray:
+    """The smooth part of changes ``R`` ``(B, T, m)`` of a demonstration's inputs.
+
+    Per change r (one ``(T, m)`` block), ``S r = argmin_s ||r - s||^2 + lam ||D2 s||^2`` (D2
+    the second differences along time, every axis), with ``lam`` set by the discrepancy
+    principle: the removed part ``r - S r`` has the mean square ``sigma^2`` of the white noise
+    that :func:`input_noise_level` estimates from ``r`` itself (``lam = 0`` when r has none;
+    the fit is a straight line in time when all of r is at that level). No step count is
+    involved, so the smoother adapts to the control rate and to subsampling.
+    """
+    from scipy.optimize import brentq
+
+    from ._basis import difference_matrix
+
+    R = np.asarray(R, dtype=np.float64)
+    if R.ndim != 3:
+        raise ConfigError(f"changes must be (B, T, m), got shape {R.shape}")
+    B, T, m = R.shape
+    if T < 3 or B == 0:
+        return R.copy()
+    D = difference_matrix(T, 2, pad=False)
+    s, V = np.linalg.eigh(D.T @ D)
+    s = np.maximum(s, 0.0)
+    Cf = np.einsum("tk,btm->bkm", V, R)  # mode coefficients (B, T, m)
+    power = np.sum(Cf**2, axis=2)  # (B, T) per mode, summed over axes
+    out = np.empty_like(R)
+    n = T * m
+    for b in range(B):  # a handful of counterfactuals; each a scalar root finding
+        sigma2 = input_noise_level(R[b]) ** 2
+
+        def removed(log_lam: float, b: int = b, sigma2: float = sigma2) -> float:
+            g = np.exp(log_lam) * s
+            return float(np.sum((g / (1.0 + g)) ** 2 * power[b]) / n - sigma2)
+
+        if sigma2 <= 0:
+            lam = 0.0
+        elif removed(40.0) <= 0:
+            lam = float(np.exp(40.0))
+        elif removed(-40.0) >= 0:
+            lam = 0.0
+        else:
+            lam = float(np.exp(brentq(removed, -40.0, 40.0, xtol=1e-10)))
+        out[b] = V @ (Cf[b] / (1.0 + lam * s)[:, None])
+    return out
+
+
+def _keep_noise(
+    demo: Demonstration, model: TaskModel, U: np.ndarray, cols: dict[str, list[Any]], kind: str
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    """Counterfactuals ``U`` (B, T, m) with the demo's execution noise kept: ``u - S(u - U)``
+    (:func:`smooth_change`), in the input box. ``objective`` becomes ||xi - xi'||^2,
+    ``achieved`` the fraction of the demo's effort (sparse) or input change (consistent) the
+    row removes, ``certificate`` NaN (the Eq. 5/6 solution is no longer the row)."""
+    if U.shape[0] == 0 or model.discrete_inputs is not None:
+        return U, cols
+    u = C.make_feasible(model, demo.inputs[None])[0]
+    K = C.make_feasible(model, u[None] - smooth_change(u[None] - U))
+    X = model.rollout(K, demo.context)
+    if kind == "sparse":
+        ref, meas = float(np.sum(np.abs(u))), np.sum(np.abs(K), axis=(1, 2))
+    else:
+        ref, meas = float(total_change(u)), total_change(K)
+    out = {k: list(v) for k, v in cols.items()}
+    out["objective"] = list(np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2)))
+    out["achieved"] = list(1.0 - meas / ref) if ref > 0 else [float("nan")] * K.shape[0]
+    out["certificate"] = [float("nan")] * K.shape[0]
+    return K, out
+
+
+def _scaled(
+    demo: Demonstration, model: TaskModel, gains: Sequence[float], source: int
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    """The demonstration's intent done more or less strongly: ``u + (g - 1) S(u)`` for each
+    gain g (``S(u)`` the smooth part of the demo's inputs, :func:`smooth_change`; the demo's
+    own noise is kept), in the input box. Continuous interfaces only."""
+    if not gains or model.discrete_inputs is not None:
+        return _empty(model)
+    u = C.make_feasible(model, demo.inputs[None])[0]
+    Su = smooth_change(u[None])[0]
+    g = np.asarray(gains, dtype=np.float64)
+    K = C.make_feasible(model, u[None] + (g - 1.0)[:, None, None] * Su[None])
+    X = model.rollout(K, demo.context)
+    b = g.size
+    cols: dict[str, list[Any]] = {
+        "generator": ["scaled"] * b,
+        "param_name": ["gain"] * b,
+        "param": list(g),
+        "lam": [float("nan")] * b,
+        "objective": list(np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2))),
+        "source_demo": [source] * b,
+        "achieved": list(g),
+        "certificate": [float("nan")] * b,
+    }
+    return K, cols
+
+
+def _mirror(
+    demo: Demonstration,
+    model: TaskModel,
+    U: np.ndarray,
+    cols: dict[str, list[Any]],
+    cfg: MirrorConfig,
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    """The mirrors of counterfactual inputs ``U`` (B, T, m) through the demo (see
+    :class:`MirrorConfig`); mirrors equal to the demonstration are dropped."""
+    if U.shape[0] == 0:
+        return U, C.empty_columns()
+    u = C.make_feasible(model, demo.inputs[None])[0]
+    if model.discrete_inputs is not None:
+        M = np.stack([mirror_discrete(u, v) for v in U])
+    else:
+        M = C.make_feasible(model, u[None] + cfg.step * (u[None] - U))
+    keep = np.flatnonzero(np.any(M != u[None], axis=(1, 2)))
+    M = M[keep]
+    X = model.rollout(M, demo.context) if keep.size else np.zeros((0,))
+    dist = np.sum((np.asarray(X) - demo.states[None]) ** 2, axis=(1, 2)) if keep.size else []
+    b = int(keep.size)
+    out: dict[str, list[Any]] = {
+        "generator": [cols["generator"][i] for i in keep],
+        "param_name": ["mirror_" + str(cols["param_name"][i]) for i in keep],
+        "param": [cols["param"][i] for i in keep],
+        "lam": [float("nan")] * b,
+        "objective": list(dist),
+        "source_demo": [cols["source_demo"][i] for i in keep],
+        "achieved": [-float(cols["achieved"][i]) for i in keep],
+        "certificate": [float("nan")] * b,
+    }
+    return M.reshape(b, *U.shape[1:]), out
+
+
 # -- public functions -----------------------------------------------------------------------
 
 
@@ -752,6 +918,18 @@ def generate_counterfactuals(
             U, c = _sparse(demo, model, cfg.sparse, src)
         else:
             U, c = _consistent(demo, model, cfg.consistent, src)
+        if k != "noisy" and cfg.mirror.keep_noise:
+            U, c = _keep_noise(demo, model, U, c, k)
+        parts_u.append(U)
+        for key in cols:
+            cols[key].extend(c[key])
+        if k in cfg.mirror.of:
+            M, cm = _mirror(demo, model, U, c, cfg.mirror)
+            parts_u.append(M)
+            for key in cols:
+                cols[key].extend(cm[key])
+    if cfg.mirror.gains and "sparse" in kinds:
+        U, c = _scaled(demo, model, cfg.mirror.gains, src)
         parts_u.append(U)
         for key in cols:
             cols[key].extend(c[key])
@@ -768,6 +946,8 @@ __all__ = [
     "generate_counterfactuals",
     "hold_segments",
     "input_noise_level",
+    "mirror_discrete",
     "noisy_deformations",
+    "smooth_change",
     "sparse_inputs",
 ]

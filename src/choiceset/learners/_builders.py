@@ -43,7 +43,7 @@ from ._alternatives import (
     _Clock,
     call_alternatives,
 )
-from ._config import OURS_KINDS, LearnerConfig
+from ._config import NOISE_DEFORMATIONS, OURS_KINDS, LearnerConfig
 
 
 @dataclass(frozen=True)
@@ -165,6 +165,18 @@ def resolve_generator_config(config: LearnerConfig) -> Any:
     return GeneratorConfig.from_dict(dict(g))
 
 
+def resolve_noise_deformations(config: LearnerConfig) -> Any:
+    """The :class:`~choiceset.generators.NoisyConfig` of the Noise learner."""
+    from ..generators import NoisyConfig
+
+    nd = config.noise_deformations
+    if nd is None:
+        return NoisyConfig.from_dict(NOISE_DEFORMATIONS)
+    if isinstance(nd, NoisyConfig):
+        return nd
+    return NoisyConfig.from_dict(dict(nd))
+
+
 def ours_alternatives(
     demo: Demonstration, model: TaskModel, rng: Any, config: LearnerConfig, source: int = 0
 ) -> Rollouts:
@@ -187,14 +199,15 @@ def noise_alternatives(
 ) -> Rollouts:
     """Exactly ``size`` noisy deformations of one demonstration (the Noise / D-REX-like set).
 
-    Whole batches of the generator config's noisy deformations (every deformation size) are
+    Whole batches of the Noise learner's deformations (``config.noise_deformations``, see
+    :func:`resolve_noise_deformations`) (every deformation size) are
     drawn from independent child streams of ``rng`` until at least ``size`` are collected; if
     that overshoots, ``size`` of them are kept uniformly at random (so no deformation size is
     favoured).
     """
-    from ..generators import generate_counterfactuals
+    from ..generators import GeneratorConfig, generate_counterfactuals
 
-    gen = resolve_generator_config(config)
+    gen = GeneratorConfig(noisy=resolve_noise_deformations(config))
     rng = as_rng(rng)
     n_batches = -(-int(size) // max(1, gen.noisy.count))
     batches = []
@@ -274,7 +287,7 @@ def ours_count(config: LearnerConfig) -> int:
     """Counterfactuals of full Algorithm 1 per demonstration: the sum of the three generators'
     counts (independent of the ``ours_kinds`` ablation, so Noise's default size is too)."""
     gen = resolve_generator_config(config)
-    return int(sum(getattr(gen, kind).count for kind in OURS_KINDS))
+    return int(sum(gen.count(kind) for kind in (*OURS_KINDS, "scaled")))
 
 
 def noise_size_for(config: LearnerConfig) -> int:

@@ -13,6 +13,16 @@ from .._errors import ConfigError
 #: Counterfactual kinds of Algorithm 1 (the generator names of ``choiceset.generators``).
 OURS_KINDS: tuple[str, ...] = ("noisy", "sparse", "consistent")
 
+#: The Noise learner's default deformations (``LearnerConfig.noise_deformations``), as the
+#: mapping form of a :class:`~choiceset.generators.NoisyConfig`: smooth (order 3) deformations
+#: of 0.25, 0.5 and 1 times the RMS of the demonstration's inputs.
+NOISE_DEFORMATIONS: dict[str, Any] = {
+    "scales": [0.25, 0.5, 1.0],
+    "samples": 5,
+    "order": 3,
+    "reference": "rms",
+}
+
 
 def _opt_size(value: Any, name: str) -> int | None:
     if value is None:
@@ -87,7 +97,16 @@ class LearnerConfig:
             (noisy + sparse + consistent counts of the same generator config: 15 + 4 + 4 = 23
             with the generators' defaults), so Noise and Ours differ in *which* alternatives
             they consider, not in how many.
-        generators: the counterfactual generator config used by Ours and Noise: a
+        noise_deformations: the deformations of the Noise learner (the paper's D-REX-like
+            baseline, "an instance of our formalism where the only counterfactuals are noisy
+            deformations" xi' = xi + A sigma with A the smooth deformation shape), as a
+            :class:`~choiceset.generators.NoisyConfig`, its mapping form, or ``None`` for
+            :data:`NOISE_DEFORMATIONS`: smooth (``order = 3``, the minimum-jerk shape of
+            trajectory deformations) input deformations sized as fractions 0.25, 0.5 and 1
+            of the RMS of the demonstration's own inputs (``reference = "rms"``). Independent
+            of the generator config of Ours (``generators``). On a discrete interface the
+            noisy generator's timing slips are used (``order`` does not apply).
+        generators: the counterfactual generator config used by Ours: a
             :class:`~choiceset.generators.GeneratorConfig`, its ``to_dict()`` form, or ``None``
             for the generators' documented defaults (validated when first used).
         ours_kinds: which counterfactual generators Ours uses (an ablation knob), a non-empty
@@ -107,6 +126,7 @@ class LearnerConfig:
     birl_size: int | None = None
     birl_fallback_size: int = 256
     noise_size: int | None = None
+    noise_deformations: Any = None
     generators: Any = None
     ours_kinds: tuple[str, ...] = OURS_KINDS
     include_demo: bool = True
@@ -123,6 +143,13 @@ class LearnerConfig:
                     f"value ({len(self.inclusion)}) with a positive sum, got {list(wts)}"
                 )
             object.__setattr__(self, "inclusion_weights", wts)
+        if self.noise_deformations is not None and not (
+            isinstance(self.noise_deformations, dict) or hasattr(self.noise_deformations, "to_dict")
+        ):
+            raise ConfigError(
+                "learner config 'noise_deformations' must be a NoisyConfig, a mapping or None, "
+                f"got {type(self.noise_deformations).__name__}"
+            )
         if self.generators is not None and not (
             isinstance(self.generators, dict) or hasattr(self.generators, "to_dict")
         ):
@@ -164,6 +191,10 @@ class LearnerConfig:
             from ..generators import GeneratorConfig
 
             data["generators"] = GeneratorConfig.from_dict(data["generators"])
+        if isinstance(data.get("noise_deformations"), dict):
+            from ..generators import NoisyConfig
+
+            data["noise_deformations"] = NoisyConfig.from_dict(data["noise_deformations"])
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
@@ -177,4 +208,9 @@ class LearnerConfig:
             out["inclusion_weights"] = list(self.inclusion_weights)
         g = self.generators
         out["generators"] = g.to_dict() if hasattr(g, "to_dict") else (dict(g) if g else None)
+        nd = self.noise_deformations
+        if nd is None:
+            del out["noise_deformations"]  # TOML has no null: omitted means the default
+        else:
+            out["noise_deformations"] = nd.to_dict() if hasattr(nd, "to_dict") else dict(nd)
         return out

@@ -1,0 +1,141 @@
+"""What each demonstration's choice set tells the robot, with the truth permuted.
+
+For each task and EVERY truth, demonstrations are drawn (the task's own simulated person at
+rationality ``--beta``) and each learner's set is built per demonstration with the public
+builders. Per demonstration, its log-likelihood over the hypotheses at ``--beta`` is
+``l_h = beta theta_h . Phi(xi) - log sum_{xi' in set} exp(beta theta_h . Phi(xi'))``; the
+script reports, averaged over demonstrations and truths:
+
+- ``range``: median of max_h l_h - min_h l_h (nats): how informative one demo is at all;
+- ``mono_up`` / ``mono_down``: share of demos whose likelihood is non-decreasing /
+  non-increasing in the hypothesis index (Lavaworld: in the lava weight), i.e. one-sided;
+- ``map_demo``: share of demos whose own likelihood peaks at the truth;
+- ``beat_above`` / ``beat_below``: share of alternatives that beat the demonstration under
+  some hypothesis above / below the truth (index order) but not under the truth itself.
+
+Run::
+
+    PYTHONPATH=src python benchmarks/bench_evidence.py --tasks lavaworld-v0 cartpole-v0
+
+Results go to ``benchmarks/results/evidence.json`` (or ``--out``).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.special import logsumexp  # noqa: E402
+
+from choiceset import learners, tasks  # noqa: E402
+from choiceset.tasks import Demonstration  # noqa: E402
+
+TRUTHS: dict[str, tuple[str, tuple[Any, ...]]] = {
+    "lavaworld-v0": ("true_lava_weight", (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)),
+    "lavaworld-intended-v0": ("true_lava_weight", (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)),
+    "cartpole-v0": ("true_hypothesis", (0, 1, 2, 3)),
+    "cartpole-intended-v0": ("true_hypothesis", (0, 1, 2, 3)),
+}
+
+#: (row name, builder, learner config) compared side by side.
+SETS: tuple[tuple[str, str, dict[str, Any] | None], ...] = (
+    ("ours", "ours", None),
+    ("ours-paper", "ours", {"generators": {"mirror": {"of": [], "keep_noise": False}}}),
+    ("ours-keep", "ours", {"generators": {"mirror": {"of": [], "keep_noise": True}}}),
+    ("ours-mirror", "ours", {"generators": {"mirror": {"keep_noise": True}}}),
+    ("noise", "noise", None),
+    (
+        "noise-white",
+        "noise",
+        {"noise_deformations": {"scales": [4.0, 8.0, 16.0], "order": 0, "reference": "noise"}},
+    ),
+)
+
+
+def _demos(task: Any, n: int, beta: float, rng: np.random.Generator) -> list[Demonstration]:
+    ctx = task.sample_contexts(n, rng)
+    out = []
+    for c in ctx:
+        u = np.asarray(task.human.demonstrate(c, beta, rng), dtype=np.float64)
+        x = task.model.rollout(u[None], c)[0]
+        out.append(Demonstration(c, u, x))
+    return out
+
+
+def _scores(cs: Any, theta: np.ndarray, beta: float, true: int) -> dict[str, float]:
+    F, off = cs.features, cs.offsets
+    ranges, up, down, hit, above, below = [], [], [], [], [], []
+    for g in range(len(off) - 1):
+        S = F[off[g] : off[g + 1]]  # first row: the demonstration
+        r = beta * S @ theta.T  # (n, H)
+        ll = r[0] - logsumexp(r, axis=0)
+        ranges.append(float(ll.max() - ll.min()))
+        d = np.diff(ll)
+        up.append(float(np.all(d >= -1e-12)))
+        down.append(float(np.all(d <= 1e-12)))
+        hit.append(float(int(np.argmax(ll)) == true))
+        alt = r[1:] > r[0][None] + 1e-12  # (n-1, H): the alternative beats the demo
+        ok = ~alt[:, true]
+        H = theta.shape[0]
+        if alt.shape[0]:
+            above.append(float(np.mean(ok & alt[:, true + 1 :].any(axis=1))) if true < H - 1 else 0)
+            below.append(float(np.mean(ok & alt[:, :true].any(axis=1))) if true > 0 else 0)
+    return {
+        "range": float(np.median(ranges)),
+        "mono_up": float(np.mean(up)),
+        "mono_down": float(np.mean(down)),
+        "map_demo": float(np.mean(hit)),
+        "beat_above": float(np.mean(above)) if above else 0.0,
+        "beat_below": float(np.mean(below)) if below else 0.0,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tasks", nargs="+", default=["lavaworld-v0", "cartpole-v0"])
+    ap.add_argument("--n-demos", type=int, default=10)
+    ap.add_argument("--beta", type=float, default=2.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    res: dict[str, Any] = {"beta": a.beta, "n_demos": a.n_demos, "seed": a.seed, "tasks": {}}
+    for tid in a.tasks:
+        key, values = TRUTHS[tid]
+        per: dict[str, dict[str, dict[str, float]]] = {}
+        for v in values:
+            task = tasks.make(tid, **{key: v})
+            rng = np.random.default_rng([a.seed, 7])
+            demos = _demos(task, a.n_demos, a.beta, rng)
+            theta = np.asarray(task.model.hypotheses, dtype=np.float64)
+            for name, builder, cfg in SETS:
+                lc = learners.LearnerConfig.from_dict(cfg)
+                build = getattr(learners, f"build_{builder}")
+                cs, _ = build(demos, task.model, np.random.default_rng([a.seed, 11]), lc)
+                per.setdefault(name, {})[str(v)] = _scores(cs, theta, a.beta, task.true_index)
+        avg = {
+            name: {
+                s: float(np.mean([t[s] for t in rows.values()])) for s in next(iter(rows.values()))
+            }
+            for name, rows in per.items()
+        }
+        res["tasks"][tid] = {"per_truth": per, "averaged": avg}
+        print(f"## {tid} (beta {a.beta}, averaged over truths)")
+        print(f"{'set':<12}" + "".join(f"{s:>11}" for s in next(iter(avg.values()))))
+        for name, sc in avg.items():
+            print(f"{name:<12}" + "".join(f"{x:11.3g}" for x in sc.values()))
+    path = Path(a.out or Path(__file__).parent / "results" / "evidence.json")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(res, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
