@@ -50,7 +50,7 @@ SETS: tuple[tuple[str, str, dict[str, Any] | None], ...] = (
     ("ours", "ours", None),
     ("ours-paper", "ours", {"generators": {"mirror": {"of": [], "keep_noise": False}}}),
     ("ours-keep", "ours", {"generators": {"mirror": {"of": [], "keep_noise": True}}}),
-    ("ours-mirror", "ours", {"generators": {"mirror": {"keep_noise": True}}}),
+    ("ours-mirror", "ours", {"generators": {"mirror": {"of": ["sparse", "consistent"]}}}),
     ("noise", "noise", None),
     (
         "noise-white",

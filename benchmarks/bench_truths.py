@@ -22,7 +22,8 @@ Run::
     PYTHONPATH=src python benchmarks/bench_truths.py --tasks lavaworld-v0 \
         lavaworld-intended-v0 cartpole-v0 cartpole-intended-v0 --reps 4 --betas 0.5 1 2 5
 
-Results go to ``benchmarks/results/truths-<design>.json`` (or ``--out``).
+Results go to ``benchmarks/results/truths-<design>.json`` (or ``--out``);
+``--summarise FILE ...`` prints the ablation table of docs/generators.md from such files.
 BLAS threads are pinned to 1 unless already set (as in the other benchmarks).
 """
 
@@ -158,6 +159,26 @@ def _table(task: str, out: dict[str, Any], names: list[str], betas: list[float])
     return "\n".join(lines)
 
 
+def summarise(paths: list[str], learner: str = "ours") -> str:
+    """Markdown: one row per (design, task), ``learner``'s truth-averaged belief / log belief
+    / MAP hit rate at every beta of the result files ``paths`` (``truths-<design>.json``)."""
+    out = []
+    for p in paths:
+        res = json.loads(Path(p).read_text())
+        betas = res["betas"]
+        if not out:
+            out.append("| design | task | " + " | ".join(f"beta {b:g}" for b in betas) + " |")
+            out.append("|---" * (2 + len(betas)) + "|")
+        for task, t in sorted(res["tasks"].items(), key=lambda kv: (kv[0][:4] != "lava", kv[0])):
+            cells = []
+            for b in betas:
+                c = t["averaged"][f"{learner}@{b:g}"]
+                cells.append(f"{c['belief']:.2f} / {c['logb']:.2f} / {c['map']:.2f}")
+            label = Path(p).stem.removeprefix("truths-")  # the file names the design
+            out.append(f"| {label} | {task} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tasks", nargs="+", default=["lavaworld-v0", "lavaworld-intended-v0"])
@@ -168,7 +189,15 @@ def main() -> None:
     ap.add_argument("--design", default="default", choices=sorted(DESIGNS))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None)
+    ap.add_argument(
+        "--summarise", nargs="+", default=None, help="result files: print the ablation table"
+    )
     a = ap.parse_args()
+    if a.summarise:
+        for name in a.learners:
+            print(f"{name}: truth-averaged belief / log belief / MAP hit rate")
+            print(summarise(a.summarise, name))
+        return
     results: dict[str, Any] = {
         "design": a.design,
         "learner_config": DESIGNS[a.design],

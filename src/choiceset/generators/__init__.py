@@ -9,7 +9,10 @@ are *similar to* or *simpler than* them (paper, "Generating the Choice Set"):
   by default never more input than the person gave at any step;
 - :func:`consistent_inputs`: Eq. 6, similar trajectories from inputs that change less, by
   default solved causally (no change of course earlier than the person's);
-- :func:`generate_counterfactuals`: any combination, one Rollouts batch with provenance meta.
+- :func:`generate_counterfactuals`: any combination, one Rollouts batch with provenance meta;
+  by default the sparse and consistent rows keep the person's own execution noise
+  (:class:`MirrorConfig` ``keep_noise``, :func:`smooth_change`), and optional mirrors /
+  scaled intents give two-sided alternatives (``docs/generators.md``, "The truth permuted").
 
 Generators take only ``(demo, model, ...)``: a :class:`~choiceset.tasks.Demonstration` and the
 robot's :class:`~choiceset.tasks.TaskModel`, never the simulated human. Transfer parameters are

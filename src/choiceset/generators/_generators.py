@@ -897,6 +897,11 @@ def generate_counterfactuals(
 
     The demonstration itself is not included (Algorithm 1 adds D to the choice set). Features
     are computed once for the whole batch. ``rng`` is used by the noisy generator only.
+    ``config.mirror`` (:class:`MirrorConfig`) shapes the sparse / consistent rows: by default
+    they keep the demonstration's execution noise (``keep_noise``); each kind in
+    ``mirror.of`` is followed by its mirrors through the demo (``param_name`` prefixed
+    ``mirror_``, same ``generator`` label; mirrors equal to the demo are dropped), and
+    ``mirror.gains`` adds ``"scaled"`` rows after the others when ``"sparse"`` is requested.
     """
     demo = C.check_demo(demo, model)
     cfg = _check_cfg(config, GeneratorConfig, "config")

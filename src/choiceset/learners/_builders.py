@@ -418,7 +418,8 @@ def build_ours(
 def build_noise(
     demos: Sequence[Demonstration], model: TaskModel, rng: Any, config: LearnerConfig
 ) -> tuple[ChoiceSets, ChoiceSetInfo]:
-    """Noise (D-REX-like, no ranking): each demo with noisy deformations only."""
+    """Noise (D-REX-like, no ranking): each demo with noisy deformations only, the smooth
+    deformations of ``config.noise_deformations`` sized from the demo (docs/learners.md)."""
     return build_from("noise", noise_fn, demos, model, rng, config)
 
 
