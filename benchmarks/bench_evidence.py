@@ -52,6 +52,7 @@ SETS: tuple[tuple[str, str, dict[str, Any] | None], ...] = (
     ("ours-keep", "ours", {"generators": {"mirror": {"of": [], "keep_noise": True}}}),
     ("ours-mirror", "ours", {"generators": {"mirror": {"of": ["sparse", "consistent"]}}}),
     ("noise", "noise", None),
+    ("ideal", "ideal", None),
     (
         "noise-white",
         "noise",
@@ -117,8 +118,12 @@ def main() -> None:
             theta = np.asarray(task.model.hypotheses, dtype=np.float64)
             for name, builder, cfg in SETS:
                 lc = learners.LearnerConfig.from_dict(cfg)
-                build = getattr(learners, f"build_{builder}")
-                cs, _ = build(demos, task.model, np.random.default_rng([a.seed, 11]), lc)
+                rng_b = np.random.default_rng([a.seed, 11])
+                if builder == "ideal":  # the only builder handed the simulated person
+                    cs, _ = learners.build_ideal(demos, task.model, task.human, rng_b, lc)
+                else:
+                    build = getattr(learners, f"build_{builder}")
+                    cs, _ = build(demos, task.model, rng_b, lc)
                 per.setdefault(name, {})[str(v)] = _scores(cs, theta, a.beta, task.true_index)
         avg = {
             name: {
