@@ -9,7 +9,10 @@ are *similar to* or *simpler than* them (paper, "Generating the Choice Set"):
   by default never more input than the person gave at any step;
 - :func:`consistent_inputs`: Eq. 6, similar trajectories from inputs that change less, by
   default solved causally (no change of course earlier than the person's);
-- :func:`generate_counterfactuals`: any combination, one Rollouts batch with provenance meta.
+- :func:`generate_counterfactuals`: any combination, one Rollouts batch with provenance meta;
+  by default the sparse and consistent rows keep the person's own execution noise
+  (:class:`MirrorConfig` ``keep_noise``, :func:`smooth_change`), and optional mirrors /
+  scaled intents give two-sided alternatives (``docs/generators.md``, "The truth permuted").
 
 Generators take only ``(demo, model, ...)``: a :class:`~choiceset.tasks.Demonstration` and the
 robot's :class:`~choiceset.tasks.TaskModel`, never the simulated human. Transfer parameters are
@@ -18,7 +21,7 @@ serve every task. See ``docs/generators.md``.
 """
 
 from ._basis import deformation_basis
-from ._config import ConsistentConfig, GeneratorConfig, NoisyConfig, SparseConfig
+from ._config import ConsistentConfig, GeneratorConfig, MirrorConfig, NoisyConfig, SparseConfig
 from ._consistent import solve_consistent
 from ._generators import (
     DISCRETE_LOG_LAMBDAS,
@@ -30,7 +33,9 @@ from ._generators import (
     generate_counterfactuals,
     hold_segments,
     input_noise_level,
+    mirror_discrete,
     noisy_deformations,
+    smooth_change,
     sparse_inputs,
 )
 from ._sparse import solve_sparse, solve_sparse_budgets
@@ -41,6 +46,7 @@ __all__ = [
     "SLIPS_PER_SCALE",
     "ConsistentConfig",
     "GeneratorConfig",
+    "MirrorConfig",
     "NoisyConfig",
     "SparseConfig",
     "causal_filter_matrix",
@@ -50,7 +56,9 @@ __all__ = [
     "generate_counterfactuals",
     "hold_segments",
     "input_noise_level",
+    "mirror_discrete",
     "noisy_deformations",
+    "smooth_change",
     "solve_consistent",
     "solve_sparse",
     "solve_sparse_budgets",
