@@ -2,7 +2,7 @@
 vs the paper's MH, against a brute-force quadrature.
 
 The posteriors are the full-spec study's (``paper-full.toml``): for each task and participant
-the demonstrations of :func:`choiceset.experiments._study.participant_session` and each
+the demonstrations of :func:`choiceset.experiments.kinds.study._study.participant_session` and each
 learner's choice sets from :func:`choiceset.learners._continuous.build_choice_sets`, exactly
 as the study cell builds them (theta on the unit sphere, k = 3 for the arm tasks, 2 for
 Lavaworld, beta = the study's learner rationality). Per posterior:
@@ -45,7 +45,7 @@ import numpy as np  # noqa: E402
 
 import choiceset as cs  # noqa: E402
 from choiceset.experiments import load_spec  # noqa: E402
-from choiceset.experiments._study import (  # noqa: E402
+from choiceset.experiments.kinds.study._study import (  # noqa: E402
     _keyed,
     expand_study_cells,
     participant_session,

@@ -27,7 +27,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from choiceset.experiments import execute_cell, load_spec  # noqa: E402
-from choiceset.experiments._study import available_studies, expand_study_cells  # noqa: E402
+from choiceset.experiments.kinds.study._study import available_studies, expand_study_cells  # noqa: E402
 
 
 def main() -> None:

@@ -343,7 +343,8 @@ def test_manifest_reports_resolved_hyperparameters():
     assert hp["generators"] == [GeneratorConfig().to_dict()]  # the spec's empty table
     assert hp["learner_config"] == LearnerConfig().to_dict()
     config["experiment"]["kind"] = "synthetic"  # other cell kinds define their own configs
-    assert resolved_hyperparameters(config, skipped=set()) == {}
+    sim_only = {k: v for k, v in config.items() if k not in ("studies", "sampler_options")}
+    assert resolved_hyperparameters(sim_only, skipped=set()) == {}
 
 
 def test_a_task_can_have_its_own_repetitions(tmp_path):

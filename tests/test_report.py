@@ -15,6 +15,7 @@ from scipy import stats
 from choiceset import ConfigError
 from choiceset.cli import main
 from choiceset.experiments import (
+    CLAIMS,
     build_report,
     compute_claims,
     load_spec,
@@ -22,7 +23,6 @@ from choiceset.experiments import (
     run_experiment,
     theory_claims,
 )
-from choiceset.experiments._claims import CLAIMS
 
 PLUGIN = str(Path(__file__).with_name("_experiments_plugin.py"))
 N_REPS = 8

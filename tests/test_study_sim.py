@@ -20,14 +20,14 @@ from choiceset.experiments import (
     load_spec,
     loads_spec,
     run_experiment,
+    split_rows,
     study_summary,
 )
-from choiceset.experiments._study import (
+from choiceset.experiments.kinds.study._study import (
     _keyed,
     accepts_participant,
     expand_study_cells,
     participant_session,
-    split_study_rows,
     study_cell,
 )
 from choiceset.learners import get_learner, learn_continuous
@@ -243,7 +243,8 @@ def test_mixed_spec_runs_studies_beside_simulations(tmp_path):
     spec = loads_spec(text)
     res = run_experiment(spec, jobs=1, progress=False)
     assert res.cells_total == 1 + 2
-    sim, study = split_study_rows(res.table)
+    parts = split_rows(res.table)
+    sim, study = parts["simulation"], parts["study"]
     assert set(sim["method"]) == {"ours", "noise"} and "error" not in sim
     assert len(study) == 2 * 2 * 2 and "belief_true" not in study
     claims = compute_claims(res.table)
@@ -334,7 +335,7 @@ def test_learn_bad_inputs_print_one_line_and_exit_2(lava_file, tmp_path, capsys)
 
 
 def test_regret_plans_use_a_batched_planner_when_the_model_has_one():
-    from choiceset.experiments._study import planned_features
+    from choiceset.experiments.kinds.study._study import planned_features
 
     model = make("lavaworld-intended-v0").model
     calls = []

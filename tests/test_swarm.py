@@ -185,7 +185,7 @@ def test_draw_hook_and_report_section(task, tmp_path):
     import matplotlib.pyplot as plt
     import pandas as pd
 
-    from choiceset.experiments._compare import compared_section, compared_trajectories
+    from choiceset.experiments.kinds.simulation import compared_section, compared_trajectories
 
     model, ctx, trajs = compared_trajectories(
         "swarm-v0", task_params={"horizon": 12}, n_demos=2, rationality=1.0

@@ -229,13 +229,14 @@ def _print_learner_summary(console: Console, table: object) -> None:
     import pandas as pd
     from rich.table import Table
 
-    from ..experiments import METHODS
-    from ..experiments._study import split_study_rows
+    from ..experiments import METHODS, split_rows
 
     if not isinstance(table, pd.DataFrame) or table.empty:
         return
-    sim, study = split_study_rows(table)
-    _print_study_summary(console, study)
+    parts = split_rows(table)
+    if "study" in parts:
+        _print_study_summary(console, parts["study"])
+    sim = parts.get("simulation", table.iloc[0:0])
     if sim.empty or "belief_true" not in sim:
         return
     sub = sim[sim["rationality"] > 0]
@@ -301,26 +302,19 @@ def spec_show(
 
 def _defaults_comment(spec: object) -> str:
     """The resolved hyperparameters as TOML comments (what the empty tables resolve to)."""
-    from ..experiments import ExperimentSpec, dumps_toml
-    from ..experiments._engine import available_tasks, resolved_hyperparameters
+    from ..experiments import ExperimentSpec, dumps_toml, spec_defaults
 
     assert isinstance(spec, ExperimentSpec)
-    _, skipped = available_tasks(spec)
-    hp = resolved_hyperparameters(spec.to_dict(), {t for t, _ in skipped})
-    if not hp:
+    body: dict[str, Any] = _drop_none(spec_defaults(spec))
+    body = {k: v for k, v in body.items() if v not in ({}, [])}
+    if not body:
         return ""
-    clean: dict[str, Any] = _drop_none(hp)
     lines = [
         "",
         "# Defaults in effect (every value the cells use; None-valued settings are omitted:",
         "# they are computed per task, see docs/learners.md). Copy a key into its table above",
         "# to change it.",
     ]
-    body = {
-        "tasks": [{"id": t["id"], "params": t["params"]} for t in clean["tasks"]],
-        "generators": clean["generators"],
-        "learner_config": clean["learner_config"],
-    }
     text = dumps_toml(body)
     lines += [f"# {line}".rstrip() for line in text.splitlines()]
     return "\n".join(lines) + "\n"

@@ -25,7 +25,7 @@ def _import(plugins: list[str] | None) -> None:
 
 def tasks(plugin: list[str] | None = _PLUGIN) -> None:
     """List the registered tasks, the extra each needs and whether it can run here."""
-    from ..experiments._spec import task_unavailable
+    from ..experiments._checks import task_unavailable
     from ..tasks import registered
 
     _import(plugin)

@@ -7,7 +7,13 @@ Typical use::
     result = run_experiment(load_spec("paper-quick"), jobs=2)
     build_report(result.folder, "report")
 
-See ``docs/experiments.md`` for the spec format, the store layout and its guarantees.
+The engine's core (``_spec``, ``_cells``, ``_engine``, ``_store``, ``_claims``, ``_report``,
+``_kinds``) knows kinds of work only through the protocol of ``_kinds``; the built-in kinds
+(``kinds.simulation``, ``kinds.study``, ``kinds.theory``) register themselves when this package
+is imported, and a plugin registers its own with :func:`register_kind`.
+
+See ``docs/experiments.md`` for the spec format, the store layout, its guarantees and how to
+write a kind of work.
 """
 
 from ._cells import (
@@ -16,19 +22,34 @@ from ._cells import (
     cell_key,
     cell_kinds,
     execute_cell,
-    expand_cells,
     register_cell_kind,
 )
-from ._claims import CLAIMS, Claim, compute_claims, paired_stats, theory_claims
-from ._engine import ENGINES, RunResult, available_tasks, default_jobs, run_experiment
-from ._report import build_report, summary_table
-from ._reproduce import ReproduceResult, reproduce, run_theory
+from ._claims import compute_claims, paired_stats
+from ._engine import (
+    ENGINES,
+    RunResult,
+    available_tasks,
+    default_jobs,
+    run_experiment,
+    spec_cells,
+    spec_defaults,
+)
+from ._kinds import (
+    Kind,
+    ReportContext,
+    SpecContext,
+    get_kind,
+    register_kind,
+    split_rows,
+    unregister_kind,
+)
+from ._kinds import kinds as registered_kinds
+from ._report import build_report
+from ._reproduce import ReproduceResult, reproduce
 from ._spec import (
     METHODS,
     SHIPPED_SPECS,
     ExperimentSpec,
-    TaskEntry,
-    TheoryConfig,
     dumps_toml,
     load_spec,
     loads_spec,
@@ -37,7 +58,9 @@ from ._spec import (
     shipped_spec_text,
 )
 from ._store import ResultsStore, StoreError, fingerprint
-from ._study import STUDY_CLAIMS, StudyEntry, study_claims, study_summary
+from .kinds.simulation import CLAIMS, Claim, TaskEntry, expand_cells, summary_table
+from .kinds.study import STUDY_CLAIMS, StudyEntry, study_claims, study_summary
+from .kinds.theory import TheoryConfig, run_theory, theory_claims
 
 __all__ = [
     "CLAIMS",
@@ -48,9 +71,12 @@ __all__ = [
     "STUDY_CLAIMS",
     "Claim",
     "ExperimentSpec",
+    "Kind",
+    "ReportContext",
     "ReproduceResult",
     "ResultsStore",
     "RunResult",
+    "SpecContext",
     "StoreError",
     "StudyEntry",
     "TaskEntry",
@@ -66,18 +92,25 @@ __all__ = [
     "execute_cell",
     "expand_cells",
     "fingerprint",
+    "get_kind",
     "load_spec",
     "loads_spec",
     "paired_stats",
     "rationality_grid",
     "register_cell_kind",
+    "register_kind",
+    "registered_kinds",
     "reproduce",
     "resolve_task_id",
     "run_experiment",
     "run_theory",
     "shipped_spec_text",
+    "spec_cells",
+    "spec_defaults",
+    "split_rows",
     "study_claims",
     "study_summary",
     "summary_table",
     "theory_claims",
+    "unregister_kind",
 ]

@@ -1,14 +1,18 @@
-"""Cells: the unit of work of a sweep, their content keys, and the cell-kind registry (private).
+"""Cells: the unit of work of a sweep, their content keys, the cell-function registry and
+plugin import (private).
 
-A cell is a JSON-serialisable dict (task, task params, generator setting, learner config,
-learners, rationality grid, number of demos, seed, repetition, cell kind and results-schema
-version). Its key is the sha256 of its canonical JSON, so the same cell has the same key on
-every machine, and a cell's rows are a pure function of the cell.
+A cell is a JSON-serialisable dict made by a kind of work (``_kinds``): at least its cell
+kind (``"kind"``), the results-schema version (``"schema"``), a ``"task"`` and a
+``"repetition"``; the simulation's cells also hold the task params, generator setting, learner
+config, learners, rationality grid, number of demos and seed. Its key is the sha256 of its
+canonical JSON, so the same cell has the same key on every machine, and a cell's rows are a
+pure function of the cell.
 
-A *cell kind* maps a cell to ``(rows, timings)``. The built-in kind ``"repetition"`` calls
-:func:`choiceset.learners.run_repetition`. Other kinds (synthetic ones in tests, new
-experiment types) are registered with :func:`register_cell_kind`, typically from a plugin
-module named in the spec (``[experiment] plugins``) or in ``$CHOICESET_PLUGINS``.
+A *cell kind* maps a cell to ``(rows, timings)``. The built-in ones (``"repetition"``, which
+calls :func:`choiceset.learners.run_repetition`, and ``"study"``) are registered by their kinds
+of work; others (synthetic ones in tests, new experiment types) with :func:`register_cell_kind`,
+typically from a plugin module named in the spec (``[experiment] plugins``) or in
+``$CHOICESET_PLUGINS``.
 """
 
 from __future__ import annotations
@@ -101,49 +105,14 @@ def cell_key(cell: dict[str, Any]) -> str:
     return hashlib.sha256(canonical_json(cell).encode("utf-8")).hexdigest()
 
 
-def expand_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[str, Any]]:
-    """All cells of a spec: tasks x generator settings x repetitions, in a fixed order.
-
-    Args:
-        spec: an :class:`~choiceset.experiments.ExperimentSpec`.
-        tasks: only these task ids (default: every task entry of the spec).
-
-    Every cell uses the experiment seed and its repetition index; cells of different
-    generator settings share seeds (common random numbers for paired comparisons).
-    """
-    cells = []
-    for entry in spec.tasks:
-        if tasks is not None and entry.id not in tasks:
-            continue
-        reps = getattr(entry, "repetitions", None) or spec.repetitions
-        for gen in spec.generators:
-            for rep in range(reps):
-                cells.append(
-                    {
-                        "schema": SCHEMA_VERSION,
-                        "kind": spec.kind,
-                        "task": entry.id,
-                        "task_params": dict(entry.params),
-                        "generators": dict(gen),
-                        "learner_config": dict(spec.learner_config),
-                        "learners": list(spec.learners),
-                        "rationalities": list(spec.rationalities),
-                        "n_demos": spec.n_demos,
-                        "seed": spec.seed,
-                        "repetition": rep,
-                    }
-                )
-    return cells
-
-
 def _check_rows(rows: Any, cell: dict[str, Any], key: str) -> list[dict[str, Any]]:
     if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
         raise ConfigError(f"cell {key[:12]} ({cell['kind']}): rows must be a list of dicts")
     out = []
     extra = {
         "cell_key": key,
-        "task_params": canonical_json(cell["task_params"]),
-        "generators": canonical_json(cell["generators"]),
+        "task_params": canonical_json(cell.get("task_params", {})),
+        "generators": canonical_json(cell.get("generators", {})),
     }
     for row in rows:
         row = dict(row)
@@ -153,7 +122,8 @@ def _check_rows(rows: Any, cell: dict[str, Any], key: str) -> list[dict[str, Any
                 row[col] = v
             if isinstance(v, float) and not math.isfinite(v):
                 raise NumericalError(
-                    f"cell {key[:12]} (task {cell['task']}, repetition {cell['repetition']}):"
+                    f"cell {key[:12]} (task {cell.get('task')}, repetition"
+                    f" {cell.get('repetition')}):"
                     f" column {col!r} is {v}"
                 )
             if not (v is None or isinstance(v, str | int | float | bool)):
@@ -183,34 +153,3 @@ def execute_cell(cell: dict[str, Any], plugins: tuple[str, ...] = ()) -> dict[st
     wall = time.perf_counter() - t0
     timings = {str(k): float(v) for k, v in dict(timings).items()}
     return {"key": key, "rows": _check_rows(rows, cell, key), "timings": timings, "wall_s": wall}
-
-
-def _repetition_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, float]]:
-    """Built-in cell kind: one repetition of the simulation experiment."""
-    from ..learners import run_repetition
-
-    result = run_repetition(
-        cell["task"],
-        task_params=cell["task_params"] or None,
-        learners=tuple(cell["learners"]),
-        rationalities=tuple(cell["rationalities"]),
-        n_demos=cell["n_demos"],
-        repetition=cell["repetition"],
-        seed=cell["seed"],
-        generators=cell["generators"] or None,
-        learner_config=cell["learner_config"] or None,
-    )
-    return list(result.rows), dict(result.timings)
-
-
-register_cell_kind("repetition", _repetition_cell)
-
-
-def _study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, float]]:
-    """Built-in cell kind: one participant of a ``[[studies]]`` entry (continuous rewards)."""
-    from ._study import study_cell
-
-    return study_cell(cell)
-
-
-register_cell_kind("study", _study_cell)

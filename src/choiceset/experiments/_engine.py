@@ -1,4 +1,5 @@
-"""Running a spec's cells: in-process, on a local process pool, or on Ray (private).
+"""Running a spec's cells (private): every kind of work's cells, in-process, on a local
+process pool, or on Ray; the manifest and the run's bookkeeping.
 
 Whatever the engine, the parent process is the only writer: each finished cell is saved
 atomically as soon as it arrives, and ``results.parquet`` is the canonically sorted union of
@@ -24,10 +25,11 @@ from typing import TYPE_CHECKING, Any
 
 from .._errors import ConfigError
 from ..tasks import MissingExtraError
-from ._cells import SCHEMA_VERSION, cell_key, execute_cell, expand_cells
-from ._spec import ExperimentSpec, load_spec, task_unavailable
+from ._cells import SCHEMA_VERSION, cell_key, execute_cell
+from ._checks import split_available
+from ._kinds import kinds
+from ._spec import ExperimentSpec, load_spec
 from ._store import ResultsStore, atomic_write_bytes, fingerprint
-from ._study import available_studies, expand_study_cells, studies_hyperparameters
 
 if TYPE_CHECKING:
     from rich.progress import Progress
@@ -81,37 +83,57 @@ def default_jobs() -> int:
 
 
 def available_tasks(spec: ExperimentSpec) -> tuple[list[str], list[tuple[str, str]]]:
-    """Task ids that can run here and ``(id, reason)`` of optional ones that cannot.
+    """Entry ids of every kind of work that can run here, and ``(id, reason)`` of the optional
+    ones that cannot (each listed once).
 
     Raises:
-        MissingExtraError: a non-optional task needs an extra that is not installed.
+        MissingExtraError: a non-optional entry needs an extra that is not installed.
     """
-
-    return split_available(spec.tasks, str(spec.source), "task")
-
-
-def split_available(
-    entries: Any, source: str, what: str
-) -> tuple[list[str], list[tuple[str, str]]]:
-    """Split spec entries (each with ``id`` and ``optional``) into the ids that can run here and
-    ``(id, reason)`` of the optional ones that cannot; a non-optional one that cannot raises
-    :class:`~choiceset.tasks.MissingExtraError` naming ``what`` ("task", "study task")."""
-    from ..tasks import MissingExtraError, registered
-
-    reg = registered()
-    ok, skipped = [], []
-    for entry in entries:
-        if entry.id not in reg:
-            skipped.append((entry.id, "not registered in this version of choiceset"))
-            continue
-        why = task_unavailable(entry.id)
-        if why is None:
-            ok.append(entry.id)
-        elif entry.optional:
-            skipped.append((entry.id, why))
-        else:
-            raise MissingExtraError(f"{source}: {what} {entry.id!r} {why}")
+    ok: list[str] = []
+    skipped: list[tuple[str, str]] = []
+    for _, ids, gone in _available(spec):
+        ok += [i for i in ids if i not in ok]
+        skipped += [s for s in gone if s not in skipped]
     return ok, skipped
+
+
+def _available(spec: ExperimentSpec) -> list[tuple[Any, list[str], list[tuple[str, str]]]]:
+    """``(kind, ids that can run here, skipped)`` per registered kind of work."""
+    out = []
+    for kind in kinds():
+        section = spec.section(kind.name)
+        if section is None:
+            continue
+        entries = kind.entries(section)
+        ids, gone = split_available(entries, str(spec.source), kind.entry_label or "task")
+        out.append((kind, ids, gone))
+    return out
+
+
+def spec_cells(
+    spec: ExperimentSpec, tasks: list[str] | None = None
+) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
+    """Every kind's cells of the entries that can run here (only ``tasks``' entries when
+    given: then a kind without entries runs no cells), and the skipped ``(id, reason)``.
+
+    Raises:
+        ConfigError: a name of ``tasks`` is no entry of the spec.
+    """
+    groups = _available(spec)
+    if tasks is not None:
+        entries = {e.id for kind, _, _ in groups for e in kind.entries(spec.section(kind.name))}
+        unknown = sorted(set(tasks) - entries)
+        if unknown:
+            raise ConfigError(f"tasks: {unknown[0]!r} is not a task of spec {spec.source}")
+    cells: list[dict[str, Any]] = []
+    skipped: list[tuple[str, str]] = []
+    for kind, ids, gone in groups:
+        skipped += [s for s in gone if s not in skipped]
+        chosen = [i for i in ids if tasks is None or i in tasks]
+        if tasks is not None and not chosen:
+            continue  # only the named entries run (a kind without entries runs nothing)
+        cells += kind.cells(spec.section(kind.name), spec, chosen)
+    return cells, skipped
 
 
 def run_experiment(
@@ -142,83 +164,128 @@ def run_experiment(
     Raises:
         ConfigError: bad options, or an incompatible results folder (naming the mismatch).
     """
+    spec = _resolve_run(spec, output, engine, jobs, address)
+    jobs = default_jobs() if jobs is None else jobs
+    session = _ray_session(address, jobs) if engine == "ray" else contextlib.nullcontext()
+    cells, skipped = spec_cells(spec, tasks)
+    keys = [cell_key(c) for c in cells]
+    config = spec.to_dict()
+    store = ResultsStore(spec.output)
+    run = _Run(spec, config, store, cells, keys, engine, jobs, address, skipped)
+    with session, _terminate_as_interrupt(), store.open_for(config, force_new=force_new) as moved:
+        table = run.execute(progress)
+    return RunResult(
+        folder=store.folder,
+        table=table.to_pandas(),
+        manifest=run.manifest,
+        cells_total=len(cells),
+        cells_computed=len(run.computed),
+        cells_reused=run.reused,
+        skipped_tasks=tuple(skipped),
+        moved_to=moved,
+        computed_keys=frozenset(run.computed),
+        quarantined=tuple((str(p), w, str(m)) for p, w, m in run.bad),
+    )
+
+
+def _resolve_run(
+    spec: ExperimentSpec | str | Path,
+    output: str | Path | None,
+    engine: str,
+    jobs: int | None,
+    address: str | None,
+) -> ExperimentSpec:
+    """The spec to run (loaded, output replaced), after checking the run's options."""
     if not isinstance(spec, ExperimentSpec):
         spec = load_spec(spec)
     if output is not None:
         spec = spec.replace(output=str(output))
     if engine not in ENGINES:
         raise ConfigError(f"engine: unknown engine {engine!r} (known: {', '.join(ENGINES)})")
-    if jobs is None:
-        jobs = default_jobs()
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise ConfigError(f"jobs: must be an integer >= 1, got {jobs!r}")
-    if jobs > MAX_JOBS:
+    if jobs is not None and jobs > MAX_JOBS:
         raise ConfigError(f"jobs: at most {MAX_JOBS} worker processes, got {jobs}")
     if address is not None and engine != "ray":
         raise ConfigError("address: only used with the ray engine (add --engine ray)")
-    session = _ray_session(address, jobs) if engine == "ray" else contextlib.nullcontext()
-    ok, skipped = available_tasks(spec)
-    ok_studies, skipped_studies = available_studies(spec)
-    skipped += [s for s in skipped_studies if s not in skipped]
-    if tasks is not None:
-        entries = {t.id for t in spec.tasks} | {s.id for s in spec.studies}
-        unknown = sorted(set(tasks) - entries)
-        if unknown:
-            raise ConfigError(f"tasks: {unknown[0]!r} is not a task of spec {spec.source}")
-        ok = [t for t in ok if t in tasks]
-        ok_studies = [t for t in ok_studies if t in tasks]
-    cells = expand_cells(spec, ok) + expand_study_cells(spec, ok_studies)
-    keys = [cell_key(c) for c in cells]
-    by_key = dict(zip(keys, cells, strict=True))
-    config = spec.to_dict()
-    store = ResultsStore(spec.output)
-    started = time.time()
-    computed: set[str] = set()
-    with session, _terminate_as_interrupt(), store.open_for(config, force_new=force_new) as moved:
-        done, bad = store.verified_keys(by_key)
-        for path, why, moved_bad in bad:
+    return spec
+
+
+class _Run:
+    """One run's bookkeeping inside the locked results folder: which cells are saved, the
+    manifest, computing the rest and consolidating ``results.parquet``."""
+
+    def __init__(
+        self,
+        spec: ExperimentSpec,
+        config: dict[str, Any],
+        store: ResultsStore,
+        cells: list[dict[str, Any]],
+        keys: list[str],
+        engine: str,
+        jobs: int,
+        address: str | None,
+        skipped: list[tuple[str, str]],
+    ) -> None:
+        self.spec, self.config, self.store = spec, config, store
+        self.cells, self.keys = cells, keys
+        self.engine, self.jobs, self.address, self.skipped = engine, jobs, address, skipped
+        self.computed: set[str] = set()
+        self.bad: list[tuple[Path, str, Path]] = []
+        self.reused = 0
+        self.manifest: dict[str, Any] = {}
+
+    def execute(self, progress: bool) -> Any:
+        """Compute the cells not saved yet and return the consolidated table (pyarrow)."""
+        store, keys = self.store, self.keys
+        started = time.time()
+        done, self.bad = store.verified_keys(dict(zip(keys, self.cells, strict=True)))
+        for path, why, moved_bad in self.bad:
             _say(f"corrupt cell file {path.name}: {why}; moved to {moved_bad}, recomputing it")
-        todo = [(k, c) for k, c in zip(keys, cells, strict=True) if k not in done]
-        manifest = _manifest(spec, config, engine, jobs, address, len(cells), skipped, started)
-        manifest.update(status="running", cells_reused=len(cells) - len(todo))
-        if bad:
-            manifest["cells_quarantined"] = [
-                {"file": str(p), "reason": w, "moved_to": str(m)} for p, w, m in bad
-            ]
-        store.write_manifest(manifest)
+        todo = [(k, c) for k, c in zip(keys, self.cells, strict=True) if k not in done]
+        self.reused = len(self.cells) - len(todo)
+        self._start_manifest(started)
         try:
             lock = store.lock_fds()
             for key, cell, result in _iterate(
-                todo, spec.plugins, engine, jobs, address, progress, lock
+                todo, self.spec.plugins, self.engine, self.jobs, self.address, progress, lock
             ):
                 store.write_cell(cell, result)
-                computed.add(key)
+                self.computed.add(key)
             table, metas = store.consolidate(keys)
         except BaseException as exc:
-            _record_failure(store, manifest, exc, set(keys), len(cells) - len(todo))
+            _record_failure(store, self.manifest, exc, set(keys), self.reused)
             raise
         finished = time.time()
-        manifest.update(_timings(metas, keys, computed))
-        manifest.update(
+        self.manifest.update(_timings(metas, keys, self.computed))
+        self.manifest.update(
             status="complete",
-            cells_computed=len(computed),
+            cells_computed=len(self.computed),
             finished=_iso(finished),
             wall_s=finished - started,
         )
-        store.write_manifest(manifest)
-        atomic_write_bytes(store.folder / "spec.toml", spec.to_toml().encode("utf-8"))
-    return RunResult(
-        folder=store.folder,
-        table=table.to_pandas(),
-        manifest=manifest,
-        cells_total=len(cells),
-        cells_computed=len(computed),
-        cells_reused=len(cells) - len(todo),
-        skipped_tasks=tuple(skipped),
-        moved_to=moved,
-        computed_keys=frozenset(computed),
-        quarantined=tuple((str(p), w, str(m)) for p, w, m in bad),
-    )
+        store.write_manifest(self.manifest)
+        atomic_write_bytes(store.folder / "spec.toml", self.spec.to_toml().encode("utf-8"))
+        return table
+
+    def _start_manifest(self, started: float) -> None:
+        m = _manifest(
+            self.spec,
+            self.config,
+            self.engine,
+            self.jobs,
+            self.address,
+            len(self.cells),
+            self.skipped,
+            started,
+        )
+        m.update(status="running", cells_reused=self.reused)
+        if self.bad:
+            m["cells_quarantined"] = [
+                {"file": str(p), "reason": w, "moved_to": str(mv)} for p, w, mv in self.bad
+            ]
+        self.manifest = m
+        self.store.write_manifest(m)
 
 
 class RunInterrupt(BaseException):
@@ -747,29 +814,25 @@ def _manifest(
 def resolved_hyperparameters(config: dict[str, Any], skipped: set[str]) -> dict[str, Any]:
     """Every hyperparameter the cells used, defaults filled in (reported in the manifest).
 
-    The spec may leave ``[generators]``, ``[learner_config]`` and task ``params`` empty; this
-    records the values those defaults resolve to, so a report says exactly what ran. Only for
-    the default cell kind (other kinds define their own configs).
+    The spec may leave tables (``[generators]``, ``[learner_config]``, task ``params``,
+    sampler budgets) empty; each kind of work records the values its defaults resolve to, so
+    a report says exactly what ran.
     """
-    if config.get("experiment", {}).get("kind", "repetition") != "repetition":
-        return {}
-    studies = studies_hyperparameters(config) if config.get("studies") else {}
-    from ..generators import GeneratorConfig
-    from ..learners import LearnerConfig
-    from ..tasks import make
+    out: dict[str, Any] = {}
+    for kind in kinds():
+        out.update(kind.hyperparameters(config, skipped))
+    return out
 
-    tasks: list[dict[str, Any]] = []
-    for t in config.get("tasks", []):
-        if t["id"] in skipped:
-            continue
-        tasks.append({"id": t["id"], "params": make(t["id"], **t.get("params", {})).params})
-    gens = config.get("generators", [{}])
-    return {
-        "tasks": tasks,
-        "generators": [GeneratorConfig.from_dict(dict(g)).to_dict() for g in gens],
-        "learner_config": LearnerConfig.from_dict(dict(config.get("learner_config", {}))).to_dict(),
-        **studies,
-    }
+
+def spec_defaults(spec: ExperimentSpec) -> dict[str, Any]:
+    """The defaults in effect that the spec leaves out, as spec keys: every kind's (what
+    ``choiceset spec show`` prints as comments)."""
+    _, skipped = available_tasks(spec)
+    config = spec.to_dict()
+    out: dict[str, Any] = {}
+    for kind in kinds():
+        out.update(kind.defaults(config, {t for t, _ in skipped}))
+    return out
 
 
 def _timings(

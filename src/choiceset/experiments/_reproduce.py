@@ -1,38 +1,42 @@
-"""``reproduce``: the paper's simulation sweep for every available task, the theory checks and
-the report, in one call (private)."""
+"""``reproduce`` (private): a spec's cells for every available task, then each kind of work's
+``on_reproduce`` step (the theory checks), then the report, in one call."""
 
 from __future__ import annotations
 
-import json
-import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .._errors import ConfigError
+from ._claims import compute_claims, folder_claims
 from ._engine import RunResult, run_experiment
+from ._kinds import kinds
 from ._report import build_report
 from ._spec import ExperimentSpec, load_spec, resolve_task_id
-from ._store import StoreError, atomic_write_bytes
 
 
 @dataclass(frozen=True)
 class ReproduceResult:
     """Outcome of :func:`reproduce`: the report's ``index.html``, the run, the claims table
-    (pandas DataFrame, task claims then theory rows) and the theory-check status."""
+    (pandas DataFrame, the rows' claims then those read from the folder, e.g. the theory
+    checks), the theory-check status and every kind's ``on_reproduce`` status by kind name."""
 
     index: Path
     run: RunResult
     claims: Any
     theory: dict[str, Any]
+    steps: dict[str, Any] = field(default_factory=dict)
 
 
 def select_tasks(spec: ExperimentSpec, names: list[str] | None) -> list[str] | None:
     """Task ids of ``spec`` for the given names (``lavaworld`` resolves to ``lavaworld-v0``)."""
     if not names:
         return None
-    entries = [t.id for t in spec.tasks]
-    entries += [s.id for s in spec.studies if s.id not in entries]
+    entries: list[str] = []
+    for kind in kinds():
+        section = spec.section(kind.name)
+        if section is not None:
+            entries += [e.id for e in kind.entries(section) if e.id not in entries]
     out = []
     for name in names:
         tid = resolve_task_id(name)
@@ -42,56 +46,6 @@ def select_tasks(spec: ExperimentSpec, names: list[str] | None) -> list[str] | N
             )
         out.append(tid)
     return out
-
-
-def run_theory(spec: ExperimentSpec, folder: Path) -> dict[str, Any]:
-    """Run (or reuse, if the saved config matches) the theory checks; saves ``theory.json``."""
-    cfg = {"num_worlds": spec.theory.num_worlds, "seed": spec.theory.seed}
-    path = folder / "theory.json"
-    if not spec.theory.enabled:
-        data: dict[str, Any] = {
-            "status": "disabled",
-            "reason": "[theory] enabled = false",
-            "config": cfg,
-        }
-    else:
-        if path.is_file():
-            old = _read_theory(path)
-            if old.get("status") == "ok" and old.get("config") == cfg:
-                return old
-        try:
-            from .. import run_theory_checks
-        except (ImportError, AttributeError) as exc:
-            data = {"status": "unavailable", "reason": f"theory checks not importable ({exc})"}
-        else:
-            results = run_theory_checks(num_worlds=cfg["num_worlds"], seed=cfg["seed"])
-            data = {"status": "ok", "config": cfg, "results": [r.to_dict() for r in results]}
-    folder.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, json.dumps(data, indent=2, default=str).encode("utf-8"))
-    return data
-
-
-def _read_theory(path: Path) -> dict[str, Any]:
-    """A saved ``theory.json``; an unreadable one is moved aside (kept) and recomputed."""
-    import os
-    import time
-
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-        if isinstance(data, dict):
-            return data
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        pass
-    target = path.with_name(f"{path.name}.corrupt-{time.strftime('%Y%m%d-%H%M%S')}")
-    try:
-        os.replace(path, target)
-    except OSError as exc:
-        raise StoreError(f"{path}: unreadable and cannot be moved aside ({exc})") from None
-    print(
-        f"choiceset: unreadable {path.name} moved to {target}; recomputing the theory checks",
-        file=sys.stderr,
-    )
-    return {}
 
 
 def reproduce(
@@ -114,8 +68,6 @@ def reproduce(
     listed in the report."""
     import pandas as pd
 
-    from ._claims import compute_claims, theory_claims
-
     if spec is None:
         spec = "paper-full" if full else "paper-quick"
     if not isinstance(spec, ExperimentSpec):
@@ -132,9 +84,17 @@ def reproduce(
         tasks=selected,
         progress=progress,
     )
-    theory = run_theory(spec, run.folder)
+    steps = {}
+    for kind in kinds():
+        section = spec.section(kind.name)
+        if section is not None:
+            step = kind.on_reproduce(section, spec, run.folder)
+            if step is not None:
+                steps[kind.name] = step
     index = build_report(run.folder, out)
     claims = compute_claims(run.table) if len(run.table) else pd.DataFrame()
-    if theory.get("status") == "ok":
-        claims = pd.concat([claims, theory_claims(theory["results"])], ignore_index=True)
-    return ReproduceResult(index=index, run=run, claims=claims, theory=theory)
+    extra = folder_claims(run.folder)
+    if extra is not None and len(extra):
+        claims = pd.concat([claims, extra], ignore_index=True)
+    theory = steps.get("theory", {"status": "unavailable", "reason": "no theory kind"})
+    return ReproduceResult(index=index, run=run, claims=claims, theory=theory, steps=steps)

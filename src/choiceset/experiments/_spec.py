@@ -1,15 +1,18 @@
-"""Experiment specs: TOML files, strict validation, shipped paper specs, TOML output (private).
+"""Experiment specs (private): reading TOML files, the engine's own keys, dispatching every
+other key to the kind of work that owns it, the shipped paper specs, and TOML output.
 
-A spec describes a sweep ``tasks x generator settings x repetitions`` with the rationality grid
-and the learners inside each cell. Every validation error is a :class:`ConfigError` whose
-message is one line of the form ``<source>: <key>: <problem>``.
+A spec is ``[experiment]`` (name, seed, repetitions, output, plugins, and keys the kinds own),
+the settings every kind shares (``[generators]``, ``[learner_config]``) and one section per
+registered kind of work (``_kinds``), e.g. ``[[tasks]]`` and the beta grid for the simulation,
+``[[studies]]`` for the simulated user study, ``[theory]`` for the theory checks. Unknown keys
+are refused; every validation error is a :class:`ConfigError` whose message is one line of the
+form ``<source>: <key>: <problem>``.
 """
 
 from __future__ import annotations
 
-import datetime
+import dataclasses
 import importlib.resources
-import importlib.util
 import math
 import numbers
 import tomllib
@@ -18,7 +21,39 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import ConfigError
-from .._validation import MAX_RATIONALITY as _MAX_RATIONALITY
+from ._checks import (
+    LIMITS,
+    MAX_RATIONALITY,
+    check_finite,
+    check_int_bounds,
+    check_keys,
+    check_with,
+    err,
+    integer,
+    path_string,
+    rationality_grid,
+    resolve_task_id,
+    string,
+    table,
+    task_unavailable,
+)
+from ._kinds import CORE_EXPERIMENT_KEYS, CORE_KEYS, Kind, SpecContext, kinds
+
+__all__ = [
+    "LIMITS",
+    "MAX_RATIONALITY",
+    "MAX_SPEC_BYTES",
+    "METHODS",
+    "SHIPPED_SPECS",
+    "ExperimentSpec",
+    "dumps_toml",
+    "load_spec",
+    "loads_spec",
+    "rationality_grid",
+    "resolve_task_id",
+    "shipped_spec_text",
+    "task_unavailable",
+]
 
 #: Display names of the built-in learners. Specs accept any name in
 #: :data:`choiceset.learners.LEARNERS` (learners added with ``register_learner``, e.g. by a
@@ -33,68 +68,9 @@ METHODS: dict[str, str] = {
 }
 
 SHIPPED_SPECS = ("paper-quick", "paper-full", "generator-ablation")
-_MAX_GRID = 10_000
 
-#: Largest rationality (beta) a spec may use: the library's bound on rationality.
-MAX_RATIONALITY = _MAX_RATIONALITY
-
-#: Upper bounds checked when a spec is read, so that a typo cannot exhaust memory or time
-#: (documented in docs/experiments.md). Keys are the spec keys they bound.
-LIMITS: dict[str, int] = {
-    "experiment.repetitions": 100_000,
-    "n_demos": 10_000,
-    "cells": 1_000_000,  # tasks x generator settings x repetitions
-    "theory.num_worlds": 1_000_000,
-    "tasks.params.draws_per_hypothesis": 10_000,
-    "tasks.params.horizon": 10_000,
-    "tasks.params": 1_000_000,  # any other integer task parameter
-    "generators.noisy.samples": 10_000,
-    "generators": 1_000_000,  # any other integer generator setting
-    "learner_config.birl_size": 100_000,
-    "learner_config.birl_fallback_size": 100_000,
-    "learner_config.noise_size": 100_000,
-    "learner_config": 1_000_000,  # any other integer learner setting
-}
 #: Largest spec file read (bytes).
 MAX_SPEC_BYTES = 1_000_000
-
-_TOP_KEYS = {
-    "experiment",
-    "tasks",
-    "learners",
-    "rationalities",
-    "n_demos",
-    "generators",
-    "learner_config",
-    "theory",
-    "studies",
-    "sampler_options",
-}
-_EXPERIMENT_KEYS = {"name", "seed", "repetitions", "output", "kind", "plugins"}
-_TASK_KEYS = {"id", "params", "optional", "repetitions"}
-_THEORY_KEYS = {"enabled", "num_worlds", "seed"}
-
-
-@dataclass(frozen=True)
-class TaskEntry:
-    """One ``[[tasks]]`` entry: a registered task id, its keyword parameters, whether a
-    missing task/extra skips the entry (``optional``) instead of being an error, and its own
-    number of ``repetitions`` (``None``: the experiment's), for tasks whose cells cost much
-    more than the others'."""
-
-    id: str
-    params: dict[str, Any] = field(default_factory=dict)
-    optional: bool = False
-    repetitions: int | None = None
-
-
-@dataclass(frozen=True)
-class TheoryConfig:
-    """``[theory]``: whether ``reproduce`` runs ``run_theory_checks(num_worlds, seed)``."""
-
-    enabled: bool = True
-    num_worlds: int = 200
-    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -106,98 +82,99 @@ class ExperimentSpec:
         seed: experiment seed; every cell gets ``seed`` and its ``repetition`` index.
         repetitions: repetitions per (task, generator setting); >= 1.
         output: results folder (relative paths are relative to the working directory).
-        kind: registered cell kind that computes one cell (default ``"repetition"``).
-        plugins: modules or ``.py`` files imported before running (they may register tasks
-            and cell kinds); files are resolved relative to the spec file.
-        tasks: the task entries, in order.
-        learners: learner names registered in :data:`choiceset.learners.LEARNERS`.
-        rationalities: the beta grid, ascending, each >= 0, shape (R,).
-        n_demos: demonstrations per repetition.
-        generators: one or more generator settings (dicts for ``GeneratorConfig.from_dict``).
-        learner_config: dict for ``LearnerConfig.from_dict``.
-        theory: the theory-check settings used by ``reproduce``.
+        plugins: modules or ``.py`` files imported before running (they may register tasks,
+            learners, cell kinds and kinds of work); files are resolved relative to the spec.
+        generators: one or more generator settings (dicts for ``GeneratorConfig.from_dict``),
+            shared by every kind of work.
+        learner_config: dict for ``LearnerConfig.from_dict``, shared by every kind of work.
         source: where the spec came from (used in error messages).
-        studies: ``[[studies]]`` entries (:class:`StudyEntry`): simulated user studies with
-            continuous rewards, one ``"study"`` cell per participant.
-        sampler_options: ``[sampler_options.<sampler>]``: the samplers' budgets, shared by
-            every study.
+        sections: ``{kind name: section}`` for every registered kind of work, in
+            registration order.
+
+    The fields of the sections read as attributes of the spec: ``spec.tasks``,
+    ``spec.learners``, ``spec.rationalities``, ``spec.n_demos`` and ``spec.kind`` (the
+    simulation's), ``spec.studies`` and ``spec.sampler_options`` (the study's),
+    ``spec.theory`` (the theory checks'), and those of a plugin's kind.
     """
 
     name: str
     seed: int
     repetitions: int
     output: str
-    kind: str
     plugins: tuple[str, ...]
-    tasks: tuple[TaskEntry, ...]
-    learners: tuple[str, ...]
-    rationalities: tuple[float, ...]
-    n_demos: int
     generators: tuple[dict[str, Any], ...]
     learner_config: dict[str, Any]
-    theory: TheoryConfig
     source: str = "<spec>"
-    studies: tuple[Any, ...] = ()
-    sampler_options: dict[str, dict[str, Any]] = field(default_factory=dict)
+    sections: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not self.tasks and not self.studies:
-            raise ConfigError(f"{self.source}: tasks: at least one task or study is required")
-        if not self.learners:
-            raise ConfigError(f"{self.source}: learners: at least one learner is required")
-        if not self.rationalities:
-            raise ConfigError(f"{self.source}: rationalities: the grid is empty")
         if not self.generators:
             raise ConfigError(f"{self.source}: generators: at least one setting is required")
 
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("__") or name == "sections":
+            raise AttributeError(name)
+        for section in self.__dict__.get("sections", {}).values():
+            if dataclasses.is_dataclass(section) and name in _field_names(section):
+                return getattr(section, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def section(self, kind: str) -> Any:
+        """The section of kind of work ``kind`` (``None`` when it is not registered)."""
+        return self.sections.get(kind)
+
     def to_dict(self) -> dict[str, Any]:
         """The resolved config (all defaults filled in), TOML/JSON-serialisable."""
-        return {
-            "experiment": {
-                "name": self.name,
-                "seed": self.seed,
-                "repetitions": self.repetitions,
-                "output": self.output,
-                "kind": self.kind,
-                "plugins": list(self.plugins),
-            },
-            "learners": list(self.learners),
-            "rationalities": list(self.rationalities),
-            "n_demos": self.n_demos,
-            "tasks": [
-                {
-                    "id": t.id,
-                    "params": dict(t.params),
-                    "optional": t.optional,
-                    **({"repetitions": t.repetitions} if t.repetitions is not None else {}),
-                }
-                for t in self.tasks
-            ],
+        experiment: dict[str, Any] = {
+            "name": self.name,
+            "seed": self.seed,
+            "repetitions": self.repetitions,
+            "output": self.output,
+        }
+        parts = []
+        for kind in kinds():
+            if kind.name in self.sections:
+                part = dict(kind.to_dict(self.sections[kind.name]))
+                experiment.update(part.pop("experiment", {}))
+                parts.append(part)
+        experiment["plugins"] = list(self.plugins)
+        out: dict[str, Any] = {
+            "experiment": experiment,
             "generators": [dict(g) for g in self.generators],
             "learner_config": dict(self.learner_config),
-            "theory": {
-                "enabled": self.theory.enabled,
-                "num_worlds": self.theory.num_worlds,
-                "seed": self.theory.seed,
-            },
-            # only when present, so the fingerprints of specs without studies do not change
-            **({"studies": [s.to_dict() for s in self.studies]} if self.studies else {}),
-            **(
-                {"sampler_options": {k: dict(v) for k, v in self.sampler_options.items()}}
-                if self.sampler_options
-                else {}
-            ),
         }
+        for part in parts:
+            out.update(part)
+        return out
 
     def to_toml(self) -> str:
         """The resolved config as TOML text that :func:`load_spec` reads back unchanged."""
         return dumps_toml(self.to_dict())
 
     def replace(self, **changes: Any) -> ExperimentSpec:
-        """A copy with fields replaced (re-validated)."""
-        import dataclasses
+        """A copy with fields replaced: the spec's own, or any section's (``tasks=...``,
+        ``studies=...``, ``kind=...``)."""
+        own = {f.name for f in dataclasses.fields(self)}
+        sections = dict(self.sections)
+        mine = {k: v for k, v in changes.items() if k in own}
+        for key, value in changes.items():
+            if key in own:
+                continue
+            names = [n for n, s in sections.items() if key in _field_names(s)]
+            if not names:
+                raise TypeError(f"ExperimentSpec.replace: no field {key!r}")
+            sections[names[0]] = dataclasses.replace(sections[names[0]], **{key: value})
+        if "sections" not in mine:
+            mine["sections"] = sections
+        return dataclasses.replace(self, **mine)
 
-        return dataclasses.replace(self, **changes)
+
+def _field_names(section: Any) -> set[str]:
+    return (
+        {f.name for f in dataclasses.fields(section)}
+        if dataclasses.is_dataclass(section)
+        else set()
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -217,9 +194,9 @@ def load_spec(spec: str | Path | dict[str, Any], *, source: str | None = None) -
     else:
         text, src, base = _read_spec_text(spec)
         base_dir = base or base_dir
-        data = _parse_toml(text, src)
+        data = parse_toml(text, src)
         src = source or src
-    return _validate(data, src, base_dir)
+    return validate(data, src, base_dir)
 
 
 def loads_spec(
@@ -232,11 +209,12 @@ def loads_spec(
         ConfigError: not UTF-8 text, not TOML, or an invalid spec (naming the key).
     """
     if isinstance(text, bytes):
-        text = _decode(text, source)
-    return _validate(_parse_toml(text, source), source, Path(base_dir or Path.cwd()))
+        text = decode(text, source)
+    return validate(parse_toml(text, source), source, Path(base_dir or Path.cwd()))
 
 
-def _parse_toml(text: str, src: str) -> dict[str, Any]:
+def parse_toml(text: str, src: str) -> dict[str, Any]:
+    """TOML text as a dict; not TOML (or NUL bytes) is a one-line ``ConfigError``."""
     if "\x00" in text:
         raise ConfigError(f"{src}: not a TOML text file (it contains NUL bytes)")
     try:
@@ -247,7 +225,8 @@ def _parse_toml(text: str, src: str) -> dict[str, Any]:
         raise ConfigError(f"{src}: not valid TOML (nested too deeply)") from None
 
 
-def _decode(data: bytes, src: str) -> str:
+def decode(data: bytes, src: str) -> str:
+    """A spec file's bytes as text (UTF-8, a byte-order mark allowed, size bounded)."""
     if len(data) > MAX_SPEC_BYTES:
         raise ConfigError(f"{src}: {len(data)} bytes, a spec is at most {MAX_SPEC_BYTES} bytes")
     if data.startswith((b"\xff\xfe", b"\xfe\xff")):
@@ -261,6 +240,11 @@ def _decode(data: bytes, src: str) -> str:
             f"{src}: not UTF-8 text (byte {exc.start} is {data[exc.start : exc.start + 1]!r});"
             " a spec is a UTF-8 TOML file"
         ) from None
+
+
+# names used by other packages of choiceset (the study server reads its config the same way)
+_decode = decode
+_parse_toml = parse_toml
 
 
 def shipped_spec_text(name: str) -> str:
@@ -291,372 +275,116 @@ def _read_spec_text(spec: str | Path) -> tuple[str, str, Path | None]:
             data = fh.read(MAX_SPEC_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"spec {s!r}: cannot read it ({exc.strerror or exc})") from None
-    return _decode(data, s), s, path.resolve().parent
+    return decode(data, s), s, path.resolve().parent
 
 
-def _err(src: str, key: str, msg: str) -> ConfigError:
-    return ConfigError(f"{src}: {key}: {msg}")
+# --------------------------------------------------------------------------------------------
+# validation: the engine's keys, then every kind's section
 
 
-def _check_keys(src: str, where: str, data: dict[str, Any], known: set[str]) -> None:
-    unknown = sorted(set(data) - known)
-    if unknown:
-        prefix = f"{where}." if where else ""
-        hint = ""
-        if where.startswith("tasks[") and set(unknown) & _TOP_KEYS:
-            hint = " (top-level keys must come before the first [table] in TOML)"
-        raise _err(
-            src,
-            f"{prefix}{unknown[0]}",
-            f"unknown key{hint}; known keys: {', '.join(sorted(known))}",
-        )
-
-
-def _int(src: str, key: str, value: Any, minimum: int, maximum: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise _err(src, key, f"must be an integer >= {minimum}, got {value!r}")
-    if int(value) < minimum:
-        raise _err(src, key, f"must be >= {minimum}, got {value}")
-    if maximum is not None and int(value) > maximum:
-        raise _err(src, key, f"must be <= {maximum} (documented upper bound), got {value}")
-    return int(value)
-
-
-def _path_str(src: str, key: str, value: Any) -> str:
-    value = _str(src, key, value)
-    if "\x00" in value:
-        raise _err(src, key, "a path cannot contain NUL bytes")
-    return value
-
-
-def _check_finite(src: str, key: str, value: Any) -> None:
-    """Every number in a spec is finite (NaN and infinity are TOML values, never parameters),
-    and no value is a TOML date or time (results and cell keys are JSON)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        raise _err(src, key, f"must be a finite number, got {value!r}")
-    if isinstance(value, datetime.date | datetime.time):
-        raise _err(src, key, f"a TOML date or time is not a parameter value, got {value}")
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _check_finite(src, f"{key}.{k}" if key else str(k), v)
-    elif isinstance(value, list):
-        for i, v in enumerate(value):
-            _check_finite(src, f"{key}[{i}]", v)
-
-
-def _check_int_bounds(src: str, key: str, value: Any, limit_key: str) -> None:
-    """Integers nested in a pass-through table stay below their documented upper bound."""
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _check_int_bounds(src, f"{key}.{k}", v, f"{limit_key}.{k}")
-        return
-    if isinstance(value, list):
-        for i, v in enumerate(value):
-            _check_int_bounds(src, f"{key}[{i}]", v, limit_key)
-        return
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        return
-    table = limit_key.split(".")[0] if not limit_key.startswith("tasks.") else "tasks.params"
-    limit = LIMITS.get(limit_key, LIMITS.get(table))
-    if limit is not None and abs(int(value)) > limit:
-        raise _err(src, key, f"must be <= {limit} (documented upper bound), got {value}")
-
-
-def _str(src: str, key: str, value: Any) -> str:
-    if not isinstance(value, str) or not value:
-        raise _err(src, key, f"must be a non-empty string, got {value!r}")
-    return value
-
-
-def _bool(src: str, key: str, value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise _err(src, key, f"must be true or false, got {value!r}")
-    return value
-
-
-def _table(src: str, key: str, value: Any) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise _err(src, key, f"must be a table, got {type(value).__name__}")
-    return value
-
-
-def _beta(src: str, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise _err(src, key, f"must be a number >= 0, got {value!r}")
-    try:
-        v = float(value)
-    except OverflowError:
-        v = math.inf
-    if not math.isfinite(v) or v < 0:
-        raise _err(src, key, f"must be a finite number >= 0, got {value!r}")
-    if v > MAX_RATIONALITY:
-        raise _err(src, key, f"must be <= {MAX_RATIONALITY:g}, got {value!r}")
-    return v
-
-
-def rationality_grid(value: Any, src: str = "<spec>", key: str = "rationalities") -> tuple:
-    """A list of betas, or ``{start, stop, step}`` (stop inclusive), as a sorted float tuple."""
-    if isinstance(value, dict):
-        _check_keys(src, key, value, {"start", "stop", "step"})
-        for k in ("start", "stop", "step"):
-            if k not in value:
-                raise _err(src, f"{key}.{k}", "missing (need start, stop and step)")
-        start = _beta(src, f"{key}.start", value["start"])
-        stop = _beta(src, f"{key}.stop", value["stop"])
-        step = _beta(src, f"{key}.step", value["step"])
-        if step <= 0:
-            raise _err(src, f"{key}.step", f"must be > 0, got {value['step']!r}")
-        if stop < start:
-            raise _err(src, f"{key}.stop", f"must be >= start ({start}), got {stop}")
-        n = math.floor((stop - start) / step + 1e-9) + 1
-        if n > _MAX_GRID:
-            raise _err(src, key, f"grid has {n} values, more than {_MAX_GRID}")
-        betas = [round(start + i * step, 12) for i in range(n)]
-    elif isinstance(value, list):
-        betas = [_beta(src, f"{key}[{i}]", v) for i, v in enumerate(value)]
-        if len(set(betas)) != len(betas):
-            raise _err(src, key, "contains duplicate values")
-    else:
-        raise _err(src, key, f"must be a list of numbers or {{start, stop, step}}, got {value!r}")
-    if not betas:
-        raise _err(src, key, "the grid is empty")
-    return tuple(sorted(float(b) for b in betas))
-
-
-def _resolve_task_id(task_id: str) -> str | None:
-    """Registered id for ``task_id``; a name without version resolves to its newest version."""
-    from ..tasks import registered
-
-    reg = registered()
-    if task_id in reg:
-        return task_id
-    versions = [k for k in reg if k.rsplit("-v", 1)[0] == task_id]
-    if versions:
-        return max(versions, key=lambda k: int(k.rsplit("-v", 1)[1]))
-    return None
-
-
-def resolve_task_id(task_id: str) -> str:
-    """Public form of the task-name resolution; unknown names raise ``UnknownNameError``."""
-    from .._errors import UnknownNameError
-    from ..tasks import registered
-
-    resolved = _resolve_task_id(task_id)
-    if resolved is None:
-        known = ", ".join(sorted(registered())) or "none"
-        raise UnknownNameError(f"unknown task {task_id!r} (registered: {known})")
-    return resolved
-
-
-def task_unavailable(task_id: str) -> str | None:
-    """Why a registered task cannot run here (its extra is missing), or ``None``."""
-    from ..tasks import spec as task_spec
-
-    s = task_spec(task_id)
-    for mod in s.requires:
-        try:
-            found = importlib.util.find_spec(mod) is not None
-        except (ImportError, ValueError):
-            found = False
-        if not found:
-            return f"needs {mod!r}: install it with  pip install 'choiceset[{s.extra}]'"
-    return None
-
-
-def _validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
-    from ._cells import cell_kinds, import_plugins
-
+def validate(data: dict[str, Any], src: str, base_dir: Path) -> ExperimentSpec:
+    """A spec's TOML table validated into an :class:`ExperimentSpec` (errors name the key)."""
     if not isinstance(data, dict):
         raise ConfigError(f"{src}: a spec is a TOML table, got {type(data).__name__}")
-    _check_keys(src, "", data, _TOP_KEYS)
-    _check_finite(src, "", data)
-    exp = _table(src, "experiment", data.get("experiment", {}))
-    _check_keys(src, "experiment", exp, _EXPERIMENT_KEYS)
+    exp = table(src, "experiment", data.get("experiment", {}))
+    plugins = _plugins(src, exp, base_dir)  # first: plugins may register kinds of work
+    registered = kinds()
+    top = set(CORE_KEYS) | {k for kind in registered for k in kind.keys}
+    check_keys(src, "", data, top)
+    check_finite(src, "", data)
+    known_exp = set(CORE_EXPERIMENT_KEYS) | {k for kind in registered for k in kind.experiment_keys}
+    check_keys(src, "experiment", exp, known_exp)
     default_name = "experiment" if src.startswith("<") else Path(src).stem or "experiment"
-    name = _str(src, "experiment.name", exp.get("name", default_name))
-    seed = _int(src, "experiment.seed", exp.get("seed", 0), 0, 2**63 - 1)
-    reps = _int(
+    name = string(src, "experiment.name", exp.get("name", default_name))
+    seed = integer(src, "experiment.seed", exp.get("seed", 0), 0, 2**63 - 1)
+    reps = integer(
         src,
         "experiment.repetitions",
         exp.get("repetitions", 10),
         1,
         LIMITS["experiment.repetitions"],
     )
-    output = _path_str(src, "experiment.output", exp.get("output", f"results/{name}"))
-    kind = _str(src, "experiment.kind", exp.get("kind", "repetition"))
-    plugins_raw = exp.get("plugins", [])
-    if not isinstance(plugins_raw, list):
-        raise _err(src, "experiment.plugins", f"must be a list of strings, got {plugins_raw!r}")
-    plugins = []
-    for i, p in enumerate(plugins_raw):
-        p = _path_str(src, f"experiment.plugins[{i}]", p)
-        if p.endswith(".py"):
-            path = Path(p) if Path(p).is_absolute() else base_dir / p
-            if not path.is_file():
-                raise _err(src, f"experiment.plugins[{i}]", f"no such file {str(path)!r}")
-            p = str(path.resolve())
-        plugins.append(p)
-    try:
-        import_plugins(plugins)
-    except ConfigError as exc:
-        raise _err(src, "experiment.plugins", str(exc)) from None
-    if kind not in cell_kinds():
-        raise _err(
-            src,
-            "experiment.kind",
-            f"unknown cell kind {kind!r} (registered: {', '.join(sorted(cell_kinds()))})",
-        )
-
-    from ._study import parse_sampler_options, parse_studies
-
-    studies = parse_studies(data.get("studies"), src)
-    sampler_options = parse_sampler_options(data.get("sampler_options"), src)
-    tasks_raw = data.get("tasks")
-    if tasks_raw is None and studies:
-        tasks_raw = []
-    elif tasks_raw is None:
-        raise _err(src, "tasks", "missing: add at least one [[tasks]] entry with an id")
-    elif not isinstance(tasks_raw, list) or (not tasks_raw and not studies):
-        raise _err(src, "tasks", "must be a non-empty array of tables ([[tasks]])")
-    from ..tasks import registered
-
-    tasks = []
-    for i, t in enumerate(tasks_raw):
-        where = f"tasks[{i}]"
-        t = _table(src, where, t)
-        _check_keys(src, where, t, _TASK_KEYS)
-        if "id" not in t:
-            raise _err(src, f"{where}.id", "missing")
-        tid = _str(src, f"{where}.id", t["id"])
-        params = _table(src, f"{where}.params", t.get("params", {}))
-        _check_int_bounds(src, f"{where}.params", params, "tasks.params")
-        optional = _bool(src, f"{where}.optional", t.get("optional", False))
-        task_reps = (
-            None
-            if "repetitions" not in t
-            else _int(
-                src, f"{where}.repetitions", t["repetitions"], 1, LIMITS["experiment.repetitions"]
-            )
-        )
-        resolved = _resolve_task_id(tid)
-        if resolved is None and not optional:
-            known = ", ".join(sorted(registered())) or "none"
-            raise _err(src, f"{where}.id", f"unknown task {tid!r} (registered: {known})")
-        if resolved is not None and kind == "repetition":
-            _check_task_params(src, where, resolved, params)
-        tasks.append(TaskEntry(resolved or tid, dict(params), optional, task_reps))
-    ids = [(t.id, _canon(t.params)) for t in tasks]
-    if len(set(ids)) != len(ids):
-        raise _err(src, "tasks", "the same task id with the same params appears twice")
-
-    learners_raw = data.get("learners", ["ours", "noise", "birl", "ideal"])
-    if not isinstance(learners_raw, list) or not learners_raw:
-        raise _err(src, "learners", f"must be a non-empty list of names, got {learners_raw!r}")
-    from ..learners import LEARNERS  # the registry: built-ins and register_learner(...) ones
-
-    learners = []
-    for i, m in enumerate(learners_raw):
-        if not isinstance(m, str) or m not in LEARNERS:
-            raise _err(
-                src, f"learners[{i}]", f"unknown learner {m!r} (known: {', '.join(LEARNERS)})"
-            )
-        if m in learners:
-            raise _err(src, f"learners[{i}]", f"duplicate learner {m!r}")
-        learners.append(m)
-
-    rats = rationality_grid(
-        data.get("rationalities", {"start": 0.0, "stop": 1.0, "step": 0.1}), src
-    )
-    n_demos = _int(src, "n_demos", data.get("n_demos", 10), 1, LIMITS["n_demos"])
-
-    gens_raw = data.get("generators", {})
-    gens_list = gens_raw if isinstance(gens_raw, list) else [gens_raw]
-    gens = []
-    for i, g in enumerate(gens_list):
-        key = f"generators[{i}]" if isinstance(gens_raw, list) else "generators"
-        g = _table(src, key, g)
-        _check_int_bounds(src, key, g, "generators")
-        _check_with(src, key, g, "choiceset.generators", "GeneratorConfig")
-        gens.append(dict(g))
-    if not gens:
-        raise _err(src, "generators", "an empty array; omit it for the defaults")
-    lc = _table(src, "learner_config", data.get("learner_config", {}))
-    _check_int_bounds(src, "learner_config", lc, "learner_config")
-    _check_with(src, "learner_config", lc, "choiceset.learners", "LearnerConfig")
-
-    th = _table(src, "theory", data.get("theory", {}))
-    _check_keys(src, "theory", th, _THEORY_KEYS)
-    theory = TheoryConfig(
-        enabled=_bool(src, "theory.enabled", th.get("enabled", True)),
-        num_worlds=_int(
-            src, "theory.num_worlds", th.get("num_worlds", 200), 1, LIMITS["theory.num_worlds"]
-        ),
-        seed=_int(src, "theory.seed", th.get("seed", 0), 0, 2**63 - 1),
-    )
-    n_cells = len(gens) * (
-        sum(t.repetitions or reps for t in tasks) + sum(st.participants for st in studies)
-    )
-    if n_cells > LIMITS["cells"]:
-        raise _err(
-            src,
-            "experiment.repetitions",
-            f"{len(tasks)} tasks x {len(gens)} generator settings x {reps} repetitions = "
-            f"{n_cells} cells, more than the documented upper bound {LIMITS['cells']}",
-        )
+    output = path_string(src, "experiment.output", exp.get("output", f"results/{name}"))
+    gens = _generators(src, data.get("generators", {}))
+    lc = table(src, "learner_config", data.get("learner_config", {}))
+    check_int_bounds(src, "learner_config", lc, "learner_config")
+    check_with(src, "learner_config", lc, "choiceset.learners", "LearnerConfig")
+    ctx = SpecContext(src, dict(exp), reps, len(gens), frozenset(top))
+    sections = {kind.name: kind.parse(data, ctx) for kind in registered}
+    _check_sizes(src, registered, sections, ctx, data)
     return ExperimentSpec(
         name=name,
         seed=seed,
         repetitions=reps,
         output=output,
-        kind=kind,
         plugins=tuple(plugins),
-        tasks=tuple(tasks),
-        learners=tuple(learners),
-        rationalities=rats,
-        n_demos=n_demos,
         generators=tuple(gens),
         learner_config=dict(lc),
-        theory=theory,
         source=src,
-        studies=studies,
-        sampler_options=sampler_options,
+        sections=sections,
     )
 
 
-def _check_task_params(src: str, where: str, task_id: str, params: dict[str, Any]) -> None:
-    """Make the task once with ``params`` so a bad parameter is reported when the spec is read
-    (a task whose extra is missing is checked where it runs)."""
-    from .._errors import ChoiceSetError
-    from ..tasks import MissingExtraError, make
+def _plugins(src: str, exp: dict[str, Any], base_dir: Path) -> list[str]:
+    """``experiment.plugins`` resolved (files relative to the spec) and imported."""
+    from ._cells import import_plugins
 
-    if task_unavailable(task_id) is not None:
-        return
+    raw = exp.get("plugins", [])
+    if not isinstance(raw, list):
+        raise err(src, "experiment.plugins", f"must be a list of strings, got {raw!r}")
+    plugins = []
+    for i, p in enumerate(raw):
+        p = path_string(src, f"experiment.plugins[{i}]", p)
+        if p.endswith(".py"):
+            path = Path(p) if Path(p).is_absolute() else base_dir / p
+            if not path.is_file():
+                raise err(src, f"experiment.plugins[{i}]", f"no such file {str(path)!r}")
+            p = str(path.resolve())
+        plugins.append(p)
     try:
-        make(task_id, **params)
-    except MissingExtraError:
-        return
-    except TypeError as exc:  # an unknown keyword argument
-        raise _err(src, f"{where}.params", str(exc)) from None
-    except (ChoiceSetError, ValueError, OverflowError, MemoryError) as exc:
-        raise _err(src, f"{where}.params", str(exc) or type(exc).__name__) from None
+        import_plugins(plugins)
+    except ConfigError as exc:
+        raise err(src, "experiment.plugins", str(exc)) from None
+    return plugins
 
 
-def _check_with(src: str, key: str, value: dict, module: str, cls: str) -> None:
-    """Validate a pass-through table with the owner's strict ``from_dict`` when available."""
-    try:
-        factory = getattr(importlib.import_module(module), cls).from_dict
-    except (ImportError, AttributeError):
-        return
-    try:
-        factory(dict(value))
-    except (ValueError, TypeError, OverflowError) as exc:
-        raise _err(src, key, str(exc)) from None
+def _generators(src: str, raw: Any) -> list[dict[str, Any]]:
+    """``[generators]`` (one setting) or ``[[generators]]`` (a sweep over settings)."""
+    items = raw if isinstance(raw, list) else [raw]
+    gens = []
+    for i, g in enumerate(items):
+        key = f"generators[{i}]" if isinstance(raw, list) else "generators"
+        g = table(src, key, g)
+        check_int_bounds(src, key, g, "generators")
+        check_with(src, key, g, "choiceset.generators", "GeneratorConfig")
+        gens.append(dict(g))
+    if not gens:
+        raise err(src, "generators", "an empty array; omit it for the defaults")
+    return gens
 
 
-def _canon(value: Any) -> str:
-    import json
-
-    return json.dumps(value, sort_keys=True, separators=(",", ":"))
+def _check_sizes(
+    src: str,
+    registered: tuple[Kind, ...],
+    sections: dict[str, Any],
+    ctx: SpecContext,
+    data: dict[str, Any],
+) -> None:
+    """At least one cell to run, and no more cells than the documented bound."""
+    n_cells = sum(kind.n_cells(sections[kind.name], ctx) for kind in registered)
+    if n_cells == 0:
+        lists = [key for kind in registered if kind.entry_label for key in kind.keys[:1]]
+        first = lists[0] if lists else "tasks"
+        if first in data:
+            raise err(src, first, f"must be a non-empty array of tables ([[{first}]])")
+        raise err(src, first, f"missing: add at least one [[{first}]] entry with an id")
+    if n_cells > LIMITS["cells"]:
+        raise err(
+            src,
+            "experiment.repetitions",
+            f"{ctx.n_generators} generator settings x {ctx.repetitions} repetitions: "
+            f"{n_cells} cells, more than the documented upper bound {LIMITS['cells']}",
+        )
 
 
 # --------------------------------------------------------------------------------------------

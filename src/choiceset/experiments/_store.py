@@ -57,9 +57,14 @@ def _comparable(config: dict[str, Any]) -> dict[str, Any]:
     c = json.loads(json.dumps(config))
     for table, key in _FREE_KEYS:
         c.get(table, {}).pop(key, None)
-    for t in c.get("tasks", []):  # a task's own repetitions extend the sweep too
-        if isinstance(t, dict):
-            t.pop("repetitions", None)
+    from ._kinds import free_keys
+
+    for key, fields in free_keys().items():  # e.g. a task's own repetitions extend the sweep
+        entries = c.get(key, [])
+        for t in entries if isinstance(entries, list) else []:
+            if isinstance(t, dict):
+                for f in fields:
+                    t.pop(f, None)
     return c
 
 

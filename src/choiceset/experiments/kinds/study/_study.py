@@ -1,5 +1,6 @@
-"""Simulated user studies with continuous rewards: ``[[studies]]``, the ``"study"`` cell kind,
-Error and Regret, the Fig.-4-style figure and the paired claims (private).
+"""The simulated user study with continuous rewards (private): ``[[studies]]`` and
+``[sampler_options]``, the ``"study"`` cell kind, Error and Regret, the Fig.-4-style figure and
+the paired claims.
 
 A study entry names a registered task and how many simulated participants it has; each
 participant gives a few demonstrations (``demos``, an integer or an inclusive ``[lo, hi]``
@@ -46,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from .._errors import ConfigError
+from ...._errors import ConfigError
 
 #: Spawn-key component that separates study streams from the repetition streams of a task.
 STUDY_KEY = 0x5354
@@ -150,16 +151,14 @@ def _names(src: str, key: str, v: Any, known: Sequence[str], what: str) -> tuple
 
 def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
     """Validated ``[[studies]]`` entries; every error is one line naming the key."""
-    from ..learners import LEARNERS
-    from ..learners._continuous import SAMPLERS
-    from ._spec import (
-        _beta,
-        _check_int_bounds,
-        _check_keys,
-        _check_task_params,
-        _resolve_task_id,
-        _table,
-    )
+    from ....learners import LEARNERS
+    from ....learners._continuous import SAMPLERS
+    from ..._checks import beta as _beta
+    from ..._checks import check_int_bounds as _check_int_bounds
+    from ..._checks import check_keys as _check_keys
+    from ..._checks import check_task_params as _check_task_params
+    from ..._checks import find_task_id as _resolve_task_id
+    from ..._checks import table as _table
 
     if raw is None:
         return ()
@@ -183,7 +182,7 @@ def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
             raise _err(src, f"{where}.optional", f"must be true or false, got {optional!r}")
         resolved = _resolve_task_id(tid)
         if resolved is None and not optional:
-            from ..tasks import registered
+            from ....tasks import registered
 
             known = ", ".join(sorted(registered())) or "none"
             raise _err(src, f"{where}.id", f"unknown task {tid!r} (registered: {known})")
@@ -233,8 +232,8 @@ def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
 
 def parse_sampler_options(raw: Any, src: str) -> dict[str, dict[str, Any]]:
     """Validated ``[sampler_options.<sampler>]`` tables (budgets shared by every study)."""
-    from ..learners._continuous import SAMPLERS, check_sampler_options
-    from ._spec import _table
+    from ....learners._continuous import SAMPLERS, check_sampler_options
+    from ..._checks import table as _table
 
     raw = _table(src, "sampler_options", raw if raw is not None else {})
     out = {}
@@ -253,14 +252,14 @@ def parse_sampler_options(raw: Any, src: str) -> dict[str, dict[str, Any]]:
 
 def available_studies(spec: Any) -> tuple[list[str], list[tuple[str, str]]]:
     """Study task ids that can run here and ``(id, reason)`` of optional ones that cannot."""
-    from ._engine import split_available
+    from ..._checks import split_available
 
     return split_available(getattr(spec, "studies", ()), str(spec.source), "study task")
 
 
 def expand_study_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[str, Any]]:
     """One ``"study"`` cell per (study entry, generator setting, participant)."""
-    from ._cells import SCHEMA_VERSION
+    from ..._cells import SCHEMA_VERSION
 
     cells = []
     for s in getattr(spec, "studies", ()):
@@ -304,8 +303,8 @@ def accepts_participant(task_id: str, params: dict[str, Any] | None = None) -> b
     has that field). Cached per process."""
     import importlib
 
-    from ..tasks import make
-    from ..tasks import spec as task_spec
+    from ....tasks import make
+    from ....tasks import spec as task_spec
 
     key = (task_id, json.dumps(params or {}, sort_keys=True))
     if key in _AWARE:
@@ -360,9 +359,9 @@ class Participant:
 
 def participant_session(cell: dict[str, Any]) -> Participant:
     """Make the task for the cell's participant and draw their demonstrations."""
-    from ..learners import task_hash
-    from ..tasks import make
-    from ..tasks._protocol import Demonstration
+    from ....learners import task_hash
+    from ....tasks import make
+    from ....tasks._protocol import Demonstration
 
     task_id = cell["task"]
     p = int(cell["participant"])
@@ -387,7 +386,7 @@ def planned_features(robot: Any, weights: np.ndarray, context: np.ndarray) -> np
     one context: one ``robot.plan_many(weights, context)`` call when the model has it (a
     batched search, the same answer as ``plan`` per row), else ``plan`` per row; rolled out
     together."""
-    from ..tasks import rollouts
+    from ....tasks import rollouts
 
     many = getattr(robot, "plan_many", None)
     if callable(many):
@@ -399,14 +398,14 @@ def planned_features(robot: Any, weights: np.ndarray, context: np.ndarray) -> np
 
 def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, float]]:
     """The ``"study"`` cell kind: one participant, every learner and sampler of the entry."""
-    from .._metrics import weight_error
-    from .._threads import single_blas_thread
-    from ..learners import get_learner
-    from ..learners._builders import demo_features, resolve_generator_config
-    from ..learners._config import LearnerConfig
-    from ..learners._continuous import build_choice_sets, continuous_learner, sample_sphere
-    from ..learners._registry import name_hash
-    from ..tasks import robot_model
+    from ...._metrics import weight_error
+    from ...._threads import single_blas_thread
+    from ....learners import get_learner
+    from ....learners._builders import demo_features, resolve_generator_config
+    from ....learners._config import LearnerConfig
+    from ....learners._continuous import build_choice_sets, continuous_learner, sample_sphere
+    from ....learners._registry import name_hash
+    from ....tasks import robot_model
 
     @single_blas_thread
     def run() -> tuple[list[dict[str, Any]], dict[str, float]]:
@@ -496,25 +495,6 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
 # -- analysis ------------------------------------------------------------------------------
 
 
-def split_study_rows(table: Any) -> tuple[Any, Any]:
-    """``(simulation rows, study rows)`` of a results table (pandas); study rows are tagged
-    ``cell_kind == "study"``, and each part keeps only its own columns."""
-    if "cell_kind" not in table.columns:
-        return table, table.iloc[0:0]
-    is_study = (table["cell_kind"] == STUDY_ROW_KIND).fillna(False).to_numpy(bool)
-    if not is_study.any():
-        return table.drop(columns="cell_kind"), table.iloc[0:0]
-    if is_study.all():
-        return table.iloc[0:0], table
-    sim, study = table[~is_study], table[is_study]
-    in_sim = sim.notna().any(axis=0)
-    in_study = study.notna().any(axis=0)
-    # a column that only the other kind of row fills is not this part's; shared ones stay
-    sim_cols = [c for c in table.columns if c != "cell_kind" and (in_sim[c] or not in_study[c])]
-    study_cols = [c for c in table.columns if in_study[c] or not in_sim[c]]
-    return sim[sim_cols].reset_index(drop=True), study[study_cols].reset_index(drop=True)
-
-
 METRICS: tuple[tuple[str, str], ...] = (("error", "Error"), ("regret", "Regret"))
 STUDY_GROUP = ("task", "task_params", "generators", "sampler")
 
@@ -529,7 +509,7 @@ STUDY_CLAIMS: tuple[tuple[str, str, str, str], ...] = (
 
 
 def _setting(info: dict[str, Any]) -> str:
-    from ._claims import setting_label
+    from ..._claims import setting_label
 
     label = setting_label(info.get("task_params", ""), info.get("generators", ""))
     return "; ".join(x for x in (label, f"study, sampler {info['sampler']}") if x)
@@ -542,7 +522,9 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
     6 participants."""
     import pandas as pd
 
-    from ._claims import CLAIM_COLUMNS, MIN_WILCOXON_N, _not_tested, _verdict, paired_stats
+    from ..._claims import CLAIM_COLUMNS, MIN_WILCOXON_N, paired_stats
+    from ..._claims import not_tested as _not_tested
+    from ..._claims import verdict as _verdict
 
     rows: list[dict[str, Any]] = []
     if not len(study):
@@ -630,7 +612,7 @@ def plot_study(summary: Any, stem: Path) -> list[Path]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from ._spec import METHODS
+    from ..._spec import METHODS
 
     keys = [c for c in ("task", "task_params", "generators") if c in summary.columns]
     groups = list(summary.groupby(keys, sort=True))
@@ -673,8 +655,8 @@ def plot_study(summary: Any, stem: Path) -> list[Path]:
 def study_section(study: Any, out: Path) -> str:
     """The report's user-study section (figure, Error/Regret and diagnostics table); writes
     ``figures/study.png|svg`` and ``tables/study.csv``."""
-    from ._report import _html_table
-    from ._spec import METHODS
+    from ..._report import html_table as _html_table
+    from ..._spec import METHODS
 
     if not len(study):
         return ""
@@ -729,7 +711,7 @@ def _cell_rows(study: Any) -> Any:
 def resolved_sampler_options(sampler: str, given: dict[str, Any] | None) -> dict[str, Any]:
     """``given`` with :func:`choiceset.sample_posterior`'s defaults filled in (for reports);
     values chosen per problem are described in words."""
-    from .._continuous._api import _DEFAULTS, _WARMUP
+    from ...._continuous._api import _DEFAULTS, _WARMUP
 
     if sampler == "mh":
         base: dict[str, Any] = {

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .._errors import ChoiceSetError, ConfigError
+from ...._errors import ChoiceSetError, ConfigError
 
 __all__ = ["compared_section", "compared_trajectories"]
 
@@ -40,22 +40,22 @@ def compared_trajectories(
     Ours and BIRL for it, exactly as :func:`~choiceset.learners.run_repetition` drew them."""
     from dataclasses import replace
 
-    from ..learners._builders import (
+    from ....learners._builders import (
         human_choice_set,
         ours_alternatives,
         planner_optima,
         random_feasible,
         resolve_generator_config,
     )
-    from ..learners._config import LearnerConfig
-    from ..learners._repetition import (
+    from ....learners._config import LearnerConfig
+    from ....learners._repetition import (
         demonstration_indices,
         keyed,
         learner_stream,
         repetition_streams,
     )
-    from ..tasks import make
-    from ..tasks._protocol import Demonstration
+    from ....tasks import make
+    from ....tasks._protocol import Demonstration
 
     if not 0 <= int(context_index) < int(n_demos):
         raise ConfigError(f"context_index must be in [0, {n_demos}), got {context_index}")
@@ -97,7 +97,7 @@ def compared_section(table: Any, manifest: dict[str, Any], out: Path) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..tasks import make
+    from ....tasks import make
 
     config = manifest.get("config", {}) or {}
     if not len(table) or config.get("experiment", {}).get("kind", "repetition") != "repetition":
