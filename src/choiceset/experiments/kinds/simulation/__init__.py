@@ -41,7 +41,8 @@ class SimulationKind(Kind):
     experiment_keys = ("kind",)
     row_kind = None
     entry_label = "task"
-    free_keys: ClassVar[dict[str, tuple[str, ...]]] = {"tasks": ("repetitions",)}
+    # a task's own repetitions and truths extend the sweep (cells are keyed by content)
+    free_keys: ClassVar[dict[str, tuple[str, ...]]] = {"tasks": ("repetitions", "truths")}
     claims_note = CLAIMS_NOTE
 
     def parse(self, data: dict[str, Any], ctx: SpecContext) -> SimulationSection:

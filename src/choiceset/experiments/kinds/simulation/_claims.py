@@ -209,7 +209,9 @@ def _approaches(group: Any, claim: Claim) -> tuple[np.ndarray, str, str] | None:
     return d, f"top-beta share of Ideal {share:.0%}", detail
 
 
-def _not_wrong(group: Any, claim: Claim, true_index: int) -> tuple[np.ndarray, str, str] | None:
+def _not_wrong(group: Any, claim: Claim, truths: list[int]) -> tuple[np.ndarray, str, str] | None:
+    """At every beta > 0: A's most frequent MAP over the repetitions of each truth is that truth
+    (every truth, when the truth is permuted), or A's mean entropy exceeds B's (Ideal's)."""
     methods = set(group["method"])
     if claim.a not in methods or claim.b not in methods:
         return None
@@ -220,100 +222,295 @@ def _not_wrong(group: Any, claim: Claim, true_index: int) -> tuple[np.ndarray, s
     ok, why = [], []
     for beta in betas:
         ab = a[a["rationality"] == beta]
-        modal = int(ab["map_index"].mode().min())
+        modal = _modal_maps(ab, truths)
         ent_a = float(ab["entropy"].mean())
         ent_b = float(b[b["rationality"] == beta]["entropy"].mean())
-        good = modal == true_index or ent_a > ent_b
+        good = all(m == t for t, m in modal.items()) or ent_a > ent_b
         ok.append(good)
         if not good:
-            why.append(f"beta = {beta:g}: MAP {modal}, entropy {ent_a:.3f} <= Ideal's {ent_b:.3f}")
+            maps = ", ".join(str(m) for m in modal.values())
+            why.append(f"beta = {beta:g}: MAP {maps}, entropy {ent_a:.3f} <= Ideal's {ent_b:.3f}")
     agree = np.asarray(ok)
+    which = ", ".join(str(t) for t in truths)
     detail = (
-        f"MAP is the true hypothesis ({true_index}) or entropy exceeds Ideal's at "
+        f"MAP is the true hypothesis ({which}) or entropy exceeds Ideal's at "
         f"{int(agree.sum())} of {agree.size} betas"
         + ("; fails at " + "; ".join(why) if why else "")
     )
     return agree.astype(float), _agreement_text(agree, betas), detail
 
 
+def _modal_maps(rows: Any, truths: list[int]) -> dict[int, int]:
+    """``{truth: most frequent MAP index}`` (ties: the smallest index)."""
+    if len(truths) == 1:
+        return {truths[0]: int(rows["map_index"].mode().min())}
+    return {
+        int(t): int(g["map_index"].mode().min()) for t, g in rows.groupby(TRUTH_COLUMN, sort=True)
+    }
+
+
+# -- the truth permuted ------------------------------------------------------------------------
+
+#: Column of the truth a row was simulated with, where the truth is permuted.
+TRUTH_COLUMN = "truth"
+
+#: Repetition units of a truth-permuted setting: ``truth * UNIT_STRIDE + repetition``.
+UNIT_STRIDE = 1_000_000
+
+#: Share of Ideal's mean belief in the truth Ours must reach (our person, the top beta).
+IDEAL_SHARE = 0.6
+
+#: The claims added where the truth is permuted (the units are (truth, repetition) pairs).
+TRUTH_CLAIMS: tuple[Claim, ...] = (
+    Claim(
+        "Ours' mean log belief in the truth is above the prior's at every beta > 0",
+        "log_belief",
+        "ours",
+        "",
+        +1,
+        "above_prior",
+    ),
+    Claim("Ours > Noise on log belief in the truth", "log_belief", "ours", "noise", +1),
+    Claim("Ours > BIRL on log belief in the truth", "log_belief", "ours", "birl", +1),
+    Claim(
+        "Ours' MAP hit rate at the top beta is >= 0.5 and >= twice chance",
+        "map_hit",
+        "ours",
+        "",
+        +1,
+        "map_rate",
+    ),
+    Claim(
+        f"Ours holds >= {IDEAL_SHARE:.0%} of Ideal's mean belief in the truth at the top beta"
+        " (our person)",
+        "belief_true",
+        "ours",
+        "ideal",
+        +1,
+        "ideal_share",
+    ),
+)
+
+
+def pool_truths(table: Any) -> Any:
+    """Rows of truth-permuted settings (``truth`` in ``task_params``) with the truth taken out
+    of ``task_params`` and ``repetition`` made the (truth, repetition) unit; a ``truth`` column
+    holds the truth. Other rows are unchanged."""
+    import json
+
+    if not len(table) or "task_params" not in table.columns:
+        return table
+    params: list[Any] = [
+        json.loads(p) if isinstance(p, str) and p else {} for p in table["task_params"]
+    ]
+    permuted = np.asarray([isinstance(p, dict) and "truth" in p for p in params])
+    if not permuted.any():
+        return table
+    out = table.copy()
+    truth = (out[TRUTH_COLUMN] if TRUTH_COLUMN in out.columns else out["true_index"]).to_numpy()
+    out.loc[permuted, "task_params"] = [
+        json.dumps(
+            {k: v for k, v in p.items() if k != "truth"}, sort_keys=True, separators=(",", ":")
+        )
+        for p, keep in zip(params, permuted, strict=True)
+        if keep
+    ]
+    reps = out["repetition"].to_numpy().astype(np.int64)
+    units = np.where(permuted, truth.astype(np.int64) * UNIT_STRIDE + reps, reps)
+    out["repetition"] = units
+    out[TRUTH_COLUMN] = truth
+    out["truth_permuted"] = permuted
+    return out
+
+
+def _above_prior(group: Any, claim: Claim, alpha: float) -> dict[str, Any]:
+    """Per beta > 0: the units' ``log_belief - log(1 / H)``; holds when it is positive and
+    significant (Wilcoxon) at every beta. Effect: the smallest mean over the betas."""
+    sub = group[(group["method"] == claim.a) & (group["rationality"] > 0)]
+    log_prior = -np.log(sub["n_hypotheses"].to_numpy(float))
+    sub = sub.assign(_d=sub[claim.metric].to_numpy(float) - log_prior)
+    betas, stats_, holds = [], [], []
+    for beta, g in sub.groupby("rationality", sort=True):
+        s = paired_stats(g.groupby("repetition")["_d"].mean().to_numpy(np.float64))
+        betas.append(float(beta))
+        stats_.append(s)
+        holds.append(verdict(s, +1, alpha) == "reproduced")
+    worst = int(np.argmin([s["effect"] for s in stats_]))
+    s = stats_[worst]
+    agree = np.asarray(holds)
+    n = min(int(x["n"]) for x in stats_)
+    verdict_ = (
+        "underpowered"
+        if n < MIN_WILCOXON_N
+        else ("reproduced" if agree.all() else "not reproduced")
+    )
+    detail = (
+        f"mean over units of log b(truth) - log(1/H) per beta > 0 (claimed > 0 at every beta), "
+        f"n = {n} (truth, repetition) units; smallest mean {s['effect']:.3f} at beta = "
+        f"{betas[worst]:g} (Wilcoxon p = {s['wilcoxon_p']:.2g} there)"
+    )
+    return {
+        "effect": s["effect"],
+        "se": s["se"],
+        "n": n,
+        "wilcoxon_p": max(float(x["wilcoxon_p"]) for x in stats_),
+        "ttest_p": max(float(x["ttest_p"]) for x in stats_),
+        "verdict": verdict_,
+        "by_beta": _agreement_text(agree, np.asarray(betas)),
+        "detail": detail,
+    }
+
+
+def _top(group: Any, method: str, metric: str) -> Any:
+    """Per unit: ``metric`` of ``method`` at the top beta."""
+    top = float(group["rationality"].max())
+    sub = group[(group["method"] == method) & (group["rationality"] == top)]
+    return sub.groupby("repetition")[metric].mean()
+
+
+def _map_rate(group: Any, claim: Claim) -> tuple[np.ndarray, str, str]:
+    n_h = int(group["n_hypotheses"].max())
+    need = max(0.5, 2.0 / n_h)
+    hits = _top(group, claim.a, claim.metric)
+    d = hits.to_numpy(np.float64) - need
+    detail = (
+        f"MAP hit rate of {METHODS.get(claim.a, claim.a)} at the top beta "
+        f"{hits.mean():.3f} (needs >= {need:.3f}: 0.5 and twice chance 2/{n_h}); test on "
+        f"hit - {need:.3f} per unit, n = {d.size}"
+    )
+    return d, f"hit rate {hits.mean():.2f}", detail
+
+
+def _ideal_share(group: Any, claim: Claim) -> tuple[np.ndarray, str, str]:
+    a = _top(group, claim.a, claim.metric)
+    b = _top(group, claim.b, claim.metric)
+    both = a.index.intersection(b.index)
+    d = (a[both] - IDEAL_SHARE * b[both]).to_numpy(np.float64)
+    share = float(a[both].mean() / b[both].mean()) if b[both].mean() > 0 else math.nan
+    detail = (
+        f"{METHODS.get(claim.a, claim.a)} holds {share:.0%} of Ideal's mean belief in the truth "
+        f"at the top beta, averaged over truths; test on belief(Ours) - {IDEAL_SHARE} "
+        f"belief(Ideal) per unit, n = {d.size}"
+    )
+    return d, f"share of Ideal {share:.0%}", detail
+
+
 def simulation_claims(table: Any, alpha: float = 0.05) -> Any:
-    """The claims table (pandas DataFrame with :data:`CLAIM_COLUMNS`) of simulation rows."""
+    """The claims table (pandas DataFrame with :data:`CLAIM_COLUMNS`) of simulation rows.
+
+    A setting whose entry sweeps the truth (``truth`` in its ``task_params``) is tested once,
+    pooled over its truths: the units are (truth, repetition) pairs, and the claims on proper
+    scores (:data:`TRUTH_CLAIMS`) are added; its per-truth numbers are in the report."""
     import pandas as pd
 
+    table = pool_truths(table)
     rows = []
     cols = [c for c in GROUP_COLUMNS if c in table.columns]
     for gkey, group in table.groupby(cols, sort=True) if len(table) and cols else ():
         gkey = gkey if isinstance(gkey, tuple) else (gkey,)
         info = dict(zip(cols, gkey, strict=True))
         label = setting_label(info.get("task_params", ""), info.get("generators", ""))
-        methods = set(group["method"])
-        for claim in CLAIMS:
+        permuted = "truth_permuted" in group.columns and bool(group["truth_permuted"].any())
+        if permuted:
+            n_t = int(group[TRUTH_COLUMN].nunique())
+            label = "; ".join(x for x in (label, f"truth permuted over {n_t} hypotheses") if x)
+        for claim in CLAIMS + (TRUTH_CLAIMS if permuted else ()):
             row: dict[str, Any] = {"task": info["task"], "setting": label, "claim": claim.text}
-            missing = [m for m in (claim.a, claim.b) if m and m not in methods]
-            if missing:
-                names = ", ".join(METHODS.get(m, m) for m in missing)
-                rows.append(not_tested(row, f"learner(s) {names} not run"))
-                continue
-            if not (group["rationality"] > 0).any():
-                rows.append(not_tested(row, "no rationality > 0 in the grid"))
-                continue
-            if claim.kind == "not_wrong":
-                if not {"map_index", "true_index"} <= set(group.columns):
-                    rows.append(not_tested(row, "the table has no map_index/true_index columns"))
-                    continue
-                true_index = int(group["true_index"].iloc[0])
-                res = _not_wrong(group, claim, true_index)
-                assert res is not None
-                agree, by_beta, detail = res
-                row.update(
-                    effect=float(agree.mean()),
-                    se=math.nan,
-                    n=int(group["repetition"].nunique()),
-                    wilcoxon_p=math.nan,
-                    ttest_p=math.nan,
-                    verdict="reproduced" if agree.all() else "not reproduced",
-                    by_beta=by_beta,
-                    detail=detail,
-                )
-                rows.append(row)
-                continue
-            if claim.kind == "rises":
-                res = _rises(group, claim)
-            elif claim.kind == "approaches":
-                res = _approaches(group, claim)
-            else:
-                d = per_repetition_differences(group, claim)
-                res = None
-                if d is not None and d.size:
-                    sign = ">" if claim.direction > 0 else "<"
-                    detail = (
-                        f"mean over repetitions of mean_beta>0 [{claim.metric}"
-                        f"({METHODS.get(claim.a, claim.a)}) - {claim.metric}"
-                        f"({METHODS.get(claim.b, claim.b)})] (claimed {sign} 0), n = {d.size}"
-                    )
-                    res = (d, per_beta_agreement(group, claim), detail)
-            if res is None or res[0].size == 0:
-                rows.append(not_tested(row, "no paired repetitions"))
-                continue
-            d, by_beta, detail = res
-            s = paired_stats(d)
-            if "note" in s:
-                detail += f"; {s['note']}"
-            verdict_ = verdict(s, claim.direction, alpha)
-            if verdict_ == "underpowered":
-                detail += (
-                    f"; {s['n']} repetitions: a two-sided Wilcoxon test needs at least "
-                    f"{MIN_WILCOXON_N} to reach p < {alpha:g}"
-                )
-            row.update(
-                effect=s["effect"],
-                se=s["se"],
-                n=s["n"],
-                wilcoxon_p=s["wilcoxon_p"],
-                ttest_p=s["ttest_p"],
-                verdict=verdict_,
-                by_beta=by_beta,
-                detail=detail,
-            )
-            rows.append(row)
+            rows.append(_claim_row(group, claim, row, alpha, permuted))
     return pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))
+
+
+def _claim_row(
+    group: Any, claim: Claim, row: dict[str, Any], alpha: float, permuted: bool
+) -> dict[str, Any]:
+    """One claims row of one setting."""
+    methods = set(group["method"])
+    missing = [m for m in (claim.a, claim.b) if m and m not in methods]
+    if missing:
+        names = ", ".join(METHODS.get(m, m) for m in missing)
+        return not_tested(row, f"learner(s) {names} not run")
+    if not (group["rationality"] > 0).any():
+        return not_tested(row, "no rationality > 0 in the grid")
+    if claim.kind == "not_wrong":
+        return _not_wrong_row(group, claim, row, permuted)
+    if claim.kind in ("above_prior", "map_rate", "ideal_share"):
+        needed = {"above_prior": {"log_belief", "n_hypotheses"}, "map_rate": {"map_hit"}}
+        lacking = sorted(needed.get(claim.kind, set()) - set(group.columns))
+        if lacking:
+            return not_tested(row, f"the table has no {', '.join(lacking)} column")
+        if permuted and int(group[TRUTH_COLUMN].nunique()) < 2:
+            return not_tested(row, "the truth takes one value: a constant answer could pass")
+        if claim.kind == "above_prior":
+            row.update(_above_prior(group, claim, alpha))
+            return row
+        if claim.kind == "ideal_share" and "-intended-" in str(row["task"]):
+            return not_tested(row, "a claim about our (Boltzmann) person, not the paper's")
+    res = _result(group, claim)
+    if res is None or res[0].size == 0:
+        return not_tested(row, "no paired repetitions")
+    d, by_beta, detail = res
+    s = paired_stats(d)
+    if "note" in s:
+        detail += f"; {s['note']}"
+    verdict_ = verdict(s, claim.direction, alpha)
+    if verdict_ == "underpowered":
+        detail += (
+            f"; {s['n']} repetitions: a two-sided Wilcoxon test needs at least "
+            f"{MIN_WILCOXON_N} to reach p < {alpha:g}"
+        )
+    row.update(
+        effect=s["effect"],
+        se=s["se"],
+        n=s["n"],
+        wilcoxon_p=s["wilcoxon_p"],
+        ttest_p=s["ttest_p"],
+        verdict=verdict_,
+        by_beta=by_beta,
+        detail=detail,
+    )
+    return row
+
+
+def _result(group: Any, claim: Claim) -> tuple[np.ndarray, str, str] | None:
+    """``(per-unit values tested, by_beta text, detail)`` of a tested claim."""
+    if claim.kind == "rises":
+        return _rises(group, claim)
+    if claim.kind == "approaches":
+        return _approaches(group, claim)
+    if claim.kind == "map_rate":
+        return _map_rate(group, claim)
+    if claim.kind == "ideal_share":
+        return _ideal_share(group, claim)
+    d = per_repetition_differences(group, claim)
+    if d is None or not d.size:
+        return None
+    sign = ">" if claim.direction > 0 else "<"
+    detail = (
+        f"mean over repetitions of mean_beta>0 [{claim.metric}"
+        f"({METHODS.get(claim.a, claim.a)}) - {claim.metric}"
+        f"({METHODS.get(claim.b, claim.b)})] (claimed {sign} 0), n = {d.size}"
+    )
+    return d, per_beta_agreement(group, claim), detail
+
+
+def _not_wrong_row(group: Any, claim: Claim, row: dict[str, Any], permuted: bool) -> dict[str, Any]:
+    if not {"map_index", "true_index"} <= set(group.columns):
+        return not_tested(row, "the table has no map_index/true_index columns")
+    if permuted:
+        truths = sorted(int(t) for t in group[TRUTH_COLUMN].unique())
+    else:
+        truths = [int(group["true_index"].iloc[0])]
+    res = _not_wrong(group, claim, truths)
+    assert res is not None
+    agree, by_beta, detail = res
+    row.update(
+        effect=float(agree.mean()),
+        se=math.nan,
+        n=int(group["repetition"].nunique()),
+        wilcoxon_p=math.nan,
+        ttest_p=math.nan,
+        verdict="reproduced" if agree.all() else "not reproduced",
+        by_beta=by_beta,
+        detail=detail,
+    )
+    return row

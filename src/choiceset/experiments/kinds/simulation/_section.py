@@ -1,7 +1,12 @@
 """The simulation's spec section and cells (private): ``[[tasks]]``, the learners, the beta
 grid, the number of demonstrations and ``experiment.kind`` (the cell kind of its cells), one
-cell per (task entry, generator setting, repetition), and the built-in cell kind
-``"repetition"`` (:func:`choiceset.learners.run_repetition`)."""
+cell per (task entry, truth, generator setting, repetition), and the built-in cell kind
+``"repetition"`` (:func:`choiceset.learners.run_repetition`).
+
+A task entry with ``truths = "all"`` (or a list of hypothesis indices) sweeps the person's true
+reward: its cells set ``task_params["truth"]`` to each index in turn, with the entry's
+repetitions per truth. An entry without ``truths`` keeps its cells (and their keys) unchanged.
+"""
 
 from __future__ import annotations
 
@@ -28,7 +33,8 @@ from ..._checks import (
 from ..._kinds import SpecContext
 
 KEYS = ("tasks", "learners", "rationalities", "n_demos")
-_TASK_KEYS = {"id", "params", "optional", "repetitions"}
+_TASK_KEYS = {"id", "params", "optional", "repetitions", "truths"}
+ALL_TRUTHS = "all"
 DEFAULT_LEARNERS = ["ours", "noise", "birl", "ideal"]
 DEFAULT_GRID = {"start": 0.0, "stop": 1.0, "step": 0.1}
 
@@ -38,12 +44,14 @@ class TaskEntry:
     """One ``[[tasks]]`` entry: a registered task id, its keyword parameters, whether a
     missing task/extra skips the entry (``optional``) instead of being an error, and its own
     number of ``repetitions`` (``None``: the experiment's), for tasks whose cells cost much
-    more than the others'."""
+    more than the others', and the ``truths`` it sweeps (``"all"``, a tuple of hypothesis
+    indices, or ``None``: the task's own truth); repetitions are per truth."""
 
     id: str
     params: dict[str, Any] = field(default_factory=dict)
     optional: bool = False
     repetitions: int | None = None
+    truths: str | tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -115,9 +123,66 @@ def _task(src: str, i: int, t: Any, kind: str, ctx: SpecContext) -> TaskEntry:
     resolved = find_task_id(tid)
     if resolved is None and not optional:
         raise unknown_task(src, f"{where}.id", tid)
+    truths = None if "truths" not in t else _truths(src, where, t["truths"], params)
     if resolved is not None and kind == "repetition":
         check_task_params(src, where, resolved, params)
-    return TaskEntry(resolved or tid, dict(params), optional, reps)
+        if truths is not None:
+            _check_truths(src, where, resolved, params, truths)
+    return TaskEntry(resolved or tid, dict(params), optional, reps, truths)
+
+
+def _truths(src: str, where: str, raw: Any, params: dict[str, Any]) -> str | tuple[int, ...]:
+    key = f"{where}.truths"
+    if "truth" in params:
+        raise err(src, key, f"conflicts with {where}.params.truth; give one of them")
+    if raw == ALL_TRUTHS:
+        return ALL_TRUTHS
+    if not isinstance(raw, list) or not raw:
+        raise err(src, key, f'must be "all" or a non-empty list of hypothesis indices, got {raw!r}')
+    out = tuple(integer(src, f"{key}[{i}]", v, 0) for i, v in enumerate(raw))
+    if len(set(out)) != len(out):
+        raise err(src, key, "contains duplicate indices")
+    return out
+
+
+_N_HYPOTHESES: dict[tuple[str, str], int] = {}
+
+
+def n_hypotheses(task_id: str, params: dict[str, Any]) -> int:
+    """Number of hypotheses of ``make(task_id, **params)`` (cached per process)."""
+    key = (task_id, canon(params))
+    if key not in _N_HYPOTHESES:
+        import numpy as np
+
+        from ....tasks import make
+
+        _N_HYPOTHESES[key] = int(np.shape(make(task_id, **params).model.hypotheses)[0])
+    return _N_HYPOTHESES[key]
+
+
+def _check_truths(
+    src: str, where: str, task_id: str, params: dict[str, Any], truths: str | tuple[int, ...]
+) -> None:
+    """Every swept truth is a hypothesis of the task, which accepts ``truth=``."""
+    from ..._checks import task_unavailable
+
+    if task_unavailable(task_id) is not None:
+        return
+    n_h = n_hypotheses(task_id, params)
+    indices: tuple[int, ...] = tuple(range(n_h)) if isinstance(truths, str) else truths
+    for i, h in enumerate(indices):
+        if h >= n_h:
+            raise err(src, f"{where}.truths[{i}]", f"{h} is out of range for {n_h} hypotheses")
+    check_task_params(src, where, task_id, {**params, "truth": indices[0]})
+
+
+def entry_truths(entry: TaskEntry) -> tuple[int | None, ...]:
+    """The truths an entry's cells use: ``(None,)`` for the task's own truth."""
+    if entry.truths is None:
+        return (None,)
+    if isinstance(entry.truths, str):  # "all"
+        return tuple(range(n_hypotheses(entry.id, entry.params)))
+    return tuple(entry.truths)
 
 
 def _learners(src: str, raw: Any) -> tuple[str, ...]:
@@ -150,14 +215,32 @@ def to_dict(section: SimulationSection) -> dict[str, Any]:
                 "params": dict(t.params),
                 "optional": t.optional,
                 **({"repetitions": t.repetitions} if t.repetitions is not None else {}),
+                **({"truths": _truths_value(t.truths)} if t.truths is not None else {}),
             }
             for t in section.tasks
         ],
     }
 
 
+def _truths_value(truths: str | tuple[int, ...]) -> str | list[int]:
+    return truths if isinstance(truths, str) else list(truths)
+
+
 def n_cells(section: SimulationSection, ctx: SpecContext) -> int:
-    return ctx.n_generators * sum(t.repetitions or ctx.repetitions for t in section.tasks)
+    return ctx.n_generators * sum(
+        (t.repetitions or ctx.repetitions) * _n_truths(t) for t in section.tasks
+    )
+
+
+def _n_truths(entry: TaskEntry) -> int:
+    if entry.truths is None:
+        return 1
+    if entry.truths != ALL_TRUTHS:
+        return len(entry.truths)
+    try:
+        return len(entry_truths(entry))
+    except Exception:  # a task that cannot be made here (its extra): counted once
+        return 1
 
 
 def expand_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[str, Any]]:
@@ -169,7 +252,8 @@ def expand_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[str, An
         tasks: only these task ids (default: every task entry of the spec).
 
     Every cell uses the experiment seed and its repetition index; cells of different
-    generator settings share seeds (common random numbers for paired comparisons).
+    generator settings (and of different truths of an entry with ``truths``) share seeds
+    (common random numbers for paired comparisons).
     """
     section = spec.section("simulation")
     cells = []
@@ -177,23 +261,25 @@ def expand_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[str, An
         if tasks is not None and entry.id not in tasks:
             continue
         reps = entry.repetitions or spec.repetitions
-        for gen in spec.generators:
-            for rep in range(reps):
-                cells.append(
-                    {
-                        "schema": SCHEMA_VERSION,
-                        "kind": section.kind,
-                        "task": entry.id,
-                        "task_params": dict(entry.params),
-                        "generators": dict(gen),
-                        "learner_config": dict(spec.learner_config),
-                        "learners": list(section.learners),
-                        "rationalities": list(section.rationalities),
-                        "n_demos": section.n_demos,
-                        "seed": spec.seed,
-                        "repetition": rep,
-                    }
-                )
+        for truth, gen, rep in [
+            (h, g, r) for h in entry_truths(entry) for g in spec.generators for r in range(reps)
+        ]:
+            params = dict(entry.params) if truth is None else {**entry.params, "truth": truth}
+            cells.append(
+                {
+                    "schema": SCHEMA_VERSION,
+                    "kind": section.kind,
+                    "task": entry.id,
+                    "task_params": params,
+                    "generators": dict(gen),
+                    "learner_config": dict(spec.learner_config),
+                    "learners": list(section.learners),
+                    "rationalities": list(section.rationalities),
+                    "n_demos": section.n_demos,
+                    "seed": spec.seed,
+                    "repetition": rep,
+                }
+            )
     return cells
 
 
