@@ -1,0 +1,113 @@
+"""The truth permuted in the simulation: ``[[tasks]] truths``, its cells, the pooled claims,
+and the guard: a learner that always answers one fixed hypothesis fails every claim about
+Ours."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from choiceset import ConfigError
+from choiceset.experiments import cell_key, compute_claims, expand_cells, loads_spec, run_experiment
+
+PLUGIN = str(Path(__file__).with_name("_constant_plugin.py"))
+
+
+def spec_text(out: Path, task: str = "", kind: str = "", reps: int = 1) -> str:
+    return f"""
+learners = ["ours", "noise", "birl", "ideal"]
+rationalities = [0.0, 0.5, 1.0]
+n_demos = 4
+
+[experiment]
+name = "truths"
+repetitions = {reps}
+output = "{out}"
+{kind}
+
+{task}
+"""
+
+
+def test_truths_expand_the_cells_and_leave_other_entries_unchanged(tmp_path):
+    plain = loads_spec(spec_text(tmp_path, '[[tasks]]\nid = "lavaworld-v0"'))
+    swept = loads_spec(
+        spec_text(
+            tmp_path,
+            '[[tasks]]\nid = "lavaworld-v0"\n\n[[tasks]]\nid = "lavaworld-intended-v0"\n'
+            'truths = "all"\n\n[[tasks]]\nid = "cartpole-v0"\ntruths = [0, 3]',
+            reps=2,
+        )
+    )
+    cells = expand_cells(swept)
+    plain_keys = {cell_key(c) for c in expand_cells(plain.replace(repetitions=2))}
+    lava = [c for c in cells if c["task"] == "lavaworld-v0"]
+    assert {cell_key(c) for c in lava} == plain_keys  # no truths: the same cells and keys
+    intended = [c for c in cells if c["task"] == "lavaworld-intended-v0"]
+    assert [c["task_params"]["truth"] for c in intended] == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5]
+    assert [c["repetition"] for c in intended] == [0, 1] * 6  # repetitions per truth
+    cart = [c["task_params"]["truth"] for c in cells if c["task"] == "cartpole-v0"]
+    assert cart == [0, 0, 3, 3]
+    again = loads_spec(swept.to_toml())
+    assert again.to_dict() == swept.to_dict()
+    assert again.tasks[1].truths == "all" and again.tasks[2].truths == (0, 3)
+
+
+@pytest.mark.parametrize(
+    ("entry", "needle"),
+    [
+        ('truths = "some"', 'tasks[0].truths: must be "all" or a non-empty list'),
+        ("truths = []", 'tasks[0].truths: must be "all" or a non-empty list'),
+        ("truths = [0, 0]", "tasks[0].truths: contains duplicate indices"),
+        ("truths = [1, 9]", "tasks[0].truths[1]: 9 is out of range for 6 hypotheses"),
+        ('truths = [1, "x"]', "tasks[0].truths[1]: must be an integer"),
+        ('truths = "all"\nparams = { truth = 2 }', "tasks[0].truths: conflicts with"),
+    ],
+)
+def test_bad_truths_name_the_key(tmp_path, entry, needle):
+    text = spec_text(tmp_path, f'[[tasks]]\nid = "lavaworld-v0"\n{entry}')
+    with pytest.raises(ConfigError, match=needle.replace("[", r"\[").replace("]", r"\]")):
+        loads_spec(text)
+
+
+@pytest.fixture(scope="module")
+def constant_table(tmp_path_factory):
+    """Lavaworld (both people) with the truth permuted over its 6 hypotheses, 1 repetition per
+    truth, with the constant learners beside the real ones."""
+    out = tmp_path_factory.mktemp("constants")
+    tasks = (
+        '[[tasks]]\nid = "lavaworld-v0"\ntruths = "all"\n\n'
+        '[[tasks]]\nid = "lavaworld-intended-v0"\ntruths = "all"'
+    )
+    kind = f'kind = "repetition+constants"\nplugins = ["{PLUGIN}"]'
+    spec = loads_spec(spec_text(out / "res", tasks, kind))
+    return run_experiment(spec, jobs=2, progress=False).table
+
+
+CONSTANTS = [f"const-{k}" for k in range(6)] + ["const-max"]
+
+
+@pytest.mark.parametrize("name", CONSTANTS)
+def test_a_constant_answer_fails_every_claim_about_ours(constant_table, name):
+    t = constant_table
+    table = pd.concat([t[~t["method"].str.startswith(("ours", "const"))], t[t["method"] == name]])
+    table["method"] = table["method"].replace({name: "ours"})
+    claims = compute_claims(table)
+    about_ours = claims[claims["claim"].str.startswith("Ours")]
+    assert len(about_ours) == 2 * 11  # 6 claims of the paper's, 5 on proper scores, 2 people
+    passed = about_ours[about_ours["verdict"] == "reproduced"]
+    assert passed.empty, passed[["task", "claim", "effect", "detail"]].to_string()
+    assert set(about_ours["verdict"]) <= {"not reproduced", "not tested"}
+
+
+def test_pooled_claims_see_every_truth(constant_table):
+    t = constant_table
+    claims = compute_claims(t[~t["method"].str.startswith("const")])
+    assert set(claims["setting"]) == {"truth permuted over 6 hypotheses"}
+    assert (claims.loc[claims["verdict"] != "not tested", "n"] == 6).all()
+    share = claims[claims["claim"].str.contains("of Ideal's mean belief")]
+    assert dict(zip(share["task"], share["verdict"], strict=True))["lavaworld-intended-v0"] == (
+        "not tested"
+    )
