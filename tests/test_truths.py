@@ -83,7 +83,9 @@ def constant_table(tmp_path_factory):
     )
     kind = f'kind = "repetition+constants"\nplugins = ["{PLUGIN}"]'
     spec = loads_spec(spec_text(out / "res", tasks, kind))
-    return run_experiment(spec, jobs=2, progress=False).table
+    result = run_experiment(spec, jobs=2, progress=False)
+    result.table.attrs["folder"] = str(result.folder)
+    return result.table
 
 
 CONSTANTS = [f"const-{k}" for k in range(6)] + ["const-max"]
@@ -111,3 +113,18 @@ def test_pooled_claims_see_every_truth(constant_table):
     assert dict(zip(share["task"], share["verdict"], strict=True))["lavaworld-intended-v0"] == (
         "not tested"
     )
+
+
+def test_the_report_shows_the_per_truth_table(constant_table, tmp_path):
+    from choiceset.experiments import build_report
+
+    folder = Path(constant_table.attrs.get("folder", ""))
+    assert (folder / "results.parquet").is_file()
+    index = build_report(folder, tmp_path / "report")
+    page = index.read_text()
+    assert page.count("<b>Per truth</b>") == 2 and "truth permuted over 6 hypotheses" in page
+    truths = pd.read_csv(tmp_path / "report" / "tables" / "truths.csv")
+    ours = truths[(truths["task"] == "lavaworld-v0") & (truths["method"] == "ours")]
+    assert sorted(ours["truth"]) == [0, 1, 2, 3, 4, 5] and (ours["n"] == 1).all()
+    summary = pd.read_csv(tmp_path / "report" / "tables" / "summary.csv")
+    assert set(summary["n"]) == {6}  # the figure's numbers average over the 6 truths

@@ -15,6 +15,7 @@ from ..._claims import GROUP_COLUMNS, setting_label
 from ..._kinds import ReportContext
 from ..._report import html_table, slug
 from ..._spec import METHODS
+from ._claims import TRUTH_COLUMN, pool_truths
 from ._compare import compared_section
 
 _COLORS = {
@@ -46,7 +47,10 @@ def simulation_section(ctx: ReportContext) -> str:
     a settings figure per task with several settings, and the pictures of what the learners
     compared; writes ``tables/summary.csv`` and the figures."""
     sim_table, out = ctx.rows, ctx.out
-    figures_html = _setting_figures(sim_table, out) if len(sim_table) else []
+    pooled = pool_truths(sim_table)
+    figures_html = _setting_figures(pooled, out) if len(sim_table) else []
+    if len(sim_table) and "truth_permuted" in pooled.columns:
+        per_truth_table(pooled).to_csv(out / "tables" / "truths.csv", index=False)
     return (
         "<h2>Simulations</h2>"
         + ("".join(figures_html) or "<p>No results.</p>")
@@ -90,6 +94,12 @@ def _setting_figure(group: Any, info: dict[str, Any], rows: Any, used: set[str],
         i += 1
         stem = f"{slug(info['task'])}-{i}"
     used.add(stem)
+    permuted = "truth_permuted" in rows.columns and bool(rows["truth_permuted"].any())
+    units = "repetitions"
+    if permuted:
+        n_t = int(rows[TRUTH_COLUMN].nunique())
+        label = "; ".join(x for x in (label, f"truth permuted over {n_t} hypotheses") if x)
+        units = "(truth, repetition) units"
     png, svg = plot_group(group, f"{info['task']} {label}".strip(), out / "figures" / stem)
     n_reps = int(group["n"].max())
     show = group[["method", "rationality", "n", *_mean_se_cols(group)]].copy()
@@ -98,9 +108,64 @@ def _setting_figure(group: Any, info: dict[str, Any], rows: Any, used: set[str],
         f"<h3>{html.escape(info['task'])} <small>{html.escape(label)}</small></h3>"
         f"{_person_note(info['task'])}"
         f'<p><img src="figures/{png.name}" alt="{html.escape(info["task"])}"><br>'
-        f"<small>{n_reps} repetitions; bands: ±1 standard error. "
-        f'<a href="figures/{svg.name}">SVG</a></small></p>'
-        f"<details><summary>numbers</summary>{html_table(show)}</details>" + diagnostics_html(rows)
+        f"<small>{n_reps} {units}, averaged over truths where the truth is permuted; bands: ±1"
+        f' standard error. <a href="figures/{svg.name}">SVG</a></small></p>'
+        + (_per_truth_html(rows) if permuted else "")
+        + f"<details><summary>numbers</summary>{html_table(show)}</details>"
+        + diagnostics_html(rows)
+    )
+
+
+def per_truth_table(rows: Any) -> Any:
+    """Per setting, truth and learner (rows pooled by :func:`pool_truths`): the mean belief in
+    the truth and MAP hit rate at the top beta, the mean log belief over beta > 0 and the log
+    belief of the flat prior, over the truth's repetitions."""
+    import numpy as np
+    import pandas as pd
+
+    sub = rows[rows["truth_permuted"].astype(bool)] if "truth_permuted" in rows else rows
+    if not len(sub):
+        return pd.DataFrame()
+    keys = [c for c in GROUP_COLUMNS if c in sub.columns]
+    out = []
+    for gkey, g in sub.groupby([*keys, TRUTH_COLUMN, "method"], sort=True):
+        info = dict(zip([*keys, TRUTH_COLUMN, "method"], gkey, strict=True))
+        top = g[g["rationality"] == g["rationality"].max()]
+        pos = g[g["rationality"] > 0]
+        row = {**info, "n": int(top["repetition"].nunique())}
+        row["belief_top"] = float(top["belief_true"].mean())
+        if "map_hit" in g:
+            row["map_hit_top"] = float(top["map_hit"].mean())
+        if "log_belief" in g and len(pos):
+            row["log_belief_mean"] = float(pos["log_belief"].mean())
+        if "n_hypotheses" in g:
+            row["log_prior"] = float(-np.log(g["n_hypotheses"].max()))
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def _per_truth_html(rows: Any) -> str:
+    """The per-truth table of one setting: belief in the truth at the top beta per truth and
+    learner (the table the claims average), and the proper scores per truth (collapsed)."""
+    table = per_truth_table(rows)
+    if not len(table):
+        return ""
+    table["learner"] = [METHODS.get(m, m) for m in table["method"]]
+    order = [METHODS.get(m, m) for m in _method_order(table["method"])]
+    wide = table.pivot(index=TRUTH_COLUMN, columns="learner", values="belief_top")[order]
+    wide = wide.reset_index()
+    wide.columns = ["truth", *order]
+    long = table.drop(columns=[c for c in (*GROUP_COLUMNS, "method") if c in table.columns])
+    cols = ["truth", "learner", *[c for c in long.columns if c not in ("truth", "learner")]]
+    return (
+        "<p><b>Per truth</b>: mean belief in the true reward at the top β, for each true"
+        " hypothesis (index into the task's hypotheses); the claims and the figure average"
+        ' over the truths. <a href="tables/truths.csv">CSV</a></p>'
+        + html_table(wide)
+        + "<details><summary>per truth: MAP hit rate, mean log belief (β &gt; 0) and the"
+        " prior's log belief</summary>"
+        + html_table(long[cols].rename(columns={TRUTH_COLUMN: "truth"}))
+        + "</details>"
     )
 
 
@@ -296,7 +361,11 @@ def map_by_beta(rows: Any) -> Any:
     if "map_index" not in rows.columns:
         return pd.DataFrame()
     out = []
-    for (m, b), g in rows.groupby(["method", "rationality"], sort=True):
+    by = ["method", "rationality"]
+    if "truth_permuted" in rows.columns and bool(rows["truth_permuted"].any()):
+        by = [TRUTH_COLUMN, *by]  # the truth permuted: the MAPs of each truth
+    for gkey, g in rows.groupby(by, sort=True):
+        m, b = gkey[-2:]
         counts = g["map_index"].value_counts().sort_index()
         out.append(
             {
