@@ -249,17 +249,19 @@ def _print_learner_summary(console: Console, table: object) -> None:
         return
     sub = sim[sim["rationality"] > 0]
     cols = [c for c in ("belief_true", "entropy", "choice_set_size") if c in sub.columns]
-    means = sub.groupby(["task", "method"], sort=True)[cols].mean()
+    scores = [c for c in ("log_belief", "map_hit") if c in sub.columns]
+    means = sub.groupby(["task", "method"], sort=True)[cols + scores].mean()
     order = {m: i for i, m in enumerate(METHODS)}
     means = means.sort_index(key=lambda ix: ix.map(order) if ix.name == "method" else ix)
-    out = Table(title="Learners (means over repetitions and β > 0)")
-    for col in ("task", "learner", "belief in true reward", "entropy", "mean |Xi_R| per demo"):
+    out = Table(title="Learners (means over repetitions, truths and β > 0)")
+    heads = ("task", "learner", "belief in true reward", "entropy", "mean |Xi_R| per demo")
+    for col in heads + tuple({"log_belief": "log belief", "map_hit": "MAP hit"}[c] for c in scores):
         out.add_column(col)
     for (task, method), row in means.iterrows():
         out.add_row(
             str(task),
             METHODS.get(str(method), str(method)),
-            *(_num(float(row[c])) if c in row else "–" for c in cols),
+            *(_num(float(row[c])) if c in row else "–" for c in cols + scores),
         )
     console.print(out)
 

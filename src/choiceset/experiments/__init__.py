@@ -58,7 +58,15 @@ from ._spec import (
     shipped_spec_text,
 )
 from ._store import ResultsStore, StoreError, fingerprint
-from .kinds.simulation import CLAIMS, Claim, TaskEntry, expand_cells, summary_table
+from .kinds.simulation import (
+    CLAIMS,
+    TRUTH_CLAIMS,
+    Claim,
+    TaskEntry,
+    expand_cells,
+    pool_truths,
+    summary_table,
+)
 from .kinds.study import STUDY_CLAIMS, StudyEntry, study_claims, study_summary
 from .kinds.theory import TheoryConfig, run_theory, theory_claims
 
@@ -69,6 +77,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "SHIPPED_SPECS",
     "STUDY_CLAIMS",
+    "TRUTH_CLAIMS",
     "Claim",
     "ExperimentSpec",
     "Kind",
@@ -96,6 +105,7 @@ __all__ = [
     "load_spec",
     "loads_spec",
     "paired_stats",
+    "pool_truths",
     "rationality_grid",
     "register_cell_kind",
     "register_kind",

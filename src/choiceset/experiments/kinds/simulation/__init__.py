@@ -13,7 +13,7 @@ from typing import Any, ClassVar
 
 from ..._kinds import Kind, ReportContext, SpecContext, register_kind
 from . import _section
-from ._claims import AGREEMENT_FLOOR, CLAIMS, Claim, simulation_claims
+from ._claims import AGREEMENT_FLOOR, CLAIMS, TRUTH_CLAIMS, Claim, pool_truths, simulation_claims
 from ._compare import compared_section, compared_trajectories
 from ._report import CLAIMS_NOTE, simulation_section, summary_table
 from ._section import SimulationSection, TaskEntry, expand_cells
@@ -21,6 +21,7 @@ from ._section import SimulationSection, TaskEntry, expand_cells
 __all__ = [
     "AGREEMENT_FLOOR",
     "CLAIMS",
+    "TRUTH_CLAIMS",
     "Claim",
     "SimulationKind",
     "SimulationSection",
@@ -28,6 +29,7 @@ __all__ = [
     "compared_section",
     "compared_trajectories",
     "expand_cells",
+    "pool_truths",
     "simulation_claims",
     "summary_table",
 ]

@@ -54,7 +54,7 @@ def simulation_section(ctx: ReportContext) -> str:
     return (
         "<h2>Simulations</h2>"
         + ("".join(figures_html) or "<p>No results.</p>")
-        + compared_section(sim_table, ctx.manifest, out)
+        + compared_section(pooled, ctx.manifest, out)  # one picture per setting, not per truth
     )
 
 
