@@ -135,6 +135,13 @@ def test_the_registry_refuses_a_key_another_kind_owns():
 
     with pytest.raises(ConfigError, match="engine's own"):
         register_kind(Core())
+
+    class NoRows(Kind):
+        name = "no-rows"
+        keys = ("no_rows",)
+
+    with pytest.raises(ConfigError, match="set row_kind"):
+        register_kind(NoRows())
     assert [k.name for k in registered_kinds()][:3] == ["simulation", "study", "theory"]
 
 

@@ -85,7 +85,7 @@ class Kind:
     name: ClassVar[str] = ""
     keys: ClassVar[tuple[str, ...]] = ()
     experiment_keys: ClassVar[tuple[str, ...]] = ()
-    row_kind: ClassVar[str | None] = "unset"
+    row_kind: ClassVar[str | None] = None
     entry_label: ClassVar[str] = ""
     free_keys: ClassVar[dict[str, tuple[str, ...]]] = {}
     claims_label: ClassVar[str] = "Simulation claims"
@@ -170,7 +170,8 @@ def register_kind(kind: Kind) -> None:
                 )
         if kind.row_kind == other.row_kind:
             raise ConfigError(
-                f"kind {kind.name!r}: row kind {kind.row_kind!r} is kind {other.name!r}'s"
+                f"kind {kind.name!r}: row kind {kind.row_kind!r} is kind {other.name!r}'s (set"
+                " row_kind: the cell_kind value its rows carry)"
             )
     clash = set(kind.keys) & set(CORE_KEYS) or set(kind.experiment_keys) & set(CORE_EXPERIMENT_KEYS)
     if clash:
