@@ -38,7 +38,11 @@ CLAIMS_NOTE = (
     " claimed sign by more than twice its SE and 0.005. Shape claims: <i>rises</i> is"
     " the per-repetition Spearman correlation of belief with β; <i>approaches</i> the"
     " closing of the belief gap to Ideal between the first and the top β;"
-    " <i>not confidently wrong</i> checks every β.</p>"
+    " <i>not confidently wrong</i> checks every β. Where the truth is permuted (setting"
+    " <i>truth permuted over H hypotheses</i>) the"
+    " repetitions are (truth, repetition) units pooled over the truths, and five claims on"
+    " proper scores are added: log belief in the truth against the prior, Noise and BIRL, the"
+    " MAP hit rate at the top β, and the share of Ideal's belief (docs/experiments.md).</p>"
 )
 
 
