@@ -234,7 +234,9 @@ def test_task_contract(task_id, request):
 @pytest.mark.parametrize("task_id", [*sorted(tasks.registered()), EXAMPLE_ID])
 def test_truth_is_a_parameter_of_every_task(task_id, request):
     """``make(id, truth=h)`` makes hypothesis h the truth, by index and by name, records it in
-    ``params`` (JSON) and hands the simulated person h's weights; no truth changes nothing."""
+    ``params`` (JSON) and hands the simulated person h's weights; no truth changes nothing.
+    Every shipped task and the docs example support it; a user task (e.g. one a test
+    registers) either supports it or is refused by name."""
     if task_id == EXAMPLE_ID:
         request.getfixturevalue("example_registered")
     try:
@@ -243,6 +245,13 @@ def test_truth_is_a_parameter_of_every_task(task_id, request):
         pytest.skip(f"{task_id}: optional extra not installed ({exc})")
     assert "truth" not in base.params
     assert tasks.make(task_id, truth=None).params == base.params
+    shipped = task_id == EXAMPLE_ID or tasks.spec(task_id).entry_point.startswith("choiceset.")
+    if not shipped:  # optional for user tasks: supported, or refused by name
+        try:
+            tasks.make(task_id, truth=0)
+        except ConfigError as exc:
+            assert "does not take truth" in str(exc)
+            return
     hyp = base.model.hypotheses
     names = tasks.hypothesis_names(base.model)
     for h in range(hyp.shape[0]):
@@ -296,3 +305,23 @@ def test_a_factory_without_truth_is_refused_by_name():
             tasks.make("plain_truthless-v0", truth=1)
     finally:
         tasks.unregister("plain_truthless-v0")
+
+
+# ---- the learning-only profile (what a learner needs: no person, no truth, no contexts) ------
+
+
+@pytest.mark.parametrize("task_id", sorted(tasks.registered()))
+def test_every_registered_model_passes_the_learning_profile(task_id):
+    """The robot's model of every task passes the learning-only contract of
+    ``choiceset check-task`` (``choiceset.trajectories.check_learning_task``), every shipped
+    generator's counterfactuals inside its input bounds included."""
+    from choiceset.trajectories import check_learning_task
+
+    try:
+        task = tasks.make(task_id)
+    except MissingExtraError as exc:
+        pytest.skip(f"{task_id}: optional extra not installed ({exc})")
+    context = task.sample_contexts(1, np.random.default_rng(0))[0]
+    heavy = task_id.startswith(("lander", "swarm"))  # one physics replay per counterfactual
+    lines = check_learning_task(task.model, context, seed=0, generators=not heavy)
+    assert lines and all(isinstance(line, str) for line in lines)

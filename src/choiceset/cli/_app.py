@@ -68,6 +68,9 @@ def _register() -> None:
     app.command("tasks")(_registry.tasks)
     app.command("learners")(_registry.learners)
     app.command("learn")(_learn.learn)
+    from . import _worlds
+
+    app.command("worlds")(_worlds.worlds)
     app.add_typer(_experiments.spec_app, name="spec")
     from . import _study
 
@@ -76,6 +79,11 @@ def _register() -> None:
     from . import _teleop
 
     app.command("teleop")(_teleop.teleop)
+
+    from . import _import  # recordings: import and the learning-only task check
+
+    app.command("import")(_import.import_recordings)
+    app.command("check-task")(_import.check_task)
 
 
 _register()
@@ -183,11 +191,18 @@ def main(argv: list[str] | None = None) -> None:
     raise SystemExit(code if isinstance(code, int) else 0)
 
 
+#: Warnings meant for developers of the code that raises them (shown only under a test runner
+#: or ``-W``): never printed to the command's user.
+_DEVELOPER_WARNINGS = (DeprecationWarning, PendingDeprecationWarning, ImportWarning)
+
+
 def _print_warnings(caught: list[warnings.WarningMessage]) -> None:
     """Warnings of a successful command, once each, one line each, after its output (a failed
     command prints its one error line only)."""
     seen: set[tuple[str, str]] = set()
     for w in caught:
+        if issubclass(w.category, _DEVELOPER_WARNINGS):
+            continue
         key = (w.category.__name__, one_line(str(w.message)))
         if key in seen:
             continue
