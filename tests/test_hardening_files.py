@@ -177,3 +177,19 @@ def test_deeply_nested_meta_is_one_line_and_exit_2(tmp_path):
     )
     code, _, err = cli(["learn", "deep.npz"], tmp_path)
     assert code == 2 and "nested too deeply" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_learn_applies_the_spec_limits_to_the_file_task_params(tmp_path):
+    task = make("lavaworld-v0")
+    rng = np.random.default_rng(0)
+    ctx = task.sample_contexts(1, rng)[0]
+    u = task.human.demonstrate(ctx, 1.0, rng)
+    save_demonstrations(
+        tmp_path / "d.npz",
+        [Demonstration(ctx, u, task.model.rollout(u[None], ctx)[0])],
+        task_id="lavaworld-v0",
+        task_params={"horizon": 10**8},
+    )
+    code, _, err = cli(["learn", "d.npz"], tmp_path)
+    assert code == 2 and "task_params.horizon: must be <= 10000" in err, err
+    assert len(err.strip().splitlines()) == 1

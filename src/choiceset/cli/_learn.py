@@ -32,10 +32,14 @@ from .._errors import ConfigError, ShapeError
 
 def _task(task_id: str, params: dict[str, Any]) -> Any:
     from .._errors import ChoiceSetError
+    from ..experiments._checks import check_int_bounds
     from ..experiments._spec import resolve_task_id
     from ..tasks import make
 
     tid = resolve_task_id(task_id)
+    # the documented upper bounds of a spec's task params (docs/experiments.md) apply to the
+    # params stored in a demonstration file too: a file cannot ask for a 1e8-step horizon
+    check_int_bounds("the demonstration file", "task_params", params, "tasks.params")
     try:
         return make(tid, **params)
     except TypeError as exc:  # an unknown keyword argument of the factory
