@@ -254,6 +254,13 @@ def _bad_inputs(tmp: Path, results: Path) -> dict[str, list[tuple[str, list[str]
             run("i12.toml", good.replace("[0.0, 1.0]", "{ start = 0.0, stop = 1.0, step = 1e-9 }")),
         ),
         (
+            "grid step subnormal",
+            run(
+                "i12b.toml",
+                good.replace("[0.0, 1.0]", "{ start = 0.0, stop = 1.0, step = 5e-324 }"),
+            ),
+        ),
+        (
             "too many cells",
             run(
                 "i13.toml",

@@ -189,10 +189,17 @@ def rationality_grid(value: Any, src: str = "<spec>", key: str = "rationalities"
             raise err(src, f"{key}.step", f"must be > 0, got {value['step']!r}")
         if stop < start:
             raise err(src, f"{key}.stop", f"must be >= start ({start}), got {stop}")
-        n = math.floor((stop - start) / step + 1e-9) + 1
-        if n > MAX_GRID:
-            raise err(src, key, f"grid has {n} values, more than {MAX_GRID}")
+        steps = (stop - start) / step  # inf for a subnormal step: compared before any int()
+        if not math.isfinite(steps) or steps + 1 > MAX_GRID:
+            raise err(
+                src,
+                key,
+                f"grid from {start:g} to {stop:g} by {step:g} has more than {MAX_GRID} values",
+            )
+        n = math.floor(steps + 1e-9) + 1
         betas = [round(start + i * step, 12) for i in range(n)]
+        if len(set(betas)) != len(betas):
+            raise err(src, f"{key}.step", f"{step:g} is below the grid's resolution of 1e-12")
     elif isinstance(value, list):
         betas = [beta(src, f"{key}[{i}]", v) for i, v in enumerate(value)]
         if len(set(betas)) != len(betas):
