@@ -68,7 +68,7 @@ def main() -> int:
                     x = task.model.rollout(np.asarray(inputs)[None], ctx)[0]
                     demos.append({"context": ctx, "inputs": inputs, "states": x})
                 t0 = time.perf_counter()
-                rows = rt.learn(i, 0, [0, 1, 2], demos)
+                rows, _ = rt.learn(i, 0, [0, 1, 2], demos)
                 learn_s = time.perf_counter() - t0
                 out["tasks"][t.id] = {
                     "scene_ms": round(scene_ms, 2),

@@ -94,7 +94,7 @@ def test_cli_check_and_bad_file(tmp_path, capsys):
     from choiceset.cli import main
 
     with pytest.raises(SystemExit) as ok:
-        main(["study", "check", str(STUDY)])
+        main(["study", "check", str(STUDY), "--participants", "0"])  # simulation: test_study_check
     assert ok.value.code == 0
     assert "ok: 1 task(s)" in capsys.readouterr().out
     bad = tmp_path / "bad.toml"
@@ -421,7 +421,7 @@ def test_withdraw_deletes_a_participant_and_enrolment_continues(app, server):
     a.post("/api/tasks/0/demonstrations", json={"index": 0, "inputs": _inputs()})
     assert a.post(f"/api/experimenter/participants/{pa}/withdraw").status_code == 401
     r = a.post(f"/api/experimenter/participants/{pa}/withdraw", headers=AUTH)
-    assert r.status_code == 200 and r.json()["deleted_rows"] == 2
+    assert r.status_code == 200 and r.json()["deleted_rows"] == 3  # participant, demo, attempt
     assert server.db.participant(pa) is None and server.db.demonstrations(pa) == []
     assert a.get("/api/state").json()["state"] is None  # the session ended
     assert server.db.participant(pb) is not None

@@ -61,7 +61,9 @@ def test_example_arm_study_checks(capsys):
     assert [e.name for e in cfg.learners] == ["birl", "noise", "ours"]
     assert all(t.demonstrations == 3 and t.step_ms == 100 for t in cfg.tasks)  # 10 Hz
     with pytest.raises(SystemExit) as e:
-        main(["study", "check", str(EXAMPLE)])
+        main(
+            ["study", "check", str(EXAMPLE), "--participants", "0"]
+        )  # validation only (simulating takes minutes)
     assert e.value.code in (0, None) and "ok: 3 task(s)" in capsys.readouterr().out
 
 

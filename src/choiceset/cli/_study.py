@@ -1,4 +1,5 @@
-"""``choiceset study``: run a browser study (serve), build its web files, export its data."""
+"""``choiceset study``: run a browser study (serve), check it with simulated participants,
+write a new study file, build its web files, export its data, analyse any ratings table."""
 
 from __future__ import annotations
 
@@ -29,7 +30,9 @@ def _need_extra() -> None:
         )
 
 
-_STUDY = typer.Argument(..., help="The study TOML file.")
+_STUDY = typer.Argument(
+    ..., help="The study TOML file, or a shipped study's short name (lavaworld, arm)."
+)
 _DB = typer.Option(None, help="SQLite file (default: ./<STUDY stem>.sqlite).")
 _HOST = typer.Option("127.0.0.1", help="Address to listen on.")
 _PORT = typer.Option(8000, min=1, max=65535, help="Port to listen on.")
@@ -46,22 +49,97 @@ def serve(
 ) -> None:
     """Serve a study: prints the participant URL and the experimenter's one-time login URL."""
     _need_extra()
+    from ..study import resolve_study
     from ..study._serve import serve as run
 
-    run(study, host=host, port=port, db=db, echo=typer.echo)
+    run(resolve_study(study), host=host, port=port, db=db, echo=typer.echo)
+
+
+_PARTICIPANTS = typer.Option(
+    20, min=0, help="Simulated participants (0: only validate the study file)."
+)
+_SEED = typer.Option(0, min=0, help="Seed of the simulated participants' demonstrations.")
+_JSON = typer.Option(None, "--json", help="Also write the report as JSON to this file.")
 
 
 @study_app.command("check")
-def check(study: Path = _STUDY) -> None:
-    """Validate a study file and print a summary."""
-    from ..study import load_study
+def check(
+    study: Path = _STUDY,
+    participants: int = _PARTICIPANTS,
+    seed: int = _SEED,
+    json_out: Path | None = _JSON,
+) -> None:
+    """Validate a study file, then run simulated participants through its learning and report
+    how often two robots' replays are indistinguishable."""
+    import json
 
-    cfg = load_study(study)
+    from ..study import resolve_study
+    from ..study._check import check_study, format_check
+    from ..study._config import load_study
+
+    cfg = load_study(resolve_study(study))
     typer.echo(
         f"{cfg.source}: ok: {len(cfg.tasks)} task(s) "
         f"({', '.join(f'{t.id} x{t.demonstrations}' for t in cfg.tasks)}), learners "
         f"{', '.join(e.name for e in cfg.learners)}, scales {', '.join(s.name for s in cfg.scales)}"
     )
+    if participants == 0:
+        return
+    typer.echo(
+        f"simulating {participants} participants (the tasks' simulated person, seed {seed}) ..."
+    )
+    report = check_study(cfg, participants, seed=seed, echo=typer.echo)
+    typer.echo(format_check(report))
+    if json_out is not None:
+        json_out.write_text(json.dumps(report, indent=2))
+
+
+_NEW = typer.Argument(..., help="Where to write the new study file (.toml).")
+_FROM = typer.Option("lavaworld", "--task", help="Task id of the study's one task.")
+
+
+@study_app.command("new")
+def new(path: Path = _NEW, task: str = _FROM) -> None:
+    """Write a commented study file to edit (one task, every key explained)."""
+    from ..study._template import write_template
+
+    write_template(path, task)
+    typer.echo(f"wrote {path}; edit it, then: choiceset study check {path}")
+
+
+_RATINGS = typer.Argument(
+    ..., help="CSV (or Parquet) with the columns participant, condition, scale, score."
+)
+_FIG = typer.Option(None, "--figure", help="Also write the Fig.-5-like plot (.png or .svg).")
+_CONDITIONS = typer.Option(
+    None, "--conditions", help="Comma-separated conditions in the order to report them."
+)
+
+
+@study_app.command("analyse")
+def analyse(
+    ratings: Path = _RATINGS,
+    json_out: Path | None = _JSON,
+    figure: Path | None = _FIG,
+    conditions: str | None = _CONDITIONS,
+) -> None:
+    """The study's statistics on any ratings table (RM-ANOVA with sphericity, Friedman,
+    paired post-hoc tests with Holm)."""
+    _need_extra()
+    import json
+
+    from ..study._stats import analyse_file
+
+    stats, text, fig = analyse_file(
+        ratings,
+        conditions=None if conditions is None else conditions.split(","),
+        figure_out=figure,
+    )
+    typer.echo(text)
+    if json_out is not None:
+        json_out.write_text(json.dumps(stats, indent=2))
+    if fig is not None:
+        typer.echo(f"figure: {fig}")
 
 
 @study_app.command("build-web")
@@ -81,9 +159,11 @@ def export(
     """Export answers, demonstrations (project format), learned behaviours and statistics."""
     _need_extra()
     from .._errors import ConfigError
+    from ..study import resolve_study
     from ..study._export import export_study
     from ..study._serve import default_db_path, make_server
 
+    study = Path(resolve_study(study))
     path = db or default_db_path(study)
     if not Path(path).is_file():
         raise ConfigError(f"database {str(path)!r}: no such file")

@@ -7,6 +7,8 @@ with progress, exports and statistics. Needs the ``study`` extra
 (``pip install 'choiceset[study]'``); see ``docs/study.md``.
 """
 
+import os
+
 from . import _arm  # noqa: F401  (registers the arm tasks' scene, "arm-")
 from ._assign import assigned_order, permutation_table
 from ._config import (
@@ -39,6 +41,7 @@ __all__ = [
     "loads_study",
     "permutation_table",
     "register_scene",
+    "resolve_study",
 ]
 
 
@@ -54,6 +57,31 @@ def example_study(name: str = "lavaworld") -> str:
     if name not in known:
         raise ConfigError(f"no example study {name!r} (shipped: {', '.join(known)})")
     return str(examples / f"{name}.toml")
+
+
+def resolve_study(study: str | os.PathLike[str]) -> str:
+    """A study file's path: ``study`` itself when it is a file, else the shipped study of that
+    short name (``"lavaworld"``, ``"arm"``, or ``"examples/arm.toml"`` as the docs once
+    wrote it); a :class:`ConfigError` names both when neither exists."""
+    from pathlib import Path
+
+    from .._errors import ConfigError
+
+    p = Path(study)
+    if p.is_file():
+        return str(p)
+    examples = Path(__file__).parent / "examples"
+    known = sorted(q.stem for q in examples.glob("*.toml"))
+    if (
+        p.suffix in ("", ".toml")
+        and p.stem in known
+        and (len(p.parts) == 1 or p.parent.name == "examples")
+    ):
+        return str(examples / f"{p.stem}.toml")
+    raise ConfigError(
+        f"study {str(study)!r}: no such file and no shipped study of that name "
+        f"(shipped: {', '.join(known)})"
+    )
 
 
 def __getattr__(name: str):  # the server, statistics and exports import the study extra lazily

@@ -101,8 +101,8 @@ class StudyServer:
     def _learn(self, p: dict[str, Any], task: int) -> None:
         try:
             demos = self.db.demonstrations(p["id"], task)
-            rows = self.runtime.learn(task, p["seq"], p["learner_order"], demos)
-            self.db.add_learned(p["id"], task, rows)
+            rows, check = self.runtime.learn(task, p["seq"], p["learner_order"], demos)
+            self.db.add_learned(p["id"], task, rows, check)
         except Exception as exc:  # recorded and shown to the experimenter; never silent
             self._errors[(p["id"], task)] = f"{type(exc).__name__}: {exc}"
 
@@ -433,9 +433,24 @@ def create_app(server: StudyServer) -> FastAPI:
     @app.get("/api/experimenter/progress", dependencies=[Exp])
     def progress() -> dict[str, Any]:
         names = [e.name for e in cfg.learners]
+        labels = {e.name: e.label for e in cfg.learners}
+        checks: dict[str, list[dict[str, Any]]] = {}
+        for c in db.checks():
+            checks.setdefault(c["participant"], []).append(c)
         rows = []
         for p in db.participants():
             st = server.state(p)
+            mine = checks.get(p["id"], [])
+            same = [
+                {
+                    "task": c["task"],
+                    "labels": [labels.get(n, n) for n in q["learners"]],
+                    "distance": q["distance"],
+                }
+                for c in mine
+                for q in c["pairs"]
+                if q["indistinguishable"]
+            ]
             rows.append(
                 {
                     "participant": p["id"],
@@ -450,6 +465,9 @@ def create_app(server: StudyServer) -> FastAPI:
                     "created": p["created"],
                     "finished": p["finished"],
                     "errors": [e for (pid, _), e in server._errors.items() if pid == p["id"]],
+                    "indistinguishable": same,
+                    "redrawn": sum(c["redraws"] for c in mine),
+                    "excluded": any(c["excluded"] for c in mine),
                 }
             )
         return {
@@ -459,6 +477,12 @@ def create_app(server: StudyServer) -> FastAPI:
             "scales": [s.name for s in cfg.scales],
             "demonstrations_per_participant": sum(t.demonstrations for t in cfg.tasks),
             "ratings_per_participant": len(cfg.tasks) * len(cfg.learners),
+            "replay": {
+                "posterior": cfg.replay.posterior,
+                "threshold": cfg.replay.threshold,
+                "on_indistinguishable": cfg.replay.on_indistinguishable,
+                "redraws": cfg.replay.redraws,
+            },
         }
 
     @app.get("/api/experimenter/participants/{pid}", dependencies=[Exp])
@@ -471,6 +495,8 @@ def create_app(server: StudyServer) -> FastAPI:
             "state": server.state(p),
             "demonstrations": db.demonstrations(pid),
             "learned": db.learned(pid),
+            "checks": db.checks(pid),
+            "attempts": db.attempts(pid),
             "answers": db.answers(pid),
             "comments": db.comments(pid),
         }

@@ -24,6 +24,7 @@ __all__ = [
     "DEFAULT_LABELS",
     "DEFAULT_SCALES",
     "LearnerEntry",
+    "ReplayPolicy",
     "Scale",
     "StudyConfig",
     "StudyTask",
@@ -93,6 +94,10 @@ class StudyTask:
         replays: number of contexts each learned behaviour is replayed in.
         replay_contexts: ``(replays, c)`` or ``None`` (drawn from the study seed).
         step_ms: duration of one input step when teleoperating, in milliseconds.
+        redos: times a participant may redo each demonstration (every attempt is stored; the
+            kept one is the demonstration).
+        practice: one unrecorded practice run before the task's demonstrations.
+        view: ``"3d"`` or ``"2d"`` for tasks with a 3-D view (the arm), ``"2d"`` otherwise.
     """
 
     id: str
@@ -104,6 +109,39 @@ class StudyTask:
     replays: int
     replay_contexts: tuple[tuple[float, ...], ...] | None
     step_ms: int
+    redos: int = 0
+    practice: bool = False
+    view: str = "2d"
+
+
+#: What a study does when two robots' replays are indistinguishable (see :class:`ReplayPolicy`).
+ON_INDISTINGUISHABLE: tuple[str, ...] = ("show", "redraw", "exclude")
+#: Which weights of a learner's posterior the replayed behaviour is planned for.
+REPLAY_POSTERIORS: tuple[str, ...] = ("mean", "draw")
+
+
+@dataclass(frozen=True)
+class ReplayPolicy:
+    """How learned behaviours are replayed and when two of them count as the same robot.
+
+    Attributes:
+        posterior: ``"mean"`` plans for the posterior-mean weights; ``"draw"`` for weights
+            drawn from the posterior (a hypothesis with its posterior probability), seeded.
+        threshold: two robots are indistinguishable when, in every replay context, their tool
+            (or robot) positions are never further apart than ``threshold`` times the view's
+            extent (the larger side of the scene's ``bounds``); default 0.02 (7 px on the
+            360-px replay canvas).
+        on_indistinguishable: ``"show"`` (replay as learned, flag the participant),
+            ``"redraw"`` (re-plan the robots concerned from fresh posterior draws, up to
+            ``redraws`` times; flagged if still indistinguishable) or ``"exclude"`` (replay as
+            learned, flag the participant and leave them out of the statistics).
+        redraws: attempts of ``"redraw"``.
+    """
+
+    posterior: str = "mean"
+    threshold: float = 0.02
+    on_indistinguishable: str = "show"
+    redraws: int = 5
 
 
 @dataclass(frozen=True)
@@ -120,6 +158,8 @@ class StudyConfig:
     scales: tuple[Scale, ...]
     labels: tuple[str, ...]
     comments: bool
+    replay: ReplayPolicy = field(default_factory=ReplayPolicy)
+    minutes: float | None = None
     plugins: tuple[str, ...] = ()
     renderers: tuple[Path, ...] = ()
     source: str = "<study>"
@@ -220,8 +260,26 @@ def _contexts(src: str, key: str, value: Any, n: int, c: int) -> tuple[tuple[flo
     return tuple(out)
 
 
-_TOP = {"study", "tasks", "learners", "questionnaire"}
-_STUDY = {"title", "consent", "seed", "rationality", "plugins", "renderers"}
+def _bool(src: str, key: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise _err(src, key, f"must be true or false, got {value!r}")
+    return value
+
+
+def _view(src: str, key: str, value: Any, task_id: str) -> str:
+    has_3d = task_id.startswith("arm-")
+    if value is None:
+        return "2d"
+    if value not in ("2d", "3d"):
+        raise _err(src, key, f'must be "2d" or "3d", got {value!r}')
+    if value == "3d" and not has_3d:
+        raise _err(src, key, f"task {task_id!r} has no 3-D view (the arm tasks have one)")
+    return str(value)
+
+
+_TOP = {"study", "tasks", "learners", "questionnaire", "replay"}
+_STUDY = {"title", "consent", "seed", "rationality", "plugins", "renderers", "minutes"}
+_REPLAY = {"posterior", "threshold", "on_indistinguishable", "redraws"}
 _TASK = {
     "id",
     "title",
@@ -232,6 +290,9 @@ _TASK = {
     "replays",
     "replay_contexts",
     "step_ms",
+    "redos",
+    "practice",
+    "view",
 }
 _LEARNERS = {"names", "labels", "config"}
 _QUESTIONNAIRE = {"scales", "labels", "comments"}
@@ -338,6 +399,9 @@ def _validate(data: dict[str, Any], src: str, base: Path) -> StudyConfig:
                 if rctx is None
                 else _contexts(src, f"{where}.replay_contexts", rctx, n_rep, c),
                 step_ms=_int(src, f"{where}.step_ms", t.get("step_ms", 250), 5, 5000),
+                redos=_int(src, f"{where}.redos", t.get("redos", 0), 0, 10),
+                practice=_bool(src, f"{where}.practice", t.get("practice", False)),
+                view=_view(src, f"{where}.view", t.get("view"), tid),
             )
         )
 
@@ -396,6 +460,29 @@ def _validate(data: dict[str, Any], src: str, base: Path) -> StudyConfig:
     if not isinstance(comments, bool):
         raise _err(src, "questionnaire.comments", f"must be true or false, got {comments!r}")
 
+    rp = _keys(src, "replay", data.get("replay", {}), _REPLAY)
+    posterior = rp.get("posterior", "mean")
+    if posterior not in REPLAY_POSTERIORS:
+        raise _err(
+            src, "replay.posterior", f"must be one of {list(REPLAY_POSTERIORS)}, got {posterior!r}"
+        )
+    action = rp.get("on_indistinguishable", "show")
+    if action not in ON_INDISTINGUISHABLE:
+        raise _err(
+            src,
+            "replay.on_indistinguishable",
+            f"must be one of {list(ON_INDISTINGUISHABLE)}, got {action!r}",
+        )
+    replay = ReplayPolicy(
+        posterior=posterior,
+        threshold=_real(src, "replay.threshold", rp.get("threshold", 0.02), 0.0, 1.0),
+        on_indistinguishable=action,
+        redraws=_int(src, "replay.redraws", rp.get("redraws", 5), 1, 50),
+    )
+    minutes = st.get("minutes")
+    if minutes is not None:
+        minutes = _real(src, "study.minutes", minutes, 1.0, 600.0)
+
     return StudyConfig(
         title=title,
         consent=consent,
@@ -407,6 +494,8 @@ def _validate(data: dict[str, Any], src: str, base: Path) -> StudyConfig:
         scales=scales,
         labels=tuple(qlabels),
         comments=comments,
+        replay=replay,
+        minutes=minutes,
         plugins=tuple(plugins),
         renderers=tuple(Path(r) for r in renderers),
         source=src,

@@ -80,6 +80,33 @@ MIGRATIONS: tuple[str, ...] = (
         PRIMARY KEY (participant, task, learner)
     );
     """,
+    # 2: how each replay was planned, the check of a participant's robots, every attempt at a
+    # demonstration (redo) and which attempt was kept.
+    """
+    ALTER TABLE learned ADD COLUMN plan TEXT NOT NULL DEFAULT '{"source": "mean"}';
+    ALTER TABLE demonstrations ADD COLUMN attempt INTEGER NOT NULL DEFAULT 0;
+    CREATE TABLE checks (
+        participant TEXT NOT NULL REFERENCES participants(id),
+        task INTEGER NOT NULL,
+        check_json TEXT NOT NULL,
+        indistinguishable INTEGER NOT NULL,
+        excluded INTEGER NOT NULL,
+        created REAL NOT NULL,
+        PRIMARY KEY (participant, task)
+    );
+    CREATE TABLE attempts (
+        participant TEXT NOT NULL REFERENCES participants(id),
+        task INTEGER NOT NULL,
+        idx INTEGER NOT NULL,
+        attempt INTEGER NOT NULL,
+        context TEXT NOT NULL,
+        inputs TEXT NOT NULL,
+        states TEXT NOT NULL,
+        device TEXT NOT NULL,
+        created REAL NOT NULL,
+        PRIMARY KEY (participant, task, idx, attempt)
+    );
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -212,7 +239,14 @@ class StudyDB:
         """Delete every row of a participant (all tables, one transaction); rows deleted."""
         n = 0
         with self.transaction() as cur:
-            for table in ("comments", "answers", "learned", "demonstrations"):
+            for table in (
+                "comments",
+                "answers",
+                "checks",
+                "learned",
+                "attempts",
+                "demonstrations",
+            ):
                 n += cur.execute(f"DELETE FROM {table} WHERE participant = ?", (pid,)).rowcount
             n += cur.execute("DELETE FROM participants WHERE id = ?", (pid,)).rowcount
         return n
@@ -234,12 +268,28 @@ class StudyDB:
         inputs: list[list[float]],
         states: list[list[float]],
         device: str,
+        attempt: int | None = None,
     ) -> bool:
-        """Store one demonstration; ``False`` (nothing written) when it already exists."""
+        """Store one demonstration; ``False`` (nothing written) when it already exists.
+        ``attempt``: the stored attempt it is (:meth:`add_attempt`); ``None`` stores the run as
+        a new attempt too (a demonstration recorded without a redo)."""
         with self.transaction() as cur:
+            if attempt is None:
+                attempt = int(
+                    cur.execute(
+                        "SELECT COUNT(*) FROM attempts WHERE participant = ? AND task = ? "
+                        "AND idx = ?",
+                        (pid, task, idx),
+                    ).fetchone()[0]
+                )
+                blob = (json.dumps(context), json.dumps(inputs), json.dumps(states))
+                cur.execute(
+                    "INSERT OR IGNORE INTO attempts VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (pid, task, idx, attempt, *blob, device, time.time()),
+                )
             try:
                 cur.execute(
-                    "INSERT INTO demonstrations VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                    "INSERT INTO demonstrations VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         pid,
                         task,
@@ -249,20 +299,92 @@ class StudyDB:
                         json.dumps(states),
                         device,
                         time.time(),
+                        attempt,
                     ),
                 )
             except sqlite3.IntegrityError:
                 return False
         return True
 
+    def add_attempt(
+        self,
+        pid: str,
+        task: int,
+        idx: int,
+        context: list[float],
+        inputs: list[list[float]],
+        states: list[list[float]],
+        device: str,
+    ) -> int:
+        """Store one attempt at demonstration ``idx``; returns its number (0, 1, ...)."""
+        with self.transaction() as cur:
+            n = int(
+                cur.execute(
+                    "SELECT COUNT(*) FROM attempts WHERE participant = ? AND task = ? AND idx = ?",
+                    (pid, task, idx),
+                ).fetchone()[0]
+            )
+            cur.execute(
+                "INSERT INTO attempts VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    pid,
+                    task,
+                    idx,
+                    n,
+                    json.dumps(context),
+                    json.dumps(inputs),
+                    json.dumps(states),
+                    device,
+                    time.time(),
+                ),
+            )
+        return n
+
+    def attempts(
+        self, pid: str | None = None, task: int | None = None, idx: int | None = None
+    ) -> list[dict[str, Any]]:
+        """Every stored attempt, with ``used`` true for the one kept as the demonstration."""
+        where, params = _where(participant=pid, task=task, idx=idx)
+        rows = self.query(
+            "SELECT participant, task, idx, attempt, context, inputs, states, device, created "
+            "FROM attempts" + where + " ORDER BY participant, task, idx, attempt",
+            params,
+        )
+        used = {
+            (r[0], r[1], r[2]): r[3]
+            for r in self.query(
+                "SELECT participant, task, idx, attempt FROM demonstrations" + where, params
+            )
+        }
+        keys = ("participant", "task", "idx", "attempt", "context", "inputs", "states")
+        out = []
+        for r in rows:
+            d = dict(zip(keys, r[:7], strict=True))
+            for k in ("context", "inputs", "states"):
+                d[k] = json.loads(d[k])
+            d["device"], d["created"] = r[7], r[8]
+            d["used"] = used.get((r[0], r[1], r[2])) == r[3]
+            out.append(d)
+        return out
+
     def demonstrations(self, pid: str | None = None, task: int | None = None) -> list[dict]:
         sql = (
-            "SELECT participant, task, idx, context, inputs, states, device, created "
+            "SELECT participant, task, idx, context, inputs, states, device, created, attempt "
             "FROM demonstrations"
         )
         where, params = _where(participant=pid, task=task)
         rows = self.query(sql + where + " ORDER BY participant, task, idx", params)
-        keys = ("participant", "task", "idx", "context", "inputs", "states", "device", "created")
+        keys = (
+            "participant",
+            "task",
+            "idx",
+            "context",
+            "inputs",
+            "states",
+            "device",
+            "created",
+            "attempt",
+        )
         out = []
         for r in rows:
             d = dict(zip(keys, r, strict=True))
@@ -280,12 +402,33 @@ class StudyDB:
         )
 
     # ---------------------------------------------------------------- learned behaviours
-    def add_learned(self, pid: str, task: int, rows: list[dict[str, Any]]) -> None:
-        """Store every learner's result of one (participant, task) in one transaction."""
+    def add_learned(
+        self,
+        pid: str,
+        task: int,
+        rows: list[dict[str, Any]],
+        check: dict[str, Any] | None = None,
+    ) -> None:
+        """Store every learner's result of one (participant, task) and the check of their
+        replays in one transaction."""
         with self.transaction() as cur:
+            if check is not None:
+                cur.execute(
+                    "INSERT OR REPLACE INTO checks VALUES (?, ?, ?, ?, ?, ?)",
+                    (
+                        pid,
+                        task,
+                        json.dumps(check),
+                        int(bool(check["indistinguishable"])),
+                        int(bool(check["excluded"])),
+                        time.time(),
+                    ),
+                )
             for r in rows:
                 cur.execute(
-                    "INSERT OR REPLACE INTO learned VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "INSERT OR REPLACE INTO learned (participant, task, learner, position, "
+                    "probs, weights, replays, seconds, created, plan) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         pid,
                         task,
@@ -296,8 +439,20 @@ class StudyDB:
                         json.dumps(r["replays"]),
                         r["seconds"],
                         time.time(),
+                        json.dumps(r.get("plan", {"source": "mean"})),
                     ),
                 )
+
+    def checks(self, pid: str | None = None, task: int | None = None) -> list[dict[str, Any]]:
+        """The stored checks of the robots' replays (one per participant and task)."""
+        where, params = _where(participant=pid, task=task)
+        rows = self.query(
+            "SELECT participant, task, check_json FROM checks"
+            + where
+            + " ORDER BY participant, task",
+            params,
+        )
+        return [{"participant": r[0], "task": r[1], **json.loads(r[2])} for r in rows]
 
     def count_learned(self, pid: str, task: int) -> int:
         return int(
@@ -309,7 +464,7 @@ class StudyDB:
     def learned(self, pid: str | None = None, task: int | None = None) -> list[dict[str, Any]]:
         where, params = _where(participant=pid, task=task)
         rows = self.query(
-            "SELECT participant, task, learner, position, probs, weights, replays, seconds "
+            "SELECT participant, task, learner, position, probs, weights, replays, seconds, plan "
             "FROM learned" + where + " ORDER BY participant, task, position",
             params,
         )
@@ -320,6 +475,7 @@ class StudyDB:
             for k in ("probs", "weights", "replays"):
                 d[k] = json.loads(d[k])
             d["seconds"] = r[7]
+            d["plan"] = json.loads(r[8])
             out.append(d)
         return out
 

@@ -4,12 +4,21 @@ project's demonstration files (``choiceset.save_demonstrations``, one per partic
 Files (``export_study``):
 
 * ``participants.csv|.parquet``: participant, seq, learner_order (learner names, shown order),
-  created, finished (Unix seconds).
+  created, finished (Unix seconds), indistinguishable (some pair of their robots was, in some
+  task, after any redraws), excluded (left out of the statistics: ``on_indistinguishable =
+  "exclude"``).
+* ``checks.csv|.parquet``: one row per participant, task and pair of learners: distance (the
+  separation of their replays over the view's extent), threshold, indistinguishable, action,
+  redraws, indistinguishable_first (before any redraw).
+* ``attempts.csv|.parquet``: every recorded attempt at a demonstration (redos included):
+  participant, task, idx, attempt, used (the one kept as the demonstration), device, created,
+  inputs (JSON).
 * ``answers.csv|.parquet``: participant, seq, task, task_id, learner, label, position (0-based
   rank in the participant's order), scale, value (1..points; jsPsych's 0-based answer + 1).
 * ``comments.csv``: participant, task, learner, label, text.
 * ``learned.csv|.parquet``: participant, task, learner, position, weights and probs (JSON
-  lists), seconds (learning and planning time).
+  lists), plan_source (``mean`` or ``draw``), plan_draw, plan_weights (the weights the replay
+  was planned for), seconds (learning and planning time).
 * ``demonstrations/<participant>_task<i>.npz``: ``load_demonstrations`` reads them back.
 * ``statistics.json`` and ``ratings.png``/``.svg``: :func:`choiceset.study.analyse` and the
   Fig.-5-like plot.
@@ -55,15 +64,28 @@ def answers_frame(db: StudyDB, cfg: StudyConfig, pid: str | None = None) -> pd.D
     return pd.DataFrame(rows, columns=[*cols, "value"])
 
 
+def excluded(db: StudyDB) -> set[str]:
+    """Participants left out of the statistics (a check excluded them)."""
+    return {c["participant"] for c in db.checks() if c["excluded"]}
+
+
+def analysed_frame(db: StudyDB, cfg: StudyConfig) -> pd.DataFrame:
+    """The answers the statistics use: learners by their labels, excluded participants out."""
+    df = answers_frame(db, cfg)
+    df = df[~df["participant"].isin(excluded(db))]
+    return df.assign(learner=df["label"])
+
+
 def statistics(db: StudyDB, cfg: StudyConfig) -> dict[str, Any]:
-    """:func:`analyse` of the study's answers, learners by their labels."""
+    """:func:`analyse` of the study's answers, learners by their labels (participants that a
+    check excluded are left out and listed)."""
     from ._stats import analyse
 
-    df = answers_frame(db, cfg)
-    df = df.assign(learner=df["label"])
+    df = analysed_frame(db, cfg)
     labels, scales = [e.label for e in cfg.learners], [s.name for s in cfg.scales]
     out = analyse(df, labels, scales)
     out["participants"] = len(db.participants())
+    out["excluded"] = sorted(excluded(db))
     if len(cfg.tasks) > 1:  # the pooled analysis averages over tasks; each task on its own
         out["by_task"] = [
             {"task": i, "task_id": t.id, **analyse(df[df["task"] == i], labels, scales)}
@@ -75,14 +97,16 @@ def statistics(db: StudyDB, cfg: StudyConfig) -> dict[str, Any]:
 def ratings_figure(db: StudyDB, cfg: StudyConfig) -> Any:
     from ._stats import figure
 
-    df = answers_frame(db, cfg)
-    df = df.assign(learner=df["label"])
+    df = analysed_frame(db, cfg)
     return figure(df, [e.label for e in cfg.learners], [s.name for s in cfg.scales], cfg.points)
 
 
 def tables(db: StudyDB, cfg: StudyConfig) -> dict[str, pd.DataFrame]:
     names = [e.name for e in cfg.learners]
     labels = _labels(cfg)
+    checks = db.checks()
+    flagged = {c["participant"] for c in checks if c["indistinguishable"]}
+    out_ = excluded(db)
     parts = pd.DataFrame(
         [
             {
@@ -91,10 +115,59 @@ def tables(db: StudyDB, cfg: StudyConfig) -> dict[str, pd.DataFrame]:
                 "learner_order": json.dumps([names[i] for i in p["learner_order"]]),
                 "created": p["created"],
                 "finished": p["finished"],
+                "indistinguishable": p["id"] in flagged,
+                "excluded": p["id"] in out_,
             }
             for p in db.participants()
         ],
-        columns=["participant", "seq", "learner_order", "created", "finished"],
+        columns=[
+            "participant",
+            "seq",
+            "learner_order",
+            "created",
+            "finished",
+            "indistinguishable",
+            "excluded",
+        ],
+    )
+    check_cols = [
+        "participant",
+        "task",
+        "learner_a",
+        "learner_b",
+        "distance",
+        "threshold",
+        "indistinguishable",
+        "action",
+        "redraws",
+        "indistinguishable_first",
+    ]
+    check_rows = pd.DataFrame(
+        [
+            {
+                "participant": c["participant"],
+                "task": c["task"],
+                "learner_a": q["learners"][0],
+                "learner_b": q["learners"][1],
+                "distance": q["distance"],
+                "threshold": c["threshold"],
+                "indistinguishable": q["indistinguishable"],
+                "action": c["action"],
+                "redraws": c["redraws"],
+                "indistinguishable_first": c["indistinguishable_first"],
+            }
+            for c in checks
+            for q in c["pairs"]
+        ],
+        columns=check_cols,
+    )
+    attempt_cols = ["participant", "task", "idx", "attempt", "used", "device", "created"]
+    attempts = pd.DataFrame(
+        [
+            {**{k: a[k] for k in attempt_cols}, "inputs": json.dumps(a["inputs"])}
+            for a in db.attempts()
+        ],
+        columns=[*attempt_cols, "inputs"],
     )
     comments = pd.DataFrame(
         [{**c, "label": labels.get(c["learner"], c["learner"])} for c in db.comments()],
@@ -109,17 +182,33 @@ def tables(db: StudyDB, cfg: StudyConfig) -> dict[str, pd.DataFrame]:
                 "position": r["position"],
                 "weights": json.dumps(r["weights"]),
                 "probs": json.dumps(r["probs"]),
+                "plan_source": r["plan"].get("source", "mean"),
+                "plan_draw": r["plan"].get("draw"),
+                "plan_weights": json.dumps(r["plan"].get("weights", r["weights"])),
                 "seconds": r["seconds"],
             }
             for r in db.learned()
         ],
-        columns=["participant", "task", "learner", "position", "weights", "probs", "seconds"],
+        columns=[
+            "participant",
+            "task",
+            "learner",
+            "position",
+            "weights",
+            "probs",
+            "plan_source",
+            "plan_draw",
+            "plan_weights",
+            "seconds",
+        ],
     )
     return {
         "participants": parts,
         "answers": answers_frame(db, cfg),
         "comments": comments,
         "learned": learned,
+        "checks": check_rows,
+        "attempts": attempts,
     }
 
 

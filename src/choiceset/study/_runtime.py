@@ -13,9 +13,14 @@
   the participant's inputs; the browser's preview is never trusted.
 * Learning: each learner learns from the participant's demonstrations of a task with
   ``choiceset.learners.learn`` at the study's rationality; the learned behaviour is the robot
-  planner's optimum for the posterior-mean weights, ``robot_model(model).plan(w, context)``, in
-  each replay context. Seeds: ``SeedSequence(seed, spawn_key=(task, 2, participant seq,
-  learner index))``.
+  planner's optimum, ``robot_model(model).plan(w, context)``, in each replay context, for the
+  posterior-mean weights (``[replay] posterior = "mean"``) or a posterior draw (``"draw"``).
+  Seeds: ``SeedSequence(seed, spawn_key=(task, 2, participant seq, learner index))``; posterior
+  draw k ``(task, 3, participant seq, learner index, k)``.
+* Check: two behaviours' separation is the largest distance between their drawn positions
+  (the trace's ``path`` or the first two state coordinates) at the same step, over the steps
+  and replay contexts, divided by the view's extent; below ``[replay] threshold`` the two
+  robots are indistinguishable, and ``on_indistinguishable`` says what happens.
 """
 
 from __future__ import annotations
@@ -104,6 +109,7 @@ class StudyRuntime:
             ctx = self._contexts(task, t.contexts, t.demonstrations, (i, 0))
             rep = self._contexts(task, t.replay_contexts, t.replays, (i, 1))
             self.tasks.append(_TaskRuntime(task, ctx, rep))
+        self._extents: dict[tuple[int, int], float] = {}
 
     def _contexts(self, task: Task, given: Any, n: int, key: tuple[int, int]) -> np.ndarray:
         if given is not None:
@@ -193,19 +199,86 @@ class StudyRuntime:
         return states[: inputs.shape[0] + 1]
 
     # ------------------------------------------------------------------ learning
+    def positions(self, task: int, states: Any) -> np.ndarray:
+        """``(n, p)`` what a view draws of ``(n, d)`` states: the trace's ``path`` (the arm's
+        tool position) when the task has one, else the first two state coordinates."""
+        x = np.asarray(states, dtype=np.float64)
+        path = self.trace(task, x).get("path")
+        return np.asarray(path, dtype=np.float64) if path is not None else x[:, :2]
+
+    def extent(self, task: int, replay: int) -> float:
+        """The larger side of the scene's ``bounds`` in replay context ``replay``."""
+        key = (task, replay)
+        if key not in self._extents:
+            b = np.asarray(self.scene(task, self.tasks[task].replay_contexts[replay])["bounds"])
+            self._extents[key] = float(np.max(b[:, 1] - b[:, 0]))
+        return self._extents[key]
+
+    def separation(self, task: int, a: list[dict[str, Any]], b: list[dict[str, Any]]) -> float:
+        """Two behaviours' distance: the largest distance between their drawn positions at the
+        same step, over the steps and replay contexts, over the view's extent."""
+        out = 0.0
+        for r, (ra, rb) in enumerate(zip(a, b, strict=True)):
+            pa, pb = self.positions(task, ra["states"]), self.positions(task, rb["states"])
+            d = float(np.max(np.linalg.norm(pa - pb, axis=1))) / self.extent(task, r)
+            out = max(out, d)
+        return out
+
+    def _plan(self, task: int, weights: np.ndarray) -> list[dict[str, Any]]:
+        robot = robot_model(self.model(task))
+        replays = []
+        for ctx in self.tasks[task].replay_contexts:
+            u = np.asarray(robot.plan(weights, ctx))
+            x = np.asarray(robot.rollout(u[None], ctx))[0]
+            replays.append({"context": ctx.tolist(), "inputs": u.tolist(), "states": x.tolist()})
+        return replays
+
+    def _draw(
+        self, task: int, seq: int, j: int, k: int, probs: np.ndarray
+    ) -> tuple[np.ndarray, int]:
+        """Posterior draw ``k`` of learner ``j``: a hypothesis with its posterior probability
+        (seed ``(task, 3, seq, j, k)``); returns its weights and index."""
+        rng = np.random.default_rng(
+            np.random.SeedSequence(self.config.seed, spawn_key=(task, 3, seq, j, k))
+        )
+        idx = int(rng.choice(len(probs), p=probs / probs.sum()))
+        return np.asarray(self.model(task).hypotheses[idx], dtype=np.float64), idx
+
+    def check_rows(self, task: int, rows: list[dict[str, Any]]) -> dict[str, Any]:
+        """Pairwise separations of the rows' replays and the pairs below the threshold."""
+        thr = self.config.replay.threshold
+        pairs = []
+        for a in range(len(rows)):
+            for b in range(a + 1, len(rows)):
+                d = self.separation(task, rows[a]["replays"], rows[b]["replays"])
+                pairs.append(
+                    {
+                        "learners": [rows[a]["learner"], rows[b]["learner"]],
+                        "positions": [rows[a]["position"], rows[b]["position"]],
+                        "distance": d,
+                        "indistinguishable": bool(d < thr),
+                    }
+                )
+        return {"threshold": thr, "pairs": pairs}
+
     def learn(
         self, task: int, seq: int, order: list[int], demos: list[dict[str, Any]]
-    ) -> list[dict[str, Any]]:
-        """Every learner's belief and replays from one participant's demonstrations of ``task``
-        (pure: the same demonstrations, seed and participant number give the same rows)."""
+    ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+        """Every learner's belief and replays from one participant's demonstrations of
+        ``task``, and the check of their replays (pure: the same demonstrations, seed and
+        participant number give the same rows and check).
+
+        The replay of a learner is planned for its posterior mean (``[replay] posterior =
+        "mean"``) or for draw 0 of its posterior (``"draw"``). The check's ``action`` is the
+        study's ``on_indistinguishable``; with ``"redraw"`` every robot in an indistinguishable
+        pair is re-planned from posterior draws 1, 2, ... until no pair is indistinguishable
+        or ``redraws`` attempts are spent (the rows then keep the last attempt's plans)."""
         from ..learners import learn
 
         cfg = self.config
         model = self.model(task)
-        robot = robot_model(model)
-        rt = self.tasks[task]
         ds = [Demonstration(d["context"], d["inputs"], d["states"]) for d in demos]
-        hyp = np.asarray(model.hypotheses)
+        hyp = np.asarray(model.hypotheses, dtype=np.float64)
         rows = []
         for position, j in enumerate(order):
             entry = cfg.learners[j]
@@ -214,26 +287,62 @@ class StudyRuntime:
                 np.random.SeedSequence(cfg.seed, spawn_key=(task, 2, seq, j))
             )
             res = learn(entry.name, ds, model, cfg.rationality, rng, cfg.learner_config)
-            probs = np.asarray(res.posterior.probs)
+            probs = np.asarray(res.posterior.probs, dtype=np.float64)
             weights = probs @ hyp
-            replays = []
-            for ctx in rt.replay_contexts:
-                u = np.asarray(robot.plan(weights, ctx))
-                x = np.asarray(robot.rollout(u[None], ctx))[0]
-                replays.append(
-                    {"context": ctx.tolist(), "inputs": u.tolist(), "states": x.tolist()}
-                )
+            if cfg.replay.posterior == "draw":
+                plan_w, idx = self._draw(task, seq, j, 0, probs)
+                plan = {"source": "draw", "draw": 0, "hypothesis": idx}
+            else:
+                plan_w, plan = weights, {"source": "mean"}
+            plan["weights"] = plan_w.tolist()
             rows.append(
                 {
                     "learner": entry.name,
                     "position": position,
                     "probs": probs.tolist(),
                     "weights": weights.tolist(),
-                    "replays": replays,
+                    "replays": self._plan(task, plan_w),
+                    "plan": plan,
                     "seconds": time.perf_counter() - t0,
+                    "_j": j,
                 }
             )
-        return rows
+        check = self.check_rows(task, rows)
+        flagged_first = any(p["indistinguishable"] for p in check["pairs"])
+        attempts = 0
+        if flagged_first and cfg.replay.on_indistinguishable == "redraw":
+            for k in range(1, cfg.replay.redraws + 1):
+                involved = {
+                    pos for p in check["pairs"] if p["indistinguishable"] for pos in p["positions"]
+                }
+                for pos in sorted(involved):
+                    r = rows[pos]
+                    t0 = time.perf_counter()
+                    w, idx = self._draw(task, seq, r["_j"], k, np.asarray(r["probs"]))
+                    r["replays"] = self._plan(task, w)
+                    r["plan"] = {
+                        "source": "draw",
+                        "draw": k,
+                        "hypothesis": idx,
+                        "weights": w.tolist(),
+                    }
+                    r["seconds"] += time.perf_counter() - t0
+                attempts = k
+                check = self.check_rows(task, rows)
+                if not any(p["indistinguishable"] for p in check["pairs"]):
+                    break
+        for r in rows:
+            del r["_j"]
+        still = any(p["indistinguishable"] for p in check["pairs"])
+        check.update(
+            action=cfg.replay.on_indistinguishable,
+            posterior=cfg.replay.posterior,
+            indistinguishable_first=flagged_first,
+            indistinguishable=still,
+            redraws=attempts,
+            excluded=bool(still and cfg.replay.on_indistinguishable == "exclude"),
+        )
+        return rows, check
 
 
 def _bounds(xy: np.ndarray) -> list[list[float]]:

@@ -22,6 +22,7 @@ import itertools
 import math
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,7 +30,14 @@ import pandas as pd
 
 from .._errors import ConfigError, EmptyError
 
-__all__ = ["analyse", "figure", "ratings_table"]
+__all__ = [
+    "analyse",
+    "analyse_file",
+    "figure",
+    "format_statistics",
+    "ratings_table",
+    "read_ratings",
+]
 
 
 def _f(v: Any) -> float | None:
@@ -100,6 +108,7 @@ def _scale(table: pd.DataFrame, learners: list[str]) -> dict[str, Any]:
         fr = pg.friedman(**kw)
     if notes:
         out["note"] = "; ".join(notes)
+    out["omnibus"] = "rm_anova" if aov is not None else "rm_anova_uncorrected"
     if aov is not None:
         a = aov.iloc[0]
         out["rm_anova"] = {
@@ -124,6 +133,7 @@ def _scale(table: pd.DataFrame, learners: list[str]) -> dict[str, Any]:
         "kendall_w": _f(f0.get("W")),
     }
     out["pairwise"] = _pairwise(table, learners)
+    out["summary"] = omnibus_lines(out)
     return out
 
 
@@ -236,3 +246,150 @@ def figure(answers: pd.DataFrame, learners: Sequence[str], scales: Sequence[str]
         ax.spines[side].set_visible(False)
     fig.tight_layout()
     return fig
+
+
+# ------------------------------------------------------------------ any ratings table
+
+#: The columns of a ratings table (:func:`read_ratings`), and the kit's own names for them.
+RATINGS_COLUMNS = ("participant", "condition", "scale", "score")
+_ALIASES = {"condition": ("label", "learner"), "score": ("value",)}
+
+
+def read_ratings(
+    path: str | Path, conditions: Sequence[str] | None = None
+) -> tuple[pd.DataFrame, list[str], list[str]]:
+    """A ratings table (CSV or Parquet; one row per participant, condition, scale and score;
+    the kit's ``answers.csv`` works too) as the answers :func:`analyse` takes, with its
+    conditions (in ``conditions``' order, else first appearance) and scales."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"ratings {str(p)!r}: no such file")
+    try:
+        df = pd.read_parquet(p) if p.suffix == ".parquet" else pd.read_csv(p)
+    except (ValueError, OSError, pd.errors.ParserError) as exc:
+        raise ConfigError(f"ratings {str(p)!r}: cannot read it ({exc})") from None
+    cols = {}
+    for c in RATINGS_COLUMNS:
+        names = (c, *_ALIASES.get(c, ()))
+        found = next((n for n in names if n in df.columns), None)
+        if found is None:
+            raise ConfigError(
+                f"ratings {str(p)!r}: no column {c!r} (need {', '.join(RATINGS_COLUMNS)}; "
+                f"got {', '.join(map(str, df.columns))})"
+            )
+        cols[c] = found
+    out = pd.DataFrame(
+        {
+            "participant": df[cols["participant"]].astype(str),
+            "learner": df[cols["condition"]].astype(str),
+            "scale": df[cols["scale"]].astype(str),
+            "value": pd.to_numeric(df[cols["score"]], errors="coerce"),
+        }
+    )
+    bad = out["value"].isna() | ~np.isfinite(out["value"].to_numpy(dtype=np.float64))
+    if bad.any():
+        row = int(np.flatnonzero(bad.to_numpy())[0])
+        raise ConfigError(
+            f"ratings {str(p)!r}: row {row + 2}: score {df[cols['score']].iloc[row]!r} is not "
+            "a finite number"
+        )
+    seen = list(dict.fromkeys(out["learner"]))
+    if conditions is not None:
+        conditions = [c.strip() for c in conditions]
+        missing = [c for c in conditions if c not in seen]
+        if missing:
+            raise ConfigError(
+                f"ratings {str(p)!r}: no condition {missing[0]!r} (the table has {', '.join(seen)})"
+            )
+        seen = conditions
+    if len(seen) < 2:
+        raise ConfigError(f"ratings {str(p)!r}: the comparison needs at least two conditions")
+    return out, seen, list(dict.fromkeys(out["scale"]))
+
+
+def analyse_file(
+    path: str | Path,
+    *,
+    conditions: Sequence[str] | None = None,
+    figure_out: str | Path | None = None,
+    points: int | None = None,
+) -> tuple[dict[str, Any], str, Path | None]:
+    """:func:`analyse` of a ratings file: the statistics, their text and the figure written."""
+    answers, conds, scales = read_ratings(path, conditions)
+    stats = analyse(answers, conds, scales)
+    stats["source"] = str(path)
+    fig_path = None
+    if figure_out is not None:
+        fig_path = Path(figure_out)
+        if fig_path.suffix not in (".png", ".svg", ".pdf"):
+            raise ConfigError(f"figure {str(fig_path)!r}: give a .png, .svg or .pdf file")
+        top = points or int(max(7, np.ceil(float(answers["value"].max()))))
+        figure(answers, conds, scales, top).savefig(fig_path)
+    return stats, format_statistics(stats), fig_path
+
+
+def _p(v: float | None) -> str:
+    if v is None:
+        return "undefined"
+    return "< .001" if v < 0.001 else f"{v:.3f}"
+
+
+def _n(v: float | None, fmt: str = ".2f") -> str:
+    return "undefined" if v is None else format(v, fmt)
+
+
+def omnibus_lines(sc: dict[str, Any]) -> list[str]:
+    """What the omnibus tests of one scale found, in words (the experimenter page's too)."""
+    lines = []
+    a = sc.get("rm_anova")
+    if a is not None:
+        head = f"RM-ANOVA F({_n(a['ddof1'], 'g')}, {_n(a['ddof2'], 'g')}) = {_n(a['F'])}, "
+        head += f"p = {_p(a['p_unc'])}, generalised eta^2 = {_n(a['ng2'])}"
+        if sc.get("omnibus") == "rm_anova_uncorrected":
+            head += (
+                " (uncorrected: Mauchly's test and the Greenhouse-Geisser correction are "
+                "undefined on these data; read the Friedman test)"
+            )
+        else:
+            sph = a.get("sphericity")
+            head += (
+                f"; Mauchly W = {_n(a['mauchly_w'])}, p = {_p(a['mauchly_p'])} (sphericity "
+                f"{'holds' if sph else 'violated' if sph is not None else 'untested'}); "
+                f"Greenhouse-Geisser eps = {_n(a['eps_gg'])}, corrected p = {_p(a['p_gg_corr'])}"
+            )
+        lines.append(head)
+    f = sc.get("friedman")
+    if f is not None:
+        lines.append(
+            f"Friedman Q({_n(f['ddof'], 'g')}) = {_n(f['Q'])}, p = {_p(f['p_unc'])}, "
+            f"Kendall's W = {_n(f['kendall_w'])}"
+        )
+    return lines
+
+
+def format_statistics(stats: dict[str, Any]) -> str:
+    """The statistics as text: per scale the descriptives, both omnibus tests and the post-hoc
+    table (paired t with Holm, Wilcoxon with Holm, d_z, rank-biserial r)."""
+    out = [f"conditions: {', '.join(stats['learners'])}"]
+    for name, sc in stats["scales"].items():
+        out.append("")
+        out.append(f"{name} (n = {sc['n']} complete participants)")
+        out.append(
+            "  "
+            + "; ".join(
+                f"{lab} {_n(d['mean'])} +- {_n(d['se'])}" for lab, d in sc["descriptives"].items()
+            )
+            + " (mean +- SE)"
+        )
+        if "pairwise" not in sc:
+            out.append(f"  no tests: {sc.get('note', 'too few participants')}")
+            continue
+        out += [f"  {line}" for line in omnibus_lines(sc)]
+        out.append("  pair          diff      t     p(Holm)   d_z    W      p(Holm)   r_rb")
+        for r in sc["pairwise"]:
+            out.append(
+                f"  {r['A'] + '-' + r['B']:<12} {r['mean_diff']:>6.2f} {_n(r['t']):>7} "
+                f"{_p(r['p_t_holm']):>9} {_n(r['d_z']):>6} {_n(r['wilcoxon_w'], 'g'):>6} "
+                f"{_p(r['p_wilcoxon_holm']):>9} {_n(r['rank_biserial']):>6}"
+            )
+    return "\n".join(out)

@@ -19,20 +19,31 @@
     const p = await get("/api/experimenter/progress");
     $("title").textContent = `Experimenter: ${p.title}`;
     const done = p.participants.filter((x) => x.phase === "done").length;
+    const flagged = p.participants.filter((x) => x.indistinguishable.length).length;
+    const rp = p.replay;
+    const robots = (x) => x.indistinguishable.length
+      ? `<span class="flag">indistinguishable: ${x.indistinguishable.map((q) => `${esc(q.labels.join(" ≈ "))} (task ${q.task}, ${fmt(q.distance, 3)})`).join("; ")}${x.excluded ? "; excluded from the statistics" : ""}</span>`
+      : (x.phase === "demo" || x.phase === "learning" ? "–" : `distinct${x.redrawn ? ` after ${x.redrawn} redraw(s)` : ""}`);
     $("progress").innerHTML = `<p>${p.participants.length} participants, ${done} finished
-      (${p.demonstrations_per_participant} demonstrations and ${p.ratings_per_participant} ratings each).</p>` +
-      table(["#", "participant", "order", "phase", "task", "demonstrations", "rated", "errors"],
+      (${p.demonstrations_per_participant} demonstrations and ${p.ratings_per_participant} ratings each).
+      <span class="${flagged ? "flag" : ""}">${flagged} flagged: two robots' replays closer than ${fmt(rp.threshold, 3)} of the view
+      (replays from the posterior ${esc(rp.posterior)}; on indistinguishable: ${esc(rp.on_indistinguishable)}).</span></p>` +
+      table(["#", "participant", "order", "phase", "task", "demonstrations", "rated", "robots", "errors"],
         p.participants.map((x) => [x.seq, `<a href="#" data-pid="${esc(x.participant)}">${esc(x.participant)}</a>`,
-          esc(x.order.join(", ")), esc(x.phase), x.task === null ? "–" : x.task, x.demonstrations, x.rated, esc(x.errors.join("; "))]));
+          esc(x.order.join(", ")), esc(x.phase), x.task === null ? "–" : x.task, x.demonstrations, x.rated, robots(x), esc(x.errors.join("; "))]));
     document.querySelectorAll("a[data-pid]").forEach((a) => a.addEventListener("click", (e) => { e.preventDefault(); participant(a.dataset.pid); }));
   }
   async function participant(pid) {
     const d = await get(`/api/experimenter/participants/${encodeURIComponent(pid)}`);
     const answers = d.answers.map((a) => [a.task, esc(a.learner), a.position, esc(a.scale), a.value]);
-    const learned = d.learned.map((l) => [l.task, esc(l.learner), l.position, esc(l.weights.map((w) => w.toFixed(3)).join(", ")), fmt(l.seconds, 2)]);
+    const learned = d.learned.map((l) => [l.task, esc(l.learner), l.position, esc(l.weights.map((w) => w.toFixed(3)).join(", ")),
+      esc(l.plan.source === "draw" ? `draw ${l.plan.draw}: ${l.plan.weights.map((w) => w.toFixed(3)).join(", ")}` : "posterior mean"), fmt(l.seconds, 2)]);
+    const checks = d.checks.flatMap((c) => c.pairs.map((q) => [c.task, esc(q.learners.join(" / ")), fmt(q.distance, 3), q.indistinguishable ? '<span class="flag">indistinguishable</span>' : "distinct", esc(c.action), c.redraws]));
+    const redone = d.attempts.filter((a) => a.attempt > 0).length;
     $("participant").innerHTML = `<p>${esc(pid)}: ${esc(d.state.phase)}, ${d.demonstrations.length} demonstrations
-      (${esc([...new Set(d.demonstrations.map((x) => x.device))].join(", "))}).</p>` +
-      table(["task", "learner", "position", "posterior-mean weights", "seconds"], learned) +
+      (${esc([...new Set(d.demonstrations.map((x) => x.device))].join(", "))}), ${d.attempts.length} attempts (${redone} redos).</p>` +
+      table(["task", "learner", "position", "posterior-mean weights", "replay planned for", "seconds"], learned) +
+      table(["task", "robots", "separation", "check", "action", "redraws"], checks) +
       table(["task", "learner", "position", "scale", "value (1-7)"], answers) +
       d.comments.map((c) => `<p class="muted">${esc(c.learner)}: “${esc(c.text)}”</p>`).join("") +
       `<p><button id="withdraw">Withdraw ${esc(pid)} (delete all their data)</button></p>`;
@@ -46,22 +57,21 @@
     });
   }
   function exports() {
-    const names = ["study.zip", "answers.csv", "answers.parquet", "participants.csv", "learned.csv", "comments.csv"];
+    const names = ["study.zip", "answers.csv", "answers.parquet", "participants.csv", "learned.csv", "checks.csv", "attempts.csv", "comments.csv"];
     $("exports").innerHTML = names.map((n) => `<a href="/api/experimenter/export/${n}" download>${n}</a>`).join(" · ") +
       `<br><span class="muted">study.zip holds every table (CSV and Parquet), the demonstrations as choiceset demonstration files (.npz), statistics.json and the figure.</span>`;
   }
   async function stats() {
     $("figure").src = `/api/experimenter/figure.svg?t=${Date.now()}`;
     const s = await get("/api/experimenter/stats");
-    let html = `<p class="muted">${esc(s.method.omnibus)}; post hoc: ${esc(s.method.post_hoc)}; effect sizes: ${esc(s.method.effect_sizes)}.</p>`;
+    let html = `<p class="muted">${esc(s.method.omnibus)}; post hoc: ${esc(s.method.post_hoc)}; effect sizes: ${esc(s.method.effect_sizes)}.
+      ${s.excluded && s.excluded.length ? `Excluded by the replay check: ${esc(s.excluded.join(", "))}.` : ""}</p>`;
     for (const [name, r] of Object.entries(s.scales)) {
-      html += `<h3>${esc(name)} (n = ${r.n})</h3>`;
+      html += `<h3>${esc(name)} (n = ${r.n} complete participants)</h3>`;
       html += table(["learner", "mean", "SE"], s.learners.map((l) => [esc(l), fmt(r.descriptives[l].mean, 2), fmt(r.descriptives[l].se, 2)]));
-      if (r.note) { html += `<p class="muted">${esc(r.note)}</p>`; continue; }
-      const a = r.rm_anova, f = r.friedman;
-      html += `<p>RM-ANOVA: F(${fmt(a.ddof1, 0)}, ${fmt(a.ddof2, 0)}) = ${fmt(a.F, 2)}, p = ${fmt(a.p_unc)},
-        p<sub>GG</sub> = ${fmt(a.p_gg_corr)} (ε = ${fmt(a.eps_gg, 2)}, Mauchly p = ${fmt(a.mauchly_p)}), η²<sub>G</sub> = ${fmt(a.ng2)}.
-        Friedman: Q(${fmt(f.ddof, 0)}) = ${fmt(f.Q, 2)}, p = ${fmt(f.p_unc)}, Kendall W = ${fmt(f.kendall_w)}.</p>`;
+      if (!r.pairwise) { html += `<p class="muted">No tests yet: ${esc(r.note || "too few participants")}.</p>`; continue; }
+      html += `<ul class="omnibus">${(r.summary || []).map((line) => `<li>${esc(line)}</li>`).join("")}</ul>`;
+      if (r.note) html += `<p class="muted">${esc(r.note)}</p>`;
       html += table(["A", "B", "mean A−B", "t", "p (Holm)", "d_z", "Wilcoxon W", "p (Holm)", "r_rb"],
         r.pairwise.map((p) => [esc(p.A), esc(p.B), fmt(p.mean_diff, 2), fmt(p.t, 2), fmt(p.p_t_holm), fmt(p.d_z, 2), fmt(p.wilcoxon_w, 1), fmt(p.p_wilcoxon_holm), fmt(p.rank_biserial, 2)]));
     }
@@ -72,4 +82,5 @@
   $("refresh").addEventListener("click", () => { progress().catch(fail); stats().catch(fail); });
   exports();
   progress().then(stats).catch(fail);
+  setInterval(() => { progress().catch(fail); }, 5000);  // live: flags appear as learning ends
 })();

@@ -1,0 +1,135 @@
+"""``choiceset study check``: simulated participants through a study's learning (private).
+
+Each simulated participant is the task's own simulated person (``task.human``, the one the
+experiments use) demonstrating in the study's demonstration contexts at the study's
+rationality; participant ``n`` gets the learner order a real participant ``n`` would get. Their
+demonstrations go through exactly the server's learning (:meth:`StudyRuntime.learn`: the
+learners, the replay plans, the check of the replays and the study's ``on_indistinguishable``),
+so the report says how often a real study would show a participant two robots that look the
+same. Seeds: demonstrations ``SeedSequence(seed, spawn_key=(participant, task))``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .._errors import ConfigError
+from ._assign import assigned_order
+from ._config import StudyConfig
+from ._runtime import StudyRuntime
+
+__all__ = ["check_study", "format_check"]
+
+
+def simulated_demonstrations(
+    rt: StudyRuntime, task: int, participant: int, seed: int
+) -> list[dict[str, Any]]:
+    """The demonstrations simulated participant ``participant`` records in ``task``."""
+    t = rt.tasks[task]
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(participant, task)))
+    out = []
+    for ctx in t.contexts:
+        u = np.asarray(t.task.human.demonstrate(ctx, rt.config.rationality, rng))
+        u = rt.check_inputs(task, u)
+        out.append({"context": ctx, "inputs": u, "states": rt.rollout(task, u, ctx)})
+    return out
+
+
+def check_study(
+    cfg: StudyConfig,
+    participants: int = 20,
+    *,
+    seed: int = 0,
+    echo: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Run ``participants`` simulated participants through every task's learning; the report
+    (JSON-ready) gives, per task and over the study, the share of participants whose robots
+    were all distinguishable, each pair's indistinguishable share and median separation."""
+    if isinstance(participants, bool) or not isinstance(participants, int) or participants < 1:
+        raise ConfigError(f"participants must be an integer >= 1, got {participants!r}")
+    rt = StudyRuntime(cfg)
+    n_learners = len(cfg.learners)
+    flagged = np.zeros((participants, len(cfg.tasks)), dtype=bool)
+    flagged_first = np.zeros_like(flagged)
+    tasks = []
+    t_start = time.perf_counter()
+    for i, t in enumerate(cfg.tasks):
+        pair_d: dict[tuple[str, str], list[float]] = {
+            (cfg.learners[a].name, cfg.learners[b].name): []
+            for a, b in itertools.combinations(range(n_learners), 2)
+        }
+        redraws = 0
+        t0 = time.perf_counter()
+        for n in range(participants):
+            demos = simulated_demonstrations(rt, i, n, seed)
+            _, check = rt.learn(i, n, list(assigned_order(n, n_learners)), demos)
+            flagged[n, i] = check["indistinguishable"]
+            flagged_first[n, i] = check["indistinguishable_first"]
+            redraws += check["redraws"]
+            for q in check["pairs"]:
+                a_, b_ = sorted(q["learners"], key=[e.name for e in cfg.learners].index)
+                key = (a_, b_)
+                pair_d[key].append(q["distance"])
+        thr = cfg.replay.threshold
+        row = {
+            "task": i,
+            "task_id": t.id,
+            "distinguishable_share": float(1.0 - flagged[:, i].mean()),
+            "distinguishable_share_before_redraw": float(1.0 - flagged_first[:, i].mean()),
+            "redraws": redraws,
+            "pairs": [
+                {
+                    "learners": list(k),
+                    "indistinguishable_share": float(np.mean(np.asarray(v) < thr)),
+                    "median_distance": float(np.median(v)),
+                    "min_distance": float(np.min(v)),
+                }
+                for k, v in pair_d.items()
+            ],
+            "seconds": time.perf_counter() - t0,
+        }
+        tasks.append(row)
+        if echo is not None:
+            echo(_task_line(row))
+    return {
+        "study": cfg.source,
+        "participants": participants,
+        "seed": seed,
+        "threshold": cfg.replay.threshold,
+        "posterior": cfg.replay.posterior,
+        "on_indistinguishable": cfg.replay.on_indistinguishable,
+        "distinguishable_share": float(1.0 - flagged.any(axis=1).mean()),
+        "distinguishable_share_before_redraw": float(1.0 - flagged_first.any(axis=1).mean()),
+        "tasks": tasks,
+        "seconds": time.perf_counter() - t_start,
+    }
+
+
+def _task_line(row: dict[str, Any]) -> str:
+    pairs = ", ".join(
+        f"{'/'.join(p['learners'])} {100 * p['indistinguishable_share']:.0f}% "
+        f"(median {p['median_distance']:.3f})"
+        for p in row["pairs"]
+    )
+    return (
+        f"  task {row['task']} {row['task_id']}: all robots distinguishable for "
+        f"{100 * row['distinguishable_share']:.0f}% of participants "
+        f"({100 * row['distinguishable_share_before_redraw']:.0f}% before redraws, "
+        f"{row['redraws']} redraws); indistinguishable pairs: {pairs}"
+    )
+
+
+def format_check(report: dict[str, Any]) -> str:
+    """The report's last line: the study's distinguishable share and the threshold used."""
+    return (
+        f"{report['study']}: {report['participants']} simulated participants: all robots "
+        f"distinguishable in every task for {100 * report['distinguishable_share']:.0f}% "
+        f"(before redraws {100 * report['distinguishable_share_before_redraw']:.0f}%; "
+        f"threshold {report['threshold']:g} of the view, replays from the posterior "
+        f"{report['posterior']}, on_indistinguishable = {report['on_indistinguishable']})"
+    )
