@@ -55,6 +55,8 @@ def test_arm_demonstration_in_chromium(tmp_path, task_id, replay):
             page.goto(server.url + "/")
             page.check("#agree")
             page.click("#consent")
+            page.wait_for_selector("body[data-page=instructions]")  # the task's instructions
+            page.click("#begin")
             page.wait_for_selector("body[data-page=demo]")
             scene = ctx.request.get(server.url + "/api/tasks/0/scene?demo=0").json()
             assert page.evaluate("(s) => Renderers.get(s) === Renderers.registry['arm-']", scene)

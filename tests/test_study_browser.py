@@ -1,7 +1,8 @@
 """End to end in a real headless browser: one participant with a mocked gamepad (and the
-keyboard) through consent, demonstrations, replays and questionnaires, then the experimenter's
-pages, export and statistics. Playwright drives Debian's ``chromium`` (``/usr/bin/chromium``;
-Playwright's own browser download is never used). Screenshots go to
+keyboard) through consent, instructions, an unrecorded practice run, demonstrations (one of
+them redone), replays and questionnaires, then the experimenter's pages, export and the
+statistics of the 3-participant study. Playwright drives Debian's ``chromium``
+(``/usr/bin/chromium``; Playwright's own browser download is never used). Screenshots go to
 ``$CHOICESET_STUDY_SCREENSHOTS`` (``make study-screenshots``: docs/figures/study) or a temp dir.
 """
 
@@ -63,10 +64,33 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
             page.goto(server.url + "/")
             page.wait_for_selector("body[data-page=consent]")
             page.screenshot(path=shots / "consent.png")
+            assert "minutes" in page.inner_text("#duration")
             page.check("#agree")
             page.click("#consent")
-            # demonstration 1: the gamepad's stick, started with its A button
+            # the task's instructions (an animation of the robot with the stick at rest)
+            page.wait_for_selector("body[data-page=instructions]")
+            page.wait_for_timeout(300)
+            page.screenshot(path=shots / "instructions.png")
+            page.click("#begin")
+            # the practice run: the stick, never recorded
+            page.wait_for_selector("body[data-page=practice]")
+            page.evaluate(
+                "window.__pad.axes = [0.3, 0.6, 0, 0]; window.__pad.buttons[0].pressed = true"
+            )
+            page.wait_for_selector("#go:not([hidden])")
+            page.evaluate("window.__pad.buttons[0].pressed = false")
+            page.screenshot(path=shots / "practice.png")
+            page.click("#go")
+            # demonstration 1, attempt 1: a run the participant redoes
             page.wait_for_selector("body[data-page=demo]")
+            page.evaluate(
+                "window.__pad.axes = [-0.5, 0.5, 0, 0]; window.__pad.buttons[0].pressed = true"
+            )
+            page.wait_for_selector("#redo:not([hidden])")
+            page.evaluate("window.__pad.buttons[0].pressed = false")
+            page.screenshot(path=shots / "demonstration-redo.png")
+            page.click("#redo")
+            # attempt 2 (the last one allowed, kept): the gamepad's stick, its A button
             page.evaluate(
                 "window.__pad.axes = [0.8, -0.5, 0, 0]; window.__pad.buttons[0].pressed = true"
             )
@@ -74,22 +98,34 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
             page.evaluate("window.__pad.buttons[0].pressed = false")
             page.screenshot(path=shots / "demonstration.png")
             page.click("#continue")
-            # demonstration 2: a dead-zone deflection (no input), started with the button
+            # demonstration 2: a dead-zone deflection (no input), started with the button, kept
             page.wait_for_selector("h2:has-text('run 2 of 3')")
+            assert "step 2 of 10" in page.inner_text("#progress")
             page.evaluate("window.__pad.axes = [0.1, 0.05, 0, 0]")
             page.click("#start")
+            page.wait_for_selector("#keep:not([hidden])")
+            page.click("#keep")
             page.wait_for_selector("#continue:not([hidden])")
             page.click("#continue")
-            # demonstration 3: the keyboard (stick at rest), started with Space
+            # demonstration 3: the keyboard (stick at rest), started with Space; the held key
+            # ramps the stick to full deflection in 0.6 s before the run starts
             page.wait_for_selector("h2:has-text('run 3 of 3')")
             page.evaluate("window.__pad.axes = [0, 0, 0, 0]")
             page.keyboard.down("ArrowUp")
+            page.wait_for_timeout(150)
+            ramp = float(page.inner_text("#stickval").split()[2].rstrip(","))
+            assert 0.0 < ramp < 1.0, ramp  # part way: the stick ramps, it does not jump
+            page.wait_for_timeout(900)
             page.keyboard.press("Space")
-            page.wait_for_selector("#continue:not([hidden])")
+            page.wait_for_selector("#keep:not([hidden])")
             page.keyboard.up("ArrowUp")
+            page.click("#keep")
+            page.wait_for_selector("#continue:not([hidden])")
             page.click("#continue")
             for k, answers in enumerate(LIKERT + LIKERT):
                 if k == 3:  # the toy task: one run with the stick, previewed by the server
+                    page.wait_for_selector("body[data-page=instructions]")
+                    page.click("#begin")
                     page.wait_for_selector("h2:has-text('Toy: run 1 of 1')")
                     page.evaluate("window.__pad.axes = [-0.9, 0, 0, 0]")
                     page.click("#start")
@@ -119,8 +155,8 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
             page.reload()
             page.wait_for_selector("body[data-page=done]")
 
-            # five scripted participants more, so the statistics have data to test
-            for n in range(1, 6):
+            # two scripted participants more: the statistics of a 3-participant study
+            for n in range(1, 3):
                 with httpx.Client(base_url=server.url, timeout=60) as c:
                     assert run_participant(c, n).final_phase == "done"
             # the experimenter: one-time login link, progress, participant, stats, export
@@ -158,6 +194,13 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
     comments = {(c["task"], c["text"]) for c in data["comments"]}
     assert (0, "left, right (ok)") in comments and len(comments) == 6
     d0, d1, d2, toy = data["demonstrations"]
+    # demonstration 1 was redone: both attempts are stored, the second one is kept
+    first = [a for a in data["attempts"] if a["task"] == 0 and a["idx"] == 0]
+    assert [a["used"] for a in first] == [False, True] and d0["attempt"] == 1
+    m0 = np.hypot(0.5, 0.5)  # axes (-0.5, 0.5): left and down (the Gamepad API's y grows downwards)
+    want0 = np.array([-0.5, -0.5]) * (m0 - 0.15) / 0.85 / m0 * 0.2
+    np.testing.assert_allclose(np.asarray(first[0]["inputs"]), np.tile(want0, (20, 1)))
+    assert len(data["attempts"]) == 5  # 2 + 1 + 1 Lavaworld attempts, 1 toy; practice: none
     assert toy["task"] == 1 and toy["device"] == "gamepad"
     m1 = (0.9 - 0.15) / 0.85  # the toy's bound is 1: inputs (-m1, 0), states x + tanh(u)
     np.testing.assert_allclose(np.asarray(toy["inputs"]), np.tile([-m1, 0.0], (6, 1)))

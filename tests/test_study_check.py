@@ -327,3 +327,78 @@ def test_cli_analyse_and_its_errors(tmp_path, capsys):
     assert (
         e.value.code == 2 and "row 3: score 'x' is not a finite number" in capsys.readouterr().err
     )
+
+
+# ------------------------------------------------------------------------- redo and practice
+def _redo_server(tmp_path):
+    text = STUDY.read_text().replace("step_ms = 10", "step_ms = 10\nredos = 2\npractice = true")
+    return StudyServer(loads_study(text), tmp_path / "r.sqlite", TOKEN)
+
+
+def _u(v: float) -> list[list[float]]:
+    return [[v, -v]] * 20
+
+
+def test_redo_stores_every_attempt_and_marks_the_kept_one(tmp_path):
+    server = _redo_server(tmp_path)
+    try:
+        c = TestClient(create_app(server))
+        st = c.post("/api/consent", json={"agree": True}).json()["state"]
+        assert (st["attempts"], st["redos"], st["redos_left"]) == (0, 2, 2)
+        r0 = c.post("/api/tasks/0/attempts", json={"index": 0, "inputs": _u(0.1)}).json()
+        assert r0["attempt"] == 0 and r0["redos_left"] == 2 and r0["state"]["demo"] == 0
+        r1 = c.post("/api/tasks/0/attempts", json={"index": 0, "inputs": _u(0.05)}).json()
+        assert r1["attempt"] == 1 and r1["state"]["redos_left"] == 1
+        c.post("/api/tasks/0/attempts", json={"index": 0, "inputs": _u(0.0)})
+        extra = c.post("/api/tasks/0/attempts", json={"index": 0, "inputs": _u(0.0)})
+        assert extra.status_code == 409 and "no redos left" in extra.json()["detail"]
+        new = c.post("/api/tasks/0/demonstrations", json={"index": 0, "inputs": _u(0.2)})
+        assert new.status_code == 409 and "keep an attempt" in new.json()["detail"]
+        both = c.post("/api/tasks/0/demonstrations", json={"index": 0})
+        assert both.status_code == 422
+        missing = c.post("/api/tasks/0/demonstrations", json={"index": 0, "attempt": 7})
+        assert missing.status_code == 404
+        kept = c.post("/api/tasks/0/demonstrations", json={"index": 0, "attempt": 1}).json()
+        assert kept["state"]["demo"] == 1
+        again = c.post("/api/tasks/0/demonstrations", json={"index": 0, "attempt": 1})
+        assert again.status_code == 200  # an idempotent retry
+        pid = c.get("/api/state").json()["participant"]
+        demo = server.db.demonstrations(pid, 0)[0]
+        assert demo["inputs"] == _u(0.05) and demo["attempt"] == 1
+        att = server.db.attempts(pid, 0, 0)
+        assert [a["used"] for a in att] == [False, True, False] and len(att) == 3
+        # without a redo the run is kept at once (and stored as attempt 0 too)
+        c.post("/api/tasks/0/demonstrations", json={"index": 1, "inputs": _u(0.1)})
+        assert [a["used"] for a in server.db.attempts(pid, 0, 1)] == [True]
+    finally:
+        server.close()
+
+
+def test_practice_is_never_recorded_and_the_study_says_its_length(tmp_path):
+    server = _redo_server(tmp_path)
+    try:
+        c = TestClient(create_app(server))
+        info = c.get("/api/study").json()
+        assert info["tasks"][0]["practice"] and info["tasks"][0]["redos"] == 2
+        assert info["steps"] == 3 + 3 and info["minutes"] == server.runtime.minutes() >= 1
+        c.post("/api/consent", json={"agree": True})
+        sc = c.get("/api/tasks/0/scene", params={"practice": "true"}).json()
+        ctx = server.runtime.tasks[0].practice_context
+        assert sc["context"] == ctx.tolist()
+        assert not any(np.array_equal(ctx, x) for x in server.runtime.tasks[0].contexts)
+        pv = c.post("/api/tasks/0/preview?practice=true", json={"inputs": _u(0.1)[:5]}).json()
+        want = server.runtime.rollout(0, np.asarray(_u(0.1)[:5]), ctx)
+        np.testing.assert_array_equal(np.asarray(pv["states"]), want)
+        bad = c.get("/api/tasks/0/scene", params={"practice": "true", "demo": 0})
+        assert bad.status_code == 422
+        assert server.db.attempts() == [] and server.db.demonstrations() == []
+    finally:
+        server.close()
+
+
+def test_minutes_estimate_and_override():
+    cfg = load_study(example_study("lavaworld"))
+    est = StudyRuntime(cfg).minutes()
+    assert 3 <= est <= 30 and est == int(est)
+    fixed = loads_study(STUDY.read_text().replace("seed = 3", "seed = 3\nminutes = 12"))
+    assert StudyRuntime(fixed).minutes() == 12.0

@@ -122,7 +122,16 @@ class StudyServer:
             base = {"task": i, "tasks": len(cfg.tasks), "title": t.title}
             n = self.db.count_demonstrations(p["id"], i)
             if n < t.demonstrations:
-                return {"phase": "demo", **base, "demo": n, "demonstrations": t.demonstrations}
+                tried = self.db.count_attempts(p["id"], i, n)
+                return {
+                    "phase": "demo",
+                    **base,
+                    "demo": n,
+                    "demonstrations": t.demonstrations,
+                    "attempts": tried,
+                    "redos": t.redos,
+                    "redos_left": max(0, t.redos + 1 - tried) if tried else t.redos,
+                }
             status = self.ensure_learning(p, i)
             if status != "done":
                 return {"phase": "learning", **base, "status": status}
@@ -244,6 +253,12 @@ def create_app(server: StudyServer) -> FastAPI:
 
     class DemoIn(Strict):
         index: int = Field(ge=0, le=100)
+        inputs: list[Row] | None = Field(None, max_length=5000)
+        attempt: int | None = Field(None, ge=0, le=100)
+        device: Literal["gamepad", "keyboard", "script"] = "keyboard"
+
+    class AttemptIn(Strict):
+        index: int = Field(ge=0, le=100)
         inputs: list[Row] = Field(max_length=5000)
         device: Literal["gamepad", "keyboard", "script"] = "keyboard"
 
@@ -265,9 +280,16 @@ def create_app(server: StudyServer) -> FastAPI:
                     "title": t.title,
                     "instructions": t.instructions,
                     "demonstrations": t.demonstrations,
+                    "redos": t.redos,
+                    "practice": t.practice,
+                    "view": t.view,
+                    "seconds_per_run": int(rt.model(i).horizon) * t.step_ms / 1000.0,
                 }
-                for t in cfg.tasks
+                for i, t in enumerate(cfg.tasks)
             ],
+            "minutes": rt.minutes(),
+            # the progress indicator's steps: every demonstration and every robot rated
+            "steps": sum(t.demonstrations + len(cfg.learners) for t in cfg.tasks),
             "behaviours": len(cfg.learners),
             "scales": [{"name": s.name, "prompt": s.prompt} for s in cfg.scales],
             "labels": list(cfg.labels),
@@ -328,10 +350,15 @@ def create_app(server: StudyServer) -> FastAPI:
         task: int,
         demo: Annotated[int | None, Query(ge=0, le=100)] = None,
         replay: Annotated[int | None, Query(ge=0, le=100)] = None,
+        practice: bool = False,
     ) -> dict[str, Any]:
         i = task_index(task)
-        if (demo is None) == (replay is None):
-            raise HTTPException(422, "give exactly one of demo=<index> or replay=<index>")
+        if practice and demo is None and replay is None:
+            return rt.scene(i, rt.tasks[i].practice_context)
+        if (demo is None) == (replay is None) or practice:
+            raise HTTPException(
+                422, "give exactly one of demo=<index>, replay=<index> or practice=true"
+            )
         ctxs = rt.tasks[i].contexts if demo is not None else rt.tasks[i].replay_contexts
         k = demo if demo is not None else replay
         assert k is not None
@@ -340,14 +367,49 @@ def create_app(server: StudyServer) -> FastAPI:
         return rt.scene(i, ctxs[k])
 
     @app.post("/api/tasks/{task}/preview")
-    def preview(p: Participant, task: int, body: PreviewIn, demo: int = 0) -> dict[str, Any]:
+    def preview(
+        p: Participant, task: int, body: PreviewIn, demo: int = 0, practice: bool = False
+    ) -> dict[str, Any]:
         i = task_index(task)
         ctxs = rt.tasks[i].contexts
         if not 0 <= demo < len(ctxs):
             raise HTTPException(404, f"task {i} has {len(ctxs)} demonstration contexts")
         u = rt.check_inputs(i, body.inputs, prefix=True)
-        x = rt.rollout(i, u, ctxs[demo])
+        x = rt.rollout(i, u, rt.tasks[i].practice_context if practice else ctxs[demo])
         return {"states": x.tolist(), **rt.trace(i, x)}
+
+    def expect_demo(p: dict[str, Any], i: int, index: int) -> dict[str, Any]:
+        st = server.state(p)
+        if st["phase"] != "demo" or st["task"] != i or st["demo"] != index:
+            raise HTTPException(409, f"not expecting demonstration {index} of task {i} now")
+        return st
+
+    @app.post("/api/tasks/{task}/attempts")
+    def attempt(p: Participant, task: int, body: AttemptIn) -> dict[str, Any]:
+        """Record one attempt at a demonstration (not yet kept): with redos, every run is an
+        attempt and the participant keeps one (``POST demonstrations`` with ``attempt``)."""
+        i = task_index(task)
+        t = cfg.tasks[i]
+        if body.index >= t.demonstrations:
+            raise HTTPException(422, f"task {i} has {t.demonstrations} demonstrations")
+        u = rt.check_inputs(i, body.inputs)
+        st = expect_demo(p, i, body.index)
+        if st["attempts"] >= t.redos + 1:
+            raise HTTPException(
+                409, f"demonstration {body.index} of task {i} has no redos left ({t.redos})"
+            )
+        ctx = rt.tasks[i].contexts[body.index]
+        x = rt.rollout(i, u, ctx)
+        k = db.add_attempt(
+            p["id"], i, body.index, ctx.tolist(), u.tolist(), x.tolist(), body.device
+        )
+        return {
+            "attempt": k,
+            "states": x.tolist(),
+            **rt.trace(i, x),
+            "redos_left": t.redos - k,
+            "state": server.state(p),
+        }
 
     @app.post("/api/tasks/{task}/demonstrations")
     def demonstration(p: Participant, task: int, body: DemoIn) -> dict[str, Any]:
@@ -355,20 +417,43 @@ def create_app(server: StudyServer) -> FastAPI:
         t = cfg.tasks[i]
         if body.index >= t.demonstrations:
             raise HTTPException(422, f"task {i} has {t.demonstrations} demonstrations")
-        u = rt.check_inputs(i, body.inputs)
+        if (body.inputs is None) == (body.attempt is None):
+            raise HTTPException(
+                422, "give exactly one of inputs (record and keep) or attempt (keep it)"
+            )
+        chosen = None
+        if body.attempt is not None:
+            tried = {a["attempt"]: a for a in db.attempts(p["id"], i, body.index)}
+            if body.attempt not in tried:
+                raise HTTPException(
+                    404, f"demonstration {body.index} of task {i} has no attempt {body.attempt}"
+                )
+            chosen = tried[body.attempt]
+            u = np.asarray(chosen["inputs"], dtype=np.float64)
+        else:
+            u = rt.check_inputs(i, body.inputs)
         ctx = rt.tasks[i].contexts[body.index]
         stored = {d["idx"]: d for d in db.demonstrations(p["id"], i)}
         if body.index in stored:  # a retry of a stored demonstration is answered, not redone
-            if np.array_equal(np.asarray(stored[body.index]["inputs"]), u):
+            same = np.array_equal(np.asarray(stored[body.index]["inputs"]), u)
+            if same and body.attempt in (None, stored[body.index]["attempt"]):
                 x = stored[body.index]["states"]
                 return {"states": x, **rt.trace(i, x), "state": server.state(p)}
             raise HTTPException(409, f"demonstration {body.index} of task {i} is already recorded")
-        st = server.state(p)
-        if st["phase"] != "demo" or st["task"] != i or st["demo"] != body.index:
-            raise HTTPException(409, f"not expecting demonstration {body.index} of task {i} now")
-        x = rt.rollout(i, u, ctx)
+        st = expect_demo(p, i, body.index)
+        if chosen is None and st["attempts"] >= t.redos + 1:
+            raise HTTPException(
+                409,
+                f"demonstration {body.index} of task {i} has no redos left; keep an attempt",
+            )
+        if chosen is not None:
+            x = np.asarray(chosen["states"], dtype=np.float64)
+            device = chosen["device"]
+        else:
+            x = rt.rollout(i, u, ctx)
+            device = body.device
         db.add_demonstration(
-            p["id"], i, body.index, ctx.tolist(), u.tolist(), x.tolist(), body.device
+            p["id"], i, body.index, ctx.tolist(), u.tolist(), x.tolist(), device, body.attempt
         )
         return {"states": x.tolist(), **rt.trace(i, x), "state": server.state(p)}
 

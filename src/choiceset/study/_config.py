@@ -57,7 +57,7 @@ DEFAULT_LABELS: tuple[str, ...] = (
 DEFAULT_CONSENT = (
     "You are invited to take part in a research study on how robots learn from people. "
     "You will steer a simulated robot with a gamepad or the keyboard a few times, then watch "
-    "what the robot learned and answer a short questionnaire. It takes about 10 minutes. "
+    "what the robot learned and answer a short questionnaire. "
     "We record your inputs and your answers under a random identifier, never your name. "
     "You may stop at any time."
 )

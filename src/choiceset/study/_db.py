@@ -340,6 +340,14 @@ class StudyDB:
             )
         return n
 
+    def count_attempts(self, pid: str, task: int, idx: int) -> int:
+        return int(
+            self.query(
+                "SELECT COUNT(*) FROM attempts WHERE participant = ? AND task = ? AND idx = ?",
+                (pid, task, idx),
+            )[0][0]
+        )
+
     def attempts(
         self, pid: str | None = None, task: int | None = None, idx: int | None = None
     ) -> list[dict[str, Any]]:

@@ -2,7 +2,8 @@
 
 * Contexts: each task's demonstration and replay contexts are the study file's, or drawn once
   from the study seed (``SeedSequence(seed, spawn_key=(task, 0 | 1))``), the same for every
-  participant, so ratings compare learners on equal footing.
+  participant, so ratings compare learners on equal footing; the practice run's context is
+  drawn from ``(task, 4)``.
 * Scenes: a JSON description of one task in one context for the browser's renderer. The
   generic part comes from the task's model (horizon, input bounds, the 2-DoF stick mapping and,
   for affine dynamics, ``G`` and ``c0`` so the page can preview the motion without a round
@@ -96,6 +97,7 @@ class _TaskRuntime:
     task: Task
     contexts: np.ndarray  # (N, c)
     replay_contexts: np.ndarray  # (R, c)
+    practice_context: np.ndarray  # (c,) the unrecorded practice run's
 
 
 class StudyRuntime:
@@ -108,7 +110,8 @@ class StudyRuntime:
             task = make(t.id, **t.params)
             ctx = self._contexts(task, t.contexts, t.demonstrations, (i, 0))
             rep = self._contexts(task, t.replay_contexts, t.replays, (i, 1))
-            self.tasks.append(_TaskRuntime(task, ctx, rep))
+            practice = self._contexts(task, None, 1, (i, 4))[0]
+            self.tasks.append(_TaskRuntime(task, ctx, rep, practice))
         self._extents: dict[tuple[int, int], float] = {}
 
     def _contexts(self, task: Task, given: Any, n: int, key: tuple[int, int]) -> np.ndarray:
@@ -119,6 +122,24 @@ class StudyRuntime:
             out = np.asarray(task.sample_contexts(n, rng), dtype=np.float64)
         out.setflags(write=False)
         return out
+
+    def minutes(self) -> float:
+        """The study's length: ``[study] minutes`` if given, else the estimate (docs/study.md,
+        "Duration"), rounded up to whole minutes."""
+        if self.config.minutes is not None:
+            return float(self.config.minutes)
+        total = 0.0
+        n = len(self.config.learners)
+        for i, t in enumerate(self.config.tasks):
+            run_s = int(self.model(i).horizon) * t.step_ms / 1000.0
+            one = run_s + 10.0  # a run, starting it and looking at it
+            total += 30.0  # instructions
+            total += one if t.practice else 0.0
+            total += t.demonstrations * one * (1.0 + 0.5 * t.redos)  # half the redos used
+            total += 10.0  # learning
+            per_robot = run_s / 2 + 10.0 + 8.0 * len(self.config.scales)
+            total += n * (per_robot + (15.0 if self.config.comments else 0.0))
+        return float(max(1, int(np.ceil(total / 60.0))))
 
     def model(self, task: int) -> TaskModel:
         return self.tasks[task].task.model

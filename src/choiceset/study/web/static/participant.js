@@ -38,7 +38,7 @@
   let spaceLatch = false; // a Space press between two polls still starts a run
   // Keys steer only on the demonstration page (elsewhere they type and scroll as usual).
   window.addEventListener("keydown", (e) => {
-    if (document.body.dataset.page !== "demo") return;
+    if (document.body.dataset.page !== "demo" && document.body.dataset.page !== "practice") return;
     keys.add(e.key.toLowerCase());
     if (e.key === " ") spaceLatch = true;
     if (e.key.startsWith("Arrow") || e.key === " ") e.preventDefault();
@@ -60,11 +60,29 @@
         return { d: [x * k, y * k], device: "gamepad" };
       }
     }
-    const kx = (keys.has("arrowright") || keys.has("d") ? 1 : 0) - (keys.has("arrowleft") || keys.has("a") ? 1 : 0);
-    const ky = (keys.has("arrowup") || keys.has("w") ? 1 : 0) - (keys.has("arrowdown") || keys.has("s") ? 1 : 0);
-    const m = Math.hypot(kx, ky);
-    if (m > 0) return { d: [kx / m, ky / m], device: "keyboard" };
+    const k = keyboardStick();
+    const m = Math.hypot(k[0], k[1]);
+    if (m > 0) return { d: m > 1 ? [k[0] / m, k[1] / m] : k, device: "keyboard" };
     return { d: [0, 0], device: pad ? "gamepad" : "keyboard" };
+  }
+  // Analog keyboard: a held key moves its axis towards +-1 at 1 / RAMP_S per second (full
+  // deflection after RAMP_S); a released axis returns to 0 at 1 / RETURN_S per second; the pair
+  // is kept in the unit disc (docs/study.md, "Input").
+  const RAMP_S = 0.6, RETURN_S = 0.15;
+  const kb = { x: 0, y: 0, t: null };
+  function keyboardStick() {
+    const now = performance.now();
+    const dt = kb.t === null ? 0 : Math.min(0.25, (now - kb.t) / 1000);
+    kb.t = now;
+    const tx = (keys.has("arrowright") || keys.has("d") ? 1 : 0) - (keys.has("arrowleft") || keys.has("a") ? 1 : 0);
+    const ty = (keys.has("arrowup") || keys.has("w") ? 1 : 0) - (keys.has("arrowdown") || keys.has("s") ? 1 : 0);
+    const step = (v, target) => {
+      if (target === 0) return Math.sign(v) * Math.max(0, Math.abs(v) - dt / RETURN_S);
+      if (Math.sign(v) !== target && v !== 0) v = 0; // reversing starts from the centre
+      return target * Math.min(1, Math.abs(v) + dt / RAMP_S);
+    };
+    kb.x = step(kb.x, tx); kb.y = step(kb.y, ty);
+    return [kb.x, kb.y];
   }
   function startPressed() {
     const pad = gamepad();
@@ -80,7 +98,7 @@
   }
   // States of an input prefix: affine dynamics locally (x = G u + c0), else the server
   // (whose answer may add the scene's trace of the states, e.g. the arm's tool path).
-  async function preview(scene, task, demo, inputs) {
+  async function preview(scene, task, demo, inputs, practice) {
     const T = scene.horizon, m = scene.input_dim, d = scene.state_dim;
     if (scene.dynamics.kind === "linear") {
       const u = new Array(T * m).fill(0);
@@ -98,12 +116,14 @@
       }
       return { states: xs };
     }
-    return await api("POST", `/api/tasks/${task}/preview?demo=${demo}`, { inputs });
+    return await api("POST", `/api/tasks/${task}/preview?${practice ? "practice=true" : `demo=${demo}`}`, { inputs });
   }
 
   // ---------------------------------------------------------------- pages
   function showConsent() {
     page("consent", `<h2>Consent</h2><div class="consent">${esc(study.consent)}</div>
+      <p class="duration" id="duration">This study takes about ${study.minutes} minutes
+      (${study.tasks.length} task${study.tasks.length > 1 ? "s" : ""}, ${study.steps} steps).</p>
       <p><label><input type="checkbox" id="agree"> I have read the above and agree to take part.</label></p>
       <button id="consent" disabled>Start the study</button>`);
     const box = document.getElementById("agree"), btn = document.getElementById("consent");
@@ -114,40 +134,40 @@
     });
   }
 
-  async function showDemo(st) {
-    const task = study.tasks[st.task];
-    const scene = await api("GET", `/api/tasks/${st.task}/scene?demo=${st.demo}`);
-    const R = Renderers.get(scene);
-    keys.clear(); spaceLatch = false;
-    page("demo", `<h2>${esc(task.title)}: run ${st.demo + 1} of ${st.demonstrations}</h2>
-      <p>${esc(task.instructions)}</p>
-      <div class="row"><canvas id="scene" width="480" height="480"></canvas>
+  // The run recorder: the scene, the stick indicator, a timer; resolves with the run's inputs.
+  function recorderHtml(extra) {
+    return `<div class="row"><canvas id="scene" width="480" height="480"></canvas>
       <div><canvas id="stick" class="stick" width="80" height="80"></canvas>
-      <p class="muted" id="device">No gamepad detected: use the arrow keys or WASD.</p>
-      <button id="start">Start run</button><button id="continue" hidden>Continue</button>
-      <p class="status" id="status"></p></div></div>`);
+      <p class="muted" id="stickval">stick 0.00, 0.00</p>
+      <p class="muted" id="device">No gamepad detected: use the arrow keys or WASD (hold a key to push the stick further).</p>
+      <button id="start">Start run</button>${extra}
+      <p><progress id="timer" max="1" value="0"></progress> <span id="clock" class="muted"></span></p>
+      <p class="status" id="status"></p></div></div>`;
+  }
+  function recorder(scene, R, onRun, getPreview) {
     const ctx = document.getElementById("scene").getContext("2d");
     const sctx = document.getElementById("stick").getContext("2d");
-    const status = document.getElementById("status");
-    const startBtn = document.getElementById("start"), contBtn = document.getElementById("continue");
-    let recording = false, done = false, next = null;
-    R.draw(ctx, scene, [{ states: [scene.start || (await preview(scene, st.task, st.demo, [])).states[0]], agent: true }]);
-    // Poll the gamepad every animation frame: stick indicator, device note, Start button.
-    const stickEl = document.getElementById("stick");
-    function poll() {
+    const stickEl = document.getElementById("stick"), stickVal = document.getElementById("stickval");
+    const status = document.getElementById("status"), startBtn = document.getElementById("start");
+    const timer = document.getElementById("timer"), clock = document.getElementById("clock");
+    const runS = scene.horizon * scene.step_ms / 1000;
+    clock.textContent = `0.0 s of ${runS.toFixed(1)} s`;
+    const rec = { recording: false, locked: false, ctx, status, startBtn };
+    function poll() { // every animation frame: stick indicator, device note, Start button
       if (!stickEl.isConnected) return;
       const { d, device } = deflection(scene.stick);
       sctx.clearRect(0, 0, 80, 80);
       sctx.strokeStyle = "#999"; sctx.beginPath(); sctx.arc(40, 40, 36, 0, 2 * Math.PI); sctx.stroke();
+      sctx.strokeStyle = "#ccc"; sctx.beginPath(); sctx.moveTo(4, 40); sctx.lineTo(76, 40); sctx.moveTo(40, 4); sctx.lineTo(40, 76); sctx.stroke();
       sctx.fillStyle = "#1f77b4"; sctx.beginPath(); sctx.arc(40 + 30 * d[0], 40 - 30 * d[1], 6, 0, 2 * Math.PI); sctx.fill();
-      if (gamepad()) document.getElementById("device").textContent = `Gamepad: ${gamepad().id || "connected"} (${device})`;
-      if (!recording && !done && startPressed()) record();
+      stickVal.textContent = `stick ${d[0].toFixed(2)}, ${d[1].toFixed(2)} (${device})`;
+      if (gamepad()) document.getElementById("device").textContent = `Gamepad: ${gamepad().id || "connected"}`;
+      if (!rec.recording && !rec.locked && startPressed()) record();
       requestAnimationFrame(poll);
     }
-    requestAnimationFrame(poll);
     async function record() {
-      if (recording || done) return;
-      recording = true; startBtn.disabled = true;
+      if (rec.recording || rec.locked) return;
+      rec.recording = true; startBtn.disabled = true;
       const inputs = []; let usedPad = false;
       status.textContent = "Recording…";
       const t0 = performance.now(); // a fixed pace: step t is sampled at t0 + t * step_ms
@@ -155,21 +175,124 @@
         const { d, device } = deflection(scene.stick);
         if (device === "gamepad") usedPad = true;
         inputs.push(toInput(scene, d));
-        const xs = await preview(scene, st.task, st.demo, inputs);
+        const xs = await getPreview(inputs);
         R.draw(ctx, scene, [{ ...xs, agent: true }]);
+        timer.value = (t + 1) / scene.horizon;
+        clock.textContent = `${((t + 1) * scene.step_ms / 1000).toFixed(1)} s of ${runS.toFixed(1)} s`;
         await sleep(Math.max(0, t0 + (t + 1) * scene.step_ms - performance.now()));
       }
-      status.textContent = "Saving…";
-      try {
-        const res = await api("POST", `/api/tasks/${st.task}/demonstrations`,
-          { index: st.demo, inputs, device: usedPad ? "gamepad" : "keyboard" });
-        R.draw(ctx, scene, [{ ...res, state: undefined, agent: true }]);
-        done = true; next = res.state;
-        status.textContent = `Run ${st.demo + 1} saved.`;
-        contBtn.hidden = false; contBtn.focus();
-      } catch (e) { fail(e); recording = false; startBtn.disabled = false; }
+      rec.recording = false;
+      try { await onRun(inputs, usedPad ? "gamepad" : "keyboard", rec); } catch (e) { fail(e); startBtn.disabled = false; }
     }
+    rec.reset = () => { timer.value = 0; clock.textContent = `0.0 s of ${runS.toFixed(1)} s`; startBtn.disabled = false; rec.locked = false; };
     startBtn.addEventListener("click", record);
+    requestAnimationFrame(poll);
+    return rec;
+  }
+
+  const introduced = {}; // tasks whose instructions (and practice) this page has shown
+  async function showInstructions(st) {
+    const task = study.tasks[st.task];
+    const scene = await api("GET", `/api/tasks/${st.task}/scene?practice=true`);
+    const R = Renderers.get(scene);
+    page("instructions", `<h2>${esc(task.title)}: instructions</h2>
+      <p>${esc(task.instructions)}</p>
+      <p class="muted">You will record ${task.demonstrations} run${task.demonstrations > 1 ? "s" : ""} of ${task.seconds_per_run.toFixed(1)} s${task.redos ? `; you may redo each run ${task.redos} time${task.redos > 1 ? "s" : ""}` : ""}. The animation shows the robot with the stick left alone.</p>
+      <div class="row"><canvas id="scene" width="480" height="480"></canvas></div>
+      <button id="begin">${task.practice ? "Try a practice run" : "Begin"}</button>`);
+    const ctx = document.getElementById("scene").getContext("2d");
+    const rest = scene.rest && scene.rest.states ? scene.rest
+      : await api("POST", `/api/tasks/${st.task}/preview?practice=true`, { inputs: Array.from({ length: scene.horizon }, () => toInput(scene, [0, 0])) });
+    (async () => { // a short animation of the task: the robot's motion with the stick at rest
+      for (let loop = 0; loop < 3; loop++) for (let t = 1; t <= rest.states.length; t++) {
+        if (!ctx.canvas.isConnected) return;
+        const layer = { agent: true };
+        for (const [key, v] of Object.entries(rest)) layer[key] = Array.isArray(v) && v.length === rest.states.length ? v.slice(0, t) : v;
+        R.draw(ctx, scene, [layer]);
+        await sleep(Math.max(20, scene.step_ms));
+      }
+    })();
+    document.getElementById("begin").addEventListener("click", () => {
+      if (task.practice) showPractice(st); else { introduced[st.task] = true; showDemo(st); }
+    });
+  }
+
+  async function showPractice(st) {
+    const task = study.tasks[st.task];
+    const scene = await api("GET", `/api/tasks/${st.task}/scene?practice=true`);
+    const R = Renderers.get(scene);
+    keys.clear(); spaceLatch = false;
+    page("practice", `<h2>${esc(task.title)}: practice run</h2>
+      <p><b>Practice: this run is not recorded.</b> ${esc(task.instructions)}</p>` +
+      recorderHtml(`<button id="again" hidden>Practise again</button><button id="go" hidden>Start the recorded runs</button>`));
+    const first = scene.start || (await preview(scene, st.task, 0, [], true)).states[0];
+    R.draw(document.getElementById("scene").getContext("2d"), scene, [{ states: [first], agent: true }]);
+    const again = document.getElementById("again"), go = document.getElementById("go");
+    const rec = recorder(scene, R, async (inputs, device, r) => {
+      r.locked = true;
+      r.status.textContent = "Practice run done (not recorded).";
+      again.hidden = false; go.hidden = false; go.focus();
+    }, (inputs) => preview(scene, st.task, 0, inputs, true));
+    again.addEventListener("click", () => { again.hidden = true; go.hidden = true; rec.status.textContent = ""; rec.reset(); });
+    go.addEventListener("click", () => { introduced[st.task] = true; showDemo(st); });
+  }
+
+  async function showDemo(st) {
+    const task = study.tasks[st.task];
+    if (st.demo === 0 && st.attempts === 0 && !introduced[st.task]) return showInstructions(st);
+    if (st.attempts > 0 && st.redos_left === 0) { // reloaded after the last allowed attempt: keep it
+      const res = await api("POST", `/api/tasks/${st.task}/demonstrations`, { index: st.demo, attempt: st.attempts - 1 });
+      return route(res.state);
+    }
+    const scene = await api("GET", `/api/tasks/${st.task}/scene?demo=${st.demo}`);
+    const R = Renderers.get(scene);
+    keys.clear(); spaceLatch = false;
+    const redoNote = task.redos ? ` <span class="muted">(you may redo it ${st.redos_left} more time${st.redos_left === 1 ? "" : "s"})</span>` : "";
+    page("demo", `<h2>${esc(task.title)}: run ${st.demo + 1} of ${st.demonstrations}</h2>
+      <p>${esc(task.instructions)}${redoNote}</p>` +
+      recorderHtml(`<button id="keep" hidden>Keep this run</button><button id="redo" hidden>Redo</button><button id="continue" hidden>Continue</button>`));
+    const ctx = document.getElementById("scene").getContext("2d");
+    const first = scene.start || (await preview(scene, st.task, st.demo, [])).states[0];
+    R.draw(ctx, scene, [{ states: [first], agent: true }]);
+    const contBtn = document.getElementById("continue"), keepBtn = document.getElementById("keep"), redoBtn = document.getElementById("redo");
+    let next = null, attempt = null;
+    async function keep(res, r) {
+      R.draw(ctx, scene, [{ ...res, state: undefined, agent: true }]);
+      next = res.state;
+      r.status.textContent = `Run ${st.demo + 1} saved.`;
+      keepBtn.hidden = true; redoBtn.hidden = true;
+      contBtn.hidden = false; contBtn.focus();
+    }
+    const rec = recorder(scene, R, async (inputs, device, r) => {
+      r.locked = true;
+      r.status.textContent = "Saving…";
+      if (!task.redos) { // no redos: the run is the demonstration
+        await keep(await api("POST", `/api/tasks/${st.task}/demonstrations`, { index: st.demo, inputs, device }), r);
+        return;
+      }
+      const res = await api("POST", `/api/tasks/${st.task}/attempts`, { index: st.demo, inputs, device });
+      R.draw(ctx, scene, [{ ...res, state: undefined, agent: true }]);
+      attempt = res.attempt;
+      if (res.redos_left <= 0) { // the last attempt allowed is kept
+        await keep(await api("POST", `/api/tasks/${st.task}/demonstrations`, { index: st.demo, attempt }), r);
+        r.status.textContent = `Run ${st.demo + 1} saved (no redos left).`;
+        return;
+      }
+      r.status.textContent = `Keep this run, or redo it (${res.redos_left} redo${res.redos_left === 1 ? "" : "s"} left).`;
+      keepBtn.hidden = false; redoBtn.hidden = false;
+      redoBtn.textContent = `Redo (${res.redos_left} left)`;
+      keepBtn.focus();
+    }, (inputs) => preview(scene, st.task, st.demo, inputs));
+    keepBtn.addEventListener("click", async () => {
+      keepBtn.disabled = true;
+      try { await keep(await api("POST", `/api/tasks/${st.task}/demonstrations`, { index: st.demo, attempt }), rec); }
+      catch (e) { fail(e); } finally { keepBtn.disabled = false; }
+    });
+    redoBtn.addEventListener("click", () => {
+      keepBtn.hidden = true; redoBtn.hidden = true; rec.status.textContent = "Redo: record the run again.";
+      R.draw(ctx, scene, [{ states: [first], agent: true }]);
+      rec.reset();
+    });
     contBtn.addEventListener("click", () => route(next));
   }
 
@@ -249,8 +372,20 @@
     page("done", `<h2>Thank you!</h2><p>You have finished the study. You can close this page.</p>`);
   }
 
+  // Study progress: every demonstration and every robot rated is one step.
+  function stepOf(st) {
+    if (st.phase === "done") return study.steps;
+    let before = 0;
+    for (let i = 0; i < st.task; i++) before += study.tasks[i].demonstrations + study.behaviours;
+    const demos = study.tasks[st.task].demonstrations;
+    if (st.phase === "demo") return before + st.demo;
+    if (st.phase === "learning") return before + demos;
+    return before + demos + st.position;
+  }
   function route(st) {
-    document.getElementById("progress").textContent = st.phase === "done" ? "" : `task ${st.task + 1} of ${st.tasks}`;
+    const k = stepOf(st);
+    document.getElementById("progress").innerHTML = st.phase === "done" ? "done"
+      : `task ${st.task + 1} of ${st.tasks} · step ${k + 1} of ${study.steps} <progress id="studybar" max="${study.steps}" value="${k}"></progress>`;
     const go = { demo: showDemo, learning: showLearning, rate: showRate, done: showDone }[st.phase];
     Promise.resolve(go(st)).catch(fail);
   }
