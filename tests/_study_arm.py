@@ -12,7 +12,9 @@ EXAMPLE = Path(__file__).parents[1] / "src" / "choiceset" / "study" / "examples"
 TASKS = ("arm-constraint-v0", "arm-precision-v0", "arm-coupling-v0")
 
 
-def arm_study(task_id: str, *, step_ms: int = 100, demonstrations: int = 1) -> str:
+def arm_study(
+    task_id: str, *, step_ms: int = 100, demonstrations: int = 1, view: str = "2d"
+) -> str:
     example = tomllib.loads(EXAMPLE.read_text())
     (task,) = [t for t in example["tasks"] if t["id"] == task_id]
     return f"""
@@ -27,6 +29,7 @@ instructions = {json.dumps(task["instructions"])}
 demonstrations = {demonstrations}
 replays = 1
 step_ms = {step_ms}
+view = "{view}"
 
 [learners]
 names = ["birl", "noise", "ours"]

@@ -297,6 +297,30 @@ def create_app(server: StudyServer) -> FastAPI:
             "renderers": [f"/plugins/renderer{i}.js" for i in range(len(cfg.renderers))],
         }
 
+    robot_root: list[Path] = []  # found on first use (the bullet extra's pybullet_data)
+
+    @app.get("/robot/franka_panda/{path:path}", include_in_schema=False)
+    def robot_file(path: str) -> FileResponse:
+        """PyBullet's bundled Panda URDF and meshes, for the arm's 3-D view."""
+        if not robot_root:
+            try:
+                from ..tasks.arm._panda import urdf_path
+
+                robot_root.append(urdf_path().parent.resolve())
+            except (ImportError, ChoiceSetError) as exc:
+                raise HTTPException(404, f"the robot's files need pybullet_data ({exc})") from None
+        root = robot_root[0]
+        target = (root / path).resolve()
+        if (
+            len(path) > 300
+            or not target.is_relative_to(root)
+            or target.suffix not in (".urdf", ".obj", ".mtl", ".png")
+            or not target.is_file()
+        ):
+            raise HTTPException(404, f"no robot file {path!r}")
+        media = {".urdf": "application/xml", ".png": "image/png"}.get(target.suffix, "text/plain")
+        return FileResponse(target, media_type=media)
+
     @app.get("/plugins/renderer{index}.js", include_in_schema=False)
     def renderer_file(index: int) -> FileResponse:
         if not 0 <= index < len(cfg.renderers):

@@ -32,6 +32,8 @@ _VIEWS = {
     "coupling": ("side", (1, 2)),
 }
 _NAMES = "xyz"
+#: The cup's height in the views (m): its rim is drawn this far along the cup's axis.
+CUP_HEIGHT = 0.09
 
 
 def _arm_parts(model: TaskModel) -> tuple[Any, Any]:
@@ -48,7 +50,8 @@ def _arm_parts(model: TaskModel) -> tuple[Any, Any]:
 def arm_trace(model: TaskModel, states: np.ndarray) -> dict[str, Any]:
     """What the renderer draws of ``(n, 13)`` states: ``path`` (n, 3) the tool position,
     ``tip`` (n, 3) the trash tip (Constraint), ``tilt_deg`` (n,) the cup's tilt from upright
-    (Coupling: the angle between minus the tool's z axis and the world's up)."""
+    and ``cup_top`` (n, 3) the cup's rim (Coupling: the cup's axis is minus the tool's z
+    axis)."""
     scene, _ = _arm_parts(model)
     x = np.asarray(states, dtype=np.float64)
     out: dict[str, Any] = {"path": x[:, _POSITION].tolist()}
@@ -57,6 +60,8 @@ def arm_trace(model: TaskModel, states: np.ndarray) -> dict[str, Any]:
     if scene.name == "coupling":
         cos_tilt = np.clip(-x[:, _AXIS][:, 2], -1.0, 1.0)
         out["tilt_deg"] = np.degrees(np.arccos(cos_tilt)).tolist()
+        # the cup's rim, CUP_HEIGHT along the cup's axis (minus the tool's z axis)
+        out["cup_top"] = (x[:, _POSITION] - CUP_HEIGHT * x[:, _AXIS]).tolist()
     return out
 
 
@@ -83,6 +88,31 @@ def _objects(scene: Any, ctx: np.ndarray) -> list[dict[str, Any]]:
          "label": "table"},
         {"shape": "circle", "at": [goal[1], goal[2]], "r": 0.03, "fill": "rgba(44, 160, 44, 0.2)",
          "stroke": "#2ca02c", "label": "goal"},
+    ]  # fmt: skip
+
+
+def _objects3d(scene: Any, ctx: np.ndarray) -> list[dict[str, Any]]:
+    """The context's objects in the world frame (metres, z up; the table top is z = 0) for
+    the 3-D view: boxes (centre, size), upright cylinders (centre, radius, height), spheres."""
+    if scene.name == "constraint":
+        return [
+            {"shape": "box", "at": [ctx[0], ctx[1], 0.03], "size": [0.08, 0.08, 0.06],
+             "color": "#2ca02c", "label": "bin"},
+            {"shape": "cylinder", "at": [ctx[2], ctx[3], 0.2], "r": 0.03, "h": 0.4,
+             "color": "#555555", "label": "post"},
+            {"shape": "cylinder", "at": [ctx[2], ctx[3], 0.2], "r": float(scene.post_radius),
+             "h": 0.4, "color": "#999999", "opacity": 0.2},
+        ]  # fmt: skip
+    if scene.name == "precision":
+        top = float(scene.place_height)
+        return [
+            {"shape": "cylinder", "at": [ctx[0], ctx[1], top / 2], "r": 0.02, "h": top,
+             "color": "#888888", "label": "tower"},
+        ]  # fmt: skip
+    goal = np.asarray(scene.goal_of(ctx), dtype=np.float64)
+    return [
+        {"shape": "sphere", "at": goal.tolist(), "r": 0.03, "color": "#2ca02c",
+         "opacity": 0.5, "label": "goal"},
     ]  # fmt: skip
 
 
@@ -120,6 +150,7 @@ def arm_scene(model: TaskModel, context: np.ndarray) -> dict[str, Any]:
         "layout": {"position": [7, 10], "axis": [10, 13]},
         "arm": scene.name,
         "objects": objects,
+        "objects3d": _objects3d(scene, ctx),
         "start": rest[0].tolist(),
         "rest": {"states": rest.tolist(), **arm_trace(model, rest)},
         "goal": goal.tolist(),

@@ -1,8 +1,10 @@
-"""The browser's third-party files (jsPsych 8 and its plugins), installed from npm (private).
+"""The browser's third-party files (jsPsych 8 and its plugins; three.js and urdf-loader for the
+arm's 3-D view), installed from npm (private).
 
 ``web/package.json`` and ``web/package-lock.json`` pin them; :func:`build_web` runs
-``npm ci`` in ``web/`` and copies the browser bundles into ``web/static/vendor/`` (git-ignored),
-which the server serves itself: no page loads anything from a CDN.
+``npm ci`` in ``web/``, copies the browser bundles into ``web/static/vendor/`` (git-ignored)
+and bundles ``web/src/arm3d.js`` with three.js and urdf-loader into ``vendor/arm3d.js`` with
+esbuild (pinned there too), which the server serves itself: no page loads anything from a CDN.
 """
 
 from __future__ import annotations
@@ -27,8 +29,12 @@ VENDOR_FILES = {
 }
 
 
+#: the 3-D view's bundle (esbuild of web/src/arm3d.js with three.js and urdf-loader).
+BUNDLE = "arm3d.js"
+
+
 def vendor_ready() -> bool:
-    return all((VENDOR / name).is_file() for name in VENDOR_FILES)
+    return all((VENDOR / name).is_file() for name in (*VENDOR_FILES, BUNDLE))
 
 
 def build_web(*, force: bool = False) -> Path:
@@ -61,4 +67,23 @@ def build_web(*, force: bool = False) -> Path:
         if not src.is_file():
             raise ConfigError(f"npm ci did not install {rel}; check web/package-lock.json")
         shutil.copyfile(src, VENDOR / name)
+    esbuild = WEB / "node_modules" / ".bin" / "esbuild"
+    proc = subprocess.run(
+        [
+            str(esbuild),
+            str(WEB / "src" / "arm3d.js"),
+            "--bundle",
+            "--format=iife",
+            "--minify",
+            "--log-level=error",
+            f"--outfile={VENDOR / BUNDLE}",
+        ],
+        cwd=WEB,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if proc.returncode != 0:
+        tail = " ".join((proc.stderr or proc.stdout).split())[-400:]
+        raise ConfigError(f"esbuild could not bundle web/src/arm3d.js: {tail}")
     return VENDOR

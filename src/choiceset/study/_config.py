@@ -97,7 +97,8 @@ class StudyTask:
         redos: times a participant may redo each demonstration (every attempt is stored; the
             kept one is the demonstration).
         practice: one unrecorded practice run before the task's demonstrations.
-        view: ``"3d"`` or ``"2d"`` for tasks with a 3-D view (the arm), ``"2d"`` otherwise.
+        view: ``"3d"`` (the default) or ``"2d"`` for tasks with a 3-D view (the arm tasks),
+            ``"2d"`` otherwise.
     """
 
     id: str
@@ -269,7 +270,7 @@ def _bool(src: str, key: str, value: Any) -> bool:
 def _view(src: str, key: str, value: Any, task_id: str) -> str:
     has_3d = task_id.startswith("arm-")
     if value is None:
-        return "2d"
+        return "3d" if has_3d else "2d"
     if value not in ("2d", "3d"):
         raise _err(src, key, f'must be "2d" or "3d", got {value!r}')
     if value == "3d" and not has_3d:

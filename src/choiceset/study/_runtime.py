@@ -18,10 +18,11 @@
   posterior-mean weights (``[replay] posterior = "mean"``) or a posterior draw (``"draw"``).
   Seeds: ``SeedSequence(seed, spawn_key=(task, 2, participant seq, learner index))``; posterior
   draw k ``(task, 3, participant seq, learner index, k)``.
-* Check: two behaviours' separation is the largest distance between their drawn positions
-  (the trace's ``path`` or the first two state coordinates) at the same step, over the steps
-  and replay contexts, divided by the view's extent; below ``[replay] threshold`` the two
-  robots are indistinguishable, and ``on_indistinguishable`` says what happens.
+* Check: two behaviours' separation is the largest distance between the same drawn point of
+  the two (the trace's ``path``, ``tip`` and ``cup_top``, or the first two state coordinates)
+  at the same step, over the points, steps and replay contexts, divided by the view's extent;
+  below ``[replay] threshold`` the two robots are indistinguishable, and
+  ``on_indistinguishable`` says what happens.
 """
 
 from __future__ import annotations
@@ -161,6 +162,7 @@ class StudyRuntime:
             "input_high": hi.tolist(),
             "context": np.asarray(context).tolist(),
             "step_ms": t.step_ms,
+            "display": t.view,  # "2d", or "3d" (the arm's three.js view)
             # stick axis 0 (right = +) drives input 0, axis 1 (up = +, the Gamepad API's y
             # grows downwards) drives input 1; a deflection d in [-1, 1] sends mid + d * half.
             "stick": {"axes": [0, 1], "sign": [1.0, -1.0], "dead_zone": 0.15},
@@ -220,12 +222,17 @@ class StudyRuntime:
         return states[: inputs.shape[0] + 1]
 
     # ------------------------------------------------------------------ learning
+    #: Trace fields that are points the views draw of the robot and what it holds.
+    DRAWN_POINTS = ("path", "tip", "cup_top")
+
     def positions(self, task: int, states: Any) -> np.ndarray:
-        """``(n, p)`` what a view draws of ``(n, d)`` states: the trace's ``path`` (the arm's
-        tool position) when the task has one, else the first two state coordinates."""
+        """``(n, k, p)`` the k points a view draws of ``(n, d)`` states: the trace's ``path``
+        (the arm's tool), ``tip`` (the trash's tip) and ``cup_top`` (the cup's rim) when the
+        task's trace has them, else the first two state coordinates (k = 1)."""
         x = np.asarray(states, dtype=np.float64)
-        path = self.trace(task, x).get("path")
-        return np.asarray(path, dtype=np.float64) if path is not None else x[:, :2]
+        tr = self.trace(task, x)
+        pts = [np.asarray(tr[k], dtype=np.float64) for k in self.DRAWN_POINTS if k in tr]
+        return np.stack(pts, axis=1) if pts else x[:, None, :2]
 
     def extent(self, task: int, replay: int) -> float:
         """The larger side of the scene's ``bounds`` in replay context ``replay``."""
@@ -236,12 +243,13 @@ class StudyRuntime:
         return self._extents[key]
 
     def separation(self, task: int, a: list[dict[str, Any]], b: list[dict[str, Any]]) -> float:
-        """Two behaviours' distance: the largest distance between their drawn positions at the
-        same step, over the steps and replay contexts, over the view's extent."""
+        """Two behaviours' distance: the largest distance between the same drawn point of the
+        two at the same step, over the points, steps and replay contexts, over the view's
+        extent."""
         out = 0.0
         for r, (ra, rb) in enumerate(zip(a, b, strict=True)):
             pa, pb = self.positions(task, ra["states"]), self.positions(task, rb["states"])
-            d = float(np.max(np.linalg.norm(pa - pb, axis=1))) / self.extent(task, r)
+            d = float(np.max(np.linalg.norm(pa - pb, axis=-1))) / self.extent(task, r)
             out = max(out, d)
         return out
 

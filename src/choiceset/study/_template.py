@@ -35,7 +35,7 @@ practice = true                            # one practice run first, never recor
 replays = 2                                # contexts each learned behaviour is shown in
 # replay_contexts = [[...], [...]]
 step_ms = {step_ms}  # milliseconds per input step ({horizon} steps a run)
-# view = "2d"                              # arm tasks: "2d" (default) or "3d" (three.js)
+# view = "3d"                              # arm tasks: "3d" (three.js, default) or "2d"
 
 [learners]
 names = ["birl", "noise", "ours"]          # 2-5 registered learners (not "ideal")

@@ -157,6 +157,8 @@
       let best = "";
       for (const name of Object.keys(registry))
         if (scene.task_id && scene.task_id.startsWith(name) && name.length > best.length) best = name;
+      // a task's 3-D view ([[tasks]] view = "3d") is the renderer "<prefix>3d" (arm3d.js)
+      if (scene.display === "3d" && registry[`${best}3d`]) return registry[`${best}3d`];
       return registry[best] || registry[scene.renderer] || generic;
     },
     register(name, renderer) { registry[name] = renderer; },
