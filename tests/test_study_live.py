@@ -89,6 +89,9 @@ def test_restart_mid_session_loses_nothing(tmp_path):
             "title": "Lavaworld",
             "demo": 2,
             "demonstrations": 3,
+            "attempts": 0,  # no attempt at demonstration 3 yet, and the study has no redos
+            "redos": 0,
+            "redos_left": 0,
         }
         run = run_participant(
             client, 5, run=run, stop_after=lambda s: s["phase"] == "rate" and s["position"] == 1
