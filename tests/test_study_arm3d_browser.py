@@ -60,7 +60,9 @@ def test_arm_3d_view_in_chromium(tmp_path):
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS_3D)
             ctx = browser.new_context(viewport={"width": 1000, "height": 760})
             ctx.add_init_script(MOCK_GAMEPAD)
-            ctx.set_default_timeout(30000)
+            # software WebGL draws the 100k-triangle arm slowly on a loaded machine: the run's
+            # 20 previewed steps may take a minute here (a GPU draws them at the 10 Hz pace)
+            ctx.set_default_timeout(180000)
             page = ctx.new_page()
             errors: list[str] = []
             page.on("pageerror", lambda e: errors.append(str(e)))
@@ -83,6 +85,7 @@ def test_arm_3d_view_in_chromium(tmp_path):
             page.wait_for_selector("#continue:not([hidden])")
             page.evaluate("window.__pad.buttons[0].pressed = false")
             page.screenshot(path=shots / "arm-coupling-3d-demonstration.png")
+            print(f"3-D frame: {page.evaluate('window.Arm3D.status.draw_ms'):.0f} ms")
             pid = page.evaluate("fetch('/api/state').then((r) => r.json())")["participant"]
             page.click("#continue")
             page.wait_for_selector("body[data-page=replay]")

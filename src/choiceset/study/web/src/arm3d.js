@@ -152,7 +152,7 @@ function draw(ctx, scene, layers) {
     const p = last.path[last.n - 1], x = last.L.states[last.n - 1];
     const ax = new THREE.Vector3(x[10], x[11], x[12]);
     if (scene.arm === "coupling") {
-      const cup = new THREE.Mesh(new THREE.CylinderGeometry(0.035, 0.03, 0.09, 24), material("standard", "#ffffff"));
+      const cup = new THREE.Mesh(new THREE.CylinderGeometry(0.035, 0.03, 0.09, 24), material("standard", "#c0392b")); // a red mug, apart from the white robot
       cup.quaternion.setFromUnitVectors(new THREE.Vector3(0, 1, 0), ax.clone().negate());
       cup.position.set(p[0], p[1], p[2]).addScaledVector(ax, -0.045); // from the grasp point to its rim (cup_top)
       world.add(cup);
