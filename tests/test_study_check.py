@@ -106,11 +106,24 @@ def test_bad_replay_keys_name_the_key(text, match):
         loads_study(_study(text), source="s.toml")
 
 
+def test_hypothesis_separations_are_the_replay_check_of_their_optima():
+    from choiceset.study._check import hypothesis_separations
+
+    rt = StudyRuntime(load_study(STUDY))
+    h = hypothesis_separations(rt, 0)
+    hyp = np.asarray(rt.model(0).hypotheses)
+    assert len(h["pairs"]) == len(hyp) * (len(hyp) - 1) // 2
+    q = h["pairs"][0]
+    a, b = (rt._plan(0, hyp[k]) for k in q["hypotheses"])
+    assert q["distance"] == rt.separation(0, a, b) and h["min"] <= q["distance"] <= h["max"]
+
+
 def test_check_study_reports_shares_over_simulated_participants():
     cfg = load_study(STUDY)
     lines: list[str] = []
     rep = check_study(cfg, 4, seed=1, echo=lines.append)
     assert rep["participants"] == 4 and len(rep["tasks"]) == 1 and len(lines) == 1
+    assert rep["tasks"][0]["hypotheses"]["max"] > 0
     t = rep["tasks"][0]
     assert 0.0 <= t["distinguishable_share"] <= 1.0
     assert [p["learners"] for p in t["pairs"]] == [
@@ -214,7 +227,9 @@ def test_cli_check_by_short_name_and_errors(capsys):
 
     with pytest.raises(SystemExit) as e:
         main(["study", "check", "lavaworld", "--participants", "0"])
-    assert e.value.code in (0, None) and "ok: 1 task(s)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert e.value.code in (0, None) and "ok: 1 task(s)" in out
+    assert "optima of its 6 hypotheses in the replay contexts are 0.040 to 0.223" in out
     with pytest.raises(SystemExit) as e:
         main(["study", "check", "nope"])
     err = capsys.readouterr().err

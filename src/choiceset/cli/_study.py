@@ -83,6 +83,12 @@ def check(
         f"({', '.join(f'{t.id} x{t.demonstrations}' for t in cfg.tasks)}), learners "
         f"{', '.join(e.name for e in cfg.learners)}, scales {', '.join(s.name for s in cfg.scales)}"
     )
+    from ..study._check import hypothesis_line
+    from ..study._runtime import StudyRuntime
+
+    rt = StudyRuntime(cfg)
+    for i in range(len(cfg.tasks)):
+        typer.echo(hypothesis_line(rt, i))
     if participants == 0:
         return
     typer.echo(

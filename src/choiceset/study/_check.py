@@ -23,7 +23,7 @@ from ._assign import assigned_order
 from ._config import StudyConfig
 from ._runtime import StudyRuntime
 
-__all__ = ["check_study", "format_check"]
+__all__ = ["check_study", "format_check", "hypothesis_separations"]
 
 
 def simulated_demonstrations(
@@ -38,6 +38,34 @@ def simulated_demonstrations(
         u = rt.check_inputs(task, u)
         out.append({"context": ctx, "inputs": u, "states": rt.rollout(task, u, ctx)})
     return out
+
+
+def hypothesis_separations(rt: StudyRuntime, task: int) -> dict[str, Any]:
+    """The separations (as in the replay check) between the robot's optima for every pair of
+    the task's hypotheses in its replay contexts: how far apart any two learned robots can be
+    when each learner's weights are one hypothesis."""
+    hyp = np.asarray(rt.model(task).hypotheses, dtype=np.float64)
+    plans = [rt._plan(task, h) for h in hyp]
+    idx = list(itertools.combinations(range(len(hyp)), 2))
+    d = [rt.separation(task, plans[a], plans[b]) for a, b in idx]
+    pairs = [{"hypotheses": [a, b], "distance": x} for (a, b), x in zip(idx, d, strict=True)]
+    return {
+        "pairs": pairs,
+        "min": float(min(d)) if d else None,
+        "max": float(max(d)) if d else None,
+        "below_threshold": int(sum(x < rt.config.replay.threshold for x in d)),
+    }
+
+
+def hypothesis_line(rt: StudyRuntime, task: int) -> str:
+    h = hypothesis_separations(rt, task)
+    n = len(h["pairs"])
+    return (
+        f"  task {task} {rt.config.tasks[task].id}: the optima of its "
+        f"{len(rt.model(task).hypotheses)} hypotheses in the replay contexts are "
+        f"{h['min']:.3f} to {h['max']:.3f} of the view apart; {h['below_threshold']} of {n} "
+        f"pairs below the threshold {rt.config.replay.threshold:g}"
+    )
 
 
 def check_study(
@@ -92,6 +120,7 @@ def check_study(
                 for k, v in pair_d.items()
             ],
             "seconds": time.perf_counter() - t0,
+            "hypotheses": hypothesis_separations(rt, i),
         }
         tasks.append(row)
         if echo is not None:
