@@ -1,9 +1,13 @@
 """The study kit: run the paper's user study with real participants in a browser.
 
-``choiceset study serve STUDY.toml`` starts a FastAPI server over one SQLite file per study:
-consent, teleoperated demonstrations (gamepad or keyboard), the learners' learned behaviours
-replayed in a counterbalanced order, a jsPsych Likert questionnaire, and experimenter pages
-with progress, exports and statistics. Needs the ``study`` extra
+``choiceset study serve STUDY.toml`` (or a shipped study's short name: ``lavaworld``, ``arm``)
+starts a FastAPI server over one SQLite file per study: consent, instructions, a practice run,
+teleoperated demonstrations with redos (gamepad or keyboard), the learners' learned behaviours
+replayed in a counterbalanced order (the arm in 3-D) and checked for robots that look the
+same, a jsPsych Likert questionnaire, and experimenter pages with progress, flags, exports and
+statistics. ``choiceset study check`` runs simulated participants through a study's learning,
+``study new`` writes a study file to edit, ``study analyse`` runs the statistics on any
+ratings table. Needs the ``study`` extra
 (``pip install 'choiceset[study]'``); see ``docs/study.md``.
 """
 
