@@ -165,6 +165,12 @@ def test_participant_and_experimenter_in_chromium(tmp_path):
             exp.wait_for_selector("body[data-stats=ready]")
             exp.wait_for_load_state("networkidle")
             exp.screenshot(path=shots / "experimenter.png", full_page=True)
+            # the statistics that ran, per scale: both omnibus tests and the post-hoc table
+            text = exp.inner_text("#stats")
+            assert text.count("n = 3 complete participants") == 5
+            assert text.count("RM-ANOVA F(2, 4)") == 5 and text.count("Friedman Q(2)") == 5
+            assert text.count("Wilcoxon W") == 5
+            assert "flagged: two robots' replays closer than" in exp.inner_text("#progress")
             exp.click("a[data-pid] >> nth=0")
             exp.wait_for_selector("#participant table")
             exp.screenshot(path=shots / "experimenter-participant.png", full_page=True)
