@@ -131,12 +131,20 @@ def run_seed(world: int, seed: int) -> int:
     return int(world_sequence(world, seed).generate_state(1, dtype=np.uint32)[0])
 
 
-def world_rows(world: int, config: BenchmarkConfig | dict[str, Any] | None = None) -> list[dict]:
+def world_rows(
+    world: int,
+    config: BenchmarkConfig | dict[str, Any] | None = None,
+    *,
+    generators: dict | None = None,
+    learner_config: dict | None = None,
+) -> list[dict]:
     """All rows of one world: every person, repetition, learner and beta (a pure function).
 
     Each row has :data:`WORLD_COLUMNS` (the world's sizes, its person and their limitation,
     recorded by the harness: no learner sees them) and the learner's ``method, rationality,
     repetition, belief_true, log_belief, map_hit, entropy, risk, choice_set_size``.
+    ``generators`` and ``learner_config`` are passed to
+    :func:`~choiceset.learners.run_repetition` (``None``: its defaults).
     """
     from ..learners import run_repetition
     from ..tasks import make
@@ -170,6 +178,8 @@ def world_rows(world: int, config: BenchmarkConfig | dict[str, Any] | None = Non
                 n_demos=cfg.n_demos,
                 repetition=rep,
                 seed=run_seed(int(world), cfg.seed),
+                generators=generators or None,
+                learner_config=learner_config or None,
             )
             for row in res.rows:
                 out.append({**info, **{k: row[k] for k in _RUN_COLUMNS}})
