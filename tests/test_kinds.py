@@ -142,7 +142,7 @@ def test_the_registry_refuses_a_key_another_kind_owns():
 
     with pytest.raises(ConfigError, match="set row_kind"):
         register_kind(NoRows())
-    assert [k.name for k in registered_kinds()][:3] == ["simulation", "study", "theory"]
+    assert [k.name for k in registered_kinds()][:4] == ["simulation", "study", "theory", "worlds"]
 
 
 # ---- the import graph ------------------------------------------------------------------------

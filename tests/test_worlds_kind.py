@@ -77,6 +77,17 @@ def test_a_spec_without_worlds_has_no_worlds_keys(tmp_path):
     assert spec.section("worlds").worlds is None
 
 
+def test_the_shipped_specs_run_the_world_benchmark(capsys):
+    quick, full = load_spec("paper-quick"), load_spec("paper-full")
+    q = quick.section("worlds").worlds
+    assert q is not None and 12 <= q.n <= 20 and q.n_demos == 4
+    assert q.rationalities == (1.0, 4.0, 16.0) and q.learners == ("ours", "noise", "birl", "ideal")
+    assert full.section("worlds").worlds.n == 100
+    assert cli(["spec", "show", "paper-quick"]) == 0
+    shown = capsys.readouterr().out.split("[worlds]", 1)[1]
+    assert "n = 20" in shown and "optional = false" in shown
+
+
 @pytest.mark.parametrize(
     ("body", "path"),
     [
