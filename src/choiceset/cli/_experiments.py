@@ -28,7 +28,11 @@ _ADDRESS = typer.Option(None, "--address", help="Ray cluster address (default: a
 _FORCE = typer.Option(
     False, "--force-new", help="Move an existing results folder aside and start over."
 )
-_PROGRESS = typer.Option(True, "--progress/--no-progress", help="Show a progress bar.")
+_PROGRESS = typer.Option(
+    True,
+    "--progress/--no-progress",
+    help="Show progress: a bar on a terminal, else a plain line at least every 30 s.",
+)
 _SPEC = typer.Argument(
     ..., help="A shipped spec (paper-quick, paper-full), a path, or - to read it from stdin."
 )

@@ -159,7 +159,8 @@ def run_experiment(
         force_new: move an existing folder aside (renamed ``<folder>.old-<time>``) and start
             over; nothing is deleted.
         tasks: run only these task ids of the spec.
-        progress: show a rich progress bar on stderr.
+        progress: show progress on stderr: a rich bar on a terminal, else plain lines at
+            least every 30 s (``CHOICESET_PROGRESS_INTERVAL``).
 
     Raises:
         ConfigError: bad options, or an incompatible results folder (naming the mismatch).
@@ -701,16 +702,90 @@ def _run_ray(
             ray.shutdown()
 
 
+#: Seconds between two plain progress lines (``CHOICESET_PROGRESS_INTERVAL`` overrides it).
+PROGRESS_INTERVAL_S = 30.0
+
+
+def _clock_text(seconds: float) -> str:
+    s = max(0, round(seconds))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+class PlainProgress:
+    """Progress as plain lines (no terminal needed): ``cells 3/10, 0:01:00 elapsed, about
+    0:02:20 left``, written at the start, whenever ``interval`` seconds have passed since the
+    last line (checked on every finished cell and by :meth:`tick`) and at the end.
+
+    ``clock`` (seconds, monotonic) and ``stream`` are injectable for tests."""
+
+    def __init__(
+        self,
+        total: int,
+        stream: Any = None,
+        interval: float = PROGRESS_INTERVAL_S,
+        clock: Any = time.monotonic,
+    ) -> None:
+        self.total, self.interval, self.clock = total, interval, clock
+        self.stream = sys.stderr if stream is None else stream
+        self.done = 0
+        self.t0 = self.last = clock()
+        self._lock = threading.Lock()
+
+    def line(self) -> str:
+        elapsed = self.clock() - self.t0
+        text = f"cells {self.done}/{self.total}, {_clock_text(elapsed)} elapsed"
+        if self.done >= self.total:
+            return text + ", done"
+        if self.done:
+            left = elapsed / self.done * (self.total - self.done)
+            return text + f", about {_clock_text(left)} left"
+        return text + ", time left unknown until a cell finishes"
+
+    def write(self) -> None:
+        with self._lock:
+            self.last = self.clock()
+            print(self.line(), file=self.stream, flush=True)
+
+    def advance(self) -> None:
+        self.done += 1
+        self.tick()
+
+    def tick(self) -> None:
+        """Write a line if ``interval`` seconds have passed since the last one."""
+        if self.clock() - self.last >= self.interval:
+            self.write()
+
+
+def _progress_interval() -> float:
+    text = os.environ.get("CHOICESET_PROGRESS_INTERVAL", "")
+    try:
+        value = float(text) if text else PROGRESS_INTERVAL_S
+    except ValueError:
+        value = PROGRESS_INTERVAL_S
+    return value if value > 0 else PROGRESS_INTERVAL_S
+
+
+def _on_terminal() -> bool:
+    return all(getattr(s, "isatty", lambda: False)() for s in (sys.stdout, sys.stderr))
+
+
 class _progress:
-    """A rich progress bar (cells done, rate, time left) on stderr; a no-op when hidden."""
+    """Progress of a run on stderr: a rich bar (cells done, rate, time left) when stdout and
+    stderr are terminals, else plain lines (:class:`PlainProgress`) at the start, at least
+    every ``CHOICESET_PROGRESS_INTERVAL`` (30) seconds and at the end; a no-op when hidden."""
 
     def __init__(self, total: int, show: bool) -> None:
         self.total, self.show = total, show
         self._bar: Progress | None = None
+        self._plain: PlainProgress | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
 
     def __enter__(self) -> Any:
         if not self.show:
             return lambda: None
+        if not _on_terminal():
+            return self._enter_plain()
         from rich.console import Console
         from rich.progress import (
             BarColumn,
@@ -745,9 +820,26 @@ class _progress:
 
         return advance
 
+    def _enter_plain(self) -> Any:
+        plain = self._plain = PlainProgress(self.total, interval=_progress_interval())
+        plain.write()
+
+        def beat() -> None:  # a line even while no cell finishes
+            while not self._stop.wait(min(plain.interval, 1.0)):
+                plain.tick()
+
+        self._thread = threading.Thread(target=beat, name="choiceset-progress", daemon=True)
+        self._thread.start()
+        return plain.advance
+
     def __exit__(self, *exc: Any) -> None:
         if self._bar is not None:
             self._bar.stop()
+        if self._plain is not None:
+            self._stop.set()
+            if self._thread is not None:
+                self._thread.join()
+            self._plain.write()
 
 
 # --------------------------------------------------------------------------------------------
