@@ -151,9 +151,14 @@ id = "synthetic-v0"
     assert "<style>" in text and "Claims" in text and "Prop. 2: c" in text
     refs = re.findall(r'(?:src|href)="([^"]+)"', text)
     assert any(x.endswith(".png") for x in refs) and any(x.endswith(".svg") for x in refs)
+    ids = set(re.findall(r' id="([^"]+)"', text))
     for ref in refs:
         assert not re.match(r"^[a-z]+://", ref), ref  # no server, no network
-        assert (index.parent / ref).is_file(), ref
+        path, _, anchor = ref.partition("#")
+        target = index.parent / path if path else index
+        assert target.is_file(), ref
+        if anchor:  # in-page links to claims rows, and anchors of the rendered docs
+            assert anchor in (ids if not path else re.findall(r' id="([^"]+)"', target.read_text()))
     claims = pd.read_csv(index.parent / "tables" / "claims.csv")
     assert len(claims) == len(CLAIMS) + 1  # the task claims + one theory row
     expected = compute_claims(r.table)  # the report shows exactly what the table gives

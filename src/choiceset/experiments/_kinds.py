@@ -127,6 +127,18 @@ class Kind:
         """The HTML of its report section ('' for none); may write tables and figures."""
         return ""
 
+    def matrix_cell(self, row: Any) -> tuple[str, str, str, str]:
+        """Where one of its claims rows goes in the report's claims matrix:
+        ``(group of rows, row label, column, sub-column)``; by default the group is
+        ``claims_label``, the row the claim, the column the task and the sub-column the
+        setting."""
+        return (self.claims_label, str(row["claim"]), str(row["task"]), str(row["setting"]))
+
+    def explanation(self, row: Any) -> tuple[str, str] | None:
+        """``(document, anchor)`` in ``docs/`` that explains a claims row that does not hold
+        (e.g. ``("reproduction.md", "why-a-claim-is-not-reproduced")``), or ``None``."""
+        return ("reproduction.md", "why-a-claim-is-not-reproduced")
+
     def on_reproduce(self, section: Any, spec: Any, folder: Path) -> dict[str, Any] | None:
         """Work ``reproduce`` does for this kind after the cells ran (its status), or ``None``."""
         return None

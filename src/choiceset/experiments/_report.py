@@ -3,14 +3,19 @@ of every kind of work, each kind's own section, the skipped tasks and the manife
 HTML helpers the kinds draw their sections with.
 
 ``build_report(results_folder, out)`` reads ``results.parquet`` and ``manifest.json`` (and
-each kind whatever else it saved, e.g. ``theory.json``) and never recomputes a cell. Layout of
-the report folder::
+each kind whatever else it saved, e.g. ``theory.json``) and never recomputes a cell. The page
+opens with the verdict by the paper's claims as a matrix (claims x tasks x people; each cell
+links to its row of the claims table and, where the claim does not hold, to its explanation in
+the docs), then each kind's section (the figures first), then the long tables and the manifest
+collapsed. Layout of the report folder::
 
     index.html                 opens from disk, inline CSS, figures as relative files
     figures/                   the kinds' figures (e.g. <task>[-n].png|svg of the simulation)
     tables/claims.csv          the claims table (every kind's claims)
     tables/<kind tables>.csv   e.g. summary.csv (simulation), study.csv, theory.csv
     manifest.json              the run's manifest (copied)
+    docs/<name>.html           docs/reproduction.md and docs/theory.md rendered, where the
+                               source tree's docs/ is found (the matrix links to them)
 """
 
 from __future__ import annotations
@@ -24,12 +29,15 @@ from typing import Any
 
 from .._errors import ConfigError
 from ._claims import folder_claims
-from ._kinds import ReportContext, kinds, split_rows
+from ._kinds import Kind, ReportContext, kinds, split_rows
 from ._store import ResultsStore, atomic_write_bytes
 
+#: The docs the report links to (rendered into ``docs/`` of the report folder).
+LINKED_DOCS = ("reproduction.md", "theory.md")
+
 _CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;
-max-width:1100px;padding:0 1em;color:#222}
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:1em auto;
+max-width:1200px;padding:0 1em;color:#222}
 h1{font-size:1.6em}h2{margin-top:1.8em;border-bottom:1px solid #ddd;padding-bottom:.2em}
 table{border-collapse:collapse;font-size:.85em;margin:.6em 0}
 th,td{border:1px solid #ccc;padding:.25em .5em;text-align:left;vertical-align:top}
@@ -39,7 +47,36 @@ td.detail{font-size:.85em;color:#444;max-width:34em}
 .not-tested,.skipped,.counterexamples-found{background:#f5f0dc}
 img{max-width:100%;border:1px solid #eee}
 code{background:#f4f4f4;padding:0 .2em}small{color:#666}
+table.matrix{font-size:.8em;margin-bottom:1em}caption{text-align:left;padding:.2em 0}
+table.matrix td{min-width:6.5em;line-height:1.25}
+table.matrix th.group{background:#e8e8e8;text-align:left}table.matrix td.claim{max-width:26em}
+td.v-ok{background:#d7efd3}td.v-fail{background:#f6c9c4;font-weight:600}
+td.v-weak{background:#fbe8c0}td.v-none{background:#eee;color:#555}td.v-cex{background:#fbe3b0}
+td.v-ok a,td.v-fail a,td.v-weak a,td.v-cex a,td.v-none a{color:inherit}
+tr:target{outline:3px solid #1f6feb}details{margin:.5em 0}summary{cursor:pointer}
+.counts span{margin-right:1em;white-space:nowrap}
 """
+
+#: Opens the ``<details>`` around the target of a link (a claims row in the collapsed table).
+_JS = """
+function openTarget(){var id=decodeURIComponent(location.hash.slice(1));if(!id)return;
+var e=document.getElementById(id);if(!e)return;
+for(var p=e.parentElement;p;p=p.parentElement){if(p.tagName==='DETAILS')p.open=true;}
+e.scrollIntoView();}
+window.addEventListener('hashchange',openTarget);window.addEventListener('load',openTarget);
+"""
+
+#: verdict -> (cell class, what the cell says); a verdict not listed is shown as it is.
+_VERDICT_CELLS = {
+    "reproduced": ("v-ok", "✓ reproduced"),
+    "holds": ("v-ok", "✓ holds"),
+    "not reproduced": ("v-fail", "✗ not reproduced"),
+    "violated": ("v-fail", "✗ violated"),
+    "underpowered": ("v-weak", "~ underpowered"),
+    "counterexamples found": ("v-cex", "! counterexamples found"),
+    "not tested": ("v-none", "– not tested"),
+    "skipped": ("v-none", "– skipped"),
+}
 
 
 def slug(text: str) -> str:
@@ -55,14 +92,15 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def html_table(df: Any, verdict_col: str | None = None) -> str:
-    """An HTML table of a DataFrame (rows coloured by ``verdict_col``'s value)."""
+def html_table(df: Any, verdict_col: str | None = None, row_ids: list[str] | None = None) -> str:
+    """An HTML table of a DataFrame (rows coloured by ``verdict_col``'s value; ``row_ids``: an
+    ``id`` per row, the targets of links)."""
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in df.columns)
     body = []
-    for _, row in df.iterrows():
-        cls = ""
+    for i, (_, row) in enumerate(df.iterrows()):
+        cls = f' id="{html.escape(row_ids[i])}"' if row_ids else ""
         if verdict_col and verdict_col in df.columns:
-            cls = f' class="{slug(str(row[verdict_col]).lower())}"'
+            cls += f' class="{slug(str(row[verdict_col]).lower())}"'
         cells = []
         for c in df.columns:
             v = row[c]
@@ -110,22 +148,31 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
     parts = split_rows(table)
     claims, extra = _claims(parts, folder)
     _write_claims(claims, extra, out)
-    sections = [_header(manifest), _verdict_summary(claims, extra), _claims_table(claims)]
+    by_kind = _claims_by_kind(parts, folder)
+    docs = render_docs(out)
+    sections = [_header(manifest, docs), _matrix_section(by_kind, docs)]
     for kind in kinds():
         rows = parts.get(kind.name, table.iloc[0:0])
         sections.append(kind.report(ReportContext(rows, folder, out, manifest)))
+    sections.append("<h2>Tables and run details</h2>")
+    sections.append(_claims_table(by_kind))
     skipped = manifest.get("tasks_skipped", [])
     if skipped:
         import pandas as pd
 
-        sections.append("<h2>Skipped tasks</h2>" + html_table(pd.DataFrame(skipped)))
+        sections.append(
+            f"<details><summary>Skipped tasks ({len(skipped)})</summary>"
+            + html_table(pd.DataFrame(skipped))
+            + "</details>"
+        )
     sections.append(_manifest_section(manifest))
     if out.resolve() != folder.resolve():
         atomic_write_bytes(out / "manifest.json", store.manifest_path.read_bytes())
     doc = (
         '<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
         f"<title>choiceset report: {html.escape(str(manifest.get('name', '')))}</title>"
-        f"<style>{_CSS}</style></head><body>{''.join(sections)}</body></html>\n"
+        f"<style>{_CSS}</style><script>{_JS}</script></head>"
+        f"<body>{''.join(sections)}</body></html>\n"
     )
     index = out / "index.html"
     atomic_write_bytes(index, doc.encode("utf-8"))
@@ -160,70 +207,227 @@ def _write_claims(claims: Any, extra: Any, out: Path) -> None:
         claims.to_csv(out / "tables" / "claims.csv", index=False)
 
 
-def _claims_table(claims: Any) -> str:
-    """The claims of the rows with every kind's note on what its claims mean."""
-    if claims is None or not len(claims):
-        return ""
-    notes = "".join(k.claims_note for k in kinds())
-    return (
-        "<h2>Claims</h2>"
-        + notes
-        + '<p><a href="tables/claims.csv">CSV</a> (with a detail column).</p>'
-        + html_table(claims.drop(columns=["detail"]), "verdict")
-    )
+def _claims_by_kind(parts: dict[str, Any], folder: Path) -> list[tuple[Kind, Any]]:
+    """Every kind's claims (its rows', then those read from the folder), in the order of
+    ``tables/claims.csv``: the row ``i`` of the concatenation is the claims table's row ``i``."""
+    rows, files = [], []
+    for kind in kinds():
+        if kind.name in parts:
+            got = kind.claims(parts[kind.name])
+            if got is not None and len(got):
+                rows.append((kind, got))
+        got = kind.folder_claims(folder)
+        if got is not None and len(got):
+            files.append((kind, got))
+    return rows + files
+
+
+def _row_id(i: int) -> str:
+    return f"claim-{i + 1}"
 
 
 #: Verdicts that count as a claim holding.
 PASSING = ("reproduced", "holds")
 
 
-def _verdict_summary(claims: Any, extra: Any) -> str:
-    """One paragraph per heading (the kinds' ``claims_label``): how many claims hold, and the
-    list of those that do not."""
+def _claims_table(by_kind: list[tuple[Kind, Any]]) -> str:
+    """The claims table (every row, with an ``id`` the matrix links to), collapsed, with every
+    kind's note on what its claims mean."""
     import pandas as pd
 
-    both = [c for c in (claims, extra) if c is not None and len(c)]
-    if not both:
+    if not by_kind:
         return ""
-    every = pd.concat(both, ignore_index=True)
-    labels = _labels(every)
-    parts = []
-    for label in dict.fromkeys(labels):
-        group = every[[lb == label for lb in labels]]
-        counts = group["verdict"].value_counts()
-        ok = int(sum(counts.get(v, 0) for v in PASSING))
-        rest = ", ".join(
-            f"{int(counts[v])} {html.escape(str(v))}" for v in counts.index if v not in PASSING
-        )
-        parts.append(
-            f"<b>{html.escape(label)}:</b> {ok} of {len(group)} hold"
-            + (f" ({rest})" if rest else "")
-            + "."
-        )
-        failed = group[~group["verdict"].isin(PASSING)]
-        if len(failed):
-            parts.append(f"<ul>{''.join(_failed_item(r) for _, r in failed.iterrows())}</ul>")
-    return f"<div><p>{' '.join(parts)}</p></div>"
-
-
-def _labels(claims: Any) -> list[str]:
-    """The heading of each claims row: the ``claims_label`` of the kind that made it (found by
-    its ``task`` column: a kind whose claims are not about tasks sets ``claims_task``)."""
-    by_task = {k.claims_task: k.claims_label for k in kinds() if k.claims_task}
-    default = next((k.claims_label for k in kinds() if k.entry_label), "Claims")
-    return [by_task.get(str(t), default) for t in claims["task"]]
-
-
-def _failed_item(r: Any) -> str:
+    every = pd.concat([c for _, c in by_kind], ignore_index=True)
+    notes = "".join(k.claims_note for k in kinds())
+    ids = [_row_id(i) for i in range(len(every))]
+    table = every.drop(columns=["detail"]).copy()
+    table.insert(0, "#", list(range(1, len(every) + 1)))
     return (
-        f"<li>{html.escape(str(r['task']))}"
-        + (f" <small>{html.escape(str(r['setting']))}</small>" if r["setting"] else "")
-        + f": {html.escape(str(r['claim']))}: <i>{html.escape(str(r['verdict']))}</i>"
-        f" <small>{html.escape(str(r['detail']))}</small></li>"
+        f'<details id="claims"><summary>Claims table ({len(every)} rows: effect, SE, n,'
+        " p-values, by_beta)</summary>"
+        + notes
+        + '<p><a href="tables/claims.csv">CSV</a> (with a detail column).</p>'
+        + html_table(table, "verdict", ids)
+        + "</details>"
     )
 
 
-def _header(m: dict[str, Any]) -> str:
+def _cell(row: Any, i: int, why: str | None) -> str:
+    verdict = str(row["verdict"])
+    cls, text = _VERDICT_CELLS.get(verdict, ("v-none", verdict))
+    effect = row["effect"]
+    bits = []
+    if isinstance(effect, int | float) and math.isfinite(effect):
+        bits.append(f"{effect:+.3g}" if abs(effect) < 1e-3 and effect else f"{effect:+.3f}")
+    if row["n"]:
+        bits.append(f"n={int(row['n'])}")
+    title = html.escape(f"{row['claim']}: {verdict}; {row['detail']}"[:600], quote=True)
+    out = f'<td class="{cls}" title="{title}"><a href="#{_row_id(i)}">{text}</a>' + (
+        f"<br><small>{' '.join(bits)}</small>" if bits else ""
+    )
+    if why and verdict not in PASSING and verdict not in ("not tested", "skipped"):
+        out += f' <a class="why" href="{html.escape(why)}">why?</a>'
+    return out + "</td>"
+
+
+def _explanation_href(kind: Kind, row: Any, docs: dict[str, str]) -> str | None:
+    where = kind.explanation(row)
+    if where is None or where[0] not in docs:
+        return None
+    if str(row["verdict"]) == "underpowered" and where[0] == "reproduction.md":
+        where = (where[0], "underpowered-and-not-tested")
+    return f"{docs[where[0]]}#{where[1]}"
+
+
+def _matrix_section(by_kind: list[tuple[Kind, Any]], docs: dict[str, str]) -> str:
+    """The verdict by the paper's claims: per kind, a matrix of claims (grouped as the paper
+    states them) x columns (tasks x people); a cell gives the verdict, the effect and n, links
+    to its row of the claims table and, where the claim does not hold, to its explanation."""
+    if not by_kind:
+        return "<h2>Verdict by claim</h2><p>No claims: the results hold no rows.</p>"
+    import pandas as pd
+
+    every = pd.concat([c for _, c in by_kind], ignore_index=True)
+    counts = every["verdict"].value_counts()
+    ok = int(sum(counts.get(v, 0) for v in PASSING))
+    rest = "".join(
+        f"<span><b>{int(counts[v])}</b> {html.escape(str(v))}</span>"
+        for v in counts.index
+        if v not in PASSING
+    )
+    head = (
+        "<h2>Verdict by claim</h2>"
+        f'<p class="counts"><span><b>{ok} of {len(every)}</b> claims hold</span>{rest}</p>'
+    )
+    blocks, start = [], 0
+    kinds_seen: dict[str, list[tuple[int, Any]]] = {}
+    for kind, frame in by_kind:
+        for j, (_, row) in enumerate(frame.iterrows()):
+            kinds_seen.setdefault(kind.name, []).append((start + j, row))
+        start += len(frame)
+    by_name = {k.name: k for k, _ in by_kind}
+    for name, rows in kinds_seen.items():
+        blocks.append(_kind_matrix(by_name[name], rows, docs))
+    legend = (
+        "<p><small>Each cell: the verdict (links to its row of the claims table), the effect"
+        " (mean paired difference; for shape claims see the table) and n. ✓ the claimed sign"
+        " with p &lt; 0.05 (two-sided Wilcoxon); ✗ not: the wrong sign or p ≥ 0.05"
+        " (<i>why?</i> links to the explanation); ~ underpowered: too few repetitions for"
+        " p &lt; 0.05; – not tested. Columns: each task with the paper's person (always aims"
+        " at the true reward) and our person (Boltzmann-rational picks)."
+        + (
+            f' How the claims are tested: <a href="{docs["reproduction.md"]}">'
+            "docs/reproduction.md</a>."
+            if "reproduction.md" in docs
+            else " How the claims are tested: docs/reproduction.md."
+        )
+        + "</small></p>"
+    )
+    return head + "".join(blocks) + legend
+
+
+def _kind_matrix(kind: Kind, rows: list[tuple[int, Any]], docs: dict[str, str]) -> str:
+    placed = [(i, row, kind.matrix_cell(row)) for i, row in rows]
+    columns = list(dict.fromkeys((c[2], c[3]) for _, _, c in placed))
+    tops = list(dict.fromkeys(t for t, _ in columns))
+    groups: dict[str, dict[str, dict[tuple[str, str], tuple[int, Any]]]] = {}
+    for i, row, (group, label, top, sub) in placed:
+        groups.setdefault(group, {}).setdefault(label, {})[(top, sub)] = (i, row)
+    has_sub = any(sub for _, sub in columns)
+    top_row = "".join(
+        f'<th colspan="{sum(1 for t, _ in columns if t == top)}">{html.escape(top)}</th>'
+        for top in tops
+    )
+    header = f'<tr><th rowspan="{2 if has_sub else 1}">claim</th>{top_row}</tr>'
+    if has_sub:
+        header += "<tr>" + "".join(f"<th>{html.escape(sub)}</th>" for _, sub in columns) + "</tr>"
+    body = []
+    width = len(columns) + 1
+    for group, labels in groups.items():
+        body.append(f'<tr><th class="group" colspan="{width}">{html.escape(group)}</th></tr>')
+        for label, cells in labels.items():
+            tds = []
+            for col in columns:
+                if col not in cells:
+                    tds.append('<td class="v-none">–</td>')
+                    continue
+                i, row = cells[col]
+                tds.append(_cell(row, i, _explanation_href(kind, row, docs)))
+            body.append(f'<tr><td class="claim">{html.escape(label)}</td>{"".join(tds)}</tr>')
+    verdicts = [str(row["verdict"]) for _, row in rows]
+    held = sum(v in PASSING for v in verdicts)
+    others = ", ".join(
+        f"{verdicts.count(v)} {html.escape(v)}" for v in dict.fromkeys(verdicts) if v not in PASSING
+    )
+    caption = (
+        f"<caption><b>{html.escape(kind.name.capitalize())}:</b> {held} of {len(verdicts)} hold"
+        + (f" ({others})" if others else "")
+        + "</caption>"
+    )
+    return (
+        f'<table class="matrix" data-kind="{html.escape(kind.name)}">{caption}'
+        f"<thead>{header}</thead>"
+        f"<tbody>{''.join(body)}</tbody></table>"
+    )
+
+
+def docs_folder() -> Path | None:
+    """The source tree's ``docs/`` (a checkout or an editable install), or ``None``."""
+    here = Path(__file__).resolve().parents[3] / "docs"
+    return here if (here / "reproduction.md").is_file() else None
+
+
+def github_anchor(text: str, seen: dict[str, int]) -> str:
+    """The anchor GitHub gives a heading: lower case, punctuation dropped, spaces to
+    hyphens, ``-1``, ``-2`` ... for repeats (so links work on GitHub and in the report)."""
+    base = re.sub(r"[^\w\- ]", "", text.strip().lower()).replace(" ", "-")
+    n = seen.get(base, 0)
+    seen[base] = n + 1
+    return f"{base}-{n}" if n else base
+
+
+def render_docs(out: Path) -> dict[str, str]:
+    """Render :data:`LINKED_DOCS` into ``out/docs/<name>.html`` (headings with GitHub's
+    anchors, links between them kept); ``{name: relative href}`` of those rendered."""
+    src = docs_folder()
+    if src is None:
+        return {}
+    from markdown_it import MarkdownIt
+
+    md = MarkdownIt("commonmark").enable("table")
+    (out / "docs").mkdir(exist_ok=True)
+    done: dict[str, str] = {}
+    for name in LINKED_DOCS:
+        path = src / name
+        if not path.is_file():
+            continue
+        tokens = md.parse(path.read_text(encoding="utf-8"))
+        seen: dict[str, int] = {}
+        for j, tok in enumerate(tokens):
+            if tok.type == "heading_open" and j + 1 < len(tokens):
+                tok.attrSet("id", github_anchor(tokens[j + 1].content, seen))
+        body = md.renderer.render(tokens, md.options, {})
+        for other in LINKED_DOCS:  # links between the rendered docs stay inside the report
+            body = body.replace(f'href="{other}', f'href="{other[:-3]}.html')
+        body = re.sub(r'(src|href)="(?![a-z]+:|#|[\w.-]+\.html)([^"]*)"', _unlinked, body)
+        page = (
+            '<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
+            f"<title>{html.escape(name)}</title><style>{_CSS}</style></head><body>"
+            f"<p><small>docs/{html.escape(name)}, rendered with the report;"
+            ' <a href="../index.html">back to the report</a></small></p>'
+            f"{body}</body></html>\n"
+        )
+        atomic_write_bytes(out / "docs" / f"{name[:-3]}.html", page.encode("utf-8"))
+        done[name] = f"docs/{name[:-3]}.html"
+    return done
+
+
+def _unlinked(m: re.Match[str]) -> str:
+    """A link or image of a rendered doc to a file not in the report: kept as text."""
+    return f'data-doc-{m.group(1)}="{m.group(2)}"'
+
+
+def _header(m: dict[str, Any], docs: dict[str, str]) -> str:
     wall = m.get("wall_s")
     return (
         f"<h1>choiceset report: {html.escape(str(m.get('name', '')))}</h1>"
@@ -232,7 +436,14 @@ def _header(m: dict[str, Any]) -> str:
         f" run, {m.get('cells_reused', '?')} reused), status {html.escape(str(m.get('status')))}"
         + (f", wall time {wall:.1f} s" if isinstance(wall, int | float) else "")
         + f", engine {html.escape(str(m.get('engine')))} with {m.get('jobs')} job(s)."
-        ' <a href="manifest.json">manifest.json</a></p>'
+        ' <a href="manifest.json">manifest.json</a>'
+        + (
+            f'; what the claims mean and the measured numbers: <a href="{docs["reproduction.md"]}">'
+            "docs/reproduction.md</a>"
+            if "reproduction.md" in docs
+            else "; what the claims mean: docs/reproduction.md"
+        )
+        + ".</p>"
     )
 
 
@@ -248,4 +459,7 @@ def _manifest_section(m: dict[str, Any]) -> str:
         "finished": m.get("finished"),
     }
     text = html.escape(json.dumps(facts, indent=2, default=str))
-    return f"<h2>Run manifest</h2><pre>{text}</pre>"
+    return (
+        "<details><summary>Run manifest (hyperparameters, versions, machine, seeds,"
+        f' timings)</summary><pre>{text}</pre><a href="manifest.json">manifest.json</a></details>'
+    )

@@ -9,6 +9,7 @@ pictures).
 
 from __future__ import annotations
 
+import re
 from typing import Any, ClassVar
 
 from ..._kinds import Kind, ReportContext, SpecContext, register_kind
@@ -21,6 +22,7 @@ from ._section import SimulationSection, TaskEntry, expand_cells
 __all__ = [
     "AGREEMENT_FLOOR",
     "CLAIMS",
+    "CLAIM_GROUPS",
     "TRUTH_CLAIMS",
     "Claim",
     "SimulationKind",
@@ -32,7 +34,42 @@ __all__ = [
     "pool_truths",
     "simulation_claims",
     "summary_table",
+    "task_column",
 ]
+
+
+#: The paper's simulation claims as it states them: ``(heading, docs anchor, claims)``.
+CLAIM_GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    (
+        "Belief in the true reward (Fig. 3, left)",
+        "not-reproduced-belief-in-the-true-reward",
+        tuple(c.text for c in CLAIMS if c.metric == "belief_true"),
+    ),
+    (
+        "Risk: entropy of the belief (Fig. 3, right)",
+        "not-reproduced-entropy-and-risk",
+        tuple(c.text for c in CLAIMS if c.metric == "entropy"),
+    ),
+    (
+        "Proper scores, truth permuted (this library's additions)",
+        "not-reproduced-proper-scores",
+        tuple(c.text for c in TRUTH_CLAIMS),
+    ),
+)
+_GROUP_OF = {text: (head, anchor) for head, anchor, texts in CLAIM_GROUPS for text in texts}
+
+
+def task_column(task: str, setting: str) -> tuple[str, str]:
+    """``(task, person)`` of a task id: ``lavaworld-intended-v0`` -> ``("lavaworld", "paper's
+    person")``, ``lavaworld-v0`` -> ``("lavaworld", "our person")``; the setting, less its
+    truth permutation, is added to the person."""
+    base, n = re.subn(r"-intended(?=-v\d+$)", "", task)
+    family = re.sub(r"-v\d+$", "", base)
+    person = "paper's person" if n else "our person"
+    extra = "; ".join(
+        x for x in setting.split("; ") if x and not x.startswith("truth permuted over")
+    )
+    return family, f"{person}; {extra}" if extra else person
 
 
 class SimulationKind(Kind):
@@ -67,6 +104,14 @@ class SimulationKind(Kind):
 
     def report(self, ctx: ReportContext) -> str:
         return simulation_section(ctx)
+
+    def matrix_cell(self, row: Any) -> tuple[str, str, str, str]:
+        head = _GROUP_OF.get(str(row["claim"]), (self.claims_label, ""))[0]
+        return (head, str(row["claim"]), *task_column(str(row["task"]), str(row["setting"])))
+
+    def explanation(self, row: Any) -> tuple[str, str] | None:
+        anchor = _GROUP_OF.get(str(row["claim"]), ("", "why-a-claim-is-not-reproduced"))[1]
+        return ("reproduction.md", anchor)
 
     def hyperparameters(self, config: dict[str, Any], skipped: set[str]) -> dict[str, Any]:
         return _section.hyperparameters(config, skipped)

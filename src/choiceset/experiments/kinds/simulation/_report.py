@@ -10,22 +10,17 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ...._errors import ConfigError
 from ..._claims import GROUP_COLUMNS, setting_label
 from ..._kinds import ReportContext
 from ..._report import html_table, slug
 from ..._spec import METHODS
+from ..._styles import learner_color, overlapping, plot_learner
 from ._claims import TRUTH_COLUMN, pool_truths
 from ._compare import compared_section
 
-_COLORS = {
-    "ours": "#d95f02",
-    "noise": "#7570b3",
-    "birl": "#1b9e77",
-    "birl-optima": "#66a61e",
-    "ideal": "#333333",
-    "ours-robust": "#e7298a",
-}
 _METRICS = (("belief_true", "belief in true reward"), ("entropy", "entropy of belief"))
 
 #: What the simulation's claims mean (shown above the claims table).
@@ -213,14 +208,18 @@ def plot_group(summary: Any, title: str, stem: Path) -> list[Path]:
         if f"{metric}_mean" not in summary.columns:
             ax.set_visible(False)
             continue
+        values = summary[f"{metric}_mean"].to_numpy(float)
+        span = float(np.nanmax(values) - np.nanmin(values)) if np.isfinite(values).any() else 1.0
+        drawn: dict[str, np.ndarray] = {}
         for m in _method_order(summary["method"]):
             s = summary[summary["method"] == m].sort_values("rationality")
             x = s["rationality"].to_numpy(float)
             y = s[f"{metric}_mean"].to_numpy(float)
             se = s[f"{metric}_se"].fillna(0.0).to_numpy(float)
-            color = _COLORS.get(m)
-            ax.plot(x, y, marker="o", ms=3, lw=1.6, color=color, label=METHODS.get(m, m))
-            ax.fill_between(x, y - se, y + se, color=color, alpha=0.2, lw=0)
+            name = METHODS.get(m, m)
+            plot_learner(ax, m, name, x, y, overlapping(y, drawn, span or 1.0))
+            drawn[name] = y
+            ax.fill_between(x, y - se, y + se, color=learner_color(m), alpha=0.15, lw=0)
         ax.set_xlabel("rationality β")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
@@ -228,7 +227,9 @@ def plot_group(summary: Any, title: str, stem: Path) -> list[Path]:
             ax.set_ylim(-0.02, 1.02)
         elif len(summary):  # up to the prior's entropy (beta = 0 is in every paper grid)
             ax.set_ylim(-0.03, 1.03 * max(1e-9, float(summary[f"{metric}_mean"].max())))
-    axes[0].legend(fontsize=8, frameon=False)
+    for ax in axes:  # both panels: a curve may lie on another in one panel only
+        if ax.get_visible():
+            ax.legend(fontsize=7, frameon=False)
     fig.suptitle(title, fontsize=10)
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]

@@ -69,6 +69,14 @@ class StudyKind(Kind):
         " paired t-test p beside it; <i>underpowered</i> below 6 participants.</p>"
     )
 
+    claims_label = "User study in simulation (Fig. 4/5: Error and Regret)"
+
+    def matrix_cell(self, row: Any) -> tuple[str, str, str, str]:
+        return (self.claims_label, str(row["claim"]), f"study: {row['task']}", str(row["setting"]))
+
+    def explanation(self, row: Any) -> tuple[str, str] | None:
+        return ("reproduction.md", "not-reproduced-user-study")
+
     def parse(self, data: dict[str, Any], ctx: SpecContext) -> StudySection:
         return StudySection(
             parse_studies(data.get("studies"), ctx.source),

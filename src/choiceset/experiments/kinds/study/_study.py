@@ -603,9 +603,6 @@ def study_summary(study: Any) -> Any:
     return pd.DataFrame(out)
 
 
-_COLORS = {"ours": "#d95f02", "noise": "#7570b3", "birl": "#1b9e77", "ideal": "#333333"}
-
-
 def plot_study(summary: Any, stem: Path) -> list[Path]:
     """The Fig.-4-style figure: one row per task (and setting), Error and Regret as bars per
     learner (one group per sampler), error bars +-1 standard error over participants."""
@@ -613,6 +610,7 @@ def plot_study(summary: Any, stem: Path) -> list[Path]:
     from matplotlib.figure import Figure
 
     from ..._spec import METHODS
+    from ..._styles import learner_color
 
     keys = [c for c in ("task", "task_params", "generators") if c in summary.columns]
     groups = list(summary.groupby(keys, sort=True))
@@ -636,7 +634,7 @@ def plot_study(summary: Any, stem: Path) -> list[Path]:
                     sub[f"{metric}_mean"].to_numpy(float),
                     width,
                     yerr=sub[f"{metric}_se"].to_numpy(float),
-                    color=_COLORS.get(m, "#999999"),
+                    color=learner_color(m),
                     capsize=3,
                     label=METHODS.get(m, m),
                 )
@@ -679,8 +677,9 @@ def study_section(study: Any, out: Path) -> str:
         " smallest bulk ESS; target_reached: cells whose ESS target was met; sampler_s and"
         " generate_s: mean seconds per participant cell for sampling and for building the"
         " choice sets.</small></p>"
+        + "<details><summary>Error, Regret and sampler diagnostics per learner</summary>"
         + _html_table(show)
-        + "<details><summary>every participant cell</summary>"
+        + "</details><details><summary>every participant cell</summary>"
         + _html_table(_cell_rows(study))
         + "</details>"
     )

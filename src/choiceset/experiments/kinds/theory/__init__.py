@@ -48,6 +48,14 @@ class TheoryKind(Kind):
     claims_label = "Theory checks"
     claims_task = "theory"
 
+    def matrix_cell(self, row: Any) -> tuple[str, str, str, str]:
+        claim, setting = str(row["claim"]), str(row["setting"])
+        label = f"{claim} ({setting})" if setting else claim
+        return (self.claims_label + " (Props. 1-4, coffee example)", label, "random worlds", "")
+
+    def explanation(self, row: Any) -> tuple[str, str] | None:
+        return ("theory.md", "what-holds-and-what-does-not")
+
     def parse(self, data: dict[str, Any], ctx: SpecContext) -> TheorySection:
         src = ctx.source
         th = table(src, "theory", data.get("theory", {}))
@@ -88,7 +96,7 @@ class TheoryKind(Kind):
             import pandas as pd
 
             pd.DataFrame(rows).to_csv(ctx.out / "tables" / "theory.csv", index=False)
-        return _theory_section(theory, theory_claims(rows) if rows else None)
+        return _theory_section(theory, theory_claims(rows) if rows else None, ctx.out)
 
 
 def run_theory(spec: Any, folder: Path) -> dict[str, Any]:
@@ -149,7 +157,7 @@ def load_theory(folder: Path) -> dict[str, Any] | None:
     return json.loads(path.read_text(encoding="utf-8"))
 
 
-def _theory_section(theory: dict[str, Any] | None, theory_df: Any) -> str:
+def _theory_section(theory: dict[str, Any] | None, theory_df: Any, ctx_out: Path) -> str:
     if theory is None:
         return "<h2>Claims: theory</h2><p>Not run for this results folder.</p>"
     if theory.get("status") != "ok":
@@ -159,11 +167,32 @@ def _theory_section(theory: dict[str, Any] | None, theory_df: Any) -> str:
         return "<h2>Claims: theory</h2><p>The theory checks returned no results.</p>"
     cfg = theory.get("config", {})
     df = theory_df[["claim", "setting", "n", "verdict", "detail"]].rename(columns={"n": "worlds"})
+    verdicts = list(df["verdict"])
+    found = verdicts.count("counterexamples found")
+    violated = verdicts.count("violated")
     return (
-        "<h2>Claims: theory (Propositions 1-4, coffee example)</h2><p><small>"
-        f"run_theory_checks(num_worlds="
+        "<h2>Claims: theory (Propositions 1-4, coffee example)</h2>"
+        f"<p>{verdicts.count('holds')} of {len(verdicts)} checks hold"
+        + (f", {found} found counterexamples" if found else "")
+        + (f", <b>{violated} violated</b>" if violated else "")
+        + ". Propositions 1-4 are conditional: they assume a perfectly rational human (the"
+        " limit β → ∞), injective rewards (no ties) and a choice set of the robot that"
+        " contains (Ξ_R ⊇ Ξ_H) or is contained in (Ξ_R ⊆ Ξ_H) the human's. The checks draw"
+        " random finite worlds where these assumptions fail too (finite β, ties, non-uniform"
+        " priors), so counterexamples are expected there and are reported as found, not"
+        " hidden (docs/theory.md: in the paper's own setting, β → ∞ with no ties and a"
+        " uniform prior, Prop. 1's entropy ordering holds; its support and likelihood"
+        " orderings hold in every world). A <i>violated</i> check is a failure of a"
+        " statement that should hold as checked. Which counterexamples are expected and why:"
+        + (
+            ' <a href="docs/theory.html#what-holds-and-what-does-not">docs/theory.md</a>.'
+            if (ctx_out / "docs" / "theory.html").is_file()
+            else " docs/theory.md."
+        )
+        + "</p><details><summary>The theory checks, one row per check and setting</summary>"
+        "<p><small>run_theory_checks(num_worlds="
         f"{cfg.get('num_worlds')}, seed={cfg.get('seed')}); "
-        '<a href="tables/theory.csv">CSV</a></small></p>' + html_table(df, "verdict")
+        '<a href="tables/theory.csv">CSV</a></small></p>' + html_table(df, "verdict") + "</details>"
     )
 
 
