@@ -76,7 +76,14 @@ _VERDICT_CELLS = {
     "counterexamples found": ("v-cex", "! counterexamples found"),
     "not tested": ("v-none", "– not tested"),
     "skipped": ("v-none", "– skipped"),
+    "value": ("v-none", "= value"),
 }
+
+#: Verdicts that neither hold nor fail (no explanation link).
+NEUTRAL = ("not tested", "skipped", "value")
+
+#: The cell classes from the worst down: a cell of several rows takes its worst row's.
+_SEVERITY = ("v-fail", "v-cex", "v-weak", "v-none", "v-ok")
 
 
 def slug(text: str) -> str:
@@ -265,9 +272,28 @@ def _cell(row: Any, i: int, why: str | None) -> str:
     out = f'<td class="{cls}" title="{title}"><a href="#{_row_id(i)}">{text}</a>' + (
         f"<br><small>{' '.join(bits)}</small>" if bits else ""
     )
-    if why and verdict not in PASSING and verdict not in ("not tested", "skipped"):
+    if why and verdict not in PASSING and verdict not in NEUTRAL:
         out += f' <a class="why" href="{html.escape(why)}">why?</a>'
     return out + "</td>"
+
+
+def _cells(rows: list[tuple[int, Any]], why: list[str | None]) -> str:
+    """One cell for several claims rows (e.g. a proposition checked in several settings):
+    the count of each verdict, the worst row's class, links to the first row not holding."""
+    if len(rows) == 1:
+        return _cell(rows[0][1], rows[0][0], why[0])
+    verdicts = [str(r["verdict"]) for _, r in rows]
+    classes = [_VERDICT_CELLS.get(v, ("v-none", v))[0] for v in verdicts]
+    worst = min(classes, key=_SEVERITY.index)
+    lines = []
+    for v in dict.fromkeys(verdicts):
+        k = next(j for j, x in enumerate(verdicts) if x == v)
+        text = _VERDICT_CELLS.get(v, ("v-none", v))[1]
+        line = f'<a href="#{_row_id(rows[k][0])}">{verdicts.count(v)} × {html.escape(text)}</a>'
+        if why[k] and v not in PASSING and v not in NEUTRAL:
+            line += f' <a class="why" href="{html.escape(why[k] or "")}">why?</a>'
+        lines.append(line)
+    return f'<td class="{worst}">{"<br>".join(lines)}</td>'
 
 
 def _explanation_href(kind: Kind, row: Any, docs: dict[str, str]) -> str | None:
@@ -313,8 +339,10 @@ def _matrix_section(by_kind: list[tuple[Kind, Any]], docs: dict[str, str]) -> st
         " (mean paired difference; for shape claims see the table) and n. ✓ the claimed sign"
         " with p &lt; 0.05 (two-sided Wilcoxon); ✗ not: the wrong sign or p ≥ 0.05"
         " (<i>why?</i> links to the explanation); ~ underpowered: too few repetitions for"
-        " p &lt; 0.05; – not tested. Columns: each task with the paper's person (always aims"
-        " at the true reward) and our person (Boltzmann-rational picks)."
+        " p &lt; 0.05; – not tested; ! counterexamples found (a conditional proposition"
+        " checked where its assumptions fail, see the theory section); = a value computed,"
+        " nothing to hold. Columns: each task with the paper's person (always aims at the true"
+        " reward) and our person (Boltzmann-rational picks)."
         + (
             f' How the claims are tested: <a href="{docs["reproduction.md"]}">'
             "docs/reproduction.md</a>."
@@ -323,16 +351,17 @@ def _matrix_section(by_kind: list[tuple[Kind, Any]], docs: dict[str, str]) -> st
         )
         + "</small></p>"
     )
-    return head + "".join(blocks) + legend
+    return head + legend + "".join(blocks)
 
 
 def _kind_matrix(kind: Kind, rows: list[tuple[int, Any]], docs: dict[str, str]) -> str:
     placed = [(i, row, kind.matrix_cell(row)) for i, row in rows]
     columns = list(dict.fromkeys((c[2], c[3]) for _, _, c in placed))
     tops = list(dict.fromkeys(t for t, _ in columns))
-    groups: dict[str, dict[str, dict[tuple[str, str], tuple[int, Any]]]] = {}
+    groups: dict[str, dict[str, dict[tuple[str, str], list[tuple[int, Any]]]]] = {}
     for i, row, (group, label, top, sub) in placed:
-        groups.setdefault(group, {}).setdefault(label, {})[(top, sub)] = (i, row)
+        cell = groups.setdefault(group, {}).setdefault(label, {}).setdefault((top, sub), [])
+        cell.append((i, row))
     has_sub = any(sub for _, sub in columns)
     top_row = "".join(
         f'<th colspan="{sum(1 for t, _ in columns if t == top)}">{html.escape(top)}</th>'
@@ -351,8 +380,8 @@ def _kind_matrix(kind: Kind, rows: list[tuple[int, Any]], docs: dict[str, str]) 
                 if col not in cells:
                     tds.append('<td class="v-none">–</td>')
                     continue
-                i, row = cells[col]
-                tds.append(_cell(row, i, _explanation_href(kind, row, docs)))
+                got = cells[col]
+                tds.append(_cells(got, [_explanation_href(kind, r, docs) for _, r in got]))
             body.append(f'<tr><td class="claim">{html.escape(label)}</td>{"".join(tds)}</tr>')
     verdicts = [str(row["verdict"]) for _, row in rows]
     held = sum(v in PASSING for v in verdicts)

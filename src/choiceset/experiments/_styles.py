@@ -51,14 +51,14 @@ def plot_learner(
             x,
             y,
             marker=marker,
-            ms=7,
+            ms=8,
             mfc="none",
             mew=1.2,
-            lw=1.6,
-            ls=(0, (4, 3)),
+            lw=1.0,
+            ls=(0, (3, 3)),
             color=color,
             label=f"{label} (on {', '.join(under)})",
             zorder=3,
         )
     else:
-        ax.plot(x, y, marker=marker, ms=4, lw=1.6, color=color, label=label, zorder=2)
+        ax.plot(x, y, marker=marker, ms=4, lw=2.2, color=color, label=label, zorder=2)

@@ -16,7 +16,7 @@ from ..._kinds import Kind, ReportContext, SpecContext, register_kind
 from . import _section
 from ._claims import AGREEMENT_FLOOR, CLAIMS, TRUTH_CLAIMS, Claim, pool_truths, simulation_claims
 from ._compare import compared_section, compared_trajectories
-from ._report import CLAIMS_NOTE, simulation_section, summary_table
+from ._report import CLAIMS_NOTE, draw_group, simulation_section, summary_table
 from ._section import SimulationSection, TaskEntry, expand_cells
 
 __all__ = [
@@ -30,6 +30,7 @@ __all__ = [
     "TaskEntry",
     "compared_section",
     "compared_trajectories",
+    "draw_group",
     "expand_cells",
     "pool_truths",
     "simulation_claims",

@@ -198,6 +198,17 @@ def _method_order(methods: Any) -> list[str]:
 
 def plot_group(summary: Any, title: str, stem: Path) -> list[Path]:
     """The paper's simulation figure for one task setting; writes ``stem``.png and .svg."""
+    fig = draw_group(summary, title)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    fig.savefig(paths[0], dpi=130)
+    fig.savefig(paths[1], metadata={"Date": None})
+    return paths
+
+
+def draw_group(summary: Any, title: str = "") -> Any:
+    """The figure of :func:`plot_group`: belief in the true reward and entropy against beta,
+    one style per learner; a curve on top of another is dashed with hollow markers."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -231,11 +242,7 @@ def plot_group(summary: Any, title: str, stem: Path) -> list[Path]:
         if ax.get_visible():
             ax.legend(fontsize=7, frameon=False)
     fig.suptitle(title, fontsize=10)
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
-    fig.savefig(paths[0], dpi=130)
-    fig.savefig(paths[1], metadata={"Date": None})
-    return paths
+    return fig
 
 
 def _setting_labels(group: Any, cols: list[str]) -> dict[tuple[Any, ...], str]:

@@ -49,9 +49,9 @@ class TheoryKind(Kind):
     claims_task = "theory"
 
     def matrix_cell(self, row: Any) -> tuple[str, str, str, str]:
-        claim, setting = str(row["claim"]), str(row["setting"])
-        label = f"{claim} ({setting})" if setting else claim
-        return (self.claims_label + " (Props. 1-4, coffee example)", label, "random worlds", "")
+        # one row per proposition: its checks in every setting counted in one cell
+        proposition = str(row["claim"]).split(":", 1)[0]
+        return (self.claims_label + " (Props. 1-4, coffee example)", proposition, "checks", "")
 
     def explanation(self, row: Any) -> tuple[str, str] | None:
         return ("theory.md", "what-holds-and-what-does-not")
