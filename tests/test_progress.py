@@ -62,3 +62,32 @@ def test_the_interval_setting_falls_back_to_30_s(monkeypatch):
         assert _engine._progress_interval() == 30.0
     monkeypatch.setenv("CHOICESET_PROGRESS_INTERVAL", "5")
     assert _engine._progress_interval() == 5.0
+
+
+def test_reproduce_without_a_terminal_says_what_it_does(tmp_path, capsys):
+    from pathlib import Path
+
+    from choiceset.experiments import reproduce
+
+    plugin = str(Path(__file__).with_name("_experiments_plugin.py"))
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        f"""learners = ["ours", "noise"]
+rationalities = [0.0, 1.0]
+n_demos = 2
+[experiment]
+repetitions = 2
+kind = "synthetic"
+plugins = ["{plugin}"]
+[[tasks]]
+id = "synthetic-v0"
+[theory]
+num_worlds = 2
+"""
+    )
+    reproduce([], out=tmp_path / "rep", jobs=1, progress=True, spec=spec)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("cells 0/2, ") and any(x.startswith("cells 2/2, ") for x in err)
+    assert "choiceset reproduce: theory: running" in err
+    assert any(x.startswith("choiceset reproduce: theory: ") and " in " in x for x in err)
+    assert err[-1].startswith("choiceset reproduce: report: ") and "index.html" in err[-1]

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -10,7 +12,7 @@ from typing import Any
 from .._errors import ConfigError
 from ._claims import compute_claims, folder_claims
 from ._engine import RunResult, run_experiment
-from ._kinds import kinds
+from ._kinds import Kind, kinds
 from ._report import build_report
 from ._spec import ExperimentSpec, load_spec, resolve_task_id
 
@@ -88,13 +90,28 @@ def reproduce(
     for kind in kinds():
         section = spec.section(kind.name)
         if section is not None:
+            busy = progress and type(kind).on_reproduce is not Kind.on_reproduce
+            t0 = time.monotonic()
+            if busy:
+                _say(f"{kind.name}: running")
             step = kind.on_reproduce(section, spec, run.folder)
             if step is not None:
                 steps[kind.name] = step
+            if busy:
+                status = step.get("status", "done") if step else "done"
+                _say(f"{kind.name}: {status} in {time.monotonic() - t0:.1f} s")
+    t0 = time.monotonic()
     index = build_report(run.folder, out)
+    if progress:
+        _say(f"report: {index} in {time.monotonic() - t0:.1f} s")
     claims = compute_claims(run.table) if len(run.table) else pd.DataFrame()
     extra = folder_claims(run.folder)
     if extra is not None and len(extra):
         claims = pd.concat([claims, extra], ignore_index=True)
     theory = steps.get("theory", {"status": "unavailable", "reason": "no theory kind"})
     return ReproduceResult(index=index, run=run, claims=claims, theory=theory, steps=steps)
+
+
+def _say(text: str) -> None:
+    """A plain progress line of ``reproduce``'s steps after the cells (stderr, flushed)."""
+    print(f"choiceset reproduce: {text}", file=sys.stderr, flush=True)
