@@ -5,7 +5,7 @@ PYTHON ?= $(shell command -v python3.11 2>/dev/null || echo python3)
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: run test lint bench docs-figures clean study-web study-screenshots system-deps
+.PHONY: run test lint bench docs-figures clean study-web study-screenshots report-screenshots system-deps
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -57,3 +57,8 @@ study-web: $(BIN)/activate
 study-screenshots: study-web
 	$(BIN)/python -m pip install --quiet -e ".[test,study]"
 	CHOICESET_STUDY_SCREENSHOTS=docs/figures/study $(BIN)/python -m pytest -q tests/test_study_browser.py tests/test_study_arm_browser.py
+
+# Screenshots of the report's first two screens (docs/figures) from its browser test
+report-screenshots: system-deps $(BIN)/activate
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	CHOICESET_REPORT_SCREENSHOTS=docs/figures $(BIN)/python -m pytest -q tests/test_report_browser.py
