@@ -5,6 +5,7 @@ Error and Regret claims paired by participant, and the report's user-study secti
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -72,7 +73,8 @@ class StudyKind(Kind):
     claims_label = "User study in simulation (Fig. 4/5: Error and Regret)"
 
     def matrix_cell(self, row: Any) -> tuple[str, str, str, str]:
-        return (self.claims_label, str(row["claim"]), f"study: {row['task']}", str(row["setting"]))
+        setting = re.sub(r"^study[,;]?\s*", "", str(row["setting"]))  # every column is one
+        return (self.claims_label, str(row["claim"]), f"study: {row['task']}", setting)
 
     def explanation(self, row: Any) -> tuple[str, str] | None:
         return ("reproduction.md", "not-reproduced-user-study")
