@@ -21,7 +21,7 @@ def test_plain_lines_at_start_on_interval_and_at_end():
     p = PlainProgress(10, stream=out, interval=30.0, clock=clock)
     p.write()
     assert out.getvalue().splitlines() == [
-        "cells 0/10, 0:00:00 elapsed, time left unknown until a cell finishes"
+        "cells 0/10, 0:00:00 elapsed, time left unknown until the first is done"
     ]
     clock.t += 12
     p.advance()  # 12 s after the last line: nothing yet
@@ -91,3 +91,13 @@ num_worlds = 2
     assert "choiceset reproduce: theory: running" in err
     assert any(x.startswith("choiceset reproduce: theory: ") and " in " in x for x in err)
     assert err[-1].startswith("choiceset reproduce: report: ") and "index.html" in err[-1]
+
+
+def test_the_world_benchmark_counts_worlds(capsys):
+    from choiceset.worlds import benchmark
+
+    kw = dict(learners=("ideal",), rationalities=(4.0,), n_demos=2, seed=0, people=("boltzmann",))
+    benchmark(2, jobs=1, progress=True, **kw)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("worlds 0/2, ") and err[-1].startswith("worlds 2/2, ")
+    assert err[-1].endswith(", done")

@@ -23,6 +23,11 @@ def worlds(
     beta: list[float] | None = _BETA,
     learner: list[str] | None = _LEARNER,
     person: list[str] | None = _PERSON,
+    progress: bool = typer.Option(
+        True,
+        "--progress/--no-progress",
+        help="Show progress: a bar on a terminal, else a plain line at least every 30 s.",
+    ),
 ) -> None:
     """Run the learners on generated worlds and print the world-by-world comparison."""
     import pandas as pd
@@ -38,6 +43,7 @@ def worlds(
         jobs,
         person or ["boltzmann", "intended"],
         first_world=first,
+        progress=progress,
     )
     w.save_benchmark(res, Path(out))
     with pd.option_context("display.width", 200, "display.max_columns", 30):

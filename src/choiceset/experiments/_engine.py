@@ -724,8 +724,9 @@ class PlainProgress:
         stream: Any = None,
         interval: float = PROGRESS_INTERVAL_S,
         clock: Any = time.monotonic,
+        unit: str = "cells",
     ) -> None:
-        self.total, self.interval, self.clock = total, interval, clock
+        self.total, self.interval, self.clock, self.unit = total, interval, clock, unit
         self.stream = sys.stderr if stream is None else stream
         self.done = 0
         self.t0 = self.last = clock()
@@ -733,13 +734,13 @@ class PlainProgress:
 
     def line(self) -> str:
         elapsed = self.clock() - self.t0
-        text = f"cells {self.done}/{self.total}, {_clock_text(elapsed)} elapsed"
+        text = f"{self.unit} {self.done}/{self.total}, {_clock_text(elapsed)} elapsed"
         if self.done >= self.total:
             return text + ", done"
         if self.done:
             left = elapsed / self.done * (self.total - self.done)
             return text + f", about {_clock_text(left)} left"
-        return text + ", time left unknown until a cell finishes"
+        return text + ", time left unknown until the first is done"
 
     def write(self) -> None:
         with self._lock:
@@ -774,8 +775,8 @@ class _progress:
     stderr are terminals, else plain lines (:class:`PlainProgress`) at the start, at least
     every ``CHOICESET_PROGRESS_INTERVAL`` (30) seconds and at the end; a no-op when hidden."""
 
-    def __init__(self, total: int, show: bool) -> None:
-        self.total, self.show = total, show
+    def __init__(self, total: int, show: bool, unit: str = "cells") -> None:
+        self.total, self.show, self.unit = total, show, unit
         self._bar: Progress | None = None
         self._plain: PlainProgress | None = None
         self._stop = threading.Event()
@@ -797,7 +798,7 @@ class _progress:
         )
 
         bar = Progress(
-            TextColumn("cells"),
+            TextColumn(self.unit),
             BarColumn(),
             MofNCompleteColumn(),
             TextColumn("{task.fields[rate]}"),
@@ -809,19 +810,20 @@ class _progress:
         )
         self._bar = bar
         bar.start()
-        task = bar.add_task("cells", total=self.total, rate="")
+        task = bar.add_task(self.unit, total=self.total, rate="")
         t0 = time.perf_counter()
         done = [0]
 
         def advance() -> None:
             done[0] += 1
             rate = done[0] / max(time.perf_counter() - t0, 1e-9)
-            bar.update(task, advance=1, rate=f"{rate:.2f} cells/s")
+            bar.update(task, advance=1, rate=f"{rate:.2f} {self.unit}/s")
 
         return advance
 
     def _enter_plain(self) -> Any:
-        plain = self._plain = PlainProgress(self.total, interval=_progress_interval())
+        plain = PlainProgress(self.total, interval=_progress_interval(), unit=self.unit)
+        self._plain = plain
         plain.write()
 
         def beat() -> None:  # a line even while no cell finishes

@@ -196,11 +196,13 @@ def benchmark(
     people: Sequence[str] = ("boltzmann", "intended"),
     repetitions: int = 1,
     first_world: int = 0,
+    progress: bool = False,
 ) -> WorldBenchmark:
     """Run the learners on worlds ``first_world .. first_world + n_worlds - 1``.
 
     The same arguments give the same table with any ``jobs`` (each world is computed by the
-    pure :func:`world_rows`; rows are ordered by world).
+    pure :func:`world_rows`; rows are ordered by world). ``progress``: worlds done on stderr
+    (a bar on a terminal, else a plain line at least every 30 s).
     """
     import pandas as pd
 
@@ -215,13 +217,22 @@ def benchmark(
         if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < low:
             raise ConfigError(f"{name} must be an integer >= {low}, got {v!r}")
     worlds = list(range(int(first_world), int(first_world) + int(n_worlds)))
-    if int(jobs) == 1:
-        parts = [world_rows(w, cfg) for w in worlds]
-    else:
-        import multiprocessing
+    from ..experiments._engine import _progress
 
-        with ProcessPoolExecutor(int(jobs), mp_context=multiprocessing.get_context("spawn")) as ex:
-            parts = list(ex.map(world_rows, worlds, [cfg] * len(worlds)))
+    parts = []
+    with _progress(len(worlds), progress, unit="worlds") as advance:
+        if int(jobs) == 1:
+            for w in worlds:
+                parts.append(world_rows(w, cfg))
+                advance()
+        else:
+            import multiprocessing
+
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(int(jobs), mp_context=ctx) as ex:
+                for part in ex.map(world_rows, worlds, [cfg] * len(worlds)):
+                    parts.append(part)
+                    advance()
     table = pd.DataFrame([r for part in parts for r in part])
     return WorldBenchmark(table, summarize(table), cfg)
 
