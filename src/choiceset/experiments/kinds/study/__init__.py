@@ -5,6 +5,7 @@ Error and Regret claims paired by participant, and the report's user-study secti
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -68,6 +69,15 @@ class StudyKind(Kind):
         " Regret, paired by participant; two-sided Wilcoxon signed-rank p (verdict) with the"
         " paired t-test p beside it; <i>underpowered</i> below 6 participants.</p>"
     )
+
+    claims_label = "User study in simulation (Fig. 4/5: Error and Regret)"
+
+    def matrix_cell(self, row: Any) -> tuple[str, str, str, str]:
+        setting = re.sub(r"^study[,;]?\s*", "", str(row["setting"]))  # every column is one
+        return (self.claims_label, str(row["claim"]), f"study: {row['task']}", setting)
+
+    def explanation(self, row: Any) -> tuple[str, str] | None:
+        return ("reproduction.md", "not-reproduced-user-study")
 
     def parse(self, data: dict[str, Any], ctx: SpecContext) -> StudySection:
         return StudySection(
