@@ -133,3 +133,26 @@ def test_sparse_switches_off_whole_segments_better_than_random(task):
         worse += np.sum((x - demo.states) ** 2) >= dist[1] - 1e-9
     assert worse >= 5  # the ranked greedy is at least as close as most random choices
     assert set(LANDER_ACTIONS.sum(axis=1)) <= {0.0, 1.0, -1.0}
+
+
+def test_a_cell_gives_the_recorded_rows():
+    """The rows of two small Lander cells equal the ones recorded before the replay was made
+    faster (tests/golden/lander_cells.json: gymnasium's own step, no memo of replays)."""
+    import json
+    from pathlib import Path
+
+    from choiceset import learners
+
+    golden = json.loads((Path(__file__).parent / "golden" / "lander_cells.json").read_text())
+    for task_id, want in sorted(golden.items()):
+        res = learners.run_repetition(
+            task_id,
+            task_params={"draws_per_hypothesis": 2},
+            learners=["ours", "noise", "birl", "ideal", "ours-robust"],
+            rationalities=[0.0, 0.5, 1.0],
+            n_demos=2,
+            repetition=1,
+            seed=3,
+        )
+        got = json.loads(json.dumps(res.rows))  # the same encoding as the recording
+        assert got == want, task_id
