@@ -156,3 +156,49 @@ def test_a_cell_gives_the_recorded_rows():
         )
         got = json.loads(json.dumps(res.rows))  # the same encoding as the recording
         assert got == want, task_id
+
+
+def _replay_with_gym_step(seed, acts, horizon):
+    """The replay as Gymnasium steps it (``env.step``, its own particles, its checks)."""
+    env = gym.make("LunarLander-v3").unwrapped
+    obs, _ = env.reset(seed=seed)
+    x = np.concatenate([np.asarray(obs, float), [0.0, 0.0, 0.0]])
+    out, done = [x], False
+    for t in range(horizon):
+        if not done:
+            a = int(acts[t])
+            obs, _, term, trunc, _ = env.step(a)
+            o = np.asarray(obs, float)
+            crashed = bool(env.game_over or abs(o[0]) >= 1.0)
+            rested = not env.lander.awake
+            done = bool(term or trunc or crashed or rested)
+            fuel = x[10] + (1.0 if a == 2 else 0.1 if a in (1, 3) else 0.0)
+            x = np.concatenate([o, [float(crashed), float(rested and not crashed), fuel]])
+        out.append(x)
+    return np.stack(out)
+
+
+def test_the_lean_replay_and_its_memo_equal_gymnasiums_step_bit_for_bit():
+    m = make("lander-v0", horizon=120).model
+    rng = np.random.default_rng(4)
+    for seed in (0, 77, 2**31 - 5):
+        ctx = np.array([float(seed)])
+        u = m.random_inputs(4, ctx, rng)
+        _, pad = m.run_policy(ctx, lambda t, s: controller_action(s, "pad"))
+        X = m.rollout(u, ctx)
+        for b in range(4):
+            np.testing.assert_array_equal(X[b], _replay_with_gym_step(seed, m.actions(u[b]), 120))
+        # a row that differs from a replayed one only after its episode ended is recalled
+        ended = np.flatnonzero(X[:, -1, 8] + X[:, -1, 9])
+        for b in ended:
+            stop = int(np.flatnonzero(X[b, :, 8] + X[b, :, 9])[0])
+            v = u[b].copy()
+            v[stop:] = LANDER_ACTIONS[2]
+            fresh = make("lander-v0", horizon=120).model.rollout(v[None], ctx)[0]
+            np.testing.assert_array_equal(m.rollout(v[None], ctx)[0], fresh)
+            np.testing.assert_array_equal(fresh, X[b])
+        # run_policy's replays are remembered: the same numbers as a fresh replay
+        u_pad = m.run_policy(ctx, lambda t, s: controller_action(s, "pad"))[0]
+        np.testing.assert_array_equal(m.rollout(u_pad[None], ctx)[0], pad)
+        fresh = make("lander-v0", horizon=120).model.rollout(u_pad[None], ctx)[0]
+        np.testing.assert_array_equal(fresh, pad)

@@ -50,6 +50,7 @@ hypothesis, ``draws_per_hypothesis`` draws each; the demonstrators are Lavaworld
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -82,6 +83,106 @@ class _NoParticle:
 
     def ApplyLinearImpulse(self, *args: Any, **kwargs: Any) -> None:
         return None
+
+
+_MEMO_BYTES = 64 * 2**20  # the replays a model keeps for :meth:`LanderModel.rollout`
+
+
+class _Constants:
+    """LunarLander's constants, and the sub-expressions of its step that involve only them
+    (computed as LunarLander computes them, so they are the same doubles)."""
+
+    scale = fps = dt = main_y = main_power = side_power = side_away = side_height = 0.0
+    half_w = half_h = leg_down = 0.0
+
+    def load(self) -> None:
+        from gymnasium.envs.box2d import lunar_lander as ll
+
+        self.scale, self.fps = ll.SCALE, ll.FPS
+        self.dt = 1.0 / ll.FPS
+        self.main_y = ll.MAIN_ENGINE_Y_LOCATION / ll.SCALE
+        self.main_power, self.side_power = ll.MAIN_ENGINE_POWER, ll.SIDE_ENGINE_POWER
+        self.side_away, self.side_height = ll.SIDE_ENGINE_AWAY, ll.SIDE_ENGINE_HEIGHT
+        self.half_w = ll.VIEWPORT_W / ll.SCALE / 2
+        self.half_h = ll.VIEWPORT_H / ll.SCALE / 2
+        self.leg_down = ll.LEG_DOWN / ll.SCALE
+
+
+_LL = _Constants()
+
+
+class _Flight:
+    """One episode of LunarLander-v3 (discrete actions, no wind, no rendering) after
+    ``env.reset(seed=...)``, stepped without Gymnasium's per-step checks and reward shaping.
+
+    :meth:`step` is ``LunarLander.step`` line for line (the same expressions in the same order,
+    so the same floating-point numbers): the engines' impulses, ``world.Step(1/50, 180, 60)``
+    and the 8 observations (before LunarLander's cast to float32). The engines' dispersion,
+    two draws of ``np_random.uniform(-1, 1)`` per step, is drawn for the whole episode at the
+    start: ``-1 + 2 * np_random.random(2 T)``, which is how NumPy computes those draws from the
+    same stream (the stream is reseeded by every reset, so the unused draws affect nothing).
+    Tested bit for bit against ``env.step``."""
+
+    __slots__ = ("disp", "env", "lander", "legs", "t", "world")
+
+    def __init__(self, env: Any, horizon: int) -> None:
+        if _LL.scale == 0.0:
+            _LL.load()
+        if env.continuous or env.enable_wind or env.render_mode is not None:
+            raise ConfigError("the lander replay needs discrete actions, no wind, no rendering")
+        self.env, self.world, self.lander, self.legs = env, env.world, env.lander, env.legs
+        self.disp = ((-1.0 + 2.0 * env.np_random.random(2 * horizon)) / _LL.scale).tolist()
+        self.t = 0
+
+    def step(self, action: int) -> list[float]:
+        """Fire the engines of ``action`` (0..3), step the world: the 8 observations."""
+        c = _LL
+        lander = self.lander
+        tip = (math.sin(lander.angle), math.cos(lander.angle))
+        side = (-tip[1], tip[0])
+        dispersion = self.disp[2 * self.t : 2 * self.t + 2]
+        self.t += 1
+        if action == 2:  # main engine
+            m_power = 1.0
+            ox = tip[0] * (c.main_y + 2 * dispersion[0]) + side[0] * dispersion[1]
+            oy = -tip[1] * (c.main_y + 2 * dispersion[0]) - side[1] * dispersion[1]
+            impulse_pos = (lander.position[0] + ox, lander.position[1] + oy)
+            lander.ApplyLinearImpulse(
+                (-ox * c.main_power * m_power, -oy * c.main_power * m_power),
+                impulse_pos,
+                True,
+            )
+        if action in (1, 3):  # orientation engines: 1 left, 3 right
+            direction = action - 2
+            s_power = 1.0
+            ox = tip[0] * dispersion[0] + side[0] * (
+                3 * dispersion[1] + direction * c.side_away / c.scale
+            )
+            oy = -tip[1] * dispersion[0] - side[1] * (
+                3 * dispersion[1] + direction * c.side_away / c.scale
+            )
+            impulse_pos = (
+                lander.position[0] + ox - tip[0] * 17 / c.scale,
+                lander.position[1] + oy + tip[1] * c.side_height / c.scale,
+            )
+            lander.ApplyLinearImpulse(
+                (-ox * c.side_power * s_power, -oy * c.side_power * s_power),
+                impulse_pos,
+                True,
+            )
+        self.world.Step(c.dt, 6 * 30, 2 * 30)
+        pos = lander.position
+        vel = lander.linearVelocity
+        return [
+            (pos.x - c.half_w) / c.half_w,
+            (pos.y - (self.env.helipad_y + c.leg_down)) / c.half_h,
+            vel.x * c.half_w / c.fps,
+            vel.y * c.half_h / c.fps,
+            lander.angle,
+            20.0 * lander.angularVelocity / c.fps,
+            1.0 if self.legs[0].ground_contact else 0.0,
+            1.0 if self.legs[1].ground_contact else 0.0,
+        ]
 
 
 def _gym() -> Any:
@@ -193,6 +294,10 @@ class LanderModel:
     input_high: np.ndarray = field(init=False, repr=False)
     discrete_inputs: np.ndarray = field(init=False, repr=False)
     _env: list[Any] = field(default_factory=list, init=False, repr=False)
+    _memo: tuple[dict[tuple[int, int, bytes], np.ndarray], dict[int, set[int]]] = field(
+        default_factory=lambda: ({}, {}), init=False, repr=False
+    )
+    _memo_bytes: list[int] = field(default_factory=lambda: [0], init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, LanderParams):
@@ -249,22 +354,77 @@ class LanderModel:
         d = np.sum((u[..., None, :] - LANDER_ACTIONS) ** 2, axis=-1)
         return np.argmin(d, axis=-1)
 
-    def _reset(self, seed: int) -> tuple[Any, np.ndarray]:
+    def _reset(self, seed: int) -> tuple[_Flight, np.ndarray]:
+        """Reset the simulator with ``seed``: the episode to step and its ``(11,)`` first state."""
         env = self.env()
         obs, _ = env.reset(seed=seed)
-        return env, np.concatenate([np.asarray(obs, dtype=np.float64), [0.0, 0.0, 0.0]])
+        flight = _Flight(env, self.horizon)
+        return flight, np.concatenate([np.asarray(obs, dtype=np.float64), [0.0, 0.0, 0.0]])
 
-    def _step(self, env: Any, x: np.ndarray, a: int) -> tuple[np.ndarray, bool]:
-        obs, _, terminated, truncated, _ = env.step(int(a))
-        o = np.asarray(obs, dtype=np.float64)
-        crashed = bool(env.game_over or abs(o[0]) >= 1.0)
-        rested = not env.lander.awake
-        done = bool(terminated or truncated or crashed or rested)
+    def _step(self, flight: _Flight, x: np.ndarray, a: int) -> tuple[np.ndarray, bool]:
+        """One step of action ``a`` from state ``x``: the next ``(11,)`` state and whether the
+        episode ended (a crash, at rest, or off the screen)."""
+        obs = np.array(flight.step(int(a)), dtype=np.float32).astype(np.float64)
+        crashed = bool(flight.env.game_over or abs(obs[0]) >= 1.0)
+        rested = not flight.lander.awake
+        done = bool(crashed or rested)
         fuel = x[10] + (1.0 if a == 2 else 0.1 if a in (1, 3) else 0.0)
-        return np.concatenate([o, [float(crashed), float(rested and not crashed), fuel]]), done
+        return np.concatenate([obs, [float(crashed), float(rested and not crashed), fuel]]), done
+
+    def _fly(self, seed: int, acts: np.ndarray) -> tuple[np.ndarray, int]:
+        """Replay action indices ``(T,)`` from reset: ``(T + 1, 11)`` states and the number of
+        steps flown before the episode ended (``T`` if it never did)."""
+        T = self.horizon
+        obs = np.empty((T + 1, 8), dtype=np.float32)  # LunarLander's observations are float32
+        extra = np.zeros((T + 1, 3))
+        flight, x = self._reset(seed)
+        obs[0] = x[:8]
+        env, lander = flight.env, flight.lander
+        fuel, steps = 0.0, T
+        for t in range(T):
+            a = int(acts[t])
+            obs[t + 1] = flight.step(a)
+            fuel += 1.0 if a == 2 else 0.1 if a in (1, 3) else 0.0
+            crashed = bool(env.game_over or abs(obs[t + 1, 0]) >= 1.0)
+            rested = not lander.awake
+            extra[t + 1] = (float(crashed), float(rested and not crashed), fuel)
+            if crashed or rested:
+                steps = t + 1
+                obs[steps + 1 :] = obs[steps]
+                extra[steps + 1 :] = extra[steps]
+                break
+        return np.concatenate([obs.astype(np.float64), extra], axis=1), steps
+
+    def _remember(self, seed: int, acts: np.ndarray, states: np.ndarray, steps: int) -> None:
+        """Keep a replay for :meth:`rollout` (keyed by the seed and the actions it flew)."""
+        memo, ends = self._memo
+        key = (seed, steps, np.asarray(acts[:steps], dtype=np.int8).tobytes())
+        if key in memo:
+            return
+        memo[key] = states[: steps + 1].copy()
+        ends.setdefault(seed, set()).add(steps)
+        self._memo_bytes[0] += memo[key].nbytes
+        while self._memo_bytes[0] > _MEMO_BYTES and len(memo) > 1:  # the oldest go first
+            self._memo_bytes[0] -= memo.pop(next(iter(memo))).nbytes
+
+    def _recall(self, seed: int, acts: np.ndarray) -> np.ndarray | None:
+        """The ``(T + 1, 11)`` states of an earlier replay that flew the same actions until its
+        episode ended (what comes after has no effect), else None."""
+        memo, ends = self._memo
+        code = np.asarray(acts, dtype=np.int8).tobytes()
+        for steps in ends.get(seed, ()):
+            hit = memo.get((seed, steps, code[:steps]))
+            if hit is not None:
+                out = np.empty((self.horizon + 1, self.state_dim))
+                out[: steps + 1] = hit
+                out[steps + 1 :] = hit[-1]
+                return out
+        return None
 
     def rollout(self, inputs: Any, context: Any) -> np.ndarray:
-        """``(B, T, 2)`` inputs -> ``(B, T + 1, 11)`` states, one replay from reset per row."""
+        """``(B, T, 2)`` inputs -> ``(B, T + 1, 11)`` states, one replay from reset per row
+        (a row whose actions an earlier replay of this model already flew, until its episode
+        ended, is that replay's states: the same numbers, not flown again)."""
         u = as_float_array(inputs, "inputs")
         if u.ndim != 3 or u.shape[1:] != (self.horizon, 2):
             raise ShapeError(f"inputs must have shape (B, {self.horizon}, 2), got {u.shape}")
@@ -272,13 +432,11 @@ class LanderModel:
         acts = self.actions(u)
         out = np.empty((u.shape[0], self.horizon + 1, self.state_dim))
         for b in range(u.shape[0]):  # Box2D: one episode at a time
-            env, x = self._reset(seed)
-            out[b, 0] = x
-            done = False
-            for t in range(self.horizon):
-                if not done:
-                    x, done = self._step(env, x, acts[b, t])
-                out[b, t + 1] = x
+            hit = self._recall(seed, acts[b])
+            if hit is None:
+                hit, steps = self._fly(seed, acts[b])
+                self._remember(seed, acts[b], hit, steps)
+            out[b] = hit
         return out
 
     def run_policy(self, context: Any, policy: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -286,16 +444,20 @@ class LanderModel:
 
         The policy is called at every step until the episode ends; the inputs after that are
         no-ops (they have no effect)."""
-        env, x = self._reset(self._seed(context))
+        seed = self._seed(context)
+        flight, x = self._reset(seed)
         states = np.empty((self.horizon + 1, self.state_dim))
         acts = np.zeros(self.horizon, dtype=np.int64)
         states[0] = x
-        done = False
+        done, steps = False, self.horizon
         for t in range(self.horizon):
             if not done:
                 acts[t] = int(policy(t, x))
-                x, done = self._step(env, x, acts[t])
+                x, done = self._step(flight, x, acts[t])
+                if done:
+                    steps = t + 1
             states[t + 1] = x
+        self._remember(seed, acts, states, steps)
         return LANDER_ACTIONS[acts], states
 
     # -- features ------------------------------------------------------------------------------
