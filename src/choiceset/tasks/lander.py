@@ -138,7 +138,8 @@ class _Flight:
         """Fire the engines of ``action`` (0..3), step the world: the 8 observations."""
         c = _LL
         lander = self.lander
-        tip = (math.sin(lander.angle), math.cos(lander.angle))
+        angle = lander.angle
+        tip = (math.sin(angle), math.cos(angle))
         side = (-tip[1], tip[0])
         dispersion = self.disp[2 * self.t : 2 * self.t + 2]
         self.t += 1
@@ -375,25 +376,28 @@ class LanderModel:
         """Replay action indices ``(T,)`` from reset: ``(T + 1, 11)`` states and the number of
         steps flown before the episode ended (``T`` if it never did)."""
         T = self.horizon
-        obs = np.empty((T + 1, 8), dtype=np.float32)  # LunarLander's observations are float32
-        extra = np.zeros((T + 1, 3))
         flight, x = self._reset(seed)
-        obs[0] = x[:8]
-        env, lander = flight.env, flight.lander
-        fuel, steps = 0.0, T
-        for t in range(T):
-            a = int(acts[t])
-            obs[t + 1] = flight.step(a)
+        env, lander, step = flight.env, flight.lander, flight.step
+        rows, fuels = [x[:8].tolist()], [0.0]
+        fuel, steps, crashed, rested = 0.0, T, False, False
+        for a in acts.tolist():
+            o = step(a)
+            rows.append(o)
             fuel += 1.0 if a == 2 else 0.1 if a in (1, 3) else 0.0
-            crashed = bool(env.game_over or abs(obs[t + 1, 0]) >= 1.0)
+            fuels.append(fuel)
+            # |x| >= 1 as LunarLander's float32 observation reads it
+            crashed = env.game_over or (abs(o[0]) > 0.9999 and abs(np.float32(o[0])) >= 1.0)
             rested = not lander.awake
-            extra[t + 1] = (float(crashed), float(rested and not crashed), fuel)
             if crashed or rested:
-                steps = t + 1
-                obs[steps + 1 :] = obs[steps]
-                extra[steps + 1 :] = extra[steps]
+                steps = len(rows) - 1
                 break
-        return np.concatenate([obs.astype(np.float64), extra], axis=1), steps
+        out = np.empty((T + 1, self.state_dim))
+        out[: steps + 1, :8] = np.array(rows, dtype=np.float32)  # LunarLander's observations
+        out[: steps + 1, 10] = fuels
+        out[:, 8:10] = 0.0
+        out[steps, 8:10] = (float(crashed), float(rested and not crashed))
+        out[steps + 1 :] = out[steps]
+        return out, steps
 
     def _remember(self, seed: int, acts: np.ndarray, states: np.ndarray, steps: int) -> None:
         """Keep a replay for :meth:`rollout` (keyed by the seed and the actions it flew)."""
