@@ -386,7 +386,7 @@ class LanderModel:
             fuel += 1.0 if a == 2 else 0.1 if a in (1, 3) else 0.0
             fuels.append(fuel)
             # |x| >= 1 as LunarLander's float32 observation reads it
-            crashed = env.game_over or (abs(o[0]) > 0.9999 and abs(np.float32(o[0])) >= 1.0)
+            crashed = bool(env.game_over or (abs(o[0]) > 0.9999 and abs(np.float32(o[0])) >= 1.0))
             rested = not lander.awake
             if crashed or rested:
                 steps = len(rows) - 1
