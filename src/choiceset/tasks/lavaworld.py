@@ -240,6 +240,7 @@ class LavaworldModel:
     _straight: np.ndarray = field(init=False, repr=False)  # (T+1, 2) the U = 0 trajectory
     _gain: np.ndarray = field(init=False, repr=False)  # (T,) w_s = 1/(T-1-s), 0 for s = T-1
     _decay: np.ndarray = field(init=False, repr=False)  # (T+1,) T - t
+    _plan_memo: dict[bytes, np.ndarray] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -410,15 +411,25 @@ class LavaworldModel:
         states = self._straight + amps[:, None, None] * bump
         return np.concatenate([np.zeros((1, self.horizon, 2)), self.inputs_for(states)])
 
-    @single_blas_thread
     def plan(self, weights: Any, context: Any) -> np.ndarray:
         """Best ``(T, 2)`` inputs for reward weights ``(2,)`` within the joystick bounds.
 
         L-BFGS-B on the T - 1 effective inputs with the analytic gradient, from the straight
         line and left/right detours of each ``planner_detours`` amplitude; the best local
         optimum wins (ties keep the earlier start, so the straight line wins when optimal).
+        The search is deterministic, so the model keeps its plans by (weights, context): the
+        person's planner and BIRL's optima ask for the same ones.
         """
         ctx, theta = self._context(context), self._weights(weights)
+        key = theta.tobytes() + ctx.tobytes()
+        if key not in self._plan_memo:
+            if len(self._plan_memo) >= 4096:
+                self._plan_memo.clear()
+            self._plan_memo[key] = readonly(self._plan_search(theta, ctx))
+        return self._plan_memo[key].copy()
+
+    @single_blas_thread
+    def _plan_search(self, theta: np.ndarray, ctx: np.ndarray) -> np.ndarray:
         t_len, p = self.horizon, self.params
         n_free = 2 * (t_len - 1)
         bounds = [(-p.input_max, p.input_max)] * n_free
