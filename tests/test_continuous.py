@@ -539,10 +539,19 @@ def test_dloglik_dbeta_formula():
     )
 
 
+def _arviz():
+    """ArviZ, imported as the library imports it (its refactor announcement silenced)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        import arviz as az
+    return az
+
+
 def _ess(x: np.ndarray) -> float:
     """ArviZ ESS of the mean of ``x (chains, draws)``."""
-    from choiceset._continuous._diagnostics import az
-
+    az = _arviz()
     return float(az.ess(az.convert_to_dataset({"x": x[:, :, None]}), method="mean")["x"].values[0])
 
 
@@ -1012,7 +1021,9 @@ def test_diagnostics_equal_arviz(shape, ties):
     about the median gives)."""
     import warnings
 
-    from choiceset._continuous._diagnostics import az, summarize
+    from choiceset._continuous._diagnostics import summarize
+
+    az = _arviz()
 
     rng = np.random.default_rng(sum(shape))
     x = rng.normal(size=shape)

@@ -7,10 +7,6 @@ import warnings
 
 import numpy as np
 
-with warnings.catch_warnings():  # arviz announces its refactor with a FutureWarning
-    warnings.simplefilter("ignore", FutureWarning)
-    import arviz as az
-
 #: A sample is flagged when R-hat exceeds this ...
 RHAT_MAX = 1.01
 #: ... or when its smallest bulk ESS is below this.
@@ -188,7 +184,9 @@ def pareto_k(log_weights: np.ndarray) -> float:
     lw = lw[np.isfinite(lw)]
     if lw.size < 20:
         return float("inf")
-    with warnings.catch_warnings():
+    with warnings.catch_warnings():  # arviz announces its refactor with a FutureWarning
         warnings.simplefilter("ignore")
+        import arviz as az  # here only: its import costs about a second
+
         _, k = az.psislw(lw - lw.max(), reff=1.0)
     return float(np.asarray(k))
