@@ -6,7 +6,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.special import logsumexp
 
 from ._errors import ConfigError, NumericalError, ShapeError
 from ._likelihood import as_float_array_weights, combine_parts, loglik_parts, prepare
@@ -80,7 +79,10 @@ def _log_prior(prior: Any, h: int) -> np.ndarray:
     if p.max() <= 0:
         raise ConfigError("prior must have a positive sum (it is all zeros)")
     # normalised in log space: a tiny weight beside a huge one (1e-320 and 1e10) keeps its
-    # exact log instead of underflowing to zero in p / p.sum()
+    # exact log instead of underflowing to zero in p / p.sum(); SciPy is imported here only
+    # (scipy.special costs about a third of a second, most of ``import choiceset``)
+    from scipy.special import logsumexp
+
     with np.errstate(divide="ignore"):
         logp = np.log(p)
     return logp - logsumexp(logp)
