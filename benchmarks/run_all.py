@@ -1,6 +1,8 @@
-"""Run the benchmarks in one go (``make bench``) and print the three goal tables side by side.
+"""Run the benchmarks in one go (``make bench``) and print the goal tables side by side.
 
-    python benchmarks/run_all.py            # the three goal tables: samplers, discrete, engine
+    python benchmarks/run_all.py            # the goal tables: samplers, discrete, engine, perf
+                                            # (perf: a Lander cell before/now, a cell per task,
+                                            # `choiceset learn`, import times)
     python benchmarks/run_all.py --nuts     # with the NUTS anchors (needs the `bench` extra)
     python benchmarks/run_all.py --all      # also every other benchmark (generators, robust,
                                             # the full discrete grid)
@@ -8,7 +10,7 @@
 
 Each benchmark runs in its own process, one after the other (never side by side, so that they
 do not compete for the cores), writes its JSON under ``benchmarks/results/`` and prints its own
-tables; at the end the three goal tables are printed together with the machine description and
+tables; at the end the goal tables are printed together with the machine description and
 the machine's load, and the whole summary is saved as ``benchmarks/results/run_all.txt`` and
 ``run_all.json``. Benchmarks never assert on time: read the ratios within one run, not the
 absolute numbers (on a shared machine the load of other users changes them).
@@ -92,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--all", action="store_true", help="also the other benchmarks")
     ap.add_argument(
         "--rerun",
-        choices=("samplers", "discrete", "engine"),
+        choices=("samplers", "discrete", "engine", "perf"),
         action="append",
         default=None,
         help="rerun only this part (repeatable) and print the tables with the saved others",
@@ -105,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         "samplers": RESULTS / f"samplers_issue{tag}.json",
         "discrete": RESULTS / f"discrete_anchors{tag}.json",
         "engine": RESULTS / f"engine{tag}.json",
+        "perf": RESULTS / f"perf{tag}.json",
     }
     info = {"machine": machine(), "load_1min_start": _load(), "runs": {}}
     t_all = time.perf_counter()
@@ -117,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
           "--out", str(files["discrete"])]),
         ("engine", "bench_engine.py",
          ["--repeats", str(reps), "--out", str(files["engine"])]),
+        ("perf", "bench_perf.py",
+         ["--out", str(files["perf"])] + (["--quick"] if args.quick else [])),
     ]  # fmt: skip
     status = 0
     if args.rerun:  # keep the saved record of the parts not rerun
@@ -154,13 +159,14 @@ def _summary(info: dict, files: dict[str, Path], args: argparse.Namespace) -> No
 
     import bench_discrete
     import bench_engine
+    import bench_perf
     import bench_samplers
 
     txt = RESULTS / ("run_all_quick.txt" if args.quick else "run_all.txt")  # beside the JSONs
     console = Console(width=200, record=True)
     m = info["machine"]
     console.print(
-        f"\n=== run_all: the three goal tables, one run ({info['seconds'] / 60:.1f} min) ===\n"
+        f"\n=== run_all: the goal tables, one run ({info['seconds'] / 60:.1f} min) ===\n"
         f"machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, Python {m['python']}, "
         f"NumPy {m['numpy']}, SciPy {m['scipy']}, BLAS threads {m['blas_threads'] or 'default'}\n"
         f"contention: 1-min load average {info['load_1min_start']:.1f} at the start, "
@@ -197,6 +203,8 @@ def _summary(info: dict, files: dict[str, Path], args: argparse.Namespace) -> No
         console.print(bench_discrete.anchor_table(data["discrete"]["anchors"]))
     if "engine" in data:
         console.print(bench_engine.engine_table(data["engine"]))
+    if "perf" in data:
+        console.print(bench_perf.perf_table(data["perf"]))
     txt.write_text(console.export_text())
     info["files"] = {k: str(v) for k, v in files.items()}
     txt.with_suffix(".json").write_text(json.dumps(info, indent=2))

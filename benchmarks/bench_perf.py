@@ -1,0 +1,352 @@
+"""Performance goals: a Lander cell (the replay before and now), a cell per task, `choiceset
+learn`, and the import time of the package and its CLI.
+
+Rows, each with its goal:
+
+* **Lander cell, before vs now**: ``run_repetition`` of one quick-spec cell (10 demos, 11
+  betas, Ours/Noise/BIRL/Ideal/Ours-robust) with the replay as it was (Gymnasium's
+  ``env.step`` per step, every row flown) and as it is (the lean step and the memo of replays
+  in :class:`choiceset.tasks.lander.LanderModel`), alternating, in this process; the rows of
+  the two must be equal (checked, printed). Goal: at most 5 s on an idle core.
+* **Cell per task**: ``run_repetition`` of one quick-spec cell of each task, with its stages.
+* **learn**: wall time of ``python -m choiceset learn FILE`` (a fresh process, imports
+  included) on 5 demonstrations of each task, discrete and ``--continuous``. Goals: 2 s and
+  5 s on an idle machine.
+* **imports**: ``python -X importtime -c "import choiceset"`` and of the CLI module, the
+  cumulative microseconds of the top-level import.
+
+Never asserts on time. Read the ratios (measured side by side) and the load printed beside
+them; absolute numbers are for an idle machine only when the load is near 0.
+
+    python benchmarks/bench_perf.py                 # every row
+    python benchmarks/bench_perf.py --quick         # 3 demos per cell, one learner per task
+    python benchmarks/bench_perf.py --parts lander imports
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+LEARNERS = ["ours", "noise", "birl", "ideal", "ours-robust"]
+BETAS = [round(0.1 * i, 1) for i in range(11)]
+GOAL_LANDER_S = 5.0
+GOAL_LEARN_S = {"discrete": 2.0, "continuous": 5.0}
+CELL_TASKS = (
+    "lavaworld-v0",
+    "lavaworld-intended-v0",
+    "cartpole-v0",
+    "cartpole-intended-v0",
+    "lander-v0",
+    "lander-intended-v0",
+    "swarm-v0",
+)
+LEARN_TASKS = ("lavaworld-v0", "cartpole-v0", "lander-v0")
+
+
+def _load() -> float:
+    return os.getloadavg()[0]
+
+
+@contextlib.contextmanager
+def gymnasium_step_replay() -> Iterator[None]:
+    """Lander's replay as it was: every row flown from reset with Gymnasium's ``env.step``
+    (its checks, reward shaping and per-step random draws), no memo of replays."""
+    from choiceset.tasks import lander as L
+
+    saved = L.LanderModel.rollout, L.LanderModel.run_policy
+
+    def step(env: Any, x: np.ndarray, a: int) -> tuple[np.ndarray, bool]:
+        obs, _, terminated, truncated, _ = env.step(int(a))
+        o = np.asarray(obs, dtype=np.float64)
+        crashed = bool(env.game_over or abs(o[0]) >= 1.0)
+        rested = not env.lander.awake
+        done = bool(terminated or truncated or crashed or rested)
+        fuel = x[10] + (1.0 if a == 2 else 0.1 if a in (1, 3) else 0.0)
+        return np.concatenate([o, [float(crashed), float(rested and not crashed), fuel]]), done
+
+    def reset(self: Any, seed: int) -> tuple[Any, np.ndarray]:
+        env = self.env()
+        obs, _ = env.reset(seed=seed)
+        return env, np.concatenate([np.asarray(obs, dtype=np.float64), [0.0, 0.0, 0.0]])
+
+    def rollout(self: Any, inputs: Any, context: Any) -> np.ndarray:
+        u = np.asarray(inputs, dtype=np.float64)
+        seed, acts = self._seed(context), self.actions(u)
+        out = np.empty((u.shape[0], self.horizon + 1, self.state_dim))
+        for b in range(u.shape[0]):
+            env, x = reset(self, seed)
+            out[b, 0], done = x, False
+            for t in range(self.horizon):
+                if not done:
+                    x, done = step(env, x, acts[b, t])
+                out[b, t + 1] = x
+        return out
+
+    def run_policy(self: Any, context: Any, policy: Any) -> tuple[np.ndarray, np.ndarray]:
+        env, x = reset(self, self._seed(context))
+        states = np.empty((self.horizon + 1, self.state_dim))
+        acts = np.zeros(self.horizon, dtype=np.int64)
+        states[0], done = x, False
+        for t in range(self.horizon):
+            if not done:
+                acts[t] = int(policy(t, x))
+                x, done = step(env, x, acts[t])
+            states[t + 1] = x
+        return L.LANDER_ACTIONS[acts], states
+
+    L.LanderModel.rollout, L.LanderModel.run_policy = rollout, run_policy  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        L.LanderModel.rollout, L.LanderModel.run_policy = saved  # type: ignore[method-assign]
+
+
+def _cell(task: str, n_demos: int, repetition: int = 0) -> tuple[float, dict, list]:
+    from choiceset.learners import run_repetition
+
+    t0 = time.perf_counter()
+    res = run_repetition(
+        task, learners=LEARNERS, rationalities=BETAS, n_demos=n_demos, repetition=repetition
+    )
+    return time.perf_counter() - t0, dict(res.timings), json.loads(json.dumps(res.rows))
+
+
+def _registered(task: str) -> bool:
+    from choiceset.tasks import make
+
+    try:
+        make(task)
+    except Exception:  # not registered or its extra missing
+        return False
+    return True
+
+
+def bench_lander(n_demos: int, repeats: int) -> dict:
+    """Alternating before/now cells of both Lander tasks; rows compared."""
+    out: dict[str, Any] = {}
+    for task in ("lander-v0", "lander-intended-v0"):
+        if not _registered(task):
+            continue
+        before, now, same = [], [], True
+        load = [_load()]
+        for _ in range(repeats):
+            with gymnasium_step_replay():
+                s_old, _, rows_old = _cell(task, n_demos)
+            s_new, timings, rows_new = _cell(task, n_demos)
+            before.append(s_old)
+            now.append(s_new)
+            same &= rows_old == rows_new
+        load.append(_load())
+        out[task] = {
+            "before_s": before,
+            "now_s": now,
+            "ratio": float(np.median(np.array(before) / np.array(now))),
+            "rows_identical": bool(same),
+            "stages_s": timings,
+            "load_1min": load,
+            "n_demos": n_demos,
+        }
+        print(f"{task}: before {before} s, now {now} s, rows identical {same}", flush=True)
+    return out
+
+
+def bench_cells(n_demos: int) -> dict:
+    out = {}
+    for task in CELL_TASKS:
+        if not _registered(task):
+            continue
+        load = _load()
+        wall, timings, _ = _cell(task, n_demos)
+        out[task] = {"wall_s": wall, "stages_s": timings, "load_1min": [load, _load()]}
+        print(f"cell {task}: {wall:.1f} s {timings}", flush=True)
+    return out
+
+
+def _demo_file(task: str, n: int, folder: Path) -> Path:
+    import choiceset
+    from choiceset.tasks import Demonstration, make
+
+    tk = make(task)
+    rng = np.random.default_rng(0)
+    demos = []
+    for c in tk.sample_contexts(n, rng):
+        u = tk.human.demonstrate(c, 1.0, rng)
+        demos.append(Demonstration(c, u, tk.model.rollout(u[None], c)[0]))
+    path = folder / f"{task}.npz"
+    choiceset.save_demonstrations(path, demos, task_id=task, overwrite=True)
+    return path
+
+
+def _src_env() -> dict[str, str]:
+    import choiceset
+
+    src = str(Path(choiceset.__file__).resolve().parents[1])
+    path = os.environ.get("PYTHONPATH")
+    return {**os.environ, "PYTHONPATH": src + (os.pathsep + path if path else "")}
+
+
+def bench_learn(tasks: tuple[str, ...], learners: list[str], n: int = 5) -> dict:
+    out: dict[str, Any] = {}
+    env = _src_env()
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        for task in tasks:
+            if not _registered(task):
+                continue
+            path = _demo_file(task, n, folder)
+            for mode in ("discrete", "continuous"):
+                for lr in learners:
+                    cmd = [sys.executable, "-m", "choiceset", "learn", str(path), "-l", lr]
+                    cmd += ["-o", str(folder / f"{task}-{lr}-{mode}"), "--overwrite"]
+                    if mode == "continuous":
+                        cmd.append("--continuous")
+                    load = _load()
+                    t0 = time.perf_counter()
+                    rc = subprocess.call(cmd, env=env, stdout=subprocess.DEVNULL)
+                    wall = time.perf_counter() - t0
+                    out[f"{task}/{lr}/{mode}"] = {
+                        "wall_s": wall,
+                        "status": rc,
+                        "load_1min": [load, _load()],
+                    }
+                    print(f"learn {task} {lr} {mode}: {wall:.2f} s (rc {rc})", flush=True)
+    return out
+
+
+#: Heavy packages whose import the rows name when a statement pulls them in.
+WATCH = ("numpy", "scipy.special", "scipy.optimize", "matplotlib", "pandas", "pyarrow",
+         "arviz", "typer", "rich", "gymnasium")  # fmt: skip
+
+
+def _import_us(stmt: str) -> dict:
+    """Cumulative microseconds of the top-level import and of the :data:`WATCH` packages it
+    pulls in (each counted where it is first imported)."""
+    env = _src_env()
+    res = subprocess.run(
+        [sys.executable, "-X", "importtime", "-c", stmt],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    rows = []
+    for line in res.stderr.splitlines():
+        m = re.match(r"import time:\s+(\d+) \|\s+(\d+) \|( *)(\S+)", line)
+        if m:
+            rows.append((int(m.group(2)), len(m.group(3)), m.group(4)))
+    total = sum(r[0] for r in rows if r[1] == 1)
+    heavy = sorted(((us, name) for us, _, name in rows if name in WATCH), reverse=True)
+    return {"total_us": total, "biggest": [[name, us] for us, name in heavy]}
+
+
+def bench_imports(repeats: int) -> dict:
+    out = {}
+    for label, stmt in (
+        ("import choiceset", "import choiceset"),
+        ("import choiceset.cli", "import choiceset.cli"),
+    ):
+        load = _load()
+        runs = [_import_us(stmt) for _ in range(repeats)]
+        best = min(runs, key=lambda r: r["total_us"])
+        out[label] = {**best, "runs_us": [r["total_us"] for r in runs], "load_1min": load}
+        print(f"{label}: {best['total_us'] / 1e3:.0f} ms; {best['biggest'][:5]}", flush=True)
+    return out
+
+
+def perf_table(out: dict) -> Any:
+    """The goal rows of one run (also printed by ``run_all.py``)."""
+    from rich.table import Table
+
+    t = Table(title="performance goals (issue: a Lander cell, learn, imports); medians")
+    for col in ("row", "before", "now", "ratio", "goal", "identical rows", "load 1-min"):
+        t.add_column(col, justify="right")
+    for task, r in out.get("lander", {}).items():
+        t.add_row(
+            f"Lander cell {task} ({r['n_demos']} demos, 11 betas, 5 learners)",
+            f"{np.median(r['before_s']):.1f} s",
+            f"{np.median(r['now_s']):.1f} s",
+            f"x{r['ratio']:.2f}",
+            f"<= {GOAL_LANDER_S:g} s idle",
+            "yes" if r["rows_identical"] else "NO",
+            "/".join(f"{v:.1f}" for v in r["load_1min"]),
+        )
+    for task, r in out.get("cells", {}).items():
+        st = r["stages_s"]
+        split = ", ".join(f"{k} {st[k]:.1f}" for k in ("simulate", "generate", "plan", "infer"))
+        t.add_row(f"cell {task}: {split}", "", f"{r['wall_s']:.1f} s", "", "", "", "/".join(
+            f"{v:.1f}" for v in r["load_1min"]))  # fmt: skip
+    for key, r in out.get("learn", {}).items():
+        mode = key.rsplit("/", 1)[1]
+        t.add_row(
+            f"choiceset learn {key} (5 demos, fresh process)",
+            "",
+            f"{r['wall_s']:.2f} s" + ("" if r["status"] == 0 else f" (rc {r['status']})"),
+            "",
+            f"<= {GOAL_LEARN_S[mode]:g} s idle",
+            "",
+            "/".join(f"{v:.1f}" for v in r["load_1min"]),
+        )
+    for label, r in out.get("imports", {}).items():
+        t.add_row(
+            f"python -X importtime: {label}; of it: "
+            + (", ".join(f"{n} {us / 1e3:.0f} ms" for n, us in r["biggest"]) or "none"),
+            "",
+            f"{r['total_us'] / 1e3:.0f} ms",
+            "",
+            "",
+            "",
+            f"{r['load_1min']:.1f}",
+        )
+    return t
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="3 demos per cell, one learner")
+    ap.add_argument("--repeats", type=int, default=None, help="before/now pairs per Lander task")
+    ap.add_argument(
+        "--parts", nargs="+", default=["lander", "cells", "learn", "imports"],
+        choices=["lander", "cells", "learn", "imports"],
+    )  # fmt: skip
+    ap.add_argument("--out", default=str(HERE / "results" / "perf.json"))
+    args = ap.parse_args(argv)
+    n_demos = 3 if args.quick else 10
+    repeats = args.repeats or (1 if args.quick else 2)
+    out: dict[str, Any] = {"load_1min_start": _load(), "quick": args.quick}
+    if "lander" in args.parts:
+        out["lander"] = bench_lander(n_demos, repeats)
+    if "cells" in args.parts:
+        out["cells"] = bench_cells(n_demos)
+    if "learn" in args.parts:
+        out["learn"] = bench_learn(LEARN_TASKS, ["ours"] if args.quick else ["ours", "birl"])
+    if "imports" in args.parts:
+        out["imports"] = bench_imports(3)
+    out["load_1min_end"] = _load()
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    from rich.console import Console
+
+    Console(width=200).print(perf_table(out))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
