@@ -222,6 +222,7 @@ class CartpoleModel:
     input_high: np.ndarray = field(init=False, repr=False)
     discrete_inputs: np.ndarray | None = field(init=False, repr=False)
     controllers: np.ndarray = field(init=False, repr=False)
+    _library_memo: dict[bytes, np.ndarray] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -304,9 +305,20 @@ class CartpoleModel:
     def controller_for(self, weights: Any, context: Any) -> np.ndarray:
         """``(6,)`` the library controller whose rollout scores best under ``weights``."""
         theta = self._weights(weights)
-        u = self.run_controllers(self.controllers, context)
-        r = self.features(self.rollout(u, context), context) @ theta
+        r = self._library_features(context) @ theta
         return np.asarray(self.controllers[int(np.argmax(r))])  # first on ties
+
+    def _library_features(self, context: Any) -> np.ndarray:
+        """``(L, 4)`` features of every library controller's rollout in ``context``; they do
+        not depend on the weights, so the model keeps them per context (every hypothesis'
+        search, the person's and the planner's, reads the same ones)."""
+        key = self._context(context).tobytes()
+        if key not in self._library_memo:
+            if len(self._library_memo) >= 4096:
+                self._library_memo.clear()
+            u = self.run_controllers(self.controllers, context)
+            self._library_memo[key] = readonly(self.features(self.rollout(u, context), context))
+        return self._library_memo[key]
 
     # ------------------------------------------------------------------ protocol
     def _context(self, context: Any) -> np.ndarray:

@@ -15,6 +15,15 @@ terrain and the initial push), as a ``(1,)`` float. Episodes have a fixed length
 after the episode ends (the lander comes to rest, crashes or leaves the screen) the state is
 absorbing and further inputs have no effect.
 
+**Cost.** Box2D's own step (180 velocity and 60 position iterations) is what a replay costs:
+the model steps the world itself (``_Flight``: LunarLander's step line for line, without
+Gymnasium's per-step checks, reward shaping and scalar random draws; tested bit for bit
+against ``env.step``), and it remembers its replays (up to 64 MiB): a row whose actions equal
+an earlier replay's until that episode ended, in the same context, is that replay's states,
+the same numbers, not flown again. Within an experiment cell about half of the rows are such
+repeats (counterfactuals that differ from the demonstration only after it ended, the person's
+and the planner's runs replayed by ``rollouts``).
+
 States (``d = 11``): the 8 observations of LunarLander (x, y, vx, vy, angle, angular velocity,
 left leg contact, right leg contact; x is the horizontal offset from the pad centre, in units
 of half the screen width), two flags that become 1 once the episode ended by a crash (the
