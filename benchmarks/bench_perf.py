@@ -30,6 +30,7 @@ import contextlib
 import json
 import os
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -121,11 +122,12 @@ def gymnasium_step_replay() -> Iterator[None]:
 def _cell(task: str, n_demos: int, repetition: int = 0) -> tuple[float, dict, list]:
     from choiceset.learners import run_repetition
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = run_repetition(
         task, learners=LEARNERS, rationalities=BETAS, n_demos=n_demos, repetition=repetition
     )
-    return time.perf_counter() - t0, dict(res.timings), json.loads(json.dumps(res.rows))
+    timings = {**res.timings, "cpu": time.process_time() - c0}
+    return time.perf_counter() - t0, timings, json.loads(json.dumps(res.rows))
 
 
 def _registered(task: str) -> bool:
@@ -144,26 +146,34 @@ def bench_lander(n_demos: int, repeats: int) -> dict:
     for task in ("lander-v0", "lander-intended-v0"):
         if not _registered(task):
             continue
-        before, now, same = [], [], True
+        before, now, cpu_before, cpu_now, same = [], [], [], [], True
         load = [_load()]
         for _ in range(repeats):
             with gymnasium_step_replay():
-                s_old, _, rows_old = _cell(task, n_demos)
+                s_old, t_old, rows_old = _cell(task, n_demos)
             s_new, timings, rows_new = _cell(task, n_demos)
             before.append(s_old)
             now.append(s_new)
+            cpu_before.append(t_old["cpu"])
+            cpu_now.append(timings["cpu"])
             same &= rows_old == rows_new
         load.append(_load())
         out[task] = {
             "before_s": before,
             "now_s": now,
             "ratio": float(np.median(np.array(before) / np.array(now))),
+            "cpu_before_s": cpu_before,
+            "cpu_now_s": cpu_now,
             "rows_identical": bool(same),
             "stages_s": timings,
             "load_1min": load,
             "n_demos": n_demos,
         }
-        print(f"{task}: before {before} s, now {now} s, rows identical {same}", flush=True)
+        print(
+            f"{task}: before {before} s ({cpu_before} CPU-s), now {now} s ({cpu_now} CPU-s), "
+            f"rows identical {same}",
+            flush=True,
+        )
     return out
 
 
@@ -218,15 +228,19 @@ def bench_learn(tasks: tuple[str, ...], learners: list[str], n: int = 5) -> dict
                     if mode == "continuous":
                         cmd.append("--continuous")
                     load = _load()
+                    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
                     t0 = time.perf_counter()
                     rc = subprocess.call(cmd, env=env, stdout=subprocess.DEVNULL)
                     wall = time.perf_counter() - t0
+                    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
                     out[f"{task}/{lr}/{mode}"] = {
                         "wall_s": wall,
+                        "cpu_s": cpu,
                         "status": rc,
                         "load_1min": [load, _load()],
                     }
-                    print(f"learn {task} {lr} {mode}: {wall:.2f} s (rc {rc})", flush=True)
+                    print(f"learn {task} {lr} {mode}: {wall:.2f} s, {cpu:.2f} CPU-s (rc {rc})")
     return out
 
 
@@ -270,6 +284,11 @@ def bench_imports(repeats: int) -> dict:
     return out
 
 
+def _wall_cpu(wall: list[float], cpu: list[float] | None) -> str:
+    text = f"{np.median(wall):.1f} s"
+    return text + (f" ({np.median(cpu):.1f} CPU-s)" if cpu else "")
+
+
 def perf_table(out: dict) -> Any:
     """The goal rows of one run (also printed by ``run_all.py``)."""
     from rich.table import Table
@@ -280,8 +299,8 @@ def perf_table(out: dict) -> Any:
     for task, r in out.get("lander", {}).items():
         t.add_row(
             f"Lander cell {task} ({r['n_demos']} demos, 11 betas, 5 learners)",
-            f"{np.median(r['before_s']):.1f} s",
-            f"{np.median(r['now_s']):.1f} s",
+            _wall_cpu(r["before_s"], r.get("cpu_before_s")),
+            _wall_cpu(r["now_s"], r.get("cpu_now_s")),
             f"x{r['ratio']:.2f}",
             f"<= {GOAL_LANDER_S:g} s idle",
             "yes" if r["rows_identical"] else "NO",
@@ -297,7 +316,9 @@ def perf_table(out: dict) -> Any:
         t.add_row(
             f"choiceset learn {key} (5 demos, fresh process)",
             "",
-            f"{r['wall_s']:.2f} s" + ("" if r["status"] == 0 else f" (rc {r['status']})"),
+            f"{r['wall_s']:.2f} s"
+            + (f" ({r['cpu_s']:.2f} CPU-s)" if "cpu_s" in r else "")
+            + ("" if r["status"] == 0 else f" (rc {r['status']})"),
             "",
             f"<= {GOAL_LEARN_S[mode]:g} s idle",
             "",
