@@ -106,18 +106,36 @@ def _fail(prefix: str, text: str, code: int) -> SystemExit:
     return SystemExit(code)
 
 
+_ENGINE = __name__.rsplit(".", 2)[0] + ".experiments._engine"
+
+
+class _Signal(BaseException):
+    """Ctrl-C or SIGTERM before the experiment engine was imported (no run is going on)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+        self.signum = signum
+
+
+def _interrupts() -> tuple[type[BaseException], ...]:
+    """What a signal raises (the first) and what ``main`` reports as an interruption: the
+    engine's ``RunInterrupt`` once a command imported the engine (the CLI's start-up does not:
+    its import costs a tenth of a second), :class:`_Signal` and ``KeyboardInterrupt``."""
+    run: type[BaseException] | None = getattr(sys.modules.get(_ENGINE), "RunInterrupt", None)
+    caught = (_Signal, KeyboardInterrupt)
+    return caught if run is None else (run, *caught)
+
+
 @contextlib.contextmanager
 def _signals_as_exceptions() -> Iterator[None]:
-    """Ctrl-C and SIGTERM raise :class:`RunInterrupt` (which the option parser leaves alone)
-    so the run saves what finished, records "interrupted" and says so in one line."""
-    from ..experiments._engine import RunInterrupt
-
+    """Ctrl-C and SIGTERM raise the engine's ``RunInterrupt`` (which the option parser leaves
+    alone) so a run saves what finished, records "interrupted" and says so in one line."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum: int, frame: Any) -> None:
-        raise RunInterrupt(signum)
+        raise _interrupts()[0](signum)
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -129,8 +147,6 @@ def _signals_as_exceptions() -> Iterator[None]:
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point. Input errors print one line on stderr and exit with status 2."""
-    from ..experiments._engine import RunInterrupt
-
     args = sys.argv[1:] if argv is None else list(argv)
     caught: list[warnings.WarningMessage] = []
     try:
@@ -158,8 +174,8 @@ def main(argv: list[str] | None = None) -> None:
         raise _fail("error: ", exc.format_message(), EXIT_INPUT_ERROR) from None
     except typer_exc.Abort:
         raise _fail("", "aborted", EXIT_SIGINT) from None
-    except (RunInterrupt, KeyboardInterrupt) as exc:
-        sig = exc.signum if isinstance(exc, RunInterrupt) else signal.SIGINT
+    except _interrupts() as exc:
+        sig = getattr(exc, "signum", signal.SIGINT)
         what = "interrupted (Ctrl-C)" if sig == signal.SIGINT else "interrupted (SIGTERM)"
         notes = "; ".join(getattr(exc, "__notes__", []))
         code = EXIT_SIGINT if sig == signal.SIGINT else EXIT_SIGTERM
