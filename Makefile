@@ -43,7 +43,9 @@ docs-figures: $(BIN)/activate
 	rm -rf build/docs-report
 	$(BIN)/choiceset reproduce --out build/docs-report
 	mkdir -p docs/figures
-	cp build/docs-report/figures/*.png build/docs-report/figures/*.svg docs/figures/
+	for f in build/docs-report/figures/*.png build/docs-report/figures/*.svg; do \
+	  b=$$(basename $$f); case $$b in study.*) b=study-quick.$${b##*.};; worlds.*) continue;; esac; \
+	  cp $$f docs/figures/$$b; done
 
 clean:
 	rm -rf $(VENV) report .pytest_cache
