@@ -251,7 +251,13 @@ def test_mixed_spec_runs_studies_beside_simulations(tmp_path):
     st = claims[claims["setting"].str.contains("study")]
     assert len(st) == 2 * 4  # per sampler: Error and Regret vs Noise and vs BIRL
     assert set(st.loc[st["claim"].str.contains("BIRL"), "verdict"]) == {"not tested"}
-    assert set(st.loc[st["claim"].str.contains("Noise"), "verdict"]) == {"underpowered"}
+    vs_noise = st[st["claim"].str.contains("Noise")]
+    # 2 participants: underpowered, unless the sampler did not converge (the tiny MH budget of
+    # this spec), which makes the comparison untestable and says so
+    assert set(vs_noise["verdict"]) <= {"underpowered", "not tested"}
+    untested = vs_noise[vs_noise["verdict"] == "not tested"]
+    assert untested["detail"].str.contains("did not converge").all()
+    assert not untested["setting"].str.contains("auto").any()
     summary = study_summary(study)
     assert set(summary["sampler"]) == {"auto", "mh"} and (summary["n"] == 2).all()
     from choiceset.experiments import build_report
@@ -380,3 +386,33 @@ def test_regret_plans_use_a_batched_planner_when_the_model_has_one():
     batched = planned_features(Batched(), w, ctx)
     assert calls == [3] and plain.shape == (3, 2)
     np.testing.assert_array_equal(plain, batched)
+
+
+def test_a_study_claim_on_unconverged_posteriors_is_not_tested():
+    import pandas as pd
+
+    from choiceset.experiments import study_claims
+
+    rows = []
+    for p in range(8):
+        for m, err_ in (("ours", 0.1), ("noise", 0.9), ("birl", 0.8)):
+            rows.append(
+                {
+                    "task": "t-v0",
+                    "task_params": "{}",
+                    "generators": "{}",
+                    "sampler": "mh",
+                    "participant": p,
+                    "method": m,
+                    "error": err_ + 0.01 * p,
+                    "regret": err_,
+                    "rhat_max": 1.2 if m == "noise" else 1.001,
+                    "ess_min": 500.0,
+                }
+            )
+    claims = study_claims(pd.DataFrame(rows))
+    vs_noise = claims[claims["claim"].str.contains("Noise")]
+    vs_birl = claims[claims["claim"].str.contains("BIRL")]
+    assert set(vs_noise["verdict"]) == {"not tested"}  # would read green: the sampler's doing
+    assert vs_noise["detail"].str.contains("max R-hat 1.200").all()
+    assert set(vs_birl["verdict"]) == {"reproduced"}  # converged posteriors: tested as usual

@@ -503,13 +503,21 @@ def _not_wrong_row(group: Any, claim: Claim, row: dict[str, Any], permuted: bool
     res = _not_wrong(group, claim, truths)
     assert res is not None
     agree, by_beta, detail = res
+    unit_cols = [TRUTH_COLUMN, "repetition"] if permuted else ["repetition"]
+    n = int(group[unit_cols].drop_duplicates().shape[0])
+    # the same power rule as every other claim: with fewer units than a two-sided Wilcoxon
+    # needs, a modal MAP per truth is too noisy to call
+    if n < MIN_WILCOXON_N:
+        verdict_ = "underpowered"
+    else:
+        verdict_ = "reproduced" if agree.all() else "not reproduced"
     row.update(
         effect=float(agree.mean()),
         se=math.nan,
-        n=int(group["repetition"].nunique()),
+        n=n,
         wilcoxon_p=math.nan,
         ttest_p=math.nan,
-        verdict="reproduced" if agree.all() else "not reproduced",
+        verdict=verdict_,
         by_beta=by_beta,
         detail=detail,
     )

@@ -515,6 +515,29 @@ def _setting(info: dict[str, Any]) -> str:
     return "; ".join(x for x in (label, f"study, sampler {info['sampler']}") if x)
 
 
+#: A study posterior counts as converged when its largest R-hat is at most this and its
+#: smallest bulk ESS at least :data:`CONVERGED_ESS` (the library's own sampler checks).
+CONVERGED_RHAT, CONVERGED_ESS = 1.01, 100.0
+
+
+def _unconverged(rows: Any) -> str:
+    """Why the posteriors behind a comparison cannot be trusted ('' when they can): a claim on
+    Error or Regret computed from chains that did not mix would measure the sampler."""
+    if "rhat_max" not in rows or "ess_min" not in rows or not len(rows):
+        return ""
+    rhat = rows["rhat_max"].astype(float)
+    ess = rows["ess_min"].astype(float)
+    bad = (rhat > CONVERGED_RHAT) | (ess < CONVERGED_ESS) | rhat.isna() | ess.isna()
+    if not bool(bad.any()):
+        return ""
+    return (
+        f"the sampler did not converge for {int(bad.sum())} of {len(rows)} posteriors (max R-hat "
+        f"{float(rhat.max()):.3f}, min ESS {float(ess.min()):.0f}; needs R-hat <= "
+        f"{CONVERGED_RHAT} and ESS >= {CONVERGED_ESS:.0f}): a comparison would measure the "
+        "sampler, not the learners"
+    )
+
+
 def study_claims(study: Any, alpha: float = 0.05) -> Any:
     """Claims rows (the columns of the simulation claims) of study rows: per task setting and
     sampler, "Ours lower than B" on Error and Regret, paired by participant; the verdict's test
@@ -539,6 +562,10 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
             if a not in methods or b not in methods:
                 missing = ", ".join(m for m in (a, b) if m not in methods)
                 rows.append(_not_tested(row, f"learner(s) {missing} not run"))
+                continue
+            unconverged = _unconverged(group[group["method"].isin([a, b])])
+            if unconverged:
+                rows.append(_not_tested(row, unconverged))
                 continue
             wide = group.pivot_table(
                 index="participant", columns="method", values=metric, aggfunc="mean"
