@@ -26,11 +26,17 @@ from choiceset.study import (
 )
 from choiceset.study._app import MAX_BODY_BYTES, StudyServer, create_app
 from choiceset.study._db import SCHEMA_VERSION, StudyDB
-from choiceset.study._simulate import run_participant
+from choiceset.study._simulate import act_as_page, run_participant
 
 with warnings.catch_warnings():  # starlette's note on its httpx-based test client
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
+
+
+def page(app, **kw):
+    """A client as the study's pages are: same origin (a served host), the CSRF token sent."""
+    return act_as_page(TestClient(app, base_url="http://127.0.0.1:8000", **kw))
+
 
 STUDY = Path(__file__).parent / "study_quick.toml"
 TOKEN = "experimenter-token"
@@ -149,7 +155,7 @@ def _inputs(value=0.05, t=20):
 
 
 def test_bad_input_is_a_clear_4xx(app):
-    c = TestClient(app)
+    c = page(app)
     assert c.get("/api/state").json() == {"participant": None, "state": None}
     assert c.post("/api/consent", json={"agree": False}).status_code == 422
     _consent(c)
@@ -191,7 +197,7 @@ def test_bad_input_is_a_clear_4xx(app):
 
 
 def test_participants_are_isolated_and_experimenter_is_protected(app, server):
-    a, b = TestClient(app), TestClient(app)
+    a, b = page(app), page(app)
     pa, pb = _consent(a)["participant"], _consent(b)["participant"]
     assert pa != pb
     ra = a.post("/api/tasks/0/demonstrations", json={"index": 0, "inputs": _inputs(0.05)})
@@ -209,7 +215,7 @@ def test_participants_are_isolated_and_experimenter_is_protected(app, server):
     # consenting again keeps the session
     assert _consent(a)["participant"] == pa
     # a forged cookie is no session; participants cannot reach experimenter endpoints
-    forged = TestClient(app, cookies={"cs_participant": "x" * 40})
+    forged = page(app, cookies={"cs_participant": "x" * 40})
     assert forged.get("/api/state").json()["state"] is None
     assert forged.get("/api/tasks/0/learned").status_code == 401
     for url in (
@@ -226,20 +232,20 @@ def test_participants_are_isolated_and_experimenter_is_protected(app, server):
 
 def test_login_link_works_once(app, server):
     code = server.new_login_code()
-    c = TestClient(app)
+    c = page(app)
     r = c.get(f"/experimenter/login?code={code}", follow_redirects=False)
     assert r.status_code == 303 and r.headers["location"] == "/experimenter"
     assert code not in r.headers["location"]
     assert c.get("/api/experimenter/progress").status_code == 200  # the cookie
-    assert TestClient(app).get(f"/experimenter/login?code={code}").status_code == 403
+    assert page(app).get(f"/experimenter/login?code={code}").status_code == 403
 
 
 def test_full_session_export_and_statistics(app, server, tmp_path):
     runs = []
     for n in range(3):
-        with TestClient(app) as c:
+        with page(app) as c:
             runs.append(run_participant(c, n, poll_s=0.01))
-    c = TestClient(app)
+    c = page(app)
     zipped = c.get("/api/experimenter/export/study.zip", headers=AUTH)
     assert zipped.status_code == 200
     with zipfile.ZipFile(io.BytesIO(zipped.content)) as zf:
@@ -342,7 +348,7 @@ def test_statistics_incomplete_and_constant_data_give_no_nan():
 def test_scene_dynamics_and_preview_match_the_model(app):
     from choiceset.tasks import make
 
-    c = TestClient(app)
+    c = page(app)
     _consent(c)
     scene = c.get("/api/tasks/0/scene", params={"demo": 1}).json()
     assert scene["renderer"] == "lavaworld" and scene["horizon"] == 20
@@ -367,7 +373,7 @@ def test_plugin_task_renderer_and_server_preview(tmp_path):
     assert [t.id for t in cfg.tasks] == ["lavaworld-v0", "toy-tanh-v0"]
     server = StudyServer(cfg, tmp_path / "p.sqlite", TOKEN)
     try:
-        c = TestClient(create_app(server))
+        c = page(create_app(server))
         assert c.get("/api/study").json()["renderers"] == ["/plugins/renderer0.js"]
         js = c.get("/plugins/renderer0.js")
         assert js.status_code == 200 and 'Renderers.register("toy-"' in js.text
@@ -384,7 +390,7 @@ def test_plugin_task_renderer_and_server_preview(tmp_path):
         np.testing.assert_allclose(steps, np.tanh([[1.0, -1.0], [0.5, 0.0]]), atol=1e-12)
         # two scripted participants: pooled statistics (mean over tasks) and per task
         for n in range(2):
-            with TestClient(create_app(server)) as pc:
+            with page(create_app(server)) as pc:
                 assert run_participant(pc, n, poll_s=0.01).final_phase == "done"
         st = c.get("/api/experimenter/stats", headers=AUTH).json()
         assert [b["task_id"] for b in st["by_task"]] == ["lavaworld-v0", "toy-tanh-v0"]
@@ -415,17 +421,18 @@ def test_bad_plugins_name_the_key(study, match):
 
 
 def test_withdraw_deletes_a_participant_and_enrolment_continues(app, server):
-    a, b = TestClient(app), TestClient(app)
+    a, b = page(app), page(app)
     pa = _consent(a)["participant"]
     pb = _consent(b)["participant"]
     a.post("/api/tasks/0/demonstrations", json={"index": 0, "inputs": _inputs()})
-    assert a.post(f"/api/experimenter/participants/{pa}/withdraw").status_code == 401
+    # a participant has no experimenter session, so no CSRF token for it: refused first
+    assert a.post(f"/api/experimenter/participants/{pa}/withdraw").status_code == 403
     r = a.post(f"/api/experimenter/participants/{pa}/withdraw", headers=AUTH)
     assert r.status_code == 200 and r.json()["deleted_rows"] == 3  # participant, demo, attempt
     assert server.db.participant(pa) is None and server.db.demonstrations(pa) == []
     assert a.get("/api/state").json()["state"] is None  # the session ended
     assert server.db.participant(pb) is not None
-    c = TestClient(app)
+    c = page(app)
     _consent(c)
     assert sorted(p["seq"] for p in server.db.participants()) == [1, 2]  # numbers never reused
     assert a.post("/api/experimenter/participants/nobody/withdraw", headers=AUTH).status_code == 404

@@ -18,11 +18,17 @@ from choiceset import ConfigError
 from choiceset.study import load_study, loads_study, register_scene
 from choiceset.study._app import StudyServer, create_app
 from choiceset.study._arm import arm_scene
+from choiceset.study._simulate import act_as_page
 from choiceset.tasks import make
 
 with warnings.catch_warnings():  # starlette's note on its httpx-based test client
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
+
+
+def page(app, **kw):
+    """A client as the study's pages are: same origin (a served host), the CSRF token sent."""
+    return act_as_page(TestClient(app, base_url="http://127.0.0.1:8000", **kw))
 
 
 P, Z = slice(7, 10), slice(10, 13)
@@ -69,7 +75,7 @@ def test_example_arm_study_checks(capsys):
 
 @pytest.mark.parametrize("server", [(k, 2) for k in range(3)], ids=TASKS, indirect=True)
 def test_scene_preview_and_demonstration_follow_the_rollout(server):
-    c = TestClient(create_app(server))
+    c = page(create_app(server))
     assert c.post("/api/consent", json={"agree": True}).status_code == 200
     task_id = server.config.tasks[0].id
     i, kind = 0, TASKS.index(task_id)

@@ -19,12 +19,18 @@ from choiceset.study._check import check_study, simulated_demonstrations
 from choiceset.study._db import MIGRATIONS, SCHEMA_VERSION, StudyDB
 from choiceset.study._export import export_study
 from choiceset.study._runtime import StudyRuntime
-from choiceset.study._simulate import run_participant
+from choiceset.study._simulate import act_as_page, run_participant
 from choiceset.study._stats import analyse, analyse_file, format_statistics
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
+
+
+def page(app, **kw):
+    """A client as the study's pages are: same origin (a served host), the CSRF token sent."""
+    return act_as_page(TestClient(app, base_url="http://127.0.0.1:8000", **kw))
+
 
 STUDY = Path(__file__).parent / "study_quick.toml"
 TOKEN = "t"
@@ -144,7 +150,7 @@ def test_exclude_flags_live_leaves_the_participant_out_and_exports_it(tmp_path):
     server = StudyServer(cfg, tmp_path / "s.sqlite", TOKEN)
     try:
         app = create_app(server)
-        clients = [TestClient(app) for _ in range(3)]
+        clients = [page(app) for _ in range(3)]
         for n, c in enumerate(clients):
             run_participant(c, n)
         prog = clients[0].get("/api/experimenter/progress", headers=AUTH).json()
@@ -177,8 +183,8 @@ def test_show_keeps_everyone_in_the_statistics(tmp_path):
     try:
         app = create_app(server)
         for n in range(3):
-            run_participant(TestClient(app), n)
-        c = TestClient(app)
+            run_participant(page(app), n)
+        c = page(app)
         rows = c.get("/api/experimenter/progress", headers=AUTH).json()["participants"]
         assert all(r["indistinguishable"] and not r["excluded"] for r in rows)
         st = c.get("/api/experimenter/stats", headers=AUTH).json()
@@ -357,7 +363,7 @@ def _u(v: float) -> list[list[float]]:
 def test_redo_stores_every_attempt_and_marks_the_kept_one(tmp_path):
     server = _redo_server(tmp_path)
     try:
-        c = TestClient(create_app(server))
+        c = page(create_app(server))
         st = c.post("/api/consent", json={"agree": True}).json()["state"]
         assert (st["attempts"], st["redos"], st["redos_left"]) == (0, 2, 2)
         r0 = c.post("/api/tasks/0/attempts", json={"index": 0, "inputs": _u(0.1)}).json()
@@ -392,7 +398,7 @@ def test_redo_stores_every_attempt_and_marks_the_kept_one(tmp_path):
 def test_practice_is_never_recorded_and_the_study_says_its_length(tmp_path):
     server = _redo_server(tmp_path)
     try:
-        c = TestClient(create_app(server))
+        c = page(create_app(server))
         info = c.get("/api/study").json()
         assert info["tasks"][0]["practice"] and info["tasks"][0]["redos"] == 2
         assert info["steps"] == 3 + 3 and info["minutes"] == server.runtime.minutes() >= 1

@@ -12,7 +12,7 @@ import httpx
 from _study_server import start_server
 from choiceset.study import load_study
 from choiceset.study._app import StudyServer, create_app
-from choiceset.study._simulate import ParticipantRun, run_participant
+from choiceset.study._simulate import ParticipantRun, act_as_page, run_participant
 
 STUDY = Path(__file__).parent / "study_quick.toml"
 
@@ -107,7 +107,11 @@ def test_restart_mid_session_loses_nothing(tmp_path):
     srv = StudyServer(load_study(STUDY), db, "token")
     try:
         srv.resume_learning()
-        c = TestClient(create_app(srv), cookies=dict(client.cookies))
+        c = act_as_page(
+            TestClient(
+                create_app(srv), base_url="http://127.0.0.1:8000", cookies=dict(client.cookies)
+            )
+        )
         assert c.get("/api/state").json()["state"]["position"] == 1
         run = run_participant(c, 5, run=run)
         assert run.final_phase == "done"

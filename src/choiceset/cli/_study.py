@@ -36,6 +36,10 @@ _STUDY = typer.Argument(
 _DB = typer.Option(None, help="SQLite file (default: ./<STUDY stem>.sqlite).")
 _HOST = typer.Option("127.0.0.1", help="Address to listen on.")
 _PORT = typer.Option(8000, min=1, max=65535, help="Port to listen on.")
+_ENROL = typer.Option(
+    20, min=1, help="New participants one address may enrol per minute (more: 429)."
+)
+_ENROL_ALL = typer.Option(200, min=1, help="New participants per minute in all (more: 429).")
 _FORCE = typer.Option(False, help="Reinstall even if present.")
 _OUT = typer.Option(..., help="Folder to write the exports into.")
 
@@ -46,13 +50,23 @@ def serve(
     host: str = _HOST,
     port: int = _PORT,
     db: Path | None = _DB,
+    enrol_per_minute: int = _ENROL,
+    enrol_total_per_minute: int = _ENROL_ALL,
 ) -> None:
     """Serve a study: prints the participant URL and the experimenter's one-time login URL."""
     _need_extra()
     from ..study import resolve_study
     from ..study._serve import serve as run
 
-    run(resolve_study(study), host=host, port=port, db=db, echo=typer.echo)
+    run(
+        resolve_study(study),
+        host=host,
+        port=port,
+        db=db,
+        echo=typer.echo,
+        enrol_per_client=enrol_per_minute,
+        enrol_global=enrol_total_per_minute,
+    )
 
 
 _PARTICIPANTS = typer.Option(

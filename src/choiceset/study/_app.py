@@ -3,8 +3,12 @@
 Participants are identified by an HttpOnly, SameSite=Strict cookie holding a random session
 token (only its sha256 is stored); participant URLs carry no identifier, and every participant
 endpoint reads and writes the session's own rows only. The experimenter authenticates with a
-token generated at start-up, sent as ``Authorization: Bearer <token>`` or as a cookie set by a
-one-time login link (``/experimenter/login?code=...``; the code works once).
+token generated at start-up, sent as ``Authorization: Bearer <token>``; a one-time login link
+(``/experimenter/login?code=...``; the code works once) or ``POST /api/experimenter/session``
+with the Bearer token opens a browser session: a separate random token in an HttpOnly,
+SameSite=Strict cookie that expires (:data:`SESSION_SECONDS`) and that
+``POST /api/experimenter/logout`` revokes. The Bearer token is never put in a cookie.
+:mod:`._guard` checks every request's host, size, origin, CSRF token and JSON first.
 
 The participant's position in the study is derived from the database alone (demonstrations
 recorded, learned behaviours, questionnaires answered), so a restarted server resumes every
@@ -14,12 +18,14 @@ session where it was. Learning runs in a worker thread; the page polls.
 # No `from __future__ import annotations`: FastAPI reads the endpoints' annotations, which
 # name classes local to create_app.
 
+import collections
 import hashlib
 import io
 import json
 import secrets
 import tempfile
 import threading
+import time
 import uuid
 import zipfile
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -37,12 +43,15 @@ from .._errors import ChoiceSetError
 from ._assign import assigned_order
 from ._config import StudyConfig
 from ._db import StudyDB
+from ._guard import CSRF_HEADER, MAX_BODY_BYTES, Guard, csrf_token, log
 from ._runtime import StudyRuntime
 
-__all__ = ["MAX_BODY_BYTES", "StudyServer", "create_app"]
+__all__ = ["LOOPBACK_HOSTS", "MAX_BODY_BYTES", "SESSION_SECONDS", "StudyServer", "create_app"]
 
-#: Requests with a larger body are refused with 413.
-MAX_BODY_BYTES = 256 * 1024
+#: The hosts a server answers by default (its ``Host`` header must name one).
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+#: An experimenter browser session's lifetime.
+SESSION_SECONDS = 8 * 3600
 WEB = Path(__file__).parent / "web"
 STATIC = WEB / "static"
 PARTICIPANT_COOKIE = "cs_participant"
@@ -64,12 +73,21 @@ class StudyServer:
         experimenter_token: str,
         *,
         learn_workers: int = 1,
+        hosts: tuple[str, ...] = LOOPBACK_HOSTS,
+        enrol_per_client: int = 20,
+        enrol_global: int = 200,
+        enrol_window_s: float = 60.0,
     ) -> None:
         self.config = config
         self.runtime = StudyRuntime(config)
         self.db = StudyDB(db_path, config.fingerprint, config.title)
         self.token = experimenter_token
+        self.hosts = tuple(hosts)
         self.login_codes: set[str] = set()
+        self.sessions: dict[str, float] = {}  # sha256 of an experimenter session -> expiry
+        self.anonymous_csrf = csrf_token("anonymous\0" + secrets.token_urlsafe(32))
+        self.enrol_limits = (enrol_per_client, enrol_global, enrol_window_s)
+        self._enrolled: collections.deque[tuple[float, str]] = collections.deque()
         self._jobs: dict[tuple[str, int], Future[None]] = {}
         self._errors: dict[tuple[str, int], str] = {}
         self._lock = threading.Lock()
@@ -79,6 +97,47 @@ class StudyServer:
         code = secrets.token_urlsafe(24)
         self.login_codes.add(code)
         return code
+
+    # ------------------------------------------------------------------ sessions and limits
+    def new_session(self) -> str:
+        """A new experimenter browser session (its token; only the hash is kept)."""
+        token = secrets.token_urlsafe(32)
+        with self._lock:
+            now = time.time()
+            self.sessions = {h: t for h, t in self.sessions.items() if t > now}
+            self.sessions[_hash(token)] = now + SESSION_SECONDS
+        return token
+
+    def session_valid(self, token: str | None) -> bool:
+        if not token or len(token) > 200:
+            return False
+        expiry = self.sessions.get(_hash(token))
+        return expiry is not None and expiry > time.time()
+
+    def revoke_session(self, token: str | None) -> bool:
+        with self._lock:
+            return bool(token) and self.sessions.pop(_hash(token or ""), None) is not None
+
+    def bearer_ok(self, header: str) -> bool:
+        token = header[7:] if header[:7].lower() == "bearer " else ""
+        return bool(token) and secrets.compare_digest(token.encode(), self.token.encode())
+
+    def enrolment_refused(self, client: str) -> str:
+        """Why a new enrolment from ``client`` is refused now ('' if it is not); counts it."""
+        per_client, overall, window = self.enrol_limits
+        with self._lock:
+            now = time.monotonic()
+            while self._enrolled and self._enrolled[0][0] <= now - window:
+                self._enrolled.popleft()
+            if len(self._enrolled) >= overall:
+                return f"too many enrolments (at most {overall} per {window:g} s); try again soon"
+            if sum(c == client for _, c in self._enrolled) >= per_client:
+                return (
+                    f"too many enrolments from this address (at most {per_client} per "
+                    f"{window:g} s); try again soon"
+                )
+            self._enrolled.append((now, client))
+        return ""
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
@@ -161,26 +220,6 @@ def create_app(server: StudyServer) -> FastAPI:
     async def _bad_input(request: Request, exc: ChoiceSetError) -> JSONResponse:
         return JSONResponse({"detail": str(exc)}, status_code=422)
 
-    @app.middleware("http")
-    async def _headers(request: Request, call_next: Any) -> Any:
-        length = request.headers.get("content-length")
-        if length is not None and (not length.isdigit() or int(length) > MAX_BODY_BYTES):
-            return JSONResponse(
-                {"detail": f"request body larger than {MAX_BODY_BYTES} bytes"}, status_code=413
-            )
-        if request.method in ("POST", "PUT") and length is None:
-            return JSONResponse({"detail": "a Content-Length header is required"}, 411)
-        response = await call_next(request)
-        response.headers["X-Content-Type-Options"] = "nosniff"
-        response.headers["X-Frame-Options"] = "DENY"
-        response.headers["Referrer-Policy"] = "no-referrer"
-        response.headers["Cache-Control"] = "no-store"
-        response.headers["Content-Security-Policy"] = (
-            "default-src 'self'; img-src 'self' data:; font-src 'self' data:; "
-            "style-src 'self' 'unsafe-inline'; frame-ancestors 'none'"
-        )
-        return response
-
     # ------------------------------------------------------------------ auth
     def participant(request: Request) -> dict[str, Any]:
         token = request.cookies.get(PARTICIPANT_COOKIE) or request.headers.get(
@@ -192,11 +231,48 @@ def create_app(server: StudyServer) -> FastAPI:
         return p
 
     def experimenter(request: Request) -> None:
-        auth = request.headers.get("authorization", "")
-        token = auth[7:] if auth.lower().startswith("bearer ") else ""
-        token = token or request.cookies.get(EXPERIMENTER_COOKIE, "")
-        if not token or not secrets.compare_digest(token.encode(), server.token.encode()):
-            raise HTTPException(401, "experimenter token missing or wrong")
+        if server.bearer_ok(request.headers.get("authorization", "")):
+            return
+        if not server.session_valid(request.cookies.get(EXPERIMENTER_COOKIE)):
+            raise HTTPException(
+                401, "experimenter token missing or wrong (or the session expired: log in again)"
+            )
+
+    def _expected_csrf(path: str, cookies: dict[str, str]) -> set[str]:
+        if path.startswith(("/api/experimenter", "/experimenter")):
+            session = cookies.get(EXPERIMENTER_COOKIE)
+            return {csrf_token(session)} if session and server.session_valid(session) else set()
+        mine = cookies.get(PARTICIPANT_COOKIE)
+        tokens = {csrf_token(mine)} if mine and len(mine) < 200 else set()
+        if path == "/api/consent":
+            tokens.add(server.anonymous_csrf)
+        return tokens
+
+    def _issued_csrf(path: str, cookies: dict[str, str]) -> str:
+        if path.startswith(("/api/experimenter", "/experimenter")):
+            session = cookies.get(EXPERIMENTER_COOKIE)
+            return csrf_token(session) if session and server.session_valid(session) else ""
+        mine = cookies.get(PARTICIPANT_COOKIE)
+        return csrf_token(mine) if mine and len(mine) < 200 else server.anonymous_csrf
+
+    app.add_middleware(
+        Guard,
+        hosts=server.hosts,
+        expected_csrf=_expected_csrf,
+        issued_csrf=_issued_csrf,
+        bearer_ok=server.bearer_ok,
+    )
+
+    def _session_cookie(resp: Response, session: str) -> None:
+        resp.set_cookie(
+            EXPERIMENTER_COOKIE,
+            session,
+            httponly=True,
+            samesite="strict",
+            max_age=SESSION_SECONDS,
+            path="/",
+        )
+        resp.headers[CSRF_HEADER] = csrf_token(session)
 
     Participant = Annotated[dict[str, Any], Depends(participant)]
 
@@ -233,9 +309,25 @@ def create_app(server: StudyServer) -> FastAPI:
             )
         server.login_codes.discard(code)
         resp = RedirectResponse("/experimenter", status_code=303)
-        resp.set_cookie(
-            EXPERIMENTER_COOKIE, server.token, httponly=True, samesite="strict", path="/"
-        )
+        _session_cookie(resp, server.new_session())
+        return resp
+
+    @app.post("/api/experimenter/session")
+    def open_session(request: Request) -> JSONResponse:
+        """Log in with ``Authorization: Bearer <token>``: a browser session cookie."""
+        if not server.bearer_ok(request.headers.get("authorization", "")):
+            raise HTTPException(401, "log in with Authorization: Bearer <experimenter token>")
+        session = server.new_session()
+        resp = JSONResponse({"expires_in": SESSION_SECONDS, "csrf": csrf_token(session)})
+        _session_cookie(resp, session)
+        return resp
+
+    @app.post("/api/experimenter/logout")
+    def logout(request: Request) -> JSONResponse:
+        """End the browser session (revoked on the server, the cookie cleared)."""
+        revoked = server.revoke_session(request.cookies.get(EXPERIMENTER_COOKIE))
+        resp = JSONResponse({"logged_out": revoked})
+        resp.delete_cookie(EXPERIMENTER_COOKIE, path="/", httponly=True, samesite="strict")
         return resp
 
     @app.get("/api/health")
@@ -332,6 +424,11 @@ def create_app(server: StudyServer) -> FastAPI:
         token = request.cookies.get(PARTICIPANT_COOKIE)
         p = db.participant_by_token(_hash(token)) if token and len(token) < 200 else None
         if p is None:
+            client = request.client.host if request.client else ""
+            why = server.enrolment_refused(client)
+            if why:
+                log.warning("refused 429 POST /api/consent: %s", why)
+                raise HTTPException(429, why)
             token = secrets.token_urlsafe(32)
             pid = "P" + uuid.uuid4().hex[:10]
             n = len(cfg.learners)
@@ -343,8 +440,11 @@ def create_app(server: StudyServer) -> FastAPI:
             )
             p = db.participant(pid)
             assert p is not None
-        resp = JSONResponse({"participant": p["id"], "state": server.state(p)})
         assert token is not None
+        resp = JSONResponse(
+            {"participant": p["id"], "state": server.state(p), "csrf": csrf_token(token)},
+            headers={CSRF_HEADER: csrf_token(token)},
+        )
         resp.set_cookie(
             PARTICIPANT_COOKIE,
             token,
@@ -636,7 +736,7 @@ def create_app(server: StudyServer) -> FastAPI:
 
     @app.get("/api/experimenter/export/{name}", dependencies=[Exp])
     def export(name: str) -> Response:
-        from ._export import export_study, tables
+        from ._export import csv_text, export_study, tables
 
         if name == "study.zip":
             with tempfile.TemporaryDirectory() as tmp:
@@ -657,7 +757,7 @@ def create_app(server: StudyServer) -> FastAPI:
                 404, f"no export {name!r}: study.zip or {{{', '.join(frames)}}}.{{csv,parquet}}"
             )
         if ext == "csv":
-            data = frames[stem].to_csv(index=False).encode()
+            data = csv_text(frames[stem]).encode()
             media = "text/csv"
         else:
             buf = io.BytesIO()

@@ -13,6 +13,7 @@ Arrays are stored as JSON lists (Python's float repr round-trips float64 exactly
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import threading
 import time
@@ -121,6 +122,12 @@ class StudyDB:
         if self.path.is_dir():
             raise ConfigError(f"database {str(self.path)!r}: is a folder, not a file")
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:  # a new file is private (0600): participants' data; SQLite's -wal/-shm follow it
+            os.close(os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+        except FileExistsError:
+            pass
+        except OSError as exc:
+            raise ConfigError(f"database {str(self.path)!r}: cannot create it ({exc})") from None
         try:
             conn = sqlite3.connect(
                 self.path, check_same_thread=False, isolation_level=None, timeout=30.0

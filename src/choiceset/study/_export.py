@@ -19,6 +19,9 @@ Files (``export_study``):
 * ``learned.csv|.parquet``: participant, task, learner, position, weights and probs (JSON
   lists), plan_source (``mean`` or ``draw``), plan_draw, plan_weights (the weights the replay
   was planned for), seconds (learning and planning time).
+* CSV files are spreadsheet-safe: a text cell starting with ``= + - @``, a tab or a carriage
+  return (a formula to a spreadsheet program) is written with a single quote in front; the
+  Parquet files keep the text exactly as it was given.
 * ``demonstrations/<participant>_task<i>.npz``: ``load_demonstrations`` reads them back.
 * ``statistics.json`` and ``ratings.png``/``.svg``: :func:`choiceset.study.analyse` and the
   Fig.-5-like plot.
@@ -36,7 +39,7 @@ import pandas as pd
 from ._config import StudyConfig
 from ._db import StudyDB
 
-__all__ = ["answers_frame", "export_study", "statistics"]
+__all__ = ["answers_frame", "csv_text", "export_study", "spreadsheet_safe", "statistics"]
 
 
 def _labels(cfg: StudyConfig) -> dict[str, str]:
@@ -243,6 +246,28 @@ def export_demonstrations(db: StudyDB, cfg: StudyConfig, folder: Path) -> list[P
     return paths
 
 
+#: A text cell starting with one of these is a formula to a spreadsheet program.
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def spreadsheet_safe(value: Any) -> Any:
+    """A text cell a spreadsheet program shows as text: one starting with ``= + - @``, a tab or
+    a carriage return gets a single quote in front (CSV formula injection); others unchanged."""
+    if isinstance(value, str) and value.startswith(FORMULA_START):
+        return "'" + value
+    return value
+
+
+def csv_text(df: pd.DataFrame) -> str:
+    """``df`` as CSV with every text cell :func:`spreadsheet_safe` (numbers stay numbers)."""
+    safe = df.copy()
+    for col in safe.columns:
+        kind = safe[col]
+        if pd.api.types.is_object_dtype(kind) or pd.api.types.is_string_dtype(kind):
+            safe[col] = kind.astype(object).map(spreadsheet_safe)
+    return str(safe.to_csv(index=False))
+
+
 def export_study(db: StudyDB, cfg: StudyConfig, out: str | Path) -> list[Path]:
     """Write every export (see the module doc) into folder ``out``; returns the files."""
     folder = Path(out)
@@ -250,7 +275,7 @@ def export_study(db: StudyDB, cfg: StudyConfig, out: str | Path) -> list[Path]:
     written = []
     for name, df in tables(db, cfg).items():
         p = folder / f"{name}.csv"
-        df.to_csv(p, index=False)
+        p.write_text(csv_text(df), encoding="utf-8")
         written.append(p)
         if name != "comments":
             q = folder / f"{name}.parquet"

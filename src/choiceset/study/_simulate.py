@@ -24,6 +24,7 @@ import numpy as np
 __all__ = [
     "LiveServer",
     "ParticipantRun",
+    "act_as_page",
     "expected_inputs",
     "free_port",
     "run_participant",
@@ -51,6 +52,41 @@ def expected_inputs(number: int, task: int, demo: int, scene: dict[str, Any]) ->
     return [[float(v) for v in row] for row in u]
 
 
+def act_as_page(client: Any) -> Any:
+    """Make an httpx client (or a TestClient) send what the study's pages send: its own origin
+    and the CSRF token of the last answer with every state-changing request. Idempotent."""
+    if getattr(client, "_choiceset_page", False):
+        return client
+    origin = str(client.base_url).rstrip("/")
+    csrf = {"participant": "", "experimenter": ""}  # the two pages' sessions
+
+    def page_of(url: Any) -> str:
+        path = url.path
+        return (
+            "experimenter"
+            if path.startswith(("/api/experimenter", "/experimenter"))
+            else ("participant")
+        )
+
+    def on_request(request: Any) -> None:
+        if request.method not in ("GET", "HEAD", "OPTIONS"):
+            request.headers.setdefault("Origin", origin)
+            token = csrf[page_of(request.url)]
+            if token:
+                request.headers.setdefault("X-CSRF-Token", token)
+
+    def on_response(response: Any) -> None:
+        token = response.headers.get("x-csrf-token")
+        if token:
+            csrf[page_of(response.request.url)] = token
+
+    client.event_hooks["request"].append(on_request)
+    client.event_hooks["response"].append(on_response)
+    client._choiceset_page = True
+    client.get("/api/state")  # the page's first request: the token before consent
+    return client
+
+
 def run_participant(
     client: Any,
     number: int,
@@ -63,6 +99,7 @@ def run_participant(
     """Drive one participant through the study (or resume one: pass its ``run`` and a client
     holding its cookie); ``stop_after(state)`` returning true stops early (e.g. mid-session)."""
     run = run or ParticipantRun(number)
+    act_as_page(client)
 
     def call(method: str, url: str, **kw: Any) -> dict[str, Any]:
         t0 = time.perf_counter()

@@ -2,8 +2,11 @@
 "use strict";
 (function () {
   const $ = (id) => document.getElementById(id);
+  // The session's CSRF token, from any answer; sent back with every POST.
+  let csrf = "";
   async function get(path) {
     const r = await fetch(path, { credentials: "same-origin" });
+    csrf = r.headers.get("X-CSRF-Token") || csrf;
     const j = await r.json().catch(() => ({}));
     if (!r.ok) throw new Error(typeof j.detail === "string" ? j.detail : `HTTP ${r.status}`);
     return j;
@@ -50,7 +53,7 @@
     $("withdraw").addEventListener("click", async () => {
       if (!window.confirm(`Delete every record of ${pid}? This cannot be undone.`)) return;
       const r = await fetch(`/api/experimenter/participants/${encodeURIComponent(pid)}/withdraw`,
-        { method: "POST", credentials: "same-origin", headers: { "Content-Type": "application/json" }, body: "{}" });
+        { method: "POST", credentials: "same-origin", headers: { "Content-Type": "application/json", "X-CSRF-Token": csrf }, body: "{}" });
       if (!r.ok) { fail(new Error(`withdraw failed: HTTP ${r.status}`)); return; }
       $("participant").innerHTML = `<p class="muted">${esc(pid)} withdrawn: their data is deleted.</p>`;
       progress().then(stats).catch(fail);
@@ -80,6 +83,12 @@
   }
   function fail(e) { $("error").hidden = false; $("error").textContent = String(e.message || e); }
   $("refresh").addEventListener("click", () => { progress().catch(fail); stats().catch(fail); });
+  $("logout").addEventListener("click", async () => {
+    const r = await fetch("/api/experimenter/logout",
+      { method: "POST", credentials: "same-origin", headers: { "Content-Type": "application/json", "X-CSRF-Token": csrf }, body: "{}" });
+    if (!r.ok) { fail(new Error(`logout failed: HTTP ${r.status}`)); return; }
+    window.location.assign("/experimenter");
+  });
   exports();
   progress().then(stats).catch(fail);
   setInterval(() => { progress().catch(fail); }, 5000);  // live: flags appear as learning ends

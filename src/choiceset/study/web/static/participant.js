@@ -6,13 +6,19 @@
   let study = null;
   const learnedCache = {};
 
+  // The session's CSRF token: every same-origin answer carries it; state-changing requests
+  // send it back (the server refuses them without it).
+  let csrf = "";
   async function api(method, path, body) {
+    if (method !== "GET" && !csrf) await api("GET", "/api/state");
     const opts = { method, credentials: "same-origin", headers: {} };
+    if (method !== "GET") opts.headers["X-CSRF-Token"] = csrf;
     if (body !== undefined) {
       opts.headers["Content-Type"] = "application/json";
       opts.body = JSON.stringify(body);
     }
     const r = await fetch(path, opts);
+    csrf = r.headers.get("X-CSRF-Token") || csrf;
     const j = await r.json().catch(() => ({}));
     if (!r.ok) {
       const d = j.detail;
