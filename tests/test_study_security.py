@@ -99,11 +99,12 @@ def test_state_changes_need_the_own_origin_and_the_session_token(server, caplog)
         b'{"agree": Infinity}',
         b'{"agree": -Infinity}',
         b'{"agree": 1e400}',
+        b'{"agree": 1' + b"0" * 400 + b"}",
         b'{"agree": ' + b"[" * 50_000 + b"]" * 50_000 + b"}",
         b'{"agree": tru',
         b'{"agree": "\xff"}',
     ],
-    ids=["nan", "inf", "-inf", "1e400", "deep", "truncated", "not-utf8"],
+    ids=["nan", "inf", "-inf", "1e400", "10**400", "deep", "truncated", "not-utf8"],
 )
 def test_non_finite_or_invalid_json_is_a_422_with_one_log_line(server, caplog, body):
     app = create_app(server)

@@ -25,6 +25,7 @@ import hashlib
 import json
 import logging
 import math
+import sys
 from collections.abc import Awaitable, Callable, Iterable, MutableMapping
 from typing import Any
 from urllib.parse import urlsplit
@@ -78,10 +79,22 @@ def _finite_float(text: str) -> float:
     return v
 
 
+def _bounded_int(text: str) -> int:
+    v = int(text)
+    if len(text) > 300 and abs(v) > sys.float_info.max:
+        raise ValueError(f"number {text[:40]}... is out of the float64 range")
+    return v
+
+
 def strict_json(body: bytes) -> Any:
     """``body`` parsed as strict JSON (ValueError naming the problem otherwise)."""
     try:
-        return json.loads(body, parse_constant=_reject_constant, parse_float=_finite_float)
+        return json.loads(
+            body,
+            parse_constant=_reject_constant,
+            parse_float=_finite_float,
+            parse_int=_bounded_int,
+        )
     except RecursionError:
         raise ValueError("JSON nested too deeply") from None
     except UnicodeDecodeError:
