@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import warnings
 from pathlib import Path
@@ -423,3 +424,36 @@ def test_minutes_estimate_and_override():
     assert 3 <= est <= 30 and est == int(est)
     fixed = loads_study(STUDY.read_text().replace("seed = 3", "seed = 3\nminutes = 12"))
     assert StudyRuntime(fixed).minutes() == 12.0
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (("seed = 3", "seed = 3\nrationality = 1e13"), "study.rationality"),
+        (
+            ("step_ms = 10", "step_ms = 10\ncontexts = [[1e308, 0.5], [0.5, 0.5], [0.4, 0.6]]"),
+            "a simulated participant fails in task 0 (lavaworld-v0)",
+        ),
+        (("step_ms = 10", "step_ms = 10\nparams = { horizon = 100000000 }"), "params.horizon"),
+    ],
+    ids=["rationality", "contexts", "horizon"],
+)
+def test_check_fails_a_study_that_fails_its_participants(tmp_path, edit, message):
+    """Out of process: one line and exit 2, before any simulated batch (and before allocating
+    a 1e8-step horizon)."""
+    import subprocess
+    import sys
+
+    study = tmp_path / "bad.toml"
+    study.write_text(STUDY.read_text().replace(*edit, 1))
+    src = str(Path(__file__).parents[1] / "src")
+    r = subprocess.run(
+        [sys.executable, "-m", "choiceset", "study", "check", str(study), "--participants", "0"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "PYTHONPATH": src},
+    )
+    out = (r.stdout + r.stderr).strip()
+    assert r.returncode == 2, out
+    assert len(out.splitlines()) == 1 and message in out, out

@@ -83,19 +83,22 @@ def check(
     seed: int = _SEED,
     json_out: Path | None = _JSON,
 ) -> None:
-    """Validate a study file, then run simulated participants through its learning and report
-    how often two robots' replays are indistinguishable."""
+    """Validate a study file and run one simulated participant end to end (exit 2 if it fails),
+    then run simulated participants through its learning and report how often two robots'
+    replays are indistinguishable."""
     import json
 
     from ..study import resolve_study
-    from ..study._check import check_study, format_check
+    from ..study._check import check_study, format_check, smoke_participant
     from ..study._config import load_study
 
     cfg = load_study(resolve_study(study))
+    seconds = smoke_participant(cfg, seed=seed)  # a study that fails a participant stops here
     typer.echo(
         f"{cfg.source}: ok: {len(cfg.tasks)} task(s) "
         f"({', '.join(f'{t.id} x{t.demonstrations}' for t in cfg.tasks)}), learners "
         f"{', '.join(e.name for e in cfg.learners)}, scales {', '.join(s.name for s in cfg.scales)}"
+        f"; one simulated participant ran end to end in {seconds:.1f} s"
     )
     from ..study._check import hypothesis_line
     from ..study._runtime import StudyRuntime

@@ -41,7 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .._errors import ChoiceSetError
 from ._assign import assigned_order
-from ._config import StudyConfig
+from ._config import MAX_HORIZON, StudyConfig
 from ._db import StudyDB
 from ._guard import CSRF_HEADER, MAX_BODY_BYTES, Guard, csrf_token, log
 from ._runtime import StudyRuntime
@@ -345,17 +345,17 @@ def create_app(server: StudyServer) -> FastAPI:
 
     class DemoIn(Strict):
         index: int = Field(ge=0, le=100)
-        inputs: list[Row] | None = Field(None, max_length=5000)
+        inputs: list[Row] | None = Field(None, max_length=MAX_HORIZON)
         attempt: int | None = Field(None, ge=0, le=100)
         device: Literal["gamepad", "keyboard", "script"] = "keyboard"
 
     class AttemptIn(Strict):
         index: int = Field(ge=0, le=100)
-        inputs: list[Row] = Field(max_length=5000)
+        inputs: list[Row] = Field(max_length=MAX_HORIZON)
         device: Literal["gamepad", "keyboard", "script"] = "keyboard"
 
     class PreviewIn(Strict):
-        inputs: list[Row] = Field(max_length=5000)
+        inputs: list[Row] = Field(max_length=MAX_HORIZON)
 
     class AnswersIn(Strict):
         position: int = Field(ge=0, le=10)

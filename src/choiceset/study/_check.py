@@ -12,18 +12,19 @@ same. Seeds: demonstrations ``SeedSequence(seed, spawn_key=(participant, task))`
 from __future__ import annotations
 
 import itertools
+import json
 import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from .._errors import ConfigError
+from .._errors import ChoiceSetError, ConfigError
 from ._assign import assigned_order
 from ._config import StudyConfig
 from ._runtime import StudyRuntime
 
-__all__ = ["check_study", "format_check", "hypothesis_separations"]
+__all__ = ["check_study", "format_check", "hypothesis_separations", "smoke_participant"]
 
 
 def simulated_demonstrations(
@@ -38,6 +39,44 @@ def simulated_demonstrations(
         u = rt.check_inputs(task, u)
         out.append({"context": ctx, "inputs": u, "states": rt.rollout(task, u, ctx)})
     return out
+
+
+def _json(value: Any) -> None:
+    json.dumps(value, allow_nan=False)  # what the server would answer (ValueError if not JSON)
+
+
+def smoke_participant(cfg: StudyConfig, *, seed: int = 0) -> float:
+    """One simulated participant end to end, as the server runs it: every demonstration's
+    scene and recording, every task's learning, replays, their scenes and traces, each as the
+    JSON the server sends. A study that would fail for a participant raises ConfigError (one
+    line naming the task); returns the seconds it took."""
+    t0 = time.perf_counter()
+    rt = StudyRuntime(cfg)
+    n = len(cfg.learners)
+    i = 0
+    try:
+        for i in range(len(cfg.tasks)):
+            _json(rt.scene(i, rt.tasks[i].practice_context))
+            demos = simulated_demonstrations(rt, i, 0, seed)
+            for d in demos:
+                _json(rt.scene(i, d["context"]))
+                _json({"states": d["states"].tolist(), **rt.trace(i, d["states"])})
+            rows, check = rt.learn(i, 0, list(assigned_order(0, n)), demos)
+            _json(check)
+            for r in rows:
+                for rp in r["replays"]:
+                    _json(rt.scene(i, np.asarray(rp["context"])))
+                    _json({"states": rp["states"], **rt.trace(i, rp["states"])})
+    except ChoiceSetError as exc:
+        raise ConfigError(
+            f"{cfg.source}: a simulated participant fails in task {i} ({cfg.tasks[i].id}): {exc}"
+        ) from None
+    except (ValueError, ArithmeticError, MemoryError, OverflowError) as exc:
+        raise ConfigError(
+            f"{cfg.source}: a simulated participant fails in task {i} ({cfg.tasks[i].id}): "
+            f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+        ) from None
+    return time.perf_counter() - t0
 
 
 def hypothesis_separations(rt: StudyRuntime, task: int) -> dict[str, Any]:

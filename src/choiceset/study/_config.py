@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import ChoiceSetError, ConfigError
+from .._validation import MAX_RATIONALITY
 
 __all__ = [
     "DEFAULT_LABELS",
@@ -33,6 +34,8 @@ __all__ = [
 ]
 
 MAX_STUDY_BYTES = 1 << 20
+#: The longest run a participant can record (the server takes at most this many input rows).
+MAX_HORIZON = 5000
 
 #: The paper's five scales (Sec. V-B); the item wording is ours (the paper gives only the names).
 DEFAULT_SCALES: tuple[tuple[str, str], ...] = (
@@ -337,7 +340,7 @@ def _validate(data: dict[str, Any], src: str, base: Path) -> StudyConfig:
     title = _str(src, "study.title", st.get("title", "A robot-learning study"), max_len=200)
     consent = _str(src, "study.consent", st.get("consent", DEFAULT_CONSENT))
     seed = _int(src, "study.seed", st.get("seed", 0), 0, 2**63 - 1)
-    rationality = _real(src, "study.rationality", st.get("rationality", 1.0), 0.0)
+    rationality = _real(src, "study.rationality", st.get("rationality", 1.0), 0.0, MAX_RATIONALITY)
 
     tasks_raw = data.get("tasks")
     if not isinstance(tasks_raw, list) or not tasks_raw:
@@ -358,6 +361,8 @@ def _validate(data: dict[str, Any], src: str, base: Path) -> StudyConfig:
         params = t.get("params", {})
         if not isinstance(params, dict):
             raise _err(src, f"{where}.params", f"must be a table, got {params!r}")
+        if "horizon" in params:  # bounded before the task allocates anything
+            _int(src, f"{where}.params.horizon", params["horizon"], 1, MAX_HORIZON)
         try:
             task = make(tid, **params)
         except ChoiceSetError as exc:
@@ -365,6 +370,12 @@ def _validate(data: dict[str, Any], src: str, base: Path) -> StudyConfig:
         except TypeError as exc:
             raise _err(src, f"{where}.params", f"invalid task parameter ({exc})") from None
         model = task.model
+        if not 1 <= int(model.horizon) <= MAX_HORIZON:
+            raise _err(
+                src,
+                f"{where}.params.horizon",
+                f"must be in [1, {MAX_HORIZON}], got {model.horizon}",
+            )
         if int(model.input_dim) != 2 or model.discrete_inputs is not None:
             raise _err(
                 src,
