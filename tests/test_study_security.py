@@ -234,7 +234,7 @@ def test_csv_exports_are_spreadsheet_safe(server, tmp_path):
 def test_binding_beyond_loopback_warns_and_prints_the_real_urls(tmp_path, monkeypatch):
     import uvicorn
 
-    from choiceset.study import _assets
+    from choiceset.study import _app, _assets
     from choiceset.study._serve import serve, served_hosts
 
     ran: dict[str, object] = {}
@@ -250,8 +250,19 @@ def test_binding_beyond_loopback_warns_and_prints_the_real_urls(tmp_path, monkey
     for h in shown:
         assert ":8123/" in text and (h in text)
     lines.clear()
-    serve(STUDY, host="127.0.0.1", port=8124, db=tmp_path / "b.sqlite", echo=lines.append)
+    made = []
+    real_create = _app.create_app
+    monkeypatch.setattr(_app, "create_app", lambda s: made.append(s) or real_create(s))
+    serve(
+        STUDY,
+        host="127.0.0.1",
+        port=8124,
+        db=tmp_path / "b.sqlite",
+        echo=lines.append,
+        allow_hosts=("Study.Example.org",),
+    )
     assert not any(line.startswith("warning") for line in lines)
+    assert made[0].hosts == ("127.0.0.1", "localhost", "::1", "127.0.0.1", "study.example.org")
     assert served_hosts("study.lab") == (
         ["127.0.0.1", "localhost", "::1", "study.lab"],
         ["study.lab"],

@@ -40,6 +40,11 @@ _ENROL = typer.Option(
     20, min=1, help="New participants one address may enrol per minute (more: 429)."
 )
 _ENROL_ALL = typer.Option(200, min=1, help="New participants per minute in all (more: 429).")
+_ALLOW = typer.Option(
+    None,
+    "--allow-host",
+    help="Another Host name to answer (repeatable), e.g. the public name behind an HTTPS proxy.",
+)
 _FORCE = typer.Option(False, help="Reinstall even if present.")
 _OUT = typer.Option(..., help="Folder to write the exports into.")
 
@@ -52,6 +57,7 @@ def serve(
     db: Path | None = _DB,
     enrol_per_minute: int = _ENROL,
     enrol_total_per_minute: int = _ENROL_ALL,
+    allow_host: list[str] | None = _ALLOW,
 ) -> None:
     """Serve a study: prints the participant URL and the experimenter's one-time login URL."""
     _need_extra()
@@ -66,6 +72,7 @@ def serve(
         echo=typer.echo,
         enrol_per_client=enrol_per_minute,
         enrol_global=enrol_total_per_minute,
+        allow_hosts=tuple(allow_host or ()),
     )
 
 

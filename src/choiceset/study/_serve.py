@@ -86,6 +86,7 @@ def serve(
     echo: Any = print,
     enrol_per_client: int = 20,
     enrol_global: int = 200,
+    allow_hosts: tuple[str, ...] = (),
 ) -> None:
     """Validate the study, build the browser files if missing, print the URLs and serve."""
     import uvicorn
@@ -95,6 +96,7 @@ def serve(
 
     build_web()
     hosts, shown = served_hosts(host)
+    hosts += [h.strip().lower() for h in allow_hosts if h.strip()]  # e.g. behind a proxy
     server = make_server(
         study_path,
         db,
