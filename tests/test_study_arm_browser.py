@@ -73,10 +73,12 @@ def test_arm_demonstration_in_chromium(tmp_path, task_id, replay):
             w = page.evaluate("document.getElementById('scene').width")
             s = min(w / (x1 - x0), w / (y1 - y0))
             pid = page.evaluate("fetch('/api/state').then((r) => r.json())")["participant"]
+            # a same-origin POST, as the page sends it: with the CSRF token of an answer
             last = page.evaluate(
-                "fetch('/api/tasks/0/preview?demo=0', { method: 'POST', headers: "
-                "{ 'Content-Type': 'application/json' }, body: JSON.stringify({ inputs: "
-                f"Array(20).fill({_mapped().tolist()}) }}) }}).then((r) => r.json())"
+                "fetch('/api/state').then((a) => fetch('/api/tasks/0/preview?demo=0', "
+                "{ method: 'POST', headers: { 'Content-Type': 'application/json', "
+                "'X-CSRF-Token': a.headers.get('X-CSRF-Token') }, body: JSON.stringify({ inputs: "
+                f"Array(20).fill({_mapped().tolist()}) }}) }})).then((r) => r.json())"
             )["path"][-1]
             p = [last[k] for k in scene["plane"]]
             # 5 px right of the centre: on the hand's disc (7 px), beside the trash (4 px)
