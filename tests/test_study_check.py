@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import warnings
 from pathlib import Path
@@ -19,12 +20,18 @@ from choiceset.study._check import check_study, simulated_demonstrations
 from choiceset.study._db import MIGRATIONS, SCHEMA_VERSION, StudyDB
 from choiceset.study._export import export_study
 from choiceset.study._runtime import StudyRuntime
-from choiceset.study._simulate import run_participant
+from choiceset.study._simulate import act_as_page, run_participant
 from choiceset.study._stats import analyse, analyse_file, format_statistics
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
+
+
+def page(app, **kw):
+    """A client as the study's pages are: same origin (a served host), the CSRF token sent."""
+    return act_as_page(TestClient(app, base_url="http://127.0.0.1:8000", **kw))
+
 
 STUDY = Path(__file__).parent / "study_quick.toml"
 TOKEN = "t"
@@ -144,7 +151,7 @@ def test_exclude_flags_live_leaves_the_participant_out_and_exports_it(tmp_path):
     server = StudyServer(cfg, tmp_path / "s.sqlite", TOKEN)
     try:
         app = create_app(server)
-        clients = [TestClient(app) for _ in range(3)]
+        clients = [page(app) for _ in range(3)]
         for n, c in enumerate(clients):
             run_participant(c, n)
         prog = clients[0].get("/api/experimenter/progress", headers=AUTH).json()
@@ -177,8 +184,8 @@ def test_show_keeps_everyone_in_the_statistics(tmp_path):
     try:
         app = create_app(server)
         for n in range(3):
-            run_participant(TestClient(app), n)
-        c = TestClient(app)
+            run_participant(page(app), n)
+        c = page(app)
         rows = c.get("/api/experimenter/progress", headers=AUTH).json()["participants"]
         assert all(r["indistinguishable"] and not r["excluded"] for r in rows)
         st = c.get("/api/experimenter/stats", headers=AUTH).json()
@@ -357,7 +364,7 @@ def _u(v: float) -> list[list[float]]:
 def test_redo_stores_every_attempt_and_marks_the_kept_one(tmp_path):
     server = _redo_server(tmp_path)
     try:
-        c = TestClient(create_app(server))
+        c = page(create_app(server))
         st = c.post("/api/consent", json={"agree": True}).json()["state"]
         assert (st["attempts"], st["redos"], st["redos_left"]) == (0, 2, 2)
         r0 = c.post("/api/tasks/0/attempts", json={"index": 0, "inputs": _u(0.1)}).json()
@@ -392,7 +399,7 @@ def test_redo_stores_every_attempt_and_marks_the_kept_one(tmp_path):
 def test_practice_is_never_recorded_and_the_study_says_its_length(tmp_path):
     server = _redo_server(tmp_path)
     try:
-        c = TestClient(create_app(server))
+        c = page(create_app(server))
         info = c.get("/api/study").json()
         assert info["tasks"][0]["practice"] and info["tasks"][0]["redos"] == 2
         assert info["steps"] == 3 + 3 and info["minutes"] == server.runtime.minutes() >= 1
@@ -417,3 +424,36 @@ def test_minutes_estimate_and_override():
     assert 3 <= est <= 30 and est == int(est)
     fixed = loads_study(STUDY.read_text().replace("seed = 3", "seed = 3\nminutes = 12"))
     assert StudyRuntime(fixed).minutes() == 12.0
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (("seed = 3", "seed = 3\nrationality = 1e13"), "study.rationality"),
+        (
+            ("step_ms = 10", "step_ms = 10\ncontexts = [[1e308, 0.5], [0.5, 0.5], [0.4, 0.6]]"),
+            "a simulated participant fails in task 0 (lavaworld-v0)",
+        ),
+        (("step_ms = 10", "step_ms = 10\nparams = { horizon = 100000000 }"), "params.horizon"),
+    ],
+    ids=["rationality", "contexts", "horizon"],
+)
+def test_check_fails_a_study_that_fails_its_participants(tmp_path, edit, message):
+    """Out of process: one line and exit 2, before any simulated batch (and before allocating
+    a 1e8-step horizon)."""
+    import subprocess
+    import sys
+
+    study = tmp_path / "bad.toml"
+    study.write_text(STUDY.read_text().replace(*edit, 1))
+    src = str(Path(__file__).parents[1] / "src")
+    r = subprocess.run(
+        [sys.executable, "-m", "choiceset", "study", "check", str(study), "--participants", "0"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "PYTHONPATH": src},
+    )
+    out = (r.stdout + r.stderr).strip()
+    assert r.returncode == 2, out
+    assert len(out.splitlines()) == 1 and message in out, out

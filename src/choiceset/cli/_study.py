@@ -36,6 +36,15 @@ _STUDY = typer.Argument(
 _DB = typer.Option(None, help="SQLite file (default: ./<STUDY stem>.sqlite).")
 _HOST = typer.Option("127.0.0.1", help="Address to listen on.")
 _PORT = typer.Option(8000, min=1, max=65535, help="Port to listen on.")
+_ENROL = typer.Option(
+    20, min=1, help="New participants one address may enrol per minute (more: 429)."
+)
+_ENROL_ALL = typer.Option(200, min=1, help="New participants per minute in all (more: 429).")
+_ALLOW = typer.Option(
+    None,
+    "--allow-host",
+    help="Another Host name to answer (repeatable), e.g. the public name behind an HTTPS proxy.",
+)
 _FORCE = typer.Option(False, help="Reinstall even if present.")
 _OUT = typer.Option(..., help="Folder to write the exports into.")
 
@@ -46,13 +55,25 @@ def serve(
     host: str = _HOST,
     port: int = _PORT,
     db: Path | None = _DB,
+    enrol_per_minute: int = _ENROL,
+    enrol_total_per_minute: int = _ENROL_ALL,
+    allow_host: list[str] | None = _ALLOW,
 ) -> None:
     """Serve a study: prints the participant URL and the experimenter's one-time login URL."""
     _need_extra()
     from ..study import resolve_study
     from ..study._serve import serve as run
 
-    run(resolve_study(study), host=host, port=port, db=db, echo=typer.echo)
+    run(
+        resolve_study(study),
+        host=host,
+        port=port,
+        db=db,
+        echo=typer.echo,
+        enrol_per_client=enrol_per_minute,
+        enrol_global=enrol_total_per_minute,
+        allow_hosts=tuple(allow_host or ()),
+    )
 
 
 _PARTICIPANTS = typer.Option(
@@ -69,19 +90,22 @@ def check(
     seed: int = _SEED,
     json_out: Path | None = _JSON,
 ) -> None:
-    """Validate a study file, then run simulated participants through its learning and report
-    how often two robots' replays are indistinguishable."""
+    """Validate a study file and run one simulated participant end to end (exit 2 if it fails),
+    then run simulated participants through its learning and report how often two robots'
+    replays are indistinguishable."""
     import json
 
     from ..study import resolve_study
-    from ..study._check import check_study, format_check
+    from ..study._check import check_study, format_check, smoke_participant
     from ..study._config import load_study
 
     cfg = load_study(resolve_study(study))
+    seconds = smoke_participant(cfg, seed=seed)  # a study that fails a participant stops here
     typer.echo(
         f"{cfg.source}: ok: {len(cfg.tasks)} task(s) "
         f"({', '.join(f'{t.id} x{t.demonstrations}' for t in cfg.tasks)}), learners "
         f"{', '.join(e.name for e in cfg.learners)}, scales {', '.join(s.name for s in cfg.scales)}"
+        f"; one simulated participant ran end to end in {seconds:.1f} s"
     )
     from ..study._check import hypothesis_line
     from ..study._runtime import StudyRuntime
