@@ -47,9 +47,9 @@ td.detail{font-size:.85em;color:#444;max-width:34em}
 .not-tested,.skipped,.counterexamples-found{background:#f5f0dc}
 img{max-width:100%;border:1px solid #eee}
 code{background:#f4f4f4;padding:0 .2em}small{color:#666}
-table.matrix{font-size:.8em;margin-bottom:1em}caption{text-align:left;padding:.2em 0}
-table.matrix td{min-width:6.5em;line-height:1.25}
-table.matrix th.group{background:#e8e8e8;text-align:left}table.matrix td.claim{max-width:26em}
+table.matrix{font-size:.74em;margin-bottom:.6em}caption{text-align:left;padding:.2em 0}
+table.matrix td{line-height:1.2;white-space:nowrap;padding:.15em .35em}
+table.matrix th.group{background:#e8e8e8;text-align:left}table.matrix td.claim{max-width:24em;white-space:normal}
 td.v-ok{background:#d7efd3}td.v-fail{background:#f6c9c4;font-weight:600}
 td.v-weak{background:#fbe8c0}td.v-none{background:#eee;color:#555}td.v-cex{background:#fbe3b0}
 td.v-ok a,td.v-fail a,td.v-weak a,td.v-cex a,td.v-none a{color:inherit}
@@ -269,11 +269,12 @@ def _cell(row: Any, i: int, why: str | None) -> str:
     if row["n"]:
         bits.append(f"n={int(row['n'])}")
     title = html.escape(f"{row['claim']}: {verdict}; {row['detail']}"[:600], quote=True)
-    out = f'<td class="{cls}" title="{title}"><a href="#{_row_id(i)}">{text}</a>' + (
-        f"<br><small>{' '.join(bits)}</small>" if bits else ""
-    )
+    link = ""
     if why and verdict not in PASSING and verdict not in NEUTRAL:
-        out += f' <a class="why" href="{html.escape(why)}">why?</a>'
+        link = f' <a class="why" href="{html.escape(why)}">why?</a>'
+    out = f'<td class="{cls}" title="{title}"><a href="#{_row_id(i)}">{text}</a>'
+    if bits or link:  # one line of numbers under the verdict, the explanation link at its end
+        out += f"<br><small>{' '.join(bits)}{link}</small>"
     return out + "</td>"
 
 
