@@ -29,6 +29,7 @@ from ._study import (
     study_claims,
     study_section,
     study_summary,
+    study_truth_table,
 )
 
 __all__ = [
@@ -45,6 +46,7 @@ __all__ = [
     "study_cell",
     "study_claims",
     "study_summary",
+    "study_truth_table",
 ]
 
 
@@ -67,7 +69,9 @@ class StudyKind(Kind):
     claims_note = (
         "<p><b>User-study claims</b> (setting <i>study</i>): Ours lower than B on Error and"
         " Regret, paired by participant; two-sided Wilcoxon signed-rank p (verdict) with the"
-        " paired t-test p beside it; <i>underpowered</i> below 6 participants.</p>"
+        " paired t-test p beside it; <i>underpowered</i> below 6 participants. Where the"
+        " entry sweeps the truth (setting <i>truth permuted over H truths</i>) the pairs are"
+        " (truth, participant) units, one test pooled over the truths.</p>"
     )
 
     claims_label = "User study in simulation (Fig. 4/5: Error and Regret)"
@@ -98,7 +102,7 @@ class StudyKind(Kind):
         return section.studies
 
     def n_cells(self, section: StudySection, ctx: SpecContext) -> int:
-        return ctx.n_generators * sum(s.participants for s in section.studies)
+        return ctx.n_generators * sum(s.participants * s.n_truths() for s in section.studies)
 
     def cells(self, section: StudySection, spec: Any, ids: list[str]) -> list[dict[str, Any]]:
         return expand_study_cells(spec, ids)

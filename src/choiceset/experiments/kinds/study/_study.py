@@ -28,6 +28,13 @@ Metrics (per participant, learner and sampler):
   (:func:`choiceset.tasks.robot_model`). Planners are approximate, so a regret can be slightly
   negative; it is not clipped.
 
+Truth: an entry with ``truths = "all"`` (or a list of hypothesis indices) sweeps the
+participant's true reward: its cells set ``task_params["truth"]`` to each index in turn, with
+the entry's ``participants`` per truth (participant ``p`` of every truth shares its seeds:
+common random numbers). Claims pool the (truth, participant) units, the summary and figure
+average over truths and the report adds a per-truth table. An entry without ``truths`` keeps
+its cells (and their keys) unchanged.
+
 Seeding: ``root = SeedSequence(seed, spawn_key=(task_hash(task), STUDY_KEY, participant))``;
 keyed children ``0`` (number of demonstrations), ``1`` (contexts), ``2, j`` (demonstration
 j), ``3, *learner.stream`` (a learner: ``0`` its choice sets, ``1, sha(sampler)`` a sampler).
@@ -65,6 +72,7 @@ _STUDY_KEYS = {
     "learner_rationality",
     "learners",
     "samplers",
+    "truths",
 }
 MAX_PARTICIPANTS = 10_000
 MAX_STUDY_DEMOS = 1_000
@@ -89,6 +97,8 @@ class StudyEntry:
         learner_rationality: the learners' beta in Eq. 3 (default: ``rationality``).
         learners: learner names (Boltzmann likelihood).
         samplers: ``"auto"`` and/or ``"mh"`` (:data:`choiceset.learners.SAMPLERS`).
+        truths: ``"all"``, a tuple of hypothesis indices, or ``None`` (the task's own truth);
+            ``participants`` is per truth.
     """
 
     id: str
@@ -100,6 +110,7 @@ class StudyEntry:
     learner_rationality: float | None = None
     learners: tuple[str, ...] = STUDY_LEARNERS
     samplers: tuple[str, ...] = ("auto",)
+    truths: str | tuple[int, ...] | None = None
 
     @property
     def beta_learner(self) -> float:
@@ -118,7 +129,31 @@ class StudyEntry:
         }
         if self.learner_rationality is not None:
             out["learner_rationality"] = self.learner_rationality
+        if self.truths is not None:  # only when given: entries without it keep their keys
+            out["truths"] = self.truths if isinstance(self.truths, str) else list(self.truths)
         return out
+
+    def entry_truths(self) -> tuple[int | None, ...]:
+        """The truths the entry's cells use: ``(None,)`` for the task's own truth."""
+        if self.truths is None:
+            return (None,)
+        if isinstance(self.truths, str):  # "all"
+            from ..simulation._section import n_hypotheses
+
+            return tuple(range(n_hypotheses(self.id, self.params)))
+        return tuple(self.truths)
+
+    def n_truths(self) -> int:
+        """How many truths the entry sweeps (1 for an "all" entry whose task cannot be made
+        here, e.g. its extra is missing)."""
+        if self.truths is None:
+            return 1
+        if not isinstance(self.truths, str):
+            return len(self.truths)
+        try:
+            return len(self.entry_truths())
+        except Exception:
+            return 1
 
 
 # -- spec parsing --------------------------------------------------------------------------
@@ -211,6 +246,14 @@ def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
         samplers = _names(
             src, f"{where}.samplers", t.get("samplers", ["auto"]), SAMPLERS, "sampler"
         )
+        truths = None
+        if "truths" in t:
+            from ..simulation._section import _check_truths
+            from ..simulation._section import _truths as _parse_truths
+
+            truths = _parse_truths(src, where, t["truths"], params)
+            if resolved is not None:
+                _check_truths(src, where, resolved, params, truths)
         out.append(
             StudyEntry(
                 resolved or tid,
@@ -222,6 +265,7 @@ def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
                 lbeta,
                 learners,
                 samplers,
+                truths,
             )
         )
     keys = [(s.id, json.dumps(s.params, sort_keys=True)) for s in out]
@@ -258,7 +302,8 @@ def available_studies(spec: Any) -> tuple[list[str], list[tuple[str, str]]]:
 
 
 def expand_study_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[str, Any]]:
-    """One ``"study"`` cell per (study entry, generator setting, participant)."""
+    """One ``"study"`` cell per (study entry, truth, generator setting, participant); an entry
+    without ``truths`` has no ``truth`` in its cells' ``task_params``."""
     from ..._cells import SCHEMA_VERSION
 
     cells = []
@@ -266,27 +311,32 @@ def expand_study_cells(spec: Any, tasks: list[str] | None = None) -> list[dict[s
         if tasks is not None and s.id not in tasks:
             continue
         opts = {name: dict(spec.sampler_options.get(name, {})) for name in s.samplers}
-        for gen in spec.generators:
-            for p in range(s.participants):
-                cells.append(
-                    {
-                        "schema": SCHEMA_VERSION,
-                        "kind": "study",
-                        "task": s.id,
-                        "task_params": dict(s.params),
-                        "generators": dict(gen),
-                        "learner_config": dict(spec.learner_config),
-                        "learners": list(s.learners),
-                        "samplers": list(s.samplers),
-                        "sampler_options": opts,
-                        "rationality": s.rationality,
-                        "learner_rationality": s.beta_learner,
-                        "demos": list(s.demos),
-                        "seed": spec.seed,
-                        "participant": p,
-                        "repetition": p,
-                    }
-                )
+        for truth, gen, p in [
+            (h, g, p)
+            for h in s.entry_truths()
+            for g in spec.generators
+            for p in range(s.participants)
+        ]:
+            params = dict(s.params) if truth is None else {**s.params, "truth": truth}
+            cells.append(
+                {
+                    "schema": SCHEMA_VERSION,
+                    "kind": "study",
+                    "task": s.id,
+                    "task_params": params,
+                    "generators": dict(gen),
+                    "learner_config": dict(spec.learner_config),
+                    "learners": list(s.learners),
+                    "samplers": list(s.samplers),
+                    "sampler_options": opts,
+                    "rationality": s.rationality,
+                    "learner_rationality": s.beta_learner,
+                    "demos": list(s.demos),
+                    "seed": spec.seed,
+                    "participant": p,
+                    "repetition": p,
+                }
+            )
     return cells
 
 
@@ -471,6 +521,8 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
                     "choice_set_size": float(info.mean_size),
                     "warnings": "; ".join(ps.warnings),
                 }
+                if "truth" in (cell["task_params"] or {}):  # swept: the truth's index
+                    row["truth"] = int(cell["task_params"]["truth"])
                 for f in range(k):
                     row[f"mean_w{f}"] = float(hat[f])
                     row[f"true_w{f}"] = float(true_u[f])
@@ -512,7 +564,8 @@ def _setting(info: dict[str, Any]) -> str:
     from ..._claims import setting_label
 
     label = setting_label(info.get("task_params", ""), info.get("generators", ""))
-    return "; ".join(x for x in (label, f"study, sampler {info['sampler']}") if x)
+    study = f"study, sampler {info['sampler']}"
+    return "; ".join(x for x in (label, study, info.get("truths", "")) if x)
 
 
 #: A study posterior counts as converged when its largest R-hat is at most this and its
@@ -538,11 +591,35 @@ def _unconverged(rows: Any) -> str:
     )
 
 
+def pool_study_truths(study: Any) -> Any:
+    """Study rows with the truth taken out of ``task_params`` where the entry sweeps it, a
+    ``truth`` column, ``truth_permuted`` and ``repetition`` made the (truth, participant) unit
+    (:func:`~choiceset.experiments.kinds.simulation._claims.pool_truths`); rows of entries
+    without ``truths`` are unchanged (their unit is the participant)."""
+    from ..simulation._claims import pool_truths
+
+    if not len(study) or "task_params" not in study.columns:
+        return study
+    if "truth" not in study.columns:  # the truth is not swept anywhere: nothing to pool
+        return study
+    out = study.copy()
+    # pool_truths reads the truth column; rows of unswept entries have NaN there
+    out["truth"] = out["truth"].fillna(-1).astype(np.int64)
+    out["repetition"] = out["participant"].astype(np.int64)
+    return pool_truths(out)
+
+
+def _units(group: Any) -> str:
+    permuted = "truth_permuted" in group.columns and bool(group["truth_permuted"].any())
+    return "(truth, participant) units" if permuted else "participants"
+
+
 def study_claims(study: Any, alpha: float = 0.05) -> Any:
     """Claims rows (the columns of the simulation claims) of study rows: per task setting and
-    sampler, "Ours lower than B" on Error and Regret, paired by participant; the verdict's test
-    is the two-sided Wilcoxon signed-rank test, a paired t-test p beside it; underpowered below
-    6 participants."""
+    sampler, "Ours lower than B" on Error and Regret, paired by participant (by (truth,
+    participant) unit where the entry sweeps the truth: one test pooled over the truths); the
+    verdict's test is the two-sided Wilcoxon signed-rank test, a paired t-test p beside it;
+    underpowered below 6 units."""
     import pandas as pd
 
     from ..._claims import CLAIM_COLUMNS, MIN_WILCOXON_N, paired_stats
@@ -552,10 +629,16 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
     rows: list[dict[str, Any]] = []
     if not len(study):
         return pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))
+    study = pool_study_truths(study)
+    unit = "repetition" if "truth_permuted" in study.columns else "participant"
     cols = [c for c in STUDY_GROUP if c in study.columns]
     for gkey, group in study.groupby(cols, sort=True):
         gkey = gkey if isinstance(gkey, tuple) else (gkey,)
         info = dict(zip(cols, gkey, strict=True))
+        if "truth_permuted" in group.columns and bool(group["truth_permuted"].any()):
+            n_t = int(group["truth"].nunique())
+            info["truths"] = f"truth permuted over {n_t} truths"
+        units = _units(group)
         methods = set(group["method"])
         for text, metric, a, b in STUDY_CLAIMS:
             row: dict[str, Any] = {"task": info["task"], "setting": _setting(info), "claim": text}
@@ -567,15 +650,13 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
             if unconverged:
                 rows.append(_not_tested(row, unconverged))
                 continue
-            wide = group.pivot_table(
-                index="participant", columns="method", values=metric, aggfunc="mean"
-            )
+            wide = group.pivot_table(index=unit, columns="method", values=metric, aggfunc="mean")
             d = (wide[a] - wide[b]).dropna().to_numpy(np.float64)
             s = paired_stats(d)
             verdict = _verdict(s, -1, alpha)
             detail = (
-                f"mean over participants of {metric}({a}) - {metric}({b}) (claimed < 0), "
-                f"n = {d.size} participants; two-sided Wilcoxon signed-rank (verdict), paired t "
+                f"mean over {units} of {metric}({a}) - {metric}({b}) (claimed < 0), "
+                f"n = {d.size} {units}; two-sided Wilcoxon signed-rank (verdict), paired t "
                 "beside it"
             )
             if "note" in s:
@@ -589,7 +670,7 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
                 wilcoxon_p=s["wilcoxon_p"],
                 ttest_p=s["ttest_p"],
                 verdict=verdict,
-                by_beta=f"{int(np.sum(d < 0))}/{d.size} participants",
+                by_beta=f"{int(np.sum(d < 0))}/{d.size} {units}",
                 detail=detail,
             )
             rows.append(row)
@@ -597,19 +678,25 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
 
 
 def study_summary(study: Any) -> Any:
-    """Per (task setting, sampler, learner): mean and SE over participants of Error and Regret,
+    """Per (task setting, sampler, learner): mean and SE over participants (over (truth,
+    participant) units, so averaged over truths, where the entry sweeps the truth; ``n``
+    counts them) of Error and Regret,
     the worst R-hat and smallest ESS over participants, the share of cells whose ESS target was
     reached, and the mean seconds of choice-set generation and sampling per participant."""
     import pandas as pd
 
     if not len(study):
         return pd.DataFrame()
+    study = pool_study_truths(study)
+    unit = "repetition" if "truth_permuted" in study.columns else "participant"
     cols = [c for c in STUDY_GROUP if c in study.columns]
     out = []
     for gkey, g in study.groupby([*cols, "method"], sort=True):
         gkey = gkey if isinstance(gkey, tuple) else (gkey,)
         row = dict(zip([*cols, "method"], gkey, strict=True))
-        n = int(g["participant"].nunique())
+        n = int(g[unit].nunique())
+        if unit == "repetition":
+            row["truths"] = int(g["truth"].nunique()) if bool(g["truth_permuted"].any()) else 1
         row["n"] = n
         for metric, _ in METRICS:
             v = g[metric].to_numpy(float)
@@ -628,6 +715,59 @@ def study_summary(study: Any) -> Any:
         row["generate_s"] = float(g["generate_s"].mean())
         out.append(row)
     return pd.DataFrame(out)
+
+
+def study_truth_table(study: Any) -> Any:
+    """Per (task setting, sampler, truth, learner) of entries that sweep the truth: the mean
+    and SE over the truth's participants of Error and Regret, and ``n`` (empty when no entry
+    sweeps it)."""
+    import pandas as pd
+
+    pooled = pool_study_truths(study)
+    if not len(pooled) or "truth_permuted" not in pooled.columns:
+        return pd.DataFrame()
+    sub = pooled[pooled["truth_permuted"].astype(bool)]
+    if not len(sub):
+        return pd.DataFrame()
+    keys = [*[c for c in STUDY_GROUP if c in sub.columns], "truth", "method"]
+    out = []
+    for gkey, g in sub.groupby(keys, sort=True):
+        row = dict(zip(keys, gkey, strict=True))
+        row["n"] = int(g["participant"].nunique())
+        for metric, _ in METRICS:
+            v = g[metric].to_numpy(float)
+            row[f"{metric}_mean"] = float(v.mean())
+            row[f"{metric}_se"] = float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else 0.0
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def _truth_html(table: Any) -> str:
+    """Error and Regret per truth (rows) and learner (columns), one table per task setting."""
+    from ..._report import html_table as _html_table
+    from ..._spec import METHODS
+
+    if not len(table):
+        return ""
+    parts = [
+        "<p><b>Per truth</b> (entries that sweep the truth): mean Error and Regret over each"
+        " truth's participants, per true hypothesis (index into the task's hypotheses) and"
+        " learner; the claims, the figure and the table above pool or average over the truths."
+        ' <a href="tables/study_truths.csv">CSV</a></p>'
+    ]
+    keys = [c for c in STUDY_GROUP if c in table.columns]
+    for gkey, g in table.groupby(keys, sort=True):
+        info = dict(zip(keys, gkey, strict=True))
+        wide = g.assign(learner=[METHODS.get(m, m) for m in g["method"]]).pivot(
+            index="truth", columns="learner", values=["error_mean", "regret_mean"]
+        )
+        wide.columns = [
+            f"{'Error' if m == 'error_mean' else 'Regret'}: {lr}" for m, lr in wide.columns
+        ]
+        wide = wide.reset_index()
+        parts.append(f"<p><small>{info['task']}; {_setting(info)}</small></p>")
+        parts.append(_html_table(wide))
+    return "".join(parts)
 
 
 def plot_study(summary: Any, stem: Path) -> list[Path]:
@@ -687,6 +827,9 @@ def study_section(study: Any, out: Path) -> str:
         return ""
     summary = study_summary(study)
     summary.to_csv(out / "tables" / "study.csv", index=False)
+    truths = study_truth_table(study)
+    if len(truths):
+        truths.to_csv(out / "tables" / "study_truths.csv", index=False)
     png, svg = plot_study(summary, out / "figures" / "study")
     show = summary.drop(columns=[c for c in ("task_params", "generators") if c in summary])
     show["method"] = [METHODS.get(m, m) for m in show["method"]]
@@ -696,8 +839,9 @@ def study_section(study: Any, out: Path) -> str:
         " ||θ/|θ| − θ̂/|θ̂|||, θ̂ the posterior mean on the unit sphere, and Regret"
         " u·Φ(ξ*) − u·Φ(ξ_R) averaged over each participant's contexts (u the unit true"
         " weights, ξ* and ξ_R the robot planner's trajectories for u and θ̂). Bars: mean over"
-        f" participants (up to {n}), error bars ±1 standard error. Claims are in the claims"
-        " table (paired by participant).</p>"
+        f" participants (up to {n}; (truth, participant) units, averaged over truths, where"
+        " the entry sweeps the truth), error bars ±1 standard error. Claims are in the claims"
+        " table (paired by participant, or by (truth, participant) unit).</p>"
         f'<p><img src="figures/{png.name}" alt="user study"><br><small>'
         f'<a href="figures/{svg.name}">SVG</a>; <a href="tables/study.csv">CSV</a></small></p>'
         "<p><small>rhat_max: the largest R-hat over the participants' posteriors; ess_min: the"
@@ -706,7 +850,9 @@ def study_section(study: Any, out: Path) -> str:
         " choice sets.</small></p>"
         + "<details><summary>Error, Regret and sampler diagnostics per learner</summary>"
         + _html_table(show)
-        + "</details><details><summary>every participant cell</summary>"
+        + "</details>"
+        + _truth_html(truths)
+        + "<details><summary>every participant cell</summary>"
         + _html_table(_cell_rows(study))
         + "</details>"
     )
@@ -715,6 +861,7 @@ def study_section(study: Any, out: Path) -> str:
 def _cell_rows(study: Any) -> Any:
     cols = [
         "task",
+        "truth",
         "participant",
         "n_demos",
         "method",
@@ -731,7 +878,8 @@ def _cell_rows(study: Any) -> Any:
         "generate_s",
     ]
     keep = [c for c in cols if c in study.columns]
-    return study[keep].sort_values(["task", "participant", "method", "sampler"])
+    order = [c for c in ("task", "truth", "participant", "method", "sampler") if c in keep]
+    return study[keep].sort_values(order)
 
 
 def resolved_sampler_options(sampler: str, given: dict[str, Any] | None) -> dict[str, Any]:
