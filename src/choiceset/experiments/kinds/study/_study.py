@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 
 from ...._errors import ConfigError
+from ._truths import pool_study_truths
 
 #: Spawn-key component that separates study streams from the repetition streams of a task.
 STUDY_KEY = 0x5354
@@ -138,7 +139,7 @@ class StudyEntry:
         if self.truths is None:
             return (None,)
         if isinstance(self.truths, str):  # "all"
-            from ..simulation._section import n_hypotheses
+            from ._truths import n_hypotheses
 
             return tuple(range(n_hypotheses(self.id, self.params)))
         return tuple(self.truths)
@@ -248,12 +249,11 @@ def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
         )
         truths = None
         if "truths" in t:
-            from ..simulation._section import _check_truths
-            from ..simulation._section import _truths as _parse_truths
+            from ._truths import check_truths, parse_truths
 
-            truths = _parse_truths(src, where, t["truths"], params)
+            truths = parse_truths(src, where, t["truths"], params)
             if resolved is not None:
-                _check_truths(src, where, resolved, params, truths)
+                check_truths(src, where, resolved, params, truths)
         out.append(
             StudyEntry(
                 resolved or tid,
@@ -589,24 +589,6 @@ def _unconverged(rows: Any) -> str:
         f"{CONVERGED_RHAT} and ESS >= {CONVERGED_ESS:.0f}): a comparison would measure the "
         "sampler, not the learners"
     )
-
-
-def pool_study_truths(study: Any) -> Any:
-    """Study rows with the truth taken out of ``task_params`` where the entry sweeps it, a
-    ``truth`` column, ``truth_permuted`` and ``repetition`` made the (truth, participant) unit
-    (:func:`~choiceset.experiments.kinds.simulation._claims.pool_truths`); rows of entries
-    without ``truths`` are unchanged (their unit is the participant)."""
-    from ..simulation._claims import pool_truths
-
-    if not len(study) or "task_params" not in study.columns:
-        return study
-    if "truth" not in study.columns:  # the truth is not swept anywhere: nothing to pool
-        return study
-    out = study.copy()
-    # pool_truths reads the truth column; rows of unswept entries have NaN there
-    out["truth"] = out["truth"].fillna(-1).astype(np.int64)
-    out["repetition"] = out["participant"].astype(np.int64)
-    return pool_truths(out)
 
 
 def _units(group: Any) -> str:
