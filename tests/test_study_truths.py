@@ -217,3 +217,14 @@ def test_choiceset_run_sweeps_the_truth_end_to_end(tmp_path, capsys):
     assert set(truths["truth"]) == {0, 5} and set(truths["method"]) == {"ours", "noise"}
     summary = pd.read_csv(tmp_path / "report" / "tables" / "study.csv")
     assert (summary["n"] == 4).all()
+
+
+def test_swept_study_gives_the_same_numbers_with_one_or_two_workers(tmp_path):
+    cols = ["truth", "participant", "method", "sampler", "error", "regret"]
+    tables = []
+    for jobs in (1, 2):
+        spec = loads_spec(spec_text(tmp_path / f"j{jobs}", "truths = [1, 4]", participants=1))
+        res = run_experiment(spec, jobs=jobs, progress=False)
+        study = split_rows(res.table)["study"]
+        tables.append(study[cols].sort_values(cols[:4]).reset_index(drop=True))
+    pd.testing.assert_frame_equal(tables[0], tables[1])
