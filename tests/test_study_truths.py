@@ -228,3 +228,16 @@ def test_swept_study_gives_the_same_numbers_with_one_or_two_workers(tmp_path):
         study = split_rows(res.table)["study"]
         tables.append(study[cols].sort_values(cols[:4]).reset_index(drop=True))
     pd.testing.assert_frame_equal(tables[0], tables[1])
+
+
+def test_shipped_specs_sweep_the_truth_in_every_study():
+    from choiceset.experiments import load_spec
+
+    for name, per_truth in (("paper-quick", {"lavaworld": 2, "arm": 1}), ("paper-full", None)):
+        spec = load_spec(name)
+        assert spec.studies and all(s.truths == "all" for s in spec.studies)
+        if per_truth is not None:
+            for s in spec.studies:
+                assert s.participants == per_truth[s.id.split("-")[0]]
+        text = spec.to_toml()
+        assert text.count('truths = "all"') >= len(spec.studies)
