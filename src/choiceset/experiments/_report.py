@@ -49,7 +49,8 @@ img{max-width:100%;border:1px solid #eee}
 code{background:#f4f4f4;padding:0 .2em}small{color:#666}
 table.matrix{font-size:.74em;margin-bottom:.6em}caption{text-align:left;padding:.2em 0}
 table.matrix td{line-height:1.2;white-space:nowrap;padding:.15em .35em}
-table.matrix th.group{background:#e8e8e8;text-align:left}table.matrix td.claim{max-width:24em;white-space:normal}
+table.matrix th.group{background:#e8e8e8;text-align:left}
+table.matrix td.claim{max-width:24em;white-space:normal}
 td.v-ok{background:#d7efd3}td.v-fail{background:#f6c9c4;font-weight:600}
 td.v-weak{background:#fbe8c0}td.v-none{background:#eee;color:#555}td.v-cex{background:#fbe3b0}
 td.v-ok a,td.v-fail a,td.v-weak a,td.v-cex a,td.v-none a{color:inherit}
