@@ -68,6 +68,9 @@ def import_plugins(plugins: list[str] | tuple[str, ...]) -> None:
             name = "choiceset_plugin_" + hashlib.sha256(str(path).encode()).hexdigest()[:12]
             if name in sys.modules:
                 continue
+            from .._safeio import regular_file  # a FIFO or device would block the import
+
+            regular_file(path, "plugin .py file", ConfigError)
             spec = importlib.util.spec_from_file_location(name, path)
             if spec is None or spec.loader is None:
                 raise ConfigError(f"cannot import plugin file {str(path)!r}")
