@@ -67,16 +67,41 @@ def _names(value: str | Sequence[str] | None) -> list[str] | None:
 def _read_frame(p: Path) -> Any:
     import pandas as pd
 
-    if not p.is_file():
-        raise RecordingImportError(f"{p}: no such file")
+    from .._safeio import regular_file
+
+    regular_file(p, "table file", RecordingImportError)  # a FIFO or device would block
     try:
         if p.suffix.lower() in (".parquet", ".pq"):
             return pd.read_parquet(p)
+        _unique_header(p)
         return pd.read_csv(p)
+    except RecordingImportError:
+        raise
     except Exception as exc:  # pandas/pyarrow raise many types for a malformed file
         raise RecordingImportError(
             f"{p}: not a readable table ({type(exc).__name__}: {exc})"
         ) from None
+
+
+#: Most columns a CSV table may have (a recording has a few dozen channels at most).
+MAX_COLUMNS = 10_000
+
+
+def _unique_header(p: Path) -> None:
+    """Refuse a CSV whose header repeats a column name (pandas would rename the copies) or
+    has more than :data:`MAX_COLUMNS` columns."""
+    import csv
+    from collections import Counter
+
+    with p.open(newline="", encoding="utf-8", errors="replace") as fh:
+        header = next(csv.reader(fh), [])
+    if len(header) > MAX_COLUMNS:
+        raise RecordingImportError(
+            f"{p}: {len(header)} columns, more than the {MAX_COLUMNS} a table may have"
+        )
+    dups = sorted(c for c, n in Counter(header).items() if n > 1)
+    if dups:
+        raise RecordingImportError(f"{p}: repeated column name(s) {', '.join(dups[:5])}")
 
 
 def read_table(
@@ -118,7 +143,8 @@ def read_table(
     if st is None:
         st = [c for c in cols if c not in used]  # every other column (non-numeric: an error)
     need = [time, *st, *(vel or []), *chans, *([demo] if demo else [])]
-    missing = [c for c in need if c not in cols]
+    have = set(cols)
+    missing = [c for c in need if c not in have]
     if missing:
         raise RecordingImportError(
             f"{p}: missing column(s) {', '.join(missing)} (columns: {', '.join(cols)})"
