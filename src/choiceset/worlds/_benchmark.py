@@ -226,6 +226,10 @@ def benchmark(
     ):
         if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < low:
             raise ConfigError(f"{name} must be an integer >= {low}, got {v!r}")
+    from ..learners import get_learner
+
+    for name in cfg.learners:  # an unknown name fails here, before any world is computed
+        get_learner(name)
     worlds = list(range(int(first_world), int(first_world) + int(n_worlds)))
     from ..experiments._engine import _progress
 
