@@ -70,6 +70,12 @@ def _check_fit(path: str, demos: list[Any], model: Any) -> None:
             )
 
 
+def _flush(lines: list[str]) -> None:
+    for line in lines:
+        typer.echo(line)
+    lines.clear()
+
+
 def _table(header: tuple[str, ...], rows: Sequence[tuple[str, ...]]) -> None:
     from ._registry import _print_table
 
@@ -165,7 +171,7 @@ def learn(
     ),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of counterfactuals and sampler."),
     num_samples: int = typer.Option(
-        1000, "--num-samples", min=1, help="Continuous: draws kept per chain."
+        1000, "--num-samples", min=1, max=1_000_000, help="Continuous: draws kept per chain."
     ),
     out: str | None = typer.Option(
         None,
@@ -214,15 +220,17 @@ def learn(
     for name in names_l:
         sub = str(Path(out) / name) if out and len(names_l) > 1 else out
         folders[name] = output_folder(loaded.stem, name, continuous, sub, overwrite)
-    typer.echo(
+    # printed once the first learner has its posterior: an input that fails the learning
+    # leaves only the error line
+    pending = [
         f"{loaded.task_id}: {len(dlist)} demonstration(s), learner {', '.join(names_l)}, "
         f"beta = {beta:g}, seed {seed}"
-    )
+    ]
     results: dict[str, np.ndarray] = {}
     for name in names_l:
         folder = folders[name]
         if len(names_l) > 1:
-            typer.echo(f"-- {name}")
+            pending.append(f"-- {name}")
         summary: dict[str, Any] = {
             "file": loaded.label,
             "inputs": loaded.paths,
@@ -235,7 +243,17 @@ def learn(
             "feature_names": list(names),
         }
         results[name] = _learn_one(
-            name, dlist, model, beta, seed, continuous, sampler, num_samples, folder, summary
+            name,
+            dlist,
+            model,
+            beta,
+            seed,
+            continuous,
+            sampler,
+            num_samples,
+            folder,
+            summary,
+            pending,
         )
     if len(names_l) > 1:
         _compare(names_l, names, model, results, continuous)
@@ -343,15 +361,18 @@ def _learn_one(
     num_samples: int,
     folder: Path,
     summary: dict[str, Any],
+    pending: list[str],
 ) -> np.ndarray:
     """One learner: print its posterior, write its figures and ``summary.json``; returns the
-    probabilities (discrete) or the unit posterior mean (continuous)."""
+    probabilities (discrete) or the unit posterior mean (continuous). The ``pending`` lines
+    are printed (and cleared) once the posterior is computed."""
     names = tuple(summary["feature_names"])
     if not continuous:
         from ..learners import learn as learn_discrete
 
         res = learn_discrete(learner, dlist, model, beta, np.random.default_rng(seed))
         probs = np.asarray(res.posterior.probs, dtype=np.float64)
+        _flush(pending)
         hyps = np.asarray(model.hypotheses, dtype=np.float64)
         rows = [
             (
@@ -387,6 +408,7 @@ def _learn_one(
             sampler_options={"num_samples": num_samples},
         )
         ps = res_c.samples
+        _flush(pending)
         crows = [
             (n, f"{ps.mean[i]:.4f}", f"{ps.sd[i]:.4f}", f"{ps.rhat[i]:.4f}", f"{ps.ess[i]:.0f}")
             for i, n in enumerate(names)
