@@ -83,6 +83,21 @@ _SEED = typer.Option(0, min=0, help="Seed of the simulated participants' demonst
 _JSON = typer.Option(None, "--json", help="Also write the report as JSON to this file.")
 
 
+def _json_target(path: Path | None, participants: int | None = None) -> None:
+    """Refuse a ``--json`` file that cannot be written (a folder, a missing folder) or that the
+    command would never write (``--participants 0``), before any work is done."""
+    from .._errors import ConfigError
+
+    if path is None:
+        return
+    if participants == 0:
+        raise ConfigError("--json needs --participants >= 1 (0 only validates the study)")
+    if path.is_dir():
+        raise ConfigError(f"--json {str(path)!r} is a folder, not a file to write")
+    if not path.parent.is_dir():
+        raise ConfigError(f"--json {str(path)!r}: its folder {str(path.parent)!r} does not exist")
+
+
 @study_app.command("check")
 def check(
     study: Path = _STUDY,
@@ -95,6 +110,7 @@ def check(
     replays are indistinguishable."""
     import json
 
+    _json_target(json_out, participants)
     from ..study import resolve_study
     from ..study._check import check_study, format_check, smoke_participant
     from ..study._config import load_study
@@ -158,6 +174,7 @@ def analyse(
     _need_extra()
     import json
 
+    _json_target(json_out)
     from ..study._stats import analyse_file
 
     stats, text, fig = analyse_file(
