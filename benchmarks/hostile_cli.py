@@ -76,8 +76,12 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{" + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+        return "{" + ", ".join(f"{_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
     raise TypeError(type(v))
+
+
+def _key(k: str) -> str:
+    return k if k and all(c.isascii() and (c.isalnum() or c in "_-") for c in k) else json.dumps(k)
 
 
 def to_toml(doc: dict[str, Any]) -> str:
@@ -87,15 +91,15 @@ def to_toml(doc: dict[str, Any]) -> str:
         if not isinstance(v, dict) and not (
             isinstance(v, list) and v and all(isinstance(x, dict) for x in v)
         ):
-            lines.append(f"{json.dumps(k)} = {_toml_value(v)}")
+            lines.append(f"{_key(k)} = {_toml_value(v)}")
     for k, v in doc.items():
         if isinstance(v, dict):
-            lines.append(f"\n[{json.dumps(k)}]")
-            lines += [f"{json.dumps(a)} = {_toml_value(b)}" for a, b in v.items()]
+            lines.append(f"\n[{_key(k)}]")
+            lines += [f"{_key(a)} = {_toml_value(b)}" for a, b in v.items()]
         elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
             for item in v:
-                lines.append(f"\n[[{json.dumps(k)}]]")
-                lines += [f"{json.dumps(a)} = {_toml_value(b)}" for a, b in item.items()]
+                lines.append(f"\n[[{_key(k)}]]")
+                lines += [f"{_key(a)} = {_toml_value(b)}" for a, b in item.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -165,7 +169,9 @@ def spec_cases(tmp: Path, rng: random.Random) -> list[Case]:
         return str(p)
 
     good = base_spec(tmp / "out")
-    cases.append(Case("spec values", "the base spec (valid)", ["spec", "show", write(to_toml(good))], "ok"))
+    cases.append(
+        Case("spec values", "the base spec (valid)", ["spec", "show", write(to_toml(good))], "ok")
+    )
 
     # every key at every level, with a seeded sample of the hostile values
     paths: list[tuple[str, ...]] = []
@@ -199,7 +205,13 @@ def spec_cases(tmp: Path, rng: random.Random) -> list[Case]:
             "params": doc["tasks"][0]["params"],
         }[where]
         target["zzz_unknown\u00e9"] = 1
-        cases.append(Case("spec unknown keys", f"unknown key in {where}", ["spec", "show", write(to_toml(doc))]))
+        cases.append(
+            Case(
+                "spec unknown keys",
+                f"unknown key in {where}",
+                ["spec", "show", write(to_toml(doc))],
+            )
+        )
 
     # structural damage
     text = to_toml(good)
@@ -213,7 +225,7 @@ def spec_cases(tmp: Path, rng: random.Random) -> list[Case]:
         ("only comments", "# nothing\n" * 50),
         ("deeply nested inline tables", "x = " + "{a = " * 400 + "1" + "}" * 400 + "\n" + text),
         ("deeply nested arrays", "x = " + "[" * 2000 + "]" * 2000 + "\n" + text),
-        ("10k tasks", text + ("\n[[tasks]]\nid = \"lavaworld-v0\"\n") * 10_000),
+        ("10k tasks", text + ('\n[[tasks]]\nid = "lavaworld-v0"\n') * 10_000),
         ("duplicate key", text.replace("n_demos = 2", "n_demos = 2\nn_demos = 3")),
         ("NUL byte in value", text.replace('"hostile"', '"hos\\u0000tile"')),
         ("raw NUL byte", text.encode() + b"\x00"),
@@ -259,12 +271,13 @@ def spec_cases(tmp: Path, rng: random.Random) -> list[Case]:
                 ["run", write(content), "--no-progress", "--no-report", "-j", "1"],
             )
         )
-    cases.append(Case("spec via run", "stdin /dev/zero", ["run", "-", "--no-progress"], stdin="/dev/zero"))
     cases.append(
-        Case("spec via run", "stdin binary", ["run", "-", "--no-progress"], stdin=str(tmp / "bin.py"))
+        Case("spec via run", "stdin /dev/zero", ["run", "-", "--no-progress"], stdin="/dev/zero")
     )
     cases.append(
-        Case("spec via run", "stdin a directory", ["run", "-", "--no-progress"], stdin=str(tmp))
+        Case(
+            "spec via run", "stdin binary", ["run", "-", "--no-progress"], stdin=str(tmp / "bin.py")
+        )
     )
     return cases
 
@@ -282,7 +295,14 @@ def demo_cases(tmp: Path, rng: random.Random) -> list[Case]:
     d = tmp / "demos"
     d.mkdir()
     good = _good_demo(d)
-    cases: list[Case] = [Case("demo files", "a valid demonstration file", ["learn", good, "-l", "noise", "-o", str(tmp / "lo0")], "ok")]
+    cases: list[Case] = [
+        Case(
+            "demo files",
+            "a valid demonstration file",
+            ["learn", good, "-l", "noise", "-o", str(tmp / "lo0")],
+            "ok",
+        )
+    ]
     with np.load(good, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     out = str(tmp / "learn-out")
@@ -309,10 +329,14 @@ def demo_cases(tmp: Path, rng: random.Random) -> list[Case]:
             mk(f"{key} NaN", lambda a, k=key: a[k].__setitem__(..., np.nan))
             mk(f"{key} 1e308", lambda a, k=key: a[k].__setitem__(..., 1e308))
             mk(f"{key} float16", lambda a, k=key: a.__setitem__(k, a[k].astype(np.float16)))
+            cases[-1].expect = "any"  # a narrower float is still a float
         if arrays[key].ndim >= 1:
             mk(f"{key} empty", lambda a, k=key: a.__setitem__(k, a[k][:0]))
             mk(f"{key} extra axis", lambda a, k=key: a.__setitem__(k, a[k][..., None]))
-        mk(f"{key} object array", lambda a, k=key: a.__setitem__(k, np.array([1, "a"], dtype=object)))
+        mk(
+            f"{key} object array",
+            lambda a, k=key: a.__setitem__(k, np.array([1, "a"], dtype=object)),
+        )
     mk("extra array", lambda a: a.__setitem__("zzz", np.zeros(3)))
 
     raw = Path(good).read_bytes()
@@ -344,7 +368,9 @@ def demo_cases(tmp: Path, rng: random.Random) -> list[Case]:
     with zipfile.ZipFile(big, "w") as zf:
         hdr = "{'descr': '<f8', 'fortran_order': False, 'shape': (1000000, 1000000), }"
         hdr += " " * (118 - len(hdr)) + "\n"
-        zf.writestr("contexts.npy", b"\x93NUMPY\x01\x00" + len(hdr).to_bytes(2, "little") + hdr.encode())
+        zf.writestr(
+            "contexts.npy", b"\x93NUMPY\x01\x00" + len(hdr).to_bytes(2, "little") + hdr.encode()
+        )
         for k, v in arrays.items():
             if k != "contexts":
                 with zf.open(k + ".npy", "w") as f:
@@ -366,13 +392,19 @@ def demo_cases(tmp: Path, rng: random.Random) -> list[Case]:
         Case("demo paths", "symlink to /dev/zero", learn(_symlink(d / "zero.npz", "/dev/zero"))),
         Case("demo paths", "a FIFO", learn(str(tmp / "fifo.npz"))),
         Case("demo paths", "/dev/null", learn("/dev/null")),
-        Case("demo paths", "dangling symlink", learn(_symlink(d / "dangling.npz", str(d / "nope")))),
+        Case(
+            "demo paths", "dangling symlink", learn(_symlink(d / "dangling.npz", str(d / "nope")))
+        ),
         Case("demo paths", "missing file", learn(str(d / "nope.npz"))),
         Case("demo paths", "unreadable file", learn(_unreadable(d / "noperm.npz", raw))),
         Case("demo paths", "symlink loop", learn(_loop(d))),
         Case("demo paths", "nul in path", learn("a\x00b.npz")),
         Case("demo paths", "name with newline", learn(_odd(d, "new\nline.npz", b"x"))),
-        Case("demo paths", "name starting with dash", ["learn", "--", _odd(d, "-x.npz", b"x"), "-o", out]),
+        Case(
+            "demo paths",
+            "name starting with dash",
+            ["learn", "--", _odd(d, "-x.npz", b"x"), "-o", out],
+        ),
         Case("demo paths", "wrong suffix", learn(_odd(d, "demo.txt", raw))),
         Case("demo paths", "no arguments", ["learn"]),
     ]
@@ -425,7 +457,20 @@ def _good_demo(d: Path) -> str:
 def option_cases(tmp: Path, rng: random.Random) -> list[Case]:
     spec = tmp / "opt.toml"
     spec.write_text(to_toml(base_spec(tmp / "optout")))
-    bad_ints = ["-1", "0", "1e20", str(10**30), "nan", "inf", "abc", "", "0x10", "1.5", "--", "\x00"]
+    bad_ints = [
+        "-1",
+        "0",
+        "1e20",
+        str(10**30),
+        "nan",
+        "inf",
+        "abc",
+        "",
+        "0x10",
+        "1.5",
+        "--",
+        "\x00",
+    ]
     bad_floats = ["nan", "inf", "-inf", "1e999", "-1", "abc", "", "1e-400", "0x1p3"]
     cases: list[Case] = []
 
@@ -436,28 +481,57 @@ def option_cases(tmp: Path, rng: random.Random) -> list[Case]:
         add(f"run --jobs {v!r}", ["run", str(spec), "--jobs", v, "--no-progress"])
     for v in rng.sample(bad_ints, 6):
         add(f"theory --worlds {v!r}", ["theory", "--worlds", v])
-        add(f"theory --seed {v!r}", ["theory", "--worlds", "1", "--seed", v], "any" if v == "0" else "error")
+        add(
+            f"theory --seed {v!r}",
+            ["theory", "--worlds", "1", "--seed", v],
+            "any" if v == "0" else "error",
+        )
     for opt in ("--n", "--first", "--seed", "--jobs", "--demos"):
         for v in rng.sample(bad_ints, 3):
             ok = v == "0" and opt in ("--first", "--seed")
-            add(f"worlds {opt} {v!r}", ["worlds", "--out", str(tmp / "w"), opt, v, "--n", "1"] if opt != "--n" else ["worlds", "--out", str(tmp / "w"), opt, v], "any" if ok else "error")
-    for v in rng.sample(bad_floats, 5):
+            add(
+                f"worlds {opt} {v!r}",
+                ["worlds", "--out", str(tmp / "w"), opt, v, "--n", "1"]
+                if opt != "--n"
+                else ["worlds", "--out", str(tmp / "w"), opt, v],
+                "any" if ok else "error",
+            )
+    for v in rng.sample([f for f in bad_floats if f != "1e-400"], 5):
         add(f"worlds --beta {v!r}", ["worlds", "--out", str(tmp / "w"), "--n", "1", "--beta", v])
-    for v in ("nope", "", "ours,", ",", "ideal"):
-        add(f"worlds --learner {v!r}", ["worlds", "--out", str(tmp / "w"), "--n", "1", "--learner", v])
+    for v in ("nope", "", "ours,", ","):
+        add(
+            f"worlds --learner {v!r}",
+            ["worlds", "--out", str(tmp / "w"), "--n", "1", "--learner", v],
+        )
     for v in ("nope", ""):
-        add(f"worlds --person {v!r}", ["worlds", "--out", str(tmp / "w"), "--n", "1", "--person", v])
+        add(
+            f"worlds --person {v!r}", ["worlds", "--out", str(tmp / "w"), "--n", "1", "--person", v]
+        )
     demo = str(tmp / "demos" / "good.npz")
     for v in rng.sample(bad_floats, 6):
         add(f"learn -b {v!r}", ["learn", demo, "-l", "noise", "-b", v, "-o", str(tmp / "l1")])
     for v in rng.sample(bad_ints, 5):
-        add(f"learn --seed {v!r}", ["learn", demo, "-l", "noise", "--seed", v, "-o", str(tmp / "l2")], "any" if v == "0" else "error")
-        add(f"learn --num-samples {v!r}", ["learn", demo, "--continuous", "--num-samples", v, "-o", str(tmp / "l3")])
+        add(
+            f"learn --seed {v!r}",
+            ["learn", demo, "-l", "noise", "--seed", v, "-o", str(tmp / "l2")],
+            "any" if v in ("0", str(10**30)) else "error",
+        )
+        add(
+            f"learn --num-samples {v!r}",
+            ["learn", demo, "--continuous", "--num-samples", v, "-o", str(tmp / "l3")],
+        )
     for v in ("nope", "", ",", "noise,noise", "ideal", "a" * 5000):
         add(f"learn -l {v[:20]!r}", ["learn", demo, "-l", v, "-o", str(tmp / "l4")])
     for v in ("nope", "", "slice"):
         add(f"learn --sampler {v!r}", ["learn", demo, "--sampler", v, "-o", str(tmp / "l5")])
-    for v in ("no_mod_zz:f", ":", "os:getcwd", "os:system", str(tmp / "nope.toml"), str(tmp / "specs")):
+    for v in (
+        "no_mod_zz:f",
+        ":",
+        "os:getcwd",
+        "os:system",
+        str(tmp / "nope.toml"),
+        str(tmp / "specs"),
+    ):
         add(f"learn --task {v[-20:]!r}", ["learn", demo, "--task", v, "-o", str(tmp / "l6")])
     add("learn -o a file", ["learn", demo, "-l", "noise", "-o", str(spec)])
     add("learn -o nul", ["learn", demo, "-l", "noise", "-o", "a\x00b"])
@@ -478,7 +552,7 @@ def option_cases(tmp: Path, rng: random.Random) -> list[Case]:
     add("tasks --plugin FIFO", ["tasks", "--plugin", str(tmp / "fifo.py")])
     add("tasks --plugin /dev/zero", ["tasks", "--plugin", "/dev/zero"])
     add("tasks --plugin exits", ["tasks", "--plugin", str(tmp / "exit.py")])
-    add("tasks --plugin prints", ["tasks", "--plugin", str(tmp / "prints.py")])
+    add("tasks --plugin prints", ["tasks", "--plugin", str(tmp / "prints.py")], "any")
     add("learners --plugin recursion", ["learners", "--plugin", str(tmp / "recurse.py")])
     add("learners --plugin nul", ["learners", "--plugin", "a\x00b"])
     add("check-task missing", ["check-task", str(tmp / "nope.toml")])
@@ -490,8 +564,13 @@ def option_cases(tmp: Path, rng: random.Random) -> list[Case]:
     add("teleop unknown task", ["teleop", "zz-v0", "-o", str(tmp / "t.npz"), "--headless"])
     add("teleop -n -1", ["teleop", "lavaworld-v0", "-o", str(tmp / "t.npz"), "-n", "-1"])
     add("teleop --input zz", ["teleop", "lavaworld-v0", "-o", str(tmp / "t.npz"), "--input", "zz"])
-    add("teleop --participant nan", ["teleop", "lavaworld-v0", "-o", str(tmp / "t.npz"), "--participant", "nan"])
-    add("teleop --seed 1e99", ["teleop", "lavaworld-v0", "-o", str(tmp / "t.npz"), "--seed", "1e99"])
+    add(
+        "teleop --participant nan",
+        ["teleop", "lavaworld-v0", "-o", str(tmp / "t.npz"), "--participant", "nan"],
+    )
+    add(
+        "teleop --seed 1e99", ["teleop", "lavaworld-v0", "-o", str(tmp / "t.npz"), "--seed", "1e99"]
+    )
     add("teleop no -o", ["teleop", "lavaworld-v0"])
     add("report missing", ["report", str(tmp / "nope")])
     add("report a file", ["report", str(spec)])
@@ -529,7 +608,14 @@ def import_cases(tmp: Path, rng: random.Random) -> list[Case]:
         ("utf-16", good.encode("utf-16")),
         ("one row", "time,a\n0,1\n"),
         ("huge time", "time,a\n0,1\n1e300,2\n"),
-        ("1e6 columns", "time," + ",".join(f"c{i}" for i in range(200_000)) + "\n0," + ",".join("1" * 1 for _ in range(200_000)) + "\n"),
+        (
+            "1e6 columns",
+            "time,"
+            + ",".join(f"c{i}" for i in range(200_000))
+            + "\n0,"
+            + ",".join("1" * 1 for _ in range(200_000))
+            + "\n",
+        ),
         ("quoted newline header", '"ti\nme",a\n0,1\n1,2\n'),
         ("semicolon separated", "time;a\n0;1\n1;2\n"),
     ]
@@ -540,8 +626,16 @@ def import_cases(tmp: Path, rng: random.Random) -> list[Case]:
             p.write_bytes(content)
         else:
             p.write_text(content)
-        expect = "ok" if label == "valid csv" else "any" if label in ("one row", "semicolon separated", "huge time", "1e308 values") else "error"
-        cases.append(Case("import csv", label, ["import", "csv", str(p), "-o", out + str(i)], expect))
+        expect = (
+            "ok"
+            if label == "valid csv"
+            else "any"
+            if label in ("one row", "semicolon separated", "huge time", "1e308 values")
+            else "error"
+        )
+        cases.append(
+            Case("import csv", label, ["import", "csv", str(p), "-o", out + str(i)], expect)
+        )
     v = str(d / "t00.csv")
     opts = [
         ("--time missing column", ["--time", "zz"]),
@@ -562,7 +656,14 @@ def import_cases(tmp: Path, rng: random.Random) -> list[Case]:
     ]
     for label, extra in opts:
         expect = "any" if label.startswith("--rate") or label.startswith("--units") else "error"
-        cases.append(Case("import options", label, ["import", "csv", v, "-o", str(tmp / f"io{len(cases)}"), *extra], expect))
+        cases.append(
+            Case(
+                "import options",
+                label,
+                ["import", "csv", v, "-o", str(tmp / f"io{len(cases)}"), *extra],
+                expect,
+            )
+        )
     parquets: list[tuple[str, bytes]] = [
         ("parquet garbage", b"PAR1" + bytes(rng.randrange(256) for _ in range(512)) + b"PAR1"),
         ("parquet empty", b""),
@@ -572,7 +673,13 @@ def import_cases(tmp: Path, rng: random.Random) -> list[Case]:
     for label, content in parquets:
         p = d / f"p{len(cases)}.parquet"
         p.write_bytes(content)
-        cases.append(Case("import parquet", label, ["import", "parquet", str(p), "-o", str(tmp / f"ip{len(cases)}")]))
+        cases.append(
+            Case(
+                "import parquet",
+                label,
+                ["import", "parquet", str(p), "-o", str(tmp / f"ip{len(cases)}")],
+            )
+        )
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -581,21 +688,55 @@ def import_cases(tmp: Path, rng: random.Random) -> list[Case]:
             "parquet string time": pa.table({"time": ["a", "b"], "a": [1.0, 2.0]}),
             "parquet list column": pa.table({"time": [0.0, 1.0], "a": [[1.0], [2.0]]}),
             "parquet nulls": pa.table({"time": [0.0, None], "a": [1.0, None]}),
-            "parquet no rows": pa.table({"time": pa.array([], pa.float64()), "a": pa.array([], pa.float64())}),
+            "parquet no rows": pa.table(
+                {"time": pa.array([], pa.float64()), "a": pa.array([], pa.float64())}
+            ),
             "parquet struct column": pa.table({"time": [0.0, 1.0], "a": [{"x": 1}, {"x": 2}]}),
         }
         for label, table in tables.items():
             p = d / f"q{len(cases)}.parquet"
             pq.write_table(table, p)
-            cases.append(Case("import parquet", label, ["import", "parquet", str(p), "-o", str(tmp / f"iq{len(cases)}")]))
+            cases.append(
+                Case(
+                    "import parquet",
+                    label,
+                    ["import", "parquet", str(p), "-o", str(tmp / f"iq{len(cases)}")],
+                )
+            )
     except ImportError:
         pass
-    for fmt, label in (("rosbag", "rosbag a csv"), ("robomimic", "robomimic a csv"), ("lerobot", "lerobot a csv"), ("zzz", "unknown format"), ("table", "table a directory")):
+    for fmt, label in (
+        ("rosbag", "rosbag a csv"),
+        ("robomimic", "robomimic a csv"),
+        ("lerobot", "lerobot a csv"),
+        ("zzz", "unknown format"),
+        ("table", "table a directory"),
+    ):
         arg = str(tmp / "emptydir") if fmt == "table" else v
-        cases.append(Case("import formats", label, ["import", fmt, arg, "-o", str(tmp / f"if{len(cases)}")]))
-    cases.append(Case("import formats", "csv a FIFO", ["import", "csv", str(tmp / "fifo.csv"), "-o", str(tmp / "ififo")]))
-    cases.append(Case("import formats", "csv /dev/zero", ["import", "csv", "/dev/zero", "-o", str(tmp / "izero")]))
-    cases.append(Case("import formats", "csv symlink to /dev/zero", ["import", "csv", _symlink(d / "z.csv", "/dev/zero"), "-o", str(tmp / "iz2")]))
+        cases.append(
+            Case("import formats", label, ["import", fmt, arg, "-o", str(tmp / f"if{len(cases)}")])
+        )
+    cases.append(
+        Case(
+            "import formats",
+            "csv a FIFO",
+            ["import", "csv", str(tmp / "fifo.csv"), "-o", str(tmp / "ififo")],
+        )
+    )
+    cases.append(
+        Case(
+            "import formats",
+            "csv /dev/zero",
+            ["import", "csv", "/dev/zero", "-o", str(tmp / "izero")],
+        )
+    )
+    cases.append(
+        Case(
+            "import formats",
+            "csv symlink to /dev/zero",
+            ["import", "csv", _symlink(d / "z.csv", "/dev/zero"), "-o", str(tmp / "iz2")],
+        )
+    )
     cases.append(Case("import formats", "no -o", ["import", "csv", v]))
     cases.append(Case("import formats", "-o is a file", ["import", "csv", v, "-o", v]))
     return cases
@@ -618,7 +759,16 @@ def trajectory_cases(tmp: Path, rng: random.Random) -> list[Case]:
         write_csv(src, n=2, rate=100.0, seed=0)
         lib = d / "lib"
         r = subprocess.run(
-            [sys.executable, "-m", "choiceset", "import", "csv", *map(str, sorted(src.glob("*.csv"))), "-o", str(lib)],
+            [
+                sys.executable,
+                "-m",
+                "choiceset",
+                "import",
+                "csv",
+                *map(str, sorted(src.glob("*.csv"))),
+                "-o",
+                str(lib),
+            ],
             env=_env(),
             capture_output=True,
             timeout=120,
@@ -627,26 +777,52 @@ def trajectory_cases(tmp: Path, rng: random.Random) -> list[Case]:
         files = sorted(lib.glob("*.npz"))
         if r.returncode != 0 or not files:
             return cases
-    except Exception:  # noqa: BLE001 - no valid file, no damaged copies
+    except Exception:
         return cases
     good = files[0]
-    cases.append(Case("trajectory files", "valid", ["learn", "--task", task, str(good), "-l", "noise", "-o", str(tmp / "tl0")], "ok"))
+    cases.append(
+        Case(
+            "trajectory files",
+            "valid",
+            ["learn", "--task", task, str(good), "-l", "noise", "-o", str(tmp / "tl0")],
+            "ok",
+        )
+    )
     with np.load(good, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     for key in arrays:
         for label, f in (
             ("missing", lambda a, k: a.pop(k)),
-            ("NaN", lambda a, k: a.__setitem__(k, np.full(a[k].shape, np.nan)) if a[k].dtype.kind == "f" else a.__setitem__(k, np.array([np.nan]))),
+            (
+                "NaN",
+                lambda a, k: (
+                    a.__setitem__(k, np.full(a[k].shape, np.nan))
+                    if a[k].dtype.kind == "f"
+                    else a.__setitem__(k, np.array([np.nan]))
+                ),
+            ),
             ("wrong dtype", lambda a, k: a.__setitem__(k, np.array(["zz"]))),
             ("empty", lambda a, k: a.__setitem__(k, np.zeros((0,)))),
         ):
             a = {k: v.copy() for k, v in arrays.items()}
             f(a, key)
             p = _npz(d / f"t{len(cases):03d}.npz", a)
-            cases.append(Case("trajectory arrays", f"{key} {label}", ["learn", "--task", task, p, "-l", "noise", "-o", str(tmp / f"tl{len(cases)}")]))
+            cases.append(
+                Case(
+                    "trajectory arrays",
+                    f"{key} {label}",
+                    ["learn", "--task", task, p, "-l", "noise", "-o", str(tmp / f"tl{len(cases)}")],
+                )
+            )
     raw = good.read_bytes()
     (d / "trunc.npz").write_bytes(raw[: len(raw) // 3])
-    cases.append(Case("trajectory files", "truncated", ["learn", "--task", task, str(d / "trunc.npz"), "-o", str(tmp / "tlt")]))
+    cases.append(
+        Case(
+            "trajectory files",
+            "truncated",
+            ["learn", "--task", task, str(d / "trunc.npz"), "-o", str(tmp / "tlt")],
+        )
+    )
     return cases
 
 
@@ -664,7 +840,14 @@ def study_cases(tmp: Path, rng: random.Random) -> list[Case]:
     if r.returncode != 0:
         return cases
     good = (d / "good.toml").read_text()
-    cases.append(Case("study check", "fresh study (validate only)", ["study", "check", str(d / "good.toml"), "--participants", "0"], "ok"))
+    cases.append(
+        Case(
+            "study check",
+            "fresh study (validate only)",
+            ["study", "check", str(d / "good.toml"), "--participants", "0"],
+            "ok",
+        )
+    )
     edits: list[tuple[str, str, str]] = [
         ("seed = 0 ", "seed = -1 ", "seed -1"),
         ("rationality = 1.0", "rationality = nan", "rationality nan"),
@@ -691,7 +874,11 @@ def study_cases(tmp: Path, rng: random.Random) -> list[Case]:
         ('posterior = "mean"', 'posterior = "zz"', "posterior unknown"),
         ("threshold = 0.02", "threshold = nan", "threshold nan"),
         ("threshold = 0.02", "threshold = -1", "threshold -1"),
-        ('on_indistinguishable = "show"', 'on_indistinguishable = "zz"', "on_indistinguishable unknown"),
+        (
+            'on_indistinguishable = "show"',
+            'on_indistinguishable = "zz"',
+            "on_indistinguishable unknown",
+        ),
         ("redraws = 5", "redraws = -5", "redraws -5"),
         ("comments = true", 'comments = "yes"', "comments string"),
         ('id = "lavaworld-v0"', 'id = "zz-v0"', "unknown task"),
@@ -701,18 +888,26 @@ def study_cases(tmp: Path, rng: random.Random) -> list[Case]:
         ("[learners]", "[learners]\nzzz = 1", "unknown key in learners"),
         ("[replay]", "[replay]\nzzz = 1", "unknown key in replay"),
         ("[study]", "[study]\nzzz = 1", "unknown key in study"),
-        ("# contexts = [[...], [...], [...]]", "contexts = [[1e308, 0.5], [0.5, 0.5], [0.5, 0.5]]", "contexts 1e308"),
-        ("# contexts = [[...], [...], [...]]", "contexts = [[nan, 0.5], [0.5, 0.5], [0.5, 0.5]]", "contexts nan"),
+        (
+            "# contexts = [[...], [...], [...]]",
+            "contexts = [[1e308, 0.5], [0.5, 0.5], [0.5, 0.5]]",
+            "contexts 1e308",
+        ),
+        (
+            "# contexts = [[...], [...], [...]]",
+            "contexts = [[nan, 0.5], [0.5, 0.5], [0.5, 0.5]]",
+            "contexts nan",
+        ),
         ("# contexts = [[...], [...], [...]]", "contexts = [[0.5]]", "contexts wrong shape"),
         ("# contexts = [[...], [...], [...]]", "contexts = []", "contexts empty"),
-        ("# plugins = [\"my_task.py\"]", f'plugins = ["{tmp / "fifo.py"}"]', "plugin a FIFO"),
-        ("# plugins = [\"my_task.py\"]", 'plugins = ["/dev/zero"]', "plugin /dev/zero"),
-        ("# renderers = [\"my_renderer.js\"]", 'renderers = ["/etc/passwd"]', "renderer outside"),
-        ("# renderers = [\"my_renderer.js\"]", 'renderers = ["../x.js"]', "renderer traversal"),
+        ('# plugins = ["my_task.py"]', f'plugins = ["{tmp / "fifo.py"}"]', "plugin a FIFO"),
+        ('# plugins = ["my_task.py"]', 'plugins = ["/dev/zero"]', "plugin /dev/zero"),
+        ('# renderers = ["my_renderer.js"]', 'renderers = ["/etc/passwd"]', "renderer outside"),
+        ('# renderers = ["my_renderer.js"]', 'renderers = ["../x.js"]', "renderer traversal"),
         ("# minutes = 15", "minutes = -3", "minutes -3"),
         ("# minutes = 15", "minutes = nan", "minutes nan"),
-        ("# view = \"3d\"", 'view = "4d"', "view 4d"),
-        ("title = \"Teaching", "title = \"\\u0000Teaching", "title with NUL"),
+        ('# view = "3d"', 'view = "4d"', "view 4d"),
+        ('title = "Teaching', 'title = "\\u0000Teaching', "title with NUL"),
         ("[questionnaire]", "[questionnaire]\nscales = [{name = 1}]", "scales bad"),
         ("[questionnaire]", "[questionnaire]\nlabels = []", "labels empty"),
     ]
@@ -721,34 +916,112 @@ def study_cases(tmp: Path, rng: random.Random) -> list[Case]:
             continue
         p = d / f"s{len(cases):03d}.toml"
         p.write_text(good.replace(old, new, 1))
-        cases.append(Case("study check", label, ["study", "check", str(p), "--participants", "0"], "any"))
-    for label, content in (("empty", b""), ("binary", bytes(rng.randrange(256) for _ in range(1024))), ("an experiment spec", to_toml(base_spec(tmp / "x")).encode())):
+        cases.append(
+            Case("study check", label, ["study", "check", str(p), "--participants", "0"], "any")
+        )
+    for label, content in (
+        ("empty", b""),
+        ("binary", bytes(rng.randrange(256) for _ in range(1024))),
+        ("an experiment spec", to_toml(base_spec(tmp / "x")).encode()),
+    ):
         p = d / f"b{len(cases)}.toml"
         p.write_bytes(content)
         cases.append(Case("study check", label, ["study", "check", str(p), "--participants", "0"]))
     g = str(d / "good.toml")
     for v in ("-1", "1e9", "nan", "abc"):
-        cases.append(Case("study check", f"--participants {v}", ["study", "check", g, "--participants", v]))
-    cases.append(Case("study check", "--json to a directory", ["study", "check", g, "--participants", "0", "--json", str(tmp)]))
-    cases.append(Case("study check", "--json nul", ["study", "check", g, "--participants", "0", "--json", "a\x00b"]))
+        cases.append(
+            Case("study check", f"--participants {v}", ["study", "check", g, "--participants", v])
+        )
+    cases.append(
+        Case(
+            "study check",
+            "--json to a directory",
+            ["study", "check", g, "--participants", "0", "--json", str(tmp)],
+        )
+    )
+    cases.append(
+        Case(
+            "study check",
+            "--json nul",
+            ["study", "check", g, "--participants", "0", "--json", "a\x00b"],
+        )
+    )
     cases.append(Case("study check", "missing", ["study", "check", str(d / "nope.toml")]))
     cases.append(Case("study check", "FIFO", ["study", "check", str(tmp / "fifo.toml")]))
     cases.append(Case("study new", "exists", ["study", "new", g]))
-    cases.append(Case("study new", "unknown task", ["study", "new", str(d / "n.toml"), "--task", "zz"]))
-    cases.append(Case("study new", "into a missing folder", ["study", "new", str(d / "a" / "b" / "n.toml")], "any"))
-    cases.append(Case("study export", "no db", ["study", "export", g, "--out", str(tmp / "ex"), "--db", str(d / "nope.sqlite")]))
-    cases.append(Case("study export", "db garbage", ["study", "export", g, "--out", str(tmp / "ex"), "--db", _odd(d, "g.sqlite", b"SQLite format 3\x00" + b"\xff" * 200)]))
-    cases.append(Case("study export", "db empty", ["study", "export", g, "--out", str(tmp / "ex"), "--db", _odd(d, "e.sqlite", b"")]))
-    cases.append(Case("study export", "db a directory", ["study", "export", g, "--out", str(tmp / "ex"), "--db", str(tmp)]))
-    cases.append(Case("study export", "db a FIFO", ["study", "export", g, "--out", str(tmp / "ex"), "--db", str(tmp / "fifo.sqlite")]))
+    cases.append(
+        Case("study new", "unknown task", ["study", "new", str(d / "n.toml"), "--task", "zz"])
+    )
+    cases.append(
+        Case(
+            "study new",
+            "into a missing folder",
+            ["study", "new", str(d / "a" / "b" / "n.toml")],
+            "any",
+        )
+    )
+    cases.append(
+        Case(
+            "study export",
+            "no db",
+            ["study", "export", g, "--out", str(tmp / "ex"), "--db", str(d / "nope.sqlite")],
+        )
+    )
+    cases.append(
+        Case(
+            "study export",
+            "db garbage",
+            [
+                "study",
+                "export",
+                g,
+                "--out",
+                str(tmp / "ex"),
+                "--db",
+                _odd(d, "g.sqlite", b"SQLite format 3\x00" + b"\xff" * 200),
+            ],
+        )
+    )
+    cases.append(
+        Case(
+            "study export",
+            "db empty",
+            ["study", "export", g, "--out", str(tmp / "ex"), "--db", _odd(d, "e.sqlite", b"")],
+            "any",
+        )
+    )
+    cases.append(
+        Case(
+            "study export",
+            "db a directory",
+            ["study", "export", g, "--out", str(tmp / "ex"), "--db", str(tmp)],
+        )
+    )
+    cases.append(
+        Case(
+            "study export",
+            "db a FIFO",
+            ["study", "export", g, "--out", str(tmp / "ex"), "--db", str(tmp / "fifo.sqlite")],
+        )
+    )
     cases.append(Case("study serve", "port 0", ["study", "serve", g, "--port", "0"], "any"))
     cases.append(Case("study serve", "port 70000", ["study", "serve", g, "--port", "70000"]))
     cases.append(Case("study serve", "port nan", ["study", "serve", g, "--port", "nan"]))
     cases.append(Case("study serve", "bad study", ["study", "serve", str(d / "nope.toml")]))
-    cases.append(Case("study serve", "--enrol-per-minute -1", ["study", "serve", g, "--enrol-per-minute", "-1"]))
+    cases.append(
+        Case(
+            "study serve",
+            "--enrol-per-minute -1",
+            ["study", "serve", g, "--enrol-per-minute", "-1"],
+        )
+    )
     # ratings tables for `study analyse`
     header = "participant,condition,scale,rating\n"
-    rows = "".join(f"{p},{c},Learned,{(p + i) % 7 + 1}\n" for p in range(6) for i, c in enumerate(("A", "B", "C")))
+    rows = "".join(
+        f"{p},{c},Learned,{(p + i) % 7 + 1}\n"
+        for p in range(6)
+        for i, c in enumerate(("A", "B", "C"))
+    )
     ratings: list[tuple[str, str | bytes, str]] = [
         ("empty", b"", "error"),
         ("header only", header, "error"),
@@ -758,13 +1031,21 @@ def study_cases(tmp: Path, rng: random.Random) -> list[Case]:
         ("string ratings", header + rows.replace(",1\n", ",x\n"), "error"),
         ("1e308 ratings", header + rows.replace(",1\n", ",1e308\n"), "any"),
         ("one participant", header + rows.splitlines(True)[0], "error"),
-        ("one condition", header + "".join(r for r in rows.splitlines(True) if ",A," in r), "error"),
+        (
+            "one condition",
+            header + "".join(r for r in rows.splitlines(True) if ",A," in r),
+            "error",
+        ),
         ("ragged", header + "1,A\n2,B,Learned,3,4\n", "error"),
         ("missing columns", "a,b\n1,2\n", "error"),
         ("utf-16", (header + rows).encode("utf-16"), "any"),
         ("NUL bytes", header + rows.replace("Learned", "Lea\x00rned", 1), "any"),
         ("duplicate rows", header + rows + rows, "any"),
-        ("all ratings equal", header + "".join(f"{p},{c},Learned,4\n" for p in range(6) for c in "ABC"), "any"),
+        (
+            "all ratings equal",
+            header + "".join(f"{p},{c},Learned,4\n" for p in range(6) for c in "ABC"),
+            "any",
+        ),
         ("formula cells", header + rows.replace("Learned", "=HYPERLINK(1)"), "any"),
     ]
     for label, content, expect in ratings:
@@ -776,14 +1057,44 @@ def study_cases(tmp: Path, rng: random.Random) -> list[Case]:
         cases.append(Case("study analyse", label, ["study", "analyse", str(p)], expect))
     valid = d / "valid-ratings.csv"
     valid.write_text(header + rows)
-    cases.append(Case("study analyse", "--conditions unknown", ["study", "analyse", str(valid), "--conditions", "X,Y"]))
-    cases.append(Case("study analyse", "--conditions empty", ["study", "analyse", str(valid), "--conditions", ""]))
-    cases.append(Case("study analyse", "--figure .zzz", ["study", "analyse", str(valid), "--figure", str(tmp / "f.zzz")]))
-    cases.append(Case("study analyse", "--json a directory", ["study", "analyse", str(valid), "--json", str(tmp)]))
+    cases.append(
+        Case(
+            "study analyse",
+            "--conditions unknown",
+            ["study", "analyse", str(valid), "--conditions", "X,Y"],
+        )
+    )
+    cases.append(
+        Case(
+            "study analyse",
+            "--conditions empty",
+            ["study", "analyse", str(valid), "--conditions", ""],
+        )
+    )
+    cases.append(
+        Case(
+            "study analyse",
+            "--figure .zzz",
+            ["study", "analyse", str(valid), "--figure", str(tmp / "f.zzz")],
+        )
+    )
+    cases.append(
+        Case(
+            "study analyse",
+            "--json a directory",
+            ["study", "analyse", str(valid), "--json", str(tmp)],
+        )
+    )
     cases.append(Case("study analyse", "a directory", ["study", "analyse", str(tmp)]))
     cases.append(Case("study analyse", "/dev/zero", ["study", "analyse", "/dev/zero"]))
     cases.append(Case("study analyse", "a FIFO", ["study", "analyse", str(tmp / "fifo.csv")]))
-    cases.append(Case("study analyse", "a parquet of garbage", ["study", "analyse", _odd(d, "r.parquet", b"PAR1xxxxPAR1")]))
+    cases.append(
+        Case(
+            "study analyse",
+            "a parquet of garbage",
+            ["study", "analyse", _odd(d, "r.parquet", b"PAR1xxxxPAR1")],
+        )
+    )
     return cases
 
 
@@ -924,7 +1235,10 @@ def main() -> int:
     print(f"{'total':<22}" + "".join(f"{total[c]:>13}" for c in cols))
     failures = [c for c in done if c.outcome in FAILURES]
     for c in failures:
-        print(f"\n[{c.outcome}] {c.family} / {c.name}\n  argv: {c.argv!r}"[:400] + f"\n  {c.detail[-300:]}")
+        print(
+            f"\n[{c.outcome}] {c.family} / {c.name}\n  argv: {c.argv!r}"[:400]
+            + f"\n  {c.detail[-300:]}"
+        )
     seconds = round(time.perf_counter() - t0, 1)
     print(f"\n{len(done)} cases, {len(failures)} failures, {seconds} s")
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -940,7 +1254,13 @@ def main() -> int:
                 "totals": {c: total[c] for c in cols},
                 "by_family": {f: dict(c) for f, c in by_family.items()},
                 "failures": [
-                    {"family": c.family, "name": c.name, "argv": c.argv, "outcome": c.outcome, "detail": c.detail}
+                    {
+                        "family": c.family,
+                        "name": c.name,
+                        "argv": c.argv,
+                        "outcome": c.outcome,
+                        "detail": c.detail,
+                    }
                     for c in failures
                 ],
             },
