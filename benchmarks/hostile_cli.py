@@ -260,8 +260,10 @@ def spec_cases(tmp: Path, rng: random.Random) -> list[Case]:
         ("studies table wrong", text + "\n[studies]\nid = 3\n"),
         ("generators wrong", text + "\n[[generators]]\nname = 5\nzzz = []\n"),
     ]
+    valid = {"no experiment", "NUL byte in value", "utf-8 BOM"}  # defaults / plain strings
     for label, content in structural:
-        cases.append(Case("spec structure", label, ["spec", "show", write(content)]))
+        expect = "any" if label in valid else "error"
+        cases.append(Case("spec structure", label, ["spec", "show", write(content)], expect))
     # the same damage through `run`, which must fail before running anything
     for label, content in rng.sample(structural, 12):
         cases.append(
@@ -509,7 +511,12 @@ def option_cases(tmp: Path, rng: random.Random) -> list[Case]:
         )
     demo = str(tmp / "demos" / "good.npz")
     for v in rng.sample(bad_floats, 6):
-        add(f"learn -b {v!r}", ["learn", demo, "-l", "noise", "-b", v, "-o", str(tmp / "l1")])
+        expect = "any" if v == "1e-400" else "error"  # it reads as 0.0, a valid beta
+        add(
+            f"learn -b {v!r}",
+            ["learn", demo, "-l", "noise", "-b", v, "-o", str(tmp / "l1")],
+            expect,
+        )
     for v in rng.sample(bad_ints, 5):
         add(
             f"learn --seed {v!r}",
@@ -766,6 +773,8 @@ def trajectory_cases(tmp: Path, rng: random.Random) -> list[Case]:
                 "import",
                 "csv",
                 *map(str, sorted(src.glob("*.csv"))),
+                "--channels",
+                "gripper",
                 "-o",
                 str(lib),
             ],
