@@ -302,3 +302,54 @@ def split_available(
         else:
             raise MissingExtraError(f"{source}: {what} {entry.id!r} {why}")
     return ok, skipped
+
+
+# -- the truth swept over a task's hypotheses (shared by the kinds that sweep it) -------------
+
+#: ``truths = "all"``: every hypothesis of the task.
+ALL_TRUTHS = "all"
+
+_N_HYPOTHESES: dict[tuple[str, str], int] = {}
+
+
+def parse_truths(src: str, where: str, raw: Any, params: dict[str, Any]) -> str | tuple[int, ...]:
+    """``"all"`` or a tuple of distinct non-negative hypothesis indices (one-line errors that
+    name ``<where>.truths``); a ``truth`` in the entry's params conflicts with it."""
+    key = f"{where}.truths"
+    if "truth" in params:
+        raise err(src, key, f"conflicts with {where}.params.truth; give one of them")
+    if raw == ALL_TRUTHS:
+        return ALL_TRUTHS
+    if not isinstance(raw, list) or not raw:
+        raise err(src, key, f'must be "all" or a non-empty list of hypothesis indices, got {raw!r}')
+    out = tuple(integer(src, f"{key}[{i}]", v, 0) for i, v in enumerate(raw))
+    if len(set(out)) != len(out):
+        raise err(src, key, "contains duplicate indices")
+    return out
+
+
+def n_hypotheses(task_id: str, params: dict[str, Any]) -> int:
+    """Number of hypotheses of ``make(task_id, **params)`` (cached per process)."""
+    key = (task_id, canon(params))
+    if key not in _N_HYPOTHESES:
+        import numpy as np
+
+        from ..tasks import make
+
+        _N_HYPOTHESES[key] = int(np.shape(make(task_id, **params).model.hypotheses)[0])
+    return _N_HYPOTHESES[key]
+
+
+def check_truths(
+    src: str, where: str, task_id: str, params: dict[str, Any], truths: str | tuple[int, ...]
+) -> None:
+    """Every swept truth is a hypothesis of the task, which accepts ``truth=`` (nothing to
+    check while the task cannot be made here, e.g. its extra is missing)."""
+    if task_unavailable(task_id) is not None:
+        return
+    n_h = n_hypotheses(task_id, params)
+    indices: tuple[int, ...] = tuple(range(n_h)) if isinstance(truths, str) else truths
+    for i, h in enumerate(indices):
+        if h >= n_h:
+            raise err(src, f"{where}.truths[{i}]", f"{h} is out of range for {n_h} hypotheses")
+    check_task_params(src, where, task_id, {**params, "truth": indices[0]})

@@ -16,15 +16,19 @@ from typing import Any
 from ...._errors import ConfigError
 from ..._cells import SCHEMA_VERSION, cell_kinds, register_cell_kind
 from ..._checks import (
+    ALL_TRUTHS,
     LIMITS,
     boolean,
     canon,
     check_int_bounds,
     check_keys,
     check_task_params,
+    check_truths,
     err,
     find_task_id,
     integer,
+    n_hypotheses,
+    parse_truths,
     rationality_grid,
     string,
     table,
@@ -34,7 +38,6 @@ from ..._kinds import SpecContext
 
 KEYS = ("tasks", "learners", "rationalities", "n_demos")
 _TASK_KEYS = {"id", "params", "optional", "repetitions", "truths"}
-ALL_TRUTHS = "all"
 DEFAULT_LEARNERS = ["ours", "noise", "birl", "ideal"]
 DEFAULT_GRID = {"start": 0.0, "stop": 1.0, "step": 0.1}
 
@@ -123,57 +126,12 @@ def _task(src: str, i: int, t: Any, kind: str, ctx: SpecContext) -> TaskEntry:
     resolved = find_task_id(tid)
     if resolved is None and not optional:
         raise unknown_task(src, f"{where}.id", tid)
-    truths = None if "truths" not in t else _truths(src, where, t["truths"], params)
+    truths = None if "truths" not in t else parse_truths(src, where, t["truths"], params)
     if resolved is not None and kind == "repetition":
         check_task_params(src, where, resolved, params)
         if truths is not None:
-            _check_truths(src, where, resolved, params, truths)
+            check_truths(src, where, resolved, params, truths)
     return TaskEntry(resolved or tid, dict(params), optional, reps, truths)
-
-
-def _truths(src: str, where: str, raw: Any, params: dict[str, Any]) -> str | tuple[int, ...]:
-    key = f"{where}.truths"
-    if "truth" in params:
-        raise err(src, key, f"conflicts with {where}.params.truth; give one of them")
-    if raw == ALL_TRUTHS:
-        return ALL_TRUTHS
-    if not isinstance(raw, list) or not raw:
-        raise err(src, key, f'must be "all" or a non-empty list of hypothesis indices, got {raw!r}')
-    out = tuple(integer(src, f"{key}[{i}]", v, 0) for i, v in enumerate(raw))
-    if len(set(out)) != len(out):
-        raise err(src, key, "contains duplicate indices")
-    return out
-
-
-_N_HYPOTHESES: dict[tuple[str, str], int] = {}
-
-
-def n_hypotheses(task_id: str, params: dict[str, Any]) -> int:
-    """Number of hypotheses of ``make(task_id, **params)`` (cached per process)."""
-    key = (task_id, canon(params))
-    if key not in _N_HYPOTHESES:
-        import numpy as np
-
-        from ....tasks import make
-
-        _N_HYPOTHESES[key] = int(np.shape(make(task_id, **params).model.hypotheses)[0])
-    return _N_HYPOTHESES[key]
-
-
-def _check_truths(
-    src: str, where: str, task_id: str, params: dict[str, Any], truths: str | tuple[int, ...]
-) -> None:
-    """Every swept truth is a hypothesis of the task, which accepts ``truth=``."""
-    from ..._checks import task_unavailable
-
-    if task_unavailable(task_id) is not None:
-        return
-    n_h = n_hypotheses(task_id, params)
-    indices: tuple[int, ...] = tuple(range(n_h)) if isinstance(truths, str) else truths
-    for i, h in enumerate(indices):
-        if h >= n_h:
-            raise err(src, f"{where}.truths[{i}]", f"{h} is out of range for {n_h} hypotheses")
-    check_task_params(src, where, task_id, {**params, "truth": indices[0]})
 
 
 def entry_truths(entry: TaskEntry) -> tuple[int | None, ...]:

@@ -139,7 +139,7 @@ class StudyEntry:
         if self.truths is None:
             return (None,)
         if isinstance(self.truths, str):  # "all"
-            from ._truths import n_hypotheses
+            from ..._checks import n_hypotheses
 
             return tuple(range(n_hypotheses(self.id, self.params)))
         return tuple(self.truths)
@@ -249,7 +249,7 @@ def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
         )
         truths = None
         if "truths" in t:
-            from ._truths import check_truths, parse_truths
+            from ..._checks import check_truths, parse_truths
 
             truths = parse_truths(src, where, t["truths"], params)
             if resolved is not None:

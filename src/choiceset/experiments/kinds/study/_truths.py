@@ -2,7 +2,8 @@
 number of hypotheses of a task and the pooling of study rows over (truth, participant) units.
 
 The design is the simulation kind's (``truths = "all"`` or a list of hypothesis indices on a
-``[[tasks]]`` entry); kinds do not import each other, so the few helpers live here too."""
+``[[tasks]]`` entry); parsing and checking ``truths`` are the core's
+(``choiceset.experiments._checks``: ``parse_truths``, ``check_truths``, ``n_hypotheses``)."""
 
 from __future__ import annotations
 
@@ -11,62 +12,11 @@ from typing import Any
 
 import numpy as np
 
-#: ``truths = "all"``: every hypothesis of the task.
-ALL_TRUTHS = "all"
-
 #: Column of the truth a study row was simulated with, where the entry sweeps it.
 TRUTH_COLUMN = "truth"
 
 #: (truth, participant) units of a swept entry: ``truth * UNIT_STRIDE + participant``.
 UNIT_STRIDE = 1_000_000
-
-
-def parse_truths(src: str, where: str, raw: Any, params: dict[str, Any]) -> str | tuple[int, ...]:
-    """``"all"`` or a tuple of distinct non-negative hypothesis indices (one-line errors that
-    name ``<where>.truths``)."""
-    from ..._checks import err, integer
-
-    key = f"{where}.truths"
-    if "truth" in params:
-        raise err(src, key, f"conflicts with {where}.params.truth; give one of them")
-    if raw == ALL_TRUTHS:
-        return ALL_TRUTHS
-    if not isinstance(raw, list) or not raw:
-        raise err(src, key, f'must be "all" or a non-empty list of hypothesis indices, got {raw!r}')
-    out = tuple(integer(src, f"{key}[{i}]", v, 0) for i, v in enumerate(raw))
-    if len(set(out)) != len(out):
-        raise err(src, key, "contains duplicate indices")
-    return out
-
-
-_N_HYPOTHESES: dict[tuple[str, str], int] = {}
-
-
-def n_hypotheses(task_id: str, params: dict[str, Any]) -> int:
-    """Number of hypotheses of ``make(task_id, **params)`` (cached per process)."""
-    from ....tasks import make
-
-    key = (task_id, json.dumps(params, sort_keys=True))
-    if key not in _N_HYPOTHESES:
-        _N_HYPOTHESES[key] = int(np.shape(make(task_id, **params).model.hypotheses)[0])
-    return _N_HYPOTHESES[key]
-
-
-def check_truths(
-    src: str, where: str, task_id: str, params: dict[str, Any], truths: str | tuple[int, ...]
-) -> None:
-    """Every swept truth is a hypothesis of the task, which accepts ``truth=`` (nothing to
-    check while the task cannot be made here, e.g. its extra is missing)."""
-    from ..._checks import check_task_params, err, task_unavailable
-
-    if task_unavailable(task_id) is not None:
-        return
-    n_h = n_hypotheses(task_id, params)
-    indices: tuple[int, ...] = tuple(range(n_h)) if isinstance(truths, str) else truths
-    for i, h in enumerate(indices):
-        if h >= n_h:
-            raise err(src, f"{where}.truths[{i}]", f"{h} is out of range for {n_h} hypotheses")
-    check_task_params(src, where, task_id, {**params, "truth": indices[0]})
 
 
 def pool_study_truths(study: Any) -> Any:
