@@ -353,3 +353,18 @@ def check_truths(
         if h >= n_h:
             raise err(src, f"{where}.truths[{i}]", f"{h} is out of range for {n_h} hypotheses")
     check_task_params(src, where, task_id, {**params, "truth": indices[0]})
+
+
+def names(src: str, key: str, raw: Any, known: Any, what: str) -> tuple[str, ...]:
+    """A non-empty list of distinct names, each one of ``known`` (one-line errors naming the
+    element's key path, e.g. ``worlds.learners[1]``)."""
+    if not isinstance(raw, list) or not raw:
+        raise err(src, key, f"must be a non-empty list of {what} names, got {raw!r}")
+    out: list[str] = []
+    for i, m in enumerate(raw):
+        if not isinstance(m, str) or m not in known:
+            raise err(src, f"{key}[{i}]", f"unknown {what} {m!r} (known: {', '.join(known)})")
+        if m in out:
+            raise err(src, f"{key}[{i}]", f"duplicate {what} {m!r}")
+        out.append(m)
+    return tuple(out)

@@ -47,7 +47,6 @@ import json
 import math
 import numbers
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -55,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from ...._errors import ConfigError
+from ..._checks import names as _core_names
 from ._truths import pool_study_truths
 
 #: Spawn-key component that separates study streams from the repetition streams of a task.
@@ -172,19 +172,6 @@ def _int(src: str, key: str, v: Any, lo: int, hi: int) -> int:
     return int(v)
 
 
-def _names(src: str, key: str, v: Any, known: Sequence[str], what: str) -> tuple[str, ...]:
-    if not isinstance(v, list) or not v:
-        raise _err(src, key, f"must be a non-empty list of {what} names, got {v!r}")
-    out: list[str] = []
-    for i, m in enumerate(v):
-        if not isinstance(m, str) or m not in known:
-            raise _err(src, f"{key}[{i}]", f"unknown {what} {m!r} (known: {', '.join(known)})")
-        if m in out:
-            raise _err(src, f"{key}[{i}]", f"duplicate {what} {m!r}")
-        out.append(m)
-    return tuple(out)
-
-
 def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
     """Validated ``[[studies]]`` entries; every error is one line naming the key."""
     from ....learners import LEARNERS
@@ -241,10 +228,10 @@ def parse_studies(raw: Any, src: str) -> tuple[StudyEntry, ...]:
             if "learner_rationality" not in t
             else _beta(src, f"{where}.learner_rationality", t["learner_rationality"])
         )
-        learners = _names(
+        learners = _core_names(
             src, f"{where}.learners", t.get("learners", list(STUDY_LEARNERS)), continuous, "learner"
         )
-        samplers = _names(
+        samplers = _core_names(
             src, f"{where}.samplers", t.get("samplers", ["auto"]), SAMPLERS, "sampler"
         )
         truths = None

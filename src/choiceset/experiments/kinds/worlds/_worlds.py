@@ -36,6 +36,7 @@ import numpy as np
 
 from ...._errors import ConfigError
 from ..._checks import LIMITS, boolean, check_keys, err, integer, rationality_grid, table
+from ..._checks import names as _core_names
 
 #: The ``cell_kind`` of the benchmark's rows.
 WORLDS_ROW_KIND = "worlds"
@@ -132,19 +133,6 @@ class WorldsSection:
         return tuple(WorldEntry(_TASK_OF[p], w.optional) for p in w.people)
 
 
-def _names(src: str, key: str, raw: Any, known: Any, what: str) -> tuple[str, ...]:
-    if not isinstance(raw, list) or not raw:
-        raise err(src, key, f"must be a non-empty list of {what} names, got {raw!r}")
-    out: list[str] = []
-    for i, m in enumerate(raw):
-        if not isinstance(m, str) or m not in known:
-            raise err(src, f"{key}[{i}]", f"unknown {what} {m!r} (known: {', '.join(known)})")
-        if m in out:
-            raise err(src, f"{key}[{i}]", f"duplicate {what} {m!r}")
-        out.append(m)
-    return tuple(out)
-
-
 def parse_worlds(raw: Any, src: str) -> WorldsSection:
     """``[worlds]`` validated (errors name the key path, e.g. ``worlds.n_demos``)."""
     if raw is None:
@@ -159,14 +147,16 @@ def parse_worlds(raw: Any, src: str) -> WorldsSection:
         n=integer(src, "worlds.n", w.get("n", d.n), 1, MAX_WORLDS),
         first=integer(src, "worlds.first", w.get("first", d.first), 0, 2**31 - 1),
         seed=integer(src, "worlds.seed", w.get("seed", d.seed), 0, 2**63 - 1),
-        learners=_names(
+        learners=_core_names(
             src, "worlds.learners", w.get("learners", list(d.learners)), LEARNERS, "learner"
         ),
         rationalities=rationality_grid(
             w.get("rationalities", list(d.rationalities)), src, "worlds.rationalities"
         ),
         n_demos=integer(src, "worlds.n_demos", w.get("n_demos", d.n_demos), 1, LIMITS["n_demos"]),
-        people=_names(src, "worlds.people", w.get("people", list(d.people)), _TASK_OF, "person"),
+        people=_core_names(
+            src, "worlds.people", w.get("people", list(d.people)), _TASK_OF, "person"
+        ),
         repetitions=integer(
             src,
             "worlds.repetitions",
