@@ -11,7 +11,12 @@ script reports, averaged over demonstrations and truths:
   non-increasing in the hypothesis index (Lavaworld: in the lava weight), i.e. one-sided;
 - ``map_demo``: share of demos whose own likelihood peaks at the truth;
 - ``beat_above`` / ``beat_below``: share of alternatives that beat the demonstration under
-  some hypothesis above / below the truth (index order) but not under the truth itself.
+  some hypothesis above / below the truth (index order) but not under the truth itself;
+- where the hypotheses are a one-parameter family ``a + w e`` (Lavaworld; docs/theory.md,
+  "One-sided sets"): ``more``, the share of alternatives with more of ``e`` than their
+  demonstration (``choiceset.sidedness``; the only evidence against large weights), and
+  ``one_sided``, the share of demonstrations with no such alternative (for a set of only those
+  the truth-averaged MAP hit rate cannot exceed H_H / H).
 
 Run::
 
@@ -35,7 +40,7 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.special import logsumexp  # noqa: E402
 
-from choiceset import learners, tasks  # noqa: E402
+from choiceset import learners, one_parameter_family, sidedness, tasks  # noqa: E402
 from choiceset.tasks import Demonstration  # noqa: E402
 
 TRUTHS: dict[str, tuple[str, tuple[Any, ...]]] = {
@@ -89,7 +94,14 @@ def _scores(cs: Any, theta: np.ndarray, beta: float, true: int) -> dict[str, flo
         if alt.shape[0]:
             above.append(float(np.mean(ok & alt[:, true + 1 :].any(axis=1))) if true < H - 1 else 0)
             below.append(float(np.mean(ok & alt[:, :true].any(axis=1))) if true > 0 else 0)
+    out: dict[str, float] = {}
+    fam = one_parameter_family(theta)
+    if fam is not None:
+        groups = [F[off[g] : off[g + 1]] for g in range(len(off) - 1)]
+        sd = sidedness(np.array([s[0] for s in groups]), [s[1:] for s in groups], fam.direction)
+        out = {"more": sd.share_more, "one_sided": sd.one_sided_demos / max(sd.demos, 1)}
     return {
+        **out,
         "range": float(np.median(ranges)),
         "mono_up": float(np.mean(up)),
         "mono_down": float(np.mean(down)),

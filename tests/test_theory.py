@@ -235,7 +235,7 @@ def small_run():
 
 def test_run_theory_checks_rows(small_run):
     props = {r.proposition for r in small_run}
-    assert props == {"Prop. 1", "Prop. 2", "Prop. 3", "Prop. 4", "Coffee"}
+    assert props == {"Prop. 1", "Prop. 2", "Prop. 3", "Prop. 4", "One-sided", "Coffee"}
     for r in small_run:
         assert isinstance(r, TheoryResult)
         assert r.holds + r.violations <= r.worlds
@@ -251,6 +251,7 @@ def test_run_theory_checks_rows(small_run):
             ("support(", "P(xi|", "Ideal and", "constructed world", "Xi_R = {xi}")
         )
         or r.proposition == "Coffee"
+        or (r.proposition == "One-sided" and r.verdict != "value")
         or r.check.startswith(("MC of", "random normalised"))
     ]
     assert len(theorems) >= 10

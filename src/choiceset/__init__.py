@@ -74,6 +74,14 @@ _LAZY: dict[str, str] = {
     "prop4_monte_carlo": "._theory",
     "run_theory_checks": "._theory",
     "TheoryResult": "._theory",
+    # one-sided sets (docs/theory.md)
+    "OneParameterFamily": "._onesided",
+    "Sidedness": "._onesided",
+    "one_parameter_family": "._onesided",
+    "one_sided_bound": "._onesided",
+    "one_sided_log_bound": "._onesided",
+    "sidedness": "._onesided",
+    "monotone_share": "._onesided",
 }
 
 _SUBPACKAGES = (
@@ -149,6 +157,15 @@ if TYPE_CHECKING:  # pragma: no cover
         regret,
         risk,
         weight_error,
+    )
+    from ._onesided import (  # noqa: F401
+        OneParameterFamily,
+        Sidedness,
+        monotone_share,
+        one_parameter_family,
+        one_sided_bound,
+        one_sided_log_bound,
+        sidedness,
     )
     from ._robust import robust_discrete_posterior, robust_log_likelihood  # noqa: F401
     from ._theory import TheoryResult, prop4_bound, prop4_monte_carlo, run_theory_checks  # noqa: F401

@@ -30,6 +30,7 @@ from scipy.special import entr
 from ._choicesets import ChoiceSets
 from ._discrete import discrete_posterior
 from ._errors import ConfigError, ShapeError
+from ._onesided import onesided_checks
 from ._validation import as_float_array, as_rng, check_positive_int, check_rationality
 
 VERDICTS = ("holds", "violated", "counterexamples found", "value")
@@ -793,7 +794,8 @@ def run_theory_checks(
         rationalities: the finite betas (> 0) of the finite-beta checks.
 
     Returns:
-        The rows of the theory table, Props. 1-4 then the coffee example.
+        The rows of the theory table: Props. 1-4, the one-sided proposition
+        (:mod:`choiceset._onesided`), then the coffee example.
     """
     w = check_positive_int(num_worlds, "num_worlds")
     if isinstance(rationalities, str | bytes) or len(rationalities) == 0:
@@ -802,14 +804,15 @@ def run_theory_checks(
     if any(b == 0 for b in betas):
         raise ConfigError("rationalities must be > 0 for the theory checks")
     root = np.random.SeedSequence(as_rng(seed).integers(0, 2**63))
-    s_worlds, s_prop4 = root.spawn(2)
+    s_worlds, s_prop4, s_onesided = root.spawn(3)
     worlds = random_worlds(np.random.default_rng(s_worlds), w)
     results = _limit_checks(worlds)
     for beta in betas:
         results.extend(_finite_checks(worlds, beta))
     results.extend(_prop4_checks(np.random.default_rng(s_prop4), w, betas))
+    results.extend(onesided_checks(np.random.default_rng(s_onesided), w, betas))
     results.extend(_coffee_checks())
-    order = {"Prop. 1": 0, "Prop. 2": 1, "Prop. 3": 2, "Prop. 4": 3, "Coffee": 4}
+    order = {"Prop. 1": 0, "Prop. 2": 1, "Prop. 3": 2, "Prop. 4": 3, "One-sided": 4, "Coffee": 5}
     return sorted(results, key=lambda r: order[r.proposition])  # stable: limit rows first
 
 

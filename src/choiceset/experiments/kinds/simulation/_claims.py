@@ -373,10 +373,14 @@ def _map_rate(group: Any, claim: Claim) -> tuple[np.ndarray, str, str]:
     need = max(0.5, 2.0 / n_h)
     hits = _top(group, claim.a, claim.metric)
     d = hits.to_numpy(np.float64) - need
+    from ...._onesided import one_sided_bound
+
     detail = (
         f"MAP hit rate of {METHODS.get(claim.a, claim.a)} at the top beta "
         f"{hits.mean():.3f} (needs >= {need:.3f}: 0.5 and twice chance 2/{n_h}); test on "
-        f"hit - {need:.3f} per unit, n = {d.size}"
+        f"hit - {need:.3f} per unit, n = {d.size}; on a one-parameter family of {n_h} "
+        f"hypotheses, sets of 'less' alternatives only cannot exceed H_H/H = "
+        f"{one_sided_bound(n_h):.3f} averaged over truths (docs/theory.md, one-sided sets)"
     )
     return d, f"hit rate {hits.mean():.2f}", detail
 
