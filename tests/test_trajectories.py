@@ -113,7 +113,7 @@ def test_malformed_files_get_one_clear_error_each(tmp_path):
     cases = {
         "no such file": tmp_path / "missing.npz",
         "not a trajectory": junk,
-        "missing key offsets": _rewrite(good, tmp_path / "a.npz", offsets=None),
+        "missing key\\(s\\) offsets": _rewrite(good, tmp_path / "a.npz", offsets=None),
         "offsets must start": _rewrite(good, tmp_path / "b.npz", offsets=np.array([0, 5, 9])),
         "meta.format": _rewrite(good, tmp_path / "c.npz", meta=np.array('{"format": "x"}')),
         "not JSON": _rewrite(good, tmp_path / "d.npz", meta=np.array("{")),

@@ -28,8 +28,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import tempfile
-import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import ChoiceSetError, ConfigError, EmptyError, ShapeError, UnknownNameError
-from ._safeio import check_npz, regular_file
+from ._safeio import atomic_write, format_meta, load_npz, npz_target
 from .tasks._protocol import Demonstration
 
 FORMAT = "choiceset.demonstrations"
@@ -133,11 +131,7 @@ def save_demonstrations(
         "info": dict(info or {}),
     }
     meta_json = _json(meta, "task_params and info")
-    target = Path(path)
-    if target.suffix != ".npz":
-        target = target.with_name(target.name + ".npz")
-    if target.exists() and not overwrite:
-        raise DemonstrationFileError(f"{target}: exists (pass overwrite=True to replace it)")
+    target = npz_target(path, overwrite, DemonstrationFileError)
     buf = io.BytesIO()
     np.savez(
         buf,
@@ -146,53 +140,15 @@ def save_demonstrations(
         states=np.stack([d.states for d in demos]),
         meta=np.array(meta_json),
     )
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(buf.getvalue())
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    except OSError as exc:
-        raise DemonstrationFileError(f"{target}: cannot write ({exc.strerror or exc})") from None
+    atomic_write(target, buf.getvalue(), DemonstrationFileError)
     return target
 
 
 def load_demonstrations(path: str | os.PathLike[str]) -> DemonstrationFile:
     """Read a file written by :func:`save_demonstrations` (or by any tool that follows the
     format in this module's documentation), checking every key, dtype and shape."""
-    p = regular_file(path, "demonstration .npz file", DemonstrationFileError)
-    check_npz(p, DemonstrationFileError, what="demonstration .npz file")
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            missing = [k for k in _KEYS if k not in z.files]
-            if missing:
-                raise DemonstrationFileError(f"{p}: missing key(s) {', '.join(missing)}")
-            arrays = {k: z[k] for k in _KEYS}
-    except DemonstrationFileError:
-        raise
-    except FileNotFoundError:
-        raise DemonstrationFileError(f"{p}: no such file") from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise DemonstrationFileError(f"{p}: not a demonstration .npz file ({exc})") from None
-    try:
-        meta = json.loads(str(arrays["meta"][()]))
-    except (ValueError, TypeError) as exc:
-        raise DemonstrationFileError(f"{p}: meta is not JSON ({exc})") from None
-    except RecursionError:
-        raise DemonstrationFileError(f"{p}: meta is JSON nested too deeply to read") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise DemonstrationFileError(f"{p}: meta.format is not {FORMAT!r}")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise DemonstrationFileError(
-            f"{p}: format_version {meta.get('format_version')!r} is not supported "
-            f"(this version reads {FORMAT_VERSION})"
-        )
+    p, arrays = load_npz(path, _KEYS, DemonstrationFileError, "demonstration .npz file")
+    meta = format_meta(p, arrays["meta"], FORMAT, FORMAT_VERSION, DemonstrationFileError)
     task_id = meta.get("task_id")
     if not isinstance(task_id, str) or not task_id:
         raise DemonstrationFileError(f"{p}: meta.task_id must be a non-empty string")

@@ -13,13 +13,15 @@ decompresses to gigabytes is refused with a clear error instead of exhausting me
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import stat
 import sys
 import tempfile
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -162,3 +164,87 @@ def import_quietly(module: str) -> object:
         return sys.modules[module]
     with quiet_c_output():
         return importlib.import_module(module)
+
+
+def npz_target(path: str | os.PathLike[str], overwrite: bool, error: type[Exception]) -> Path:
+    """Where an ``.npz`` file for ``path`` goes (``.npz`` appended if missing); an existing
+    file without ``overwrite`` raises ``error`` (nothing already saved is replaced)."""
+    target = Path(path)
+    if target.suffix != ".npz":
+        target = target.with_name(target.name + ".npz")
+    if target.exists() and not overwrite:
+        raise error(f"{target}: exists (pass overwrite=True to replace it)")
+    return target
+
+
+def atomic_write(target: Path, data: bytes, error: type[Exception] | None = None) -> None:
+    """Write ``data`` to ``target``: a temporary file in the same folder, fsynced, renamed.
+
+    An ``OSError`` is raised as ``error`` naming the file (when given); the temporary file is
+    removed on every failure, so a half-written file never replaces a saved one.
+    """
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    except OSError as exc:
+        if error is None:
+            raise
+        raise error(f"{target}: cannot write ({exc.strerror or exc})") from None
+
+
+def load_npz(
+    path: str | os.PathLike[str],
+    required: Sequence[str],
+    error: type[Exception],
+    what: str,
+) -> tuple[Path, dict[str, np.ndarray]]:
+    """Every array of an ``.npz`` file, read safely: a regular file (:func:`regular_file`),
+    within the load budget (:func:`check_npz`), never unpickled, with ``required`` keys.
+
+    Returns ``(path, arrays)``; any problem raises ``error`` with one line naming the file.
+    """
+    p = regular_file(path, what, error)
+    check_npz(p, error, what=what)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            missing = [k for k in required if k not in z.files]
+            if missing:
+                raise error(f"{p}: missing key(s) {', '.join(missing)}")
+            arrays = {k: z[k] for k in z.files}
+    except error:
+        raise
+    except FileNotFoundError:
+        raise error(f"{p}: no such file") from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise error(f"{p}: not a {what} ({exc})") from None
+    return p, arrays
+
+
+def format_meta(
+    p: Path, raw: np.ndarray, fmt: str, version: int, error: type[Exception]
+) -> dict[str, Any]:
+    """The JSON object in an archive's ``meta`` array, checked to be format ``fmt`` at
+    ``version``; anything else raises ``error`` naming the file."""
+    try:
+        meta = json.loads(str(raw[()]))
+    except (ValueError, TypeError, IndexError) as exc:
+        raise error(f"{p}: meta is not JSON ({exc})") from None
+    except RecursionError:
+        raise error(f"{p}: meta is JSON nested too deeply to read") from None
+    if not isinstance(meta, dict) or meta.get("format") != fmt:
+        raise error(f"{p}: meta.format is not {fmt!r}")
+    if meta.get("format_version") != version:
+        raise error(
+            f"{p}: format_version {meta.get('format_version')!r} is not supported "
+            f"(this version reads {version})"
+        )
+    return meta

@@ -27,7 +27,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import tempfile
 import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -36,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import ChoiceSetError, ConfigError, EmptyError, ShapeError
+from .._safeio import atomic_write, format_meta, load_npz, npz_target
 from ._trajectory import Trajectory
 
 FORMAT = "choiceset.trajectories"
@@ -113,48 +113,11 @@ def save_trajectories(
         )
     for name in first.channels:
         arrays[f"channel/{name}"] = np.concatenate([t.channels[name] for t in trajs])
-    target = Path(path)
-    if target.suffix != ".npz":
-        target = target.with_name(target.name + ".npz")
-    if target.exists() and not overwrite:
-        raise TrajectoryFileError(f"{target}: exists (pass overwrite=True to replace it)")
+    target = npz_target(path, overwrite, TrajectoryFileError)
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    try:
-        atomic_write(target, buf.getvalue())
-    except OSError as exc:
-        raise TrajectoryFileError(f"{target}: cannot write ({exc.strerror or exc})") from None
+    atomic_write(target, buf.getvalue(), TrajectoryFileError)
     return target
-
-
-def atomic_write(target: Path, data: bytes) -> None:
-    """Write ``data`` to ``target``: a temporary file in the same folder, fsynced, renamed."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _meta(p: Path, raw: np.ndarray) -> dict[str, Any]:
-    try:
-        meta = json.loads(str(raw[()]))
-    except (ValueError, TypeError) as exc:
-        raise TrajectoryFileError(f"{p}: meta is not JSON ({exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise TrajectoryFileError(f"{p}: meta.format is not {FORMAT!r}")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise TrajectoryFileError(
-            f"{p}: format_version {meta.get('format_version')!r} is not supported (this "
-            f"version reads {FORMAT_VERSION})"
-        )
-    return meta
 
 
 def is_trajectory_file(path: str | os.PathLike[str]) -> bool:
@@ -171,20 +134,10 @@ def is_trajectory_file(path: str | os.PathLike[str]) -> bool:
 
 def load_trajectories(path: str | os.PathLike[str]) -> list[Trajectory]:
     """Read a file written by :func:`save_trajectories`, checking every key, dtype and shape."""
-    p = Path(path)
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            for key in ("offsets", "time", "states", "meta"):
-                if key not in z.files:
-                    raise TrajectoryFileError(f"{p}: missing key {key}")
-            arrays = {k: z[k] for k in z.files}
-    except TrajectoryFileError:
-        raise
-    except FileNotFoundError:
-        raise TrajectoryFileError(f"{p}: no such file") from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise TrajectoryFileError(f"{p}: not a trajectory .npz file ({exc})") from None
-    meta = _meta(p, arrays["meta"])
+    p, arrays = load_npz(
+        path, ("offsets", "time", "states", "meta"), TrajectoryFileError, "trajectory .npz file"
+    )
+    meta = format_meta(p, arrays["meta"], FORMAT, FORMAT_VERSION, TrajectoryFileError)
     off, t, x = arrays["offsets"], arrays["time"], arrays["states"]
     if off.dtype.kind not in "iu" or off.ndim != 1 or off.size < 2:
         raise TrajectoryFileError(f"{p}: offsets must be a 1-D integer array of N + 1 >= 2 rows")
