@@ -12,11 +12,9 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from playwright.sync_api import sync_playwright
 
-from _study_arm import arm_study
+from _study_arm import arm_study, consented_page
 from _study_server import start_server
-from test_study_browser import CHROMIUM, MOCK_GAMEPAD
 
 # software WebGL (SwiftShader) in headless Chromium; no GPU is needed
 ARGS_3D = [
@@ -45,7 +43,6 @@ def _spread(page) -> float:
 
 
 def test_arm_3d_view_in_chromium(tmp_path):
-    assert Path(CHROMIUM).is_file(), f"no chromium at {CHROMIUM} (apt-get install -y chromium)"
     shots = Path(os.environ.get("CHOICESET_STUDY_SCREENSHOTS") or tmp_path / "shots")
     shots.mkdir(parents=True, exist_ok=True)
     study = tmp_path / "arm.toml"
@@ -56,21 +53,9 @@ def test_arm_3d_view_in_chromium(tmp_path):
         assert robot.status_code == 200 and "panda_joint7" in robot.text
         for bad in ("../../../etc/passwd", "LICENSE.txt", "nope.obj"):
             assert httpx.get(server.url + "/robot/franka_panda/" + bad).status_code == 404
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS_3D)
-            ctx = browser.new_context(viewport={"width": 1000, "height": 760})
-            ctx.add_init_script(MOCK_GAMEPAD)
-            # software WebGL draws the 100k-triangle arm slowly on a loaded machine: the run's
-            # 20 previewed steps may take a minute here (a GPU draws them at the 10 Hz pace)
-            ctx.set_default_timeout(180000)
-            page = ctx.new_page()
-            errors: list[str] = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-            page.goto(server.url + "/")
-            page.check("#agree")
-            page.click("#consent")
-            page.wait_for_selector("body[data-page=instructions]")
+        # software WebGL draws the 100k-triangle arm slowly on a loaded machine: the run's
+        # 20 previewed steps may take a minute here (a GPU draws them at the 10 Hz pace)
+        with consented_page(server.url, ARGS_3D, 180000) as (page, errors):
             page.wait_for_function("window.Arm3D && window.Arm3D.status.loaded")
             status = page.evaluate("window.Arm3D.status")
             assert status["error"] is None and status["meshes"] >= 10, status
@@ -106,6 +91,5 @@ def test_arm_3d_view_in_chromium(tmp_path):
             )
             np.testing.assert_allclose(got, states[:, 7:10], atol=1e-6)
             assert not errors, errors
-            browser.close()
     finally:
         server.stop()

@@ -14,12 +14,11 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from playwright.sync_api import sync_playwright
 
-from _study_arm import TASKS, arm_study
+from _study_arm import TASKS, arm_study, consented_page
 from _study_server import start_server
 from choiceset.tasks import make, robot_model
-from test_study_browser import ARGS, CHROMIUM, MOCK_GAMEPAD
+from test_study_browser import ARGS
 
 AXES = (0.5, -0.3)  # the stick: right and up (the Gamepad API's y grows downwards)
 
@@ -35,7 +34,6 @@ def _mapped() -> np.ndarray:
 # after their first demonstration (of two, so that no learning starts).
 @pytest.mark.parametrize(("task_id", "replay"), [(t, t == TASKS[2]) for t in TASKS])
 def test_arm_demonstration_in_chromium(tmp_path, task_id, replay):
-    assert Path(CHROMIUM).is_file(), f"no chromium at {CHROMIUM} (apt-get install -y chromium)"
     shots = Path(os.environ.get("CHOICESET_STUDY_SCREENSHOTS") or tmp_path / "shots")
     shots.mkdir(parents=True, exist_ok=True)
     name = task_id.removesuffix("-v0")
@@ -43,22 +41,10 @@ def test_arm_demonstration_in_chromium(tmp_path, task_id, replay):
     study.write_text(arm_study(task_id, demonstrations=1 if replay else 2))
     server = start_server(study, tmp_path / "study.sqlite")
     try:
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-            ctx = browser.new_context(viewport={"width": 1000, "height": 760})
-            ctx.add_init_script(MOCK_GAMEPAD)
-            ctx.set_default_timeout(20000)
-            page = ctx.new_page()
-            errors: list[str] = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-            page.goto(server.url + "/")
-            page.check("#agree")
-            page.click("#consent")
-            page.wait_for_selector("body[data-page=instructions]")  # the task's instructions
+        with consented_page(server.url, ARGS, 20000) as (page, errors):
             page.click("#begin")
             page.wait_for_selector("body[data-page=demo]")
-            scene = ctx.request.get(server.url + "/api/tasks/0/scene?demo=0").json()
+            scene = page.context.request.get(server.url + "/api/tasks/0/scene?demo=0").json()
             assert page.evaluate("(s) => Renderers.get(s) === Renderers.registry['arm-']", scene)
             page.evaluate(
                 f"window.__pad.axes = [{AXES[0]}, {AXES[1]}, 0, 0];"
@@ -94,7 +80,6 @@ def test_arm_demonstration_in_chromium(tmp_path, task_id, replay):
                 page.wait_for_selector("#rate:not([disabled])")
                 page.screenshot(path=shots / f"{name}-replay.png")
             assert not errors, errors
-            browser.close()
         auth = {"Authorization": f"Bearer {server.token}"}
         data = httpx.get(f"{server.url}/api/experimenter/participants/{pid}", headers=auth).json()
     finally:
