@@ -14,9 +14,11 @@ script reports, averaged over demonstrations and truths:
   some hypothesis above / below the truth (index order) but not under the truth itself;
 - where the hypotheses are a one-parameter family ``a + w e`` (Lavaworld; docs/theory.md,
   "One-sided sets"): ``more``, the share of alternatives with more of ``e`` than their
-  demonstration (``choiceset.sidedness``; the only evidence against large weights), and
-  ``one_sided``, the share of demonstrations with no such alternative (for a set of only those
-  the truth-averaged MAP hit rate cannot exceed H_H / H).
+  demonstration (``choiceset.sidedness``; the only evidence against large weights);
+  ``more_live``, those of them that also beat the demonstration under some hypothesis (the
+  others change the likelihood by a rounding error at most); ``one_sided`` /
+  ``one_sided_live``, the share of demonstrations with no such alternative (for a set of only
+  those the truth-averaged MAP hit rate cannot exceed H_H / H).
 
 Run::
 
@@ -99,7 +101,18 @@ def _scores(cs: Any, theta: np.ndarray, beta: float, true: int) -> dict[str, flo
     if fam is not None:
         groups = [F[off[g] : off[g + 1]] for g in range(len(off) - 1)]
         sd = sidedness(np.array([s[0] for s in groups]), [s[1:] for s in groups], fam.direction)
-        out = {"more": sd.share_more, "one_sided": sd.one_sided_demos / max(sd.demos, 1)}
+        # "more" alternatives that beat their demonstration under some hypothesis: the only
+        # ones that move the likelihood against large weights by more than a rounding error
+        live = [
+            ((s[1:] - s[0]) @ fam.direction > 0) & np.any((s[1:] - s[0]) @ theta.T > 0, axis=1)
+            for s in groups
+        ]
+        out = {
+            "more": sd.share_more,
+            "more_live": float(np.mean(np.concatenate(live))) if live else 0.0,
+            "one_sided": sd.one_sided_demos / max(sd.demos, 1),
+            "one_sided_live": float(np.mean([not v.any() for v in live])),
+        }
     return {
         **out,
         "range": float(np.median(ranges)),
