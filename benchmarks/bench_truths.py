@@ -71,6 +71,11 @@ DESIGNS: dict[str, dict[str, Any] | None] = {
     "scaled": {"generators": {"mirror": {"gains": [0.5, 0.75, 1.25, 1.5]}}},
     # Ours' noisy deformations with the smooth (order 3) shape instead of white
     "keep-noise-smooth": {"generators": {"noisy": {"order": 3}}},
+    # two-sided within the person's limitation: every other hypothesis' plan passed through
+    # the response (onset, gain) fitted to the demonstration, its execution noise kept
+    "response+default": {"generators": {"response": {"enabled": True}}},
+    # the same with only the noisy deformations besides (no sparse / consistent rows)
+    "response": {"ours_kinds": ["noisy"], "generators": {"response": {"enabled": True}}},
 }
 
 LOG_FLOOR = math.log(1e-300)

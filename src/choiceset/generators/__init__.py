@@ -12,7 +12,9 @@ are *similar to* or *simpler than* them (paper, "Generating the Choice Set"):
 - :func:`generate_counterfactuals`: any combination, one Rollouts batch with provenance meta;
   by default the sparse and consistent rows keep the person's own execution noise
   (:class:`MirrorConfig` ``keep_noise``, :func:`smooth_change`), and optional mirrors /
-  scaled intents give two-sided alternatives (``docs/generators.md``, "The truth permuted").
+  scaled intents give two-sided alternatives (``docs/generators.md``, "The truth permuted");
+- :func:`response_counterfactuals` (optional, :class:`ResponseConfig`): the demonstration as
+  this person would have made it for each other hypothesis, with their fitted response.
 
 Generators take only ``(demo, model, ...)``: a :class:`~choiceset.tasks.Demonstration` and the
 robot's :class:`~choiceset.tasks.TaskModel`, never the simulated human. Transfer parameters are
@@ -21,7 +23,14 @@ serve every task. See ``docs/generators.md``.
 """
 
 from ._basis import deformation_basis
-from ._config import ConsistentConfig, GeneratorConfig, MirrorConfig, NoisyConfig, SparseConfig
+from ._config import (
+    ConsistentConfig,
+    GeneratorConfig,
+    MirrorConfig,
+    NoisyConfig,
+    ResponseConfig,
+    SparseConfig,
+)
 from ._consistent import solve_consistent
 from ._generators import (
     DISCRETE_LOG_LAMBDAS,
@@ -35,6 +44,7 @@ from ._generators import (
     input_noise_level,
     mirror_discrete,
     noisy_deformations,
+    response_counterfactuals,
     smooth_change,
     sparse_inputs,
 )
@@ -48,6 +58,7 @@ __all__ = [
     "GeneratorConfig",
     "MirrorConfig",
     "NoisyConfig",
+    "ResponseConfig",
     "SparseConfig",
     "causal_filter_matrix",
     "consistent_inputs",
@@ -58,6 +69,7 @@ __all__ = [
     "input_noise_level",
     "mirror_discrete",
     "noisy_deformations",
+    "response_counterfactuals",
     "smooth_change",
     "solve_consistent",
     "solve_sparse",

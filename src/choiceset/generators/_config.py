@@ -316,18 +316,62 @@ class MirrorConfig(_Section):
         }
 
 
+#: The default grid of response gains k (fraction of the gap closed per step), log-spaced.
+RESPONSE_GAINS = (0.02, 0.03, 0.05, 0.07, 0.1, 0.14, 0.2, 0.3, 0.4, 0.55, 0.7, 0.85, 1.0)
+
+
+@dataclass(frozen=True)
+class ResponseConfig(_Section):
+    """Response counterfactuals: the demonstration as this person would have made it for each
+    other hypothesis, with the response they demonstrated (continuous interfaces).
+
+    The person's response is fitted to each demonstration with a causal tracking model: from
+    an onset step t0 on, every input closes a fraction k of the gap between the next state the
+    inputs so far lead to and the next state of the plan aimed at. ``(aimed hypothesis, k,
+    t0)`` are fitted by least squares on the demonstration's states over every hypothesis,
+    the grid ``gains`` and every onset step; each other hypothesis h then gives
+    ``clip(U_D + R_h - R_aimed)`` (``R`` the noise-free responses to the plans under the
+    fitted k, t0): the demonstration's own execution noise kept, its intent replaced, done
+    with the person's demonstrated lateness and gain, never better-executed or faster than
+    the person. Rows are added after the other generators' (label ``"response"``). See
+    ``docs/generators.md``, "Response counterfactuals".
+
+    Attributes:
+        enabled: add the response counterfactuals. Default ``False``.
+        gains: the grid of gains k in (0, 1] the fit searches. Default :data:`RESPONSE_GAINS`.
+        fd_step: relative finite-difference step of the Jacobian at the demonstration when g
+            is nonlinear. Default ``1e-6``.
+    """
+
+    section: ClassVar[str] = "response"
+    enabled: bool = False
+    gains: tuple[float, ...] = RESPONSE_GAINS
+    fd_step: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ConfigError(f"response.enabled must be true or false, got {self.enabled!r}")
+        g = _floats(self.gains, "response.gains", high=1.0)
+        if len(set(g)) != len(g):
+            raise ConfigError(f"response.gains contains duplicates: {list(g)}")
+        object.__setattr__(self, "gains", g)
+        object.__setattr__(self, "fd_step", _positive(self.fd_step, "response.fd_step"))
+
+
 _SECTIONS: dict[str, type[_Section]] = {
     "noisy": NoisyConfig,
     "sparse": SparseConfig,
     "consistent": ConsistentConfig,
     "mirror": MirrorConfig,
+    "response": ResponseConfig,
 }
 
 
 @dataclass(frozen=True)
 class GeneratorConfig:
-    """All three generators' settings: ``noisy``, ``sparse``, ``consistent``, and ``mirror``
-    (which of the sparse / consistent counterfactuals are also reflected through the demo).
+    """All three generators' settings: ``noisy``, ``sparse``, ``consistent``, ``mirror``
+    (which of the sparse / consistent counterfactuals are also reflected through the demo) and
+    ``response`` (optional response counterfactuals, :class:`ResponseConfig`).
 
     ``from_dict`` is strict (unknown keys or bad types raise :class:`ConfigError` naming the
     key, e.g. ``sparse.effort_fractions[1]``); ``to_dict`` gives plain lists/floats/ints that
@@ -338,6 +382,7 @@ class GeneratorConfig:
     sparse: SparseConfig = field(default_factory=SparseConfig)
     consistent: ConsistentConfig = field(default_factory=ConsistentConfig)
     mirror: MirrorConfig = field(default_factory=MirrorConfig)
+    response: ResponseConfig = field(default_factory=ResponseConfig)
 
     def count(self, kind: str) -> int:
         """Nominal counterfactuals of ``kind`` per demonstration, the mirrors included."""
@@ -365,4 +410,10 @@ class GeneratorConfig:
         return cls(**{k: _SECTIONS[k].from_dict(v) for k, v in d.items()})
 
     def to_dict(self) -> dict[str, Any]:
-        return {name: getattr(self, name).to_dict() for name in _SECTIONS}
+        """Every section; ``response`` only when it differs from its default (off), so the
+        default config's form (and every cache key made from it) is unchanged."""
+        return {
+            name: getattr(self, name).to_dict()
+            for name in _SECTIONS
+            if name != "response" or self.response != ResponseConfig()
+        }

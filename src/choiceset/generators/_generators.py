@@ -25,9 +25,11 @@ from ._config import (
     GeneratorConfig,
     MirrorConfig,
     NoisyConfig,
+    ResponseConfig,
     SparseConfig,
 )
 from ._consistent import _Consistent, total_change
+from ._response import response_rows
 from ._sparse import solve_sparse, solve_sparse_budget, solve_sparse_budgets
 
 KINDS = ("noisy", "sparse", "consistent")
@@ -821,6 +823,25 @@ def _mirror(
 # -- public functions -----------------------------------------------------------------------
 
 
+def response_counterfactuals(
+    demo: Demonstration,
+    model: TaskModel,
+    config: ResponseConfig = ResponseConfig(enabled=True),  # noqa: B008
+    *,
+    source: int = 0,
+) -> Rollouts:
+    """Response counterfactuals of one demonstration (:class:`ResponseConfig`): for every
+    hypothesis other than the one the fitted response aims at, the demonstration with its
+    intent replaced by that hypothesis' plan passed through the person's fitted response
+    (onset and gain), its own execution noise kept. Deterministic (no rng). Meta:
+    ``param`` the hypothesis index, ``lam`` the fitted onset step, ``achieved`` the fitted
+    gain. Empty on a discrete interface. ``config.enabled`` is not consulted."""
+    demo = C.check_demo(demo, model)
+    cfg = _check_cfg(config, ResponseConfig, "config")
+    U, cols = response_rows(demo, model, cfg, C.check_source(source))
+    return C.build(model, demo, U, cols)
+
+
 def _check_cfg(cfg: Any, cls: type, name: str) -> Any:
     if not isinstance(cfg, cls):
         raise ConfigError(f"{name} must be a {cls.__name__}, got {type(cfg).__name__}")
@@ -901,7 +922,9 @@ def generate_counterfactuals(
     they keep the demonstration's execution noise (``keep_noise``); each kind in
     ``mirror.of`` is followed by its mirrors through the demo (``param_name`` prefixed
     ``mirror_``, same ``generator`` label; mirrors equal to the demo are dropped), and
-    ``mirror.gains`` adds ``"scaled"`` rows after the others when ``"sparse"`` is requested.
+    ``mirror.gains`` adds ``"scaled"`` rows after the others when ``"sparse"`` is requested;
+    ``response.enabled`` adds the ``"response"`` rows (:func:`response_counterfactuals`) last,
+    whichever kinds are requested.
     """
     demo = C.check_demo(demo, model)
     cfg = _check_cfg(config, GeneratorConfig, "config")
@@ -938,6 +961,11 @@ def generate_counterfactuals(
         parts_u.append(U)
         for key in cols:
             cols[key].extend(c[key])
+    if cfg.response.enabled:
+        U, c = response_rows(demo, model, cfg.response, src)
+        parts_u.append(U)
+        for key in cols:
+            cols[key].extend(c[key])
     return C.build(model, demo, np.concatenate(parts_u), cols)
 
 
@@ -953,6 +981,7 @@ __all__ = [
     "input_noise_level",
     "mirror_discrete",
     "noisy_deformations",
+    "response_counterfactuals",
     "smooth_change",
     "sparse_inputs",
 ]

@@ -1,0 +1,170 @@
+"""Response counterfactuals: the demonstration as this person would have made it for each
+other hypothesis, with the response they demonstrated (private).
+
+A limited person under-does what they want: they start late and close the gap to what they
+aim at gradually. An alternative that does *more* of what they did, done faster than they can
+respond, beats the demonstration under their own reward and is evidence against it. Instead,
+the person's response is fitted from the demonstration with a generic causal human-operator
+model and every other hypothesis' plan is passed through that same response:
+
+1. the plans ``U*_h`` of every hypothesis in the demo's context (``plan_many`` when the model
+   has it, else ``plan``; cached per model and context), rolled out to ``X*_h``;
+2. the response: from an onset step ``t0`` on (before it the person leaves the inputs at
+   zero), at every step the input moves the next state a fraction ``k`` of the way from
+   where the inputs held so far lead it (the next state with zero input) to the plan's next
+   state, ``u_t = k B_t^+ (x*_{t+1} - x^0_{t+1})`` in the input box, with ``B_t`` the
+   input-to-next-state block of the affine dynamics (``linear_dynamics``, or the
+   finite-difference Jacobian at the demonstration when g is nonlinear). ``(h_hat, k, t0)``
+   are fitted to the demonstration's states by least squares over the grid
+   ``hypotheses x gains x {0 .. T}`` (``t0 = T``: no response at all);
+3. for every ``h != h_hat``: ``clip(U_D + R_h - R_h_hat)`` with ``R_h`` the noise-free
+   response to ``X*_h``: the demonstration with its own execution noise, its intent replaced
+   by h's. With affine dynamics and no clipping the response is linear in the target, so this
+   is exactly the run the fitted person would have produced for h with the same noise.
+
+Only the demonstration and the robot's model are used (dynamics, features' hypotheses,
+bounds, planner), never the simulated person. Discrete interfaces get no rows.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .._errors import ShapeError
+from ..tasks._protocol import Demonstration, TaskModel
+from . import _common as C
+from ._config import ResponseConfig
+
+#: Plans cached per (model, context): ``{(id(model), context bytes): (model, plans (H, T, m))}``.
+_PLANS: dict[tuple[int, bytes], tuple[Any, np.ndarray]] = {}
+_PLANS_MAX = 512
+
+
+def hypothesis_plans(model: TaskModel, context: np.ndarray) -> np.ndarray:
+    """``(H, T, m)`` the model's plan for every row of ``model.hypotheses`` in ``context``
+    (one ``plan_many`` call when the model offers it), clipped to the input box; cached per
+    model object and context (plans are deterministic functions of both)."""
+    ctx = np.ascontiguousarray(context, dtype=np.float64)
+    hyps = np.asarray(model.hypotheses, dtype=np.float64)
+    key = (id(model), ctx.tobytes() + hyps.tobytes())
+    hit = _PLANS.get(key)
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    T, m = int(model.horizon), int(model.input_dim)
+    many = getattr(model, "plan_many", None)
+    if callable(many):
+        u = np.asarray(many(hyps, ctx), dtype=np.float64)
+    else:
+        u = np.stack([np.asarray(model.plan(w, ctx), dtype=np.float64) for w in hyps])
+    if u.shape != (hyps.shape[0], T, m):
+        raise ShapeError(f"plans must be {(hyps.shape[0], T, m)}, got shape {u.shape}")
+    u = C.make_feasible(model, u)
+    u.setflags(write=False)
+    if len(_PLANS) >= _PLANS_MAX:
+        _PLANS.clear()
+    _PLANS[key] = (model, u)
+    return u
+
+
+def _affine(model: TaskModel, demo: Demonstration, fd_step: float) -> tuple[np.ndarray, ...]:
+    """``(G, c0)`` of the affine dynamics, or of g linearised at the demonstration."""
+    lin = C.linear(model, demo.context)
+    if lin is not None:
+        return lin
+    u = demo.inputs.reshape(-1)
+    J, x = C.jacobian(model, u, demo.context, fd_step)
+    return J, x - J @ u
+
+
+def simulate_response(
+    G: np.ndarray,
+    c0: np.ndarray,
+    targets: np.ndarray,
+    gains: np.ndarray,
+    onsets: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+) -> np.ndarray:
+    """``(N, T, m)`` inputs of the causal tracking response, batched over N candidates.
+
+    ``targets`` ``(N, T + 1, d)`` the state trajectories aimed at, ``gains`` ``(N,)`` the
+    fraction k of the gap closed per step, ``onsets`` ``(N,)`` the first step with input.
+    ``u_t = clip(k B_t^+ (x*_{t+1} - x^0_{t+1}))`` for ``t >= t0``, else 0, where ``x^0_{t+1}``
+    is the next state with the inputs so far and zero input at t (``vec x = G vec u + c0``).
+    """
+    n = targets.shape[0]
+    T1, d = targets.shape[1], targets.shape[2]
+    T = T1 - 1
+    m = G.shape[1] // T
+    Gb = G.reshape(T1, d, T, m)
+    cb = c0.reshape(T1, d)
+    u = np.zeros((n, T, m))
+    for t in range(T):
+        B = Gb[t + 1, :, t, :]  # (d, m)
+        if not np.any(B):
+            continue  # this input moves nothing: the person sends none
+        P = np.linalg.pinv(B)  # (m, d)
+        auto = cb[t + 1] + np.einsum("dsm,nsm->nd", Gb[t + 1, :, :t, :], u[:, :t])
+        step = gains[:, None] * ((targets[:, t + 1] - auto) @ P.T)
+        u[:, t] = np.where((t >= onsets)[:, None], np.clip(step, low, high), 0.0)
+    return u
+
+
+def fit_response(
+    demo: Demonstration, model: TaskModel, cfg: ResponseConfig
+) -> tuple[int, float, int, np.ndarray, np.ndarray]:
+    """Fit ``(h_hat, k, t0)`` to one demonstration; returns them with the noise-free
+    responses ``R`` ``(H, T, m)`` to every hypothesis' plan under the fitted ``(k, t0)``
+    and the fit's mean squared state residual per hypothesis ``(H,)`` (at its best k, t0)."""
+    T, m, d = int(model.horizon), int(model.input_dim), int(model.state_dim)
+    low, high = C.bounds(model)
+    G, c0 = _affine(model, demo, cfg.fd_step)
+    plans = hypothesis_plans(model, demo.context)
+    H = plans.shape[0]
+    Xs = np.asarray(model.rollout(plans, demo.context), dtype=np.float64)  # (H, T+1, d)
+    gains = np.asarray(cfg.gains, dtype=np.float64)
+    onsets = np.arange(T + 1)
+    hh, kk, tt = np.meshgrid(np.arange(H), np.arange(gains.size), onsets, indexing="ij")
+    hh, kk, tt = hh.ravel(), kk.ravel(), tt.ravel()
+    U = simulate_response(G, c0, Xs[hh], gains[kk], tt, low, high)
+    X = (U.reshape(U.shape[0], -1) @ G.T + c0).reshape(-1, T + 1, d)
+    sse = np.mean((X - demo.states[None]) ** 2, axis=(1, 2))
+    best = int(np.argmin(sse))  # ties: the first (lowest h, gain, onset)
+    h_hat, k, t0 = int(hh[best]), float(gains[kk[best]]), int(tt[best])
+    per_h = sse.reshape(H, -1).min(axis=1)
+    R = U.reshape(H, gains.size, T + 1, T, m)[:, kk[best], t0]
+    return h_hat, k, t0, R, per_h
+
+
+def response_rows(
+    demo: Demonstration, model: TaskModel, cfg: ResponseConfig, source: int
+) -> tuple[np.ndarray, dict[str, list[Any]]]:
+    """The response counterfactuals of one demonstration and their provenance columns
+    (``param``: the hypothesis index aimed at; ``achieved``: the fitted gain k; ``lam``: the
+    fitted onset step). Counterfactuals equal to the demonstration are dropped."""
+    T, m = int(model.horizon), int(model.input_dim)
+    if model.discrete_inputs is not None:
+        return np.zeros((0, T, m)), C.empty_columns()
+    h_hat, k, t0, R, _ = fit_response(demo, model, cfg)
+    u = C.make_feasible(model, demo.inputs[None])[0]
+    others = np.array([h for h in range(R.shape[0]) if h != h_hat], dtype=np.int64)
+    K = C.make_feasible(model, u[None] + R[others] - R[h_hat][None])
+    keep = np.flatnonzero(np.any(K != u[None], axis=(1, 2)))
+    K, others = K[keep], others[keep]
+    b = int(keep.size)
+    if b == 0:
+        return np.zeros((0, T, m)), C.empty_columns()
+    X = np.asarray(model.rollout(K, demo.context))
+    cols: dict[str, list[Any]] = {
+        "generator": ["response"] * b,
+        "param_name": ["hypothesis"] * b,
+        "param": [float(h) for h in others],
+        "lam": [float(t0)] * b,
+        "objective": list(np.sum((X - demo.states[None]) ** 2, axis=(1, 2))),
+        "source_demo": [source] * b,
+        "achieved": [k] * b,
+        "certificate": [float("nan")] * b,
+    }
+    return K, cols

@@ -1,0 +1,158 @@
+"""Response counterfactuals (``[generators.response]``): two-sided along the hypotheses,
+model-only, deterministic, strict config."""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from choiceset import ConfigError
+from choiceset.generators import (
+    GeneratorConfig,
+    ResponseConfig,
+    generate_counterfactuals,
+    response_counterfactuals,
+)
+from choiceset.generators._response import fit_response, simulate_response
+from choiceset.tasks import Demonstration
+from choiceset.tasks.toy import PointMass, TanhMass
+
+WEIGHTS = (0.25, 0.5, 0.75)  # hypotheses: reward w * x_final - effort
+
+
+@dataclass
+class Reach(PointMass):
+    """PointMass with a known optimum: under ``(w, 0, -1)`` (``w x_final - sum |u|^2``) the
+    best input is ``(w / 2, 0)`` at every step."""
+
+    def plan(self, weights, context):
+        w = np.asarray(weights, dtype=float)
+        u = np.array([w[0], w[1]]) / (-2.0 * w[2])
+        return np.clip(np.tile(u, (self.horizon, 1)), -self.bound, self.bound)
+
+
+@dataclass
+class TanhReach(TanhMass):
+    def plan(self, weights, context):
+        w = np.asarray(weights, dtype=float)
+        return np.tile(np.arctanh(np.array([w[0], w[1]]) / (-2.0 * w[2])), (self.horizon, 1))
+
+
+def _model(cls=Reach) -> PointMass:
+    return cls(horizon=12, bound=1.0, hypotheses=np.array([[w, 0.0, -1.0] for w in WEIGHTS]))
+
+
+def _limited_demo(model, aimed: int, gain: float, onset: int, seed: int = 0) -> Demonstration:
+    """The limited person: from ``onset`` on, closes ``gain`` of the gap to the plan of
+    hypothesis ``aimed`` per step, with a little execution noise."""
+    ctx = np.zeros(2)
+    T = model.horizon
+    plan = model.plan(model.hypotheses[aimed], ctx)
+    target = model.rollout(plan[None], ctx)[0]
+    G = np.kron(np.vstack([np.zeros((1, T)), np.tril(np.ones((T, T)))]), np.eye(2))
+    u = simulate_response(
+        G,
+        np.zeros(2 * (T + 1)),
+        target[None],
+        np.array([gain]),
+        np.array([onset]),
+        model.input_low,
+        model.input_high,
+    )[0]
+    u = u + 0.002 * np.random.default_rng(seed).standard_normal(u.shape)
+    return Demonstration(ctx, u, model.rollout(u[None], ctx)[0])
+
+
+def test_fit_recovers_the_response_and_alternatives_lie_on_both_sides() -> None:
+    model = _model()
+    demo = _limited_demo(model, aimed=1, gain=0.3, onset=3)
+    h, k, t0, _, _ = fit_response(demo, model, ResponseConfig(enabled=True))
+    assert (h, k, t0) == (1, 0.3, 3)
+    out = response_counterfactuals(demo, model)
+    assert len(out) == 2 and set(out.meta["param"]) == {0.0, 2.0}
+    assert set(out.meta["generator"]) == {"response"}
+    x_demo = demo.states[-1, 0]
+    x_alt = out.states[:, -1, 0]
+    lower = x_alt[out.meta["param"] == 0.0][0]
+    upper = x_alt[out.meta["param"] == 2.0][0]
+    assert lower < x_demo < upper  # less and more of what the person did: two-sided
+    # the person's own noise is kept: the change from the demo is the noise-free response
+    # difference, the same for another noise draw of the same person
+    resid = out.inputs - demo.inputs[None]
+    other = _limited_demo(model, aimed=1, gain=0.3, onset=3, seed=1)
+    np.testing.assert_allclose(
+        response_counterfactuals(other, model).inputs - other.inputs[None], resid, atol=1e-12
+    )
+    # never faster than the person: nothing before the fitted onset
+    assert np.all(resid[:, :3] == 0.0)
+    # the demo's reward is its aimed hypothesis' best among the set; the others beat it
+    # under their own reward (evidence both ways)
+    F = np.vstack([model.features(demo.states[None], demo.context), out.features])
+    r = F @ model.hypotheses.T  # (3, H): rows demo, h = 0, h = 2
+    assert r[0, 1] >= r[1:, 1].max()
+    assert r[1, 0] > r[0, 0] and r[2, 2] > r[0, 2]
+
+
+def test_generate_counterfactuals_appends_response_rows_only_when_enabled() -> None:
+    model = _model()
+    demo = _limited_demo(model, aimed=1, gain=0.5, onset=1)
+    off = generate_counterfactuals(demo, model, 0)
+    assert "response" not in set(off.meta["generator"])
+    cfg = GeneratorConfig.from_dict({"response": {"enabled": True}})
+    on = generate_counterfactuals(demo, model, 0, cfg, kinds=("noisy",))
+    gens = list(on.meta["generator"])
+    assert gens.count("response") == 2 and gens[-1] == "response"
+    # the default config's dict form has no response section (cache keys unchanged)
+    assert "response" not in GeneratorConfig().to_dict()
+    assert GeneratorConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_model_only_and_seed_deterministic() -> None:
+    params = inspect.signature(response_counterfactuals).parameters
+    assert list(params)[:2] == ["demo", "model"] and "human" not in params
+    model = _model()
+    demo = _limited_demo(model, aimed=2, gain=0.2, onset=2, seed=4)
+    cfg = GeneratorConfig.from_dict({"response": {"enabled": True}})
+    a = generate_counterfactuals(demo, model, 7, cfg)
+    b = generate_counterfactuals(demo, model, 7, cfg)
+    np.testing.assert_array_equal(a.inputs, b.inputs)
+    np.testing.assert_array_equal(a.features, b.features)
+    assert np.all(np.isfinite(a.features)) and a.inputs.dtype == np.float64
+    assert np.all(np.abs(a.inputs) <= model.bound)
+
+
+def test_nonlinear_dynamics_use_the_jacobian_and_discrete_gets_nothing() -> None:
+    model = _model(TanhReach)
+    demo = _limited_demo(_model(), aimed=1, gain=0.4, onset=2)
+    demo = Demonstration(
+        demo.context,
+        np.arctanh(demo.inputs),
+        model.rollout(np.arctanh(demo.inputs)[None], demo.context)[0],
+    )
+    out = response_counterfactuals(demo, model)
+    assert len(out) == 2
+    x = out.states[:, -1, 0]
+    assert x.min() < demo.states[-1, 0] < x.max()
+    disc = Reach(horizon=12, discrete=True, hypotheses=_model().hypotheses)
+    d = Demonstration(np.zeros(2), np.zeros((12, 2)), np.zeros((13, 2)))
+    assert len(response_counterfactuals(d, disc)) == 0
+
+
+@pytest.mark.parametrize(
+    ("section", "match"),
+    [
+        ({"enabled": 1}, "response.enabled"),
+        ({"gains": []}, "response.gains"),
+        ({"gains": [0.5, 1.5]}, r"response.gains\[1\]"),
+        ({"gains": [0.5, 0.5]}, "response.gains contains duplicates"),
+        ({"gains": [0.0]}, r"response.gains\[0\]"),
+        ({"fd_step": -1.0}, "response.fd_step"),
+        ({"gain": [0.5]}, "unknown key response.gain"),
+    ],
+)
+def test_bad_config_is_refused_by_name(section, match) -> None:
+    with pytest.raises(ConfigError, match=match):
+        GeneratorConfig.from_dict({"response": section})
