@@ -15,7 +15,8 @@ model and every other hypothesis' plan is passed through that same response:
    state, ``u_t = k B_t^+ (x*_{t+1} - x^0_{t+1})`` in the input box, with ``B_t`` the
    input-to-next-state block of the affine dynamics (``linear_dynamics``, or the
    finite-difference Jacobian at the demonstration when g is nonlinear). ``(h_hat, k, t0)``
-   are fitted to the demonstration's states by least squares over the grid
+   are fitted by least squares on the one-step prediction error of the demonstrated inputs
+   (closed loop: from the states the demonstration reached) over the grid
    ``hypotheses x gains x {0 .. T}`` (``t0 = T``: no response at all);
 3. for every ``h != h_hat``: ``clip(U_D + R_h - R_h_hat)`` with ``R_h`` the noise-free
    response to ``X*_h``: the demonstration with its own execution noise, its intent replaced
@@ -117,25 +118,44 @@ def fit_response(
 ) -> tuple[int, float, int, np.ndarray, np.ndarray]:
     """Fit ``(h_hat, k, t0)`` to one demonstration; returns them with the noise-free
     responses ``R`` ``(H, T, m)`` to every hypothesis' plan under the fitted ``(k, t0)``
-    and the fit's mean squared state residual per hypothesis ``(H,)`` (at its best k, t0)."""
+    and the fit's least sum of squared residuals per hypothesis ``(H,)``.
+
+    The fit is the one-step prediction error of the demonstrated inputs: with the states the
+    demonstration actually reached, the model predicts ``u_t = clip(k B_t^+ (x*_{t+1} -
+    x^0_{t+1}))`` from ``t0`` on and ``u_t = 0`` before it; the residual is the person's
+    execution noise, white under the model, so least squares over the inputs is its maximum
+    likelihood (a closed-loop fit: the person's corrections of their own noise are part of
+    the prediction). Exact minimum over the grid ``hypotheses x gains x {0 .. T}``; ties go
+    to the lowest hypothesis index, gain and onset."""
     T, m, d = int(model.horizon), int(model.input_dim), int(model.state_dim)
     low, high = C.bounds(model)
     G, c0 = _affine(model, demo, cfg.fd_step)
     plans = hypothesis_plans(model, demo.context)
     H = plans.shape[0]
     Xs = np.asarray(model.rollout(plans, demo.context), dtype=np.float64)  # (H, T+1, d)
+    u = C.make_feasible(model, demo.inputs[None])[0]
+    Gb = G.reshape(T + 1, d, T, m)
+    cb = c0.reshape(T + 1, d)
+    g = np.zeros((H, T, m))  # the unit-gain correction the model predicts at every step
+    for t in range(T):
+        B = Gb[t + 1, :, t, :]
+        if not np.any(B):
+            continue
+        auto = cb[t + 1] + np.einsum("dsm,sm->d", Gb[t + 1, :, :t, :], u[:t])
+        g[:, t] = (Xs[:, t + 1] - auto[None]) @ np.linalg.pinv(B).T
     gains = np.asarray(cfg.gains, dtype=np.float64)
-    onsets = np.arange(T + 1)
-    hh, kk, tt = np.meshgrid(np.arange(H), np.arange(gains.size), onsets, indexing="ij")
-    hh, kk, tt = hh.ravel(), kk.ravel(), tt.ravel()
-    U = simulate_response(G, c0, Xs[hh], gains[kk], tt, low, high)
-    X = (U.reshape(U.shape[0], -1) @ G.T + c0).reshape(-1, T + 1, d)
-    sse = np.mean((X - demo.states[None]) ** 2, axis=(1, 2))
-    best = int(np.argmin(sse))  # ties: the first (lowest h, gain, onset)
-    h_hat, k, t0 = int(hh[best]), float(gains[kk[best]]), int(tt[best])
-    per_h = sse.reshape(H, -1).min(axis=1)
-    R = U.reshape(H, gains.size, T + 1, T, m)[:, kk[best], t0]
-    return h_hat, k, t0, R, per_h
+    pred = np.clip(gains[None, :, None, None] * g[:, None], low, high)  # (H, K, T, m)
+    r_on = np.sum((u[None, None] - pred) ** 2, axis=3)  # (H, K, T) residual if responding
+    r_off = np.sum(u**2, axis=1)  # (T,) residual before the onset
+    before = np.concatenate([[0.0], np.cumsum(r_off)])  # (T + 1,) sum over t < t0
+    after = np.concatenate(  # (H, K, T + 1) sum over t >= t0
+        [np.cumsum(r_on[..., ::-1], axis=2)[..., ::-1], np.zeros((H, gains.size, 1))], axis=2
+    )
+    sse = before[None, None] + after
+    h_hat, kk, t0 = (int(i) for i in np.unravel_index(int(np.argmin(sse)), sse.shape))
+    k = float(gains[kk])
+    R = simulate_response(G, c0, Xs, np.full(H, k), np.full(H, t0, dtype=np.int64), low, high)
+    return h_hat, k, t0, R, sse.reshape(H, -1).min(axis=1)
 
 
 def response_rows(
