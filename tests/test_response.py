@@ -110,6 +110,40 @@ def test_generate_counterfactuals_appends_response_rows_only_when_enabled() -> N
     assert GeneratorConfig.from_dict(cfg.to_dict()) == cfg
 
 
+PROTOCOL = frozenset(
+    (
+        "horizon input_dim state_dim context_dim feature_names hypotheses input_low "
+        "input_high discrete_inputs rollout features linear_dynamics plan random_inputs"
+    ).split()
+)
+
+
+class Guarded:
+    """A model wrapper that fails on any attribute outside the TaskModel protocol (the
+    optional ``plan_many`` is looked up and absent here)."""
+
+    def __init__(self, inner) -> None:
+        object.__setattr__(self, "_inner", inner)
+        object.__setattr__(self, "touched", set())
+
+    def __getattr__(self, name: str):
+        if name == "plan_many":
+            raise AttributeError(name)
+        if name not in PROTOCOL:
+            raise AssertionError(f"generator touched non-protocol attribute {name!r}")
+        self.touched.add(name)
+        return getattr(self._inner, name)
+
+
+def test_touches_only_the_model_protocol() -> None:
+    model = _model()
+    demo = _limited_demo(model, aimed=1, gain=0.3, onset=3)
+    guarded = Guarded(model)
+    out = response_counterfactuals(demo, guarded)
+    assert len(out) == 2
+    assert {"plan", "hypotheses", "rollout", "linear_dynamics"} <= guarded.touched
+
+
 def test_model_only_and_seed_deterministic() -> None:
     params = inspect.signature(response_counterfactuals).parameters
     assert list(params)[:2] == ["demo", "model"] and "human" not in params
