@@ -6,8 +6,8 @@
 For worlds ``first .. first + n - 1`` (docs/worlds.md) it runs
 :func:`choiceset.worlds.world_rows` twice with the same seeds: once with the default learner
 config (``--learners``, default ours noise birl ideal) and once with Ours under the learner
-config of ``--design`` (a name of ``bench_truths.DESIGNS``), whose rows are labelled
-``ours-<design>``. Both runs see the same demonstrations (same world, person and run seed).
+config of ``--design`` (a name of ``bench_truths.DESIGNS``) for ``--design-learners``
+(default ours), whose rows are labelled ``<learner>-<design>``. Both runs see the same demonstrations (same world, person and run seed).
 Prints and writes (``table.parquet``, ``summary.csv``) :func:`choiceset.worlds.summarize`:
 per person and beta the mean log score and the share of worlds each learner beats each other
 on the log score (ties within ``TIE_NATS`` count one half). BLAS threads pinned to 1.
@@ -34,14 +34,14 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_truths import DESIGNS  # noqa: E402
 
 
-def _rows(args: tuple[int, dict, str, tuple[str, ...]]) -> list[dict]:
-    world, cfg, design, learners = args
+def _rows(args: tuple[int, dict, str, tuple[str, ...], tuple[str, ...]]) -> list[dict]:
+    world, cfg, design, learners, design_learners = args
     base = worlds.world_rows(world, {**cfg, "learners": list(learners)})
     alt = worlds.world_rows(
-        world, {**cfg, "learners": ["ours"]}, learner_config=DESIGNS[design] or None
+        world, {**cfg, "learners": list(design_learners)}, learner_config=DESIGNS[design] or None
     )
     for r in alt:
-        r["method"] = f"ours-{design}"
+        r["method"] = f"{r['method']}-{design}"
     return base + alt
 
 
@@ -54,6 +54,7 @@ def main() -> None:
     ap.add_argument("--demos", type=int, default=4)
     ap.add_argument("--betas", type=float, nargs="+", default=[1.0, 4.0, 16.0])
     ap.add_argument("--learners", nargs="+", default=["ours", "noise", "birl", "ideal"])
+    ap.add_argument("--design-learners", nargs="+", default=["ours"])
     ap.add_argument("--people", nargs="+", default=["boltzmann", "intended"])
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", required=True)
@@ -65,7 +66,10 @@ def main() -> None:
         "people": a.people,
         "seed": a.seed,
     }
-    jobs = [(w, cfg, a.design, tuple(a.learners)) for w in range(a.first, a.first + a.n)]
+    jobs = [
+        (w, cfg, a.design, tuple(a.learners), tuple(a.design_learners))
+        for w in range(a.first, a.first + a.n)
+    ]
     parts = []
     if a.jobs == 1:
         for j in jobs:
