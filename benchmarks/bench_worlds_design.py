@@ -5,9 +5,10 @@
 
 For worlds ``first .. first + n - 1`` (docs/worlds.md) it runs
 :func:`choiceset.worlds.world_rows` twice with the same seeds: once with the default learner
-config (``--learners``, default ours noise birl ideal) and once with Ours under the learner
-config of ``--design`` (a name of ``bench_truths.DESIGNS``) for ``--design-learners``
-(default ours), whose rows are labelled ``<learner>-<design>``. Both runs see the same demonstrations (same world, person and run seed).
+config (``--learners``, default ours noise birl ideal) and once with the learner config of
+``--design`` (a name of ``bench_truths.DESIGNS``) for ``--design-learners`` (default ours),
+whose rows are labelled ``<learner>-<design>``. Both runs see the same demonstrations (same
+world, person and run seed).
 Prints and writes (``table.parquet``, ``summary.csv``) :func:`choiceset.worlds.summarize`:
 per person and beta the mean log score and the share of worlds each learner beats each other
 on the log score (ties within ``TIE_NATS`` count one half). BLAS threads pinned to 1.
