@@ -5,10 +5,10 @@ For each person (``lavaworld-v0``: correction rate 0.3; ``lavaworld-intended-v0`
 hypothesis (the true *siblings*: same noise, each aimed at another hypothesis), one of them
 aimed uniformly at random is the demonstration, and :func:`fit_response` (which sees the
 demonstration and the model only) is compared with what the harness knows: the share of
-demonstrations whose aimed hypothesis, gain and onset are recovered, and whose response
-counterfactuals equal the true siblings (max input difference < 1e-9), and the median / 90 %
-largest reward error of a counterfactual against its true sibling under the truth (nats at
-beta = 1).
+demonstrations whose aimed hypothesis, gain (within 10 %) and onset are recovered, and whose
+response counterfactuals equal the true siblings (max input difference < 1e-9), and the
+median / 90 % largest reward error of a counterfactual against its true sibling under the
+truth (nats at beta = 1).
 
     PYTHONPATH=src python benchmarks/bench_response_fit.py --n 60
 """
@@ -63,7 +63,7 @@ def main() -> None:
             h, k, t0, _, _ = fit_response(demo, m, cfg)
             cf = response_counterfactuals(demo, m, cfg)
             hit_h += h == aimed
-            hit_k += abs(k - rate) < 1e-12
+            hit_k += abs(k - rate) <= 0.1 * rate
             hit_t += t0 == onset
             p = cf.meta["param"].astype(int)
             true_f = m.features(m.rollout(sib[p], c), c)

@@ -70,7 +70,7 @@ def test_fit_recovers_the_response_and_alternatives_lie_on_both_sides() -> None:
     model = _model()
     demo = _limited_demo(model, aimed=1, gain=0.3, onset=3)
     h, k, t0, _, _ = fit_response(demo, model, ResponseConfig(enabled=True))
-    assert (h, k, t0) == (1, 0.3, 3)
+    assert (h, t0) == (1, 3) and abs(k - 0.3) < 0.01
     out = response_counterfactuals(demo, model)
     assert len(out) == 2 and set(out.meta["param"]) == {0.0, 2.0}
     assert set(out.meta["generator"]) == {"response"}
@@ -80,11 +80,14 @@ def test_fit_recovers_the_response_and_alternatives_lie_on_both_sides() -> None:
     upper = x_alt[out.meta["param"] == 2.0][0]
     assert lower < x_demo < upper  # less and more of what the person did: two-sided
     # the person's own noise is kept: the change from the demo is the noise-free response
-    # difference, the same for another noise draw of the same person
+    # difference, nearly the same for another noise draw of the same person (only the fitted
+    # gain moves with the noise)
     resid = out.inputs - demo.inputs[None]
     other = _limited_demo(model, aimed=1, gain=0.3, onset=3, seed=1)
     np.testing.assert_allclose(
-        response_counterfactuals(other, model).inputs - other.inputs[None], resid, atol=1e-12
+        response_counterfactuals(other, model).inputs - other.inputs[None],
+        resid,
+        atol=0.05 * np.abs(resid).max(),
     )
     # never faster than the person: nothing before the fitted onset
     assert np.all(resid[:, :3] == 0.0)
@@ -179,12 +182,14 @@ def test_nonlinear_dynamics_use_the_jacobian_and_discrete_gets_nothing() -> None
     ("section", "match"),
     [
         ({"enabled": 1}, "response.enabled"),
-        ({"gains": []}, "response.gains"),
-        ({"gains": [0.5, 1.5]}, r"response.gains\[1\]"),
-        ({"gains": [0.5, 0.5]}, "response.gains contains duplicates"),
-        ({"gains": [0.0]}, r"response.gains\[0\]"),
+        ({"gain_range": []}, "response.gain_range"),
+        ({"gain_range": [0.5, 1.5]}, r"response.gain_range\[1\]"),
+        ({"gain_range": [0.5, 0.5]}, "response.gain_range must be"),
+        ({"gain_range": [0.1, 0.2, 0.3]}, "response.gain_range must be"),
+        ({"gain_range": [0.0, 1.0]}, r"response.gain_range\[0\]"),
+        ({"gain_range": "0.5"}, "response.gain_range"),
         ({"fd_step": -1.0}, "response.fd_step"),
-        ({"gain": [0.5]}, "unknown key response.gain"),
+        ({"gains": [0.5]}, "unknown key response.gains"),
     ],
 )
 def test_bad_config_is_refused_by_name(section, match) -> None:

@@ -316,10 +316,6 @@ class MirrorConfig(_Section):
         }
 
 
-#: The default grid of response gains k (fraction of the gap closed per step), log-spaced.
-RESPONSE_GAINS = (0.02, 0.03, 0.05, 0.07, 0.1, 0.14, 0.2, 0.3, 0.4, 0.55, 0.7, 0.85, 1.0)
-
-
 @dataclass(frozen=True)
 class ResponseConfig(_Section):
     """Response counterfactuals: the demonstration as this person would have made it for each
@@ -328,8 +324,9 @@ class ResponseConfig(_Section):
     The person's response is fitted to each demonstration with a causal tracking model: from
     an onset step t0 on, every input closes a fraction k of the gap between the next state the
     inputs so far lead to and the next state of the plan aimed at. ``(aimed hypothesis, k,
-    t0)`` are fitted by least squares on the demonstration's states over every hypothesis,
-    the grid ``gains`` and every onset step; each other hypothesis h then gives
+    t0)`` are fitted by least squares on the one-step prediction error of the demonstrated
+    inputs: for every hypothesis and onset step the gain is the least-squares one (in
+    ``gain_range``), and the best pair wins; each other hypothesis h then gives
     ``clip(U_D + R_h - R_aimed)`` (``R`` the noise-free responses to the plans under the
     fitted k, t0): the demonstration's own execution noise kept, its intent replaced, done
     with the person's demonstrated lateness and gain, never better-executed or faster than
@@ -338,23 +335,26 @@ class ResponseConfig(_Section):
 
     Attributes:
         enabled: add the response counterfactuals. Default ``False``.
-        gains: the grid of gains k in (0, 1] the fit searches. Default :data:`RESPONSE_GAINS`.
+        gain_range: ``(low, high)``, the gains k the fit allows, ``0 < low < high <= 1``.
+            Default ``(0.02, 1.0)`` (1: the person reaches the plan's next state at once).
         fd_step: relative finite-difference step of the Jacobian at the demonstration when g
             is nonlinear. Default ``1e-6``.
     """
 
     section: ClassVar[str] = "response"
     enabled: bool = False
-    gains: tuple[float, ...] = RESPONSE_GAINS
+    gain_range: tuple[float, ...] = (0.02, 1.0)
     fd_step: float = 1e-6
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
             raise ConfigError(f"response.enabled must be true or false, got {self.enabled!r}")
-        g = _floats(self.gains, "response.gains", high=1.0)
-        if len(set(g)) != len(g):
-            raise ConfigError(f"response.gains contains duplicates: {list(g)}")
-        object.__setattr__(self, "gains", g)
+        g = _floats(self.gain_range, "response.gain_range", high=1.0)
+        if len(g) != 2 or not g[0] < g[1]:
+            raise ConfigError(
+                f"response.gain_range must be [low, high] with low < high, got {list(g)}"
+            )
+        object.__setattr__(self, "gain_range", g)
         object.__setattr__(self, "fd_step", _positive(self.fd_step, "response.fd_step"))
 
 

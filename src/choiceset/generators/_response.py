@@ -16,8 +16,9 @@ model and every other hypothesis' plan is passed through that same response:
    input-to-next-state block of the affine dynamics (``linear_dynamics``, or the
    finite-difference Jacobian at the demonstration when g is nonlinear). ``(h_hat, k, t0)``
    are fitted by least squares on the one-step prediction error of the demonstrated inputs
-   (closed loop: from the states the demonstration reached) over the grid
-   ``hypotheses x gains x {0 .. T}`` (``t0 = T``: no response at all);
+   (closed loop: from the states the demonstration reached): for every hypothesis and
+   onset ``0 .. T`` (``t0 = T``: no response at all) the least-squares gain in
+   ``gain_range``, and the best pair;
 3. for every ``h != h_hat``: ``clip(U_D + R_h - R_h_hat)`` with ``R_h`` the noise-free
    response to ``X*_h``: the demonstration with its own execution noise, its intent replaced
    by h's. With affine dynamics and no clipping the response is linear in the target, so this
@@ -125,8 +126,10 @@ def fit_response(
     x^0_{t+1}))`` from ``t0`` on and ``u_t = 0`` before it; the residual is the person's
     execution noise, white under the model, so least squares over the inputs is its maximum
     likelihood (a closed-loop fit: the person's corrections of their own noise are part of
-    the prediction). Exact minimum over the grid ``hypotheses x gains x {0 .. T}``; ties go
-    to the lowest hypothesis index, gain and onset."""
+    the prediction). For every hypothesis and onset the gain is the least-squares one of
+    the unclipped prediction, clamped to ``gain_range``, and the sum of squares is then
+    evaluated with the clipping; the best (hypothesis, onset) wins, ties to the lowest
+    hypothesis index and onset."""
     T, m, d = int(model.horizon), int(model.input_dim), int(model.state_dim)
     low, high = C.bounds(model)
     G, c0 = _affine(model, demo, cfg.fd_step)
@@ -143,19 +146,24 @@ def fit_response(
             continue
         auto = cb[t + 1] + np.einsum("dsm,sm->d", Gb[t + 1, :, :t, :], u[:t])
         g[:, t] = (Xs[:, t + 1] - auto[None]) @ np.linalg.pinv(B).T
-    gains = np.asarray(cfg.gains, dtype=np.float64)
-    pred = np.clip(gains[None, :, None, None] * g[:, None], low, high)  # (H, K, T, m)
-    r_on = np.sum((u[None, None] - pred) ** 2, axis=3)  # (H, K, T) residual if responding
-    r_off = np.sum(u**2, axis=1)  # (T,) residual before the onset
-    before = np.concatenate([[0.0], np.cumsum(r_off)])  # (T + 1,) sum over t < t0
-    after = np.concatenate(  # (H, K, T + 1) sum over t >= t0
-        [np.cumsum(r_on[..., ::-1], axis=2)[..., ::-1], np.zeros((H, gains.size, 1))], axis=2
-    )
-    sse = before[None, None] + after
-    h_hat, kk, t0 = (int(i) for i in np.unravel_index(int(np.argmin(sse)), sse.shape))
-    k = float(gains[kk])
+    lo_k, hi_k = cfg.gain_range
+    # least-squares gain per (h, t0) over the steps t >= t0 (unclipped prediction k g_t)
+    ug = np.einsum("htm,tm->ht", g, u)
+    gg = np.einsum("htm,htm->ht", g, g)
+    zero = np.zeros((H, 1))
+    sug = np.concatenate([np.cumsum(ug[:, ::-1], axis=1)[:, ::-1], zero], axis=1)  # (H, T+1)
+    sgg = np.concatenate([np.cumsum(gg[:, ::-1], axis=1)[:, ::-1], zero], axis=1)
+    ok = sgg > 1e-300
+    k_ls = np.clip(np.where(ok, sug / np.where(ok, sgg, 1.0), lo_k), lo_k, hi_k)  # (H, T+1)
+    onsets = np.arange(T + 1)
+    pred = np.clip(k_ls[:, :, None, None] * g[:, None], low, high)  # (H, T+1, T, m)
+    resid = np.sum((u[None, None] - pred) ** 2, axis=3)  # (H, T+1, T)
+    active = onsets[None, :, None] <= np.arange(T)[None, None, :]  # t >= t0
+    sse = np.sum(np.where(active, resid, np.sum(u**2, axis=1)[None, None, :]), axis=2)
+    h_hat, t0 = (int(i) for i in np.unravel_index(int(np.argmin(sse)), sse.shape))
+    k = float(k_ls[h_hat, t0])
     R = simulate_response(G, c0, Xs, np.full(H, k), np.full(H, t0, dtype=np.int64), low, high)
-    return h_hat, k, t0, R, sse.reshape(H, -1).min(axis=1)
+    return h_hat, k, t0, R, sse.min(axis=1)
 
 
 def response_rows(
