@@ -5,10 +5,9 @@ For each person (``lavaworld-v0``: correction rate 0.3; ``lavaworld-intended-v0`
 hypothesis (the true *siblings*: same noise, each aimed at another hypothesis), one of them
 aimed uniformly at random is the demonstration, and :func:`fit_response` (which sees the
 demonstration and the model only) is compared with what the harness knows: the share of
-demonstrations whose aimed hypothesis, gain (within 10 %) and onset are recovered, and whose
-response counterfactuals equal the true siblings (max input difference < 1e-9), and the
-median / 90 % largest reward error of a counterfactual against its true sibling under the
-truth (nats at beta = 1).
+demonstrations whose aimed hypothesis, gain (within 10 %) and onset are recovered, and the
+reward error of a counterfactual against its true sibling under the truth (nats at
+beta = 1): the share within 1 nat, the median and the 90 % quantile.
 
     PYTHONPATH=src python benchmarks/bench_response_fit.py --n 60
 """
@@ -36,16 +35,16 @@ def main() -> None:
     a = ap.parse_args()
     cfg = ResponseConfig(enabled=True)
     print(
-        "| person | aimed h recovered | gain recovered | onset recovered | all siblings exact "
-        "| reward error median / 90 % (nats, beta 1) |"
+        "| person | aimed h recovered | gain within 10 % | onset recovered "
+        "| reward error: share < 1 nat / median / 90 % (nats, beta 1) |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|")
     for tid in ("lavaworld-v0", "lavaworld-intended-v0"):
         task = tasks.make(tid)
         m, hu = task.model, task.human
         rng = np.random.default_rng(a.seed)
         rate = hu.params.correction_rate
-        hit_h = hit_k = hit_t = exact = 0
+        hit_h = hit_k = hit_t = 0
         errs: list[float] = []
         n = 0
         for c in task.sample_contexts(a.n, rng):
@@ -67,12 +66,11 @@ def main() -> None:
             hit_t += t0 == onset
             p = cf.meta["param"].astype(int)
             true_f = m.features(m.rollout(sib[p], c), c)
-            exact += bool(np.max(np.abs(cf.inputs - sib[p])) < 1e-9) and len(cf) == H - 1
             errs.extend(np.abs((cf.features - true_f) @ m.hypotheses[task.true_index]).tolist())
         e = np.asarray(errs)
         print(
-            f"| {tid} | {hit_h / n:.2f} | {hit_k / n:.2f} | {hit_t / n:.2f} | {exact / n:.2f} "
-            f"| {np.median(e):.2f} / {np.quantile(e, 0.9):.2f} |"
+            f"| {tid} | {hit_h / n:.2f} | {hit_k / n:.2f} | {hit_t / n:.2f} "
+            f"| {np.mean(e < 1.0):.2f} / {np.median(e):.2f} / {np.quantile(e, 0.9):.2f} |"
         )
 
 
