@@ -195,3 +195,16 @@ def test_nonlinear_dynamics_use_the_jacobian_and_discrete_gets_nothing() -> None
 def test_bad_config_is_refused_by_name(section, match) -> None:
     with pytest.raises(ConfigError, match=match):
         GeneratorConfig.from_dict({"response": section})
+
+
+def test_a_learner_config_turns_it_on_for_ours() -> None:
+    from choiceset.learners import learn
+
+    model = _model()
+    demos = [_limited_demo(model, aimed=2, gain=0.4, onset=2, seed=s) for s in range(3)]
+    cfg = {"ours_kinds": ["noisy"], "generators": {"response": {"enabled": True}}}
+    res = learn("ours", demos, model, 2.0, 0, cfg)
+    assert np.all(res.info.counts["response"] == 2)
+    assert int(np.argmax(res.posterior.log_probs)) == 2  # the aimed hypothesis
+    off = learn("ours", demos, model, 2.0, 0, {"ours_kinds": ["noisy"]})
+    assert "response" not in off.info.counts
