@@ -206,6 +206,9 @@ def test_one_and_two_workers_give_identical_tables(tmp_path):
     assert m["status"] == "complete" and m["jobs"] == 2 and m["cells_total"] == 6
     assert set(m["timings"]["total"]) >= {"generate", "plan", "infer", "simulate", "cell_wall_s"}
     assert len(m["timings"]["per_cell"]) == 6
+    # every cell's kind and CPU seconds are stored too (benchmarks/bench_reproduce.py)
+    for entry in m["timings"]["per_cell"].values():
+        assert entry["kind"] == "synthetic" and entry["timings"]["cpu_cell"] >= 0.0
     # a rerun computes nothing and leaves the same table
     c = run_experiment(s, jobs=1, output=tmp_path / "a", progress=False)
     assert c.cells_computed == 0 and c.cells_reused == 6

@@ -363,6 +363,7 @@ def _check_rows(res, learners, betas, n_demos, k):
         assert r["n_demos"] == n_demos
         assert r["choice_set_size_min"] <= r["choice_set_size"] <= r["choice_set_size_max"]
     assert set(res.timings) >= {"generate", "plan", "infer", "simulate"}
+    assert set(res.timings) >= {"cpu_generate", "cpu_plan", "cpu_infer", "cpu_simulate"}
 
 
 def test_run_repetition_tiny_task_contract():

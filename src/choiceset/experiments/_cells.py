@@ -140,7 +140,8 @@ def _check_rows(rows: Any, cell: dict[str, Any], key: str) -> list[dict[str, Any
 
 
 def execute_cell(cell: dict[str, Any], plugins: tuple[str, ...] = ()) -> dict[str, Any]:
-    """Run one cell (in any process): ``{"key", "rows", "timings", "wall_s"}``.
+    """Run one cell (in any process): ``{"key", "rows", "timings", "wall_s"}``; the timings
+    are the kind's plus ``"cpu_cell"``, the CPU seconds of the thread that ran the cell.
 
     Imports ``plugins`` first so that spawned workers and Ray workers know every cell kind.
     """
@@ -151,8 +152,9 @@ def execute_cell(cell: dict[str, Any], plugins: tuple[str, ...] = ()) -> dict[st
             f"unknown cell kind {cell['kind']!r} (registered: {', '.join(sorted(kinds))})"
         )
     key = cell_key(cell)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     rows, timings = kinds[cell["kind"]](dict(cell))
     wall = time.perf_counter() - t0
     timings = {str(k): float(v) for k, v in dict(timings).items()}
+    timings.setdefault("cpu_cell", time.thread_time() - c0)  # the cell's thread, in CPU-s
     return {"key": key, "rows": _check_rows(rows, cell, key), "timings": timings, "wall_s": wall}

@@ -942,6 +942,7 @@ def _timings(
             total[k] = total.get(k, 0.0) + float(v)
         total["cell_wall_s"] = total.get("cell_wall_s", 0.0) + float(m.get("wall_s", 0.0))
         per_cell[key] = {
+            "kind": cell.get("kind"),
             "task": cell.get("task"),
             "repetition": cell.get("repetition"),
             "wall_s": m.get("wall_s"),

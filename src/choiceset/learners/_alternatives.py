@@ -95,26 +95,33 @@ class Alternatives:
 
 
 class _Clock:
-    """Seconds per timing bucket; nested :meth:`timed` blocks are not double counted."""
+    """Seconds per timing bucket; nested :meth:`timed` blocks are not double counted.
+
+    ``spent`` holds wall seconds per bucket of :data:`TIMING_KEYS` and, under ``cpu_<bucket>``,
+    the CPU seconds of the calling thread in it (``time.thread_time``: what the bucket cost on
+    a loaded machine, without the time the thread waited for a core)."""
 
     def __init__(self) -> None:
         self.spent: dict[str, float] = dict.fromkeys(TIMING_KEYS, 0.0)
-        self._children: list[float] = []
+        self.spent.update(dict.fromkeys((f"cpu_{k}" for k in TIMING_KEYS), 0.0))
+        self._children: list[tuple[float, float]] = []
 
     @contextmanager
     def timed(self, bucket: str) -> Iterator[None]:
-        if bucket not in self.spent:
+        if bucket not in TIMING_KEYS:
             raise ConfigError(f"unknown timing bucket {bucket!r} (known: {', '.join(TIMING_KEYS)})")
-        self._children.append(0.0)
-        t0 = time.perf_counter()
+        self._children.append((0.0, 0.0))
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             yield
         finally:
-            elapsed = time.perf_counter() - t0
-            inner = self._children.pop()
+            elapsed, cpu = time.perf_counter() - t0, time.thread_time() - c0
+            inner, inner_cpu = self._children.pop()
             self.spent[bucket] += elapsed - inner
+            self.spent[f"cpu_{bucket}"] += cpu - inner_cpu
             if self._children:
-                self._children[-1] += elapsed
+                w, c = self._children[-1]
+                self._children[-1] = (w + elapsed, c + cpu)
 
 
 @dataclass(frozen=True, eq=False)

@@ -94,7 +94,8 @@ class RepetitionResult:
             Ideal is not run (a null in Parquet, NaN in pandas; rows hold no float NaN).
         timings: seconds spent in ``"simulate"`` (contexts, Xi_H, demo draws), ``"generate"``
             (counterfactuals and BIRL's random sets), ``"plan"`` (planner calls), ``"infer"``
-            (posteriors), plus ``"total"``. Not part of the bit-identical contract.
+            (posteriors), plus ``"total"``; ``"cpu_<key>"``: the same in CPU seconds of the thread.
+            Not part of the bit-identical contract.
     """
 
     rows: list[dict[str, Any]]
@@ -317,7 +318,7 @@ def run_repetition(
     Returns:
         :class:`RepetitionResult`; same inputs give bit-identical ``rows``.
     """
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.thread_time()
     if not isinstance(task, str):
         raise ConfigError(f"task must be a registered task id string, got {task!r}")
     names = _check_learners(learners)
@@ -470,4 +471,5 @@ def run_repetition(
     rows = [row for m in names for row in rows_by_method[m]]
     timings = dict(timings)
     timings["total"] = time.perf_counter() - t_start
+    timings["cpu_total"] = time.thread_time() - c_start
     return RepetitionResult(rows, timings)

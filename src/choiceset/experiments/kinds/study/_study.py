@@ -448,12 +448,14 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
     def run() -> tuple[list[dict[str, Any]], dict[str, float]]:
         t_start = time.perf_counter()
         timings = {"simulate": 0.0, "generate": 0.0, "plan": 0.0, "infer": 0.0}
-        t0 = time.perf_counter()
+        timings.update({f"cpu_{k}": 0.0 for k in list(timings)})
+        t0, c0 = time.perf_counter(), time.thread_time()
         ses = participant_session(cell)
         tk, demos = ses.task, list(ses.demos)
         model = tk.model
         robot = robot_model(model)
         timings["simulate"] = time.perf_counter() - t0
+        timings["cpu_simulate"] = time.thread_time() - c0
         cfg = LearnerConfig.from_dict(dict(cell["learner_config"] or {}))
         if cell["generators"]:
             cfg = replace(cfg, generators=cell["generators"])
@@ -467,16 +469,19 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
             lr = continuous_learner(name)
             lss = _keyed(ses.root, 3, *lr.stream)
             human = tk.human if get_learner(name).needs_human else None
+            c0 = time.thread_time()
             cs, info, gen_s = build_choice_sets(
                 name, demos, model, np.random.default_rng(_keyed(lss, 0)), cfg, human=human
             )
             timings["generate"] += gen_s
+            timings["cpu_generate"] += time.thread_time() - c0
             for sampler in cell["samplers"]:
                 opts = dict(cell["sampler_options"].get(sampler, {}))
                 g = np.random.default_rng(_keyed(lss, 1, name_hash(sampler)))
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 ps = sample_sphere(feats, cs, float(cell["learner_rationality"]), sampler, g, opts)
                 timings["infer"] += time.perf_counter() - t0
+                timings["cpu_infer"] += time.thread_time() - c0
                 hat = _unit(ps.mean)
                 hats.append(hat)
                 row: dict[str, Any] = {
@@ -516,7 +521,7 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
                 rows.append(row)
         # Regret: per context, the robot's plans for the true direction and every theta_hat
         # (one batched search when the robot's model has plan_many)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         weights = np.vstack([true_u, *hats])
         lost = np.zeros(len(hats))
         for d in demos:
@@ -525,6 +530,7 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
         for row, value in zip(rows, lost / len(demos), strict=True):
             row["regret"] = float(value)
         timings["plan"] += time.perf_counter() - t0
+        timings["cpu_plan"] += time.thread_time() - c0
         timings["total"] = time.perf_counter() - t_start
         return rows, timings
 
