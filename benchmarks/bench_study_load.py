@@ -4,8 +4,10 @@ Starts ``choiceset study serve`` (uvicorn, SQLite WAL store) on a free port with
 quick Lavaworld study (3 demonstrations, BIRL / Noise / Ours, one replay context), runs N
 participants at once (threads, one ``httpx.Client`` each) through consent, demonstrations,
 learning (polled every 50 ms) and questionnaires, and reports requests/s and the latency
-percentiles of every request, and of the writes alone (demonstrations and answers). Learning
-runs in the server's single worker thread, so the sessions' wall time grows with N.
+percentiles of every request, of the writes alone (demonstrations and answers) and the
+replay wait: per participant and task, the seconds from the answer to the last
+demonstration to the first answer holding the learned behaviours' replays (goal: at most
+3 s). Learning runs in the server's single worker thread, so the wait grows with N.
 
     python benchmarks/bench_study_load.py [--participants 20] [--study PATH]
 
@@ -71,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             server.stop()
     assert all(r.final_phase == "done" for r in runs)
     every = np.array([s for log in logs for _, _, s in log])
+    waits = np.array([w for r in runs for w in r.replay_wait_s.values()])
     writes = np.array([s for log in logs for m, u, s in log if m == "POST"])
     row = {
         "participants": args.participants,
@@ -80,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
         "latency_ms": {q: float(np.percentile(every, q)) * 1e3 for q in (50, 95, 99)},
         "write_latency_ms": {q: float(np.percentile(writes, q)) * 1e3 for q in (50, 95, 99)},
         "max_latency_ms": float(every.max()) * 1e3,
+        "replay_wait_s": {q: float(np.percentile(waits, q)) for q in (50, 95, 100)},
+        "replay_waits": int(waits.size),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "cpus": os.cpu_count(),
         "load_average_1min": [load_before, os.getloadavg()[0]],  # before, after
@@ -88,8 +93,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{row['participants']} participants, {row['requests']} requests in {wall:.2f} s: "
         f"{row['requests_per_s']:.0f} requests/s; latency p50 {row['latency_ms'][50]:.1f} ms, "
         f"p95 {row['latency_ms'][95]:.1f} ms, p99 {row['latency_ms'][99]:.1f} ms; writes p50 "
-        f"{row['write_latency_ms'][50]:.1f} ms, p95 {row['write_latency_ms'][95]:.1f} ms "
-        f"({row['cpus']} CPUs, 1-min load average {load_before:.1f} before)"
+        f"{row['write_latency_ms'][50]:.1f} ms, p95 {row['write_latency_ms'][95]:.1f} ms; "
+        f"last demonstration -> first replay p50 {row['replay_wait_s'][50]:.2f} s, p95 "
+        f"{row['replay_wait_s'][95]:.2f} s, max {row['replay_wait_s'][100]:.2f} s (goal <= 3 s) "
+        f"({row['cpus']} CPUs, 1-min load average {load_before:.1f} before, "
+        f"{os.getloadavg()[0]:.1f} after)"
     )
     out = HERE / "results" / "study_load.json"
     out.parent.mkdir(exist_ok=True)

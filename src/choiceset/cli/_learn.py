@@ -122,10 +122,15 @@ def _pair_plot(names: tuple[str, ...], flat: np.ndarray, out: Path) -> Any:
                 ax.set_visible(False)
                 continue
             if i == j:
-                ax.hist(flat[:, i], bins=40, range=(-1, 1), color="#d95f02", alpha=0.8)
+                counts, edges = np.histogram(flat[:, i], bins=40, range=(-1, 1))
+                ax.stairs(counts, edges, fill=True, color="#d95f02", alpha=0.8)
                 ax.set_yticks([])
-            else:
-                ax.hist2d(flat[:, j], flat[:, i], bins=40, range=[[-1, 1], [-1, 1]], cmap="Oranges")
+            else:  # one image per panel: a QuadMesh (hist2d) costs seconds to save as SVG
+                counts2, _, _ = np.histogram2d(
+                    flat[:, j], flat[:, i], bins=40, range=[[-1, 1], [-1, 1]]
+                )
+                ax.imshow(counts2.T, origin="lower", extent=(-1, 1, -1, 1), aspect="auto",
+                          cmap="Oranges", interpolation="nearest")  # fmt: skip
             if i == k - 1:
                 ax.set_xlabel(names[j], fontsize=8)
             if j == 0 and i > 0:
@@ -541,22 +546,44 @@ def convergence_line(ps: Any) -> tuple[bool, str]:
 
 def _export_netcdf(ps: Any, names: tuple[str, ...], folder: Path) -> str:
     """The draws as an ArviZ ``InferenceData`` (group ``posterior``, variable ``theta`` with
-    dims ``chain, draw, feature``) in ``posterior.nc``, written atomically."""
+    dims ``chain, draw, feature``) in ``posterior.nc``, written atomically.
+
+    Written with h5netcdf itself, in the layout ``arviz.InferenceData.to_netcdf`` writes (the
+    group's ``created_at`` and ``arviz_version`` attributes, the coordinates ``chain``, ``draw``,
+    ``feature``): importing ArviZ costs about 4 CPU-s, more than the rest of ``learn``."""
+    import datetime
     import os
+    from importlib.metadata import PackageNotFoundError, version
 
-    import arviz as az
-
-    idata = az.from_dict(
-        posterior={"theta": np.asarray(ps.samples)},
-        coords={"feature": list(names)},
-        dims={"theta": ["feature"]},
-    )
+    try:
+        import h5netcdf
+        import h5py
+    except ImportError as exc:
+        raise ConfigError(f"cannot write posterior.nc ({exc}); install h5netcdf") from None
+    try:
+        arviz_version = version("arviz")
+    except PackageNotFoundError:
+        arviz_version = "unknown"
+    theta = np.asarray(ps.samples, dtype=np.float64)
+    n_chain, n_draw, k = theta.shape
     target = folder / "posterior.nc"
     tmp = folder / f".tmp-posterior-{os.getpid()}.nc"
     try:
-        idata.to_netcdf(str(tmp), engine="h5netcdf")
+        with h5netcdf.File(tmp, "w") as f:
+            g = f.create_group("posterior")
+            g.attrs["created_at"] = datetime.datetime.now(datetime.UTC).isoformat()
+            g.attrs["arviz_version"] = arviz_version
+            g.dimensions = {"chain": n_chain, "draw": n_draw, "feature": k}
+            g.create_variable("chain", ("chain",), data=np.arange(n_chain, dtype=np.int64))
+            g.create_variable("draw", ("draw",), data=np.arange(n_draw, dtype=np.int64))
+            feature = g.create_variable("feature", ("feature",), dtype=h5py.string_dtype())
+            feature[...] = np.array(names, dtype=object)
+            v = g.create_variable(
+                "theta", ("chain", "draw", "feature"), dtype=np.float64, fillvalue=np.nan
+            )
+            v[...] = theta
         os.replace(tmp, target)
-    except (ImportError, ValueError) as exc:
+    except (OSError, ValueError, TypeError) as exc:
         tmp.unlink(missing_ok=True)
-        raise ConfigError(f"cannot write {target} ({exc}); install h5netcdf") from None
+        raise ConfigError(f"cannot write {target} ({exc})") from None
     return target.name

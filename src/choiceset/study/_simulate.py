@@ -42,6 +42,9 @@ class ParticipantRun:
     answers: dict[tuple[int, int], dict[str, int]] = field(default_factory=dict)
     latencies: list[float] = field(default_factory=list)
     final_phase: str = ""
+    #: per task: seconds from the answer to the last demonstration to the first answer that
+    #: holds the learned behaviours' replays (what the participant waits for)
+    replay_wait_s: dict[int, float] = field(default_factory=dict)
 
 
 def expected_inputs(number: int, task: int, demo: int, scene: dict[str, Any]) -> list[list[float]]:
@@ -117,6 +120,7 @@ def run_participant(
         run.participant = res["participant"]
     state = call("GET", "/api/state")["state"]
     deadline = time.monotonic() + timeout_s
+    demos_done: dict[int, float] = {}  # task -> when its last demonstration was answered
     while state["phase"] != "done":
         if time.monotonic() > deadline:
             raise TimeoutError(f"participant {number} stuck in {state}")
@@ -133,12 +137,21 @@ def run_participant(
                 f"/api/tasks/{i}/demonstrations",
                 json={"index": k, "inputs": u, "device": "script"},
             )["state"]
+            if state["phase"] != "demo" or state["task"] != i:
+                demos_done[i] = time.perf_counter()
         elif state["phase"] == "learning":
-            if call("GET", f"/api/tasks/{i}/learned")["status"] == "error":
+            status = call("GET", f"/api/tasks/{i}/learned")["status"]
+            if status == "error":
                 raise RuntimeError(f"learning failed for participant {number}")
-            time.sleep(poll_s)
+            if status == "done" and i in demos_done:
+                run.replay_wait_s.setdefault(i, time.perf_counter() - demos_done[i])
+            else:
+                time.sleep(poll_s)
             state = call("GET", "/api/state")["state"]
         elif state["phase"] == "rate":
+            if i in demos_done and i not in run.replay_wait_s:  # the page fetches the replays
+                call("GET", f"/api/tasks/{i}/learned")
+                run.replay_wait_s[i] = time.perf_counter() - demos_done[i]
             pos = state["position"]
             rng = np.random.default_rng([number, i, pos, 7])
             resp = {s: int(rng.integers(0, points)) for s in scales}
