@@ -556,8 +556,8 @@ def _export_netcdf(ps: Any, names: tuple[str, ...], folder: Path) -> str:
     from importlib.metadata import PackageNotFoundError, version
 
     try:
-        import h5netcdf
-        import h5py
+        import h5netcdf  # type: ignore[import-untyped]
+        import h5py  # type: ignore[import-untyped]
     except ImportError as exc:
         raise ConfigError(f"cannot write posterior.nc ({exc}); install h5netcdf") from None
     try:
