@@ -410,13 +410,35 @@ def test_pool_starts_each_group_once_then_the_longest_first():
 
     todo = [(f"{t}{i}", {"kind": "repetition", "task": t}) for t in "abc" for i in range(3)]
     todo.append(("s0", {"kind": "study", "task": "a"}))
-    order = _LongestFirst(todo)
-    probes = [order.pop()[0] for _ in range(4)]
+    order = _LongestFirst([[item] for item in todo])  # batches of one cell
+    probes = [order.pop()[0][0] for _ in range(4)]
     assert probes == ["a0", "b0", "c0", "s0"]
     for name, wall in (("a0", 1.0), ("b0", 5.0), ("c0", 2.0), ("s0", 9.0)):
         order.done(dict(todo[[k for k, _ in todo].index(name)][1]), wall)
     rest = []
     while order:
-        rest.append(order.pop()[0])
+        rest.append(order.pop()[0][0])
     assert rest == ["b1", "b2", "c1", "c2", "a1", "a2"]
     assert sorted(probes + rest) == sorted(k for k, _ in todo)
+
+
+def test_the_truths_of_a_repetition_run_as_one_batch_with_each_cells_own_rows():
+    """Cells that differ only in the truth run in one worker and share the work that does not
+    depend on it (learners.shared_across_truths); every cell's rows and key stay exactly those
+    it gives alone."""
+    from choiceset.experiments import loads_spec, spec_cells
+    from choiceset.experiments._cells import batch_key, execute_batch, execute_cell
+
+    spec = loads_spec(
+        'learners = ["ours", "birl", "ideal"]\nrationalities = [0.0, 1.0]\nn_demos = 2\n'
+        '[experiment]\nname = "b"\nseed = 0\nrepetitions = 2\n'
+        '[[tasks]]\nid = "cartpole-intended-v0"\ntruths = "all"\n'
+    )
+    cells, _ = spec_cells(spec)
+    keys = {batch_key(c) for c in cells}
+    assert len(cells) == 8 and len(keys) == 2  # 4 truths x 2 repetitions: 2 batches
+    batch = [c for c in cells if c["repetition"] == 1]
+    together = execute_batch(batch)
+    for cell, out in zip(batch, together, strict=True):
+        alone = execute_cell(cell)
+        assert out["key"] == alone["key"] and out["rows"] == alone["rows"]

@@ -40,6 +40,7 @@ SORT_COLUMNS = ("task", "task_params", "generators", "method", "rationality", "r
 
 CellFn = Callable[[dict[str, Any]], tuple[list[dict[str, Any]], dict[str, float]]]
 _KINDS: dict[str, CellFn] = {}
+_BATCH: dict[str, Callable[[], Any]] = {}
 PLUGINS_ENV = "CHOICESET_PLUGINS"
 
 
@@ -50,6 +51,36 @@ def register_cell_kind(name: str, fn: CellFn) -> None:
     if not callable(fn):
         raise ConfigError(f"cell kind {name!r}: the function is not callable")
     _KINDS[name] = fn
+
+
+def register_cell_batch(name: str, block: Callable[[], Any]) -> None:
+    """Cells of kind ``name`` that differ only in ``task_params["truth"]`` run one after the
+    other in one worker inside ``with block():`` (see :func:`execute_batch`): a block in which
+    the kind may share work between them that does not depend on the truth. Every cell's rows
+    must stay exactly those it gives alone."""
+    if not callable(block):
+        raise ConfigError(f"cell kind {name!r}: the batch block is not callable")
+    _BATCH[name] = block
+
+
+def batch_key(cell: dict[str, Any]) -> str:
+    """The cells of one batch share this key: the cell without ``task_params["truth"]``; a cell
+    of a kind without a batch block is a batch of its own."""
+    if cell.get("kind") not in _BATCH or not isinstance(cell.get("task_params"), dict):
+        return cell_key(cell)
+    params = {k: v for k, v in cell["task_params"].items() if k != "truth"}
+    return canonical_json({**cell, "task_params": params})
+
+
+def execute_batch(cells: list[dict[str, Any]], plugins: tuple[str, ...] = ()) -> list[dict]:
+    """:func:`execute_cell` of every cell of one batch (one :func:`batch_key`), in order,
+    inside the kind's batch block."""
+    import contextlib
+
+    import_plugins(list(plugins))
+    block = _BATCH.get(cells[0]["kind"]) if cells else None
+    with block() if block is not None and len(cells) > 1 else contextlib.nullcontext():
+        return [execute_cell(c, plugins) for c in cells]
 
 
 def cell_kinds() -> dict[str, CellFn]:

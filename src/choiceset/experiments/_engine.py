@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 from .._errors import ConfigError
 from ..tasks import MissingExtraError
-from ._cells import SCHEMA_VERSION, cell_key, execute_cell
+from ._cells import SCHEMA_VERSION, batch_key, cell_key, execute_batch, execute_cell
 from ._checks import split_available
 from ._kinds import kinds
 from ._spec import ExperimentSpec, load_spec
@@ -370,7 +370,14 @@ def _iterate(
             if engine == "ray":
                 source = _run_ray(todo, plugins, jobs, address)
             elif pool is None:
-                source = ((k, c, _execute_single_threaded(c, plugins)) for k, c in todo)
+                source = (
+                    (k, c, out)
+                    for batch in _batches(todo)
+                    for (k, c), out in zip(
+                        batch, _execute_batch_single_threaded([c for _, c in batch], plugins),
+                        strict=True,
+                    )
+                )  # fmt: skip
             else:
                 source = _run_pool(pool, todo, plugins, jobs)
             for item in source:
@@ -442,6 +449,21 @@ def _execute_single_threaded(cell: dict, plugins: tuple[str, ...]) -> dict:
         return execute_cell(cell, plugins)
 
 
+def _execute_batch_single_threaded(cells: list[dict], plugins: tuple[str, ...]) -> list[dict]:
+    """:func:`execute_batch` with BLAS limited to one thread (what pool workers use)."""
+    with _blas_single_thread():
+        return execute_batch(cells, plugins)
+
+
+def _batches(todo: list[tuple[str, dict]]) -> list[list[tuple[str, dict]]]:
+    """The cells to do grouped by :func:`batch_key` (the truths of one repetition), in the
+    order of each batch's first cell; a batch runs in one worker (its kind shares work)."""
+    out: dict[str, list[tuple[str, dict]]] = {}
+    for k, c in todo:
+        out.setdefault(batch_key(c), []).append((k, c))
+    return list(out.values())
+
+
 def start_method() -> str:
     """How the local pool starts workers: ``"fork"`` on Linux while this process runs no other
     thread, else ``"spawn"``.
@@ -492,10 +514,10 @@ class _LongestFirst:
     changes nothing but the wall time: every cell's numbers depend only on the cell.
     """
 
-    def __init__(self, todo: list[tuple[str, dict]]) -> None:
-        self.queues: dict[tuple[str, str], list[tuple[str, dict]]] = {}
-        for k, c in todo:
-            self.queues.setdefault(_cost_group(c), []).append((k, c))
+    def __init__(self, todo: list[list[tuple[str, dict]]]) -> None:
+        self.queues: dict[tuple[str, str], list[list[tuple[str, dict]]]] = {}
+        for batch in todo:
+            self.queues.setdefault(_cost_group(batch[0][1]), []).append(batch)
         self.unprobed = list(self.queues)  # first cells not started yet, in the given order
         self.cost: dict[tuple[str, str], list[float]] = {}
 
@@ -505,7 +527,7 @@ class _LongestFirst:
     def done(self, cell: dict, wall_s: float) -> None:
         self.cost.setdefault(_cost_group(cell), []).append(float(wall_s))
 
-    def pop(self) -> tuple[str, dict]:
+    def pop(self) -> list[tuple[str, dict]]:
         while self.unprobed:
             g = self.unprobed.pop(0)
             if self.queues[g]:
@@ -520,21 +542,22 @@ class _LongestFirst:
 def _run_pool(
     pool: ProcessPoolExecutor, todo: list[tuple[str, dict]], plugins: tuple[str, ...], jobs: int
 ) -> Iterator[tuple[str, dict, dict]]:
-    queue = _LongestFirst(todo)
-    pending: dict[Any, tuple[str, dict]] = {}
+    queue = _LongestFirst(_batches(todo))
+    pending: dict[Any, list[tuple[str, dict]]] = {}
     clean = False
     try:
         while queue or pending:
             # one cell queued beyond the busy workers: the order is decided as late as possible
             while queue and len(pending) < jobs + 1:
-                k, c = queue.pop()
-                pending[pool.submit(_execute_single_threaded, c, plugins)] = (k, c)
+                batch = queue.pop()
+                cells = [c for _, c in batch]
+                pending[pool.submit(_execute_batch_single_threaded, cells, plugins)] = batch
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
-                k, c = pending.pop(fut)
-                out = fut.result()
-                queue.done(c, out["wall_s"])
-                yield k, c, out
+                batch = pending.pop(fut)
+                for (k, c), out in zip(batch, fut.result(), strict=True):
+                    queue.done(c, out["wall_s"])
+                    yield k, c, out
         clean = True
     except GeneratorExit:
         raise
@@ -543,8 +566,9 @@ def _run_pool(
         # they are saved, then stop
         for fut in [f for f in pending if f.done() and not f.cancelled()]:
             if fut.exception() is None:
-                k, c = pending.pop(fut)
-                yield k, c, fut.result()
+                batch = pending.pop(fut)
+                for (k, c), out in zip(batch, fut.result(), strict=True):
+                    yield k, c, out
         raise
     finally:
         if clean:

@@ -27,10 +27,12 @@ learners are registered.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import numbers
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -286,6 +288,55 @@ def _check_int(value: Any, name: str, minimum: int) -> int:
     return int(value)
 
 
+#: The work that calls of :func:`run_repetition` share inside :func:`shared_across_truths`:
+#: one entry per group of calls that differ only in ``task_params["truth"]``; ``None``
+#: outside the block.
+_SHARED_RUNS: dict[str, dict[str, Any]] | None = None
+
+
+@contextmanager
+def shared_across_truths() -> Iterator[None]:
+    """Inside the block, calls of :func:`run_repetition` that differ only in the true reward
+    (``task_params["truth"]``) share their learners' alternatives, the planner optima and
+    BIRL's size diagnostic instead of computing them again: given the task, its other
+    parameters, the seed, the repetition and the configs, these depend only on the contexts,
+    the person's choice sets Xi_H and the demonstrated members, never on the truth (the
+    learners' streams are keyed by task, seed and repetition). Each call still draws its own
+    contexts and Xi_H and shares only when both are bit-identical to the first call's (and the
+    hypotheses too), so every call's rows are exactly those it computes alone. The engine runs
+    the truths of one repetition in one such block (one worker); what is shared is dropped at
+    the end of the block."""
+    global _SHARED_RUNS
+    outer = _SHARED_RUNS
+    _SHARED_RUNS = {} if outer is None else outer
+    try:
+        yield
+    finally:
+        _SHARED_RUNS = outer
+
+
+def _shared_run(
+    group: dict[str, Any], contexts: np.ndarray, xi_h: list[Rollouts], hyps: np.ndarray
+) -> dict[str, Any]:
+    """The shared work of this call's group inside :func:`shared_across_truths`, else a fresh
+    one (also when the contexts, Xi_H or hypotheses differ from the group's first call)."""
+    fresh: dict[str, Any] = {"cache": {}, "labels": {}, "shared": {}}
+    if _SHARED_RUNS is None:
+        return fresh
+    key = json.dumps(group, sort_keys=True, default=repr)
+    digest = hashlib.sha256(np.ascontiguousarray(contexts).tobytes())
+    digest.update(np.ascontiguousarray(hyps).tobytes())
+    for r in xi_h:
+        digest.update(np.ascontiguousarray(r.features).tobytes())
+        digest.update(np.ascontiguousarray(r.inputs).tobytes())
+        digest.update(np.ascontiguousarray(r.states).tobytes())
+    fresh["inputs"] = digest.hexdigest()
+    entry = _SHARED_RUNS.get(key)
+    if entry is None or entry["inputs"] != fresh["inputs"]:
+        _SHARED_RUNS[key] = entry = fresh
+    return entry
+
+
 @single_blas_thread
 def run_repetition(
     task: str,
@@ -371,9 +422,16 @@ def run_repetition(
 
     # 3. each learner's alternatives, cached: (learner, j, Xi_H index) or (learner, j);
     #    with one kind label per row (for the diagnostics)
-    cache: dict[tuple[str, int, int] | tuple[str, int], np.ndarray] = {}
-    labels: dict[tuple[str, int, int] | tuple[str, int], np.ndarray] = {}
-    shared: dict[Any, Any] = {}  # per (key, context): e.g. the planner optima
+    #    (inside shared_across_truths: shared with the calls of the other truths)
+    params = {k: v for k, v in (task_params or {}).items() if k != "truth"}
+    run = _shared_run(
+        {"task": task, "params": params, "seed": seed, "repetition": repetition,
+         "n_demos": n_demos, "learners": list(names), "cfg": repr(cfg)},
+        contexts, xi_h, hyps,
+    )  # fmt: skip
+    cache: dict[tuple[str, int, int] | tuple[str, int], np.ndarray] = run["cache"]
+    labels: dict[tuple[str, int, int] | tuple[str, int], np.ndarray] = run["labels"]
+    shared: dict[Any, Any] = run["shared"]  # per (key, context): e.g. the planner optima
 
     def alternatives(lr: Learner, j: int, i: int) -> tuple[np.ndarray, np.ndarray]:
         per_demo = lr.scope == "demo"
@@ -407,9 +465,11 @@ def run_repetition(
     best_run = np.array([float(np.max(x.features @ true_w)) for x in xi_h])
     rows_by_method: dict[str, list[dict[str, Any]]] = {m: [] for m in names}
     ideal_entropy: dict[int, float] = {}
-    birl_curve = _birl_size_sensitivity(
-        names, learners_, lstreams, model, contexts, xi_h, shared, clock, cfg, k
-    )
+    if "birl_curve" not in run:
+        run["birl_curve"] = _birl_size_sensitivity(
+            names, learners_, lstreams, model, contexts, xi_h, shared, clock, cfg, k
+        )
+    birl_curve = run["birl_curve"]
     for b, beta in enumerate(betas):
         idx = demo_idx[b]
         dfeats = np.stack([xi_h[j].features[idx[j]] for j in range(n_demos)])

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ...._errors import ConfigError
-from ..._cells import SCHEMA_VERSION, cell_kinds, register_cell_kind
+from ..._cells import SCHEMA_VERSION, cell_kinds, register_cell_batch, register_cell_kind
 from ..._checks import (
     ALL_TRUTHS,
     LIMITS,
@@ -281,4 +281,11 @@ def repetition_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[st
     return list(result.rows), dict(result.timings)
 
 
+def _shared_across_truths() -> Any:
+    from ....learners._repetition import shared_across_truths
+
+    return shared_across_truths()
+
+
 register_cell_kind("repetition", repetition_cell)
+register_cell_batch("repetition", _shared_across_truths)
