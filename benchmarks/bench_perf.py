@@ -10,8 +10,9 @@ Rows, each with its goal:
   the two must be equal (checked, printed). Goal: at most 5 s on an idle core.
 * **Cell per task**: ``run_repetition`` of one quick-spec cell of each task, with its stages.
 * **learn**: wall time of ``python -m choiceset learn FILE`` (a fresh process, imports
-  included) on 5 demonstrations of each task, discrete and ``--continuous``. Goals: 2 s and
-  5 s on an idle machine.
+  included) on 5 demonstrations of each task model (:data:`LEARN_TASKS`), every learner that
+  takes recordings (:data:`LEARN_LEARNERS`), discrete and ``--continuous``, with the CPU
+  seconds of the process. Goals: 2 s and 5 s on an idle machine.
 * **imports**: ``python -X importtime -c "import choiceset"`` and of the CLI module, the
   cumulative microseconds of the top-level import.
 
@@ -21,6 +22,7 @@ them; absolute numbers are for an idle machine only when the load is near 0.
     python benchmarks/bench_perf.py                 # every row
     python benchmarks/bench_perf.py --quick         # 3 demos per cell, one learner per task
     python benchmarks/bench_perf.py --parts lander imports
+    python benchmarks/bench_perf.py --parts learn --tasks lavaworld-v0 --learners ours birl
 """
 
 from __future__ import annotations
@@ -58,7 +60,20 @@ CELL_TASKS = (
     "lander-intended-v0",
     "swarm-v0",
 )
-LEARN_TASKS = ("lavaworld-v0", "cartpole-v0", "lander-v0")
+#: One task per model (an ``-intended`` variant shares its task's model, so its learning).
+LEARN_TASKS = (
+    "lavaworld-v0",
+    "cartpole-v0",
+    "lander-v0",
+    "swarm-v0",
+    "arm-constraint-v0",
+    "arm-precision-v0",
+    "arm-coupling-v0",
+)
+#: Every learner ``learn`` takes from recordings (Ideal needs the simulated person's Xi_H);
+#: Ours-robust has no continuous sampler (its robust likelihood), so it runs discrete only.
+LEARN_LEARNERS = ("ours", "noise", "birl", "birl-optima", "ours-robust")
+DISCRETE_ONLY = ("ours-robust",)
 
 
 def _load() -> float:
@@ -223,6 +238,8 @@ def bench_learn(tasks: tuple[str, ...], learners: list[str], n: int = 5) -> dict
             path = _demo_file(task, n, folder)
             for mode in ("discrete", "continuous"):
                 for lr in learners:
+                    if mode == "continuous" and lr in DISCRETE_ONLY:
+                        continue
                     cmd = [sys.executable, "-m", "choiceset", "learn", str(path), "-l", lr]
                     cmd += ["-o", str(folder / f"{task}-{lr}-{mode}"), "--overwrite"]
                     if mode == "continuous":
@@ -346,6 +363,8 @@ def main(argv: list[str] | None = None) -> int:
         "--parts", nargs="+", default=["lander", "cells", "learn", "imports"],
         choices=["lander", "cells", "learn", "imports"],
     )  # fmt: skip
+    ap.add_argument("--learners", nargs="+", default=None, help="learn: these learners only")
+    ap.add_argument("--tasks", nargs="+", default=None, help="learn: these tasks only")
     ap.add_argument("--out", default=str(HERE / "results" / "perf.json"))
     args = ap.parse_args(argv)
     n_demos = 3 if args.quick else 10
@@ -356,7 +375,8 @@ def main(argv: list[str] | None = None) -> int:
     if "cells" in args.parts:
         out["cells"] = bench_cells(n_demos)
     if "learn" in args.parts:
-        out["learn"] = bench_learn(LEARN_TASKS, ["ours"] if args.quick else ["ours", "birl"])
+        names = args.learners or (["ours"] if args.quick else list(LEARN_LEARNERS))
+        out["learn"] = bench_learn(tuple(args.tasks or LEARN_TASKS), names)
     if "imports" in args.parts:
         out["imports"] = bench_imports(3)
     out["load_1min_end"] = _load()

@@ -23,6 +23,9 @@ Never asserts on time; the numbers depend on the machine's load, printed beside 
     python benchmarks/bench_reproduce.py --spec my.toml   # any spec with the quick layout
     python benchmarks/bench_reproduce.py --keep report/   # run into report/ and keep it
     python benchmarks/bench_reproduce.py --from report/   # tabulate a finished run's folder
+    python benchmarks/bench_reproduce.py --sharing lavaworld-v0 cartpole-v0
+        # per task, the truths of one quick-spec repetition alone and as one batch (sharing
+        # what does not depend on the truth): CPU seconds side by side, rows compared
 """
 
 from __future__ import annotations
@@ -118,8 +121,53 @@ def run_reproduce(spec: str | None, jobs: int, folder: Path) -> dict[str, Any]:
     }
 
 
-def print_table(out: dict[str, Any]) -> None:
-    from rich.console import Console
+def bench_sharing(tasks: list[str], repetition: int = 0) -> dict[str, Any]:
+    """Per task: every truth's quick-spec cell (10 demos, 11 betas, 5 learners) of one
+    repetition, alone and then inside ``shared_across_truths`` (what the engine runs as one
+    batch), CPU seconds side by side; the rows of the two must be equal (checked, printed)."""
+    from choiceset.learners._repetition import run_repetition, shared_across_truths
+    from choiceset.tasks import make
+
+    learners = ["ours", "noise", "birl", "ideal", "ours-robust"]
+    betas = [round(0.1 * i, 1) for i in range(11)]
+    out = {}
+    for task in tasks:
+        n = len(make(task).model.hypotheses)
+
+        def cells(task: str = task, n: int = n) -> tuple[list[Any], float]:
+            c0 = time.process_time()
+            rows = [
+                json.dumps(run_repetition(task, task_params={"truth": t}, learners=learners,
+                                          rationalities=betas, n_demos=10,
+                                          repetition=repetition).rows)
+                for t in range(n)
+            ]  # fmt: skip
+            return rows, time.process_time() - c0
+
+        load = [_load()]
+        alone, cpu_alone = cells()
+        with shared_across_truths():
+            shared, cpu_shared = cells()
+        load.append(_load())
+        out[task] = {
+            "truths": n,
+            "alone_cpu_s": cpu_alone,
+            "batch_cpu_s": cpu_shared,
+            "ratio": cpu_alone / cpu_shared,
+            "rows_identical": alone == shared,
+            "load_1min": load,
+        }
+        print(
+            f"{task}: {n} truths alone {cpu_alone:.1f} CPU-s, as one batch {cpu_shared:.1f} "
+            f"CPU-s (x{cpu_alone / cpu_shared:.2f}), rows identical {alone == shared}, load "
+            + "/".join(f"{v:.1f}" for v in load),
+            flush=True,
+        )
+    return out
+
+
+def reproduce_table(out: dict[str, Any]) -> Any:
+    """The table of one run (also printed by ``run_all.py --reproduce``)."""
     from rich.table import Table
 
     t = Table(title="choiceset reproduce (quick): CPU seconds per task and stage")
@@ -158,7 +206,7 @@ def print_table(out: dict[str, Any]) -> None:
             "",
             "",
         )
-    Console(width=200).print(t)
+    return t
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -168,8 +216,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--from", dest="folder", default=None, help="a finished reproduce folder")
     ap.add_argument("--keep", default=None, help="run into this folder (kept) instead")
     ap.add_argument("--out", default=str(HERE / "results" / "reproduce.json"))
+    ap.add_argument("--sharing", nargs="+", default=None, metavar="TASK",
+                    help="only the alone-vs-batch comparison of these tasks")  # fmt: skip
     args = ap.parse_args(argv)
     out: dict[str, Any] = {"jobs": args.jobs, "load_1min_start": _load()}
+    if args.sharing:
+        out["sharing"] = bench_sharing(args.sharing)
+        path = Path(args.out).with_name("reproduce_sharing.json")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(out, indent=1))
+        print(f"wrote {path}")
+        return 0
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.folder or args.keep or Path(tmp) / "report")
         if args.folder is None:
@@ -182,7 +239,9 @@ def main(argv: list[str] | None = None) -> int:
     out["load_1min_end"] = _load()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
-    print_table(out)
+    from rich.console import Console
+
+    Console(width=200).print(reproduce_table(out))
     print(f"wrote {args.out}")
     return 0
 

@@ -7,6 +7,8 @@
     python benchmarks/run_all.py --all      # also every other benchmark (generators, robust,
                                             # the full discrete grid)
     python benchmarks/run_all.py --quick    # a short smoke run (fewer repeats)
+    python benchmarks/run_all.py --reproduce   # also `choiceset reproduce` quick (15-20 min on
+                                               # 2 loaded cores): CPU-s per task and stage
 
 Each benchmark runs in its own process, one after the other (never side by side, so that they
 do not compete for the cores), writes its JSON under ``benchmarks/results/`` and prints its own
@@ -93,8 +95,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--nuts", action="store_true", help="NUTS anchors (the `bench` extra)")
     ap.add_argument("--all", action="store_true", help="also the other benchmarks")
     ap.add_argument(
+        "--reproduce", action="store_true", help="also choiceset reproduce (CPU-s per stage)"
+    )
+    ap.add_argument(
         "--rerun",
-        choices=("samplers", "discrete", "engine", "perf"),
+        choices=("samplers", "discrete", "engine", "perf", "reproduce"),
         action="append",
         default=None,
         help="rerun only this part (repeatable) and print the tables with the saved others",
@@ -108,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         "discrete": RESULTS / f"discrete_anchors{tag}.json",
         "engine": RESULTS / f"engine{tag}.json",
         "perf": RESULTS / f"perf{tag}.json",
+        "reproduce": RESULTS / "reproduce.json",
     }
     info = {"machine": machine(), "load_1min_start": _load(), "runs": {}}
     t_all = time.perf_counter()
@@ -122,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
          ["--repeats", str(reps), "--out", str(files["engine"])]),
         ("perf", "bench_perf.py",
          ["--out", str(files["perf"])] + (["--quick"] if args.quick else [])),
-    ]  # fmt: skip
+    ] + ([("reproduce", "bench_reproduce.py", ["--out", str(files["reproduce"])])]
+         if args.reproduce or "reproduce" in (args.rerun or []) else [])  # fmt: skip
     status = 0
     if args.rerun:  # keep the saved record of the parts not rerun
         saved = RESULTS / ("run_all_quick.json" if args.quick else "run_all.json")
@@ -160,6 +167,7 @@ def _summary(info: dict, files: dict[str, Path], args: argparse.Namespace) -> No
     import bench_discrete
     import bench_engine
     import bench_perf
+    import bench_reproduce
     import bench_samplers
 
     txt = RESULTS / ("run_all_quick.txt" if args.quick else "run_all.txt")  # beside the JSONs
@@ -185,6 +193,8 @@ def _summary(info: dict, files: dict[str, Path], args: argparse.Namespace) -> No
     )
     data = {}
     for name, path in files.items():
+        if not path.exists() and name == "reproduce":  # only with --reproduce
+            continue
         if not path.exists():
             console.print(f"[red]{name}: no results ({path} missing)[/red]")
             continue
@@ -205,6 +215,8 @@ def _summary(info: dict, files: dict[str, Path], args: argparse.Namespace) -> No
         console.print(bench_engine.engine_table(data["engine"]))
     if "perf" in data:
         console.print(bench_perf.perf_table(data["perf"]))
+    if "reproduce" in data and "stages" in data["reproduce"]:
+        console.print(bench_reproduce.reproduce_table(data["reproduce"]))
     txt.write_text(console.export_text())
     info["files"] = {k: str(v) for k, v in files.items()}
     txt.with_suffix(".json").write_text(json.dumps(info, indent=2))
