@@ -7,11 +7,14 @@ learning (polled every 50 ms) and questionnaires, and reports requests/s and the
 percentiles of every request, of the writes alone (demonstrations and answers) and the
 replay wait: per participant and task, the seconds from the answer to the last
 demonstration to the first answer holding the learned behaviours' replays (goal: at most
-3 s). Learning runs in the server's single worker thread, so the wait grows with N.
+3 s). Learning runs in one thread of the server (or ``--learn-processes N`` processes), so
+the wait grows with N.
 
     python benchmarks/bench_study_load.py [--participants 20] [--study PATH]
+        [--learn-processes 2]     # the server's learning processes (default 0: one thread)
 
-Writes benchmarks/results/study_load.json. Never asserts on time.
+Writes benchmarks/results/study_load.json (``study_load_lp<N>.json`` with another
+``--learn-processes``). Never asserts on time.
 """
 
 from __future__ import annotations
@@ -52,10 +55,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--participants", type=int, default=20)
     ap.add_argument("--study", type=Path, default=STUDY)
+    ap.add_argument("--learn-processes", type=int, default=0, help="of the server (0: a thread)")
     args = ap.parse_args(argv)
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
-        server = start_server(args.study, Path(tmp) / "load.sqlite")
+        server = start_server(
+            args.study,
+            Path(tmp) / "load.sqlite",
+            args=("--learn-processes", str(args.learn_processes)),
+        )
         try:
             logs: list[list[tuple[str, str, float]]] = []
 
@@ -83,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         "latency_ms": {q: float(np.percentile(every, q)) * 1e3 for q in (50, 95, 99)},
         "write_latency_ms": {q: float(np.percentile(writes, q)) * 1e3 for q in (50, 95, 99)},
         "max_latency_ms": float(every.max()) * 1e3,
+        "learn_processes": args.learn_processes,
         "replay_wait_s": {q: float(np.percentile(waits, q)) for q in (50, 95, 100)},
         "replay_waits": int(waits.size),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
@@ -95,11 +104,16 @@ def main(argv: list[str] | None = None) -> int:
         f"p95 {row['latency_ms'][95]:.1f} ms, p99 {row['latency_ms'][99]:.1f} ms; writes p50 "
         f"{row['write_latency_ms'][50]:.1f} ms, p95 {row['write_latency_ms'][95]:.1f} ms; "
         f"last demonstration -> first replay p50 {row['replay_wait_s'][50]:.2f} s, p95 "
-        f"{row['replay_wait_s'][95]:.2f} s, max {row['replay_wait_s'][100]:.2f} s (goal <= 3 s) "
+        f"{row['replay_wait_s'][95]:.2f} s, max {row['replay_wait_s'][100]:.2f} s (goal <= 3 s; "
+        f"{args.learn_processes} learning processes) "
         f"({row['cpus']} CPUs, 1-min load average {load_before:.1f} before, "
         f"{os.getloadavg()[0]:.1f} after)"
     )
-    out = HERE / "results" / "study_load.json"
+    out = (
+        HERE
+        / "results"
+        / f"study_load{'' if args.learn_processes == 0 else '_lp' + str(args.learn_processes)}.json"
+    )
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(row, indent=2))
     return 0

@@ -118,3 +118,33 @@ def test_restart_mid_session_loses_nothing(tmp_path):
         _check(lambda path: c.get(path, headers={"Authorization": "Bearer token"}).json(), run)
     finally:
         srv.close()
+
+
+def test_learning_processes_give_the_rows_of_the_server_thread():
+    """``study serve --learn-processes N``: a spawned learning process learns exactly what the
+    server's own interpreter learns from the same demonstrations (``StudyRuntime.learn`` is
+    pure); only the measured seconds differ."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from choiceset.study._app import _learn_init, _learn_remote
+    from choiceset.study._config import load_study
+    from choiceset.study._runtime import StudyRuntime
+    from choiceset.study._simulate import expected_inputs
+
+    cfg = load_study(Path(__file__).parent / "study_quick.toml")
+    rt = StudyRuntime(cfg)
+    demos = []
+    for k in range(cfg.tasks[0].demonstrations):
+        ctx = rt.tasks[0].contexts[k]
+        u = rt.check_inputs(0, expected_inputs(3, 0, k, rt.scene(0, ctx)))
+        x = rt.rollout(0, u, ctx)
+        demos.append({"context": ctx.tolist(), "inputs": u.tolist(), "states": x.tolist()})
+    here = rt.learn(0, 3, [2, 0, 1], demos)
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(1, mp_context=ctx, initializer=_learn_init, initargs=(cfg,)) as pool:
+        there = pool.submit(_learn_remote, 0, 3, [2, 0, 1], demos).result()
+    for a, b in zip(here[0], there[0], strict=True):
+        a.pop("seconds"), b.pop("seconds")
+        assert a == b
+    assert here[1] == there[1]

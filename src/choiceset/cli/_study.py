@@ -45,6 +45,14 @@ _ALLOW = typer.Option(
     "--allow-host",
     help="Another Host name to answer (repeatable), e.g. the public name behind an HTTPS proxy.",
 )
+_LEARN_PROCESSES = typer.Option(
+    0,
+    "--learn-processes",
+    min=0,
+    max=64,
+    help="Processes that learn from the participants' demonstrations (default 0: a thread of "
+    "the server; more where cores are free).",
+)
 _FORCE = typer.Option(False, help="Reinstall even if present.")
 _OUT = typer.Option(..., help="Folder to write the exports into.")
 
@@ -58,6 +66,7 @@ def serve(
     enrol_per_minute: int = _ENROL,
     enrol_total_per_minute: int = _ENROL_ALL,
     allow_host: list[str] | None = _ALLOW,
+    learn_processes: int = _LEARN_PROCESSES,
 ) -> None:
     """Serve a study: prints the participant URL and the experimenter's one-time login URL."""
     _need_extra()
@@ -73,6 +82,7 @@ def serve(
         enrol_per_client=enrol_per_minute,
         enrol_global=enrol_total_per_minute,
         allow_hosts=tuple(allow_host or ()),
+        learn_processes=learn_processes,
     )
 
 

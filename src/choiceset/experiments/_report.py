@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import ConfigError
-from ._claims import folder_claims
 from ._kinds import Kind, ReportContext, kinds, split_rows
 from ._store import ResultsStore, atomic_write_bytes
 
@@ -143,6 +142,19 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
     Returns:
         the path of ``index.html``.
     """
+    return report_and_claims(results_folder, out)[0]
+
+
+def report_and_claims(
+    results_folder: str | Path, out: str | Path | None = None
+) -> tuple[Path, Any, Any]:
+    """:func:`build_report`, returning also the claims it computed: ``(index.html, the rows'
+    claims, the folder's claims)`` as :func:`compute_claims` and :func:`folder_claims` give
+    them (``reproduce`` prints them instead of computing them again)."""
+    import pandas as pd
+
+    from ._claims import CLAIM_COLUMNS
+
     folder = resolve_results_folder(results_folder)
     if out is None:
         given = Path(results_folder)
@@ -154,9 +166,13 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
     out.mkdir(parents=True, exist_ok=True)
     (out / "tables").mkdir(exist_ok=True)
     parts = split_rows(table)
-    claims, extra = _claims(parts, folder)
+    # every kind's claims once (its rows', then those read from the folder): the claims CSV,
+    # the matrix and the claims table are all made of them
+    row_claims = [(k, k.claims(parts[k.name])) for k in kinds() if k.name in parts]
+    file_claims = [(k, k.folder_claims(folder)) for k in kinds()]
+    claims, extra = _claims(row_claims, file_claims)
     _write_claims(claims, extra, out)
-    by_kind = _claims_by_kind(parts, folder)
+    by_kind = _claims_by_kind(row_claims, file_claims)
     docs = render_docs(out)
     sections = [_header(manifest, docs), _matrix_section(by_kind, docs)]
     for kind in kinds():
@@ -184,24 +200,31 @@ def build_report(results_folder: str | Path, out: str | Path | None = None) -> P
     )
     index = out / "index.html"
     atomic_write_bytes(index, doc.encode("utf-8"))
-    return index
+    done = [got for _, got in row_claims if got is not None and len(got)]
+    if not done:
+        rows_claims = pd.DataFrame([], columns=list(CLAIM_COLUMNS))
+    else:
+        rows_claims = done[0] if len(done) == 1 else pd.concat(done, ignore_index=True)
+    return index, rows_claims, extra
 
 
-def _claims(parts: dict[str, Any], folder: Path) -> tuple[Any, Any]:
-    """``(claims of the rows, claims read from the folder)``: every kind's, or ``None``."""
+def _claims(
+    row_claims: list[tuple[Kind, Any]], file_claims: list[tuple[Kind, Any]]
+) -> tuple[Any, Any]:
+    """``(claims of the rows, claims read from the folder)`` from every kind's (``None`` where
+    there are none), as :func:`compute_claims` and :func:`folder_claims` give them."""
     import pandas as pd
 
-    frames = []
-    for kind in kinds():
-        if kind.name in parts:
-            got = kind.claims(parts[kind.name])
-            if got is not None:
-                frames.append(got)
+    frames = [got for _, got in row_claims if got is not None]
     frames = [f for f in frames if len(f)] or frames[:1]
     claims = None
     if frames:
         claims = frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
-    return claims, folder_claims(folder)
+    files = [f for _, f in file_claims if f is not None and len(f)]
+    extra = None
+    if files:
+        extra = files[0] if len(files) == 1 else pd.concat(files, ignore_index=True)
+    return claims, extra
 
 
 def _write_claims(claims: Any, extra: Any, out: Path) -> None:
@@ -215,18 +238,13 @@ def _write_claims(claims: Any, extra: Any, out: Path) -> None:
         claims.to_csv(out / "tables" / "claims.csv", index=False)
 
 
-def _claims_by_kind(parts: dict[str, Any], folder: Path) -> list[tuple[Kind, Any]]:
+def _claims_by_kind(
+    row_claims: list[tuple[Kind, Any]], file_claims: list[tuple[Kind, Any]]
+) -> list[tuple[Kind, Any]]:
     """Every kind's claims (its rows', then those read from the folder), in the order of
     ``tables/claims.csv``: the row ``i`` of the concatenation is the claims table's row ``i``."""
-    rows, files = [], []
-    for kind in kinds():
-        if kind.name in parts:
-            got = kind.claims(parts[kind.name])
-            if got is not None and len(got):
-                rows.append((kind, got))
-        got = kind.folder_claims(folder)
-        if got is not None and len(got):
-            files.append((kind, got))
+    rows = [(k, got) for k, got in row_claims if got is not None and len(got)]
+    files = [(k, got) for k, got in file_claims if got is not None and len(got)]
     return rows + files
 
 

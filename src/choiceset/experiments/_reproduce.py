@@ -10,10 +10,9 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import ConfigError
-from ._claims import compute_claims, folder_claims
 from ._engine import RunResult, run_experiment
 from ._kinds import Kind, kinds
-from ._report import build_report
+from ._report import report_and_claims
 from ._spec import ExperimentSpec, load_spec, resolve_task_id
 
 
@@ -101,11 +100,11 @@ def reproduce(
                 status = step.get("status", "done") if step else "done"
                 _say(f"{kind.name}: {status} in {time.monotonic() - t0:.1f} s")
     t0 = time.monotonic()
-    index = build_report(run.folder, out)
+    index, claims, extra = report_and_claims(run.folder, out)  # the claims computed once
     if progress:
         _say(f"report: {index} in {time.monotonic() - t0:.1f} s")
-    claims = compute_claims(run.table) if len(run.table) else pd.DataFrame()
-    extra = folder_claims(run.folder)
+    if not len(run.table):
+        claims = pd.DataFrame()
     if extra is not None and len(extra):
         claims = pd.concat([claims, extra], ignore_index=True)
     theory = steps.get("theory", {"status": "unavailable", "reason": "no theory kind"})

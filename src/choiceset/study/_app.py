@@ -22,13 +22,14 @@ import collections
 import hashlib
 import io
 import json
+import multiprocessing
 import secrets
 import tempfile
 import threading
 import time
 import uuid
 import zipfile
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -63,6 +64,28 @@ def _hash(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
+#: The study's runtime in a learning process (``StudyServer(learn_processes=N)``).
+_RUNTIME: StudyRuntime | None = None
+
+
+def _learn_init(config: StudyConfig) -> None:
+    global _RUNTIME
+    _RUNTIME = StudyRuntime(config)
+
+
+def _learn_ready() -> bool:
+    return _RUNTIME is not None
+
+
+def _learn_remote(
+    task: int, seq: int, order: list[int], demos: list[dict[str, Any]]
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """:meth:`StudyRuntime.learn` in a learning process (pure: the same rows as in the
+    server's own interpreter)."""
+    assert _RUNTIME is not None
+    return _RUNTIME.learn(task, seq, order, demos)
+
+
 class StudyServer:
     """The study's state shared by the app's endpoints: config, runtime, store and learning."""
 
@@ -73,6 +96,7 @@ class StudyServer:
         experimenter_token: str,
         *,
         learn_workers: int = 1,
+        learn_processes: int = 0,
         hosts: tuple[str, ...] = LOOPBACK_HOSTS,
         enrol_per_client: int = 20,
         enrol_global: int = 200,
@@ -91,7 +115,18 @@ class StudyServer:
         self._jobs: dict[tuple[str, int], Future[None]] = {}
         self._errors: dict[tuple[str, int], str] = {}
         self._lock = threading.Lock()
-        self._pool = ThreadPoolExecutor(max_workers=learn_workers, thread_name_prefix="learn")
+        self._procs: ProcessPoolExecutor | None = None
+        if learn_processes > 0:  # learning beside the interpreter of the requests
+            self._procs = ProcessPoolExecutor(
+                max_workers=learn_processes,
+                mp_context=multiprocessing.get_context("spawn"),  # never fork a threaded server
+                initializer=_learn_init,
+                initargs=(config,),
+            )
+            for f in [self._procs.submit(_learn_ready) for _ in range(learn_processes)]:
+                f.result()  # started now, each with its runtime, not at the first learning
+        workers = max(learn_workers, learn_processes)
+        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="learn")
 
     def new_login_code(self) -> str:
         code = secrets.token_urlsafe(24)
@@ -141,6 +176,8 @@ class StudyServer:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._procs is not None:
+            self._procs.shutdown(wait=True, cancel_futures=True)
         self.db.close()
 
     # ------------------------------------------------------------------ learning jobs
@@ -160,7 +197,11 @@ class StudyServer:
     def _learn(self, p: dict[str, Any], task: int) -> None:
         try:
             demos = self.db.demonstrations(p["id"], task)
-            rows, check = self.runtime.learn(task, p["seq"], p["learner_order"], demos)
+            args = (task, p["seq"], p["learner_order"], demos)
+            if self._procs is not None:
+                rows, check = self._procs.submit(_learn_remote, *args).result()
+            else:
+                rows, check = self.runtime.learn(*args)
             self.db.add_learned(p["id"], task, rows, check)
         except Exception as exc:  # recorded and shown to the experimenter; never silent
             self._errors[(p["id"], task)] = f"{type(exc).__name__}: {exc}"

@@ -87,8 +87,13 @@ def serve(
     enrol_per_client: int = 20,
     enrol_global: int = 200,
     allow_hosts: tuple[str, ...] = (),
+    learn_processes: int = 0,
 ) -> None:
-    """Validate the study, build the browser files if missing, print the URLs and serve."""
+    """Validate the study, build the browser files if missing, print the URLs and serve.
+
+    Learning runs in a thread of the server's interpreter, or with ``learn_processes`` > 0 in
+    that many processes of its own (spawned once at the start, each with the study's runtime):
+    learning then shares no interpreter with the requests, which helps where cores are free."""
     import uvicorn
 
     from ._app import create_app
@@ -103,6 +108,7 @@ def serve(
         hosts=tuple(hosts),
         enrol_per_client=enrol_per_client,
         enrol_global=enrol_global,
+        learn_processes=learn_processes,
     )
     server.resume_learning()
     app = create_app(server)

@@ -195,8 +195,11 @@ class LiveServer:
                 self.proc.wait(10)
 
 
-def start_server(study: Path, db: Path, timeout: float = 30.0) -> LiveServer:
-    """Run ``python -m choiceset study serve`` on a free port; returns once it answers."""
+def start_server(
+    study: Path, db: Path, timeout: float = 30.0, args: tuple[str, ...] = ()
+) -> LiveServer:
+    """Run ``python -m choiceset study serve`` (with ``args``, e.g. ``--learn-processes 0``) on
+    a free port; returns once it answers."""
     port = free_port()
     env = {**os.environ, "PYTHONPATH": str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.Popen(
@@ -211,6 +214,7 @@ def start_server(study: Path, db: Path, timeout: float = 30.0) -> LiveServer:
             str(port),
             "--db",
             str(db),
+            *args,
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
