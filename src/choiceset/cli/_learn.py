@@ -32,14 +32,23 @@ from .._errors import ConfigError, ShapeError
 
 def _task(task_id: str, params: dict[str, Any]) -> Any:
     from .._errors import ChoiceSetError
-    from ..experiments._checks import check_int_bounds
-    from ..experiments._spec import resolve_task_id
-    from ..tasks import make
+    from ..tasks import make, registered
 
-    tid = resolve_task_id(task_id)
-    # the documented upper bounds of a spec's task params (docs/experiments.md) apply to the
-    # params stored in a demonstration file too: a file cannot ask for a 1e8-step horizon
-    check_int_bounds("the demonstration file", "task_params", params, "tasks.params")
+    # the experiment engine (about 0.2-0.3 CPU-s to import) only for what a registered id
+    # with no params does not need: resolving a short name, checking params
+    if task_id in registered():
+        tid = task_id
+    else:
+        from ..experiments._spec import resolve_task_id
+
+        tid = resolve_task_id(task_id)
+    if params:
+        from ..experiments._checks import check_int_bounds
+
+        # the documented upper bounds of a spec's task params (docs/experiments.md) apply to
+        # the params stored in a demonstration file too: a file cannot ask for a 1e8-step
+        # horizon
+        check_int_bounds("the demonstration file", "task_params", params, "tasks.params")
     try:
         return make(tid, **params)
     except TypeError as exc:  # an unknown keyword argument of the factory
@@ -140,9 +149,19 @@ def _pair_plot(names: tuple[str, ...], flat: np.ndarray, out: Path) -> Any:
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    from ..experiments._store import atomic_write_bytes
+    """``path`` written atomically (a temporary file in the same folder, fsync, rename)."""
+    import os
 
-    atomic_write_bytes(path, json.dumps(data, indent=2).encode("utf-8"))
+    tmp = path.with_name(f".tmp-{path.name}-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(json.dumps(data, indent=2).encode("utf-8"))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise ConfigError(f"{path}: cannot write ({exc.strerror or exc})") from None
 
 
 _DEMOS = typer.Argument(
