@@ -507,11 +507,13 @@ def _cost_group(cell: dict) -> tuple[str, str]:
 class _LongestFirst:
     """The order in which the pool starts cells: measured longest first.
 
-    The first cell of every (cell kind, task) group is started first, in the given order (a
-    probe of the group's cost); after that the next cell is one of the group whose finished
-    cells took longest on average, so the run ends on short cells instead of leaving one worker
-    alone with a long one. Groups still being probed count as the longest known. The order
-    changes nothing but the wall time: every cell's numbers depend only on the cell.
+    The queue holds batches (:func:`_batches`: the truths of one repetition, else one cell).
+    The first batch of every (cell kind, task) group is started first, in the given order (a
+    probe of the group's cost); after that the next batch is the one whose cells times its
+    group's mean cell time is the largest, so the run ends on short batches instead of leaving
+    one worker alone with a long one. Groups still being probed count as the longest known.
+    The order changes nothing but the wall time: every cell's numbers depend only on the
+    cell.
     """
 
     def __init__(self, todo: list[list[tuple[str, dict]]]) -> None:
@@ -535,7 +537,8 @@ class _LongestFirst:
         known = {g: sum(v) / len(v) for g, v in self.cost.items()}
         top = max(known.values(), default=0.0)
         left = [g for g, q in self.queues.items() if q]
-        g = max(left, key=lambda g: known.get(g, top))  # ties: the given order
+        # a batch's expected cost: its group's mean cell time x its cells; ties: given order
+        g = max(left, key=lambda g: known.get(g, top) * len(self.queues[g][0]))
         return self.queues[g].pop(0)
 
 
