@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 from .._errors import ConfigError
 from ..tasks import MissingExtraError
-from ._cells import SCHEMA_VERSION, cell_key, execute_cell
+from ._cells import SCHEMA_VERSION, batch_key, cell_key, execute_batch, execute_cell
 from ._checks import split_available
 from ._kinds import kinds
 from ._spec import ExperimentSpec, load_spec
@@ -370,7 +370,14 @@ def _iterate(
             if engine == "ray":
                 source = _run_ray(todo, plugins, jobs, address)
             elif pool is None:
-                source = ((k, c, _execute_single_threaded(c, plugins)) for k, c in todo)
+                source = (
+                    (k, c, out)
+                    for batch in _batches(todo)
+                    for (k, c), out in zip(
+                        batch, _execute_batch_single_threaded([c for _, c in batch], plugins),
+                        strict=True,
+                    )
+                )  # fmt: skip
             else:
                 source = _run_pool(pool, todo, plugins, jobs)
             for item in source:
@@ -442,6 +449,21 @@ def _execute_single_threaded(cell: dict, plugins: tuple[str, ...]) -> dict:
         return execute_cell(cell, plugins)
 
 
+def _execute_batch_single_threaded(cells: list[dict], plugins: tuple[str, ...]) -> list[dict]:
+    """:func:`execute_batch` with BLAS limited to one thread (what pool workers use)."""
+    with _blas_single_thread():
+        return execute_batch(cells, plugins)
+
+
+def _batches(todo: list[tuple[str, dict]]) -> list[list[tuple[str, dict]]]:
+    """The cells to do grouped by :func:`batch_key` (the truths of one repetition), in the
+    order of each batch's first cell; a batch runs in one worker (its kind shares work)."""
+    out: dict[str, list[tuple[str, dict]]] = {}
+    for k, c in todo:
+        out.setdefault(batch_key(c), []).append((k, c))
+    return list(out.values())
+
+
 def start_method() -> str:
     """How the local pool starts workers: ``"fork"`` on Linux while this process runs no other
     thread, else ``"spawn"``.
@@ -485,17 +507,19 @@ def _cost_group(cell: dict) -> tuple[str, str]:
 class _LongestFirst:
     """The order in which the pool starts cells: measured longest first.
 
-    The first cell of every (cell kind, task) group is started first, in the given order (a
-    probe of the group's cost); after that the next cell is one of the group whose finished
-    cells took longest on average, so the run ends on short cells instead of leaving one worker
-    alone with a long one. Groups still being probed count as the longest known. The order
-    changes nothing but the wall time: every cell's numbers depend only on the cell.
+    The queue holds batches (:func:`_batches`: the truths of one repetition, else one cell).
+    The first batch of every (cell kind, task) group is started first, in the given order (a
+    probe of the group's cost); after that the next batch is the one whose cells times its
+    group's mean cell time is the largest, so the run ends on short batches instead of leaving
+    one worker alone with a long one. Groups still being probed count as the longest known.
+    The order changes nothing but the wall time: every cell's numbers depend only on the
+    cell.
     """
 
-    def __init__(self, todo: list[tuple[str, dict]]) -> None:
-        self.queues: dict[tuple[str, str], list[tuple[str, dict]]] = {}
-        for k, c in todo:
-            self.queues.setdefault(_cost_group(c), []).append((k, c))
+    def __init__(self, todo: list[list[tuple[str, dict]]]) -> None:
+        self.queues: dict[tuple[str, str], list[list[tuple[str, dict]]]] = {}
+        for batch in todo:
+            self.queues.setdefault(_cost_group(batch[0][1]), []).append(batch)
         self.unprobed = list(self.queues)  # first cells not started yet, in the given order
         self.cost: dict[tuple[str, str], list[float]] = {}
 
@@ -505,7 +529,7 @@ class _LongestFirst:
     def done(self, cell: dict, wall_s: float) -> None:
         self.cost.setdefault(_cost_group(cell), []).append(float(wall_s))
 
-    def pop(self) -> tuple[str, dict]:
+    def pop(self) -> list[tuple[str, dict]]:
         while self.unprobed:
             g = self.unprobed.pop(0)
             if self.queues[g]:
@@ -513,28 +537,30 @@ class _LongestFirst:
         known = {g: sum(v) / len(v) for g, v in self.cost.items()}
         top = max(known.values(), default=0.0)
         left = [g for g, q in self.queues.items() if q]
-        g = max(left, key=lambda g: known.get(g, top))  # ties: the given order
+        # a batch's expected cost: its group's mean cell time x its cells; ties: given order
+        g = max(left, key=lambda g: known.get(g, top) * len(self.queues[g][0]))
         return self.queues[g].pop(0)
 
 
 def _run_pool(
     pool: ProcessPoolExecutor, todo: list[tuple[str, dict]], plugins: tuple[str, ...], jobs: int
 ) -> Iterator[tuple[str, dict, dict]]:
-    queue = _LongestFirst(todo)
-    pending: dict[Any, tuple[str, dict]] = {}
+    queue = _LongestFirst(_batches(todo))
+    pending: dict[Any, list[tuple[str, dict]]] = {}
     clean = False
     try:
         while queue or pending:
             # one cell queued beyond the busy workers: the order is decided as late as possible
             while queue and len(pending) < jobs + 1:
-                k, c = queue.pop()
-                pending[pool.submit(_execute_single_threaded, c, plugins)] = (k, c)
+                batch = queue.pop()
+                cells = [c for _, c in batch]
+                pending[pool.submit(_execute_batch_single_threaded, cells, plugins)] = batch
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
-                k, c = pending.pop(fut)
-                out = fut.result()
-                queue.done(c, out["wall_s"])
-                yield k, c, out
+                batch = pending.pop(fut)
+                for (k, c), out in zip(batch, fut.result(), strict=True):
+                    queue.done(c, out["wall_s"])
+                    yield k, c, out
         clean = True
     except GeneratorExit:
         raise
@@ -543,8 +569,9 @@ def _run_pool(
         # they are saved, then stop
         for fut in [f for f in pending if f.done() and not f.cancelled()]:
             if fut.exception() is None:
-                k, c = pending.pop(fut)
-                yield k, c, fut.result()
+                batch = pending.pop(fut)
+                for (k, c), out in zip(batch, fut.result(), strict=True):
+                    yield k, c, out
         raise
     finally:
         if clean:
@@ -942,6 +969,7 @@ def _timings(
             total[k] = total.get(k, 0.0) + float(v)
         total["cell_wall_s"] = total.get("cell_wall_s", 0.0) + float(m.get("wall_s", 0.0))
         per_cell[key] = {
+            "kind": cell.get("kind"),
             "task": cell.get("task"),
             "repetition": cell.get("repetition"),
             "wall_s": m.get("wall_s"),
