@@ -14,6 +14,10 @@ Rows, each with its goal:
   5 s on an idle machine.
 * **imports**: ``python -X importtime -c "import choiceset"`` and of the CLI module, the
   cumulative microseconds of the top-level import.
+* **ab** (with ``--base REV``): a cell of each of ``--ab-tasks`` (quick-spec size) run in a
+  fresh process with the source tree of git revision ``REV`` and with this one, alternating
+  (``--repeats`` pairs): wall and CPU seconds (``getrusage`` of the child, less sensitive to
+  the load than wall), the stages, and whether the rows of the two are equal.
 
 Never asserts on time. Read the ratios (measured side by side) and the load printed beside
 them; absolute numbers are for an idle machine only when the load is near 0.
@@ -21,6 +25,7 @@ them; absolute numbers are for an idle machine only when the load is near 0.
     python benchmarks/bench_perf.py                 # every row
     python benchmarks/bench_perf.py --quick         # 3 demos per cell, one learner per task
     python benchmarks/bench_perf.py --parts lander imports
+    python benchmarks/bench_perf.py --parts ab --base main --ab-tasks lander-v0 cartpole-v0
 """
 
 from __future__ import annotations
@@ -189,6 +194,82 @@ def bench_cells(n_demos: int) -> dict:
     return out
 
 
+#: A cell in a fresh process: prints the stages and a digest of the rows (JSON) on stdout.
+_CELL_CHILD = """
+import hashlib, json, sys
+from choiceset.learners import run_repetition
+task, n = sys.argv[1], int(sys.argv[2])
+res = run_repetition(task, learners={learners!r}, rationalities={betas!r}, n_demos=n)
+rows = json.dumps(json.loads(json.dumps(res.rows)), sort_keys=True).encode()
+print(json.dumps({{"timings": res.timings, "rows": hashlib.sha256(rows).hexdigest()}}))
+"""
+
+
+def _cell_in_child(task: str, n_demos: int, src: str) -> dict:
+    code = _CELL_CHILD.format(learners=LEARNERS, betas=BETAS)
+    env = {**os.environ, "PYTHONPATH": src}
+    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    res = subprocess.run(
+        [sys.executable, "-c", code, task, str(n_demos)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    wall = time.perf_counter() - t0
+    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    return {"wall_s": wall, "cpu_s": cpu, **got}
+
+
+def bench_ab(tasks: list[str], base: str, n_demos: int, repeats: int) -> dict:
+    """Cells of ``tasks`` with the source of git revision ``base`` and with this tree, each in
+    a fresh process (imports included in wall and CPU), alternating; rows compared."""
+    import choiceset
+
+    here_src = str(Path(choiceset.__file__).resolve().parents[1])
+    root = Path(here_src).parent
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(
+            ["git", "-C", str(root), "archive", base, "src"], capture_output=True, check=True
+        ).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        base_src = str(Path(tmp) / "src")
+        for task in tasks:
+            if not _registered(task):
+                continue
+            runs: dict[str, list[dict]] = {"base": [], "now": []}
+            load = [_load()]
+            for _ in range(repeats):
+                runs["base"].append(_cell_in_child(task, n_demos, base_src))
+                runs["now"].append(_cell_in_child(task, n_demos, here_src))
+            load.append(_load())
+            med = {k: {m: float(np.median([r[m] for r in v])) for m in ("wall_s", "cpu_s")}
+                   for k, v in runs.items()}  # fmt: skip
+            same = len({r["rows"] for v in runs.values() for r in v}) == 1
+            out[task] = {
+                "base": base,
+                "runs": runs,
+                "median": med,
+                "cpu_ratio": med["base"]["cpu_s"] / med["now"]["cpu_s"],
+                "wall_ratio": med["base"]["wall_s"] / med["now"]["wall_s"],
+                "rows_identical": same,
+                "load_1min": load,
+                "n_demos": n_demos,
+            }
+            print(
+                f"ab {task}: {base} {med['base']['cpu_s']:.1f} CPU-s / {med['base']['wall_s']:.1f}"
+                f" s, now {med['now']['cpu_s']:.1f} CPU-s / {med['now']['wall_s']:.1f} s, "
+                f"CPU x{out[task]['cpu_ratio']:.2f}, rows identical {same}, load "
+                + "/".join(f"{v:.1f}" for v in load),
+                flush=True,
+            )
+    return out
+
+
 def _demo_file(task: str, n: int, folder: Path) -> Path:
     import choiceset
     from choiceset.tasks import Demonstration, make
@@ -311,6 +392,17 @@ def perf_table(out: dict) -> Any:
         split = ", ".join(f"{k} {st[k]:.1f}" for k in ("simulate", "generate", "plan", "infer"))
         t.add_row(f"cell {task}: {split}", "", f"{r['wall_s']:.1f} s", "", "", "", "/".join(
             f"{v:.1f}" for v in r["load_1min"]))  # fmt: skip
+    for task, r in out.get("ab", {}).items():
+        b, n = r["median"]["base"], r["median"]["now"]
+        t.add_row(
+            f"cell {task} ({r['n_demos']} demos, fresh process), {r['base']} vs this tree",
+            f"{b['wall_s']:.1f} s ({b['cpu_s']:.1f} CPU-s)",
+            f"{n['wall_s']:.1f} s ({n['cpu_s']:.1f} CPU-s)",
+            f"x{r['cpu_ratio']:.2f} CPU",
+            "",
+            "yes" if r["rows_identical"] else "NO",
+            "/".join(f"{v:.1f}" for v in r["load_1min"]),
+        )
     for key, r in out.get("learn", {}).items():
         mode = key.rsplit("/", 1)[1]
         t.add_row(
@@ -344,8 +436,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=None, help="before/now pairs per Lander task")
     ap.add_argument(
         "--parts", nargs="+", default=["lander", "cells", "learn", "imports"],
-        choices=["lander", "cells", "learn", "imports"],
+        choices=["lander", "cells", "learn", "imports", "ab"],
     )  # fmt: skip
+    ap.add_argument("--base", default="main", help="git revision the ab part compares with")
+    ap.add_argument("--ab-tasks", nargs="+", default=["lander-v0", "cartpole-v0"])
     ap.add_argument("--out", default=str(HERE / "results" / "perf.json"))
     args = ap.parse_args(argv)
     n_demos = 3 if args.quick else 10
@@ -359,6 +453,8 @@ def main(argv: list[str] | None = None) -> int:
         out["learn"] = bench_learn(LEARN_TASKS, ["ours"] if args.quick else ["ours", "birl"])
     if "imports" in args.parts:
         out["imports"] = bench_imports(3)
+    if "ab" in args.parts:
+        out["ab"] = bench_ab(args.ab_tasks, args.base, n_demos, repeats)
     out["load_1min_end"] = _load()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))

@@ -73,6 +73,10 @@ TAU = 0.02
 UPRIGHT_ANGLE = 12 * 2 * np.pi / 360  # Gymnasium's theta_threshold_radians
 TILT_LOW, TILT_HIGH = UPRIGHT_ANGLE, 18 * 2 * np.pi / 360  # band centred on pi / 12
 
+#: Bytes of rows of states a model keeps for :meth:`CartpoleModel.rollout` (6.4 kB a row at
+#: the default horizon).
+_MEMO_BYTES = 64 * 2**20
+
 
 @dataclass(frozen=True)
 class CartpoleParams(TaskParams):
@@ -174,6 +178,52 @@ def step(state: np.ndarray, u: np.ndarray, out: np.ndarray | None = None) -> np.
     return out
 
 
+def _fly(s0: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``(B, T)`` inputs in [-1, 1] from the ``(4,)`` initial state: ``(B, T + 1, 4)`` states.
+
+    :func:`step` for every ``t``, the same operations in the same order (so the same doubles),
+    on contiguous ``(B,)`` rows of a ``(T + 1, 4, B)`` array and into buffers allocated once:
+    a step costs about 23 small ufunc calls instead of about 35 and their allocations.
+    """
+    b, t_len = u.shape
+    s_all = np.empty((t_len + 1, 4, b))
+    s_all[0] = s0[:, None]
+    force = FORCE_MAG * np.ascontiguousarray(u.T)  # (T, B)
+    cos, sin, tmp, temp, den = (np.empty(b) for _ in range(5))
+    d = np.empty((4, b))  # the derivatives (x_dot, xacc, theta_dot, thetaacc)
+    thetaacc, xacc = d[3], d[1]
+    mul, div, sub = np.multiply, np.divide, np.subtract
+    for t in range(t_len):
+        s = s_all[t]
+        np.cos(s[2], out=cos)
+        np.sin(s[2], out=sin)
+        # temp = (force + POLEMASS_LENGTH * theta_dot**2 * sin) / TOTAL_MASS
+        np.square(s[3], out=tmp)
+        mul(POLEMASS_LENGTH, tmp, out=tmp)
+        mul(tmp, sin, out=tmp)
+        np.add(force[t], tmp, out=temp)
+        div(temp, TOTAL_MASS, out=temp)
+        # thetaacc = (GRAVITY sin - cos temp) / (LENGTH (4/3 - MASSPOLE cos**2 / TOTAL_MASS))
+        np.square(cos, out=den)
+        mul(MASSPOLE, den, out=den)
+        div(den, TOTAL_MASS, out=den)
+        sub(4.0 / 3.0, den, out=den)
+        mul(LENGTH, den, out=den)
+        mul(GRAVITY, sin, out=thetaacc)
+        mul(cos, temp, out=tmp)
+        sub(thetaacc, tmp, out=thetaacc)
+        div(thetaacc, den, out=thetaacc)
+        # xacc = temp - POLEMASS_LENGTH * thetaacc * cos / TOTAL_MASS
+        mul(POLEMASS_LENGTH, thetaacc, out=xacc)
+        mul(xacc, cos, out=xacc)
+        div(xacc, TOTAL_MASS, out=xacc)
+        sub(temp, xacc, out=xacc)
+        d[0::2] = s[1::2]
+        mul(TAU, d, out=d)
+        np.add(s, d, out=s_all[t + 1])
+    return np.ascontiguousarray(s_all.transpose(2, 0, 1))
+
+
 def _lqr_gain() -> np.ndarray:
     """``(4,)`` discrete-time LQR gain of the upright linearisation: ``u = -K s``.
 
@@ -223,6 +273,10 @@ class CartpoleModel:
     discrete_inputs: np.ndarray | None = field(init=False, repr=False)
     controllers: np.ndarray = field(init=False, repr=False)
     _library_memo: dict[bytes, np.ndarray] = field(default_factory=dict, init=False, repr=False)
+    _memo: dict[tuple[bytes, bytes], np.ndarray] = field(
+        default_factory=dict, init=False, repr=False
+    )
+    _memo_bytes: list[int] = field(default_factory=lambda: [0], init=False, repr=False)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -345,17 +399,34 @@ class CartpoleModel:
         return as_rng(rng).uniform(-0.05, 0.05, size=(int(n), 4))
 
     def rollout(self, inputs: Any, context: Any) -> np.ndarray:
-        """Dynamics: ``(B, T, 1)`` inputs in [-1, 1] -> ``(B, T + 1, 4)`` states (batched)."""
+        """Dynamics: ``(B, T, 1)`` inputs in [-1, 1] -> ``(B, T + 1, 4)`` states (batched).
+
+        The model remembers the rows it stepped (per context and inputs, the latest 64 MiB):
+        a row seen before is that row's states, the same numbers (the rows of
+        a batch do not interact), and equal rows of one batch are stepped once."""
         s0 = self._context(context)
         u = as_float_array(inputs, "inputs")
         if u.ndim != 3 or u.shape[1:] != (self.horizon, 1):
             raise ShapeError(f"inputs must have shape (B, {self.horizon}, 1), got {u.shape}")
         u = np.clip(u[..., 0], -1.0, 1.0)
-        b = u.shape[0]
-        out = np.empty((b, self.horizon + 1, 4))
-        out[:, 0] = s0
-        for t in range(self.horizon):
-            step(out[:, t], u[:, t], out[:, t + 1])
+        out = np.empty((u.shape[0], self.horizon + 1, 4))
+        memo, ctx = self._memo, s0.tobytes()
+        todo: dict[tuple[bytes, bytes], list[int]] = {}
+        for i, row in enumerate(u):
+            key = (ctx, row.tobytes())
+            hit = memo.get(key)
+            if hit is None:
+                todo.setdefault(key, []).append(i)
+            else:
+                out[i] = hit
+        if todo:  # rows not seen before, each distinct one stepped once
+            x = _fly(s0, u[[rows[0] for rows in todo.values()]])
+            for j, (key, rows) in enumerate(todo.items()):
+                out[rows] = x[j]
+                memo[key] = x[j].copy()
+                self._memo_bytes[0] += x[j].nbytes
+            while self._memo_bytes[0] > _MEMO_BYTES and len(memo) > 1:  # the oldest go first
+                self._memo_bytes[0] -= memo.pop(next(iter(memo))).nbytes
         return out
 
     def features(self, states: Any, context: Any) -> np.ndarray:
