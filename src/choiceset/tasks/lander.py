@@ -143,6 +143,81 @@ class _Flight:
         self.disp = ((-1.0 + 2.0 * env.np_random.random(2 * horizon)) / _LL.scale).tolist()
         self.t = 0
 
+    def fly(self, acts: list[int]) -> tuple[list[list[float]], list[float], bool, bool]:
+        """:meth:`step` for each of ``acts`` until the episode ends (a crash: the body touched
+        the ground or ``|x| >= 1`` as LunarLander's float32 observation reads it; or at rest):
+        the observations after each step, the fuel used after each step, and whether it
+        crashed or came to rest. The same expressions as :meth:`step`, in one loop with the
+        constants and bound methods held in locals (no call, list or tuple per step)."""
+        c = _LL
+        lander, world, env = self.lander, self.world, self.env
+        leg0, leg1 = self.legs
+        apply, world_step = lander.ApplyLinearImpulse, world.Step
+        sin, cos = math.sin, math.cos
+        dt, scale, fps = c.dt, c.scale, c.fps
+        main_y, main_power, side_power = c.main_y, c.main_power, c.side_power
+        side_height, half_w, half_h = c.side_height, c.half_w, c.half_h
+        away = {1: -1 * c.side_away / c.scale, 3: 1 * c.side_away / c.scale}  # direction 1, 3
+        y0 = env.helipad_y + c.leg_down
+        disp = self.disp
+        rows: list[list[float]] = []
+        fuels: list[float] = []
+        fuel, crashed, rested = 0.0, False, False
+        k = 2 * self.t
+        for action in acts:
+            d0, d1 = disp[k], disp[k + 1]
+            k += 2
+            if action == 2:  # main engine
+                angle = lander.angle
+                tip0, tip1 = sin(angle), cos(angle)
+                side0, side1 = -tip1, tip0
+                ox = tip0 * (main_y + 2 * d0) + side0 * d1
+                oy = -tip1 * (main_y + 2 * d0) - side1 * d1
+                pos = lander.position
+                apply(
+                    (-ox * main_power * 1.0, -oy * main_power * 1.0),
+                    (pos[0] + ox, pos[1] + oy),
+                    True,
+                )
+                fuel += 1.0
+            elif action == 1 or action == 3:  # orientation engines: 1 left, 3 right
+                angle = lander.angle
+                tip0, tip1 = sin(angle), cos(angle)
+                side0, side1 = -tip1, tip0
+                off = away[action]
+                ox = tip0 * d0 + side0 * (3 * d1 + off)
+                oy = -tip1 * d0 - side1 * (3 * d1 + off)
+                pos = lander.position
+                apply(
+                    (-ox * side_power * 1.0, -oy * side_power * 1.0),
+                    (pos[0] + ox - tip0 * 17 / scale, pos[1] + oy + tip1 * side_height / scale),
+                    True,
+                )
+                fuel += 0.1
+            world_step(dt, 6 * 30, 2 * 30)
+            pos = lander.position
+            vel = lander.linearVelocity
+            o0 = (pos.x - half_w) / half_w
+            rows.append(
+                [
+                    o0,
+                    (pos.y - y0) / half_h,
+                    vel.x * half_w / fps,
+                    vel.y * half_h / fps,
+                    lander.angle,
+                    20.0 * lander.angularVelocity / fps,
+                    1.0 if leg0.ground_contact else 0.0,
+                    1.0 if leg1.ground_contact else 0.0,
+                ]
+            )
+            fuels.append(fuel)
+            crashed = bool(env.game_over or (abs(o0) > 0.9999 and abs(np.float32(o0)) >= 1.0))
+            rested = not lander.awake
+            if crashed or rested:
+                break
+        self.t = k // 2
+        return rows, fuels, crashed, rested
+
     def step(self, action: int) -> list[float]:
         """Fire the engines of ``action`` (0..3), step the world: the 8 observations."""
         c = _LL
@@ -386,20 +461,9 @@ class LanderModel:
         steps flown before the episode ended (``T`` if it never did)."""
         T = self.horizon
         flight, x = self._reset(seed)
-        env, lander, step = flight.env, flight.lander, flight.step
-        rows, fuels = [x[:8].tolist()], [0.0]
-        fuel, steps, crashed, rested = 0.0, T, False, False
-        for a in acts.tolist():
-            o = step(a)
-            rows.append(o)
-            fuel += 1.0 if a == 2 else 0.1 if a in (1, 3) else 0.0
-            fuels.append(fuel)
-            # |x| >= 1 as LunarLander's float32 observation reads it
-            crashed = bool(env.game_over or (abs(o[0]) > 0.9999 and abs(np.float32(o[0])) >= 1.0))
-            rested = not lander.awake
-            if crashed or rested:
-                steps = len(rows) - 1
-                break
+        flown, fuel, crashed, rested = flight.fly(acts.tolist())
+        rows, fuels = [x[:8].tolist(), *flown], [0.0, *fuel]
+        steps = len(flown) if crashed or rested else T
         out = np.empty((T + 1, self.state_dim))
         out[: steps + 1, :8] = np.array(rows, dtype=np.float32)  # LunarLander's observations
         out[: steps + 1, 10] = fuels
