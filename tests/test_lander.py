@@ -202,3 +202,40 @@ def test_the_lean_replay_and_its_memo_equal_gymnasiums_step_bit_for_bit():
         np.testing.assert_array_equal(m.rollout(u_pad[None], ctx)[0], pad)
         fresh = make("lander-v0", horizon=120).model.rollout(u_pad[None], ctx)[0]
         np.testing.assert_array_equal(fresh, pad)
+
+
+def test_the_lean_reset_builds_gymnasiums_world_bit_for_bit():
+    """The model's reset (its own definitions, not pybox2d's keyword path) leaves the world
+    ``env.reset`` leaves: the same bodies, fixtures and joints, and the same flights after."""
+    from choiceset.tasks.lander import _reset_world, _Scene
+
+    def world(env):
+        rows = []
+        for b in [env.moon, env.lander, *env.legs]:
+            rows.append((b.type, *b.position, b.angle, *b.linearVelocity, b.angularVelocity))
+            rows.append((b.mass, b.inertia, b.awake))
+            for f in b.fixtures:
+                fd = f.filterData
+                rows.append((f.friction, f.density, f.restitution, fd.categoryBits, fd.maskBits))
+                rows.append(tuple(np.ravel(getattr(f.shape, "vertices", ()))))
+        for j in env.world.joints:
+            rows.append((j.angle, j.lowerLimit, j.upperLimit, j.motorSpeed, *j.anchorA, *j.anchorB))
+        return rows, env.helipad_y, env.np_random.random(3).tolist()
+
+    task = make("lander-v0", horizon=150, draws_per_hypothesis=1)
+    m = task.model
+    scene = _Scene()
+    rng = np.random.default_rng(11)
+    for seed in rng.integers(0, 2**31, size=6):
+        seed = int(seed)
+        gym_env = gym.make("LunarLander-v3").unwrapped
+        gym_env.reset(seed=seed)
+        ours = gym.make("LunarLander-v3").unwrapped
+        _reset_world(ours, scene, seed)
+        ours.step(0)  # the reset's closing step, as LunarLander.reset takes it
+        assert world(ours) == world(gym_env)
+        ctx = np.array([float(seed)])
+        u = task.human.trajectories(ctx, np.arange(3), rng)  # all engines, ground contact
+        X = m.rollout(u, ctx)
+        for b in range(3):
+            np.testing.assert_array_equal(X[b], _replay_with_gym_step(seed, m.actions(u[b]), 150))

@@ -17,8 +17,10 @@ absorbing and further inputs have no effect.
 
 **Cost.** Box2D's own step (180 velocity and 60 position iterations) is what a replay costs:
 the model steps the world itself (``_Flight``: LunarLander's step line for line, without
-Gymnasium's per-step checks, reward shaping and scalar random draws; tested bit for bit
-against ``env.step``), and it remembers its replays (up to 64 MiB): a row whose actions equal
+Gymnasium's per-step checks, reward shaping and scalar random draws, a whole episode in one
+loop; tested bit for bit against ``env.step``), resets it itself (``_reset_world``: the
+bodies, fixtures and joints of ``env.reset`` from definitions made once, about 2x faster than
+pybox2d's keyword path; tested bit for bit against ``env.reset``), and it remembers its replays (up to 64 MiB): a row whose actions equal
 an earlier replay's until that episode ended, in the same context, is that replay's states,
 the same numbers, not flown again. Within an experiment cell about half of the rows are such
 repeats (counterfactuals that differ from the demonstration only after it ended, the person's
@@ -270,6 +272,123 @@ class _Flight:
         ]
 
 
+class _Scene:
+    """The Box2D definitions of LunarLander-v3's bodies, fixtures and leg joints, made once
+    (Box2D copies a definition into what it creates, so one can be reused: pybox2d's own
+    advice) for :func:`_reset_world`. Holds the shapes the definitions point to."""
+
+    def __init__(self) -> None:
+        import Box2D
+        from gymnasium.envs.box2d import lunar_lander as ll
+
+        b2 = Box2D.b2
+        W, H = ll.VIEWPORT_W / ll.SCALE, ll.VIEWPORT_H / ll.SCALE
+        self.W, self.H = W, H
+        self.moon = b2.bodyDef(type=b2.staticBody)
+        self.bottom_shape = b2.edgeShape(vertices=[(0, 0), (W, 0)])
+        self.bottom = b2.fixtureDef(shape=self.bottom_shape)  # the defaults, as CreateBody's
+        self.edge_shape = b2.edgeShape()
+        self.edge = b2.fixtureDef(density=0, friction=0.1)
+        initial_y = ll.VIEWPORT_H / ll.SCALE
+        initial_x = ll.VIEWPORT_W / ll.SCALE / 2
+        self.initial_random = ll.INITIAL_RANDOM
+        self.lander = b2.bodyDef(type=b2.dynamicBody, position=(initial_x, initial_y), angle=0.0)
+        self.lander_shape = b2.polygonShape(
+            vertices=[(x / ll.SCALE, y / ll.SCALE) for x, y in ll.LANDER_POLY]
+        )
+        self.lander_fixture = b2.fixtureDef(
+            shape=self.lander_shape,
+            density=5.0,
+            friction=0.1,
+            categoryBits=0x0010,
+            maskBits=0x001,
+            restitution=0.0,
+        )
+        self.legs, self.leg_shapes, self.leg_fixtures, self.joints = [], [], [], []
+        for i in [-1, +1]:
+            self.legs.append(
+                b2.bodyDef(
+                    type=b2.dynamicBody,
+                    position=(initial_x - i * ll.LEG_AWAY / ll.SCALE, initial_y),
+                    angle=(i * 0.05),
+                )
+            )
+            shape = b2.polygonShape(box=(ll.LEG_W / ll.SCALE, ll.LEG_H / ll.SCALE))
+            self.leg_shapes.append(shape)
+            self.leg_fixtures.append(
+                b2.fixtureDef(
+                    shape=shape, density=1.0, restitution=0.0, categoryBits=0x0020, maskBits=0x001
+                )
+            )
+            rjd = b2.revoluteJointDef(
+                localAnchorA=(0, 0),
+                localAnchorB=(i * ll.LEG_AWAY / ll.SCALE, ll.LEG_DOWN / ll.SCALE),
+                enableMotor=True,
+                enableLimit=True,
+                maxMotorTorque=ll.LEG_SPRING_TORQUE,
+                motorSpeed=+0.3 * i,
+            )
+            if i == -1:
+                rjd.lowerAngle = +0.9 - 0.5
+                rjd.upperAngle = +0.9
+            else:
+                rjd.lowerAngle = -0.9
+                rjd.upperAngle = -0.9 + 0.5
+            self.joints.append(rjd)
+
+
+def _reset_world(env: Any, scene: _Scene, seed: int) -> None:
+    """``LunarLander.reset(seed=seed)`` up to its last line (``self.step(0)``), for discrete
+    actions, no wind, no rendering: the same world, bodies, fixtures and joints created in the
+    same order from the same numbers (and the same draws from the seeded generator), from the
+    definitions of ``scene`` instead of pybox2d's keyword-argument path; the colours and sky
+    polygons (rendering only) are not set. Tested bit for bit against ``env.reset``."""
+    import Box2D
+    import gymnasium
+    from gymnasium.envs.box2d import lunar_lander as ll
+
+    gymnasium.Env.reset(env, seed=seed)
+    env._destroy()
+    world = env.world = Box2D.b2World(gravity=(0, env.gravity))
+    world.contactListener_keepref = ll.ContactDetector(env)
+    world.contactListener = world.contactListener_keepref
+    env.game_over = False
+    env.prev_shaping = None
+    W, H = scene.W, scene.H
+    CHUNKS = 11
+    height = env.np_random.uniform(0, H / 2, size=(CHUNKS + 1,))
+    chunk_x = [W / (CHUNKS - 1) * i for i in range(CHUNKS)]
+    env.helipad_x1 = chunk_x[CHUNKS // 2 - 1]
+    env.helipad_x2 = chunk_x[CHUNKS // 2 + 1]
+    env.helipad_y = H / 4
+    height[CHUNKS // 2 - 2 : CHUNKS // 2 + 3] = env.helipad_y
+    smooth_y = [0.33 * (height[i - 1] + height[i + 0] + height[i + 1]) for i in range(CHUNKS)]
+    moon = env.moon = world.CreateBody(scene.moon)
+    moon.CreateFixture(scene.bottom)
+    edge, edge_shape = scene.edge, scene.edge_shape
+    for i in range(CHUNKS - 1):
+        edge_shape.vertices = [(chunk_x[i], smooth_y[i]), (chunk_x[i + 1], smooth_y[i + 1])]
+        edge.shape = edge_shape
+        moon.CreateFixture(edge)
+    lander = env.lander = world.CreateBody(scene.lander)
+    lander.CreateFixture(scene.lander_fixture)
+    r = scene.initial_random
+    lander.ApplyForceToCenter(
+        (env.np_random.uniform(-r, r), env.np_random.uniform(-r, r)),
+        True,
+    )
+    env.legs = []
+    for body, fixture, rjd in zip(scene.legs, scene.leg_fixtures, scene.joints, strict=True):
+        leg = world.CreateBody(body)
+        leg.CreateFixture(fixture)
+        leg.ground_contact = False
+        rjd.bodyA, rjd.bodyB = lander, leg
+        rjd.referenceAngle = leg.angle - lander.angle  # as pybox2d's revoluteJointDef(bodyA=..)
+        leg.joint = world.CreateJoint(rjd)
+        env.legs.append(leg)
+    env.drawlist = [lander, *env.legs]
+
+
 def _gym() -> Any:
     try:
         import Box2D  # noqa: F401  (LunarLander needs it)
@@ -383,6 +502,7 @@ class LanderModel:
         default_factory=lambda: ({}, {}), init=False, repr=False
     )
     _memo_bytes: list[int] = field(default_factory=lambda: [0], init=False, repr=False)
+    _scene: list[_Scene] = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, LanderParams):
@@ -440,11 +560,17 @@ class LanderModel:
         return np.argmin(d, axis=-1)
 
     def _reset(self, seed: int) -> tuple[_Flight, np.ndarray]:
-        """Reset the simulator with ``seed``: the episode to step and its ``(11,)`` first state."""
+        """Reset the simulator with ``seed``: the episode to step and its ``(11,)`` first state.
+
+        ``env.reset(seed=seed)`` as :func:`_reset_world` and its closing ``step(0)`` as the
+        episode's first :meth:`_Flight.step` (its dispersion draws are the first two)."""
         env = self.env()
-        obs, _ = env.reset(seed=seed)
-        flight = _Flight(env, self.horizon)
-        return flight, np.concatenate([np.asarray(obs, dtype=np.float64), [0.0, 0.0, 0.0]])
+        if not self._scene:
+            self._scene.append(_Scene())
+        _reset_world(env, self._scene[0], seed)
+        flight = _Flight(env, self.horizon + 1)
+        obs = np.array(flight.step(0), dtype=np.float32)  # LunarLander's observation
+        return flight, np.concatenate([obs.astype(np.float64), [0.0, 0.0, 0.0]])
 
     def _step(self, flight: _Flight, x: np.ndarray, a: int) -> tuple[np.ndarray, bool]:
         """One step of action ``a`` from state ``x``: the next ``(11,)`` state and whether the
