@@ -178,30 +178,28 @@ def step(state: np.ndarray, u: np.ndarray, out: np.ndarray | None = None) -> np.
     return out
 
 
-def _fly(s0: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """``(B, T)`` inputs in [-1, 1] from the ``(4,)`` initial state: ``(B, T + 1, 4)`` states.
+class _Stepper:
+    """:func:`step` on contiguous ``(B,)`` rows into buffers allocated once: the same
+    operations in the same order (so the same doubles), about 23 small ufunc calls a step
+    instead of about 35 and their allocations."""
 
-    :func:`step` for every ``t``, the same operations in the same order (so the same doubles),
-    on contiguous ``(B,)`` rows of a ``(T + 1, 4, B)`` array and into buffers allocated once:
-    a step costs about 23 small ufunc calls instead of about 35 and their allocations.
-    """
-    b, t_len = u.shape
-    s_all = np.empty((t_len + 1, 4, b))
-    s_all[0] = s0[:, None]
-    force = FORCE_MAG * np.ascontiguousarray(u.T)  # (T, B)
-    cos, sin, tmp, temp, den = (np.empty(b) for _ in range(5))
-    d = np.empty((4, b))  # the derivatives (x_dot, xacc, theta_dot, thetaacc)
-    thetaacc, xacc = d[3], d[1]
-    mul, div, sub = np.multiply, np.divide, np.subtract
-    for t in range(t_len):
-        s = s_all[t]
+    def __init__(self, b: int) -> None:
+        self.cos, self.sin, self.tmp, self.temp, self.den = (np.empty(b) for _ in range(5))
+        self.d = np.empty((4, b))  # the derivatives (x_dot, xacc, theta_dot, thetaacc)
+
+    def __call__(self, s: np.ndarray, force: np.ndarray, out: np.ndarray) -> None:
+        """``(4, B)`` state ``s`` and forces ``(B,)`` (``FORCE_MAG * u``): the next state
+        into ``out`` ``(4, B)``."""
+        cos, sin, tmp, temp, den, d = self.cos, self.sin, self.tmp, self.temp, self.den, self.d
+        mul, div, sub = np.multiply, np.divide, np.subtract
+        thetaacc, xacc = d[3], d[1]
         np.cos(s[2], out=cos)
         np.sin(s[2], out=sin)
         # temp = (force + POLEMASS_LENGTH * theta_dot**2 * sin) / TOTAL_MASS
         np.square(s[3], out=tmp)
         mul(POLEMASS_LENGTH, tmp, out=tmp)
         mul(tmp, sin, out=tmp)
-        np.add(force[t], tmp, out=temp)
+        np.add(force, tmp, out=temp)
         div(temp, TOTAL_MASS, out=temp)
         # thetaacc = (GRAVITY sin - cos temp) / (LENGTH (4/3 - MASSPOLE cos**2 / TOTAL_MASS))
         np.square(cos, out=den)
@@ -220,7 +218,19 @@ def _fly(s0: np.ndarray, u: np.ndarray) -> np.ndarray:
         sub(temp, xacc, out=xacc)
         d[0::2] = s[1::2]
         mul(TAU, d, out=d)
-        np.add(s, d, out=s_all[t + 1])
+        np.add(s, d, out=out)
+
+
+def _fly(s0: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``(B, T)`` inputs in [-1, 1] from the ``(4,)`` initial state: ``(B, T + 1, 4)`` states,
+    stepped by :class:`_Stepper` on a ``(T + 1, 4, B)`` array."""
+    b, t_len = u.shape
+    s_all = np.empty((t_len + 1, 4, b))
+    s_all[0] = s0[:, None]
+    force = FORCE_MAG * np.ascontiguousarray(u.T)  # (T, B)
+    stepper = _Stepper(b)
+    for t in range(t_len):
+        stepper(s_all[t], force[t], s_all[t + 1])
     return np.ascontiguousarray(s_all.transpose(2, 0, 1))
 
 
@@ -344,17 +354,42 @@ class CartpoleModel:
         b, t_len = c.shape[0], self.horizon
         ph = np.zeros(b, dtype=np.int64) if phase is None else np.asarray(phase, dtype=np.int64)
         sl = np.zeros((b, t_len), dtype=bool) if slips is None else np.asarray(slips, dtype=bool)
-        state = np.broadcast_to(s0, (b, 4)).copy()
-        u = np.zeros((b, t_len, 1))
-        act = np.zeros(b)
+        # :meth:`decide` and :func:`step` on contiguous (B,) rows (the same operations in the
+        # same order), with what does not depend on the state computed once
+        t_all = np.arange(t_len)[:, None]
+        due = ((t_all + ph) % reaction_steps == 0) | (t_all == 0)  # (T, B)
+        flip = np.where(sl.T, -1.0, 1.0)  # a slip sends the other action: -a, exactly
+        k = np.ascontiguousarray(c.T)  # (6, B)
+        const = np.all(c[:, :4] == 0, axis=1)
+        const_act = np.where(c[:, 4] >= 0, 1.0, -1.0)
+        s, nxt = np.empty((4, b)), np.empty((4, b))
+        s[:] = s0[:, None]
+        acts = np.zeros((t_len, b))
+        act, err, tmp, new, force = (np.zeros(b) for _ in range(5))
+        le = np.empty(b, dtype=bool)
+        mul, add, sub = np.multiply, np.add, np.subtract
+        stepper = _Stepper(b)
         for t in range(t_len):
-            due = ((t + ph) % reaction_steps == 0) | (t == 0)
-            new = self.decide(c, state)
-            new = np.where(sl[:, t], -new, new)
-            act = np.where(due, new, act)
-            u[:, t, 0] = act
-            state = step(state, act)
-        return u
+            # err = kx (x - x_ref) + kv x_dot + kth (theta - th_ref) + kw theta_dot
+            sub(s[0], k[4], out=err)
+            mul(k[0], err, out=err)
+            mul(k[1], s[1], out=tmp)
+            add(err, tmp, out=err)
+            sub(s[2], k[5], out=tmp)
+            mul(k[2], tmp, out=tmp)
+            add(err, tmp, out=err)
+            mul(k[3], s[3], out=tmp)
+            add(err, tmp, out=err)
+            new.fill(-1.0)
+            np.copyto(new, 1.0, where=np.less_equal(err, 0.0, out=le))  # -err >= 0
+            np.copyto(new, const_act, where=const)
+            mul(new, flip[t], out=new)
+            np.copyto(act, new, where=due[t])
+            acts[t] = act
+            mul(FORCE_MAG, act, out=force)
+            stepper(s, force, nxt)
+            s, nxt = nxt, s
+        return np.ascontiguousarray(acts.T)[..., None]
 
     def controller_for(self, weights: Any, context: Any) -> np.ndarray:
         """``(6,)`` the library controller whose rollout scores best under ``weights``."""
