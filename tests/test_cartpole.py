@@ -220,3 +220,43 @@ def test_gym_env_without_gymnasium_names_the_extra(monkeypatch):
         11,
         4,
     )
+
+
+def test_the_lean_rollout_and_its_memo_give_step_for_step_numbers():
+    """rollout (contiguous rows, buffers made once, a memo of the rows stepped) and
+    run_controllers equal :func:`step` applied row by row, batch by batch."""
+    from choiceset.tasks.cartpole import step
+
+    def by_step(s0, u):
+        out = np.empty((u.shape[0], u.shape[1] + 1, 4))
+        out[:, 0] = s0
+        for t in range(u.shape[1]):
+            out[:, t + 1] = step(out[:, t], np.clip(u[:, t, 0], -1.0, 1.0))
+        return out
+
+    rng = np.random.default_rng(8)
+    m = make_cartpole(horizon=80).model
+    for _ in range(3):
+        ctx = rng.uniform(-0.3, 0.3, 4)
+        u = rng.uniform(-1.5, 1.5, (5, 80, 1))
+        u[1] = np.sign(u[1])
+        u[3] = u[1]  # a repeated row in the batch
+        want = by_step(ctx, u)
+        got = m.rollout(u, ctx)
+        np.testing.assert_array_equal(got, want)
+        got[:] = 0.0  # the caller's copy: the remembered rows are untouched
+        again = m.rollout(u[[4, 1, 0]], ctx)  # recalled, in another batch
+        np.testing.assert_array_equal(again, want[[4, 1, 0]])
+        np.testing.assert_array_equal(
+            m.rollout(u[[4, 1, 0]], ctx + 1e-3)[0, 1:], by_step(ctx + 1e-3, u[[4]])[0, 1:]
+        )  # fmt: skip  (another context is stepped anew)
+        c = m.controllers[rng.integers(0, len(m.controllers), size=6)]
+        ph, sl = rng.integers(0, 7, size=6), rng.random((6, 80)) < 0.2
+        acts = m.run_controllers(c, ctx, 7, ph, sl)
+        state = np.broadcast_to(ctx, (6, 4)).copy()  # decide + step, as they read
+        act = np.zeros(6)
+        for t in range(80):
+            new = m.decide(c, state)
+            act = np.where(((t + ph) % 7 == 0) | (t == 0), np.where(sl[:, t], -new, new), act)
+            np.testing.assert_array_equal(acts[:, t, 0], act)
+            state = step(state, act)
