@@ -247,9 +247,8 @@ def test_the_lean_rollout_and_its_memo_give_step_for_step_numbers():
         got[:] = 0.0  # the caller's copy: the remembered rows are untouched
         again = m.rollout(u[[4, 1, 0]], ctx)  # recalled, in another batch
         np.testing.assert_array_equal(again, want[[4, 1, 0]])
-        np.testing.assert_array_equal(
-            m.rollout(u[[4, 1, 0]], ctx + 1e-3)[0, 1:], by_step(ctx + 1e-3, u[[4]])[0, 1:]
-        )  # fmt: skip  (another context is stepped anew)
+        other = ctx + 1e-3  # another context: stepped anew
+        np.testing.assert_array_equal(m.rollout(u[[4]], other), by_step(other, u[[4]]))
         c = m.controllers[rng.integers(0, len(m.controllers), size=6)]
         ph, sl = rng.integers(0, 7, size=6), rng.random((6, 80)) < 0.2
         acts = m.run_controllers(c, ctx, 7, ph, sl)
