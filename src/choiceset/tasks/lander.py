@@ -19,12 +19,13 @@ absorbing and further inputs have no effect.
 the model steps the world itself (``_Flight``: LunarLander's step line for line, without
 Gymnasium's per-step checks, reward shaping and scalar random draws, a whole episode in one
 loop; tested bit for bit against ``env.step``), resets it itself (``_reset_world``: the
-bodies, fixtures and joints of ``env.reset`` from definitions made once, about 2x faster than
-pybox2d's keyword path; tested bit for bit against ``env.reset``), and it remembers its replays (up to 64 MiB): a row whose actions equal
-an earlier replay's until that episode ended, in the same context, is that replay's states,
-the same numbers, not flown again. Within an experiment cell about half of the rows are such
-repeats (counterfactuals that differ from the demonstration only after it ended, the person's
-and the planner's runs replayed by ``rollouts``).
+bodies, fixtures and joints of ``env.reset`` from definitions made once, about 2x faster
+than pybox2d's keyword path; tested bit for bit against ``env.reset``), and it remembers its
+replays (up to 64 MiB): a row whose actions equal an earlier replay's until that episode
+ended, in the same context, is that replay's states, the same numbers, not flown again.
+Within an experiment cell about half of the rows are such repeats (counterfactuals that
+differ from the demonstration only after it ended, the person's and the planner's runs
+replayed by ``rollouts``).
 
 States (``d = 11``): the 8 observations of LunarLander (x, y, vx, vy, angle, angular velocity,
 left leg contact, right leg contact; x is the horizontal offset from the pad centre, in units
@@ -150,7 +151,8 @@ class _Flight:
         the ground or ``|x| >= 1`` as LunarLander's float32 observation reads it; or at rest):
         the observations after each step, the fuel used after each step, and whether it
         crashed or came to rest. The same expressions as :meth:`step`, in one loop with the
-        constants and bound methods held in locals (no call, list or tuple per step)."""
+        constants and bound methods held in locals (no call, list or tuple per step) and the
+        position and angle read once per step."""
         c = _LL
         lander, world, env = self.lander, self.world, self.env
         leg0, leg1 = self.legs
@@ -166,47 +168,48 @@ class _Flight:
         fuels: list[float] = []
         fuel, crashed, rested = 0.0, False, False
         k = 2 * self.t
+        # the lander's position and angle as the last step left them (an impulse changes
+        # velocities only), read once per step
+        pos = lander.position
+        px, py, angle = pos.x, pos.y, lander.angle
         for action in acts:
             d0, d1 = disp[k], disp[k + 1]
             k += 2
             if action == 2:  # main engine
-                angle = lander.angle
                 tip0, tip1 = sin(angle), cos(angle)
                 side0, side1 = -tip1, tip0
                 ox = tip0 * (main_y + 2 * d0) + side0 * d1
                 oy = -tip1 * (main_y + 2 * d0) - side1 * d1
-                pos = lander.position
                 apply(
                     (-ox * main_power * 1.0, -oy * main_power * 1.0),
-                    (pos[0] + ox, pos[1] + oy),
+                    (px + ox, py + oy),
                     True,
                 )
                 fuel += 1.0
             elif action == 1 or action == 3:  # orientation engines: 1 left, 3 right
-                angle = lander.angle
                 tip0, tip1 = sin(angle), cos(angle)
                 side0, side1 = -tip1, tip0
                 off = away[action]
                 ox = tip0 * d0 + side0 * (3 * d1 + off)
                 oy = -tip1 * d0 - side1 * (3 * d1 + off)
-                pos = lander.position
                 apply(
                     (-ox * side_power * 1.0, -oy * side_power * 1.0),
-                    (pos[0] + ox - tip0 * 17 / scale, pos[1] + oy + tip1 * side_height / scale),
+                    (px + ox - tip0 * 17 / scale, py + oy + tip1 * side_height / scale),
                     True,
                 )
                 fuel += 0.1
             world_step(dt, 6 * 30, 2 * 30)
             pos = lander.position
+            px, py, angle = pos.x, pos.y, lander.angle
             vel = lander.linearVelocity
-            o0 = (pos.x - half_w) / half_w
+            o0 = (px - half_w) / half_w
             rows.append(
                 [
                     o0,
-                    (pos.y - y0) / half_h,
+                    (py - y0) / half_h,
                     vel.x * half_w / fps,
                     vel.y * half_h / fps,
-                    lander.angle,
+                    angle,
                     20.0 * lander.angularVelocity / fps,
                     1.0 if leg0.ground_contact else 0.0,
                     1.0 if leg1.ground_contact else 0.0,
