@@ -18,6 +18,9 @@ Rows, each with its goal:
   fresh process with the source tree of git revision ``REV`` and with this one, alternating
   (``--repeats`` pairs): wall and CPU seconds (``getrusage`` of the child, less sensitive to
   the load than wall), the stages, and whether the rows of the two are equal.
+* **replays** (with ``--base REV``): a third of the flights of one Lander cell replayed from
+  reset with the source of ``REV`` and with this one, each in a fresh process, alternating:
+  the CPU seconds of the replays alone.
 
 Never asserts on time. Read the ratios (measured side by side) and the load printed beside
 them; absolute numbers are for an idle machine only when the load is near 0.
@@ -205,6 +208,92 @@ print(json.dumps({{"timings": res.timings, "rows": hashlib.sha256(rows).hexdiges
 """
 
 
+#: Lander's replays of recorded flights in a fresh process: their CPU seconds and steps.
+_REPLAY_CHILD = """
+import json, pickle, sys, time
+import numpy as np
+from choiceset.tasks import make
+flights = pickle.loads(open(sys.argv[1], "rb").read())
+m = make("lander-v0").model
+c = time.process_time()
+steps = sum(m._fly(seed, np.asarray(a, dtype=np.int64))[1] for seed, a in flights)
+print(json.dumps({"cpu_s": time.process_time() - c, "steps": int(steps)}))
+"""
+
+
+def _here_src() -> str:
+    import choiceset
+
+    return str(Path(choiceset.__file__).resolve().parents[1])
+
+
+def _base_src(base: str, folder: str) -> str:
+    """The ``src`` folder of git revision ``base``, extracted under ``folder``."""
+    root = Path(_here_src()).parent
+    archive = subprocess.run(
+        ["git", "-C", str(root), "archive", base, "src"], capture_output=True, check=True
+    ).stdout
+    subprocess.run(["tar", "-x", "-C", folder], input=archive, check=True)
+    return str(Path(folder) / "src")
+
+
+def bench_replays(base: str, n_demos: int, repeats: int, every: int = 3) -> dict:
+    """Lander's replays alone: the flights of one ``lander-v0`` cell (every ``every``-th, as
+    this tree flies them) replayed from reset with the source of ``base`` and with this tree,
+    each in a fresh process, alternating; CPU seconds of the replays only."""
+    import pickle
+
+    from choiceset.tasks import lander as L
+
+    if not _registered("lander-v0"):
+        return {}
+    flights: list[tuple[int, np.ndarray]] = []
+    fly = L.LanderModel._fly
+
+    def record(self: Any, seed: int, acts: np.ndarray) -> Any:
+        flights.append((seed, np.asarray(acts, dtype=np.int8)))
+        return fly(self, seed, acts)
+
+    L.LanderModel._fly = record  # type: ignore[method-assign]
+    try:
+        _cell("lander-v0", n_demos)
+    finally:
+        L.LanderModel._fly = fly  # type: ignore[method-assign]
+    runs: dict[str, list[dict]] = {"base": [], "now": []}
+    load = [_load()]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "flights.pkl"
+        path.write_bytes(pickle.dumps(flights[::every]))
+        srcs = {"base": _base_src(base, tmp), "now": _here_src()}
+        for _ in range(repeats):
+            for label, src in srcs.items():
+                res = subprocess.run(
+                    [sys.executable, "-c", _REPLAY_CHILD, str(path)],
+                    env={**os.environ, "PYTHONPATH": src},
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
+                runs[label].append(json.loads(res.stdout.strip().splitlines()[-1]))
+    load.append(_load())
+    cpu = {k: [r["cpu_s"] for r in v] for k, v in runs.items()}
+    out = {
+        "base": base,
+        "flights": len(flights[::every]),
+        "of_flights": len(flights),
+        "steps": runs["now"][0]["steps"],
+        "cpu_s": cpu,
+        "pair_ratios": [b / n for b, n in zip(cpu["base"], cpu["now"], strict=True)],
+        "load_1min": load,
+    }
+    print(
+        f"replays ({out['flights']} of {len(flights)} flights, {out['steps']} steps): {base} "
+        f"{cpu['base']} CPU-s, now {cpu['now']} CPU-s, load " + "/".join(f"{v:.1f}" for v in load),
+        flush=True,
+    )
+    return out
+
+
 def _cell_in_child(task: str, n_demos: int, src: str) -> dict:
     code = _CELL_CHILD.format(learners=LEARNERS, betas=BETAS)
     env = {**os.environ, "PYTHONPATH": src}
@@ -227,17 +316,10 @@ def _cell_in_child(task: str, n_demos: int, src: str) -> dict:
 def bench_ab(tasks: list[str], base: str, n_demos: int, repeats: int) -> dict:
     """Cells of ``tasks`` with the source of git revision ``base`` and with this tree, each in
     a fresh process (imports included in wall and CPU), alternating; rows compared."""
-    import choiceset
-
-    here_src = str(Path(choiceset.__file__).resolve().parents[1])
-    root = Path(here_src).parent
+    here_src = _here_src()
     out: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(
-            ["git", "-C", str(root), "archive", base, "src"], capture_output=True, check=True
-        ).stdout
-        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
-        base_src = str(Path(tmp) / "src")
+        base_src = _base_src(base, tmp)
         for task in tasks:
             if not _registered(task):
                 continue
@@ -403,6 +485,18 @@ def perf_table(out: dict) -> Any:
             "yes" if r["rows_identical"] else "NO",
             "/".join(f"{v:.1f}" for v in r["load_1min"]),
         )
+    if out.get("replays"):
+        r = out["replays"]
+        t.add_row(
+            f"Lander replays alone ({r['flights']} of a cell's {r['of_flights']} flights, "
+            f"{r['steps']} steps, fresh process), {r['base']} vs this tree",
+            f"{np.median(r['cpu_s']['base']):.1f} CPU-s",
+            f"{np.median(r['cpu_s']['now']):.1f} CPU-s",
+            f"x{np.median(r['pair_ratios']):.2f} CPU",
+            "",
+            "",
+            "/".join(f"{v:.1f}" for v in r["load_1min"]),
+        )
     for key, r in out.get("learn", {}).items():
         mode = key.rsplit("/", 1)[1]
         t.add_row(
@@ -436,7 +530,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=None, help="before/now pairs per Lander task")
     ap.add_argument(
         "--parts", nargs="+", default=["lander", "cells", "learn", "imports"],
-        choices=["lander", "cells", "learn", "imports", "ab"],
+        choices=["lander", "cells", "learn", "imports", "ab", "replays"],
     )  # fmt: skip
     ap.add_argument("--base", default="main", help="git revision the ab part compares with")
     ap.add_argument("--ab-tasks", nargs="+", default=["lander-v0", "cartpole-v0"])
@@ -455,6 +549,8 @@ def main(argv: list[str] | None = None) -> int:
         out["imports"] = bench_imports(3)
     if "ab" in args.parts:
         out["ab"] = bench_ab(args.ab_tasks, args.base, n_demos, repeats)
+    if "replays" in args.parts:
+        out["replays"] = bench_replays(args.base, n_demos, repeats)
     out["load_1min_end"] = _load()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
