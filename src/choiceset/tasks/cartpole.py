@@ -181,44 +181,52 @@ def step(state: np.ndarray, u: np.ndarray, out: np.ndarray | None = None) -> np.
 class _Stepper:
     """:func:`step` on contiguous ``(B,)`` rows into buffers allocated once: the same
     operations in the same order (so the same doubles), about 23 small ufunc calls a step
-    instead of about 35 and their allocations."""
+    instead of about 35 and their allocations. The constants are arrays of ``B`` copies (an
+    array operand costs NumPy about half the call overhead of a Python float; the products
+    are the same)."""
 
     def __init__(self, b: int) -> None:
         self.cos, self.sin, self.tmp, self.temp, self.den = (np.empty(b) for _ in range(5))
         self.d = np.empty((4, b))  # the derivatives (x_dot, xacc, theta_dot, thetaacc)
+        self.pl, self.mp, self.tm, self.length, self.g, self.four_thirds = (
+            np.full(b, v)
+            for v in (POLEMASS_LENGTH, MASSPOLE, TOTAL_MASS, LENGTH, GRAVITY, 4.0 / 3.0)
+        )
+        self.tau = np.full((4, b), TAU)
 
     def __call__(self, s: np.ndarray, force: np.ndarray, out: np.ndarray) -> None:
         """``(4, B)`` state ``s`` and forces ``(B,)`` (``FORCE_MAG * u``): the next state
         into ``out`` ``(4, B)``."""
         cos, sin, tmp, temp, den, d = self.cos, self.sin, self.tmp, self.temp, self.den, self.d
+        pl, tm = self.pl, self.tm
         mul, div, sub = np.multiply, np.divide, np.subtract
         thetaacc, xacc = d[3], d[1]
-        np.cos(s[2], out=cos)
-        np.sin(s[2], out=sin)
+        np.cos(s[2], cos)
+        np.sin(s[2], sin)
         # temp = (force + POLEMASS_LENGTH * theta_dot**2 * sin) / TOTAL_MASS
-        np.square(s[3], out=tmp)
-        mul(POLEMASS_LENGTH, tmp, out=tmp)
-        mul(tmp, sin, out=tmp)
-        np.add(force, tmp, out=temp)
-        div(temp, TOTAL_MASS, out=temp)
+        np.square(s[3], tmp)
+        mul(pl, tmp, tmp)
+        mul(tmp, sin, tmp)
+        np.add(force, tmp, temp)
+        div(temp, tm, temp)
         # thetaacc = (GRAVITY sin - cos temp) / (LENGTH (4/3 - MASSPOLE cos**2 / TOTAL_MASS))
-        np.square(cos, out=den)
-        mul(MASSPOLE, den, out=den)
-        div(den, TOTAL_MASS, out=den)
-        sub(4.0 / 3.0, den, out=den)
-        mul(LENGTH, den, out=den)
-        mul(GRAVITY, sin, out=thetaacc)
-        mul(cos, temp, out=tmp)
-        sub(thetaacc, tmp, out=thetaacc)
-        div(thetaacc, den, out=thetaacc)
+        np.square(cos, den)
+        mul(self.mp, den, den)
+        div(den, tm, den)
+        sub(self.four_thirds, den, den)
+        mul(self.length, den, den)
+        mul(self.g, sin, thetaacc)
+        mul(cos, temp, tmp)
+        sub(thetaacc, tmp, thetaacc)
+        div(thetaacc, den, thetaacc)
         # xacc = temp - POLEMASS_LENGTH * thetaacc * cos / TOTAL_MASS
-        mul(POLEMASS_LENGTH, thetaacc, out=xacc)
-        mul(xacc, cos, out=xacc)
-        div(xacc, TOTAL_MASS, out=xacc)
-        sub(temp, xacc, out=xacc)
+        mul(pl, thetaacc, xacc)
+        mul(xacc, cos, xacc)
+        div(xacc, tm, xacc)
+        sub(temp, xacc, xacc)
         d[0::2] = s[1::2]
-        mul(TAU, d, out=d)
-        np.add(s, d, out=out)
+        mul(self.tau, d, d)
+        np.add(s, d, out)
 
 
 def _fly(s0: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -367,26 +375,27 @@ class CartpoleModel:
         acts = np.zeros((t_len, b))
         act, err, tmp, new, force = (np.zeros(b) for _ in range(5))
         le = np.empty(b, dtype=bool)
+        force_mag, zero = np.full(b, FORCE_MAG), np.zeros(b)
         mul, add, sub = np.multiply, np.add, np.subtract
         stepper = _Stepper(b)
         for t in range(t_len):
             # err = kx (x - x_ref) + kv x_dot + kth (theta - th_ref) + kw theta_dot
-            sub(s[0], k[4], out=err)
-            mul(k[0], err, out=err)
-            mul(k[1], s[1], out=tmp)
-            add(err, tmp, out=err)
-            sub(s[2], k[5], out=tmp)
-            mul(k[2], tmp, out=tmp)
-            add(err, tmp, out=err)
-            mul(k[3], s[3], out=tmp)
-            add(err, tmp, out=err)
+            sub(s[0], k[4], err)
+            mul(k[0], err, err)
+            mul(k[1], s[1], tmp)
+            add(err, tmp, err)
+            sub(s[2], k[5], tmp)
+            mul(k[2], tmp, tmp)
+            add(err, tmp, err)
+            mul(k[3], s[3], tmp)
+            add(err, tmp, err)
             new.fill(-1.0)
-            np.copyto(new, 1.0, where=np.less_equal(err, 0.0, out=le))  # -err >= 0
+            np.copyto(new, 1.0, where=np.less_equal(err, zero, le))  # -err >= 0
             np.copyto(new, const_act, where=const)
-            mul(new, flip[t], out=new)
+            mul(new, flip[t], new)
             np.copyto(act, new, where=due[t])
             acts[t] = act
-            mul(FORCE_MAG, act, out=force)
+            mul(force_mag, act, force)
             stepper(s, force, nxt)
             s, nxt = nxt, s
         return np.ascontiguousarray(acts.T)[..., None]
