@@ -73,6 +73,10 @@ TAU = 0.02
 UPRIGHT_ANGLE = 12 * 2 * np.pi / 360  # Gymnasium's theta_threshold_radians
 TILT_LOW, TILT_HIGH = UPRIGHT_ANGLE, 18 * 2 * np.pi / 360  # band centred on pi / 12
 
+#: Bytes of rows of states a model keeps for :meth:`CartpoleModel.rollout` (6.4 kB a row at
+#: the default horizon).
+_MEMO_BYTES = 64 * 2**20
+
 
 @dataclass(frozen=True)
 class CartpoleParams(TaskParams):
@@ -174,6 +178,70 @@ def step(state: np.ndarray, u: np.ndarray, out: np.ndarray | None = None) -> np.
     return out
 
 
+class _Stepper:
+    """:func:`step` on contiguous ``(B,)`` rows into buffers allocated once: the same
+    operations in the same order (so the same doubles), about 23 small ufunc calls a step
+    instead of about 35 and their allocations. The constants are arrays of ``B`` copies (an
+    array operand costs NumPy about half the call overhead of a Python float; the products
+    are the same)."""
+
+    def __init__(self, b: int) -> None:
+        self.cos, self.sin, self.tmp, self.temp, self.den = (np.empty(b) for _ in range(5))
+        self.d = np.empty((4, b))  # the derivatives (x_dot, xacc, theta_dot, thetaacc)
+        self.pl, self.mp, self.tm, self.length, self.g, self.four_thirds = (
+            np.full(b, v)
+            for v in (POLEMASS_LENGTH, MASSPOLE, TOTAL_MASS, LENGTH, GRAVITY, 4.0 / 3.0)
+        )
+        self.tau = np.full((4, b), TAU)
+
+    def __call__(self, s: np.ndarray, force: np.ndarray, out: np.ndarray) -> None:
+        """``(4, B)`` state ``s`` and forces ``(B,)`` (``FORCE_MAG * u``): the next state
+        into ``out`` ``(4, B)``."""
+        cos, sin, tmp, temp, den, d = self.cos, self.sin, self.tmp, self.temp, self.den, self.d
+        pl, tm = self.pl, self.tm
+        mul, div, sub = np.multiply, np.divide, np.subtract
+        thetaacc, xacc = d[3], d[1]
+        np.cos(s[2], cos)
+        np.sin(s[2], sin)
+        # temp = (force + POLEMASS_LENGTH * theta_dot**2 * sin) / TOTAL_MASS
+        np.square(s[3], tmp)
+        mul(pl, tmp, tmp)
+        mul(tmp, sin, tmp)
+        np.add(force, tmp, temp)
+        div(temp, tm, temp)
+        # thetaacc = (GRAVITY sin - cos temp) / (LENGTH (4/3 - MASSPOLE cos**2 / TOTAL_MASS))
+        np.square(cos, den)
+        mul(self.mp, den, den)
+        div(den, tm, den)
+        sub(self.four_thirds, den, den)
+        mul(self.length, den, den)
+        mul(self.g, sin, thetaacc)
+        mul(cos, temp, tmp)
+        sub(thetaacc, tmp, thetaacc)
+        div(thetaacc, den, thetaacc)
+        # xacc = temp - POLEMASS_LENGTH * thetaacc * cos / TOTAL_MASS
+        mul(pl, thetaacc, xacc)
+        mul(xacc, cos, xacc)
+        div(xacc, tm, xacc)
+        sub(temp, xacc, xacc)
+        d[0::2] = s[1::2]
+        mul(self.tau, d, d)
+        np.add(s, d, out)
+
+
+def _fly(s0: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``(B, T)`` inputs in [-1, 1] from the ``(4,)`` initial state: ``(B, T + 1, 4)`` states,
+    stepped by :class:`_Stepper` on a ``(T + 1, 4, B)`` array."""
+    b, t_len = u.shape
+    s_all = np.empty((t_len + 1, 4, b))
+    s_all[0] = s0[:, None]
+    force = FORCE_MAG * np.ascontiguousarray(u.T)  # (T, B)
+    stepper = _Stepper(b)
+    for t in range(t_len):
+        stepper(s_all[t], force[t], s_all[t + 1])
+    return np.ascontiguousarray(s_all.transpose(2, 0, 1))
+
+
 def _lqr_gain() -> np.ndarray:
     """``(4,)`` discrete-time LQR gain of the upright linearisation: ``u = -K s``.
 
@@ -223,6 +291,10 @@ class CartpoleModel:
     discrete_inputs: np.ndarray | None = field(init=False, repr=False)
     controllers: np.ndarray = field(init=False, repr=False)
     _library_memo: dict[bytes, np.ndarray] = field(default_factory=dict, init=False, repr=False)
+    _memo: dict[tuple[bytes, bytes], np.ndarray] = field(
+        default_factory=dict, init=False, repr=False
+    )
+    _memo_bytes: list[int] = field(default_factory=lambda: [0], init=False, repr=False)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -290,17 +362,43 @@ class CartpoleModel:
         b, t_len = c.shape[0], self.horizon
         ph = np.zeros(b, dtype=np.int64) if phase is None else np.asarray(phase, dtype=np.int64)
         sl = np.zeros((b, t_len), dtype=bool) if slips is None else np.asarray(slips, dtype=bool)
-        state = np.broadcast_to(s0, (b, 4)).copy()
-        u = np.zeros((b, t_len, 1))
-        act = np.zeros(b)
+        # :meth:`decide` and :func:`step` on contiguous (B,) rows (the same operations in the
+        # same order), with what does not depend on the state computed once
+        t_all = np.arange(t_len)[:, None]
+        due = ((t_all + ph) % reaction_steps == 0) | (t_all == 0)  # (T, B)
+        flip = np.where(sl.T, -1.0, 1.0)  # a slip sends the other action: -a, exactly
+        k = np.ascontiguousarray(c.T)  # (6, B)
+        const = np.all(c[:, :4] == 0, axis=1)
+        const_act = np.where(c[:, 4] >= 0, 1.0, -1.0)
+        s, nxt = np.empty((4, b)), np.empty((4, b))
+        s[:] = s0[:, None]
+        acts = np.zeros((t_len, b))
+        act, err, tmp, new, force = (np.zeros(b) for _ in range(5))
+        le = np.empty(b, dtype=bool)
+        force_mag, zero = np.full(b, FORCE_MAG), np.zeros(b)
+        mul, add, sub = np.multiply, np.add, np.subtract
+        stepper = _Stepper(b)
         for t in range(t_len):
-            due = ((t + ph) % reaction_steps == 0) | (t == 0)
-            new = self.decide(c, state)
-            new = np.where(sl[:, t], -new, new)
-            act = np.where(due, new, act)
-            u[:, t, 0] = act
-            state = step(state, act)
-        return u
+            # err = kx (x - x_ref) + kv x_dot + kth (theta - th_ref) + kw theta_dot
+            sub(s[0], k[4], err)
+            mul(k[0], err, err)
+            mul(k[1], s[1], tmp)
+            add(err, tmp, err)
+            sub(s[2], k[5], tmp)
+            mul(k[2], tmp, tmp)
+            add(err, tmp, err)
+            mul(k[3], s[3], tmp)
+            add(err, tmp, err)
+            new.fill(-1.0)
+            np.copyto(new, 1.0, where=np.less_equal(err, zero, le))  # -err >= 0
+            np.copyto(new, const_act, where=const)
+            mul(new, flip[t], new)
+            np.copyto(act, new, where=due[t])
+            acts[t] = act
+            mul(force_mag, act, force)
+            stepper(s, force, nxt)
+            s, nxt = nxt, s
+        return np.ascontiguousarray(acts.T)[..., None]
 
     def controller_for(self, weights: Any, context: Any) -> np.ndarray:
         """``(6,)`` the library controller whose rollout scores best under ``weights``."""
@@ -345,17 +443,34 @@ class CartpoleModel:
         return as_rng(rng).uniform(-0.05, 0.05, size=(int(n), 4))
 
     def rollout(self, inputs: Any, context: Any) -> np.ndarray:
-        """Dynamics: ``(B, T, 1)`` inputs in [-1, 1] -> ``(B, T + 1, 4)`` states (batched)."""
+        """Dynamics: ``(B, T, 1)`` inputs in [-1, 1] -> ``(B, T + 1, 4)`` states (batched).
+
+        The model remembers the rows it stepped (per context and inputs, the latest 64 MiB):
+        a row seen before is that row's states, the same numbers (the rows of
+        a batch do not interact), and equal rows of one batch are stepped once."""
         s0 = self._context(context)
         u = as_float_array(inputs, "inputs")
         if u.ndim != 3 or u.shape[1:] != (self.horizon, 1):
             raise ShapeError(f"inputs must have shape (B, {self.horizon}, 1), got {u.shape}")
         u = np.clip(u[..., 0], -1.0, 1.0)
-        b = u.shape[0]
-        out = np.empty((b, self.horizon + 1, 4))
-        out[:, 0] = s0
-        for t in range(self.horizon):
-            step(out[:, t], u[:, t], out[:, t + 1])
+        out = np.empty((u.shape[0], self.horizon + 1, 4))
+        memo, ctx = self._memo, s0.tobytes()
+        todo: dict[tuple[bytes, bytes], list[int]] = {}
+        for i, row in enumerate(u):
+            key = (ctx, row.tobytes())
+            hit = memo.get(key)
+            if hit is None:
+                todo.setdefault(key, []).append(i)
+            else:
+                out[i] = hit
+        if todo:  # rows not seen before, each distinct one stepped once
+            x = _fly(s0, u[[rows[0] for rows in todo.values()]])
+            for j, (key, rows) in enumerate(todo.items()):
+                out[rows] = x[j]
+                memo[key] = x[j].copy()
+                self._memo_bytes[0] += x[j].nbytes
+            while self._memo_bytes[0] > _MEMO_BYTES and len(memo) > 1:  # the oldest go first
+                self._memo_bytes[0] -= memo.pop(next(iter(memo))).nbytes
         return out
 
     def features(self, states: Any, context: Any) -> np.ndarray:
