@@ -55,9 +55,26 @@ TRUTHS: dict[str, tuple[str, tuple[Any, ...]]] = {
 #: (row name, builder, learner config) compared side by side.
 SETS: tuple[tuple[str, str, dict[str, Any] | None], ...] = (
     ("ours", "ours", None),
-    ("ours-paper", "ours", {"generators": {"mirror": {"of": [], "keep_noise": False}}}),
-    ("ours-keep", "ours", {"generators": {"mirror": {"of": [], "keep_noise": True}}}),
-    ("ours-mirror", "ours", {"generators": {"mirror": {"of": ["sparse", "consistent"]}}}),
+    (
+        "ours-paper",
+        "ours",
+        {"generators": {"mirror": {"of": [], "keep_noise": False}, "response": {"enabled": False}}},
+    ),
+    (
+        "ours-keep",
+        "ours",
+        {"generators": {"mirror": {"of": [], "keep_noise": True}, "response": {"enabled": False}}},
+    ),
+    (
+        "ours-mirror",
+        "ours",
+        {
+            "generators": {
+                "mirror": {"of": ["sparse", "consistent"]},
+                "response": {"enabled": False},
+            }
+        },
+    ),
     ("noise", "noise", None),
     ("ideal", "ideal", None),
     (

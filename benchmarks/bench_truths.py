@@ -56,23 +56,31 @@ TRUTHS: dict[str, tuple[str, tuple[Any, ...]]] = {
 
 #: Named generator designs (``learner_config`` dicts) compared in the ablation; ``default`` is
 #: the library's default learner config.
+_OFF = {"response": {"enabled": False}}
+
 DESIGNS: dict[str, dict[str, Any] | None] = {
-    # the library's default (``mirror.keep_noise = true``, no mirrors)
+    # the library's default (``mirror.keep_noise = true``, no mirrors, the response rows)
     "default": None,
+    # the default before the response rows (``keep_noise = true`` only): the saved
+    # ``truths-keep-noise.json`` / the earlier ``truths-default.json``
+    "keep-noise": {"generators": {**_OFF}},
     # the paper's sets: sparse / consistent counterfactuals as Eq. 5 / 6 solve them
-    "one-sided": {"generators": {"mirror": {"keep_noise": False}}},
+    "one-sided": {"generators": {"mirror": {"keep_noise": False}, **_OFF}},
     # two-sided: every sparse / consistent counterfactual also reflected through the demo
-    "mirror": {"generators": {"mirror": {"of": ["sparse", "consistent"], "keep_noise": False}}},
-    "mirror-keep-noise": {"generators": {"mirror": {"of": ["sparse", "consistent"]}}},
+    "mirror": {
+        "generators": {"mirror": {"of": ["sparse", "consistent"], "keep_noise": False}, **_OFF}
+    },
+    "mirror-keep-noise": {"generators": {"mirror": {"of": ["sparse", "consistent"]}, **_OFF}},
     "mirror-quarter-keep-noise": {
-        "generators": {"mirror": {"of": ["sparse", "consistent"], "step": 0.25}}
+        "generators": {"mirror": {"of": ["sparse", "consistent"], "step": 0.25}, **_OFF}
     },
     # two-sided: the demo's smooth intent done 0.5 .. 1.5 times as strongly
-    "scaled": {"generators": {"mirror": {"gains": [0.5, 0.75, 1.25, 1.5]}}},
+    "scaled": {"generators": {"mirror": {"gains": [0.5, 0.75, 1.25, 1.5]}, **_OFF}},
     # Ours' noisy deformations with the smooth (order 3) shape instead of white
-    "keep-noise-smooth": {"generators": {"noisy": {"order": 3}}},
+    "keep-noise-smooth": {"generators": {"noisy": {"order": 3}, **_OFF}},
     # two-sided within the person's limitation: every other hypothesis' plan passed through
-    # the response (onset, gain) fitted to the demonstration, its execution noise kept
+    # the response (onset, gain) fitted to the demonstration, its execution noise kept (the
+    # library's default since 0.2; the name of the saved truths-response+default.json)
     "response+default": {"generators": {"response": {"enabled": True}}},
     # the same with only the noisy deformations besides (no sparse / consistent rows)
     "response": {"ours_kinds": ["noisy"], "generators": {"response": {"enabled": True}}},

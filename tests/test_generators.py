@@ -18,6 +18,7 @@ from choiceset.generators import (
     GeneratorConfig,
     MirrorConfig,
     NoisyConfig,
+    ResponseConfig,
     SparseConfig,
     consistent_inputs,
     deformation_basis,
@@ -37,7 +38,8 @@ from choiceset.tasks.toy import PointMass, TanhMass
 
 
 class Guarded:
-    """A TaskModel wrapper that fails on any attribute outside the TaskModel protocol."""
+    """A TaskModel wrapper that fails on any attribute outside the TaskModel protocol (the
+    optional ``plan_many`` is looked up and absent here)."""
 
     ALLOWED = frozenset(
         (
@@ -51,6 +53,8 @@ class Guarded:
         object.__setattr__(self, "touched", set())
 
     def __getattr__(self, name: str):
+        if name == "plan_many":
+            raise AttributeError(name)
         if name not in Guarded.ALLOWED:
             raise AssertionError(f"generator touched non-protocol attribute {name!r}")
         self.touched.add(name)
@@ -142,7 +146,13 @@ def test_generators_touch_only_the_task_model_protocol(base: PointMass) -> None:
     out = generate_counterfactuals(demo, guarded, rng=0)
     assert len(out) > 0
     assert "rollout" in guarded.touched
-    assert not guarded.touched & {"plan", "hypotheses"}
+    # the response rows (default) use the robot's planner for its own hypotheses; without
+    # them the generators need neither
+    assert {"plan", "hypotheses"} <= guarded.touched
+    off = Guarded(base)
+    cfg = GeneratorConfig.from_dict({"response": {"enabled": False}})
+    assert len(generate_counterfactuals(demo, off, rng=0, config=cfg)) > 0
+    assert not off.touched & {"plan", "hypotheses"}
 
 
 def test_generator_modules_import_no_human_code() -> None:
@@ -534,7 +544,8 @@ def test_on_the_registered_lavaworld_task() -> None:
     u = task.human.demonstrate(ctx, 5.0, rng)  # the harness makes the demo, not the generator
     demo = Demonstration(ctx, u, model.rollout(u[None], ctx)[0])
     # the paper's Eq. 5 / 6 solutions (keep_noise off): fractions achieved, certified
-    paper = GeneratorConfig(mirror=MirrorConfig(keep_noise=False))
+    off = ResponseConfig(enabled=False)
+    paper = GeneratorConfig(mirror=MirrorConfig(keep_noise=False), response=off)
     out = generate_counterfactuals(demo, Guarded(model), rng=1, config=paper)
     np.testing.assert_array_equal(out.states, model.rollout(out.inputs, ctx))
     assert np.all(out.inputs >= model.input_low) and np.all(out.inputs <= model.input_high)
@@ -544,8 +555,11 @@ def test_on_the_registered_lavaworld_task() -> None:
     )
     scale = float(np.sum(demo.states**2))
     assert np.all(out.meta["certificate"][gen == "sparse"] <= 1e-8 * scale)
-    # the default keeps the demo's execution noise: the change from the demo is smooth
-    dflt = generate_counterfactuals(demo, Guarded(model), rng=1)
+    # the default keeps the demo's execution noise: the change from the demo is smooth (its
+    # response rows, on by default, are compared on their own elsewhere)
+    dflt = generate_counterfactuals(
+        demo, Guarded(model), rng=1, config=GeneratorConfig(response=off)
+    )
     assert len(dflt) == len(out)
     assert np.all(dflt.inputs >= model.input_low) and np.all(dflt.inputs <= model.input_high)
     simple = dflt.meta["generator"] != "noisy"
@@ -779,6 +793,9 @@ def test_two_sided_generators_touch_only_the_task_model_protocol() -> None:
     base = PointMass()
     demo = make_demo(base, np.random.default_rng(23))
     guarded = Guarded(base)
-    cfg = GeneratorConfig(mirror=MirrorConfig(of=("sparse", "consistent"), gains=(0.5, 1.5)))
+    cfg = GeneratorConfig(
+        mirror=MirrorConfig(of=("sparse", "consistent"), gains=(0.5, 1.5)),
+        response=ResponseConfig(enabled=False),
+    )
     assert len(generate_counterfactuals(demo, guarded, 0, cfg)) > 0
     assert not guarded.touched & {"plan", "hypotheses"}

@@ -99,18 +99,21 @@ def test_fit_recovers_the_response_and_alternatives_lie_on_both_sides() -> None:
     assert r[1, 0] > r[0, 0] and r[2, 2] > r[0, 2]
 
 
-def test_generate_counterfactuals_appends_response_rows_only_when_enabled() -> None:
+def test_generate_counterfactuals_appends_response_rows_by_default_and_not_when_off() -> None:
     model = _model()
     demo = _limited_demo(model, aimed=1, gain=0.5, onset=1)
-    off = generate_counterfactuals(demo, model, 0)
+    off_cfg = GeneratorConfig.from_dict({"response": {"enabled": False}})
+    off = generate_counterfactuals(demo, model, 0, off_cfg)
     assert "response" not in set(off.meta["generator"])
-    cfg = GeneratorConfig.from_dict({"response": {"enabled": True}})
-    on = generate_counterfactuals(demo, model, 0, cfg, kinds=("noisy",))
+    on = generate_counterfactuals(demo, model, 0, GeneratorConfig(), kinds=("noisy",))
     gens = list(on.meta["generator"])
     assert gens.count("response") == 2 and gens[-1] == "response"
-    # the default config's dict form has no response section (cache keys unchanged)
-    assert "response" not in GeneratorConfig().to_dict()
-    assert GeneratorConfig.from_dict(cfg.to_dict()) == cfg
+    assert GeneratorConfig().response.enabled
+    # the dict form names the section (cache keys tell the two settings apart)
+    assert GeneratorConfig().to_dict()["response"]["enabled"] is True
+    assert off_cfg.to_dict()["response"]["enabled"] is False
+    for cfg in (GeneratorConfig(), off_cfg):
+        assert GeneratorConfig.from_dict(cfg.to_dict()) == cfg
 
 
 PROTOCOL = frozenset(
@@ -197,14 +200,24 @@ def test_bad_config_is_refused_by_name(section, match) -> None:
         GeneratorConfig.from_dict({"response": section})
 
 
-def test_a_learner_config_turns_it_on_for_ours() -> None:
+def test_ours_has_it_by_default_and_a_learner_config_turns_it_off() -> None:
     from choiceset.learners import learn
 
     model = _model()
     demos = [_limited_demo(model, aimed=2, gain=0.4, onset=2, seed=s) for s in range(3)]
-    cfg = {"ours_kinds": ["noisy"], "generators": {"response": {"enabled": True}}}
-    res = learn("ours", demos, model, 2.0, 0, cfg)
+    res = learn("ours", demos, model, 2.0, 0, {"ours_kinds": ["noisy"]})
     assert np.all(res.info.counts["response"] == 2)
     assert int(np.argmax(res.posterior.log_probs)) == 2  # the aimed hypothesis
-    off = learn("ours", demos, model, 2.0, 0, {"ours_kinds": ["noisy"]})
+    cfg = {"ours_kinds": ["noisy"], "generators": {"response": {"enabled": False}}}
+    off = learn("ours", demos, model, 2.0, 0, cfg)
     assert "response" not in off.info.counts
+
+
+def test_noise_never_gets_response_rows() -> None:
+    """Noise is the noisy deformations only, whatever Ours' generator defaults are."""
+    from choiceset.learners import learn
+
+    model = _model()
+    demos = [_limited_demo(model, aimed=2, gain=0.4, onset=2, seed=s) for s in range(2)]
+    res = learn("noise", demos, model, 2.0, 0)
+    assert set(res.info.counts) == {"demo", "noisy"}

@@ -334,7 +334,8 @@ class ResponseConfig(_Section):
     ``docs/generators.md``, "Response counterfactuals".
 
     Attributes:
-        enabled: add the response counterfactuals. Default ``False``.
+        enabled: add the response counterfactuals. Default ``True`` (``false`` restores the
+            sets without them; with ``mirror.keep_noise = false`` too, the paper's sets).
         gain_range: ``(low, high)``, the gains k the fit allows, ``0 < low < high <= 1``.
             Default ``(0.02, 1.0)`` (1: the person reaches the plan's next state at once).
         fd_step: relative finite-difference step of the Jacobian at the demonstration when g
@@ -342,7 +343,7 @@ class ResponseConfig(_Section):
     """
 
     section: ClassVar[str] = "response"
-    enabled: bool = False
+    enabled: bool = True
     gain_range: tuple[float, ...] = (0.02, 1.0)
     fd_step: float = 1e-6
 
@@ -371,7 +372,7 @@ _SECTIONS: dict[str, type[_Section]] = {
 class GeneratorConfig:
     """All three generators' settings: ``noisy``, ``sparse``, ``consistent``, ``mirror``
     (which of the sparse / consistent counterfactuals are also reflected through the demo) and
-    ``response`` (optional response counterfactuals, :class:`ResponseConfig`).
+    ``response`` (the response counterfactuals, on by default, :class:`ResponseConfig`).
 
     ``from_dict`` is strict (unknown keys or bad types raise :class:`ConfigError` naming the
     key, e.g. ``sparse.effort_fractions[1]``); ``to_dict`` gives plain lists/floats/ints that
@@ -410,10 +411,5 @@ class GeneratorConfig:
         return cls(**{k: _SECTIONS[k].from_dict(v) for k, v in d.items()})
 
     def to_dict(self) -> dict[str, Any]:
-        """Every section; ``response`` only when it differs from its default (off), so the
-        default config's form (and every cache key made from it) is unchanged."""
-        return {
-            name: getattr(self, name).to_dict()
-            for name in _SECTIONS
-            if name != "response" or self.response != ResponseConfig()
-        }
+        """Every section, the defaults included (a cache key made from it names them all)."""
+        return {name: getattr(self, name).to_dict() for name in _SECTIONS}

@@ -205,9 +205,12 @@ def noise_alternatives(
     that overshoots, ``size`` of them are kept uniformly at random (so no deformation size is
     favoured).
     """
-    from ..generators import GeneratorConfig, generate_counterfactuals
+    from ..generators import GeneratorConfig, ResponseConfig, generate_counterfactuals
 
-    gen = GeneratorConfig(noisy=resolve_noise_deformations(config))
+    # the noisy deformations only: never Ours' response rows (on by default in Ours' sets)
+    gen = GeneratorConfig(
+        noisy=resolve_noise_deformations(config), response=ResponseConfig(enabled=False)
+    )
     rng = as_rng(rng)
     n_batches = -(-int(size) // max(1, gen.noisy.count))
     batches = []
