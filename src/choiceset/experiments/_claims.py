@@ -88,6 +88,11 @@ def paired_stats(d: np.ndarray) -> dict[str, Any]:
     return out
 
 
+def stat_columns(s: dict[str, Any]) -> dict[str, Any]:
+    """The claims table's statistics columns from :func:`paired_stats`' result."""
+    return {k: s[k] for k in ("effect", "se", "n", "wilcoxon_p", "ttest_p")}
+
+
 def not_tested(row: dict[str, Any], why: str) -> dict[str, Any]:
     row.update(
         effect=math.nan,

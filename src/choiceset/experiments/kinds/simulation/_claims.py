@@ -41,6 +41,7 @@ from ..._claims import (
     not_tested,
     paired_stats,
     setting_label,
+    stat_columns,
     verdict,
 )
 from ..._spec import METHODS
@@ -462,16 +463,7 @@ def _claim_row(
             f"; {s['n']} repetitions: a two-sided Wilcoxon test needs at least "
             f"{MIN_WILCOXON_N} to reach p < {alpha:g}"
         )
-    row.update(
-        effect=s["effect"],
-        se=s["se"],
-        n=s["n"],
-        wilcoxon_p=s["wilcoxon_p"],
-        ttest_p=s["ttest_p"],
-        verdict=verdict_,
-        by_beta=by_beta,
-        detail=detail,
-    )
+    row.update(**stat_columns(s), verdict=verdict_, by_beta=by_beta, detail=detail)
     return row
 
 

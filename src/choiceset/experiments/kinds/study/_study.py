@@ -597,7 +597,7 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
     underpowered below 6 units."""
     import pandas as pd
 
-    from ..._claims import CLAIM_COLUMNS, MIN_WILCOXON_N, paired_stats
+    from ..._claims import CLAIM_COLUMNS, MIN_WILCOXON_N, paired_stats, stat_columns
     from ..._claims import not_tested as _not_tested
     from ..._claims import verdict as _verdict
 
@@ -639,11 +639,7 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
             if verdict == "underpowered":
                 detail += f"; a two-sided Wilcoxon test needs at least {MIN_WILCOXON_N} pairs"
             row.update(
-                effect=s["effect"],
-                se=s["se"],
-                n=s["n"],
-                wilcoxon_p=s["wilcoxon_p"],
-                ttest_p=s["ttest_p"],
+                **stat_columns(s),
                 verdict=verdict,
                 by_beta=f"{int(np.sum(d < 0))}/{d.size} {units}",
                 detail=detail,

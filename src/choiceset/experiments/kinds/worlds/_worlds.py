@@ -340,7 +340,14 @@ def worlds_claims(rows: Any, alpha: float = 0.05) -> Any:
     the :data:`WORLDS_CLAIMS` per person at the top beta (see the module doc for the tests)."""
     import pandas as pd
 
-    from ..._claims import CLAIM_COLUMNS, MIN_WILCOXON_N, not_tested, paired_stats, verdict
+    from ..._claims import (
+        CLAIM_COLUMNS,
+        MIN_WILCOXON_N,
+        not_tested,
+        paired_stats,
+        stat_columns,
+        verdict,
+    )
 
     out: list[dict[str, Any]] = []
     if not len(rows):
@@ -421,11 +428,7 @@ def worlds_claims(rows: Any, alpha: float = 0.05) -> Any:
                 by = "; ".join(f"{x:g}: {_fmt(float(np.mean(_prior_diff(at[x]))))}" for x in betas)
                 note = f"; {s['note']}" if s.get("note") else ""
                 row.update(
-                    effect=s["effect"],
-                    se=s["se"],
-                    n=s["n"],
-                    wilcoxon_p=s["wilcoxon_p"],
-                    ttest_p=s["ttest_p"],
+                    **stat_columns(s),
                     verdict=verdict(s, +1, alpha),
                     by_beta=by,
                     detail=(
