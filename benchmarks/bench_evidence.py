@@ -42,15 +42,9 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.special import logsumexp  # noqa: E402
 
+from bench_truths import TRUTHS  # noqa: E402  (benchmarks/ is on sys.path)
 from choiceset import learners, one_parameter_family, sidedness, tasks  # noqa: E402
 from choiceset.tasks import Demonstration  # noqa: E402
-
-TRUTHS: dict[str, tuple[str, tuple[Any, ...]]] = {
-    "lavaworld-v0": ("true_lava_weight", (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)),
-    "lavaworld-intended-v0": ("true_lava_weight", (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)),
-    "cartpole-v0": ("true_hypothesis", (0, 1, 2, 3)),
-    "cartpole-intended-v0": ("true_hypothesis", (0, 1, 2, 3)),
-}
 
 #: (row name, builder, learner config) compared side by side.
 SETS: tuple[tuple[str, str, dict[str, Any] | None], ...] = (
