@@ -7,7 +7,9 @@ aimed uniformly at random is the demonstration, and :func:`fit_response` (which 
 demonstration and the model only) is compared with what the harness knows: the share of
 demonstrations whose aimed hypothesis, gain (within 10 %) and onset are recovered, and the
 reward error of a counterfactual against its true sibling under the truth (nats at
-beta = 1): the share within 1 nat, the median and the 90 % quantile.
+beta = 1): the share within 1 nat, the median and the 90 % quantile; and the aim evidence
+(``ResponseFit.evidence``): the share of demonstrations whose aimed hypothesis is rejected by
+at least 2 nats, and the mean number of the H - 1 other hypotheses that are.
 
     PYTHONPATH=src python benchmarks/bench_response_fit.py --n 60
 """
@@ -36,20 +38,21 @@ def main() -> None:
     cfg = ResponseConfig(enabled=True)
     print(
         "| person | aimed h recovered | gain within 10 % | onset recovered "
-        "| reward error: share < 1 nat / median / 90 % (nats, beta 1) |"
+        "| reward error: share < 1 nat / median / 90 % (nats, beta 1) "
+        "| aimed h rejected at 2 nats | others rejected (of H - 1) |"
     )
-    print("|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     for tid in ("lavaworld-v0", "lavaworld-intended-v0"):
         task = tasks.make(tid)
         m, hu = task.model, task.human
         rng = np.random.default_rng(a.seed)
+        H = m.hypotheses.shape[0]
         rate = hu.params.correction_rate
-        hit_h = hit_k = hit_t = 0
+        hit_h = hit_k = hit_t = rej_aim = rej_other = 0
         errs: list[float] = []
         n = 0
         for c in task.sample_contexts(a.n, rng):
             eps = hu.params.noise_std * rng.standard_normal((1, m.horizon, 2))
-            H = m.hypotheses.shape[0]
             sib = hu.policy(c, hu.optimal_states(c), np.repeat(eps, H, axis=0))
             moved = np.flatnonzero(np.abs(sib[-1] - sib[0]).sum(axis=1) > 1e-12)
             if moved.size == 0:
@@ -59,7 +62,10 @@ def main() -> None:
             aimed = int(rng.integers(H))
             u = sib[aimed]
             demo = tasks.Demonstration(c, u, m.rollout(u[None], c)[0])
-            h, k, t0, _, _ = fit_response(demo, m, cfg)
+            fit = fit_response(demo, m, cfg)
+            h, k, t0 = fit.aimed, fit.gain, fit.onset
+            rej_aim += bool(fit.evidence[aimed] >= 2.0)
+            rej_other += int(np.sum(np.delete(fit.evidence, aimed) >= 2.0))
             cf = response_counterfactuals(demo, m, cfg)
             hit_h += h == aimed
             hit_k += abs(k - rate) <= 0.1 * rate
@@ -70,7 +76,8 @@ def main() -> None:
         e = np.asarray(errs)
         print(
             f"| {tid} | {hit_h / n:.2f} | {hit_k / n:.2f} | {hit_t / n:.2f} "
-            f"| {np.mean(e < 1.0):.2f} / {np.median(e):.2f} / {np.quantile(e, 0.9):.2f} |"
+            f"| {np.mean(e < 1.0):.2f} / {np.median(e):.2f} / {np.quantile(e, 0.9):.2f} "
+            f"| {rej_aim / n:.2f} | {rej_other / n:.2f} of {H - 1} |"
         )
 
 

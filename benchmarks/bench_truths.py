@@ -61,6 +61,10 @@ _OFF = {"response": {"enabled": False}}
 DESIGNS: dict[str, dict[str, Any] | None] = {
     # the library's default (``mirror.keep_noise = true``, no mirrors, the response rows)
     "default": None,
+    # response rows only for aims the demonstration rejects by >= 2 nats
+    "aim-evidence": {"generators": {"response": {"min_evidence": 2.0}}},
+    # every counterfactual within the demonstration's input envelope
+    "envelope": {"generators": {"envelope": {"enabled": True}}},
     # the default before the response rows (``keep_noise = true`` only): the saved
     # ``truths-keep-noise.json`` / the earlier ``truths-default.json``
     "keep-noise": {"generators": {**_OFF}},

@@ -16,7 +16,7 @@ from choiceset.generators import (
     generate_counterfactuals,
     response_counterfactuals,
 )
-from choiceset.generators._response import fit_response, simulate_response
+from choiceset.generators._response import _aim_evidence, fit_response, simulate_response
 from choiceset.tasks import Demonstration
 from choiceset.tasks.toy import PointMass, TanhMass
 
@@ -69,7 +69,7 @@ def _limited_demo(model, aimed: int, gain: float, onset: int, seed: int = 0) -> 
 def test_fit_recovers_the_response_and_alternatives_lie_on_both_sides() -> None:
     model = _model()
     demo = _limited_demo(model, aimed=1, gain=0.3, onset=3)
-    h, k, t0, _, _ = fit_response(demo, model, ResponseConfig(enabled=True))
+    h, k, t0 = fit_response(demo, model, ResponseConfig(enabled=True))[:3]
     assert (h, t0) == (1, 3) and abs(k - 0.3) < 0.01
     out = response_counterfactuals(demo, model)
     assert len(out) == 2 and set(out.meta["param"]) == {0.0, 2.0}
@@ -192,6 +192,9 @@ def test_nonlinear_dynamics_use_the_jacobian_and_discrete_gets_nothing() -> None
         ({"gain_range": [0.0, 1.0]}, r"response.gain_range\[0\]"),
         ({"gain_range": "0.5"}, "response.gain_range"),
         ({"fd_step": -1.0}, "response.fd_step"),
+        ({"min_evidence": -0.5}, "response.min_evidence must be >= 0"),
+        ({"min_evidence": "2"}, "response.min_evidence must be a real number"),
+        ({"min_evidence": float("nan")}, "response.min_evidence must be finite"),
         ({"gains": [0.5]}, "unknown key response.gains"),
     ],
 )
@@ -221,3 +224,81 @@ def test_noise_never_gets_response_rows() -> None:
     demos = [_limited_demo(model, aimed=2, gain=0.4, onset=2, seed=s) for s in range(2)]
     res = learn("noise", demos, model, 2.0, 0)
     assert set(res.info.counts) == {"demo", "noisy"}
+
+
+def test_aim_evidence_is_the_profile_likelihood_ratio_with_an_ar1_correction() -> None:
+    rng = np.random.default_rng(0)
+    white = rng.standard_normal((400, 2))
+    sse = np.array([3.0, 0.0, 8.0]) + float(np.sum(white**2))
+    s2 = float(np.sum(white**2)) / (white.size - 3)
+    ev = _aim_evidence(sse, white, n_params=3)
+    # white residuals: the sample lag-1 autocorrelation is ~0, so the factor is ~1
+    np.testing.assert_allclose(ev, np.array([3.0, 0.0, 8.0]) / (2 * s2), rtol=0.1)
+    # residuals correlated in time carry less information: AR(1) with rho 0.8 -> ~1/9
+    ar = np.zeros_like(white)
+    for t in range(1, ar.shape[0]):
+        ar[t] = 0.8 * ar[t - 1] + white[t]
+    sse_ar = np.array([3.0, 0.0, 8.0]) + float(np.sum(ar**2))
+    ev_ar = _aim_evidence(sse_ar, ar, n_params=3)
+    s2_ar = float(np.sum(ar**2)) / (ar.size - 3)
+    raw = np.array([3.0, 0.0, 8.0]) / (2 * s2_ar)
+    np.testing.assert_allclose(ev_ar[[0, 2]] / raw[[0, 2]], 0.2 / 1.8, rtol=0.25)
+    # a perfect fit rejects every worse aim outright, never the best
+    perfect = _aim_evidence(np.array([0.0, 1e-3]), np.zeros((5, 2)), n_params=3)
+    assert perfect[0] == 0.0 and np.isinf(perfect[1])
+
+
+def test_rows_only_for_aims_the_demonstration_rejects() -> None:
+    model = _model()
+    demo = _limited_demo(model, aimed=1, gain=0.3, onset=3)
+    fit = fit_response(demo, model, ResponseConfig(enabled=True))
+    assert fit.aimed == 1 and fit.evidence[1] == 0.0 and np.all(fit.evidence[[0, 2]] > 0)
+    cut = float(fit.evidence[[0, 2]].min())
+    for threshold in (0.0, cut, np.nextafter(cut, np.inf)):
+        cfg = GeneratorConfig.from_dict({"response": {"min_evidence": float(threshold)}})
+        out = generate_counterfactuals(demo, model, 0, cfg, kinds=("noisy",))
+        rows = set(out.meta["param"][out.meta["generator"] == "response"])
+        assert rows == {float(h) for h in (0, 2) if fit.evidence[h] >= threshold}
+    # 0: every other hypothesis gets a row (the sets of 0.2); above both: none
+    assert len(rows) == 1
+    # a noisier person gives less evidence per hypothesis (the gap is measured in noise)
+    noisy = _limited_demo(model, aimed=1, gain=0.3, onset=3)
+    noisy = Demonstration(
+        noisy.context,
+        noisy.inputs + 0.2 * np.random.default_rng(3).standard_normal(noisy.inputs.shape),
+        noisy.states,
+    )
+    noisy = Demonstration(
+        noisy.context, noisy.inputs, model.rollout(noisy.inputs[None], noisy.context)[0]
+    )
+    assert fit_response(noisy, model, ResponseConfig()).evidence.max() < fit.evidence.max()
+
+
+def test_the_true_aim_is_rarely_rejected_when_the_model_is_the_persons() -> None:
+    """Lavaworld's simulated person is a causal tracker of the family the fit assumes: with
+    the aim drawn uniformly, a 2-nat threshold must reject the aim the person really had in
+    few demonstrations (a likelihood-ratio bound of one parameter: about 5 %), while still
+    rejecting most other hypotheses. Tolerance: 3 binomial standard errors."""
+    from choiceset import tasks
+
+    task = tasks.make("lavaworld-v0")
+    m, hu = task.model, task.human
+    H = m.hypotheses.shape[0]
+    rng = np.random.default_rng(0)
+    cfg = ResponseConfig(min_evidence=2.0)
+    rejected_true, rejected_other, n = 0, 0, 0
+    for c in task.sample_contexts(30, rng):
+        eps = hu.params.noise_std * rng.standard_normal((1, m.horizon, 2))
+        runs = hu.policy(c, hu.optimal_states(c), np.repeat(eps, H, axis=0))
+        if not np.any(np.abs(runs[-1] - runs[0]) > 1e-12):
+            continue  # the lava never seen: the aim is not identifiable, every run the same
+        aimed = int(rng.integers(H))
+        u = runs[aimed]
+        ev = fit_response(Demonstration(c, u, m.rollout(u[None], c)[0]), m, cfg).evidence
+        rejected_true += bool(ev[aimed] >= cfg.min_evidence)
+        rejected_other += int(np.sum(np.delete(ev, aimed) >= cfg.min_evidence))
+        n += 1
+    assert n >= 20
+    p = 0.05
+    assert rejected_true / n <= p + 3 * np.sqrt(p * (1 - p) / n)
+    assert rejected_other / (n * (H - 1)) >= 0.5

@@ -25,6 +25,7 @@ serve every task. See ``docs/generators.md``.
 from ._basis import deformation_basis
 from ._config import (
     ConsistentConfig,
+    EnvelopeConfig,
     GeneratorConfig,
     MirrorConfig,
     NoisyConfig,
@@ -55,6 +56,7 @@ __all__ = [
     "KINDS",
     "SLIPS_PER_SCALE",
     "ConsistentConfig",
+    "EnvelopeConfig",
     "GeneratorConfig",
     "MirrorConfig",
     "NoisyConfig",

@@ -340,12 +340,21 @@ class ResponseConfig(_Section):
             Default ``(0.02, 1.0)`` (1: the person reaches the plan's next state at once).
         fd_step: relative finite-difference step of the Jacobian at the demonstration when g
             is nonlinear. Default ``1e-6``.
+        min_evidence: nats, ``>= 0``. A row aimed at hypothesis h is evidence against h, so
+            it is added only where the demonstration rejects h as the person's aim by at
+            least this much: the fit's profile log-likelihood ratio of the best aim over h
+            (residual variance of the best fit, AR(1) effective-sample-size correction).
+            Default ``0`` (every other hypothesis gets a row); ``2`` is about the 95 %
+            likelihood-ratio bound of one parameter (measured in docs/generators.md: it
+            removes the rows between neighbouring hypotheses that carry most of the
+            evidence on Lavaworld, and changes little on the generated worlds).
     """
 
     section: ClassVar[str] = "response"
     enabled: bool = True
     gain_range: tuple[float, ...] = (0.02, 1.0)
     fd_step: float = 1e-6
+    min_evidence: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -357,6 +366,35 @@ class ResponseConfig(_Section):
             )
         object.__setattr__(self, "gain_range", g)
         object.__setattr__(self, "fd_step", _positive(self.fd_step, "response.fd_step"))
+        ev = _real(self.min_evidence, "response.min_evidence")
+        if ev < 0:
+            raise ConfigError(f"response.min_evidence must be >= 0 (nats), got {ev}")
+        object.__setattr__(self, "min_evidence", ev)
+
+
+@dataclass(frozen=True)
+class EnvelopeConfig(_Section):
+    """The person's demonstrated input envelope: no counterfactual pushes an input axis
+    harder than the demonstration did (continuous interfaces).
+
+    Every counterfactual of a demonstration (every kind, the response rows included) is
+    clipped per input axis j to ``[-e_j, e_j]`` (within the model's box), with ``e_j`` the
+    largest ``|u_t[j]|`` of the demonstration. An alternative that needs more input than the
+    person ever gave in this demonstration may be beyond their interface (a weaker grip, an
+    axis they cannot reach); keeping within it underestimates what they could do, as the
+    paper's sparse inputs do. Discrete interfaces are unchanged. See ``docs/generators.md``,
+    "The demonstrated envelope".
+
+    Attributes:
+        enabled: clip the counterfactuals to the envelope. Default ``False``.
+    """
+
+    section: ClassVar[str] = "envelope"
+    enabled: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ConfigError(f"envelope.enabled must be true or false, got {self.enabled!r}")
 
 
 _SECTIONS: dict[str, type[_Section]] = {
@@ -365,6 +403,7 @@ _SECTIONS: dict[str, type[_Section]] = {
     "consistent": ConsistentConfig,
     "mirror": MirrorConfig,
     "response": ResponseConfig,
+    "envelope": EnvelopeConfig,
 }
 
 
@@ -384,6 +423,7 @@ class GeneratorConfig:
     consistent: ConsistentConfig = field(default_factory=ConsistentConfig)
     mirror: MirrorConfig = field(default_factory=MirrorConfig)
     response: ResponseConfig = field(default_factory=ResponseConfig)
+    envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
 
     def count(self, kind: str) -> int:
         """Nominal counterfactuals of ``kind`` per demonstration, the mirrors included."""

@@ -966,7 +966,27 @@ def generate_counterfactuals(
         parts_u.append(U)
         for key in cols:
             cols[key].extend(c[key])
-    return C.build(model, demo, np.concatenate(parts_u), cols)
+    U = np.concatenate(parts_u)
+    if cfg.envelope.enabled and model.discrete_inputs is None:
+        U = within_envelope(demo, model, U)
+        u = C.make_feasible(model, demo.inputs[None])[0]
+        keep = np.flatnonzero(np.any(U != u[None], axis=(1, 2)))  # clipped onto the demo
+        if keep.size < U.shape[0]:
+            U = U[keep]
+            cols = {key: [v[i] for i in keep] for key, v in cols.items()}
+    return C.build(model, demo, U, cols)
+
+
+def within_envelope(demo: Demonstration, model: TaskModel, U: np.ndarray) -> np.ndarray:
+    """``(B, T, m)`` inputs clipped per axis to the demonstration's envelope ``[-e_j, e_j]``
+    (``e_j`` the largest ``|u_t[j]|`` of the demonstration), within the model's box
+    (:class:`~choiceset.generators.EnvelopeConfig`)."""
+    low, high = C.bounds(model)
+    u = C.make_feasible(model, demo.inputs[None])[0]
+    e = np.max(np.abs(u), axis=0)  # (m,)
+    lo, hi = np.maximum(low, -e), np.minimum(high, e)
+    hi = np.maximum(hi, lo)  # an axis whose box excludes 0: the demo's own range bound
+    return np.clip(np.asarray(U, dtype=np.float64), lo, hi)
 
 
 __all__ = [

@@ -30,7 +30,7 @@ bounds, planner), never the simulated person. Discrete interfaces get no rows.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -114,12 +114,58 @@ def simulate_response(
     return u
 
 
-def fit_response(
-    demo: Demonstration, model: TaskModel, cfg: ResponseConfig
-) -> tuple[int, float, int, np.ndarray, np.ndarray]:
+class ResponseFit(NamedTuple):
+    """The response fitted to one demonstration (:func:`fit_response`).
+
+    Attributes:
+        aimed: the hypothesis index the demonstration is best explained as aimed at.
+        gain: the fitted gain k.
+        onset: the fitted onset step t0 (``T``: no response at all).
+        responses: ``(H, T, m)`` the noise-free responses to every hypothesis' plan under the
+            fitted ``(k, t0)``.
+        sse: ``(H,)`` the fit's least sum of squared residuals per aimed hypothesis.
+        evidence: ``(H,)`` nats by which the demonstration rejects each hypothesis as the
+            person's aim: ``(sse_h - sse_min) / (2 s^2)`` times ``n_eff / n`` (``s^2`` the
+            residual variance of the best fit, ``n_eff / n = (1 - rho) / (1 + rho)`` for the
+            lag-1 autocorrelation ``rho > 0`` of its residuals, else 1); 0 for ``aimed``.
+    """
+
+    aimed: int
+    gain: float
+    onset: int
+    responses: np.ndarray
+    sse: np.ndarray
+    evidence: np.ndarray
+
+
+def _aim_evidence(sse: np.ndarray, resid: np.ndarray, n_params: int) -> np.ndarray:
+    """``(H,)`` the profile log-likelihood ratio (nats) of the best aim over each aim, with the
+    residual variance of the best fit and an AR(1) effective-sample-size correction.
+
+    ``resid`` ``(T, m)`` the best fit's residuals. Under white Gaussian execution noise the
+    profile log-likelihood of aim h is ``-sse_h / (2 s^2)`` up to a constant; residuals that
+    are correlated in time carry less information, so the ratio is scaled by
+    ``(1 - rho) / (1 + rho)`` (the AR(1) effective sample size over n) for the pooled lag-1
+    autocorrelation ``rho`` when it is positive. A perfect fit (``s^2 = 0``) rejects every aim
+    that fits worse (infinite evidence)."""
+    n = resid.size
+    best = float(np.min(sse))
+    gap = np.maximum(sse - best, 0.0)
+    s2 = best / max(n - n_params, 1)
+    if not s2 > 1e-300:
+        return np.where(gap > 0.0, np.inf, 0.0)
+    r = resid - resid.mean(axis=0, keepdims=True)
+    den = float(np.sum(r * r))
+    rho = float(np.sum(r[1:] * r[:-1]) / den) if den > 1e-300 else 0.0
+    factor = (1.0 - rho) / (1.0 + rho) if 0.0 < rho < 1.0 else (1.0 if rho <= 0.0 else 0.0)
+    return gap / (2.0 * s2) * factor
+
+
+def fit_response(demo: Demonstration, model: TaskModel, cfg: ResponseConfig) -> ResponseFit:
     """Fit ``(h_hat, k, t0)`` to one demonstration; returns them with the noise-free
-    responses ``R`` ``(H, T, m)`` to every hypothesis' plan under the fitted ``(k, t0)``
-    and the fit's least sum of squared residuals per hypothesis ``(H,)``.
+    responses ``R`` ``(H, T, m)`` to every hypothesis' plan under the fitted ``(k, t0)``,
+    the fit's least sum of squared residuals per hypothesis ``(H,)`` and the evidence (nats)
+    against each hypothesis as the aim (:class:`ResponseFit`).
 
     The fit is the one-step prediction error of the demonstrated inputs: with the states the
     demonstration actually reached, the model predicts ``u_t = clip(k B_t^+ (x*_{t+1} -
@@ -163,7 +209,11 @@ def fit_response(
     h_hat, t0 = (int(i) for i in np.unravel_index(int(np.argmin(sse)), sse.shape))
     k = float(k_ls[h_hat, t0])
     R = simulate_response(G, c0, Xs, np.full(H, k), np.full(H, t0, dtype=np.int64), low, high)
-    return h_hat, k, t0, R, sse.min(axis=1)
+    best = np.where(np.arange(T)[:, None] >= t0, u - pred[h_hat, t0], u)  # (T, m)
+    per_h = sse.min(axis=1)
+    evidence = _aim_evidence(per_h, best, n_params=3)
+    evidence[h_hat] = 0.0
+    return ResponseFit(h_hat, k, t0, R, per_h, evidence)
 
 
 def response_rows(
@@ -171,13 +221,21 @@ def response_rows(
 ) -> tuple[np.ndarray, dict[str, list[Any]]]:
     """The response counterfactuals of one demonstration and their provenance columns
     (``param``: the hypothesis index aimed at; ``achieved``: the fitted gain k; ``lam``: the
-    fitted onset step). Counterfactuals equal to the demonstration are dropped."""
+    fitted onset step). Only hypotheses the demonstration rejects as the aim by at least
+    ``cfg.min_evidence`` nats get a row; counterfactuals equal to the demonstration are
+    dropped."""
     T, m = int(model.horizon), int(model.input_dim)
     if model.discrete_inputs is not None:
         return np.zeros((0, T, m)), C.empty_columns()
-    h_hat, k, t0, R, _ = fit_response(demo, model, cfg)
+    fit = fit_response(demo, model, cfg)
+    h_hat, k, t0, R = fit.aimed, fit.gain, fit.onset, fit.responses
     u = C.make_feasible(model, demo.inputs[None])[0]
-    others = np.array([h for h in range(R.shape[0]) if h != h_hat], dtype=np.int64)
+    # a row aimed at h is evidence against h, so it is kept only where the demonstration
+    # rejects h as the person's aim by at least ``min_evidence`` nats
+    others = np.array(
+        [h for h in range(R.shape[0]) if h != h_hat and fit.evidence[h] >= cfg.min_evidence],
+        dtype=np.int64,
+    )
     K = C.make_feasible(model, u[None] + R[others] - R[h_hat][None])
     keep = np.flatnonzero(np.any(K != u[None], axis=(1, 2)))
     K, others = K[keep], others[keep]

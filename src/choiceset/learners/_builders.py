@@ -205,11 +205,18 @@ def noise_alternatives(
     that overshoots, ``size`` of them are kept uniformly at random (so no deformation size is
     favoured).
     """
-    from ..generators import GeneratorConfig, ResponseConfig, generate_counterfactuals
+    from ..generators import (
+        EnvelopeConfig,
+        GeneratorConfig,
+        ResponseConfig,
+        generate_counterfactuals,
+    )
 
-    # the noisy deformations only: never Ours' response rows (on by default in Ours' sets)
+    # the noisy deformations only: never Ours' response rows nor its envelope
     gen = GeneratorConfig(
-        noisy=resolve_noise_deformations(config), response=ResponseConfig(enabled=False)
+        noisy=resolve_noise_deformations(config),
+        response=ResponseConfig(enabled=False),
+        envelope=EnvelopeConfig(enabled=False),
     )
     rng = as_rng(rng)
     n_batches = -(-int(size) // max(1, gen.noisy.count))
