@@ -56,14 +56,20 @@ TRUTHS: dict[str, tuple[str, tuple[Any, ...]]] = {
 
 #: Named generator designs (``learner_config`` dicts) compared in the ablation; ``default`` is
 #: the library's default learner config.
-_OFF = {"response": {"enabled": False}}
+_OFF = {"response": {"enabled": False}, "envelope": {"enabled": False}}
+#: The designs measured before 0.3 had no envelope.
+_NO_ENV = {"envelope": {"enabled": False}}
 
 DESIGNS: dict[str, dict[str, Any] | None] = {
-    # the library's default (``mirror.keep_noise = true``, no mirrors, the response rows)
+    # the library's default (``mirror.keep_noise = true``, no mirrors, the response rows,
+    # every row within the demonstration's input envelope)
     "default": None,
+    # the default of 0.2: without the envelope
+    "no-envelope": {"generators": {**_NO_ENV}},
     # response rows only for aims the demonstration rejects by >= 2 nats
-    "aim-evidence": {"generators": {"response": {"min_evidence": 2.0}}},
-    # every counterfactual within the demonstration's input envelope
+    "aim-evidence": {"generators": {"response": {"min_evidence": 2.0}, **_NO_ENV}},
+    # every counterfactual within the demonstration's input envelope (the default since 0.3;
+    # the name of the saved truths-envelope.json / worlds-envelope)
     "envelope": {"generators": {"envelope": {"enabled": True}}},
     # the default before the response rows (``keep_noise = true`` only): the saved
     # ``truths-keep-noise.json`` / the earlier ``truths-default.json``
@@ -85,9 +91,12 @@ DESIGNS: dict[str, dict[str, Any] | None] = {
     # two-sided within the person's limitation: every other hypothesis' plan passed through
     # the response (onset, gain) fitted to the demonstration, its execution noise kept (the
     # library's default since 0.2; the name of the saved truths-response+default.json)
-    "response+default": {"generators": {"response": {"enabled": True}}},
+    "response+default": {"generators": {"response": {"enabled": True}, **_NO_ENV}},
     # the same with only the noisy deformations besides (no sparse / consistent rows)
-    "response": {"ours_kinds": ["noisy"], "generators": {"response": {"enabled": True}}},
+    "response": {
+        "ours_kinds": ["noisy"],
+        "generators": {"response": {"enabled": True}, **_NO_ENV},
+    },
 }
 
 LOG_FLOOR = math.log(1e-300)

@@ -15,6 +15,7 @@ from scipy.optimize import minimize
 from choiceset import ConfigError, ShapeError, UnknownNameError
 from choiceset.generators import (
     ConsistentConfig,
+    EnvelopeConfig,
     GeneratorConfig,
     MirrorConfig,
     NoisyConfig,
@@ -698,8 +699,13 @@ def test_gauss_newton_many_equals_one_at_a_time():
 
 # -- two-sided counterfactuals (mirror section) ---------------------------------------------
 
-TWO_SIDED = GeneratorConfig(mirror=MirrorConfig(of=("sparse", "consistent")))
-SCALED = GeneratorConfig(mirror=MirrorConfig(gains=(0.5, 1.5)))
+# the mirror designs as measured: without the envelope (which caps what the mirrors add)
+TWO_SIDED = GeneratorConfig(
+    mirror=MirrorConfig(of=("sparse", "consistent")), envelope=EnvelopeConfig(enabled=False)
+)
+SCALED = GeneratorConfig(
+    mirror=MirrorConfig(gains=(0.5, 1.5)), envelope=EnvelopeConfig(enabled=False)
+)
 
 
 def _affine_optimum_task() -> tuple[PointMass, Demonstration, np.ndarray, int]:

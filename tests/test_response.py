@@ -255,7 +255,9 @@ def test_rows_only_for_aims_the_demonstration_rejects() -> None:
     assert fit.aimed == 1 and fit.evidence[1] == 0.0 and np.all(fit.evidence[[0, 2]] > 0)
     cut = float(fit.evidence[[0, 2]].min())
     for threshold in (0.0, cut, np.nextafter(cut, np.inf)):
-        cfg = GeneratorConfig.from_dict({"response": {"min_evidence": float(threshold)}})
+        cfg = GeneratorConfig.from_dict(
+            {"response": {"min_evidence": float(threshold)}, "envelope": {"enabled": False}}
+        )
         out = generate_counterfactuals(demo, model, 0, cfg, kinds=("noisy",))
         rows = set(out.meta["param"][out.meta["generator"] == "response"])
         assert rows == {float(h) for h in (0, 2) if fit.evidence[h] >= threshold}

@@ -386,11 +386,12 @@ class EnvelopeConfig(_Section):
     "The demonstrated envelope".
 
     Attributes:
-        enabled: clip the counterfactuals to the envelope. Default ``False``.
+        enabled: clip the counterfactuals to the envelope. Default ``True`` (since 0.3;
+            ``false`` gives the sets of 0.2).
     """
 
     section: ClassVar[str] = "envelope"
-    enabled: bool = False
+    enabled: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):

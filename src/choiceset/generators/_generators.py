@@ -962,7 +962,8 @@ def generate_counterfactuals(
         for key in cols:
             cols[key].extend(c[key])
     if cfg.response.enabled:
-        U, c = response_rows(demo, model, cfg.response, src)
+        env = envelope_bounds(demo, model) if cfg.envelope.enabled else None
+        U, c = response_rows(demo, model, cfg.response, src, env)
         parts_u.append(U)
         for key in cols:
             cols[key].extend(c[key])
@@ -977,15 +978,20 @@ def generate_counterfactuals(
     return C.build(model, demo, U, cols)
 
 
-def within_envelope(demo: Demonstration, model: TaskModel, U: np.ndarray) -> np.ndarray:
-    """``(B, T, m)`` inputs clipped per axis to the demonstration's envelope ``[-e_j, e_j]``
-    (``e_j`` the largest ``|u_t[j]|`` of the demonstration), within the model's box
-    (:class:`~choiceset.generators.EnvelopeConfig`)."""
+def envelope_bounds(demo: Demonstration, model: TaskModel) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` ``(m,)``: the demonstration's envelope ``[-e_j, e_j]`` (``e_j`` the
+    largest ``|u_t[j]|`` of the demonstration) within the model's box."""
     low, high = C.bounds(model)
     u = C.make_feasible(model, demo.inputs[None])[0]
     e = np.max(np.abs(u), axis=0)  # (m,)
     lo, hi = np.maximum(low, -e), np.minimum(high, e)
-    hi = np.maximum(hi, lo)  # an axis whose box excludes 0: the demo's own range bound
+    return lo, np.maximum(hi, lo)  # an axis whose box excludes 0: the demo's own range
+
+
+def within_envelope(demo: Demonstration, model: TaskModel, U: np.ndarray) -> np.ndarray:
+    """``(B, T, m)`` inputs clipped per axis to the demonstration's envelope
+    (:func:`envelope_bounds`, :class:`~choiceset.generators.EnvelopeConfig`)."""
+    lo, hi = envelope_bounds(demo, model)
     return np.clip(np.asarray(U, dtype=np.float64), lo, hi)
 
 

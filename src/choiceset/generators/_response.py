@@ -161,7 +161,12 @@ def _aim_evidence(sse: np.ndarray, resid: np.ndarray, n_params: int) -> np.ndarr
     return gap / (2.0 * s2) * factor
 
 
-def fit_response(demo: Demonstration, model: TaskModel, cfg: ResponseConfig) -> ResponseFit:
+def fit_response(
+    demo: Demonstration,
+    model: TaskModel,
+    cfg: ResponseConfig,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+) -> ResponseFit:
     """Fit ``(h_hat, k, t0)`` to one demonstration; returns them with the noise-free
     responses ``R`` ``(H, T, m)`` to every hypothesis' plan under the fitted ``(k, t0)``,
     the fit's least sum of squared residuals per hypothesis ``(H,)`` and the evidence (nats)
@@ -177,7 +182,7 @@ def fit_response(demo: Demonstration, model: TaskModel, cfg: ResponseConfig) -> 
     evaluated with the clipping; the best (hypothesis, onset) wins, ties to the lowest
     hypothesis index and onset."""
     T, m, d = int(model.horizon), int(model.input_dim), int(model.state_dim)
-    low, high = C.bounds(model)
+    low, high = C.bounds(model) if bounds is None else bounds
     G, c0 = _affine(model, demo, cfg.fd_step)
     plans = hypothesis_plans(model, demo.context)
     H = plans.shape[0]
@@ -217,7 +222,11 @@ def fit_response(demo: Demonstration, model: TaskModel, cfg: ResponseConfig) -> 
 
 
 def response_rows(
-    demo: Demonstration, model: TaskModel, cfg: ResponseConfig, source: int
+    demo: Demonstration,
+    model: TaskModel,
+    cfg: ResponseConfig,
+    source: int,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, dict[str, list[Any]]]:
     """The response counterfactuals of one demonstration and their provenance columns
     (``param``: the hypothesis index aimed at; ``achieved``: the fitted gain k; ``lam``: the
@@ -227,7 +236,7 @@ def response_rows(
     T, m = int(model.horizon), int(model.input_dim)
     if model.discrete_inputs is not None:
         return np.zeros((0, T, m)), C.empty_columns()
-    fit = fit_response(demo, model, cfg)
+    fit = fit_response(demo, model, cfg, bounds)
     h_hat, k, t0, R = fit.aimed, fit.gain, fit.onset, fit.responses
     u = C.make_feasible(model, demo.inputs[None])[0]
     # a row aimed at h is evidence against h, so it is kept only where the demonstration
