@@ -49,15 +49,29 @@ from choiceset.tasks import Demonstration  # noqa: E402
 #: (row name, builder, learner config) compared side by side.
 SETS: tuple[tuple[str, str, dict[str, Any] | None], ...] = (
     ("ours", "ours", None),
+    # the default of 0.2: without the demonstrated envelope
+    ("ours-0.2", "ours", {"generators": {"envelope": {"enabled": False}}}),
     (
         "ours-paper",
         "ours",
-        {"generators": {"mirror": {"of": [], "keep_noise": False}, "response": {"enabled": False}}},
+        {
+            "generators": {
+                "mirror": {"of": [], "keep_noise": False},
+                "response": {"enabled": False},
+                "envelope": {"enabled": False},
+            }
+        },
     ),
     (
         "ours-keep",
         "ours",
-        {"generators": {"mirror": {"of": [], "keep_noise": True}, "response": {"enabled": False}}},
+        {
+            "generators": {
+                "mirror": {"of": [], "keep_noise": True},
+                "response": {"enabled": False},
+                "envelope": {"enabled": False},
+            }
+        },
     ),
     (
         "ours-mirror",
@@ -66,6 +80,7 @@ SETS: tuple[tuple[str, str, dict[str, Any] | None], ...] = (
             "generators": {
                 "mirror": {"of": ["sparse", "consistent"]},
                 "response": {"enabled": False},
+                "envelope": {"enabled": False},
             }
         },
     ),
