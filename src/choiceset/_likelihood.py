@@ -104,9 +104,30 @@ def segment_exp_sums(
         return m, x.sum(axis=1, keepdims=True)
     assert sizes is not None  # starts and sizes are always given together
     m = np.maximum.reduceat(x, starts, axis=1)
-    x -= np.repeat(m, sizes, axis=1)
+    apply_per_segment(np.subtract, x, m, starts, sizes)
     np.exp(x, out=x)
     return m, np.add.reduceat(x, starts, axis=1)
+
+
+#: Up to this many segments :func:`apply_per_segment` loops over them (a slice each); beyond,
+#: one operation with the repeated values.
+_SEGMENT_LOOP_MAX = 64
+
+
+def apply_per_segment(
+    op: np.ufunc, x: np.ndarray, v: np.ndarray, starts: np.ndarray, sizes: np.ndarray
+) -> None:
+    """``x = op(x, np.repeat(v, sizes, axis=1))`` in place, for ``x (C, M)``, ``v (C, G)`` and
+    ``G`` segments of ``x``'s columns (``op`` is ``np.subtract`` or ``np.multiply``): the same
+    numbers (one elementwise operation per entry), without the ``(C, M)`` temporary when there
+    are few segments (at 256 chains and 5 sets of 263 rows, the repeat was about a third of a
+    continuous evaluation's log-partition)."""
+    if len(starts) > _SEGMENT_LOOP_MAX:
+        op(x, np.repeat(v, sizes, axis=1), out=x)
+        return
+    for g, (a, n) in enumerate(zip(starts.tolist(), sizes.tolist(), strict=True)):
+        block = x[:, a : a + n]
+        op(block, v[:, g : g + 1], out=block)
 
 
 def _segment_lse_inplace(x: np.ndarray, cs: ChoiceSets) -> np.ndarray:

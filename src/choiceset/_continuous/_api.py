@@ -68,7 +68,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.stats import chi
 
 from .._errors import ConfigError, NumericalError, UnknownNameError
 from .._validation import as_matrix, as_rng, check_positive_int
@@ -372,6 +371,14 @@ def _prior_init(ld: LogDensity | JointLogDensity, n: int, rng: np.random.Generat
     return ld.from_theta(prior.sample(n, rng))
 
 
+def chi_draws(k: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``(n,)`` draws of the chi distribution with ``k`` degrees of freedom: the square root of
+    ``rng.chisquare(k, n)``, which is what ``scipy.stats.chi.rvs(k, size=n, random_state=rng)``
+    computes (the same numbers, the same draws from ``rng``; tested), without importing
+    ``scipy.stats`` (about half a second)."""
+    return np.sqrt(rng.chisquare(k, n))
+
+
 def _gaussian_in_z(
     lap: Laplace, ld: LogDensity | JointLogDensity, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -381,13 +388,13 @@ def _gaussian_in_z(
     if lap.joint:  # z = r u with r ~ chi_k; log beta as drawn
         n, k = 4096, lap.dim
         x = lap.sample_coords(n, rng)
-        r = chi.rvs(k, size=n, random_state=rng)
+        r = chi_draws(k, n, rng)
         z = np.column_stack([lap._theta_of(x) * r[:, None], x[:, k]])
         return z.mean(axis=0), pooled_cov(z)
     # sphere: z = r u with u ~ Laplace on the sphere and r ~ chi_k, moment matched
     n = 4096
     u = lap.sample(n, rng)
-    r = chi.rvs(ld.dim, size=n, random_state=rng)
+    r = chi_draws(ld.dim, n, rng)
     z = u * r[:, None]
     return z.mean(axis=0), pooled_cov(z)
 

@@ -22,7 +22,13 @@ from scipy.special import expit
 
 from .._choicesets import ChoiceSets
 from .._errors import ConfigError, NumericalError, ShapeError
-from .._likelihood import _SHIFT_FREE_BOUND, demo_shifted, prepare, segment_exp_sums
+from .._likelihood import (
+    _SHIFT_FREE_BOUND,
+    apply_per_segment,
+    demo_shifted,
+    prepare,
+    segment_exp_sums,
+)
 from .._validation import as_float_array, as_matrix, check_finite_result, check_rationality
 from ._priors import BoxPrior, GaussianPrior, Prior, SpherePrior, check_prior
 from ._rationality import LOG_BETA_BOUND, RationalityPrior, check_rationality_prior
@@ -268,7 +274,8 @@ class _Kernel:
                 expected = self._weighted_rows(r)
                 expected *= (self.n_g[0] / s[:, 0])[:, None]
                 return m + np.log(s), expected
-            r *= np.repeat(self.n_g[None, :] / s, self.sizes, axis=1)
+            assert starts is not None and sizes is not None  # G > 1: the sets' layout
+            apply_per_segment(np.multiply, r, self.n_g[None, :] / s, starts, sizes)
             return m + np.log(s), self._weighted_rows(r)
         if self.G == 1:  # one streaming pass with online rescaling
             run_m = np.full(c, -np.inf)

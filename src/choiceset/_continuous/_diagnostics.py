@@ -3,8 +3,6 @@ MCSE of the mean, and the PSIS Pareto k of importance weights."""
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 #: A sample is flagged when R-hat exceeds this ...
@@ -179,14 +177,45 @@ def _geyer(rho_all: np.ndarray, n: int, size: int) -> float:
 
 
 def pareto_k(log_weights: np.ndarray) -> float:
-    """PSIS Pareto shape estimate of ``(n,)`` log importance weights (inf if degenerate)."""
+    """PSIS Pareto shape estimate of ``(n,)`` log importance weights (inf if degenerate).
+
+    The shape ``k`` that ``arviz.psislw(lw - lw.max(), reff=1.0)`` returns, computed as ArviZ
+    computes it (the same expressions in the same order, so the same number; tested), without
+    importing ArviZ (about a second, more than the rest of a small continuous posterior): the
+    largest ``ceil(min(n / 5, 3 sqrt(n)))`` weights are the tail, whose generalized Pareto
+    shape is fitted by the empirical Bayes estimate of Zhang and Stephens (2009) with
+    ArviZ's weakly informative prior on ``k``."""
     lw = np.asarray(log_weights, dtype=float)
     lw = lw[np.isfinite(lw)]
     if lw.size < 20:
         return float("inf")
-    with warnings.catch_warnings():  # arviz announces its refactor with a FutureWarning
-        warnings.simplefilter("ignore")
-        import arviz as az  # here only: its import costs about a second
+    x = lw - lw.max()
+    n = x.size
+    cutoff_ind = -int(np.ceil(min(n / 5.0, 3 * (n / 1.0) ** 0.5))) - 1
+    xcutoff = max(np.sort(x)[cutoff_ind], np.log(np.finfo(float).tiny))
+    tail = x[x > xcutoff]
+    if tail.size <= 4:  # not enough tail samples for the fit
+        return float("inf")
+    return float(_gpd_shape(np.exp(np.sort(tail)) - np.exp(xcutoff)))
 
-        _, k = az.psislw(lw - lw.max(), reff=1.0)
-    return float(np.asarray(k))
+
+def _gpd_shape(ary: np.ndarray) -> float:
+    """Empirical Bayes estimate of the generalized Pareto shape of the sorted ``(n,)``
+    exceedances ``ary`` (ArviZ's ``_gpdfit``, its shape only)."""
+    prior_bs, prior_k = 3, 10
+    n = len(ary)
+    m_est = 30 + int(n**0.5)
+    b_ary = 1 - np.sqrt(m_est / (np.arange(1, m_est + 1, dtype=float) - 0.5))
+    b_ary /= prior_bs * ary[int(n / 4 + 0.5) - 1]
+    b_ary += 1 / ary[-1]
+    k_ary = np.log1p(-b_ary[:, None] * ary).mean(axis=1)
+    len_scale = n * (np.log(-(b_ary / k_ary)) - k_ary - 1)
+    weights = 1 / np.exp(len_scale - len_scale[:, None]).sum(axis=1)
+    real = weights >= 10 * np.finfo(float).eps  # negligible weights removed
+    if not np.all(real):
+        weights = weights[real]
+        b_ary = b_ary[real]
+    weights /= weights.sum()
+    b_post = np.sum(b_ary * weights)
+    k_post = np.log1p(-b_post * ary).mean()
+    return float((n * k_post + prior_k * 0.5) / (n + prior_k))
