@@ -92,8 +92,10 @@ def _table(header: tuple[str, ...], rows: Sequence[tuple[str, ...]]) -> None:
 
 
 def _save(fig: Any, out: Path) -> list[str]:
+    """The figure as PNG and SVG, its layout computed once (for the PNG, then kept)."""
     paths = [out / "posterior.png", out / "posterior.svg"]
     fig.savefig(paths[0], dpi=130)
+    fig.set_layout_engine("none")  # the constrained layout of the first save, kept
     fig.savefig(paths[1], metadata={"Date": None})
     return [p.name for p in paths]
 
@@ -123,13 +125,10 @@ def _pair_plot(names: tuple[str, ...], flat: np.ndarray, out: Path) -> Any:
     size = 1.9 * k + 0.6
     fig = Figure(figsize=(size, size), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = np.atleast_2d(fig.subplots(k, k, squeeze=False))
+    grid = fig.add_gridspec(k, k)
     for i in range(k):
-        for j in range(k):
-            ax = axes[i, j]
-            if j > i:
-                ax.set_visible(False)
-                continue
+        for j in range(i + 1):  # the lower triangle only (no axes made to be hidden)
+            ax = fig.add_subplot(grid[i, j])
             if i == j:
                 counts, edges = np.histogram(flat[:, i], bins=40, range=(-1, 1))
                 ax.stairs(counts, edges, fill=True, color="#d95f02", alpha=0.8)
@@ -140,12 +139,19 @@ def _pair_plot(names: tuple[str, ...], flat: np.ndarray, out: Path) -> Any:
                 )
                 ax.imshow(counts2.T, origin="lower", extent=(-1, 1, -1, 1), aspect="auto",
                           cmap="Oranges", interpolation="nearest")  # fmt: skip
+            # every panel spans [-1, 1]: fixed ticks, labelled on the outer panels only
+            ax.set_xticks(_PAIR_TICKS)
+            if i != j:
+                ax.set_yticks(_PAIR_TICKS)
             if i == k - 1:
                 ax.set_xlabel(names[j], fontsize=8)
             if j == 0 and i > 0:
                 ax.set_ylabel(names[i], fontsize=8)
-            ax.tick_params(labelsize=7)
+            ax.tick_params(labelsize=7, labelbottom=i == k - 1, labelleft=j == 0 and i > 0)
     return _save(fig, out)
+
+
+_PAIR_TICKS = (-0.5, 0.0, 0.5)
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
