@@ -158,6 +158,15 @@ def test_continuous_posterior_from_recordings(csv_folder, tmp_path, capsys):
     assert list(idata.posterior["feature"].values) == ["to_target", "tilt", "height"]
     s = json.loads((out / "summary.json").read_text())
     assert s["mode"] == "continuous" and s["theta_hat"][1] < 0  # keep the cup upright
+    # by default --sampler auto stops at the target ESS; --target-ess 0 draws --num-samples
+    assert s["target_ess"] == 4000 and s["stopped_by"] == "target" and s["num_draws"] < 1000
+    assert s["min_ess"] >= 4000 and s["max_rhat"] <= 1.01
+    code, text = run_cli([*args, "-o", tmp_path / "all", "--target-ess", "0"], capsys)
+    assert code == 0, text
+    full = json.loads((tmp_path / "all" / "summary.json").read_text())
+    assert full["num_draws"] == 1000 and full["target_ess"] is None
+    assert full["stopped_by"] == "num_samples"
+    assert abs(full["theta_hat"][1] - s["theta_hat"][1]) < 0.05
 
 
 def test_import_splits_a_session_at_a_button(tmp_path, capsys):

@@ -29,6 +29,11 @@ import typer
 
 from .._errors import ConfigError, ShapeError
 
+#: ``--target-ess`` of ``--sampler auto`` when not given: its many chains pass it within the
+#: first check (50 draws per chain) on the shipped tasks, a 20th of the default draws; the
+#: Monte Carlo error of a posterior mean is then about sd / sqrt(4000) = 1.6 % of its sd.
+DEFAULT_TARGET_ESS = 4000.0
+
 
 def _task(task_id: str, params: dict[str, Any]) -> Any:
     from .._errors import ChoiceSetError
@@ -201,7 +206,14 @@ def learn(
     ),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of counterfactuals and sampler."),
     num_samples: int = typer.Option(
-        1000, "--num-samples", min=1, max=1_000_000, help="Continuous: draws kept per chain."
+        1000, "--num-samples", min=1, max=1_000_000, help="Continuous: most draws per chain."
+    ),
+    target_ess: float | None = typer.Option(
+        None,
+        "--target-ess",
+        min=0.0,
+        help=f"Continuous: stop once min bulk ESS >= this and max R-hat <= 1.01 (default "
+        f"{DEFAULT_TARGET_ESS:g} with --sampler auto; 0: all --num-samples draws).",
     ),
     out: str | None = typer.Option(
         None,
@@ -280,13 +292,21 @@ def learn(
             seed,
             continuous,
             sampler,
-            num_samples,
+            {"num_samples": num_samples, **_target(sampler, target_ess)},
             folder,
             summary,
             pending,
         )
     if len(names_l) > 1:
         _compare(names_l, names, model, results, continuous)
+
+
+def _target(sampler: str, target_ess: float | None) -> dict[str, float]:
+    """The ``target_ess`` sampler option of ``--target-ess`` (none for 0, and by default for
+    the paper's single-chain ``mh``, which then draws ``--num-samples`` as it always did)."""
+    if target_ess is None:
+        target_ess = DEFAULT_TARGET_ESS if sampler == "auto" else 0.0
+    return {"target_ess": float(target_ess)} if target_ess > 0 else {}
 
 
 @dataclass(frozen=True)
@@ -388,7 +408,7 @@ def _learn_one(
     seed: int,
     continuous: bool,
     sampler: str,
-    num_samples: int,
+    budget: dict[str, Any],
     folder: Path,
     summary: dict[str, Any],
     pending: list[str],
@@ -435,7 +455,7 @@ def _learn_one(
             beta,
             np.random.default_rng(seed),
             sampler=sampler,
-            sampler_options={"num_samples": num_samples},
+            sampler_options=budget,
         )
         ps = res_c.samples
         _flush(pending)
@@ -459,6 +479,8 @@ def _learn_one(
             sampler_method=ps.method,
             num_chains=ps.num_chains,
             num_draws=ps.num_draws,
+            target_ess=budget.get("target_ess"),
+            stopped_by=ps.stopped_by,
             seconds=ps.seconds,
             mean=ps.mean.tolist(),
             theta_hat=hat.tolist(),
