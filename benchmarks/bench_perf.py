@@ -403,25 +403,47 @@ def bench_learn(tasks: tuple[str, ...], learners: list[str], n: int = 5) -> dict
                 for lr in learners:
                     if mode == "continuous" and lr in DISCRETE_ONLY:
                         continue
-                    cmd = [sys.executable, "-m", "choiceset", "learn", str(path), "-l", lr]
-                    cmd += ["-o", str(folder / f"{task}-{lr}-{mode}"), "--overwrite"]
+                    cmd = [sys.executable, "-X", "importtime", "-m", "choiceset", "learn"]
+                    cmd += [str(path), "-l", lr, "-o", str(folder / f"{task}-{lr}-{mode}")]
+                    cmd.append("--overwrite")
                     if mode == "continuous":
                         cmd.append("--continuous")
                     load = _load()
                     c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
                     t0 = time.perf_counter()
-                    rc = subprocess.call(cmd, env=env, stdout=subprocess.DEVNULL)
+                    res = subprocess.run(
+                        cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+                    )
                     wall = time.perf_counter() - t0
                     c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
                     cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+                    imports = _top_level_import_us(res.stderr) / 1e6
+                    goal = GOAL_LEARN_S[mode]
                     out[f"{task}/{lr}/{mode}"] = {
                         "wall_s": wall,
                         "cpu_s": cpu,
-                        "status": rc,
+                        "imports_s": imports,
+                        "goal_s": goal,
+                        "status": res.returncode,
                         "load_1min": [load, _load()],
                     }
-                    print(f"learn {task} {lr} {mode}: {wall:.2f} s, {cpu:.2f} CPU-s (rc {rc})")
+                    print(
+                        f"learn {task} {lr} {mode}: {wall:.2f} s, {cpu:.2f} CPU-s, of it imports "
+                        f"{imports:.2f} s (goal <= {goal:g} s idle; rc {res.returncode})",
+                        flush=True,
+                    )
     return out
+
+
+def _top_level_import_us(stderr: str) -> int:
+    """Microseconds of the top-level imports in ``-X importtime`` output (each module's
+    cumulative time where it is first imported, counted once)."""
+    total = 0
+    for line in stderr.splitlines():
+        m = re.match(r"import time:\s+\d+ \|\s+(\d+) \| ?(\S)", line)
+        if m:  # one space after the bar: imported at the top level, not by another import
+            total += int(m.group(1))
+    return total
 
 
 #: Heavy packages whose import the rows name when a statement pulls them in.
@@ -520,7 +542,9 @@ def perf_table(out: dict) -> Any:
             f"choiceset learn {key} (5 demos, fresh process)",
             "",
             f"{r['wall_s']:.2f} s"
-            + (f" ({r['cpu_s']:.2f} CPU-s)" if "cpu_s" in r else "")
+            + (f" ({r['cpu_s']:.2f} CPU-s" if "cpu_s" in r else "")
+            + (f", imports {r['imports_s']:.2f} s" if "imports_s" in r else "")
+            + (")" if "cpu_s" in r else "")
             + ("" if r["status"] == 0 else f" (rc {r['status']})"),
             "",
             f"<= {GOAL_LEARN_S[mode]:g} s idle",
