@@ -578,12 +578,13 @@ class LanderModel:
     def _step(self, flight: _Flight, x: np.ndarray, a: int) -> tuple[np.ndarray, bool]:
         """One step of action ``a`` from state ``x``: the next ``(11,)`` state and whether the
         episode ended (a crash, at rest, or off the screen)."""
-        obs = np.array(flight.step(int(a)), dtype=np.float32).astype(np.float64)
-        crashed = bool(flight.env.game_over or abs(obs[0]) >= 1.0)
+        out = np.empty(self.state_dim)
+        out[:8] = np.array(flight.step(int(a)), dtype=np.float32)  # LunarLander's observation
+        crashed = bool(flight.env.game_over or abs(out[0]) >= 1.0)
         rested = not flight.lander.awake
-        done = bool(crashed or rested)
-        fuel = x[10] + (1.0 if a == 2 else 0.1 if a in (1, 3) else 0.0)
-        return np.concatenate([obs, [float(crashed), float(rested and not crashed), fuel]]), done
+        out[8], out[9] = float(crashed), float(rested and not crashed)
+        out[10] = x[10] + (1.0 if a == 2 else 0.1 if a in (1, 3) else 0.0)
+        return out, bool(crashed or rested)
 
     def _fly(self, seed: int, acts: np.ndarray) -> tuple[np.ndarray, int]:
         """Replay action indices ``(T,)`` from reset: ``(T + 1, 11)`` states and the number of
