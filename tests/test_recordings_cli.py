@@ -146,7 +146,7 @@ def test_demonstration_files_name_a_known_task(csv_folder, tmp_path, capsys):
     assert "panda-cup: 1 demonstration(s)" in text
 
 
-def test_continuous_posterior_from_recordings(csv_folder, tmp_path, capsys):
+def test_continuous_posterior_from_recordings(csv_folder, tmp_path, capsys, monkeypatch):
     import arviz as az
 
     out = tmp_path / "c"
@@ -167,6 +167,16 @@ def test_continuous_posterior_from_recordings(csv_folder, tmp_path, capsys):
     assert full["num_draws"] == 1000 and full["target_ess"] is None
     assert full["stopped_by"] == "num_samples"
     assert abs(full["theta_hat"][1] - s["theta_hat"][1]) < 0.05
+    # the default target is a stopping rule: not reaching it is no warning (given, it is one)
+    from choiceset.cli import _learn
+
+    monkeypatch.setattr(_learn, "DEFAULT_TARGET_ESS", 1e9)
+    few = ["--num-samples", "60", "--overwrite"]
+    code, text = run_cli([*args, "-o", tmp_path / "d", *few], capsys)
+    assert code == 0 and "target not reached" not in text, text
+    assert json.loads((tmp_path / "d" / "summary.json").read_text())["stopped_by"] == "num_samples"
+    code, text = run_cli([*args, "-o", tmp_path / "d", *few, "--target-ess", "1e9"], capsys)
+    assert code == 0 and "target not reached" in text, text
 
 
 def test_import_splits_a_session_at_a_button(tmp_path, capsys):

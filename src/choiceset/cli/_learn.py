@@ -293,6 +293,7 @@ def learn(
             continuous,
             sampler,
             {"num_samples": num_samples, **_target(sampler, target_ess)},
+            target_ess is None,
             folder,
             summary,
             pending,
@@ -307,6 +308,15 @@ def _target(sampler: str, target_ess: float | None) -> dict[str, float]:
     if target_ess is None:
         target_ess = DEFAULT_TARGET_ESS if sampler == "auto" else 0.0
     return {"target_ess": float(target_ess)} if target_ess > 0 else {}
+
+
+#: The sampler's warning that a target ESS was not reached within ``--num-samples``: not shown
+#: for the default target (a stopping rule; the convergence verdict still checks R-hat and ESS).
+_TARGET_NOT_REACHED = r"sample_posterior \([^)]*\): target not reached"
+
+
+def _quiet(warning: str) -> bool:
+    return warning.startswith("target not reached")
 
 
 @dataclass(frozen=True)
@@ -409,6 +419,7 @@ def _learn_one(
     continuous: bool,
     sampler: str,
     budget: dict[str, Any],
+    default_target: bool,
     folder: Path,
     summary: dict[str, Any],
     pending: list[str],
@@ -446,18 +457,24 @@ def _learn_one(
         )
         result = probs
     else:
+        import warnings
+
         from ..learners import learn_continuous
 
-        res_c = learn_continuous(
-            learner,
-            dlist,
-            model,
-            beta,
-            np.random.default_rng(seed),
-            sampler=sampler,
-            sampler_options=budget,
-        )
+        with warnings.catch_warnings():
+            if default_target:  # a stopping rule only: R-hat and ESS are checked as always
+                warnings.filterwarnings("ignore", message=_TARGET_NOT_REACHED, append=False)
+            res_c = learn_continuous(
+                learner,
+                dlist,
+                model,
+                beta,
+                np.random.default_rng(seed),
+                sampler=sampler,
+                sampler_options=budget,
+            )
         ps = res_c.samples
+        shown = [w for w in ps.warnings if not (default_target and _quiet(w))]
         _flush(pending)
         crows = [
             (n, f"{ps.mean[i]:.4f}", f"{ps.sd[i]:.4f}", f"{ps.rhat[i]:.4f}", f"{ps.ess[i]:.0f}")
@@ -469,7 +486,7 @@ def _learn_one(
         converged, verdict = convergence_line(ps)
         typer.echo(verdict)
         typer.echo("theta_hat (unit posterior mean) = [" + ", ".join(f"{v:.4f}" for v in hat) + "]")
-        for w in ps.warnings:
+        for w in shown:
             typer.echo(f"warning: {w}")
         files = _pair_plot(names, ps.flat, folder)
         files.append(_export_netcdf(ps, names, folder))
@@ -487,7 +504,7 @@ def _learn_one(
             sd=ps.sd.tolist(),
             rhat=ps.rhat.tolist(),
             ess=ps.ess.tolist(),
-            warnings=list(ps.warnings),
+            warnings=shown,
             converged=converged,
             max_rhat=float(np.max(ps.rhat)),
             min_ess=float(np.min(ps.ess)),
