@@ -3,15 +3,16 @@
 Starts ``choiceset study serve`` (uvicorn, SQLite WAL store) on a free port with the tests'
 quick Lavaworld study (3 demonstrations, BIRL / Noise / Ours, one replay context), runs N
 participants at once (threads, one ``httpx.Client`` each) through consent, demonstrations,
-learning (polled every 50 ms) and questionnaires, and reports requests/s and the latency
-percentiles of every request, of the writes alone (demonstrations and answers) and the
-replay wait: per participant and task, the seconds from the answer to the last
-demonstration to the first answer holding the learned behaviours' replays (goal: at most
-3 s). Learning runs in one thread of the server (or ``--learn-processes N`` processes), so
-the wait grows with N.
+learning (the page's long poll of the learned behaviours; ``--wait-s 0``: asked every 50 ms)
+and questionnaires, and reports requests/s and the latency percentiles of every request, of
+the writes alone (demonstrations and answers), the server's CPU seconds and the replay wait:
+per participant and task, the seconds from the answer to the last demonstration to the first
+answer holding the learned behaviours' replays (goal: at most 3 s). Learning runs in one
+thread of the server (or ``--learn-processes N`` processes), so the wait grows with N.
 
     python benchmarks/bench_study_load.py [--participants 20] [--study PATH]
         [--learn-processes 2]     # the server's learning processes (default 0: one thread)
+        [--wait-s 0]              # ask for the learned behaviours every 50 ms, no long poll
 
 Writes benchmarks/results/study_load.json (``study_load_lp<N>.json`` with another
 ``--learn-processes``). Never asserts on time.
@@ -37,6 +38,24 @@ HERE = Path(__file__).resolve().parent
 STUDY = HERE.parent / "tests" / "study_quick.toml"
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) of process ``pid`` and its live children (Linux /proc;
+    NaN elsewhere)."""
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    total, todo = 0.0, [pid]
+    try:
+        while todo:
+            q = todo.pop()
+            fields = Path(f"/proc/{q}/stat").read_text().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / tick
+            for t in Path(f"/proc/{q}/task").iterdir():
+                kids = (t / "children").read_text().split()
+                todo.extend(int(k) for k in kids)
+    except OSError:
+        return float("nan")
+    return total
+
+
 class _Timed(httpx.Client):
     """A client that records (path, seconds) of every request."""
 
@@ -56,6 +75,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--participants", type=int, default=20)
     ap.add_argument("--study", type=Path, default=STUDY)
     ap.add_argument("--learn-processes", type=int, default=0, help="of the server (0: a thread)")
+    ap.add_argument(
+        "--wait-s",
+        type=float,
+        default=10.0,
+        help="the learned behaviours' long poll, as the page's (0: ask every 50 ms)",
+    )
     args = ap.parse_args(argv)
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
@@ -66,10 +91,11 @@ def main(argv: list[str] | None = None) -> int:
         )
         try:
             logs: list[list[tuple[str, str, float]]] = []
+            cpu0 = _cpu_s(server.proc.pid)  # start-up (imports, learning processes) excluded
 
             def one(n: int) -> ParticipantRun:
                 with _Timed(base_url=server.url, timeout=120) as c:
-                    run = run_participant(c, n)
+                    run = run_participant(c, n, wait_s=args.wait_s)
                     logs.append(c.log)
                     return run
 
@@ -77,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
             with ThreadPoolExecutor(args.participants) as pool:
                 runs = list(pool.map(one, range(args.participants)))
             wall = time.perf_counter() - t0
+            server_cpu = _cpu_s(server.proc.pid) - cpu0
         finally:
             server.stop()
     assert all(r.final_phase == "done" for r in runs)
@@ -92,8 +119,13 @@ def main(argv: list[str] | None = None) -> int:
         "write_latency_ms": {q: float(np.percentile(writes, q)) * 1e3 for q in (50, 95, 99)},
         "max_latency_ms": float(every.max()) * 1e3,
         "learn_processes": args.learn_processes,
+        "learned_wait_s": args.wait_s,
         "replay_wait_s": {q: float(np.percentile(waits, q)) for q in (50, 95, 100)},
         "replay_waits": int(waits.size),
+        # the server's CPU seconds (its learning processes included) during the sessions, in
+        # all and per participant and task (learning and every request of the sessions)
+        "server_cpu_s": server_cpu,
+        "server_cpu_s_per_participant_task": server_cpu / max(1, waits.size),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "cpus": os.cpu_count(),
         "load_average_1min": [load_before, os.getloadavg()[0]],  # before, after
@@ -105,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{row['write_latency_ms'][50]:.1f} ms, p95 {row['write_latency_ms'][95]:.1f} ms; "
         f"last demonstration -> first replay p50 {row['replay_wait_s'][50]:.2f} s, p95 "
         f"{row['replay_wait_s'][95]:.2f} s, max {row['replay_wait_s'][100]:.2f} s (goal <= 3 s; "
-        f"{args.learn_processes} learning processes) "
+        f"{args.learn_processes} learning processes); server CPU {server_cpu:.2f} s, "
+        f"{row['server_cpu_s_per_participant_task']:.3f} s per participant and task "
         f"({row['cpus']} CPUs, 1-min load average {load_before:.1f} before, "
         f"{os.getloadavg()[0]:.1f} after)"
     )

@@ -18,6 +18,7 @@ session where it was. Learning runs in a worker thread; the page polls.
 # No `from __future__ import annotations`: FastAPI reads the endpoints' annotations, which
 # name classes local to create_app.
 
+import asyncio
 import collections
 import hashlib
 import io
@@ -36,6 +37,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from fastapi import Depends, FastAPI, HTTPException, Query, Request
 from fastapi import Path as PathParam
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
@@ -53,6 +55,8 @@ __all__ = ["LOOPBACK_HOSTS", "MAX_BODY_BYTES", "SESSION_SECONDS", "StudyServer",
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
 #: An experimenter browser session's lifetime.
 SESSION_SECONDS = 8 * 3600
+#: The longest ``GET /api/tasks/{task}/learned?wait=S`` holds its answer for a running job.
+MAX_LEARNED_WAIT_S = 30.0
 WEB = Path(__file__).parent / "web"
 STATIC = WEB / "static"
 PARTICIPANT_COOKIE = "cs_participant"
@@ -68,9 +72,31 @@ def _hash(token: str) -> str:
 _RUNTIME: StudyRuntime | None = None
 
 
-def _learn_init(config: StudyConfig) -> None:
-    global _RUNTIME
+#: The warm-up of a learning process (``StudyServer(warm=True)``), joined before a job.
+_WARMING: threading.Thread | None = None
+
+
+def _warm_task(runtime: StudyRuntime, task: int) -> None:
+    """:meth:`StudyRuntime.warm`; a failure is logged, never fatal (the participants' jobs
+    then pay the first learning's costs themselves)."""
+    try:
+        seconds = runtime.warm(task)
+        log.info("learning warmed up for task %d in %.2f s", task, seconds)
+    except Exception as exc:  # pragma: no cover - defensive
+        log.warning("warming up the learning of task %d failed: %s", task, exc)
+
+
+def _warm_all(runtime: StudyRuntime) -> None:
+    for i in range(len(runtime.config.tasks)):
+        _warm_task(runtime, i)
+
+
+def _learn_init(config: StudyConfig, warm: bool = False) -> None:
+    global _RUNTIME, _WARMING
     _RUNTIME = StudyRuntime(config)
+    if warm:  # in the background: the server's start does not wait for it
+        _WARMING = threading.Thread(target=_warm_all, args=(_RUNTIME,), daemon=True)
+        _WARMING.start()
 
 
 def _learn_ready() -> bool:
@@ -83,6 +109,8 @@ def _learn_remote(
     """:meth:`StudyRuntime.learn` in a learning process (pure: the same rows as in the
     server's own interpreter)."""
     assert _RUNTIME is not None
+    if _WARMING is not None:
+        _WARMING.join()  # never beside the warm-up: a job behind it waits, as in a thread
     return _RUNTIME.learn(task, seq, order, demos)
 
 
@@ -97,6 +125,7 @@ class StudyServer:
         *,
         learn_workers: int = 1,
         learn_processes: int = 0,
+        warm: bool = False,
         hosts: tuple[str, ...] = LOOPBACK_HOSTS,
         enrol_per_client: int = 20,
         enrol_global: int = 200,
@@ -121,12 +150,15 @@ class StudyServer:
                 max_workers=learn_processes,
                 mp_context=multiprocessing.get_context("spawn"),  # never fork a threaded server
                 initializer=_learn_init,
-                initargs=(config,),
+                initargs=(config, warm),
             )
             for f in [self._procs.submit(_learn_ready) for _ in range(learn_processes)]:
                 f.result()  # started now, each with its runtime, not at the first learning
         workers = max(learn_workers, learn_processes)
         self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="learn")
+        if warm and self._procs is None:  # queued before any participant's job
+            for i in range(len(config.tasks)):  # one job each: close() drops those not begun
+                self._pool.submit(_warm_task, self.runtime, i)
 
     def new_login_code(self) -> str:
         code = secrets.token_urlsafe(24)
@@ -193,6 +225,27 @@ class StudyServer:
             if job is None or job.done():
                 self._jobs[key] = self._pool.submit(self._learn, p, task)
             return "running"
+
+    async def wait_learning(self, pid: str, task: int, timeout: float) -> None:
+        """Return once participant ``pid``'s learning job for ``task`` is over (done or failed)
+        or after ``timeout`` seconds, holding no thread while it waits."""
+        job = self._jobs.get((pid, task))
+        if job is None or job.done():
+            return
+        loop = asyncio.get_running_loop()
+        over = asyncio.Event()
+
+        def wake(_: Future[None]) -> None:
+            try:
+                loop.call_soon_threadsafe(over.set)
+            except RuntimeError:  # the event loop closed first (the server stopped)
+                pass
+
+        job.add_done_callback(wake)
+        try:
+            await asyncio.wait_for(over.wait(), timeout)
+        except TimeoutError:
+            pass
 
     def _learn(self, p: dict[str, Any], task: int) -> None:
         try:
@@ -622,14 +675,30 @@ def create_app(server: StudyServer) -> FastAPI:
         )
         return {"states": x.tolist(), **rt.trace(i, x), "state": server.state(p)}
 
-    @app.get("/api/tasks/{task}/learned")
-    def learned(p: Participant, task: int) -> dict[str, Any]:
-        i = task_index(task)
+    def learned_status(p: dict[str, Any], i: int) -> str:
         if db.count_demonstrations(p["id"], i) < cfg.tasks[i].demonstrations:
             raise HTTPException(409, f"task {i}'s demonstrations are not all recorded yet")
-        status = server.ensure_learning(p, i)
+        return server.ensure_learning(p, i)
+
+    @app.get("/api/tasks/{task}/learned")
+    async def learned(
+        p: Participant,
+        task: int,
+        wait: Annotated[float, Query(ge=0, le=MAX_LEARNED_WAIT_S)] = 0.0,
+    ) -> dict[str, Any]:
+        """The learned behaviours (``status: "done"``) or the job's status; with ``wait=S`` a
+        running job's answer is held until it is over or S seconds have passed (a long poll:
+        the replays are sent the moment they are stored)."""
+        i = task_index(task)
+        status = await run_in_threadpool(learned_status, p, i)
+        if status == "running" and wait > 0:
+            await server.wait_learning(p["id"], i, wait)
+            status = await run_in_threadpool(learned_status, p, i)
         if status != "done":
             return {"status": status}
+        return await run_in_threadpool(learned_behaviours, p, i)
+
+    def learned_behaviours(p: dict[str, Any], i: int) -> dict[str, Any]:
         out = []
         for r in db.learned(p["id"], i):
             out.append(

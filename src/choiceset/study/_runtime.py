@@ -290,6 +290,28 @@ class StudyRuntime:
                 )
         return {"threshold": thr, "pairs": pairs}
 
+    def warm(self, task: int) -> float:
+        """Learn once from neutral demonstrations of ``task`` (the interface's neutral input in
+        every demonstration context) and discard the result; returns the seconds it took.
+
+        The first learning of a fresh interpreter pays for what later ones find ready: the
+        lazily loaded code and the models' deterministic caches, e.g. the planner's optima in
+        the demonstration contexts (the same for every participant), which BIRL compares
+        with. A server runs this before its first participant's job (off the request
+        thread), so the job at the head of the queue, and every one behind it, does not
+        wait for it. The caches hold only deterministic results: the learned numbers are the
+        same with or without it."""
+        t0 = time.perf_counter()
+        model = self.model(task)
+        lo, hi = np.asarray(model.input_low), np.asarray(model.input_high)
+        u = np.broadcast_to((lo + hi) / 2, (int(model.horizon), int(model.input_dim))).copy()
+        demos = [
+            {"context": ctx.tolist(), "inputs": u.tolist(), "states": self.rollout(task, u, ctx)}
+            for ctx in self.tasks[task].contexts
+        ]
+        self.learn(task, 0, list(range(len(self.config.learners))), demos)
+        return time.perf_counter() - t0
+
     def learn(
         self, task: int, seq: int, order: list[int], demos: list[dict[str, Any]]
     ) -> tuple[list[dict[str, Any]], dict[str, Any]]:

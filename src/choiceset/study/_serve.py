@@ -93,7 +93,9 @@ def serve(
 
     Learning runs in a thread of the server's interpreter, or with ``learn_processes`` > 0 in
     that many processes of its own (spawned once at the start, each with the study's runtime):
-    learning then shares no interpreter with the requests, which helps where cores are free."""
+    learning then shares no interpreter with the requests, which helps where cores are free.
+    Before the first participant's job, learning is warmed up once per task and process
+    (:meth:`StudyRuntime.warm`, off the request thread; the server answers meanwhile)."""
     import uvicorn
 
     from ._app import create_app
@@ -109,6 +111,7 @@ def serve(
         enrol_per_client=enrol_per_client,
         enrol_global=enrol_global,
         learn_processes=learn_processes,
+        warm=True,
     )
     server.resume_learning()
     app = create_app(server)

@@ -97,10 +97,13 @@ def run_participant(
     stop_after: Callable[[dict[str, Any]], bool] | None = None,
     run: ParticipantRun | None = None,
     poll_s: float = 0.05,
+    wait_s: float = 10.0,
     timeout_s: float = 120.0,
 ) -> ParticipantRun:
     """Drive one participant through the study (or resume one: pass its ``run`` and a client
-    holding its cookie); ``stop_after(state)`` returning true stops early (e.g. mid-session)."""
+    holding its cookie); ``stop_after(state)`` returning true stops early (e.g. mid-session).
+    While learning runs it asks for the learned behaviours as the page does, a long poll
+    (``?wait=wait_s``; ``wait_s=0``: an immediate answer every ``poll_s``)."""
     run = run or ParticipantRun(number)
     act_as_page(client)
 
@@ -140,7 +143,8 @@ def run_participant(
             if state["phase"] != "demo" or state["task"] != i:
                 demos_done[i] = time.perf_counter()
         elif state["phase"] == "learning":
-            status = call("GET", f"/api/tasks/{i}/learned")["status"]
+            # the page's long poll: answered once learning is over (or after wait_s)
+            status = call("GET", f"/api/tasks/{i}/learned", params={"wait": wait_s})["status"]
             if status == "error":
                 raise RuntimeError(f"learning failed for participant {number}")
             if status == "done" and i in demos_done:

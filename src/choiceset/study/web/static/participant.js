@@ -305,10 +305,11 @@
   async function showLearning(st) {
     page("learning", `<h2>The robot is learning from your runs…</h2><p class="status" id="status">Please wait.</p>`);
     for (;;) {
-      const r = await api("GET", `/api/tasks/${st.task}/learned`);
+      // a long poll: the server answers the moment the replays are stored (or after 10 s)
+      const r = await api("GET", `/api/tasks/${st.task}/learned?wait=10`);
       if (r.status === "done") { learnedCache[st.task] = r.behaviours; break; }
       if (r.status === "error") { fail(new Error("Learning failed; please tell the experimenter.")); return; }
-      await sleep(400);
+      await sleep(100);
     }
     route((await api("GET", "/api/state")).state);
   }
