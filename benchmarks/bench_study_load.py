@@ -13,6 +13,7 @@ thread of the server (or ``--learn-processes N`` processes), so the wait grows w
     python benchmarks/bench_study_load.py [--participants 20] [--study PATH]
         [--learn-processes 2]     # the server's learning processes (default 0: one thread)
         [--wait-s 0]              # ask for the learned behaviours every 50 ms, no long poll
+        [--settle-s 3]            # seconds from the server's start to the participants'
 
 Writes benchmarks/results/study_load.json (``study_load_lp<N>.json`` with another
 ``--learn-processes``). Never asserts on time.
@@ -81,8 +82,13 @@ def main(argv: list[str] | None = None) -> int:
         default=10.0,
         help="the learned behaviours' long poll, as the page's (0: ask every 50 ms)",
     )
+    ap.add_argument(
+        "--settle-s",
+        type=float,
+        default=3.0,
+        help="seconds between the server's start and the participants' (its warm-up runs then)",
+    )
     args = ap.parse_args(argv)
-    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         server = start_server(
             args.study,
@@ -90,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
             args=("--learn-processes", str(args.learn_processes)),
         )
         try:
+            time.sleep(args.settle_s)  # a study's server starts before its first participant
+            load_before = os.getloadavg()[0]
             logs: list[list[tuple[str, str, float]]] = []
             cpu0 = _cpu_s(server.proc.pid)  # start-up (imports, learning processes) excluded
 
@@ -120,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         "max_latency_ms": float(every.max()) * 1e3,
         "learn_processes": args.learn_processes,
         "learned_wait_s": args.wait_s,
+        "settle_s": args.settle_s,
         "replay_wait_s": {q: float(np.percentile(waits, q)) for q in (50, 95, 100)},
         "replay_waits": int(waits.size),
         # the server's CPU seconds (its learning processes included) during the sessions, in

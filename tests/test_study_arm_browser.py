@@ -9,6 +9,7 @@ robot's own plans). Screenshots go to ``$CHOICESET_STUDY_SCREENSHOTS``
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import httpx
@@ -79,6 +80,13 @@ def test_arm_demonstration_in_chromium(tmp_path, task_id, replay):
                 page.wait_for_selector("body[data-page=replay]")
                 page.wait_for_selector("#rate:not([disabled])")
                 page.screenshot(path=shots / f"{name}-replay.png")
+                # the first robot is shown while the others learn: wait for all to be stored
+                for _ in range(600):
+                    done = page.evaluate("fetch('/api/tasks/0/learned').then((r) => r.json())")
+                    if done["status"] != "running":
+                        break
+                    time.sleep(0.2)
+                assert done["status"] == "done" and len(done["behaviours"]) == 3, done
             assert not errors, errors
         auth = {"Authorization": f"Bearer {server.token}"}
         data = httpx.get(f"{server.url}/api/experimenter/participants/{pid}", headers=auth).json()

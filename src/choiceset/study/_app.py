@@ -12,7 +12,9 @@ SameSite=Strict cookie that expires (:data:`SESSION_SECONDS`) and that
 
 The participant's position in the study is derived from the database alone (demonstrations
 recorded, learned behaviours, questionnaires answered), so a restarted server resumes every
-session where it was. Learning runs in a worker thread; the page polls.
+session where it was. Learning runs in a worker thread (or learning processes), one learner
+at a time, every waiting participant's first robot first; the page long-polls
+(``GET /api/tasks/{task}/learned?wait=S``) and shows the first robot while the others learn.
 """
 
 # No `from __future__ import annotations`: FastAPI reads the endpoints' annotations, which
@@ -21,7 +23,9 @@ session where it was. Learning runs in a worker thread; the page polls.
 import asyncio
 import collections
 import hashlib
+import heapq
 import io
+import itertools
 import json
 import multiprocessing
 import secrets
@@ -30,7 +34,9 @@ import threading
 import time
 import uuid
 import zipfile
-from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -72,8 +78,8 @@ def _hash(token: str) -> str:
 _RUNTIME: StudyRuntime | None = None
 
 
-#: The warm-up of a learning process (``StudyServer(warm=True)``), joined before a job.
-_WARMING: threading.Thread | None = None
+#: A learning process's warm-up (``StudyServer(warm=True)``): set per task once warmed.
+_WARMED: dict[int, threading.Event] = {}
 
 
 def _warm_task(runtime: StudyRuntime, task: int) -> None:
@@ -89,14 +95,22 @@ def _warm_task(runtime: StudyRuntime, task: int) -> None:
 def _warm_all(runtime: StudyRuntime) -> None:
     for i in range(len(runtime.config.tasks)):
         _warm_task(runtime, i)
+        _WARMED[i].set()
+
+
+def _await_warm(task: int) -> None:
+    """Never learn a task beside its own warm-up: a job behind it waits, as in a thread."""
+    event = _WARMED.get(task)
+    if event is not None:
+        event.wait()
 
 
 def _learn_init(config: StudyConfig, warm: bool = False) -> None:
-    global _RUNTIME, _WARMING
+    global _RUNTIME
     _RUNTIME = StudyRuntime(config)
     if warm:  # in the background: the server's start does not wait for it
-        _WARMING = threading.Thread(target=_warm_all, args=(_RUNTIME,), daemon=True)
-        _WARMING.start()
+        _WARMED.update({i: threading.Event() for i in range(len(config.tasks))})
+        threading.Thread(target=_warm_all, args=(_RUNTIME,), daemon=True).start()
 
 
 def _learn_ready() -> bool:
@@ -109,9 +123,43 @@ def _learn_remote(
     """:meth:`StudyRuntime.learn` in a learning process (pure: the same rows as in the
     server's own interpreter)."""
     assert _RUNTIME is not None
-    if _WARMING is not None:
-        _WARMING.join()  # never beside the warm-up: a job behind it waits, as in a thread
+    _await_warm(task)
     return _RUNTIME.learn(task, seq, order, demos)
+
+
+def _learn_one_remote(
+    task: int, seq: int, position: int, j: int, demos: list[dict[str, Any]]
+) -> dict[str, Any]:
+    """:meth:`StudyRuntime.learn_one` in a learning process."""
+    assert _RUNTIME is not None
+    _await_warm(task)
+    return _RUNTIME.learn_one(task, seq, position, j, demos)
+
+
+def _finish_remote(
+    task: int, seq: int, rows: list[dict[str, Any]]
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """:meth:`StudyRuntime.finish` in a learning process (its redraws plan robots)."""
+    assert _RUNTIME is not None
+    return _RUNTIME.finish(task, seq, rows)
+
+
+#: The queue rank of a warm-up: after every participant's work (a warm-up at the start runs
+#: while the queue is empty and delays a job that comes meanwhile by its rest only).
+_WARM_RANK = 1 << 30
+
+
+@dataclass(eq=False)
+class _Job:
+    """One participant's learning of one task: its learners' rows as they are learned (by
+    position), until all are stored together with their check."""
+
+    p: dict[str, Any]
+    task: int
+    over: Future[None] = field(default_factory=Future)  # stored, or failed
+    rows: dict[int, dict[str, Any]] = field(default_factory=dict)
+    demos: list[dict[str, Any]] | None = None
+    wakers: list[Callable[[], None]] = field(default_factory=list)
 
 
 class StudyServer:
@@ -141,7 +189,15 @@ class StudyServer:
         self.anonymous_csrf = csrf_token("anonymous\0" + secrets.token_urlsafe(32))
         self.enrol_limits = (enrol_per_client, enrol_global, enrol_window_s)
         self._enrolled: collections.deque[tuple[float, str]] = collections.deque()
-        self._jobs: dict[tuple[str, int], Future[None]] = {}
+        self._jobs: dict[tuple[str, int], _Job] = {}
+        # the learners' work, smallest first: (position, job number, position, job) or a warm-up
+        self._queue: list[tuple[int, int, int, Any]] = []
+        self._ticket = itertools.count()
+        self._wake = threading.Condition(threading.Lock())
+        self._closing = False
+        #: a learner's row is final when learned unless the check may redraw it; then the first
+        #: robot is shown while the others are learned
+        self.early_rows = config.replay.on_indistinguishable != "redraw"
         self._errors: dict[tuple[str, int], str] = {}
         self._lock = threading.Lock()
         self._procs: ProcessPoolExecutor | None = None
@@ -154,11 +210,16 @@ class StudyServer:
             )
             for f in [self._procs.submit(_learn_ready) for _ in range(learn_processes)]:
                 f.result()  # started now, each with its runtime, not at the first learning
+        if warm and self._procs is None:  # behind any participant's work, one item per task
+            for i in range(len(config.tasks)):  # (close() drops those not begun)
+                self._put(_WARM_RANK, i, 0, i)
         workers = max(learn_workers, learn_processes)
-        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="learn")
-        if warm and self._procs is None:  # queued before any participant's job
-            for i in range(len(config.tasks)):  # one job each: close() drops those not begun
-                self._pool.submit(_warm_task, self.runtime, i)
+        self._workers = [
+            threading.Thread(target=self._work, name=f"learn-{k}", daemon=True)
+            for k in range(workers)
+        ]
+        for t in self._workers:
+            t.start()
 
     def new_login_code(self) -> str:
         code = secrets.token_urlsafe(24)
@@ -207,12 +268,22 @@ class StudyServer:
         return ""
 
     def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        with self._wake:
+            self._closing = True
+            self._queue.clear()  # learning not begun is dropped (a restart resumes it)
+            self._wake.notify_all()
+        for t in self._workers:
+            t.join()
         if self._procs is not None:
             self._procs.shutdown(wait=True, cancel_futures=True)
         self.db.close()
 
     # ------------------------------------------------------------------ learning jobs
+    # A job is one item of work per learner, queued by the robot's position: every waiting
+    # participant's first robot is learned before anyone's second, so the first replay comes
+    # after the first learners of the participants ahead, not after all their learners; the
+    # rest is learned while the first robot is shown and rated. The rows are stored together,
+    # with their check, once all are learned (a restart learns a job again, the same rows).
     def ensure_learning(self, p: dict[str, Any], task: int) -> str:
         """``"running"`` (queued or learning), ``"done"`` or ``"error"``; starts the job."""
         key = (p["id"], task)
@@ -222,42 +293,105 @@ class StudyServer:
             if self.db.count_learned(p["id"], task) == len(self.config.learners):
                 return "done"
             job = self._jobs.get(key)
-            if job is None or job.done():
-                self._jobs[key] = self._pool.submit(self._learn, p, task)
+            if job is None or job.over.done():
+                job = self._jobs[key] = _Job(p, task)
+                number = next(self._ticket)
+                for pos in range(len(self.config.learners)):
+                    self._put(pos if self.early_rows else 0, number, pos, job)
             return "running"
 
-    async def wait_learning(self, pid: str, task: int, timeout: float) -> None:
-        """Return once participant ``pid``'s learning job for ``task`` is over (done or failed)
-        or after ``timeout`` seconds, holding no thread while it waits."""
+    def _put(self, rank: int, number: int, pos: int, item: Any) -> None:
+        with self._wake:
+            heapq.heappush(self._queue, (rank, number, pos, item))
+            self._wake.notify()
+
+    def ready_rows(self, pid: str, task: int) -> dict[int, dict[str, Any]]:
+        """The rows (by position) of a running job that may be shown before it is stored."""
         job = self._jobs.get((pid, task))
-        if job is None or job.done():
-            return
+        if not self.early_rows or job is None or job.over.done():
+            return {}
+        with self._lock:
+            return dict(job.rows)
+
+    def _notify(self, job: _Job) -> None:
+        with self._lock:
+            wakers, job.wakers = job.wakers, []
+        for w in wakers:
+            w()
+
+    async def wait_learning(self, pid: str, task: int, timeout: float, position: int) -> None:
+        """Return once participant ``pid``'s learning of ``task`` is over (stored or failed),
+        the row at ``position`` may be shown (:meth:`ready_rows`), or after ``timeout``
+        seconds, holding no thread while it waits."""
         loop = asyncio.get_running_loop()
-        over = asyncio.Event()
+        deadline = loop.time() + timeout
+        while True:
+            job = self._jobs.get((pid, task))
+            if job is None:
+                return
+            event = asyncio.Event()
 
-        def wake(_: Future[None]) -> None:
+            def wake(event: asyncio.Event = event) -> None:
+                try:
+                    loop.call_soon_threadsafe(event.set)
+                except RuntimeError:  # the event loop closed first (the server stopped)
+                    pass
+
+            with self._lock:
+                job.wakers.append(wake)
+            if job.over.done() or position in self.ready_rows(pid, task):
+                return
+            left = deadline - loop.time()
+            if left <= 0:
+                return
             try:
-                loop.call_soon_threadsafe(over.set)
-            except RuntimeError:  # the event loop closed first (the server stopped)
-                pass
+                await asyncio.wait_for(event.wait(), left)
+            except TimeoutError:
+                return
 
-        job.add_done_callback(wake)
-        try:
-            await asyncio.wait_for(over.wait(), timeout)
-        except TimeoutError:
-            pass
-
-    def _learn(self, p: dict[str, Any], task: int) -> None:
-        try:
-            demos = self.db.demonstrations(p["id"], task)
-            args = (task, p["seq"], p["learner_order"], demos)
-            if self._procs is not None:
-                rows, check = self._procs.submit(_learn_remote, *args).result()
+    def _work(self) -> None:
+        """A learning worker: the queue's items, smallest first, until :meth:`close`."""
+        while True:
+            with self._wake:
+                while not self._queue and not self._closing:
+                    self._wake.wait()
+                if self._closing:
+                    return
+                rank, _, pos, item = heapq.heappop(self._queue)
+            if rank == _WARM_RANK:
+                _warm_task(self.runtime, item)
             else:
-                rows, check = self.runtime.learn(*args)
-            self.db.add_learned(p["id"], task, rows, check)
+                self._learn(item, pos)
+
+    def _learn(self, job: _Job, pos: int) -> None:
+        p, task = job.p, job.task
+        key = (p["id"], task)
+        if job.over.done():  # failed meanwhile
+            return
+        try:
+            if job.demos is None:
+                job.demos = self.db.demonstrations(p["id"], task)
+            args = (task, p["seq"], pos, p["learner_order"][pos], job.demos)
+            if self._procs is not None:
+                row = self._procs.submit(_learn_one_remote, *args).result()
+            else:
+                row = self.runtime.learn_one(*args)
+            with self._lock:
+                job.rows[pos] = row
+                complete = len(job.rows) == len(self.config.learners)
+            if complete:
+                rows = [job.rows[k] for k in range(len(job.rows))]
+                if self._procs is not None:
+                    rows, check = self._procs.submit(_finish_remote, task, p["seq"], rows).result()
+                else:
+                    rows, check = self.runtime.finish(task, p["seq"], rows)
+                self.db.add_learned(p["id"], task, rows, check)
+                job.over.set_result(None)
         except Exception as exc:  # recorded and shown to the experimenter; never silent
-            self._errors[(p["id"], task)] = f"{type(exc).__name__}: {exc}"
+            self._errors[key] = f"{type(exc).__name__}: {exc}"
+            if not job.over.done():
+                job.over.set_result(None)
+        self._notify(job)
 
     def resume_learning(self) -> None:
         """Queue learning for every participant whose demonstrations of a task are complete
@@ -266,6 +400,13 @@ class StudyServer:
             for i, t in enumerate(self.config.tasks):
                 if self.db.count_demonstrations(p["id"], i) == t.demonstrations:
                     self.ensure_learning(p, i)
+
+    def next_position(self, p: dict[str, Any], answered: set[str]) -> int:
+        """The position of the first robot of the task not yet rated (``len`` if none)."""
+        for pos, j in enumerate(p["learner_order"]):
+            if self.config.learners[j].name not in answered:
+                return pos
+        return len(p["learner_order"])
 
     # ------------------------------------------------------------------ participant state
     def state(self, p: dict[str, Any]) -> dict[str, Any]:
@@ -286,9 +427,11 @@ class StudyServer:
                     "redos_left": max(0, t.redos + 1 - tried) if tried else t.redos,
                 }
             status = self.ensure_learning(p, i)
-            if status != "done":
-                return {"phase": "learning", **base, "status": status}
             answered = self.db.answered(p["id"], i)
+            if status != "done":
+                pos = self.next_position(p, answered)
+                if pos not in self.ready_rows(p["id"], i):
+                    return {"phase": "learning", **base, "status": status, "position": pos}
             for pos, j in enumerate(p["learner_order"]):
                 if cfg.learners[j].name not in answered:
                     return {
@@ -692,15 +835,20 @@ def create_app(server: StudyServer) -> FastAPI:
         i = task_index(task)
         status = await run_in_threadpool(learned_status, p, i)
         if status == "running" and wait > 0:
-            await server.wait_learning(p["id"], i, wait)
+            answered = await run_in_threadpool(db.answered, p["id"], i)
+            await server.wait_learning(p["id"], i, wait, server.next_position(p, answered))
             status = await run_in_threadpool(learned_status, p, i)
-        if status != "done":
-            return {"status": status}
-        return await run_in_threadpool(learned_behaviours, p, i)
+        if status == "done":
+            rows = await run_in_threadpool(db.learned, p["id"], i)
+            return await run_in_threadpool(learned_behaviours, i, rows, "done")
+        ready = server.ready_rows(p["id"], i) if status == "running" else {}
+        if ready:  # the robots that may be shown already (the first one first)
+            return await run_in_threadpool(learned_behaviours, i, list(ready.values()), status)
+        return {"status": status}
 
-    def learned_behaviours(p: dict[str, Any], i: int) -> dict[str, Any]:
+    def learned_behaviours(i: int, rows: list[dict[str, Any]], status: str) -> dict[str, Any]:
         out = []
-        for r in db.learned(p["id"], i):
+        for r in rows:
             out.append(
                 {
                     "position": r["position"],
@@ -715,7 +863,7 @@ def create_app(server: StudyServer) -> FastAPI:
                     ],
                 }
             )
-        return {"status": "done", "behaviours": sorted(out, key=lambda b: b["position"])}
+        return {"status": status, "behaviours": sorted(out, key=lambda b: b["position"])}
 
     @app.post("/api/tasks/{task}/answers")
     def answers(p: Participant, task: int, body: AnswersIn) -> dict[str, Any]:

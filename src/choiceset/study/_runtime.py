@@ -323,41 +323,56 @@ class StudyRuntime:
         "mean"``) or for draw 0 of its posterior (``"draw"``). The check's ``action`` is the
         study's ``on_indistinguishable``; with ``"redraw"`` every robot in an indistinguishable
         pair is re-planned from posterior draws 1, 2, ... until no pair is indistinguishable
-        or ``redraws`` attempts are spent (the rows then keep the last attempt's plans)."""
+        or ``redraws`` attempts are spent (the rows then keep the last attempt's plans).
+
+        The same as :meth:`learn_one` for every position, then :meth:`finish` (what a server
+        computes one learner at a time)."""
+        rows = [self.learn_one(task, seq, pos, j, demos) for pos, j in enumerate(order)]
+        return self.finish(task, seq, rows)
+
+    def learn_one(
+        self, task: int, seq: int, position: int, j: int, demos: list[dict[str, Any]]
+    ) -> dict[str, Any]:
+        """Learner ``j``'s row at ``position``: its belief from the demonstrations and its
+        replays (seed ``(task, 2, seq, j)``: the same whatever else is learned, and when);
+        the row is final unless :meth:`finish` redraws it (``on_indistinguishable =
+        "redraw"``)."""
         from ..learners import learn
 
         cfg = self.config
         model = self.model(task)
         ds = [Demonstration(d["context"], d["inputs"], d["states"]) for d in demos]
         hyp = np.asarray(model.hypotheses, dtype=np.float64)
-        rows = []
-        for position, j in enumerate(order):
-            entry = cfg.learners[j]
-            t0 = time.perf_counter()
-            rng = np.random.default_rng(
-                np.random.SeedSequence(cfg.seed, spawn_key=(task, 2, seq, j))
-            )
-            res = learn(entry.name, ds, model, cfg.rationality, rng, cfg.learner_config)
-            probs = np.asarray(res.posterior.probs, dtype=np.float64)
-            weights = probs @ hyp
-            if cfg.replay.posterior == "draw":
-                plan_w, idx = self._draw(task, seq, j, 0, probs)
-                plan = {"source": "draw", "draw": 0, "hypothesis": idx}
-            else:
-                plan_w, plan = weights, {"source": "mean"}
-            plan["weights"] = plan_w.tolist()
-            rows.append(
-                {
-                    "learner": entry.name,
-                    "position": position,
-                    "probs": probs.tolist(),
-                    "weights": weights.tolist(),
-                    "replays": self._plan(task, plan_w),
-                    "plan": plan,
-                    "seconds": time.perf_counter() - t0,
-                    "_j": j,
-                }
-            )
+        entry = cfg.learners[j]
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(task, 2, seq, j)))
+        res = learn(entry.name, ds, model, cfg.rationality, rng, cfg.learner_config)
+        probs = np.asarray(res.posterior.probs, dtype=np.float64)
+        weights = probs @ hyp
+        if cfg.replay.posterior == "draw":
+            plan_w, idx = self._draw(task, seq, j, 0, probs)
+            plan = {"source": "draw", "draw": 0, "hypothesis": idx}
+        else:
+            plan_w, plan = weights, {"source": "mean"}
+        plan["weights"] = plan_w.tolist()
+        return {
+            "learner": entry.name,
+            "position": position,
+            "probs": probs.tolist(),
+            "weights": weights.tolist(),
+            "replays": self._plan(task, plan_w),
+            "plan": plan,
+            "seconds": time.perf_counter() - t0,
+            "_j": j,
+        }
+
+    def finish(
+        self, task: int, seq: int, rows: list[dict[str, Any]]
+    ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+        """The check of the rows' replays (in position order, from :meth:`learn_one`) and,
+        with ``on_indistinguishable = "redraw"``, the redrawn plans (see :meth:`learn`)."""
+        cfg = self.config
+        rows = [dict(r) for r in rows]
         check = self.check_rows(task, rows)
         flagged_first = any(p["indistinguishable"] for p in check["pairs"])
         attempts = 0

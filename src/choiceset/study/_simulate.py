@@ -43,7 +43,7 @@ class ParticipantRun:
     latencies: list[float] = field(default_factory=list)
     final_phase: str = ""
     #: per task: seconds from the answer to the last demonstration to the first answer that
-    #: holds the learned behaviours' replays (what the participant waits for)
+    #: holds the replays of the first robot shown (what the participant waits for)
     replay_wait_s: dict[int, float] = field(default_factory=dict)
 
 
@@ -143,13 +143,16 @@ def run_participant(
             if state["phase"] != "demo" or state["task"] != i:
                 demos_done[i] = time.perf_counter()
         elif state["phase"] == "learning":
-            # the page's long poll: answered once learning is over (or after wait_s)
-            status = call("GET", f"/api/tasks/{i}/learned", params={"wait": wait_s})["status"]
-            if status == "error":
+            # the page's long poll: answered once the robot to rate next may be shown, or
+            # learning is over (or after wait_s)
+            got = call("GET", f"/api/tasks/{i}/learned", params={"wait": wait_s})
+            if got["status"] == "error":
                 raise RuntimeError(f"learning failed for participant {number}")
-            if status == "done" and i in demos_done:
+            shown = {b["position"] for b in got.get("behaviours", [])}
+            ready = got["status"] == "done" or state.get("position") in shown
+            if ready and i in demos_done:
                 run.replay_wait_s.setdefault(i, time.perf_counter() - demos_done[i])
-            else:
+            if not ready:
                 time.sleep(poll_s)
             state = call("GET", "/api/state")["state"]
         elif state["phase"] == "rate":

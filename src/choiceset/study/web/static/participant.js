@@ -305,10 +305,12 @@
   async function showLearning(st) {
     page("learning", `<h2>The robot is learning from your runs…</h2><p class="status" id="status">Please wait.</p>`);
     for (;;) {
-      // a long poll: the server answers the moment the replays are stored (or after 10 s)
+      // a long poll: the server answers the moment the robot to rate next can be shown (the
+      // others may still be learning), when all are learned, or after 10 s
       const r = await api("GET", `/api/tasks/${st.task}/learned?wait=10`);
-      if (r.status === "done") { learnedCache[st.task] = r.behaviours; break; }
       if (r.status === "error") { fail(new Error("Learning failed; please tell the experimenter.")); return; }
+      if (r.behaviours) learnedCache[st.task] = r.behaviours;
+      if (r.status === "done" || (r.behaviours || []).some((b) => b.position === st.position)) break;
       await sleep(100);
     }
     route((await api("GET", "/api/state")).state);
@@ -326,12 +328,13 @@
   }
 
   async function showRate(st) {
-    if (!learnedCache[st.task]) {
+    const cached = () => (learnedCache[st.task] || []).find((x) => x.position === st.position);
+    if (!cached()) { // not fetched yet, or learned after the robots shown before it
       const r = await api("GET", `/api/tasks/${st.task}/learned`);
-      if (r.status !== "done") return showLearning(st);
-      learnedCache[st.task] = r.behaviours;
+      if (r.behaviours) learnedCache[st.task] = r.behaviours;
+      if (!cached()) return showLearning(st);
     }
-    const b = learnedCache[st.task].find((x) => x.position === st.position);
+    const b = cached();
     const task = study.tasks[st.task];
     page("replay", `<h2>${esc(task.title)}: what ${esc(b.label)} learned (${st.position + 1} of ${st.behaviours})</h2>
       <p>Watch how ${esc(b.label)} does the task on its own, in new situations.</p>
