@@ -14,7 +14,9 @@ The participant's position in the study is derived from the database alone (demo
 recorded, learned behaviours, questionnaires answered), so a restarted server resumes every
 session where it was. Learning runs in a worker thread (or learning processes), one learner
 at a time, every waiting participant's first robot first; the page long-polls
-(``GET /api/tasks/{task}/learned?wait=S``) and shows the first robot while the others learn.
+(``GET /api/tasks/{task}/learned?wait=S``) and shows the first robot while the others learn
+(those learned robots are the one thing held in memory only until the job is stored; after a
+restart the job is learned again, with the same numbers).
 """
 
 # No `from __future__ import annotations`: FastAPI reads the endpoints' annotations, which
@@ -195,6 +197,7 @@ class StudyServer:
         self._ticket = itertools.count()
         self._wake = threading.Condition(threading.Lock())
         self._closing = False
+        self._warming: set[threading.Thread] = set()  # the workers warming up now
         #: a learner's row is final when learned unless the check may redraw it; then the first
         #: robot is shown while the others are learned
         self.early_rows = config.replay.on_indistinguishable != "redraw"
@@ -273,7 +276,8 @@ class StudyServer:
             self._queue.clear()  # learning not begun is dropped (a restart resumes it)
             self._wake.notify_all()
         for t in self._workers:
-            t.join()
+            if t not in self._warming:  # a warm-up stores nothing: it is not waited for
+                t.join()
         if self._procs is not None:
             self._procs.shutdown(wait=True, cancel_futures=True)
         self.db.close()
@@ -359,7 +363,11 @@ class StudyServer:
                     return
                 rank, _, pos, item = heapq.heappop(self._queue)
             if rank == _WARM_RANK:
-                _warm_task(self.runtime, item)
+                self._warming.add(threading.current_thread())
+                try:
+                    _warm_task(self.runtime, item)
+                finally:
+                    self._warming.discard(threading.current_thread())
             else:
                 self._learn(item, pos)
 
@@ -387,6 +395,8 @@ class StudyServer:
                     rows, check = self.runtime.finish(task, p["seq"], rows)
                 self.db.add_learned(p["id"], task, rows, check)
                 job.over.set_result(None)
+                job.rows.clear()  # stored: the job keeps only its state
+                job.demos = None
         except Exception as exc:  # recorded and shown to the experimenter; never silent
             self._errors[key] = f"{type(exc).__name__}: {exc}"
             if not job.over.done():
@@ -410,7 +420,9 @@ class StudyServer:
 
     # ------------------------------------------------------------------ participant state
     def state(self, p: dict[str, Any]) -> dict[str, Any]:
-        """Where participant ``p`` is, from the database alone."""
+        """Where participant ``p`` is, from the database alone, but for the robots of a running
+        job that may be rated before the job is stored (:meth:`ready_rows`; a restart learns
+        them again)."""
         cfg = self.config
         for i, t in enumerate(cfg.tasks):
             base = {"task": i, "tasks": len(cfg.tasks), "title": t.title}
@@ -431,7 +443,9 @@ class StudyServer:
             if status != "done":
                 pos = self.next_position(p, answered)
                 if pos not in self.ready_rows(p["id"], i):
-                    return {"phase": "learning", **base, "status": status, "position": pos}
+                    status = self.ensure_learning(p, i)  # it may have been stored meanwhile
+                    if status != "done":
+                        return {"phase": "learning", **base, "status": status, "position": pos}
             for pos, j in enumerate(p["learner_order"]):
                 if cfg.learners[j].name not in answered:
                     return {
