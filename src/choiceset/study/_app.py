@@ -843,9 +843,10 @@ def create_app(server: StudyServer) -> FastAPI:
         task: int,
         wait: Annotated[float, Query(ge=0, le=MAX_LEARNED_WAIT_S)] = 0.0,
     ) -> dict[str, Any]:
-        """The learned behaviours (``status: "done"``) or the job's status; with ``wait=S`` a
-        running job's answer is held until it is over or S seconds have passed (a long poll:
-        the replays are sent the moment they are stored)."""
+        """The learned behaviours (``status: "done"``), or the job's status with the robots
+        that may be shown already; with ``wait=S`` a running job's answer is held until the
+        robot to rate next may be shown, the job is over, or S seconds have passed (a long
+        poll: the replays are sent the moment they are learned)."""
         i = task_index(task)
         status = await run_in_threadpool(learned_status, p, i)
         if status == "running" and wait > 0:
