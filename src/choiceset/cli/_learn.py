@@ -29,6 +29,11 @@ import typer
 
 from .._errors import ConfigError, ShapeError
 
+#: ``--target-ess`` of ``--sampler auto`` when not given: its many chains pass it within the
+#: first check (50 draws per chain) on the shipped tasks, a 20th of the default draws; the
+#: Monte Carlo error of a posterior mean is then about sd / sqrt(4000) = 1.6 % of its sd.
+DEFAULT_TARGET_ESS = 4000.0
+
 
 def _task(task_id: str, params: dict[str, Any]) -> Any:
     from .._errors import ChoiceSetError
@@ -92,8 +97,10 @@ def _table(header: tuple[str, ...], rows: Sequence[tuple[str, ...]]) -> None:
 
 
 def _save(fig: Any, out: Path) -> list[str]:
+    """The figure as PNG and SVG, its layout computed once (for the PNG, then kept)."""
     paths = [out / "posterior.png", out / "posterior.svg"]
     fig.savefig(paths[0], dpi=130)
+    fig.set_layout_engine("none")  # the constrained layout of the first save, kept
     fig.savefig(paths[1], metadata={"Date": None})
     return [p.name for p in paths]
 
@@ -123,13 +130,10 @@ def _pair_plot(names: tuple[str, ...], flat: np.ndarray, out: Path) -> Any:
     size = 1.9 * k + 0.6
     fig = Figure(figsize=(size, size), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = np.atleast_2d(fig.subplots(k, k, squeeze=False))
+    grid = fig.add_gridspec(k, k)
     for i in range(k):
-        for j in range(k):
-            ax = axes[i, j]
-            if j > i:
-                ax.set_visible(False)
-                continue
+        for j in range(i + 1):  # the lower triangle only (no axes made to be hidden)
+            ax = fig.add_subplot(grid[i, j])
             if i == j:
                 counts, edges = np.histogram(flat[:, i], bins=40, range=(-1, 1))
                 ax.stairs(counts, edges, fill=True, color="#d95f02", alpha=0.8)
@@ -140,12 +144,19 @@ def _pair_plot(names: tuple[str, ...], flat: np.ndarray, out: Path) -> Any:
                 )
                 ax.imshow(counts2.T, origin="lower", extent=(-1, 1, -1, 1), aspect="auto",
                           cmap="Oranges", interpolation="nearest")  # fmt: skip
+            # every panel spans [-1, 1]: fixed ticks, labelled on the outer panels only
+            ax.set_xticks(_PAIR_TICKS)
+            if i != j:
+                ax.set_yticks(_PAIR_TICKS)
             if i == k - 1:
                 ax.set_xlabel(names[j], fontsize=8)
             if j == 0 and i > 0:
                 ax.set_ylabel(names[i], fontsize=8)
-            ax.tick_params(labelsize=7)
+            ax.tick_params(labelsize=7, labelbottom=i == k - 1, labelleft=j == 0 and i > 0)
     return _save(fig, out)
+
+
+_PAIR_TICKS = (-0.5, 0.0, 0.5)
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
@@ -195,7 +206,14 @@ def learn(
     ),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of counterfactuals and sampler."),
     num_samples: int = typer.Option(
-        1000, "--num-samples", min=1, max=1_000_000, help="Continuous: draws kept per chain."
+        1000, "--num-samples", min=1, max=1_000_000, help="Continuous: most draws per chain."
+    ),
+    target_ess: float | None = typer.Option(
+        None,
+        "--target-ess",
+        min=0.0,
+        help=f"Continuous: stop once min bulk ESS >= this and max R-hat <= 1.01 (default "
+        f"{DEFAULT_TARGET_ESS:g} with --sampler auto; 0: all --num-samples draws).",
     ),
     out: str | None = typer.Option(
         None,
@@ -274,13 +292,31 @@ def learn(
             seed,
             continuous,
             sampler,
-            num_samples,
+            {"num_samples": num_samples, **_target(sampler, target_ess)},
+            target_ess is None,
             folder,
             summary,
             pending,
         )
     if len(names_l) > 1:
         _compare(names_l, names, model, results, continuous)
+
+
+def _target(sampler: str, target_ess: float | None) -> dict[str, float]:
+    """The ``target_ess`` sampler option of ``--target-ess`` (none for 0, and by default for
+    the paper's single-chain ``mh``, which then draws ``--num-samples`` as it always did)."""
+    if target_ess is None:
+        target_ess = DEFAULT_TARGET_ESS if sampler == "auto" else 0.0
+    return {"target_ess": float(target_ess)} if target_ess > 0 else {}
+
+
+#: The sampler's warning that a target ESS was not reached within ``--num-samples``: not shown
+#: for the default target (a stopping rule; the convergence verdict still checks R-hat and ESS).
+_TARGET_NOT_REACHED = r"sample_posterior \([^)]*\): target not reached"
+
+
+def _quiet(warning: str) -> bool:
+    return warning.startswith("target not reached")
 
 
 @dataclass(frozen=True)
@@ -382,7 +418,8 @@ def _learn_one(
     seed: int,
     continuous: bool,
     sampler: str,
-    num_samples: int,
+    budget: dict[str, Any],
+    default_target: bool,
     folder: Path,
     summary: dict[str, Any],
     pending: list[str],
@@ -420,18 +457,24 @@ def _learn_one(
         )
         result = probs
     else:
+        import warnings
+
         from ..learners import learn_continuous
 
-        res_c = learn_continuous(
-            learner,
-            dlist,
-            model,
-            beta,
-            np.random.default_rng(seed),
-            sampler=sampler,
-            sampler_options={"num_samples": num_samples},
-        )
+        with warnings.catch_warnings():
+            if default_target:  # a stopping rule only: R-hat and ESS are checked as always
+                warnings.filterwarnings("ignore", message=_TARGET_NOT_REACHED, append=False)
+            res_c = learn_continuous(
+                learner,
+                dlist,
+                model,
+                beta,
+                np.random.default_rng(seed),
+                sampler=sampler,
+                sampler_options=budget,
+            )
         ps = res_c.samples
+        shown = [w for w in ps.warnings if not (default_target and _quiet(w))]
         _flush(pending)
         crows = [
             (n, f"{ps.mean[i]:.4f}", f"{ps.sd[i]:.4f}", f"{ps.rhat[i]:.4f}", f"{ps.ess[i]:.0f}")
@@ -443,7 +486,7 @@ def _learn_one(
         converged, verdict = convergence_line(ps)
         typer.echo(verdict)
         typer.echo("theta_hat (unit posterior mean) = [" + ", ".join(f"{v:.4f}" for v in hat) + "]")
-        for w in ps.warnings:
+        for w in shown:
             typer.echo(f"warning: {w}")
         files = _pair_plot(names, ps.flat, folder)
         files.append(_export_netcdf(ps, names, folder))
@@ -453,13 +496,15 @@ def _learn_one(
             sampler_method=ps.method,
             num_chains=ps.num_chains,
             num_draws=ps.num_draws,
+            target_ess=budget.get("target_ess"),
+            stopped_by=ps.stopped_by,
             seconds=ps.seconds,
             mean=ps.mean.tolist(),
             theta_hat=hat.tolist(),
             sd=ps.sd.tolist(),
             rhat=ps.rhat.tolist(),
             ess=ps.ess.tolist(),
-            warnings=list(ps.warnings),
+            warnings=shown,
             converged=converged,
             max_rhat=float(np.max(ps.rhat)),
             min_ess=float(np.min(ps.ess)),
