@@ -166,6 +166,10 @@ def bench_sharing(tasks: list[str], repetition: int = 0) -> dict[str, Any]:
     return out
 
 
+#: The goal of the quick reproduction: wall seconds on 2 idle cores.
+GOAL_QUICK_WALL_S = 180.0
+
+
 def reproduce_table(out: dict[str, Any]) -> Any:
     """The table of one run (also printed by ``run_all.py --reproduce``)."""
     from rich.table import Table
@@ -195,8 +199,10 @@ def reproduce_table(out: dict[str, Any]) -> Any:
         for step, s in run["steps_s"].items():
             t.add_row(f"{step} (after the cells)", "", f"{s:.1f}", "", "", "", "", "", "")
         load = "/".join(f"{v:.1f}" for v in run["load_1min"])
+        met = "met" if run["wall_s"] <= GOAL_QUICK_WALL_S else "not met"
         t.add_row(
-            f"command total (load {load}; status {run['status']})",
+            f"command total (load {load}; status {run['status']}; goal <= "
+            f"{GOAL_QUICK_WALL_S:.0f} s wall on 2 idle cores: {met})",
             "",
             f"{run['wall_s']:.1f}",
             f"{run['cpu_s']:.1f}",

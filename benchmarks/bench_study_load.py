@@ -29,6 +29,7 @@ import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -69,6 +70,34 @@ class _Timed(httpx.Client):
         r = super().request(method, url, **kw)
         self.log.append((method, str(url), time.perf_counter() - t0))
         return r
+
+
+#: The goal: seconds from a participant's last demonstration to the first replay, per task.
+GOAL_WAIT_S = 3.0
+
+
+def study_table(row: dict) -> Any:
+    """The goal row of one run (also printed by ``run_all.py``)."""
+    from rich.table import Table
+
+    t = Table(
+        title=f"study kit: last demonstration -> first replay, {row['participants']} "
+        f"participants at once (goal <= {GOAL_WAIT_S:g} s per task)"
+    )
+    for col in ("p50 s", "p95 s", "max s", "server CPU s per participant and task", "goal met",
+                "learning processes", "load 1-min"):  # fmt: skip
+        t.add_column(col, justify="right")
+    w = {str(k): v for k, v in row["replay_wait_s"].items()}
+    t.add_row(
+        f"{w['50']:.2f}",
+        f"{w['95']:.2f}",
+        f"{w['100']:.2f}",
+        f"{row.get('server_cpu_s_per_participant_task', float('nan')):.3f}",
+        "yes" if w["100"] <= GOAL_WAIT_S else ("p50 only" if w["50"] <= GOAL_WAIT_S else "no"),
+        str(row["learn_processes"]),
+        "/".join(f"{v:.1f}" for v in row["load_average_1min"]),
+    )
+    return t
 
 
 def main(argv: list[str] | None = None) -> int:

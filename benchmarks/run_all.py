@@ -2,7 +2,8 @@
 
     python benchmarks/run_all.py            # the goal tables: samplers, discrete, engine, perf
                                             # (perf: a Lander cell before/now, a cell per task,
-                                            # `choiceset learn`, import times)
+                                            # `choiceset learn`, import times), the study kit's
+                                            # replay wait under 20 participants
     python benchmarks/run_all.py --nuts     # with the NUTS anchors (needs the `bench` extra)
     python benchmarks/run_all.py --all      # also every other benchmark (generators, robust,
                                             # the full discrete grid)
@@ -114,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         "engine": RESULTS / f"engine{tag}.json",
         "perf": RESULTS / f"perf{tag}.json",
         "reproduce": RESULTS / "reproduce.json",
+        "study": RESULTS / "study_load.json",
     }
     info = {"machine": machine(), "load_1min_start": _load(), "runs": {}}
     t_all = time.perf_counter()
@@ -128,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
          ["--repeats", str(reps), "--out", str(files["engine"])]),
         ("perf", "bench_perf.py",
          ["--out", str(files["perf"])] + (["--quick"] if args.quick else [])),
+        ("study", "bench_study_load.py", ["--participants", "20"]),
     ] + ([("reproduce", "bench_reproduce.py", ["--out", str(files["reproduce"])])]
          if args.reproduce or "reproduce" in (args.rerun or []) else [])  # fmt: skip
     status = 0
@@ -169,6 +172,7 @@ def _summary(info: dict, files: dict[str, Path], args: argparse.Namespace) -> No
     import bench_perf
     import bench_reproduce
     import bench_samplers
+    import bench_study_load
 
     txt = RESULTS / ("run_all_quick.txt" if args.quick else "run_all.txt")  # beside the JSONs
     console = Console(width=200, record=True)
@@ -215,6 +219,8 @@ def _summary(info: dict, files: dict[str, Path], args: argparse.Namespace) -> No
         console.print(bench_engine.engine_table(data["engine"]))
     if "perf" in data:
         console.print(bench_perf.perf_table(data["perf"]))
+    if "study" in data:
+        console.print(bench_study_load.study_table(data["study"]))
     if "reproduce" in data and "stages" in data["reproduce"]:
         console.print(bench_reproduce.reproduce_table(data["reproduce"]))
     txt.write_text(console.export_text())

@@ -746,9 +746,9 @@ def test_ours_learns_whatever_the_person_wants_on_lavaworld(task):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="known: at beta 5 a misfit response counterfactual that beats the demonstration "
-    "makes Ours' Eq. 3 posterior confidently wrong for some truths (log belief -3.5 / -2.3 "
-    "against the prior's -1.79; ours-robust bounds it), docs/generators.md",
+    reason="known: at beta 5 a counterfactual that beats the demonstration makes Ours' Eq. 3 "
+    "posterior confidently wrong for some truths (log belief -2.0 / -4.9 against the prior's "
+    "-1.79, MAP hit 0.75 / 0.75; ours-robust bounds it: -0.03 / -1.11), docs/generators.md",
 )
 @pytest.mark.parametrize("task", ["lavaworld-v0", "lavaworld-intended-v0"])
 def test_ours_log_belief_is_above_the_prior_at_beta_5_on_lavaworld(task):
