@@ -46,44 +46,26 @@ from bench_truths import TRUTHS  # noqa: E402  (benchmarks/ is on sys.path)
 from choiceset import learners, one_parameter_family, sidedness, tasks  # noqa: E402
 from choiceset.tasks import Demonstration  # noqa: E402
 
+
+def _before_03(**mirror: Any) -> dict[str, Any]:
+    """A learner config of the designs measured before 0.3: no response rows, no envelope."""
+    return {
+        "generators": {
+            "mirror": mirror,
+            "response": {"enabled": False},
+            "envelope": {"enabled": False},
+        }
+    }
+
+
 #: (row name, builder, learner config) compared side by side.
 SETS: tuple[tuple[str, str, dict[str, Any] | None], ...] = (
     ("ours", "ours", None),
     # the default of 0.2: without the demonstrated envelope
     ("ours-0.2", "ours", {"generators": {"envelope": {"enabled": False}}}),
-    (
-        "ours-paper",
-        "ours",
-        {
-            "generators": {
-                "mirror": {"of": [], "keep_noise": False},
-                "response": {"enabled": False},
-                "envelope": {"enabled": False},
-            }
-        },
-    ),
-    (
-        "ours-keep",
-        "ours",
-        {
-            "generators": {
-                "mirror": {"of": [], "keep_noise": True},
-                "response": {"enabled": False},
-                "envelope": {"enabled": False},
-            }
-        },
-    ),
-    (
-        "ours-mirror",
-        "ours",
-        {
-            "generators": {
-                "mirror": {"of": ["sparse", "consistent"]},
-                "response": {"enabled": False},
-                "envelope": {"enabled": False},
-            }
-        },
-    ),
+    ("ours-paper", "ours", _before_03(of=[], keep_noise=False)),
+    ("ours-keep", "ours", _before_03(of=[], keep_noise=True)),
+    ("ours-mirror", "ours", _before_03(of=["sparse", "consistent"])),
     ("noise", "noise", None),
     ("ideal", "ideal", None),
     (

@@ -961,15 +961,19 @@ def generate_counterfactuals(
         parts_u.append(U)
         for key in cols:
             cols[key].extend(c[key])
+    env = (
+        envelope_bounds(demo, model)
+        if cfg.envelope.enabled and model.discrete_inputs is None
+        else None
+    )
     if cfg.response.enabled:
-        env = envelope_bounds(demo, model) if cfg.envelope.enabled else None
         U, c = response_rows(demo, model, cfg.response, src, env)
         parts_u.append(U)
         for key in cols:
             cols[key].extend(c[key])
     U = np.concatenate(parts_u)
-    if cfg.envelope.enabled and model.discrete_inputs is None:
-        U = within_envelope(demo, model, U)
+    if env is not None:
+        U = np.clip(U, *env)
         u = C.make_feasible(model, demo.inputs[None])[0]
         keep = np.flatnonzero(np.any(U != u[None], axis=(1, 2)))  # clipped onto the demo
         if keep.size < U.shape[0]:
@@ -986,13 +990,6 @@ def envelope_bounds(demo: Demonstration, model: TaskModel) -> tuple[np.ndarray, 
     e = np.max(np.abs(u), axis=0)  # (m,)
     lo, hi = np.maximum(low, -e), np.minimum(high, e)
     return lo, np.maximum(hi, lo)  # an axis whose box excludes 0: the demo's own range
-
-
-def within_envelope(demo: Demonstration, model: TaskModel, U: np.ndarray) -> np.ndarray:
-    """``(B, T, m)`` inputs clipped per axis to the demonstration's envelope
-    (:func:`envelope_bounds`, :class:`~choiceset.generators.EnvelopeConfig`)."""
-    lo, hi = envelope_bounds(demo, model)
-    return np.clip(np.asarray(U, dtype=np.float64), lo, hi)
 
 
 __all__ = [
