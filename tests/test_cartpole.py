@@ -137,7 +137,8 @@ class _NoHuman:
     def __getattr__(self, name):
         allowed = (
             "horizon input_dim state_dim context_dim feature_names hypotheses input_low "
-            "input_high discrete_inputs rollout features linear_dynamics plan random_inputs"
+            "input_high discrete_inputs rollout features linear_dynamics plan random_inputs "
+            "decisions run_decisions"  # the optional closed-loop decisions of the robot
         ).split()
         if name not in allowed:
             raise AssertionError(f"generator touched {name!r}")
@@ -149,7 +150,8 @@ def test_generators_on_cartpole_see_only_the_model():
     demo = _demo(task)
     cf = generate_counterfactuals(demo, _NoHuman(task.model), rng=0)
     kinds = np.asarray(cf.meta["generator"])
-    assert set(kinds) == {"noisy", "consistent"}  # sparse degenerates with two actions
+    # sparse degenerates with two actions
+    assert set(kinds) == {"noisy", "consistent", "response"}
     assert np.all(np.isin(cf.inputs, [-1.0, 1.0]))
     noisy = cf.inputs[kinds == "noisy"]
     assert np.all(np.any(noisy != demo.inputs[None], axis=(1, 2)))  # every slip changes it

@@ -12,7 +12,7 @@ import gymnasium as gym
 
 from choiceset import ConfigError, ShapeError
 from choiceset.generators import generate_counterfactuals, hold_segments
-from choiceset.tasks import Demonstration, make
+from choiceset.tasks import Demonstration, Rollouts, make
 from choiceset.tasks.lander import LANDER_ACTIONS, controller_action, make_gym_env
 
 
@@ -109,6 +109,14 @@ def test_sparse_switches_off_whole_segments_better_than_random(task):
     u = h.demonstrate(ctx, 1.0, rng)
     demo = Demonstration(ctx, u, m.rollout(u[None], ctx)[0])
     sp = generate_counterfactuals(demo, m, 0, kinds=("sparse",))
+    keep = np.asarray(sp.meta["generator"]) == "sparse"  # the response rows come after
+    sp = Rollouts(
+        sp.context,
+        sp.inputs[keep],
+        sp.states[keep],
+        sp.features[keep],
+        {k: [v for v, s in zip(col, keep, strict=True) if s] for k, col in sp.meta.items()},
+    )
     effort = np.sum(np.abs(u))
     for i, f in enumerate(sp.meta["param"]):
         v = sp.inputs[i]
@@ -137,7 +145,8 @@ def test_sparse_switches_off_whole_segments_better_than_random(task):
 
 def test_a_cell_gives_the_recorded_rows():
     """The rows of two small Lander cells equal the ones recorded before the replay was made
-    faster (tests/golden/lander_cells.json: gymnasium's own step, no memo of replays)."""
+    faster (tests/golden/lander_cells.json: gymnasium's own step, no memo of replays), with
+    the generator sets of that recording (no discrete response rows: those came in 0.4)."""
     import json
     from pathlib import Path
 
@@ -153,6 +162,7 @@ def test_a_cell_gives_the_recorded_rows():
             n_demos=2,
             repetition=1,
             seed=3,
+            learner_config={"generators": {"response": {"discrete": False}}},
         )
         got = json.loads(json.dumps(res.rows))  # the same encoding as the recording
         assert got == want, task_id

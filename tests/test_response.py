@@ -178,7 +178,8 @@ def test_nonlinear_dynamics_use_the_jacobian_and_discrete_gets_nothing() -> None
     assert x.min() < demo.states[-1, 0] < x.max()
     disc = Reach(horizon=12, discrete=True, hypotheses=_model().hypotheses)
     d = Demonstration(np.zeros(2), np.zeros((12, 2)), np.zeros((13, 2)))
-    assert len(response_counterfactuals(d, disc)) == 0
+    off = ResponseConfig(discrete=False)
+    assert len(response_counterfactuals(d, disc, off)) == 0
 
 
 @pytest.mark.parametrize(

@@ -348,6 +348,11 @@ class ResponseConfig(_Section):
             likelihood-ratio bound of one parameter (measured in docs/generators.md: it
             removes the rows between neighbouring hypotheses that carry most of the
             evidence on Lavaworld, and changes little on the generated worlds).
+        discrete: on a discrete interface, add the discrete response rows (the robot's
+            decisions for every other hypothesis taken on the person's own decision clock,
+            with the demonstration's slips; docs/generators.md, "Discrete response
+            counterfactuals"). Default ``True`` (since 0.4; ``false`` restores the discrete
+            sets of earlier versions).
     """
 
     section: ClassVar[str] = "response"
@@ -355,6 +360,7 @@ class ResponseConfig(_Section):
     gain_range: tuple[float, ...] = (0.02, 1.0)
     fd_step: float = 1e-6
     min_evidence: float = 0.0
+    discrete: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -370,6 +376,8 @@ class ResponseConfig(_Section):
         if ev < 0:
             raise ConfigError(f"response.min_evidence must be >= 0 (nats), got {ev}")
         object.__setattr__(self, "min_evidence", ev)
+        if not isinstance(self.discrete, bool):
+            raise ConfigError(f"response.discrete must be true or false, got {self.discrete!r}")
 
 
 @dataclass(frozen=True)

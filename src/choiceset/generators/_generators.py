@@ -835,7 +835,10 @@ def response_counterfactuals(
     intent replaced by that hypothesis' plan passed through the person's fitted response
     (onset and gain), its own execution noise kept. Deterministic (no rng). Meta:
     ``param`` the hypothesis index, ``lam`` the fitted onset step, ``achieved`` the fitted
-    gain. Empty on a discrete interface. ``config.enabled`` is not consulted."""
+    gain. On a discrete interface, with ``config.discrete``, the discrete response rows
+    instead (the other hypotheses' decisions on the person's clock, with the demonstration's
+    slips; ``lam`` the clock's period, ``achieved`` the share of decision steps at which the
+    aim agrees), else none. ``config.enabled`` is not consulted."""
     demo = C.check_demo(demo, model)
     cfg = _check_cfg(config, ResponseConfig, "config")
     U, cols = response_rows(demo, model, cfg, C.check_source(source))

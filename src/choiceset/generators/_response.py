@@ -25,7 +25,8 @@ model and every other hypothesis' plan is passed through that same response:
    is exactly the run the fitted person would have produced for h with the same noise.
 
 Only the demonstration and the robot's model are used (dynamics, features' hypotheses,
-bounds, planner), never the simulated person. Discrete interfaces get no rows.
+bounds, planner), never the simulated person. Discrete interfaces get the discrete response
+rows instead (:mod:`._discrete_response`).
 """
 
 from __future__ import annotations
@@ -235,7 +236,11 @@ def response_rows(
     dropped."""
     T, m = int(model.horizon), int(model.input_dim)
     if model.discrete_inputs is not None:
-        return np.zeros((0, T, m)), C.empty_columns()
+        if not cfg.discrete:
+            return np.zeros((0, T, m)), C.empty_columns()
+        from ._discrete_response import discrete_response_rows
+
+        return discrete_response_rows(demo, model, cfg, source)
     fit = fit_response(demo, model, cfg, bounds)
     h_hat, k, t0, R = fit.aimed, fit.gain, fit.onset, fit.responses
     u = C.make_feasible(model, demo.inputs[None])[0]

@@ -345,6 +345,8 @@ class CartpoleModel:
         reaction_steps: int = 1,
         phase: np.ndarray | None = None,
         slips: np.ndarray | None = None,
+        due: np.ndarray | None = None,
+        sent: np.ndarray | None = None,
     ) -> np.ndarray:
         """``(B, T, 1)`` inputs of ``B`` closed-loop controllers, optionally limited.
 
@@ -356,6 +358,10 @@ class CartpoleModel:
             phase: ``(B,)`` ints, the reaction clock's phase (default 0).
             slips: ``(B, T)`` bools: a decision taken at a step where this is True sends the
                 other action.
+            due: ``(T,)`` bools, the decision steps of every controller (replaces
+                ``reaction_steps`` and ``phase``).
+            sent: ``(T,)`` inputs, NaN except at decision steps where that input is sent
+                instead of the controller's decision (and then held).
         """
         s0 = self._context(context)
         c = np.asarray(controllers, dtype=np.float64)
@@ -365,7 +371,11 @@ class CartpoleModel:
         # :meth:`decide` and :func:`step` on contiguous (B,) rows (the same operations in the
         # same order), with what does not depend on the state computed once
         t_all = np.arange(t_len)[:, None]
-        due = ((t_all + ph) % reaction_steps == 0) | (t_all == 0)  # (T, B)
+        if due is None:
+            due = ((t_all + ph) % reaction_steps == 0) | (t_all == 0)  # (T, B)
+        else:
+            due = np.broadcast_to(np.asarray(due, dtype=bool).reshape(t_len, 1), (t_len, b))
+        forced = None if sent is None else np.asarray(sent, dtype=np.float64).reshape(t_len)
         flip = np.where(sl.T, -1.0, 1.0)  # a slip sends the other action: -a, exactly
         k = np.ascontiguousarray(c.T)  # (6, B)
         const = np.all(c[:, :4] == 0, axis=1)
@@ -394,11 +404,35 @@ class CartpoleModel:
             np.copyto(new, const_act, where=const)
             mul(new, flip[t], new)
             np.copyto(act, new, where=due[t])
+            if forced is not None and not np.isnan(forced[t]):
+                act.fill(forced[t])
             acts[t] = act
             mul(force_mag, act, force)
             stepper(s, force, nxt)
             s, nxt = nxt, s
         return np.ascontiguousarray(acts.T)[..., None]
+
+    def decisions(self, weights: Any, context: Any, states: Any, steps: Any) -> np.ndarray:
+        """``(H, N, 1)`` the robot's closed-loop action for each of ``(H, 4)`` weights (the
+        library controller :meth:`controller_for` picks) at ``(N, 4)`` states."""
+        ctx = self._context(context)
+        W = as_float_array(weights, "weights", ndim=2)
+        x = as_float_array(states, "states", ndim=2)
+        if x.shape[1] != 4:
+            raise ShapeError(f"states must have shape (N, 4), got {x.shape}")
+        c = np.stack([self.controller_for(w, ctx) for w in W])  # (H, 6)
+        n = x.shape[0]
+        a = self.decide(np.repeat(c, n, axis=0), np.tile(x, (c.shape[0], 1)))
+        return a.reshape(c.shape[0], n, 1)
+
+    def run_decisions(self, weights: Any, context: Any, due: Any, sent: Any) -> np.ndarray:
+        """``(H, T, 1)`` closed-loop runs of the robot's controller for each of ``(H, 4)``
+        weights, re-deciding only at the ``(T,)`` steps ``due`` and holding in between, with
+        the input ``sent[t]`` (``(T, 1)``, NaN where none) sent instead at those steps."""
+        ctx = self._context(context)
+        W = as_float_array(weights, "weights", ndim=2)
+        c = np.stack([self.controller_for(w, ctx) for w in W])
+        return self.run_controllers(c, ctx, due=due, sent=np.asarray(sent)[:, 0])
 
     def controller_for(self, weights: Any, context: Any) -> np.ndarray:
         """``(6,)`` the library controller whose rollout scores best under ``weights``."""

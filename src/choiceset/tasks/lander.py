@@ -709,6 +709,50 @@ class LanderModel:
         assert best is not None
         return best
 
+    def _modes(self, weights: Any, context: Any) -> list[str]:
+        """The controller :meth:`plan` picks for each of ``(H, 5)`` weights (first on ties)."""
+        W = as_float_array(weights, "weights", ndim=2)
+        if W.shape[1] != 5:
+            raise ShapeError(f"weights must have shape (H, 5), got {W.shape}")
+        feats = []
+        for mode in CONTROLLERS:
+            _, x = self.run_policy(context, lambda t, s, mode=mode: controller_action(s, mode))
+            feats.append(self.features(x[None], context)[0])
+        r = W @ np.asarray(feats).T  # (H, modes)
+        return [CONTROLLERS[int(i)] for i in np.argmax(r, axis=1)]
+
+    def decisions(self, weights: Any, context: Any, states: Any, steps: Any) -> np.ndarray:
+        """``(H, N, 2)`` the robot's closed-loop action for each of ``(H, 5)`` weights (the
+        controller :meth:`plan` picks) at ``(N, 11)`` states."""
+        x = as_float_array(states, "states", ndim=2)
+        if x.shape[1] != self.state_dim:
+            raise ShapeError(f"states must have shape (N, {self.state_dim}), got {x.shape}")
+        modes = self._modes(weights, context)
+        acts = [[controller_action(s, mode) for s in x] for mode in modes]
+        return LANDER_ACTIONS[np.asarray(acts, dtype=np.int64).reshape(len(modes), x.shape[0])]
+
+    def run_decisions(self, weights: Any, context: Any, due: Any, sent: Any) -> np.ndarray:
+        """``(H, T, 2)`` closed-loop flights of the robot's controller for each of ``(H, 5)``
+        weights, re-deciding only at the ``(T,)`` steps ``due`` and holding in between, with
+        the input ``sent[t]`` (``(T, 2)``, NaN where none) sent instead at those steps."""
+        d = np.asarray(due, dtype=bool).reshape(self.horizon)
+        s_in = np.asarray(sent, dtype=np.float64)
+        if s_in.shape != (self.horizon, self.input_dim):
+            raise ShapeError(f"sent must have shape ({self.horizon}, 2), got {s_in.shape}")
+        forced = np.where(np.isnan(s_in[:, 0]), -1, self.actions(np.nan_to_num(s_in)))
+        out = []
+        for mode in self._modes(weights, context):
+            held = {"a": 0}
+
+            def policy(t: int, s: np.ndarray, mode: str = mode, held: dict = held) -> int:
+                if d[t] or t == 0:
+                    f = int(forced[t])
+                    held["a"] = f if f >= 0 else controller_action(s, mode)
+                return held["a"]
+
+            out.append(self.run_policy(context, policy)[0])
+        return np.stack(out)
+
     def random_inputs(self, n: int, context: Any, rng: Any) -> np.ndarray:
         """``(n, T, 2)`` random hold patterns: actions held for 1..``random_hold_max`` steps, the
         main engine on with probability 1/2 and a side engine or none otherwise."""
