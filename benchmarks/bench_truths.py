@@ -51,7 +51,10 @@ TRUTHS: dict[str, tuple[str, tuple[Any, ...]]] = {
     "lavaworld-intended-v0": ("true_lava_weight", (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)),
     "cartpole-v0": ("true_hypothesis", (0, 1, 2, 3)),
     "cartpole-intended-v0": ("true_hypothesis", (0, 1, 2, 3)),
-    "lander-v0": ("true_hypothesis", (0, 1, 2, 3)),
+    "lander-v0": ("truth", (0, 1, 2)),
+    "lander-intended-v0": ("truth", (0, 1, 2)),
+    "swarm-v0": ("truth", (0, 1, 2)),
+    "swarm-intended-v0": ("truth", (0, 1, 2)),
 }
 
 #: Named generator designs (``learner_config`` dicts) compared in the ablation; ``default`` is
@@ -92,6 +95,15 @@ DESIGNS: dict[str, dict[str, Any] | None] = {
     # the response (onset, gain) fitted to the demonstration, its execution noise kept (the
     # library's default since 0.2; the name of the saved truths-response+default.json)
     "response+default": {"generators": {"response": {"enabled": True}, **_NO_ENV}},
+    # discrete interfaces: the robot's decisions for every other hypothesis on the person's
+    # own decision clock, with the demonstration's slips
+    "discrete-response": {"generators": {"response": {"discrete": True}}},
+    # 0.3's sets: no discrete response rows (the default since 0.4)
+    "no-discrete-response": {"generators": {"response": {"discrete": False}}},
+    # the same, a row only for hypotheses the decisions reject as the aim by 2 nats
+    "discrete-response-evidence": {
+        "generators": {"response": {"discrete": True, "min_evidence": 2.0}}
+    },
     # the same with only the noisy deformations besides (no sparse / consistent rows)
     "response": {
         "ours_kinds": ["noisy"],
