@@ -213,3 +213,26 @@ def test_draw_hook_and_report_section(task, tmp_path):
     assert "What the learners compared" in html
     assert (tmp_path / "figures").exists()
     assert sorted(p.suffix for p in (tmp_path / "figures").iterdir()) == [".png", ".svg"]
+
+
+def test_closed_loop_decisions_keep_the_persons_car_and_replay_a_slip_free_person():
+    """With slip = 0 a demonstration is the robot's command search for its car schedule, so
+    ``run_decisions`` on every step, given that schedule, flies it again; ``decisions`` at the
+    demonstration's states agree with it everywhere and keep its car."""
+    t = tasks.make("swarm-intended-v0", horizon=12, slip=0.0, truth=1)
+    m = t.model
+    ctx = t.sample_contexts(1, np.random.default_rng(3))[0]
+    u = np.asarray(t.human.demonstrate(ctx, 1.0, np.random.default_rng(4)))
+    x = m.rollout(u[None], ctx)[0]
+    T = m.horizon
+    W = m.hypotheses
+    got = m.run_decisions(W[1:2], ctx, np.ones(T, bool), np.full((T, 5), np.nan), u)
+    np.testing.assert_array_equal(got[0], u)
+    d = m.decisions(W, ctx, x[:T], np.arange(T), u)
+    np.testing.assert_array_equal(d[1], u)
+    np.testing.assert_array_equal(
+        np.argmax(d[..., :3], axis=2), np.tile(np.argmax(u[:, :3], 1), (3, 1))
+    )
+    plan = m.plan(W[0], ctx)
+    px = m.rollout(plan[None], ctx)[0]
+    np.testing.assert_array_equal(m.decisions(W[:1], ctx, px[:T], np.arange(T))[0], plan)

@@ -16,7 +16,9 @@ and beats the demonstration under their own reward. Instead, from the demonstrat
    would credit the person with reactions they never showed.
 2. **The aim.** The robot's own closed-loop decision for every hypothesis, evaluated at the
    states the demonstration reached at its decision steps (``model.decisions`` when the
-   model offers it, else the open-loop plan's input at that step). The aim ``h_hat`` is the
+   model offers it, else the open-loop plan's input at that step; the model is given the
+   demonstrated inputs too, so that it can keep a choice the interface makes the person take,
+   such as Swarm's car). The aim ``h_hat`` is the
    hypothesis whose decisions agree with the demonstrated inputs at the most decision steps;
    every hypothesis tied with it explains the demonstration as well and gets no row, and
    with ``min_evidence`` > 0 only hypotheses the decisions reject as the aim by that many
@@ -85,7 +87,8 @@ def _decisions(model: TaskModel, demo: Demonstration, steps: np.ndarray, plans: 
     hyps = np.asarray(model.hypotheses, dtype=np.float64)
     fn = getattr(model, "decisions", None)
     if callable(fn):
-        out = np.asarray(fn(hyps, demo.context, demo.states[steps], steps), dtype=np.float64)
+        u = demo.inputs[steps]
+        out = np.asarray(fn(hyps, demo.context, demo.states[steps], steps, u), dtype=np.float64)
     else:
         out = np.asarray(plans(), dtype=np.float64)[:, steps]
     want = (hyps.shape[0], steps.size, int(model.input_dim))
@@ -107,7 +110,7 @@ def _run(
     fn = getattr(model, "run_decisions", None)
     T, m = int(model.horizon), int(model.input_dim)
     if callable(fn) and callable(getattr(model, "decisions", None)):
-        U = np.asarray(fn(hyps, demo.context, due, sent), dtype=np.float64)
+        U = np.asarray(fn(hyps, demo.context, due, sent, demo.inputs), dtype=np.float64)
     else:  # open loop: the plan's input at each decision step, held
         P = np.asarray(plans(), dtype=np.float64)[others]
         last = np.maximum.accumulate(np.where(due, np.arange(T), 0))

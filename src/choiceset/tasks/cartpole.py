@@ -412,9 +412,12 @@ class CartpoleModel:
             s, nxt = nxt, s
         return np.ascontiguousarray(acts.T)[..., None]
 
-    def decisions(self, weights: Any, context: Any, states: Any, steps: Any) -> np.ndarray:
+    def decisions(
+        self, weights: Any, context: Any, states: Any, steps: Any, inputs: Any = None
+    ) -> np.ndarray:
         """``(H, N, 1)`` the robot's closed-loop action for each of ``(H, 4)`` weights (the
-        library controller :meth:`controller_for` picks) at ``(N, 4)`` states."""
+        library controller :meth:`controller_for` picks) at ``(N, 4)`` states (``steps`` and
+        the demonstrated ``inputs`` are not needed: the controllers are stationary)."""
         ctx = self._context(context)
         W = as_float_array(weights, "weights", ndim=2)
         x = as_float_array(states, "states", ndim=2)
@@ -425,7 +428,9 @@ class CartpoleModel:
         a = self.decide(np.repeat(c, n, axis=0), np.tile(x, (c.shape[0], 1)))
         return a.reshape(c.shape[0], n, 1)
 
-    def run_decisions(self, weights: Any, context: Any, due: Any, sent: Any) -> np.ndarray:
+    def run_decisions(
+        self, weights: Any, context: Any, due: Any, sent: Any, inputs: Any = None
+    ) -> np.ndarray:
         """``(H, T, 1)`` closed-loop runs of the robot's controller for each of ``(H, 4)``
         weights, re-deciding only at the ``(T,)`` steps ``due`` and holding in between, with
         the input ``sent[t]`` (``(T, 1)``, NaN where none) sent instead at those steps."""

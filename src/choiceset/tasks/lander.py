@@ -721,7 +721,9 @@ class LanderModel:
         r = W @ np.asarray(feats).T  # (H, modes)
         return [CONTROLLERS[int(i)] for i in np.argmax(r, axis=1)]
 
-    def decisions(self, weights: Any, context: Any, states: Any, steps: Any) -> np.ndarray:
+    def decisions(
+        self, weights: Any, context: Any, states: Any, steps: Any, inputs: Any = None
+    ) -> np.ndarray:
         """``(H, N, 2)`` the robot's closed-loop action for each of ``(H, 5)`` weights (the
         controller :meth:`plan` picks) at ``(N, 11)`` states."""
         x = as_float_array(states, "states", ndim=2)
@@ -731,7 +733,9 @@ class LanderModel:
         acts = [[controller_action(s, mode) for s in x] for mode in modes]
         return LANDER_ACTIONS[np.asarray(acts, dtype=np.int64).reshape(len(modes), x.shape[0])]
 
-    def run_decisions(self, weights: Any, context: Any, due: Any, sent: Any) -> np.ndarray:
+    def run_decisions(
+        self, weights: Any, context: Any, due: Any, sent: Any, inputs: Any = None
+    ) -> np.ndarray:
         """``(H, T, 2)`` closed-loop flights of the robot's controller for each of ``(H, 5)``
         weights, re-deciding only at the ``(T,)`` steps ``due`` and holding in between, with
         the input ``sent[t]`` (``(T, 2)``, NaN where none) sent instead at those steps."""

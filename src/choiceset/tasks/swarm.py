@@ -581,6 +581,78 @@ class SwarmModel(_SwarmBase):
         )
         return SWARM_INPUTS[idx[int(hyp[0])]]
 
+    def _commands_for(
+        self, cars: np.ndarray, which: np.ndarray, W: np.ndarray, world: phys.World
+    ) -> np.ndarray:
+        """``(B,)`` indices into :data:`SWARM_INPUTS`: for each row of ``(B, 3, 6)`` car
+        states, the best command (held for ``lookahead`` steps) under ``(B, 3)`` weights for
+        the car ``which`` ``(B,)``."""
+        B, K = W.shape[0], SWARM_COMMANDS.shape[0]
+        cand = np.broadcast_to(SWARM_COMMANDS[None, :, None, :], (B, K, 1, 2))
+        d0 = np.hypot(world.starts[:, 0], world.starts[:, 1])
+        sel = cars[np.arange(B), which][:, None]  # (B, 1, 6)
+        sc = self.window_scores(sel, cand, W, world, d0[which][:, None])[:, :, 0]  # (B, K)
+        return which * K + np.argmax(sc, axis=1)
+
+    def decisions(
+        self, weights: Any, context: Any, states: Any, steps: Any, inputs: Any = None
+    ) -> np.ndarray:
+        """``(H, N, 5)`` the robot's decision for each of ``(H, 3)`` weights at ``(N, 18)``
+        states: for the car the demonstrated ``inputs`` ``(N, 5)`` steer at those steps (the
+        interface lets the person steer one car; which one is theirs to choose), the best
+        command held for ``lookahead`` steps (twin dynamics); without ``inputs``, the best
+        (car, command) pair of :meth:`plan`'s search."""
+        W = as_float_array(weights, "weights", ndim=2)
+        x = as_float_array(states, "states", ndim=2)
+        if W.shape[1] != 3 or x.shape[1] != N_CARS * 6:
+            raise ShapeError(f"weights (H, 3) and states (N, 18), got {W.shape}, {x.shape}")
+        world = self.world(context)
+        H, N = W.shape[0], x.shape[0]
+        cars = np.tile(x.reshape(N, N_CARS, 6), (H, 1, 1))
+        Wb = np.repeat(W, N, axis=0)
+        if inputs is None:
+            K = SWARM_COMMANDS.shape[0]
+            cand = np.broadcast_to(SWARM_COMMANDS[None, :, None, :], (H * N, K, N_CARS, 2))
+            sc = self.window_scores(cars, cand, Wb, world)
+            hold = self.window_scores(cars, cars[:, None, :, 4:6], Wb, world)[:, 0]
+            idx = np.argmax(np.swapaxes(sc - hold[:, None], 1, 2).reshape(H * N, -1), axis=1)
+        else:
+            which = np.tile(self.snap(inputs) // SWARM_COMMANDS.shape[0], H)
+            idx = self._commands_for(cars, which, Wb, world)
+        return SWARM_INPUTS[idx].reshape(H, N, self.input_dim)
+
+    def run_decisions(
+        self, weights: Any, context: Any, due: Any, sent: Any, inputs: Any = None
+    ) -> np.ndarray:
+        """``(H, T, 5)`` closed-loop runs (twin dynamics) of :meth:`decisions` for each of
+        ``(H, 3)`` weights on the car schedule of the demonstrated ``inputs`` ``(T, 5)``,
+        re-deciding only at the ``(T,)`` steps ``due`` and holding in between, with the input
+        ``sent[t]`` (``(T, 5)``, NaN where none) sent instead at those steps."""
+        W = as_float_array(weights, "weights", ndim=2)
+        T, K = self.horizon, SWARM_COMMANDS.shape[0]
+        d = np.asarray(due, dtype=bool).reshape(T)
+        s_in = np.asarray(sent, dtype=np.float64)
+        if s_in.shape != (T, self.input_dim) or inputs is None:
+            raise ShapeError(f"sent must be ({T}, 5) and inputs given, got {s_in.shape}")
+        forced = np.where(np.isnan(s_in[:, 0]), -1, self.snap(np.nan_to_num(s_in)))
+        car = self.snap(inputs) // K
+        world = self.world(context)
+        H = W.shape[0]
+        rows = np.arange(H)
+        s = world.initial_state(H)
+        out = np.zeros((H, T), dtype=np.int64)
+        i = np.zeros(H, dtype=np.int64)
+        for t in range(T):
+            if t == 0 or d[t]:
+                if forced[t] >= 0:
+                    i = np.full(H, forced[t])
+                else:
+                    i = self._commands_for(s, np.full(H, car[t]), W, world)
+            out[:, t] = i
+            s[rows, i // K, 4:6] = SWARM_COMMANDS[i % K]
+            s = phys.twin_step(s, world)
+        return SWARM_INPUTS[out]
+
     def random_inputs(self, n: int, context: Any, rng: Any) -> np.ndarray:
         """``(n, T, 5)``: random interface inputs held for 1..``random_hold_max`` steps."""
         self.obstacles(context)
