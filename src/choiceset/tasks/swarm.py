@@ -26,7 +26,9 @@ combinations and a continuous ``u`` is snapped to the nearest. The chosen car ta
 the other two keep their last one (every car starts holding ``initial_command`` = half speed,
 straight). So generic generators apply: a hold segment lowered inside the dominated box keeps
 its car and stops it (speed 0, straight), timing slips move the demo's switches, and the causal
-filter switches car or command later.
+filter switches car or command later. The interface model's ``decisions`` / ``run_decisions``
+(the discrete response counterfactuals' closed loop) give the robot's command search for the
+car a demonstration steers at each step, so those rows keep the person's choice of car.
 
 **The robot** (``task.model.robot``, m = 6): it commands all three cars at once, each
 ``(speed, steering)`` continuous within the same bounds. BIRL's random set and the planner
