@@ -171,3 +171,23 @@ def test_continuous_interfaces_are_unchanged_and_the_key_is_checked() -> None:
         demo, model, 1, GeneratorConfig.from_dict({"response": {"discrete": False}})
     )
     np.testing.assert_array_equal(a.inputs, b.inputs)
+
+
+class NaNDecisions(OpenLoop):
+    def decisions(self, weights, context, states, steps, inputs=None):
+        return np.full((len(weights), len(steps), 2), np.nan)
+
+    def run_decisions(self, weights, context, due, sent, inputs=None):
+        return np.zeros((len(weights), self.horizon, 2))
+
+
+def test_nan_decisions_of_a_model_are_an_error_that_names_them() -> None:
+    from choiceset import NonFiniteError
+
+    hyps = np.array([[1.0, 1.0, -0.1], [-1.0, 1.0, -0.1]])
+    model = NaNDecisions(horizon=6, discrete=True, hypotheses=hyps)
+    u = np.zeros((6, 2))
+    u[3:] = 1.0
+    demo = Demonstration(np.zeros(2), u, model.rollout(u[None], np.zeros(2))[0])
+    with pytest.raises(NonFiniteError, match="decisions"):
+        discrete_response_rows(demo, model, ON, 0)

@@ -41,7 +41,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .._errors import ShapeError
+from .._errors import NonFiniteError, ShapeError
 from ..tasks._protocol import Demonstration, TaskModel
 from . import _common as C
 from ._config import ResponseConfig
@@ -81,25 +81,30 @@ def decision_clock(inputs: Any, until: int | None = None) -> DecisionClock:
     raise AssertionError("k = 1 explains every demonstration")  # pragma: no cover
 
 
-def _decisions(model: TaskModel, demo: Demonstration, steps: np.ndarray, plans: Any) -> np.ndarray:
+def _decisions(
+    model: TaskModel, demo: Demonstration, u: np.ndarray, steps: np.ndarray, plans: Any
+) -> np.ndarray:
     """``(H, N, m)`` the robot's decision for every hypothesis at the demonstration's states
     of ``steps`` (``model.decisions`` when offered, else the plans' inputs at those steps)."""
     hyps = np.asarray(model.hypotheses, dtype=np.float64)
     fn = getattr(model, "decisions", None)
     if callable(fn):
-        u = demo.inputs[steps]
-        out = np.asarray(fn(hyps, demo.context, demo.states[steps], steps, u), dtype=np.float64)
+        x = demo.states[steps]
+        out = np.asarray(fn(hyps, demo.context, x, steps, u[steps]), dtype=np.float64)
     else:
         out = np.asarray(plans(), dtype=np.float64)[:, steps]
     want = (hyps.shape[0], steps.size, int(model.input_dim))
     if out.shape != want:
         raise ShapeError(f"decisions must have shape {want}, got {out.shape}")
+    if not np.all(np.isfinite(out)):
+        raise NonFiniteError("the model's decisions contain NaN or infinite inputs")
     return C.make_feasible(model, out) if out.size else out
 
 
 def _run(
     model: TaskModel,
     demo: Demonstration,
+    u: np.ndarray,
     others: np.ndarray,
     due: np.ndarray,
     sent: np.ndarray,
@@ -110,7 +115,7 @@ def _run(
     fn = getattr(model, "run_decisions", None)
     T, m = int(model.horizon), int(model.input_dim)
     if callable(fn) and callable(getattr(model, "decisions", None)):
-        U = np.asarray(fn(hyps, demo.context, due, sent, demo.inputs), dtype=np.float64)
+        U = np.asarray(fn(hyps, demo.context, due, sent, u), dtype=np.float64)
     else:  # open loop: the plan's input at each decision step, held
         P = np.asarray(plans(), dtype=np.float64)[others]
         last = np.maximum.accumulate(np.where(due, np.arange(T), 0))
@@ -120,6 +125,8 @@ def _run(
         U = U[:, last]  # a slip is held until the next decision too
     if U.shape != (others.size, T, m):
         raise ShapeError(f"run_decisions must return {(others.size, T, m)}, got {U.shape}")
+    if not np.all(np.isfinite(U)):
+        raise NonFiniteError("the model's run_decisions returned NaN or infinite inputs")
     return C.make_feasible(model, U)
 
 
@@ -163,7 +170,7 @@ def discrete_response_rows(
     def plans() -> np.ndarray:  # planned only where the model has no closed-loop decisions
         return hypothesis_plans(model, demo.context)
 
-    D = _decisions(model, demo, steps, plans)  # (H, N, m)
+    D = _decisions(model, demo, u, steps, plans)  # (H, N, m)
     agree = np.all(D == u[steps][None], axis=2)  # (H, N)
     score = agree.sum(axis=1)
     h_hat = int(np.argmax(score))
@@ -174,7 +181,7 @@ def discrete_response_rows(
     sent = np.full((T, m), np.nan)
     slip = steps[~agree[h_hat]]
     sent[slip] = u[slip]
-    K = _run(model, demo, others, clock.due, sent, plans)
+    K = _run(model, demo, u, others, clock.due, sent, plans)
     _, first = np.unique(K.reshape(K.shape[0], -1), axis=0, return_index=True)
     keep = np.sort(first)
     keep = keep[np.any(K[keep] != u[None], axis=(1, 2))]
