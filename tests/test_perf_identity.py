@@ -83,3 +83,15 @@ def test_the_continuous_posterior_imports_neither_scipy_stats_nor_arviz():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_the_generators_import_no_scipy_until_a_continuous_solve_needs_it():
+    """Discrete interfaces never solve Eq. 5 / 6 with SciPy, so importing the generators (the
+    CLI's ``learn`` start-up) must not import ``scipy.optimize`` or ``scipy.linalg``."""
+    code = (
+        "import sys, choiceset.generators; "
+        "print(sorted(m for m in ('scipy.optimize', 'scipy.linalg', 'scipy.special') "
+        "if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

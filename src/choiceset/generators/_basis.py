@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.special import comb
 
 from .._validation import check_positive_int
 
@@ -18,7 +19,7 @@ def difference_matrix(T: int, order: int = 1, pad: bool = True) -> np.ndarray:
     """
     T = check_positive_int(T, "T")
     order = check_positive_int(order, "order")
-    stencil = np.array([(-1.0) ** j * comb(order, j, exact=True) for j in range(order + 1)])
+    stencil = np.array([(-1.0) ** j * math.comb(order, j) for j in range(order + 1)])
     if pad:
         R = np.zeros((T + order, T))
         for j, c in enumerate(stencil):  # order + 1 diagonals, not a loop over waypoints

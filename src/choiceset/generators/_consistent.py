@@ -15,14 +15,33 @@ from __future__ import annotations
 from typing import Any, Literal
 
 import numpy as np
-import scipy.linalg
-from scipy.optimize import brentq, lsq_linear
 
 from .._errors import ConfigError, NumericalError, ShapeError
 from .._threads import single_blas_thread
 from .._validation import check_positive_int
 from ._basis import difference_matrix
 from ._sparse import _affine_problem
+
+
+def _linalg() -> Any:
+    """``scipy.linalg``, imported on first use (discrete interfaces never need SciPy here)."""
+    import scipy.linalg
+
+    return scipy.linalg
+
+
+def brentq(*args: Any, **kwargs: Any) -> Any:
+    """``scipy.optimize.brentq``, imported on first use."""
+    from scipy.optimize import brentq as _brentq
+
+    return _brentq(*args, **kwargs)
+
+
+def lsq_linear(*args: Any, **kwargs: Any) -> Any:
+    """``scipy.optimize.lsq_linear``, imported on first use."""
+    from scipy.optimize import lsq_linear as _lsq
+
+    return _lsq(*args, **kwargs)
 
 
 def change_operator(T: int, m: int) -> np.ndarray:
@@ -62,10 +81,10 @@ def box_qp(
             Fx = np.flatnonzero(fixed)
             rhs = q[F] - M[np.ix_(F, Fx)] @ u[Fx]
             try:
-                cf = scipy.linalg.cho_factor(M[np.ix_(F, F)], check_finite=False)
+                cf = _linalg().cho_factor(M[np.ix_(F, F)], check_finite=False)
             except (np.linalg.LinAlgError, ValueError):
                 return None
-            u[F] = scipy.linalg.cho_solve(cf, rhs, check_finite=False)
+            u[F] = _linalg().cho_solve(cf, rhs, check_finite=False)
         if not np.all(np.isfinite(u)):
             return None
         g = M @ u - q  # half the gradient; at an upper bound the optimum needs g <= 0
@@ -114,11 +133,11 @@ class _Consistent:
             lam0 = tq / tp if tp > 0 and tq > 0 else 1.0
             try:
                 M0 = self.Q + lam0 * self.P
-                theta, V = scipy.linalg.eigh(self.P, M0, check_finite=False)
+                theta, V = _linalg().eigh(self.P, M0, check_finite=False)
                 theta = np.maximum(theta, 0.0)
                 z = V.T @ self.q
                 u0 = V @ z  # check against a direct solve at lambda = lam0
-                ref = scipy.linalg.solve(M0, self.q, assume_a="pos", check_finite=False)
+                ref = _linalg().solve(M0, self.q, assume_a="pos", check_finite=False)
                 tol = 1e-10 * max(1.0, float(np.max(np.abs(ref), initial=0.0)))
                 if np.all(np.isfinite(u0)) and np.max(np.abs(u0 - ref), initial=0.0) <= tol:
                     self._eig = (theta, V, z, lam0)
@@ -129,7 +148,7 @@ class _Consistent:
     def _direct(self, lam: float) -> np.ndarray:
         M = self.Q + lam * self.P
         try:
-            return scipy.linalg.solve(M, self.q, assume_a="pos", check_finite=False)
+            return _linalg().solve(M, self.q, assume_a="pos", check_finite=False)
         except (np.linalg.LinAlgError, ValueError):
             A = np.vstack([self.G, np.sqrt(lam) * self.D])
             rhs = np.concatenate([self.b, np.zeros(self.D.shape[0])])

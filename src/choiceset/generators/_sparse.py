@@ -20,12 +20,19 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.optimize import lsq_linear
 
 from .._errors import ConfigError, NumericalError, ShapeError
 from .._threads import single_blas_thread
 from .._validation import as_float_array
 from ._sparse_path import PathFailure, sparse_budget_path
+
+
+def lsq_linear(*args: Any, **kwargs: Any) -> Any:
+    """``scipy.optimize.lsq_linear``, imported on first use (discrete interfaces never need
+    SciPy here)."""
+    from scipy.optimize import lsq_linear as _lsq
+
+    return _lsq(*args, **kwargs)
 
 
 def _affine_problem(

@@ -22,10 +22,18 @@ cannot be followed (a singular Q_FF, degenerate cycling) or its certificate is n
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
-import scipy.linalg
 
 _ZERO, _FREE, _CAP = 0, 1, 2
+
+
+def _linalg() -> Any:
+    """``scipy.linalg``, imported on first use (discrete interfaces never need SciPy here)."""
+    import scipy.linalg
+
+    return scipy.linalg
 
 
 class PathFailure(Exception):
@@ -50,9 +58,9 @@ def _exact_on_pattern(
         return u, np.nan
     rhs = q[F] - Q[np.ix_(F, C)] @ ucap[C]
     try:
-        cf = scipy.linalg.cho_factor(Q[np.ix_(F, F)], check_finite=False)
-        x0 = scipy.linalg.cho_solve(cf, rhs, check_finite=False)
-        y0 = scipy.linalg.cho_solve(cf, sig[F], check_finite=False)
+        cf = _linalg().cho_factor(Q[np.ix_(F, F)], check_finite=False)
+        x0 = _linalg().cho_solve(cf, rhs, check_finite=False)
+        y0 = _linalg().cho_solve(cf, sig[F], check_finite=False)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise PathFailure("singular active block") from exc
     den = float(sig[F] @ y0)
@@ -71,10 +79,10 @@ def _exact_at_zero(
     u[C] = ucap[C]
     if F.size:
         try:
-            cf = scipy.linalg.cho_factor(Q[np.ix_(F, F)], check_finite=False)
+            cf = _linalg().cho_factor(Q[np.ix_(F, F)], check_finite=False)
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise PathFailure("singular active block") from exc
-        u[F] = scipy.linalg.cho_solve(cf, q[F] - Q[np.ix_(F, C)] @ ucap[C], check_finite=False)
+        u[F] = _linalg().cho_solve(cf, q[F] - Q[np.ix_(F, C)] @ ucap[C], check_finite=False)
     return u
 
 
