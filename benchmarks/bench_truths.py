@@ -115,7 +115,14 @@ LOG_FLOOR = math.log(1e-300)
 
 
 def _measure(
-    task: str, reps: int, betas: list[float], n_demos: int, names: list[str], design: str, seed: int
+    task: str,
+    reps: int,
+    betas: list[float],
+    n_demos: int,
+    names: list[str],
+    design: str,
+    seed: int,
+    params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     key, values = TRUTHS[task]
     cfg = DESIGNS[design]
@@ -126,7 +133,7 @@ def _measure(
         for r in range(reps):
             res = learners.run_repetition(
                 task,
-                task_params={key: v},
+                task_params={**(params or {}), key: v},
                 learners=names,
                 rationalities=betas,
                 n_demos=n_demos,
@@ -217,6 +224,16 @@ def summarise(paths: list[str], learner: str = "ours") -> str:
     return "\n".join(out)
 
 
+def _task_params(text: str) -> dict[str, Any]:
+    try:
+        params = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise SystemExit(f"--task-params is not JSON: {err}") from None
+    if not isinstance(params, dict):
+        raise SystemExit("--task-params must be a JSON object of task parameters")
+    return params
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tasks", nargs="+", default=["lavaworld-v0", "lavaworld-intended-v0"])
@@ -226,6 +243,9 @@ def main() -> None:
     ap.add_argument("--learners", nargs="+", default=["ours", "noise", "birl", "ideal"])
     ap.add_argument("--design", default="default", choices=sorted(DESIGNS))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--task-params", default="{}", help='JSON task parameters, e.g. {"reaction_steps": 3}'
+    )
     ap.add_argument("--out", default=None)
     ap.add_argument(
         "--summarise", nargs="+", default=None, help="result files: print the ablation table"
@@ -243,10 +263,13 @@ def main() -> None:
         "betas": a.betas,
         "n_demos": a.n_demos,
         "seed": a.seed,
+        "task_params": _task_params(a.task_params),
         "tasks": {},
     }
     for task in a.tasks:
-        out = _measure(task, a.reps, a.betas, a.n_demos, a.learners, a.design, a.seed)
+        out = _measure(
+            task, a.reps, a.betas, a.n_demos, a.learners, a.design, a.seed, results["task_params"]
+        )
         results["tasks"][task] = out
         print(_table(task, out, a.learners, a.betas), flush=True)
         print(f"({out['seconds']:.0f} s)\n", flush=True)
