@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -241,3 +242,33 @@ def test_shipped_specs_sweep_the_truth_in_every_study():
                 assert s.participants == per_truth[s.id.split("-")[0]]
         text = spec.to_toml()
         assert text.count('truths = "all"') >= len(spec.studies)
+
+
+def _with_weights(rows: pd.DataFrame, directions: np.ndarray) -> pd.DataFrame:
+    rows = rows.copy()
+    for f in range(directions.shape[1]):
+        rows[f"true_w{f}"] = directions[rows["truth"].to_numpy(), f]
+        rows[f"mean_w{f}"] = rows[f"true_w{f}"]
+    return rows
+
+
+def test_the_guard_answers_each_truth_for_every_participant():
+    from choiceset.experiments import compute_guard
+
+    directions = np.eye(3)
+    ours = [[0.1 + 0.01 * p + 0.001 * h for p in range(3)] for h in range(3)]
+    noise = [[0.9 + 0.02 * p + 0.003 * h for p in range(3)] for h in range(3)]
+    rows = _with_weights(synthetic({"ours": ours, "noise": noise}), directions)
+    guard = compute_guard(rows)
+    assert sorted(guard["answer"]) == [0, 1, 2] and set(guard["kind"]) == {"study"}
+    # Error claims only (Ours vs Noise here; BIRL is not run): each fixed direction is exact
+    # at its own truth and sqrt(2) away at the two others, so it fails
+    assert set(guard["claims_tested"]) == {1} and (guard["claims_passed"] == 0).all()
+    assert guard["setting"].str.contains("truth permuted over 3 truths").all()
+    # one truth, not swept: the fixed answer equal to it has Error 0 and passes
+    one = synthetic({"ours": [[0.1 + 0.01 * p for p in range(8)]], "noise": [[0.9] * 8]})
+    one = _with_weights(one.drop(columns="truth").assign(truth=0, task_params="{}"), directions)
+    one = one.drop(columns="truth")
+    flagged = compute_guard(one)
+    assert list(flagged["claims_passed"]) == [1]
+    assert flagged["passed"].iloc[0] == "Ours has lower Error than Noise"

@@ -128,3 +128,46 @@ def test_the_report_shows_the_per_truth_table(constant_table, tmp_path):
     assert sorted(ours["truth"]) == [0, 1, 2, 3, 4, 5] and (ours["n"] == 1).all()
     summary = pd.read_csv(tmp_path / "report" / "tables" / "summary.csv")
     assert set(summary["n"]) == {6}  # the figure's numbers average over the 6 truths
+    guard = pd.read_csv(tmp_path / "report" / "tables" / "guard.csv")
+    assert len(guard) == 12 and (guard["claims_passed"] == 0).all()
+    assert '<p class="guard ok"><b>Fixed-answer guard:</b>' in page
+    assert "12 fixed answers" in page and "no claim is passed by a fixed answer" in page
+
+
+def test_the_guard_finds_no_claim_a_fixed_answer_passes(constant_table):
+    from choiceset.experiments import compute_guard
+
+    t = constant_table
+    guard = compute_guard(t[~t["method"].str.startswith("const")])
+    assert list(guard.columns)[:6] == [
+        "kind",
+        "task",
+        "setting",
+        "answer",
+        "claims_tested",
+        "claims_passed",
+    ]
+    assert sorted(set(guard["task"])) == ["lavaworld-intended-v0", "lavaworld-v0"]
+    for task, g in guard.groupby("task"):
+        assert sorted(g["answer"]) == list(range(6))  # each hypothesis in turn
+        # 6 of the paper's claims and 5 on proper scores (the share of Ideal: our person only)
+        assert set(g["claims_tested"]) == ({10} if "intended" in task else {11})
+    assert (guard["claims_passed"] == 0).all() and (guard["passed"] == "").all()
+
+
+def test_the_guard_flags_a_setting_whose_truth_is_fixed(constant_table):
+    """Rows relabelled as if every unit had truth 0 and no sweep: a learner that always
+    answers 0 passes claims there, and the guard says which."""
+    from choiceset.experiments import compute_guard
+
+    t = constant_table
+    t = t[(t["task"] == "lavaworld-v0") & ~t["method"].str.startswith("const")].copy()
+    t["repetition"] = t["truth"]  # six units
+    t["truth"] = 0
+    t["true_index"] = 0
+    t["task_params"] = "{}"
+    guard = compute_guard(t)
+    passes = guard.set_index("answer")["claims_passed"]
+    assert passes[0] > 0 and "Ours > Noise on belief" in guard.set_index("answer")["passed"][0]
+    assert (passes.drop(0) == 0).all()
+    assert set(guard["setting"]) == {""}

@@ -235,3 +235,12 @@ def test_few_worlds_are_underpowered_and_missing_learners_not_tested():
     assert verdicts(synthetic(5, "good")) == ["underpowered"] * 4
     c = worlds_claims(rows[rows["method"] != "birl"])
     assert list(c["verdict"])[1] == "not tested" and "birl" in c["detail"][1]
+
+
+def test_the_guard_replaces_ours_by_each_fixed_answer_in_every_world():
+    from choiceset.experiments import compute_guard
+
+    guard = compute_guard(synthetic(30, "good"))
+    assert sorted(guard["answer"]) == list(range(6)) and set(guard["kind"]) == {"worlds"}
+    assert set(guard["setting"]) == {"boltzmann person, beta=16"}
+    assert set(guard["claims_tested"]) == {4} and (guard["claims_passed"] == 0).all()

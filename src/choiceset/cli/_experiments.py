@@ -82,7 +82,40 @@ def run(
     _print_learner_summary(_console(), r.table)
     if write_report:
         index = build_report(r.folder, r.folder / "report")
+        _print_guard(_console(), index)
         typer.echo(f"report: {index}")
+
+
+def _print_guard(console: Console, index: Path) -> None:
+    """One line on the fixed-answer guard of the report next to ``index`` (its guard.csv),
+    and, if a fixed answer passes claims, which."""
+    import pandas as pd
+    from rich.markup import escape
+
+    from ..experiments._report import guard_summary, guard_untested
+
+    path = index.parent / "tables" / "guard.csv"
+    if not path.is_file():
+        return
+    guard = pd.read_csv(path)
+    n, tested, passed, what = guard_summary(guard)
+    if not n:
+        return
+    untested = guard_untested(guard)
+    blind = f"; not checkable (underpowered): {', '.join(untested)}" if untested else ""
+    if not passed:
+        console.print(
+            f"fixed-answer guard: [green]no claim about Ours is passed by a fixed answer[/]"
+            f" ({n} fixed answers, {tested} claims tested{escape(blind)})"
+        )
+        return
+    console.print(
+        f"[red]fixed-answer guard: {passed} claims about Ours are passed by a learner that"
+        f" always gives one answer[/] ({n} fixed answers, {tested} claims tested"
+        f"{escape(blind)}):"
+    )
+    for w in what:
+        console.print(f"  [red]{escape(w)}[/]", highlight=False)
 
 
 def _check_path(option: str, value: str) -> str:
@@ -153,6 +186,9 @@ def report(
     if out is None:
         out = results.parent if results != folder else results / "report"
     index = build_report(results, out)
+    from rich.console import Console
+
+    _print_guard(Console(stderr=True), index)  # stdout: the path only (scripts read it)
     typer.echo(str(index))
 
 
@@ -233,6 +269,7 @@ def reproduce(
         console.print(f"theory checks: {len(r.theory['results'])} ({counts}); see the report")
     else:
         console.print(f"[yellow]theory checks: {r.theory.get('reason', r.theory['status'])}[/]")
+    _print_guard(console, r.index)
     console.print(f"report: {r.index}")
 
 

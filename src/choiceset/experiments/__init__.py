@@ -34,6 +34,7 @@ from ._engine import (
     spec_cells,
     spec_defaults,
 )
+from ._guard import GUARD_COLUMNS, compute_guard
 from ._kinds import (
     Kind,
     ReportContext,
@@ -73,6 +74,7 @@ from .kinds.theory import TheoryConfig, run_theory, theory_claims
 __all__ = [
     "CLAIMS",
     "ENGINES",
+    "GUARD_COLUMNS",
     "METHODS",
     "SCHEMA_VERSION",
     "SHIPPED_SPECS",
@@ -96,6 +98,7 @@ __all__ = [
     "cell_key",
     "cell_kinds",
     "compute_claims",
+    "compute_guard",
     "default_jobs",
     "dumps_toml",
     "execute_cell",

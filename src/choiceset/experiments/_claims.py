@@ -65,6 +65,48 @@ def setting_label(task_params: str, generators: str) -> str:
     return "; ".join(parts)
 
 
+#: Largest sample whose two-sided Wilcoxon p SciPy computes, with ties or zeros, by its exact
+#: sign-flip permutation test (2**13 flips <= its 9999 resamples); above it SciPy uses the
+#: normal approximation.
+_EXACT_FLIPS_N = 13
+_FLIPS: dict[int, np.ndarray] = {}
+
+
+def _flips(n: int) -> np.ndarray:
+    """Every sign pattern of ``n`` observations, ``(2**n, n)`` of +-1 (cached)."""
+    got = _FLIPS.get(n)
+    if got is None:
+        bits = (np.arange(2**n, dtype=np.int64)[:, None] >> np.arange(n, dtype=np.int64)) & 1
+        got = _FLIPS[n] = np.where(bits == 1, -1.0, 1.0)
+    return got
+
+
+def wilcoxon_p(d: np.ndarray) -> float:
+    """Two-sided Wilcoxon signed-rank p of paired differences, equal to
+    ``scipy.stats.wilcoxon(d, alternative="two-sided").pvalue`` (zeros dropped from the ranks,
+    no continuity correction, SciPy's choice of method). Where SciPy enumerates the
+    ``2**n`` sign flips (ties or zeros and n <= 13) the same enumeration is done here on one
+    array, with SciPy's comparison tolerance: the same p at a few hundredths of the cost; every
+    other case is SciPy's own."""
+    from scipy import stats
+
+    d = np.asarray(d, dtype=np.float64).reshape(-1)
+    n = d.size
+    nonzero = d != 0
+    if 0 < n <= _EXACT_FLIPS_N and nonzero.any() and np.isfinite(d).all():
+        mags = np.abs(d[nonzero])
+        if not nonzero.all() or np.unique(mags).size < mags.size:
+            ranks = np.zeros(n)
+            ranks[nonzero] = stats.rankdata(mags, method="average")
+            observed = float(ranks[d > 0].sum())
+            null = ((_flips(n) * d) > 0) @ ranks
+            gamma = abs(np.finfo(np.float64).eps * 100 * observed)
+            less = np.count_nonzero(null <= observed + gamma) / null.size
+            greater = np.count_nonzero(null >= observed - gamma) / null.size
+            return float(np.clip(2.0 * min(less, greater), 0.0, 1.0))
+    return float(stats.wilcoxon(d, alternative="two-sided").pvalue)
+
+
 def paired_stats(d: np.ndarray) -> dict[str, Any]:
     """Effect, standard error and two-sided paired p-values of per-repetition differences."""
     from scipy import stats
@@ -79,7 +121,7 @@ def paired_stats(d: np.ndarray) -> dict[str, Any]:
     if np.all(d == 0):
         out.update(wilcoxon_p=1.0, ttest_p=1.0, note="all differences are zero")
         return out
-    out["wilcoxon_p"] = float(stats.wilcoxon(d, alternative="two-sided").pvalue)
+    out["wilcoxon_p"] = wilcoxon_p(d)
     if np.ptp(d) == 0:
         out["ttest_p"] = 0.0  # constant non-zero difference: the t statistic is infinite
         out["note"] = "constant difference"

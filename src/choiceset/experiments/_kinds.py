@@ -14,7 +14,9 @@ own experiment) owns some top-level keys of a spec and everything that follows f
   is the one kind whose rows have no such column), and **report**, the HTML section it draws;
 * optional hooks: ``folder_claims`` (claims read from files in the results folder),
   ``on_reproduce`` (work done by ``reproduce`` after the cells), ``hyperparameters`` (defaults
-  resolved, for the manifest) and ``defaults`` (what ``spec show`` prints as comments).
+  resolved, for the manifest), ``defaults`` (what ``spec show`` prints as comments) and
+  ``guard`` (its claims about Ours recomputed with Ours replaced by fixed answers,
+  ``choiceset.experiments._guard``).
 
 The engine, the store, the spec reader and the report core know only this protocol; the
 built-in kinds live in ``choiceset.experiments.kinds`` and a plugin registers its own with
@@ -117,6 +119,13 @@ class Kind:
     def claims(self, rows: Any, alpha: float = 0.05) -> Any:
         """Claims rows (:data:`~choiceset.experiments._claims.CLAIM_COLUMNS`) of its rows, or
         ``None``."""
+        return None
+
+    def guard(self, rows: Any, alpha: float = 0.05) -> Any:
+        """The fixed-answer guard of its rows (a DataFrame with
+        :data:`~choiceset.experiments._guard.GUARD_COLUMNS`: per setting and fixed answer, the
+        claims about Ours it tests and those the fixed answer passes), or ``None`` for a kind
+        whose claims are not about a learner's answer."""
         return None
 
     def folder_claims(self, folder: Path) -> Any:

@@ -12,6 +12,8 @@ collapsed. Layout of the report folder::
     index.html                 opens from disk, inline CSS, figures as relative files
     figures/                   the kinds' figures (e.g. <task>[-n].png|svg of the simulation)
     tables/claims.csv          the claims table (every kind's claims)
+    tables/guard.csv           the fixed-answer guard (``_guard``): per setting and fixed
+                               answer, the claims about Ours it passes (none, for a sound set)
     tables/<kind tables>.csv   e.g. summary.csv (simulation), study.csv, theory.csv
     manifest.json              the run's manifest (copied)
     docs/<name>.html           docs/reproduction.md and docs/theory.md rendered, where the
@@ -55,6 +57,7 @@ td.v-weak{background:#fbe8c0}td.v-none{background:#eee;color:#555}td.v-cex{backg
 td.v-ok a,td.v-fail a,td.v-weak a,td.v-cex a,td.v-none a{color:inherit}
 tr:target{outline:3px solid #1f6feb}details{margin:.5em 0}summary{cursor:pointer}
 .counts span{margin-right:1em;white-space:nowrap}
+p.guard.ok{background:#e3f4e1;padding:.3em .5em}p.guard.bad{background:#f6c9c4;padding:.3em .5em}
 """
 
 #: Opens the ``<details>`` around the target of a link (a claims row in the collapsed table).
@@ -173,8 +176,10 @@ def report_and_claims(
     claims, extra = _claims(row_claims, file_claims)
     _write_claims(claims, extra, out)
     by_kind = _claims_by_kind(row_claims, file_claims)
+    guard = _guard(parts)
+    guard.to_csv(out / "tables" / "guard.csv", index=False)
     docs = render_docs(out)
-    sections = [_header(manifest, docs), _matrix_section(by_kind, docs)]
+    sections = [_header(manifest, docs), _matrix_section(by_kind, docs, guard)]
     for kind in kinds():
         rows = parts.get(kind.name, table.iloc[0:0])
         sections.append(kind.report(ReportContext(rows, folder, out, manifest)))
@@ -325,7 +330,72 @@ def _explanation_href(kind: Kind, row: Any, docs: dict[str, str]) -> str | None:
     return f"{docs[where[0]]}#{where[1]}"
 
 
-def _matrix_section(by_kind: list[tuple[Kind, Any]], docs: dict[str, str]) -> str:
+def _guard(parts: dict[str, Any]) -> Any:
+    """Every kind's fixed-answer guard on its own rows (``choiceset.experiments._guard``)."""
+    import pandas as pd
+
+    from ._guard import guard_frame
+
+    frames = [g for k in kinds() if k.name in parts and (g := k.guard(parts[k.name])) is not None]
+    frames = [g for g in frames if len(g)]
+    if not frames:
+        return guard_frame([])
+    return frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
+
+
+def guard_summary(guard: Any) -> tuple[int, int, int, list[str]]:
+    """``(fixed answers, claims they were tested on, claims passed, what passed)`` of a guard
+    table; what passed reads ``task (setting): answer k passes claim``."""
+    if guard is None or not len(guard):
+        return 0, 0, 0, []
+    bad = guard[guard["claims_passed"] > 0]
+    what = [
+        f"{r['task']} ({r['setting']}): answer {int(r['answer'])} passes {r['passed']}"
+        for _, r in bad.iterrows()
+    ]
+    return len(guard), int(guard["claims_tested"].sum()), int(guard["claims_passed"].sum()), what
+
+
+def guard_untested(guard: Any) -> list[str]:
+    """Tasks where the guard tested no claim (every claim about Ours underpowered or not
+    tested there: no claim can pass, so the guard cannot tell anything)."""
+    if guard is None or not len(guard):
+        return []
+    return sorted({str(t) for t, g in guard.groupby("task") if g["claims_tested"].sum() == 0})
+
+
+def _guard_line(guard: Any) -> str:
+    """The verdict's line on the fixed-answer guard (a red line listing what passed, if any)."""
+    n, tested, passed, what = guard_summary(guard)
+    if not n:
+        return ""
+    head = (
+        f"<b>Fixed-answer guard:</b> Ours replaced, in every setting, by a learner that always"
+        f" answers one hypothesis ({n} fixed answers, each hypothesis in turn; {tested} claims"
+        f" about Ours tested)"
+    )
+    untested = guard_untested(guard)
+    blind = (
+        " Not checkable (every claim about Ours underpowered or not tested, so none can"
+        f" pass): {html.escape(', '.join(untested))}."
+        if untested
+        else ""
+    )
+    if not passed:
+        return (
+            f'<p class="guard ok">{head}: <b>no claim is passed by a fixed answer</b>.{blind}</p>'
+        )
+    items = "".join(f"<li>{html.escape(w)}</li>" for w in what)
+    return (
+        f'<p class="guard bad">{head}: <b>{passed} claims are passed by a fixed answer</b>; such'
+        ' a claim does not measure inference (sweep the truth, <code>truths = "all"</code>).'
+        f'{blind}</p><ul class="guard">{items}</ul><p><a href="tables/guard.csv">guard.csv</a></p>'
+    )
+
+
+def _matrix_section(
+    by_kind: list[tuple[Kind, Any]], docs: dict[str, str], guard: Any = None
+) -> str:
     """The verdict by the paper's claims: per kind, a matrix of claims (grouped as the paper
     states them) x columns (tasks x people); a cell gives the verdict, the effect and n, links
     to its row of the claims table and, where the claim does not hold, to its explanation."""
@@ -344,6 +414,7 @@ def _matrix_section(by_kind: list[tuple[Kind, Any]], docs: dict[str, str]) -> st
     head = (
         "<h2>Verdict by claim</h2>"
         f'<p class="counts"><span><b>{ok} of {len(every)}</b> claims hold</span>{rest}</p>'
+        + _guard_line(guard)
     )
     blocks, start = [], 0
     kinds_seen: dict[str, list[tuple[int, Any]]] = {}

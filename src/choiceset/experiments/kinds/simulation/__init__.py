@@ -14,7 +14,15 @@ from typing import Any, ClassVar
 
 from ..._kinds import Kind, ReportContext, SpecContext, register_kind
 from . import _section
-from ._claims import AGREEMENT_FLOOR, CLAIMS, TRUTH_CLAIMS, Claim, pool_truths, simulation_claims
+from ._claims import (
+    AGREEMENT_FLOOR,
+    CLAIMS,
+    TRUTH_CLAIMS,
+    Claim,
+    pool_truths,
+    simulation_claims,
+    simulation_guard,
+)
 from ._compare import compared_section, compared_trajectories
 from ._report import CLAIMS_NOTE, draw_group, simulation_section, summary_table
 from ._section import SimulationSection, TaskEntry, expand_cells
@@ -34,6 +42,7 @@ __all__ = [
     "expand_cells",
     "pool_truths",
     "simulation_claims",
+    "simulation_guard",
     "summary_table",
     "task_column",
 ]
@@ -102,6 +111,9 @@ class SimulationKind(Kind):
 
     def claims(self, rows: Any, alpha: float = 0.05) -> Any:
         return simulation_claims(rows, alpha)
+
+    def guard(self, rows: Any, alpha: float = 0.05) -> Any:
+        return simulation_guard(rows, alpha)
 
     def report(self, ctx: ReportContext) -> str:
         return simulation_section(ctx)

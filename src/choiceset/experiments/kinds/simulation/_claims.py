@@ -94,9 +94,8 @@ CLAIMS: tuple[Claim, ...] = (
 def _wide(group: Any, metric: str) -> Any:
     """``(repetition, rationality > 0) x method`` table of one metric."""
     sub = group[group["rationality"] > 0]
-    return sub.pivot_table(
-        index=["repetition", "rationality"], columns="method", values=metric, aggfunc="mean"
-    )
+    # the pivot table of the mean, by a groupby (the same frame, about 3x faster)
+    return sub.groupby(["repetition", "rationality", "method"])[metric].mean().unstack("method")
 
 
 def _differences(group: Any, claim: Claim) -> Any:
@@ -400,29 +399,91 @@ def _ideal_share(group: Any, claim: Claim) -> tuple[np.ndarray, str, str]:
     return d, f"share of Ideal {share:.0%}", detail
 
 
-def simulation_claims(table: Any, alpha: float = 0.05) -> Any:
+def simulation_claims(table: Any, alpha: float = 0.05, *, about: str | None = None) -> Any:
     """The claims table (pandas DataFrame with :data:`CLAIM_COLUMNS`) of simulation rows.
 
     A setting whose entry sweeps the truth (``truth`` in its ``task_params``) is tested once,
     pooled over its truths: the units are (truth, repetition) pairs, and the claims on proper
-    scores (:data:`TRUTH_CLAIMS`) are added; its per-truth numbers are in the report."""
+    scores (:data:`TRUTH_CLAIMS`) are added; its per-truth numbers are in the report.
+    ``about``: only the claims about that learner (e.g. ``"ours"``)."""
     import pandas as pd
 
-    table = pool_truths(table)
+    table = _slim(pool_truths(table))
     rows = []
     cols = [c for c in GROUP_COLUMNS if c in table.columns]
     for gkey, group in table.groupby(cols, sort=True) if len(table) and cols else ():
         gkey = gkey if isinstance(gkey, tuple) else (gkey,)
         info = dict(zip(cols, gkey, strict=True))
-        label = setting_label(info.get("task_params", ""), info.get("generators", ""))
-        permuted = "truth_permuted" in group.columns and bool(group["truth_permuted"].any())
-        if permuted:
-            n_t = int(group[TRUTH_COLUMN].nunique())
-            label = "; ".join(x for x in (label, f"truth permuted over {n_t} hypotheses") if x)
+        label, permuted = _setting_of(info, group)
         for claim in CLAIMS + (TRUTH_CLAIMS if permuted else ()):
+            if about is not None and claim.a != about:
+                continue
             row: dict[str, Any] = {"task": info["task"], "setting": label, "claim": claim.text}
             rows.append(_claim_row(group, claim, row, alpha, permuted))
     return pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))
+
+
+#: The columns the claims read (a results table holds many more: copying them in every
+#: filter was most of the claims' time).
+_CLAIM_INPUTS = (
+    *GROUP_COLUMNS,
+    "method",
+    "rationality",
+    "repetition",
+    "truth_permuted",
+    "true_index",
+    "n_hypotheses",
+    "belief_true",
+    "log_belief",
+    "log_belief_true",
+    "entropy",
+    "risk",
+    "map_index",
+    "map_hit",
+    "map_correct",
+)
+
+
+def _slim(table: Any) -> Any:
+    keep = [c for c in dict.fromkeys((*_CLAIM_INPUTS, TRUTH_COLUMN)) if c in table.columns]
+    return table[keep] if len(keep) < len(table.columns) else table
+
+
+def _setting_of(info: dict[str, Any], group: Any) -> tuple[str, bool]:
+    """``(setting label, whether the truth is permuted)`` of one group of pooled rows."""
+    label = setting_label(info.get("task_params", ""), info.get("generators", ""))
+    permuted = "truth_permuted" in group.columns and bool(group["truth_permuted"].any())
+    if permuted:
+        n_t = int(group[TRUTH_COLUMN].nunique())
+        label = "; ".join(x for x in (label, f"truth permuted over {n_t} hypotheses") if x)
+    return label, permuted
+
+
+def simulation_guard(table: Any, alpha: float = 0.05) -> Any:
+    """The fixed-answer guard of simulation rows (``choiceset.experiments._guard``): per task
+    setting, each hypothesis in turn as the fixed answer in place of Ours, and the claims about
+    Ours it passes. A setting whose truth is not permuted is guarded too: there the answer
+    equal to the truth passes, which is what the guard is for."""
+    from ..._guard import guard_frame, guard_rows
+
+    table = _slim(pool_truths(table))
+    cols = [c for c in GROUP_COLUMNS if c in table.columns]
+    if not len(table) or not cols or "n_hypotheses" not in table.columns:
+        return guard_frame([])
+    groups = []
+    for gkey, group in table.groupby(cols, sort=True):
+        gkey = gkey if isinstance(gkey, tuple) else (gkey,)
+        info = dict(zip(cols, gkey, strict=True))
+        label, _ = _setting_of(info, group)
+        n_h = int(group["n_hypotheses"].max())
+        groups.append((str(info["task"]), label, group, list(range(n_h))))
+    rows = guard_rows(
+        "simulation",
+        groups,
+        lambda t: simulation_claims(t, alpha, about="ours"),
+        lambda text: text.startswith("Ours"),
+    )
+    return guard_frame(rows)
 
 
 def _claim_row(

@@ -27,6 +27,7 @@ from ._study import (
     studies_hyperparameters,
     study_cell,
     study_claims,
+    study_guard,
     study_section,
     study_summary,
     study_truth_table,
@@ -109,6 +110,9 @@ class StudyKind(Kind):
 
     def claims(self, rows: Any, alpha: float = 0.05) -> Any:
         return study_claims(rows, alpha)
+
+    def guard(self, rows: Any, alpha: float = 0.05) -> Any:
+        return study_guard(rows, alpha)
 
     def report(self, ctx: ReportContext) -> str:
         return study_section(ctx.rows, ctx.out)

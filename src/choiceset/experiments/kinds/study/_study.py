@@ -46,6 +46,7 @@ import inspect
 import json
 import math
 import numbers
+import re
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -626,6 +627,9 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
                 rows.append(_not_tested(row, unconverged))
                 continue
             wide = group.pivot_table(index=unit, columns="method", values=metric, aggfunc="mean")
+            if a not in wide.columns or b not in wide.columns:
+                rows.append(_not_tested(row, f"no {metric} values of {a} or {b}"))
+                continue
             d = (wide[a] - wide[b]).dropna().to_numpy(np.float64)
             s = paired_stats(d)
             verdict = _verdict(s, -1, alpha)
@@ -646,6 +650,63 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
             )
             rows.append(row)
     return pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))
+
+
+def study_guard(study: Any, alpha: float = 0.05) -> Any:
+    """The fixed-answer guard of study rows (``choiceset.experiments._guard``): per task
+    setting and sampler, each truth's reward direction in turn as Ours' estimate for every
+    participant, and the Error claims it passes. Regret needs the robot's plans for the fixed
+    answer, which the rows do not hold: the Regret claims are not part of the study's guard."""
+    import pandas as pd
+
+    from ..._guard import guard_frame
+
+    if not len(study) or "true_w0" not in study.columns:
+        return guard_frame([])
+    pooled = pool_study_truths(study)
+    cols = [c for c in STUDY_GROUP if c in pooled.columns]
+    every = [c for c in study.columns if re.fullmatch(r"true_w\d+", str(c))]
+    out = []
+    for _, group in pooled.groupby(cols, sort=True):
+        raw = study.loc[group.index]
+        # the task's own weights (a results table holds the columns of every task)
+        true_cols = [c for c in every if raw[c].notna().all()]
+        is_a = (raw["method"] == "ours").to_numpy(bool)
+        if not is_a.any():
+            continue
+        truth = group["truth"] if "truth" in group.columns else pd.Series(0, index=group.index)
+        answers = {
+            int(t): _unit(g[true_cols].iloc[0].to_numpy(np.float64))
+            for t, g in group.groupby(truth, sort=True)
+        }
+        ours, others = raw[is_a], raw[~is_a]
+        true_u = ours[true_cols].to_numpy(np.float64)
+        true_u = true_u / np.linalg.norm(true_u, axis=1, keepdims=True)
+        for t, w in answers.items():
+            const = ours.copy()
+            const["error"] = np.linalg.norm(true_u - w[None, :], axis=1)
+            const["regret"] = np.nan
+            const["rhat_max"], const["ess_min"] = 1.0, np.inf
+            for c, v in zip(true_cols, w, strict=True):
+                const["mean_w" + c[len("true_w") :]] = float(v)
+            claims = study_claims(pd.concat([others, const], ignore_index=True), alpha)
+            mine = claims[claims["claim"].str.contains("Error")]
+            tested = mine[mine["verdict"].isin(("reproduced", "not reproduced"))]
+            passed = tested[tested["verdict"] == "reproduced"]
+            out.append(
+                {
+                    "kind": "study",
+                    "task": str(raw["task"].iloc[0]),
+                    "setting": str(mine["setting"].iloc[0]) if len(mine) else "",
+                    "answer": t,
+                    "claims_tested": len(tested),
+                    "claims_passed": len(passed),
+                    "passed": "; ".join(str(c) for c in passed["claim"]),
+                    "detail": "the reward direction of truth k for every participant; Error"
+                    " claims only (Regret needs the robot's plans for the fixed answer)",
+                }
+            )
+    return guard_frame(out)
 
 
 def study_summary(study: Any) -> Any:

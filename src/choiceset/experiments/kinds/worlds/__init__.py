@@ -20,6 +20,7 @@ from ._worlds import (
     parse_worlds,
     world_cell,
     worlds_claims,
+    worlds_guard,
     worlds_section,
     worlds_to_dict,
 )
@@ -73,6 +74,9 @@ class WorldsKind(Kind):
 
     def claims(self, rows: Any, alpha: float = 0.05) -> Any:
         return worlds_claims(rows, alpha)
+
+    def guard(self, rows: Any, alpha: float = 0.05) -> Any:
+        return worlds_guard(rows, alpha)
 
     def report(self, ctx: ReportContext) -> str:
         return worlds_section(ctx.rows, ctx.out)

@@ -441,6 +441,30 @@ def worlds_claims(rows: Any, alpha: float = 0.05) -> Any:
     return pd.DataFrame(out, columns=list(CLAIM_COLUMNS))
 
 
+def worlds_guard(rows: Any, alpha: float = 0.05) -> Any:
+    """The fixed-answer guard of benchmark rows (``choiceset.experiments._guard``): per
+    generator setting and person, the answer "hypothesis k" in every world (k below the
+    smallest hypothesis count of the worlds) in place of Ours, and the claims it passes."""
+    from ..._guard import guard_frame, guard_rows
+
+    if not len(rows) or "n_hypotheses" not in rows.columns:
+        return guard_frame([])
+    groups = []
+    for gen, person, sub in _groups(rows):
+        top = max(float(b) for b in sub["rationality"])
+        setting = f"{person} person, beta={top:g}" + (f"; {gen}" if gen else "")
+        n_h = int(sub["n_hypotheses"].min())
+        groups.append(("worlds", setting, sub, list(range(n_h))))
+    out = guard_rows(
+        "worlds",
+        groups,
+        lambda t: worlds_claims(t, alpha),
+        lambda text: text.startswith("Ours"),
+        note="hypothesis k of every world (each world draws its own hypotheses)",
+    )
+    return guard_frame(out)
+
+
 # --------------------------------------------------------------------------------------------
 # report
 

@@ -1,0 +1,147 @@
+"""The fixed-answer guard (private): every claim about Ours recomputed with Ours replaced by a
+learner that always gives one fixed answer.
+
+A claim that such a learner can pass does not measure inference: it measures which hypothesis
+the truth happened to be. The guard is computed from a run's own rows, so every report shows
+it for the spec that was run. For each task setting and each fixed answer ``k`` (each
+hypothesis in turn; in Lavaworld the grid's largest lava weight is one of them) the rows of
+Ours are replaced by the rows of a learner whose belief is ``1 - EPS`` on hypothesis ``k`` at
+every beta and ``EPS`` spread over the others, with every score computed from that belief as
+for a real learner (belief in the truth and its log, entropy, MAP and MAP hit, risk against
+Ideal); the kind's own claims are then computed again and the claims about Ours that the
+fixed answer *passes* are listed. A guard row that passes a claim is a defect of the claim set
+(or of a setting that does not permute the truth).
+
+Kinds of work provide the guard through :meth:`Kind.guard`; this module holds what they
+share: :data:`GUARD_COLUMNS`, :data:`EPS`, :func:`constant_scores` and :func:`guard_rows`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+
+#: Probability a fixed answer leaves to the hypotheses it does not name (spread evenly).
+EPS = 1e-6
+
+#: Columns of a guard table: one row per (kind, task, setting, fixed answer).
+GUARD_COLUMNS = (
+    "kind",
+    "task",
+    "setting",
+    "answer",
+    "claims_tested",
+    "claims_passed",
+    "passed",
+    "detail",
+)
+
+
+def constant_belief(k: int, n_h: int) -> np.ndarray:
+    """The belief of the fixed answer ``k`` over ``n_h`` hypotheses (float64, sums to 1)."""
+    if n_h < 2 or not 0 <= k < n_h:
+        raise ValueError(f"fixed answer {k} needs 0 <= k < n_hypotheses = {n_h} (and n >= 2)")
+    p = np.full(n_h, EPS / (n_h - 1), dtype=np.float64)
+    p[k] = 1.0 - EPS
+    return p
+
+
+def constant_scores(ours: Any, k: int) -> Any:
+    """Rows of the fixed answer ``k`` made from Ours' rows (a pandas DataFrame with
+    ``n_hypotheses`` and ``true_index`` or ``truth``): the same units, betas and truths, the
+    scores of the belief :func:`constant_belief` and the risk against Ideal's entropy of the
+    same row (``risk`` of Ours is its entropy minus Ideal's, so Ideal's is recovered from it)."""
+    out = ours.copy()
+    n_h = out["n_hypotheses"].to_numpy(np.int64)
+    truth = out["true_index" if "true_index" in out.columns else "truth"].to_numpy(np.int64)
+    hit = truth == k
+    wrong = np.log(EPS / np.maximum(n_h - 1, 1))
+    log_true = np.where(hit, math.log1p(-EPS), wrong)
+    entropy = np.asarray(
+        [float(-(p * np.log(p)).sum()) for p in (constant_belief(k, int(n)) for n in n_h)]
+    )
+    if "risk" in out.columns and "entropy" in out.columns:
+        ideal = out["entropy"].astype(np.float64) - out["risk"].astype(np.float64)
+        out["risk"] = entropy - ideal.to_numpy(np.float64)
+    cols = {
+        "belief_true": np.exp(log_true),
+        "log_belief_true": log_true,
+        "log_belief": log_true,
+        "entropy": entropy,
+        "map_index": np.full(len(out), k, dtype=np.int64),
+        "map_correct": hit,
+        "map_hit": hit.astype(np.float64),
+    }
+    for c, v in cols.items():
+        if c in out.columns or c in ("belief_true", "log_belief", "entropy", "map_hit"):
+            out[c] = v
+    return out
+
+
+def guard_rows(
+    kind: str,
+    groups: Iterable[tuple[str, str, Any, list[int]]],
+    claims_fn: Callable[[Any], Any],
+    about_ours: Callable[[str], bool],
+    method: str = "ours",
+    note: str = "",
+) -> list[dict[str, Any]]:
+    """Guard rows of one kind: for each ``(task, setting, rows, answers)`` group, the rows with
+    ``method``'s rows replaced by each fixed answer's (:func:`constant_scores`), the kind's
+    ``claims_fn`` on them, and the claims (``about_ours(claim text)``) each answer passes."""
+    out = []
+    for task, setting, rows, answers in groups:
+        is_a = (rows["method"] == method).to_numpy(bool)
+        if not is_a.any():
+            continue
+        ours, others = rows[is_a], rows[~is_a]
+        import pandas as pd
+
+        for k in answers:
+            table = pd.concat([others, constant_scores(ours, k)], ignore_index=True)
+            claims = claims_fn(table)
+            mine = claims[[about_ours(str(c)) for c in claims["claim"]]]
+            tested = mine[mine["verdict"].isin(("reproduced", "not reproduced"))]
+            passed = tested[tested["verdict"] == "reproduced"]
+            out.append(
+                {
+                    "kind": kind,
+                    "task": task,
+                    "setting": setting,
+                    "answer": int(k),
+                    "claims_tested": len(tested),
+                    "claims_passed": len(passed),
+                    "passed": "; ".join(str(c) for c in passed["claim"]),
+                    "detail": note,
+                }
+            )
+    return out
+
+
+def guard_frame(rows: list[dict[str, Any]]) -> Any:
+    """A guard table (pandas DataFrame with :data:`GUARD_COLUMNS`)."""
+    import pandas as pd
+
+    return pd.DataFrame(rows, columns=list(GUARD_COLUMNS))
+
+
+def compute_guard(table: Any, alpha: float = 0.05) -> Any:
+    """The fixed-answer guard of a results table: every kind's :meth:`Kind.guard` on its own
+    rows, concatenated (an empty table with :data:`GUARD_COLUMNS` when no kind has one)."""
+    import pandas as pd
+
+    from ._kinds import kinds, split_rows
+
+    parts = split_rows(table)
+    frames = []
+    for kind in kinds():
+        if kind.name in parts:
+            got = kind.guard(parts[kind.name], alpha)
+            if got is not None and len(got):
+                frames.append(got)
+    if not frames:
+        return guard_frame([])
+    return pd.concat(frames, ignore_index=True)
