@@ -88,16 +88,19 @@ def guard_rows(
     about_ours: Callable[[str], bool],
     method: str = "ours",
     note: str = "",
+    compared: tuple[str, ...] = ("noise", "birl", "ideal"),
 ) -> list[dict[str, Any]]:
     """Guard rows of one kind: for each ``(task, setting, rows, answers)`` group, the rows with
     ``method``'s rows replaced by each fixed answer's (:func:`constant_scores`), the kind's
-    ``claims_fn`` on them, and the claims (``about_ours(claim text)``) each answer passes."""
+    ``claims_fn`` on them, and the claims (``about_ours(claim text)``) each answer passes.
+    Only the rows of the learners the claims compare with (``compared``) are kept beside."""
     out = []
     for task, setting, rows, answers in groups:
         is_a = (rows["method"] == method).to_numpy(bool)
         if not is_a.any():
             continue
-        ours, others = rows[is_a], rows[~is_a]
+        ours = rows[is_a]
+        others = rows[~is_a & rows["method"].isin(compared).to_numpy(bool)]
         import pandas as pd
 
         for k in answers:
