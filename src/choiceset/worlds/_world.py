@@ -126,6 +126,9 @@ class WorldModel:
     _pow: np.ndarray = field(init=False, repr=False)  # (T+1, D, D) powers of the state matrix
     _imp: np.ndarray = field(init=False, repr=False)  # (T+1, T, D, m) impulse responses
     _drift: np.ndarray = field(init=False, repr=False)  # (T+1, D) response to c
+    # plan_many's plans by (weights, context): deterministic, and asked for again by the
+    # response generator and BIRL's planner optima in the same context
+    _plans: dict[bytes, np.ndarray] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         fix = object.__setattr__
@@ -354,10 +357,19 @@ class WorldModel:
         w = as_float_array(weights, "weights", ndim=2)
         if w.shape[1] != len(self.kinds):
             raise ShapeError(f"weights must be (H, {len(self.kinds)}), got {w.shape}")
-        s0 = np.broadcast_to(self._context(context), (w.shape[0], self.state_dim))
+        ctx = self._context(context)
+        key = np.ascontiguousarray(w).tobytes() + b"|" + np.ascontiguousarray(ctx).tobytes()
+        hit = self._plans.get(key)
+        if hit is not None:
+            return hit.copy()
+        s0 = np.broadcast_to(ctx, (w.shape[0], self.state_dim))
         n = self.horizon * self.input_dim
         u = self.solve(w, s0, self.horizon, np.eye(n), 1.0, self._starts(n))
-        return check_finite_result(u, "world plan")
+        u = check_finite_result(u, "world plan")
+        if len(self._plans) >= 1024:
+            self._plans.clear()
+        self._plans[key] = readonly(u.copy())
+        return u
 
     def plan(self, weights: Any, context: Any) -> np.ndarray:
         """Best ``(T, m)`` inputs within ``|u| <= 1`` for reward weights ``(k,)``."""
