@@ -262,6 +262,9 @@ class ArmModel:
     _engine: _Engine = field(init=False, repr=False)
     _basis: np.ndarray = field(init=False, repr=False)
     _library: dict[bytes, np.ndarray] = field(default_factory=dict, init=False, repr=False)
+    # _plan_batch's plans by (weights, context, library seeds): deterministic, and asked for
+    # again in one participant (BIRL's optima, the response rows, Regret's true plan)
+    _batches: dict[bytes, np.ndarray] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -450,10 +453,22 @@ class ArmModel:
             self._library[key] = lib
         return self._library[key]
 
-    @single_blas_thread
     def _plan_batch(
         self, thetas: np.ndarray, ctx: np.ndarray, use_library: bool = True
     ) -> np.ndarray:
+        thetas = np.ascontiguousarray(thetas, dtype=np.float64)
+        key = thetas.tobytes() + b"|" + np.ascontiguousarray(ctx).tobytes() + bytes([use_library])
+        hit = self._batches.get(key)
+        if hit is None:
+            hit = self._search_batch(thetas, ctx, use_library)
+            hit.setflags(write=False)
+            if len(self._batches) >= 1024:
+                self._batches.clear()
+            self._batches[key] = hit
+        return hit.copy()
+
+    @single_blas_thread
+    def _search_batch(self, thetas: np.ndarray, ctx: np.ndarray, use_library: bool) -> np.ndarray:
         seeds = [np.zeros((self.horizon, self.input_dim))]
         for axis in range(min(2, self.input_dim)):
             for sign in (-1.0, 1.0):
