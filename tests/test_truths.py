@@ -135,18 +135,11 @@ def test_the_report_shows_the_per_truth_table(constant_table, tmp_path):
 
 
 def test_the_guard_finds_no_claim_a_fixed_answer_passes(constant_table):
-    from choiceset.experiments import compute_guard
+    from choiceset.experiments import GUARD_COLUMNS, compute_guard
 
     t = constant_table
     guard = compute_guard(t[~t["method"].str.startswith("const")])
-    assert list(guard.columns)[:6] == [
-        "kind",
-        "task",
-        "setting",
-        "answer",
-        "claims_tested",
-        "claims_passed",
-    ]
+    assert tuple(guard.columns) == GUARD_COLUMNS
     assert sorted(set(guard["task"])) == ["lavaworld-intended-v0", "lavaworld-v0"]
     for task, g in guard.groupby("task"):
         assert sorted(g["answer"]) == list(range(6))  # each hypothesis in turn

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ._kinds import kinds, split_rows
+from ._kinds import kind_frames, kinds, split_rows
 
 #: Smallest number of paired repetitions at which a two-sided Wilcoxon signed-rank test can
 #: reach p < 0.05 (n = 5 gives at best p = 0.0625).
@@ -171,13 +171,7 @@ def compute_claims(table: Any, alpha: float = 0.05) -> Any:
     every kind of work's claims on its own rows, in registration order."""
     import pandas as pd
 
-    parts = split_rows(table)
-    frames = []
-    for kind in kinds():
-        if kind.name in parts:
-            got = kind.claims(parts[kind.name], alpha)
-            if got is not None and len(got):
-                frames.append(got)
+    frames = kind_frames(split_rows(table), "claims", alpha)
     if not frames:
         return pd.DataFrame([], columns=list(CLAIM_COLUMNS))
     return frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)

@@ -134,17 +134,18 @@ def guard_frame(rows: list[dict[str, Any]]) -> Any:
 def compute_guard(table: Any, alpha: float = 0.05) -> Any:
     """The fixed-answer guard of a results table: every kind's :meth:`Kind.guard` on its own
     rows, concatenated (an empty table with :data:`GUARD_COLUMNS` when no kind has one)."""
+    from ._kinds import split_rows
+
+    return guard_of_parts(split_rows(table), alpha)
+
+
+def guard_of_parts(parts: dict[str, Any], alpha: float = 0.05) -> Any:
+    """:func:`compute_guard` of a results table already split by kind."""
     import pandas as pd
 
-    from ._kinds import kinds, split_rows
+    from ._kinds import kind_frames
 
-    parts = split_rows(table)
-    frames = []
-    for kind in kinds():
-        if kind.name in parts:
-            got = kind.guard(parts[kind.name], alpha)
-            if got is not None and len(got):
-                frames.append(got)
+    frames = kind_frames(parts, "guard", alpha)
     if not frames:
         return guard_frame([])
-    return pd.concat(frames, ignore_index=True)
+    return frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)

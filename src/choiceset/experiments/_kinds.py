@@ -269,3 +269,15 @@ def split_rows(table: Any) -> dict[str, Any]:
         ]
         out[k.name] = table[masks[r]][cols].reset_index(drop=True)
     return out
+
+
+def kind_frames(parts: dict[str, Any], hook: str, alpha: float = 0.05) -> list[Any]:
+    """The non-empty tables every kind's ``hook`` (``"claims"``, ``"guard"``) gives for its
+    own part of :func:`split_rows`, in registration order."""
+    frames = []
+    for kind in kinds():
+        if kind.name in parts:
+            got = getattr(kind, hook)(parts[kind.name], alpha)
+            if got is not None and len(got):
+                frames.append(got)
+    return frames

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import ConfigError
+from ._guard import guard_of_parts
 from ._kinds import Kind, ReportContext, kinds, split_rows
 from ._store import ResultsStore, atomic_write_bytes
 
@@ -176,7 +177,7 @@ def report_and_claims(
     claims, extra = _claims(row_claims, file_claims)
     _write_claims(claims, extra, out)
     by_kind = _claims_by_kind(row_claims, file_claims)
-    guard = _guard(parts)
+    guard = guard_of_parts(parts)
     guard.to_csv(out / "tables" / "guard.csv", index=False)
     docs = render_docs(out)
     sections = [_header(manifest, docs), _matrix_section(by_kind, docs, guard)]
@@ -328,19 +329,6 @@ def _explanation_href(kind: Kind, row: Any, docs: dict[str, str]) -> str | None:
     if str(row["verdict"]) == "underpowered" and where[0] == "reproduction.md":
         where = (where[0], "underpowered-and-not-tested")
     return f"{docs[where[0]]}#{where[1]}"
-
-
-def _guard(parts: dict[str, Any]) -> Any:
-    """Every kind's fixed-answer guard on its own rows (``choiceset.experiments._guard``)."""
-    import pandas as pd
-
-    from ._guard import guard_frame
-
-    frames = [g for k in kinds() if k.name in parts and (g := k.guard(parts[k.name])) is not None]
-    frames = [g for g in frames if len(g)]
-    if not frames:
-        return guard_frame([])
-    return frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
 
 
 def guard_summary(guard: Any) -> tuple[int, int, int, list[str]]:
