@@ -199,3 +199,16 @@ def test_benchmark_config_is_checked():
     with pytest.raises(ConfigError, match="unknown"):
         BenchmarkConfig.from_dict({"worlds": 3})
     assert BenchmarkConfig.from_dict(BenchmarkConfig().to_dict()) == BenchmarkConfig()
+
+
+def test_kept_plans_are_the_searched_ones_and_callers_cannot_change_them():
+    model = make_world(world=3, seed=0).model
+    ctx = np.zeros(model.position_dim)
+    hyps = np.asarray(model.hypotheses)
+    first = model.plan_many(hyps, ctx)
+    first[:] = 9.0  # a caller's array, not the kept one
+    again = model.plan_many(hyps, ctx)
+    fresh = make_world(world=3, seed=0).model.plan_many(hyps, ctx)
+    assert np.array_equal(again, fresh) and np.abs(again).max() <= 1.0
+    one = model.plan(hyps[1], ctx)
+    assert np.array_equal(one, make_world(world=3, seed=0).model.plan(hyps[1], ctx))
