@@ -272,3 +272,43 @@ def test_the_guard_answers_each_truth_for_every_participant():
     flagged = compute_guard(one)
     assert list(flagged["claims_passed"]) == [1]
     assert flagged["passed"].iloc[0] == "Ours has lower Error than Noise"
+
+
+def test_beating_alternatives_closed_form():
+    import math
+
+    from choiceset import ChoiceSets
+    from choiceset.experiments.kinds.study._study import beating_alternatives
+
+    demos = np.array([[1.0, 0.0], [0.0, 1.0]])
+    sets = ChoiceSets.per_demo(
+        [np.array([[1.0, 0.0], [2.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 1.0], [0.0, -1.0]])]
+    )
+    share, mass = beating_alternatives(demos, sets, np.array([1.0, 0.0]), 1.0)
+    # set 0: only [2, 0] beats the demo's reward 1; set 1: [0, -1] ties the demo's reward 0
+    assert share == pytest.approx((1 / 3 + 0.0) / 2)
+    assert mass == pytest.approx((math.e**2 / (math.e + math.e**2 + 1.0) + 0.0) / 2)
+
+
+def test_the_report_says_where_ours_is_not_ahead_and_what_the_sets_hold():
+    from choiceset.experiments.kinds.study._study import _why_not
+
+    ours = [[0.6 + 0.01 * p for p in range(3)] for _ in range(2)]
+    noise = [[0.3 + 0.01 * p for p in range(3)] for _ in range(2)]
+    rows = synthetic({"ours": ours, "noise": noise})
+    rows["beats_demo"] = np.where(rows["method"] == "ours", 0.08, 0.0)
+    rows["beating_mass"] = np.where(rows["method"] == "ours", 0.63, 0.0)
+    text = _why_not(study_summary(rows))
+    assert "Where Ours is not ahead" in text and "t-v0" in text
+    assert "Error and Regret not below Noise's" in text
+    assert "8.0% of Ours' sets, holding 63% of its partition function" in text
+    assert "0.0% / 0% of Noise's" in text and "did not converge" not in text
+    # Ours ahead of Noise everywhere: nothing to say
+    assert (
+        _why_not(
+            study_summary(
+                synthetic({"ours": noise, "noise": ours}).assign(beats_demo=0.0, beating_mass=0.0)
+            )
+        )
+        == ""
+    )

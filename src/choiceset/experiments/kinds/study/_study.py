@@ -434,6 +434,28 @@ def planned_features(robot: Any, weights: np.ndarray, context: np.ndarray) -> np
     return rollouts(robot, u, context).features
 
 
+def beating_alternatives(
+    demo_feats: np.ndarray, choice_sets: Any, true_u: np.ndarray, rationality: float
+) -> tuple[float, float]:
+    """What a learner's sets hold, measured with the hidden participant's true reward
+    direction ``u`` (no learner sees it): ``(share, mass)``, the mean over demonstrations of
+    the share of the demonstration's set whose true reward ``u . Phi`` exceeds the
+    demonstration's, and of those alternatives' share of the set's Eq. 3 partition function
+    ``exp(beta u . Phi)`` at the learner's beta. Such an alternative is, to Eq. 3, evidence
+    against the truth: a set that holds many of them pulls the posterior away from it."""
+    shares, masses = [], []
+    for j in range(demo_feats.shape[0]):
+        g = int(choice_sets.demo_set[j])
+        r = choice_sets.set_features(g) @ true_u
+        r_demo = float(demo_feats[j] @ true_u)
+        beats = r > r_demo + 1e-9 * max(1.0, abs(r_demo))
+        z = rationality * r
+        w = np.exp(z - z.max())
+        shares.append(float(beats.mean()))
+        masses.append(float(w[beats].sum() / w.sum()))
+    return float(np.mean(shares)), float(np.mean(masses))
+
+
 def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, float]]:
     """The ``"study"`` cell kind: one participant, every learner and sampler of the entry."""
     from ...._metrics import weight_error
@@ -476,6 +498,9 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
             )
             timings["generate"] += gen_s
             timings["cpu_generate"] += time.thread_time() - c0
+            beat_share, beat_mass = beating_alternatives(
+                feats, cs, true_u, float(cell["learner_rationality"])
+            )
             for sampler in cell["samplers"]:
                 opts = dict(cell["sampler_options"].get(sampler, {}))
                 g = np.random.default_rng(_keyed(lss, 1, name_hash(sampler)))
@@ -512,6 +537,8 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
                     "sampler_s": float(ps.seconds),
                     "generate_s": float(gen_s),
                     "choice_set_size": float(info.mean_size),
+                    "beats_demo": beat_share,
+                    "beating_mass": beat_mass,
                     "warnings": "; ".join(ps.warnings),
                 }
                 if "truth" in (cell["task_params"] or {}):  # swept: the truth's index
@@ -742,6 +769,8 @@ def study_summary(study: Any) -> Any:
             if reached is not None and reached.notna().any()
             else "no target"
         )
+        for diag in ("beats_demo", "beating_mass"):  # rows of older versions lack them
+            row[diag] = float(g[diag].mean()) if diag in g else math.nan
         row["sampler_method"] = ",".join(sorted(set(g["sampler_method"])))
         row["sampler_s"] = float(g["sampler_s"].mean())
         row["generate_s"] = float(g["generate_s"].mean())
@@ -876,6 +905,13 @@ def study_section(study: Any, out: Path) -> str:
         " table (paired by participant, or by (truth, participant) unit).</p>"
         f'<p><img src="figures/{png.name}" alt="user study"><br><small>'
         f'<a href="figures/{svg.name}">SVG</a>; <a href="tables/study.csv">CSV</a></small></p>'
+        + _why_not(summary)
+        + "<p><small>beats_demo: the mean share of a demonstration's set whose true reward"
+        " u·Φ exceeds the demonstration's; beating_mass: those alternatives' share of the"
+        " set's Eq. 3 partition function at the learner's beta (measured with the hidden"
+        " participant; no learner sees it). To Eq. 3 such an alternative is evidence against"
+        " the truth, so a learner whose sets hold more of it is pulled further from the truth:"
+        " where Ours does not beat Noise, compare their beating_mass.</small></p>"
         "<p><small>rhat_max: the largest R-hat over the participants' posteriors; ess_min: the"
         " smallest bulk ESS; target_reached: cells whose ESS target was met; sampler_s and"
         " generate_s: mean seconds per participant cell for sampling and for building the"
@@ -887,6 +923,64 @@ def study_section(study: Any, out: Path) -> str:
         + "<details><summary>every participant cell</summary>"
         + _html_table(_cell_rows(study))
         + "</details>"
+    )
+
+
+def _unmixed(row: Any, name: str) -> str:
+    rhat, ess = float(row.get("rhat_max", math.nan)), float(row.get("ess_min", math.nan))
+    if rhat <= CONVERGED_RHAT and ess >= CONVERGED_ESS:
+        return ""
+    whose = "Ours'" if name == "Ours" else f"{name}'s"
+    return f"; {whose} chains did not converge (R-hat {rhat:.2f}, ESS {ess:.0f})"
+
+
+def _why_not(summary: Any) -> str:
+    """Per task setting where Ours' mean Error or Regret is not below a baseline's: the two
+    learners' means with the beating-alternative diagnostics beside them (HTML list, '' when
+    Ours is below both everywhere or the diagnostics are absent)."""
+    import html
+
+    if not len(summary) or "beating_mass" not in summary:
+        return ""
+    keys = [c for c in ("task", "task_params", "generators", "sampler") if c in summary]
+    items = []
+    for gkey, g in summary.groupby(keys, sort=True):
+        by = g.set_index("method")
+        if "ours" not in by.index:
+            continue
+        o = by.loc["ours"]
+        for other in ("noise", "birl"):
+            if other not in by.index:
+                continue
+            b = by.loc[other]
+            worse = [
+                label
+                for metric, label in METRICS
+                if not float(o[f"{metric}_mean"]) < float(b[f"{metric}_mean"])
+            ]
+            if not worse:
+                continue
+            head = gkey[0] if isinstance(gkey, tuple) else gkey
+            sampler = f", sampler {g['sampler'].iloc[0]}" if "sampler" in g else ""
+            name = "BIRL" if other == "birl" else "Noise"
+            items.append(
+                f"<li>{html.escape(str(head))}{html.escape(sampler)}: Ours' mean"
+                f" {' and '.join(worse)} not below {name}'s (Error"
+                f" {float(o['error_mean']):.3f} vs {float(b['error_mean']):.3f}, Regret"
+                f" {float(o['regret_mean']):.3g} vs {float(b['regret_mean']):.3g});"
+                " alternatives that beat the demonstration under the truth:"
+                f" {float(o['beats_demo']):.1%} of Ours' sets, holding"
+                f" {float(o['beating_mass']):.0%} of its partition function, against"
+                f" {float(b['beats_demo']):.1%} / {float(b['beating_mass']):.0%} of {name}'s"
+                + _unmixed(o, "Ours")
+                + _unmixed(b, name)
+                + "</li>"
+            )
+    if not items:
+        return ""
+    return (
+        "<p><b>Where Ours is not ahead</b> (means over units; the claims table has the tests),"
+        " with what each learner's sets hold:</p><ul>" + "".join(items) + "</ul>"
     )
 
 
