@@ -284,10 +284,13 @@ def test_beating_alternatives_closed_form():
     sets = ChoiceSets.per_demo(
         [np.array([[1.0, 0.0], [2.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 1.0], [0.0, -1.0]])]
     )
-    share, mass = beating_alternatives(demos, sets, np.array([1.0, 0.0]), 1.0)
-    # set 0: only [2, 0] beats the demo's reward 1; set 1: [0, -1] ties the demo's reward 0
+    kinds = (np.array(["demo", "sparse", "noisy"]), np.array(["demo", "noisy"]))
+    share, mass, by_kind = beating_alternatives(demos, sets, np.array([1.0, 0.0]), 1.0, kinds)
+    # set 0: only [2, 0] beats the demo's reward 1; set 1: [0, -1] is below the demo's 0
     assert share == pytest.approx((1 / 3 + 0.0) / 2)
     assert mass == pytest.approx((math.e**2 / (math.e + math.e**2 + 1.0) + 0.0) / 2)
+    assert by_kind == {"sparse": pytest.approx(mass)}
+    assert beating_alternatives(demos, sets, np.array([1.0, 0.0]), 1.0)[2] == {}
 
 
 def test_the_report_says_where_ours_is_not_ahead_and_what_the_sets_hold():

@@ -57,11 +57,14 @@ class ChoiceSetInfo:
             generator names (``"noisy"``, ``"sparse"``, ``"consistent"``), ``"optimum"``
             (planner optima), ``"random"`` (random feasible trajectories) or ``"human"`` (Xi_H).
             The counts of a set add up to its size.
+        row_kinds: per set, ``(size,)`` the kind of each row in row order (``"demo"`` first);
+            empty when the builder did not record it. For diagnostics that split a set by kind.
     """
 
     method: str
     sizes: np.ndarray
     counts: dict[str, np.ndarray] = field(default_factory=dict)
+    row_kinds: tuple[np.ndarray, ...] = ()
 
     def __post_init__(self) -> None:
         sizes = np.asarray(self.sizes, dtype=np.int64)
@@ -76,9 +79,18 @@ class ChoiceSetInfo:
             counts[kind] = c
         if counts and not np.array_equal(sum(counts.values()), sizes):
             raise ShapeError("ChoiceSetInfo.counts must add up to sizes")
+        rows = tuple(np.asarray(r, dtype=str) for r in self.row_kinds)
+        if rows and (
+            len(rows) != sizes.size
+            or any(r.shape != (int(n),) for r, n in zip(rows, sizes, strict=True))
+        ):
+            raise ShapeError("ChoiceSetInfo.row_kinds must give one kind per row of every set")
+        for r in rows:
+            r.setflags(write=False)
         sizes.setflags(write=False)
         object.__setattr__(self, "sizes", sizes)
         object.__setattr__(self, "counts", counts)
+        object.__setattr__(self, "row_kinds", rows)
 
     @property
     def mean_size(self) -> float:
@@ -141,7 +153,12 @@ def assemble(
     counts = {"demo": np.ones(n, dtype=np.int64)}
     for k in all_kinds:
         counts[k] = np.array([d.get(k, 0) for d in kinds], dtype=np.int64)
-    return cs, ChoiceSetInfo(method, cs.sizes, counts)
+    # the rows of a block are grouped by kind in its counts' order (Alternatives)
+    row_kinds = tuple(
+        np.asarray(["demo"] + [k for k, c in d.items() for _ in range(int(c))], dtype=str)
+        for d in kinds
+    )
+    return cs, ChoiceSetInfo(method, cs.sizes, counts, row_kinds)
 
 
 def without_first_match(rows: np.ndarray, row: np.ndarray) -> np.ndarray:

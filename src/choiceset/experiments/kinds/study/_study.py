@@ -48,6 +48,7 @@ import math
 import numbers
 import re
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -435,16 +436,24 @@ def planned_features(robot: Any, weights: np.ndarray, context: np.ndarray) -> np
 
 
 def beating_alternatives(
-    demo_feats: np.ndarray, choice_sets: Any, true_u: np.ndarray, rationality: float
-) -> tuple[float, float]:
+    demo_feats: np.ndarray,
+    choice_sets: Any,
+    true_u: np.ndarray,
+    rationality: float,
+    row_kinds: Sequence[np.ndarray] = (),
+) -> tuple[float, float, dict[str, float]]:
     """What a learner's sets hold, measured with the hidden participant's true reward
-    direction ``u`` (no learner sees it): ``(share, mass)``, the mean over demonstrations of
-    the share of the demonstration's set whose true reward ``u . Phi`` exceeds the
-    demonstration's, and of those alternatives' share of the set's Eq. 3 partition function
-    ``exp(beta u . Phi)`` at the learner's beta. Such an alternative is, to Eq. 3, evidence
-    against the truth: a set that holds many of them pulls the posterior away from it."""
+    direction ``u`` (no learner sees it): ``(share, mass, mass by kind)``, the mean over
+    demonstrations of the share of the demonstration's set whose true reward ``u . Phi``
+    exceeds the demonstration's, of those alternatives' share of the set's Eq. 3 partition
+    function ``exp(beta u . Phi)`` at the learner's beta, and that mass split by the kind of
+    row (``row_kinds``, per set, e.g. ``ChoiceSetInfo.row_kinds``; ``{}`` without them). Such
+    an alternative is, to Eq. 3, evidence against the truth: a set that holds many of them
+    pulls the posterior away from it."""
     shares, masses = [], []
-    for j in range(demo_feats.shape[0]):
+    by_kind: dict[str, float] = {}
+    n = demo_feats.shape[0]
+    for j in range(n):
         g = int(choice_sets.demo_set[j])
         r = choice_sets.set_features(g) @ true_u
         r_demo = float(demo_feats[j] @ true_u)
@@ -453,7 +462,12 @@ def beating_alternatives(
         w = np.exp(z - z.max())
         shares.append(float(beats.mean()))
         masses.append(float(w[beats].sum() / w.sum()))
-    return float(np.mean(shares)), float(np.mean(masses))
+        if len(row_kinds) > g and row_kinds[g].shape == r.shape:
+            kinds = row_kinds[g]
+            for kind in dict.fromkeys(kinds[beats].tolist()):
+                part = float(w[beats & (kinds == kind)].sum() / w.sum())
+                by_kind[kind] = by_kind.get(kind, 0.0) + part / n
+    return float(np.mean(shares)), float(np.mean(masses)), by_kind
 
 
 def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, float]]:
@@ -498,8 +512,8 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
             )
             timings["generate"] += gen_s
             timings["cpu_generate"] += time.thread_time() - c0
-            beat_share, beat_mass = beating_alternatives(
-                feats, cs, true_u, float(cell["learner_rationality"])
+            beat_share, beat_mass, beat_kinds = beating_alternatives(
+                feats, cs, true_u, float(cell["learner_rationality"]), info.row_kinds
             )
             for sampler in cell["samplers"]:
                 opts = dict(cell["sampler_options"].get(sampler, {}))
@@ -539,6 +553,9 @@ def study_cell(cell: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, fl
                     "choice_set_size": float(info.mean_size),
                     "beats_demo": beat_share,
                     "beating_mass": beat_mass,
+                    "beating_by_kind": json.dumps(
+                        {k: round(v, 6) for k, v in sorted(beat_kinds.items())}
+                    ),
                     "warnings": "; ".join(ps.warnings),
                 }
                 if "truth" in (cell["task_params"] or {}):  # swept: the truth's index
@@ -771,11 +788,23 @@ def study_summary(study: Any) -> Any:
         )
         for diag in ("beats_demo", "beating_mass"):  # rows of older versions lack them
             row[diag] = float(g[diag].mean()) if diag in g else math.nan
+        row["beating_by_kind"] = _mean_kinds(g["beating_by_kind"]) if "beating_by_kind" in g else ""
         row["sampler_method"] = ",".join(sorted(set(g["sampler_method"])))
         row["sampler_s"] = float(g["sampler_s"].mean())
         row["generate_s"] = float(g["generate_s"].mean())
         out.append(row)
     return pd.DataFrame(out)
+
+
+def _mean_kinds(values: Any) -> str:
+    """The mean over rows of ``beating_by_kind`` JSON objects (a kind absent from a row counts
+    0), as JSON sorted by mass."""
+    rows = [json.loads(v) if isinstance(v, str) and v else {} for v in values]
+    if not rows:
+        return ""
+    kinds = sorted({k for r in rows for k in r})
+    mean = {k: sum(r.get(k, 0.0) for r in rows) / len(rows) for k in kinds}
+    return json.dumps({k: round(v, 4) for k, v in sorted(mean.items(), key=lambda kv: -kv[1])})
 
 
 def study_truth_table(study: Any) -> Any:
@@ -926,6 +955,13 @@ def study_section(study: Any, out: Path) -> str:
     )
 
 
+def _largest_kinds(row: Any) -> str:
+    text = row.get("beating_by_kind", "") if hasattr(row, "get") else ""
+    kinds = json.loads(text) if isinstance(text, str) and text else {}
+    top = [f"{k} {v:.0%}" for k, v in list(kinds.items())[:2] if v >= 0.005]
+    return f" ({', '.join(top)})" if top else ""
+
+
 def _unmixed(row: Any, name: str) -> str:
     rhat, ess = float(row.get("rhat_max", math.nan)), float(row.get("ess_min", math.nan))
     if rhat <= CONVERGED_RHAT and ess >= CONVERGED_ESS:
@@ -970,7 +1006,9 @@ def _why_not(summary: Any) -> str:
                 f" {float(o['regret_mean']):.3g} vs {float(b['regret_mean']):.3g});"
                 " alternatives that beat the demonstration under the truth:"
                 f" {float(o['beats_demo']):.1%} of Ours' sets, holding"
-                f" {float(o['beating_mass']):.0%} of its partition function, against"
+                f" {float(o['beating_mass']):.0%} of its partition function"
+                + _largest_kinds(o)
+                + ", against"
                 f" {float(b['beats_demo']):.1%} / {float(b['beating_mass']):.0%} of {name}'s"
                 + _unmixed(o, "Ours")
                 + _unmixed(b, name)
