@@ -799,7 +799,9 @@ def study_summary(study: Any) -> Any:
 def _mean_kinds(values: Any) -> str:
     """The mean over rows of ``beating_by_kind`` JSON objects (a kind absent from a row counts
     0), as JSON sorted by mass."""
-    rows = [json.loads(v) if isinstance(v, str) and v else {} for v in values]
+    rows: list[dict[str, float]] = [
+        json.loads(v) if isinstance(v, str) and v else {} for v in values
+    ]
     if not rows:
         return ""
     kinds = sorted({k for r in rows for k in r})
