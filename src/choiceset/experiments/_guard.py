@@ -96,6 +96,8 @@ def guard_rows(
     Only the rows of the learners the claims compare with (``compared``) are kept beside."""
     out = []
     for task, setting, rows, answers in groups:
+        if "n_hypotheses" not in rows or not ({"true_index", "truth"} & set(rows.columns)):
+            continue  # rows that do not say which hypothesis was the truth: nothing to guard
         is_a = (rows["method"] == method).to_numpy(bool)
         if not is_a.any():
             continue
