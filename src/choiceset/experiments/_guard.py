@@ -60,9 +60,8 @@ def constant_scores(ours: Any, k: int) -> Any:
     hit = truth == k
     wrong = np.log(EPS / np.maximum(n_h - 1, 1))
     log_true = np.where(hit, math.log1p(-EPS), wrong)
-    entropy = np.asarray(
-        [float(-(p * np.log(p)).sum()) for p in (constant_belief(k, int(n)) for n in n_h)]
-    )
+    # the entropy of constant_belief(k, n): 1 - EPS on k, EPS / (n - 1) on the n - 1 others
+    entropy = -(1.0 - EPS) * math.log1p(-EPS) - EPS * wrong
     if "risk" in out.columns and "entropy" in out.columns:
         ideal = out["entropy"].astype(np.float64) - out["risk"].astype(np.float64)
         out["risk"] = entropy - ideal.to_numpy(np.float64)
@@ -83,20 +82,26 @@ def constant_scores(ours: Any, k: int) -> Any:
 
 def guard_rows(
     kind: str,
-    groups: Iterable[tuple[str, str, Any, list[int]]],
+    groups: Iterable[tuple[str, str, Any, Iterable[Any]]],
     claims_fn: Callable[[Any], Any],
     about_ours: Callable[[str], bool],
     method: str = "ours",
     note: str = "",
     compared: tuple[str, ...] = ("noise", "birl", "ideal"),
+    answer_rows: Callable[[Any, Any], Any] | None = None,
 ) -> list[dict[str, Any]]:
     """Guard rows of one kind: for each ``(task, setting, rows, answers)`` group, the rows with
-    ``method``'s rows replaced by each fixed answer's (:func:`constant_scores`), the kind's
-    ``claims_fn`` on them, and the claims (``about_ours(claim text)``) each answer passes.
-    Only the rows of the learners the claims compare with (``compared``) are kept beside."""
+    ``method``'s rows replaced by each fixed answer's (``answer_rows(ours, k)``, by default
+    :func:`constant_scores`), the kind's ``claims_fn`` on them, and the claims
+    (``about_ours(claim text)``) each answer passes. Only the rows of the learners the claims
+    compare with (``compared``) are kept beside. An answer is an index, or ``(index,
+    anything)`` for a maker that needs more (the index is what the guard table shows)."""
+    make = answer_rows or constant_scores
     out = []
     for task, setting, rows, answers in groups:
-        if "n_hypotheses" not in rows or not ({"true_index", "truth"} & set(rows.columns)):
+        if answer_rows is None and (
+            "n_hypotheses" not in rows or not ({"true_index", "truth"} & set(rows.columns))
+        ):
             continue  # rows that do not say which hypothesis was the truth: nothing to guard
         is_a = (rows["method"] == method).to_numpy(bool)
         if not is_a.any():
@@ -106,7 +111,7 @@ def guard_rows(
         import pandas as pd
 
         for k in answers:
-            table = pd.concat([others, constant_scores(ours, k)], ignore_index=True)
+            table = pd.concat([others, make(ours, k)], ignore_index=True)
             claims = claims_fn(table)
             mine = claims[[about_ours(str(c)) for c in claims["claim"]]]
             tested = mine[mine["verdict"].isin(("reproduced", "not reproduced"))]
@@ -116,7 +121,7 @@ def guard_rows(
                     "kind": kind,
                     "task": task,
                     "setting": setting,
-                    "answer": int(k),
+                    "answer": int(k[0] if isinstance(k, tuple) else k),
                     "claims_tested": len(tested),
                     "claims_passed": len(passed),
                     "passed": "; ".join(str(c) for c in passed["claim"]),

@@ -261,9 +261,8 @@ class ArmModel:
     _interface: ArmModel | None = field(init=False, default=None, repr=False)
     _engine: _Engine = field(init=False, repr=False)
     _basis: np.ndarray = field(init=False, repr=False)
-    _library: dict[bytes, np.ndarray] = field(default_factory=dict, init=False, repr=False)
     # _plan_batch's plans by (weights, context, library seeds): deterministic, and asked for
-    # again in one participant (BIRL's optima, the response rows, Regret's true plan)
+    # again in one participant (the library, BIRL's optima, the response rows, Regret's plans)
     _batches: dict[bytes, np.ndarray] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -444,14 +443,7 @@ class ArmModel:
         context): seeds of every later plan, so that a plan for any weights is at least as
         good under them as each hypothesis' plan."""
         ctx = self._context(context)
-        key = ctx.tobytes()
-        if key not in self._library:
-            if len(self._library) >= 512:
-                self._library.clear()
-            lib = self._plan_batch(np.asarray(self.hypotheses), ctx, use_library=False)
-            lib.setflags(write=False)
-            self._library[key] = lib
-        return self._library[key]
+        return self._plan_batch(np.asarray(self.hypotheses), ctx, use_library=False)
 
     def _plan_batch(
         self, thetas: np.ndarray, ctx: np.ndarray, use_library: bool = True

@@ -703,54 +703,53 @@ def study_guard(study: Any, alpha: float = 0.05) -> Any:
     answer, which the rows do not hold: the Regret claims are not part of the study's guard."""
     import pandas as pd
 
-    from ..._guard import guard_frame
+    from ..._guard import guard_frame, guard_rows
 
     if not len(study) or "true_w0" not in study.columns:
         return guard_frame([])
     pooled = pool_study_truths(study)
     cols = [c for c in STUDY_GROUP if c in pooled.columns]
     every = [c for c in study.columns if re.fullmatch(r"true_w\d+", str(c))]
-    out = []
-    for _, group in pooled.groupby(cols, sort=True):
+    groups = []
+    for gkey, group in pooled.groupby(cols, sort=True):
+        info = dict(zip(cols, gkey if isinstance(gkey, tuple) else (gkey,), strict=True))
+        if "truth_permuted" in group.columns and bool(group["truth_permuted"].any()):
+            info["truths"] = f"truth permuted over {int(group['truth'].nunique())} truths"
         raw = study.loc[group.index]
         # the task's own weights (a results table holds the columns of every task)
         true_cols = [c for c in every if raw[c].notna().all()]
-        is_a = (raw["method"] == "ours").to_numpy(bool)
-        if not is_a.any():
-            continue
         truth = group["truth"] if "truth" in group.columns else pd.Series(0, index=group.index)
-        answers = {
-            int(t): _unit(g[true_cols].iloc[0].to_numpy(np.float64))
+        answers = [
+            (int(t), (true_cols, _unit(g[true_cols].iloc[0].to_numpy(np.float64))))
             for t, g in group.groupby(truth, sort=True)
-        }
-        ours, others = raw[is_a], raw[~is_a]
-        true_u = ours[true_cols].to_numpy(np.float64)
-        true_u = true_u / np.linalg.norm(true_u, axis=1, keepdims=True)
-        for t, w in answers.items():
-            const = ours.copy()
-            const["error"] = np.linalg.norm(true_u - w[None, :], axis=1)
-            const["regret"] = np.nan
-            const["rhat_max"], const["ess_min"] = 1.0, np.inf
-            for c, v in zip(true_cols, w, strict=True):
-                const["mean_w" + c[len("true_w") :]] = float(v)
-            claims = study_claims(pd.concat([others, const], ignore_index=True), alpha)
-            mine = claims[claims["claim"].str.contains("Error")]
-            tested = mine[mine["verdict"].isin(("reproduced", "not reproduced"))]
-            passed = tested[tested["verdict"] == "reproduced"]
-            out.append(
-                {
-                    "kind": "study",
-                    "task": str(raw["task"].iloc[0]),
-                    "setting": str(mine["setting"].iloc[0]) if len(mine) else "",
-                    "answer": t,
-                    "claims_tested": len(tested),
-                    "claims_passed": len(passed),
-                    "passed": "; ".join(str(c) for c in passed["claim"]),
-                    "detail": "the reward direction of truth k for every participant; Error"
-                    " claims only (Regret needs the robot's plans for the fixed answer)",
-                }
-            )
+        ]
+        groups.append((str(info["task"]), _setting(info), raw, answers))
+    out = guard_rows(
+        "study",
+        groups,
+        lambda t: study_claims(t, alpha),
+        lambda text: "Error" in text,
+        note="the reward direction of truth k for every participant; Error claims only"
+        " (Regret needs the robot's plans for the fixed answer)",
+        compared=("noise", "birl"),
+        answer_rows=_fixed_direction,
+    )
     return guard_frame(out)
+
+
+def _fixed_direction(ours: Any, answer: tuple[int, tuple[list[str], np.ndarray]]) -> Any:
+    """Ours' study rows with the estimate replaced by one unit direction for every
+    participant: its Error against each row's truth, no Regret (no plans), no sampler."""
+    true_cols, w = answer[1]
+    const = ours.copy()
+    true_u = const[true_cols].to_numpy(np.float64)
+    true_u = true_u / np.linalg.norm(true_u, axis=1, keepdims=True)
+    const["error"] = np.linalg.norm(true_u - w[None, :], axis=1)
+    const["regret"] = np.nan
+    const["rhat_max"], const["ess_min"] = 1.0, np.inf
+    for c, v in zip(true_cols, w, strict=True):
+        const["mean_w" + c[len("true_w") :]] = float(v)
+    return const
 
 
 def study_summary(study: Any) -> Any:
