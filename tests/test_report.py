@@ -340,3 +340,46 @@ noisy = {{ scales = [2.0, 4.0] }}
     assert "generators: noisy.scales=[2.0,4.0]" in text  # readable, not canonical JSON
     assert "{&quot;noisy&quot;" not in text
     assert "underpowered" in text  # 2 repetitions cannot reach p < 0.05
+
+
+def _synthetic_run(tmp_path: Path) -> Path:
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        f"""learners = ["ours", "noise", "birl", "ideal"]
+rationalities = [0.0, 0.5, 1.0]
+n_demos = 2
+[experiment]
+repetitions = 5
+output = "{tmp_path / "res"}"
+kind = "synthetic"
+plugins = ["{PLUGIN}"]
+[[tasks]]
+id = "synthetic-v0"
+"""
+    )
+    return run_experiment(load_spec(spec), jobs=1, progress=False).folder
+
+
+def test_report_is_the_same_built_by_one_or_two_processes(tmp_path):
+    folder = _synthetic_run(tmp_path)
+    one = build_report(folder, tmp_path / "one", jobs=1).parent
+    two = build_report(folder, tmp_path / "two", jobs=2).parent
+    files = sorted(p.relative_to(one) for p in one.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(two) for p in two.rglob("*") if p.is_file())
+    assert any(str(f).startswith("tables/") for f in files)
+    for f in files:  # figures too: no date in them, fixed SVG ids
+        assert (one / f).read_bytes() == (two / f).read_bytes(), f
+
+
+def _boom() -> None:
+    raise ConfigError("part 2 is broken")
+
+
+def test_run_parts_keeps_order_and_raises_a_part_error_here():
+    from choiceset.experiments._report import run_parts
+
+    parts = [lambda: 1, lambda: "two", lambda: [3.0]]
+    assert run_parts(parts, jobs=2, costs=[0.0, 5.0, 1.0]) == [1, "two", [3.0]]
+    assert run_parts(parts, jobs=1) == [1, "two", [3.0]]
+    with pytest.raises(ConfigError, match="part 2 is broken"):
+        run_parts([lambda: 1, _boom], jobs=2)

@@ -35,7 +35,6 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy.optimize import minimize
 
 from .._errors import ConfigError, NumericalError, ShapeError
 from .._validation import as_rng, check_positive_int
@@ -239,7 +238,7 @@ def _bounded_newton(
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = minimize(
+        res = _minimize()(
             fun,
             x0,
             jac=True,
@@ -697,3 +696,9 @@ def laplace(
         demo_features, choice_sets, rationality, prior, rationality_prior=rationality_prior
     )
     return laplace_from_density(ld, rng, check_draws, max_iter, tol)
+
+
+def _minimize():  # scipy.optimize costs ~0.5 s to import: only the planners pay for it
+    from scipy.optimize import minimize
+
+    return minimize

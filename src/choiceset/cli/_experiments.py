@@ -81,9 +81,14 @@ def run(
     _say_run(r)
     _print_learner_summary(_console(), r.table)
     if write_report:
-        index = build_report(r.folder, r.folder / "report")
+        index = build_report(r.folder, r.folder / "report", jobs=_report_jobs(jobs, engine))
         _print_guard(_console(), index)
         typer.echo(f"report: {index}")
+
+
+def _report_jobs(jobs: int | None, engine: str) -> int | None:
+    """Processes that build the report: the run's local workers (Ray's run here: every core)."""
+    return jobs if engine == "process" else None
 
 
 def _print_guard(console: Console, index: Path) -> None:
@@ -173,6 +178,7 @@ def _say_run(r: RunResult) -> None:
 def report(
     folder: Path = _FOLDER,
     out: Path | None = _REPORT_OUT,
+    jobs: int | None = _JOBS,
 ) -> None:
     """Rebuild the HTML report from saved results, without recomputing anything."""
     from ..experiments import ResultsStore, build_report
@@ -185,7 +191,7 @@ def report(
     _check_results(ResultsStore(results))
     if out is None:
         out = results.parent if results != folder else results / "report"
-    index = build_report(results, out)
+    index = build_report(results, out, jobs=jobs)
     from rich.console import Console
 
     _print_guard(Console(stderr=True), index)  # stdout: the path only (scripts read it)

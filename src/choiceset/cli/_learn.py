@@ -101,7 +101,9 @@ def _save(fig: Any, out: Path) -> list[str]:
     paths = [out / "posterior.png", out / "posterior.svg"]
     fig.savefig(paths[0], dpi=130)
     fig.set_layout_engine("none")  # the constrained layout of the first save, kept
-    fig.savefig(paths[1], metadata={"Date": None})
+    from .._figures import save_svg
+
+    save_svg(fig, paths[1])
     return [p.name for p in paths]
 
 

@@ -22,15 +22,17 @@ collapsed. Layout of the report folder::
 
 from __future__ import annotations
 
+import functools
 import html
 import json
 import math
 import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from .._errors import ConfigError
-from ._guard import guard_of_parts
+from ._guard import guard_frame
 from ._kinds import Kind, ReportContext, kinds, split_rows
 from ._store import ResultsStore, atomic_write_bytes
 
@@ -137,20 +139,24 @@ def resolve_results_folder(folder: str | Path) -> Path:
     raise ConfigError(f"{p}: not a results folder (no manifest.json) nor a report folder")
 
 
-def build_report(results_folder: str | Path, out: str | Path | None = None) -> Path:
+def build_report(
+    results_folder: str | Path, out: str | Path | None = None, *, jobs: int | None = None
+) -> Path:
     """Write the report of a results folder into ``out``.
 
     ``results_folder`` is a results folder or a report folder holding ``results/``; ``out``
     defaults to that report folder (rebuilt in place), else to ``<results folder>/report``.
+    ``jobs``: processes that build its parts side by side (default: every core; 1 builds it
+    in this process). The report is the same file for any ``jobs``.
 
     Returns:
         the path of ``index.html``.
     """
-    return report_and_claims(results_folder, out)[0]
+    return report_and_claims(results_folder, out, jobs=jobs)[0]
 
 
 def report_and_claims(
-    results_folder: str | Path, out: str | Path | None = None
+    results_folder: str | Path, out: str | Path | None = None, *, jobs: int | None = None
 ) -> tuple[Path, Any, Any]:
     """:func:`build_report`, returning also the claims it computed: ``(index.html, the rows'
     claims, the folder's claims)`` as :func:`compute_claims` and :func:`folder_claims` give
@@ -170,20 +176,31 @@ def report_and_claims(
     out.mkdir(parents=True, exist_ok=True)
     (out / "tables").mkdir(exist_ok=True)
     parts = split_rows(table)
-    # every kind's claims once (its rows', then those read from the folder): the claims CSV,
-    # the matrix and the claims table are all made of them
-    row_claims = [(k, k.claims(parts[k.name])) for k in kinds() if k.name in parts]
-    file_claims = [(k, k.folder_claims(folder)) for k in kinds()]
+    every = kinds()
+    with_rows = [k for k in every if k.name in parts]
+    # the parts of the report, independent of one another: every kind's claims once (its
+    # rows', then those read from the folder: the claims CSV, the matrix and the claims table
+    # are all made of them), the fixed-answer guard of each kind, and each kind's section
+    # (its figures and tables); built side by side by ``jobs`` processes, longest first
+    sections_of = [
+        functools.partial(_section, k, parts.get(k.name, table.iloc[0:0]), folder, out, manifest)
+        for k in every
+    ]
+    claims_of = [functools.partial(_kind_claims, k, parts[k.name]) for k in with_rows]
+    guards_of = [functools.partial(_kind_guard, k, parts[k.name]) for k in with_rows]
+    done = run_parts([*sections_of, *guards_of, *claims_of], jobs, _part_costs(every, parts))
+    kind_sections = done[: len(every)]
+    guard_frames = done[len(every) : len(every) + len(with_rows)]
+    row_claims = list(zip(with_rows, done[len(every) + len(with_rows) :], strict=True))
+    file_claims = [(k, k.folder_claims(folder)) for k in every]
     claims, extra = _claims(row_claims, file_claims)
     _write_claims(claims, extra, out)
     by_kind = _claims_by_kind(row_claims, file_claims)
-    guard = guard_of_parts(parts)
+    guard = _guard_table(guard_frames)
     guard.to_csv(out / "tables" / "guard.csv", index=False)
     docs = render_docs(out)
     sections = [_header(manifest, docs), _matrix_section(by_kind, docs, guard)]
-    for kind in kinds():
-        rows = parts.get(kind.name, table.iloc[0:0])
-        sections.append(kind.report(ReportContext(rows, folder, out, manifest)))
+    sections.extend(kind_sections)
     sections.append("<h2>Tables and run details</h2>")
     sections.append(_claims_table(by_kind))
     skipped = manifest.get("tasks_skipped", [])
@@ -206,12 +223,89 @@ def report_and_claims(
     )
     index = out / "index.html"
     atomic_write_bytes(index, doc.encode("utf-8"))
-    done = [got for _, got in row_claims if got is not None and len(got)]
-    if not done:
+    got = [c for _, c in row_claims if c is not None and len(c)]
+    if not got:
         rows_claims = pd.DataFrame([], columns=list(CLAIM_COLUMNS))
     else:
-        rows_claims = done[0] if len(done) == 1 else pd.concat(done, ignore_index=True)
+        rows_claims = got[0] if len(got) == 1 else pd.concat(got, ignore_index=True)
     return index, rows_claims, extra
+
+
+def _section(kind: Kind, rows: Any, folder: Path, out: Path, manifest: dict[str, Any]) -> str:
+    return kind.report(ReportContext(rows, folder, out, manifest))
+
+
+def _kind_claims(kind: Kind, rows: Any) -> Any:
+    return kind.claims(rows)
+
+
+def _kind_guard(kind: Kind, rows: Any) -> Any:
+    return kind.guard(rows)
+
+
+def _guard_table(frames: list[Any]) -> Any:
+    """The guard table of every kind's guard frame (an empty one when no kind has one)."""
+    import pandas as pd
+
+    frames = [f for f in frames if f is not None and len(f)]
+    if not frames:
+        return guard_frame([])
+    return frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
+
+
+def _part_costs(every: list[Kind], parts: dict[str, Any]) -> list[float]:
+    """Relative cost of each part of :func:`report_and_claims` (sections, guards, claims),
+    by rows: the order in which the processes take them, longest first."""
+    n = {k.name: float(len(parts.get(k.name, ()))) for k in every}
+    with_rows = [k for k in every if k.name in parts]
+    # measured on the quick reproduction: a simulation section (figures) costs about 1.7x its
+    # guard and 3x its claims; other kinds' parts a few seconds at most
+    return (
+        [3.0 * n[k.name] + 1.0 for k in every]
+        + [1.8 * n[k.name] for k in with_rows]
+        + [1.0 * n[k.name] for k in with_rows]
+    )
+
+
+#: Parts of one report, read by the forked processes of :func:`run_parts` (set before they
+#: fork, cleared after).
+_PARTS: list[Callable[[], Any]] = []
+
+
+def _run_part(i: int) -> Any:  # pragma: no cover - runs in a forked process
+    return _PARTS[i]()
+
+
+def run_parts(
+    parts: list[Callable[[], Any]], jobs: int | None = None, costs: list[float] | None = None
+) -> list[Any]:
+    """The results of independent zero-argument callables, in their order.
+
+    With ``jobs > 1`` (default: every core) and a process that may fork (Linux, no other
+    thread running), they run in ``jobs`` forked processes, the costliest (``costs``) first;
+    each returns its result to this process. Otherwise, and for a single part, they run here
+    one after the other. An error in a part is raised here, as it would be in this process.
+    """
+    from ._engine import _single_threaded_children, default_jobs, start_method
+
+    jobs = default_jobs() if jobs is None else int(jobs)
+    if jobs <= 1 or len(parts) <= 1 or start_method() != "fork":
+        return [p() for p in parts]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    order = sorted(range(len(parts)), key=lambda i: -(costs[i] if costs else 0.0))
+    _PARTS[:] = parts
+    try:
+        ctx = multiprocessing.get_context("fork")
+        with (
+            _single_threaded_children(),
+            ProcessPoolExecutor(max_workers=min(jobs, len(parts)), mp_context=ctx) as pool,
+        ):
+            futures = {i: pool.submit(_run_part, i) for i in order}
+            return [futures[i].result() for i in range(len(parts))]
+    finally:
+        _PARTS.clear()
 
 
 def _claims(

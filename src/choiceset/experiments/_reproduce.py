@@ -100,7 +100,10 @@ def reproduce(
                 status = step.get("status", "done") if step else "done"
                 _say(f"{kind.name}: {status} in {time.monotonic() - t0:.1f} s")
     t0 = time.monotonic()
-    index, claims, extra = report_and_claims(run.folder, out)  # the claims computed once
+    # the claims computed once; the report's parts built by the run's local workers
+    index, claims, extra = report_and_claims(
+        run.folder, out, jobs=jobs if engine == "process" else None
+    )
     if progress:
         _say(f"report: {index} in {time.monotonic() - t0:.1f} s")
     if not len(run.table):

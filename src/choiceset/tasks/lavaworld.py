@@ -50,7 +50,6 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.optimize import minimize
 
 from .._errors import ConfigError, ShapeError
 from .._threads import single_blas_thread
@@ -446,7 +445,7 @@ class LavaworldModel:
         best_u: np.ndarray | None = None
         best_r = -np.inf
         for u0 in self._detour_inputs():
-            res = minimize(
+            res = _minimize()(
                 objective,
                 u0[:-1].reshape(-1),
                 jac=True,
@@ -584,3 +583,9 @@ def make_lavaworld_intended(**params: Any) -> Task:
 
 def _make(params: dict[str, Any], task_id: str) -> Task:
     return build_task(task_id, LavaworldParams, LavaworldModel, LavaworldHuman, params)
+
+
+def _minimize():  # scipy.optimize costs ~0.5 s to import: only the planners pay for it
+    from scipy.optimize import minimize
+
+    return minimize

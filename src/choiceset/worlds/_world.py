@@ -48,7 +48,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.optimize import minimize
 
 from .._errors import ConfigError, ShapeError
 from .._threads import single_blas_thread
@@ -327,7 +326,7 @@ class WorldModel:
         best_v, best_r = np.zeros((n_b, n_v)), np.full(n_b, -np.inf)
         for st in starts:
             v0 = np.broadcast_to(np.clip(st, -1, 1) * bound, (n_b, n_v)).reshape(-1)
-            res = minimize(
+            res = _minimize()(
                 objective,
                 v0,
                 jac=True,
@@ -723,3 +722,9 @@ def make_world_intended(**params: Any) -> Task:
     if params.get("demonstrator", "intended") != "intended":
         raise ConfigError("world-intended-v0 has demonstrator='intended'")
     return make_world(**{**params, "demonstrator": "intended"})
+
+
+def _minimize():  # scipy.optimize costs ~0.5 s to import: only the planners pay for it
+    from scipy.optimize import minimize
+
+    return minimize

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ...._errors import ChoiceSetError, ConfigError
+from ...._figures import save_svg
 
 __all__ = ["compared_section", "compared_trajectories"]
 
@@ -141,7 +142,7 @@ def compared_section(table: Any, manifest: dict[str, Any], out: Path) -> str:
         png, svg = out / "figures" / f"{stem}.png", out / "figures" / f"{stem}.svg"
         fig.tight_layout()
         fig.savefig(png, dpi=110)
-        fig.savefig(svg)
+        save_svg(fig, svg)
         plt.close(fig)
         counts = ", ".join(f"{k}: {v.shape[0]}" for k, v in trajs.items())
         parts.append(

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ...._errors import ConfigError
+from ...._figures import save_svg
 from ..._claims import GROUP_COLUMNS, setting_label
 from ..._kinds import ReportContext
 from ..._report import html_table, slug
@@ -202,7 +203,7 @@ def plot_group(summary: Any, title: str, stem: Path) -> list[Path]:
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
     fig.savefig(paths[0], dpi=130)
-    fig.savefig(paths[1], metadata={"Date": None})
+    save_svg(fig, paths[1])
     return paths
 
 
@@ -299,7 +300,7 @@ def plot_settings(
     path.parent.mkdir(parents=True, exist_ok=True)
     paths = [path.with_suffix(".png"), path.with_suffix(".svg")]
     fig.savefig(paths[0], dpi=130)
-    fig.savefig(paths[1], metadata={"Date": None})
+    save_svg(fig, paths[1])
     return paths
 
 

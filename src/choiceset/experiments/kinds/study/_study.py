@@ -867,6 +867,7 @@ def plot_study(summary: Any, stem: Path) -> list[Path]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    from ...._figures import save_svg
     from ..._spec import METHODS
     from ..._styles import learner_color
 
@@ -904,7 +905,7 @@ def plot_study(summary: Any, stem: Path) -> list[Path]:
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
     fig.savefig(paths[0], dpi=130)
-    fig.savefig(paths[1], metadata={"Date": None})
+    save_svg(fig, paths[1])
     return paths
 
 
