@@ -108,20 +108,12 @@ def _save(fig: Any, out: Path) -> list[str]:
 
 
 def _discrete_plot(names: tuple[str, ...], hyps: np.ndarray, probs: np.ndarray, out: Path) -> Any:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    """``posterior.png|svg``: a bar per hypothesis (``choiceset._barplot``, no matplotlib)."""
+    from .._barplot import write_bar_chart
 
-    fig = Figure(figsize=(max(4.0, 0.5 * len(probs) + 2), 3.2), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.subplots()
-    ax.bar(np.arange(len(probs)), probs, color="#d95f02")
-    labels = [f"{i}" for i in range(len(probs))]
-    ax.set_xticks(np.arange(len(probs)), labels)
-    ax.set_xlabel("hypothesis (weights on " + ", ".join(names) + ")")
-    ax.set_ylabel("posterior probability")
-    ax.set_ylim(0, 1)
-    ax.grid(axis="y", alpha=0.3)
-    return _save(fig, out)
+    xlabel = "hypothesis (weights on " + ", ".join(names) + ")"
+    paths = write_bar_chart(probs, xlabel, "posterior probability", out / "posterior")
+    return [p.name for p in paths]
 
 
 def _pair_plot(names: tuple[str, ...], flat: np.ndarray, out: Path) -> Any:

@@ -27,7 +27,7 @@ import html
 import json
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -253,7 +253,7 @@ def _guard_table(frames: list[Any]) -> Any:
     return frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
 
 
-def _part_costs(every: list[Kind], parts: dict[str, Any]) -> list[float]:
+def _part_costs(every: Sequence[Kind], parts: dict[str, Any]) -> list[float]:
     """Relative cost of each part of :func:`report_and_claims` (sections, guards, claims),
     by rows: the order in which the processes take them, longest first."""
     n = {k.name: float(len(parts.get(k.name, ()))) for k in every}
