@@ -244,3 +244,30 @@ def test_the_guard_replaces_ours_by_each_fixed_answer_in_every_world():
     assert sorted(guard["answer"]) == list(range(6)) and set(guard["kind"]) == {"worlds"}
     assert set(guard["setting"]) == {"boltzmann person, beta=16"}
     assert set(guard["claims_tested"]) == {4} and (guard["claims_passed"] == 0).all()
+
+
+def test_the_report_names_the_worlds_ours_loses_and_what_its_posterior_is_there(tmp_path):
+    from choiceset.experiments.kinds.worlds._worlds import _losses_html, worlds_losses
+
+    rows = synthetic(4, "good")
+    top = rows["rationality"] == 16.0
+    # world 0: BIRL near-certain of the truth, Ours unsure and as flat as the prior
+    for m, score, ent in (("birl", -1e-4, 0.001), ("ours", -2.5, 0.95 * math.log(6))):
+        sel = top & (rows["world"] == 0) & (rows["method"] == m)
+        rows.loc[sel, "log_belief"] = score
+        rows.loc[sel, "entropy"] = ent
+    rows.loc[top & (rows["world"] == 0) & (rows["method"] == "ideal"), "log_belief"] = -1e-3
+    lost = worlds_losses(rows)
+    assert list(zip(lost["other"], lost["world"], strict=True)) == [("birl", 0), ("noise", 0)]
+    first = lost.iloc[0]
+    assert first["ours_log_score"] == -2.5 and first["other_log_score"] == -1e-4
+    assert abs(first["ours_entropy_share"] - 0.95) < 1e-12 and first["n_hypotheses"] == 6
+    (tmp_path / "tables").mkdir()
+    text = _losses_html(rows, tmp_path)
+    assert "Ours loses to BIRL in 1 of 4 worlds" in text
+    assert "In 1 of them BIRL is near-certain" in text and "Ideal is near-certain in 1" in text
+    assert "worlds 0 (noise)" in text  # the uninformed world and its limitation
+    assert len(pd.read_csv(tmp_path / "tables" / "worlds_losses.csv")) == 2
+    # nothing lost, nothing said
+    assert _losses_html(synthetic(4, "good"), tmp_path) == ""
+    assert len(worlds_losses(rows[rows["method"] != "ours"])) == 0

@@ -531,4 +531,119 @@ def worlds_section(rows: Any, out: Path) -> str:
         + "<details><summary>by the person's limitation</summary>"
         + html_table(by_lim[[c for c in lim_cols if c in by_lim]].round(4))
         + "</details>"
+        + _losses_html(rows, out)
+    )
+
+
+#: Belief in the truth from which a learner is called near-certain of it.
+NEAR_CERTAIN = 0.99
+#: Entropy, as a share of the prior's (log H), from which a posterior is called uninformed.
+UNINFORMED = 0.9
+
+
+def worlds_losses(rows: Any) -> Any:
+    """Per person and world at the top beta (scores averaged over the world's repetitions),
+    every world where Ours' log score is more than ``TIE_NATS`` below Noise's or BIRL's: the
+    other learner, the person's limitation, H, each learner's log score and belief in the
+    truth, and Ours' and Ideal's entropy as a share of the prior's (a pandas DataFrame; empty
+    when Ours or both others were not run)."""
+    import pandas as pd
+
+    from ....worlds._benchmark import TIE_NATS
+
+    cols = [
+        "person", "other", "world", "limitation", "n_hypotheses", "ours_log_score",
+        "other_log_score", "ideal_log_score", "ours_belief", "other_belief",
+        "ours_entropy_share", "ideal_entropy_share",
+    ]  # fmt: skip
+    need = {"method", "rationality", "world", "person", "log_belief", "entropy", "n_hypotheses"}
+    if not len(rows) or not need <= set(rows.columns) or "ours" not in set(rows["method"]):
+        return pd.DataFrame([], columns=cols)
+    top = rows[rows["rationality"] == rows["rationality"].max()]
+    keys = ["person", "world", "method"]
+    lim = "limitation" if "limitation" in top.columns else None
+    agg = top.groupby(keys, sort=True).agg(
+        log_belief=("log_belief", "mean"),
+        entropy=("entropy", "mean"),
+        n_h=("n_hypotheses", "first"),
+        **({"limitation": (lim, "first")} if lim else {}),
+    )
+    wide = agg.unstack("method")
+    out = []
+    for other in ("birl", "noise"):
+        if other not in set(top["method"]):
+            continue
+        ours, theirs = wide[("log_belief", "ours")], wide[("log_belief", other)]
+        lost = wide[(ours < theirs - TIE_NATS).to_numpy()]
+        for (person, world), r in lost.iterrows():
+            log_h = math.log(max(float(r[("n_h", "ours")]), 2.0))
+            ideal_log = r.get(("log_belief", "ideal"), math.nan)
+            ideal_ent = r.get(("entropy", "ideal"), math.nan)
+            out.append(
+                {
+                    "person": person,
+                    "other": other,
+                    "world": int(world),
+                    "limitation": r[("limitation", "ours")] if lim else "",
+                    "n_hypotheses": int(r[("n_h", "ours")]),
+                    "ours_log_score": float(r[("log_belief", "ours")]),
+                    "other_log_score": float(r[("log_belief", other)]),
+                    "ideal_log_score": float(ideal_log),
+                    "ours_belief": math.exp(float(r[("log_belief", "ours")])),
+                    "other_belief": math.exp(float(r[("log_belief", other)])),
+                    "ours_entropy_share": float(r[("entropy", "ours")]) / log_h,
+                    "ideal_entropy_share": float(ideal_ent) / log_h,
+                }
+            )
+    return pd.DataFrame(out, columns=cols)
+
+
+def _losses_html(rows: Any, out: Path) -> str:
+    """Where Ours loses to BIRL or Noise at the top beta, and what its posterior looks like
+    there (``tables/worlds_losses.csv``)."""
+    from ..._report import html_table
+
+    lost = worlds_losses(rows)
+    if not len(lost):
+        return ""
+    lost.to_csv(out / "tables" / "worlds_losses.csv", index=False)
+    top = float(rows["rationality"].max())
+    items = []
+    for (person, other), g in lost.groupby(["person", "other"], sort=True):
+        n = int(rows[rows["person"] == person]["world"].nunique())
+        sure = g[(g["other_belief"] >= NEAR_CERTAIN) & (g["ours_belief"] < NEAR_CERTAIN)]
+        ideal_sure = sure[np.exp(sure["ideal_log_score"]) >= NEAR_CERTAIN]
+        blank = g[g["ours_entropy_share"] >= UNINFORMED]
+        name = {"birl": "BIRL", "noise": "Noise"}[str(other)]
+        who = html.escape(str(person))
+        text = f"<b>{who} person</b>: Ours loses to {name} in {len(g)} of {n} worlds."
+        if len(sure):
+            text += (
+                f" In {len(sure)} of them {name} is near-certain of the truth (belief &ge;"
+                f" {NEAR_CERTAIN:g}) and Ours is not (belief {sure['ours_belief'].min():.2f}"
+                f"-{sure['ours_belief'].max():.2f}); Ideal is near-certain in"
+                f" {len(ideal_sure)} of these, so there the demonstrations hold the evidence"
+                " and Ours' sets do not draw it out."
+            )
+        if len(blank):
+            worlds = ", ".join(
+                f"{int(w)} ({html.escape(str(lm))})"
+                for w, lm in zip(blank["world"], blank["limitation"], strict=True)
+            )
+            text += (
+                f" In {len(blank)} Ours' entropy is at least {UNINFORMED:.0%} of the prior's:"
+                f" its sets carry almost no evidence there (worlds {worlds})."
+            )
+        items.append(f"<li>{text}</li>")
+    show = lost.copy()
+    for c in show.columns:
+        if show[c].dtype.kind == "f":
+            show[c] = show[c].round(3)
+    return (
+        f"<h3>Where Ours loses (β = {top:g})</h3><ul>"
+        + "".join(items)
+        + "</ul><details><summary>every world Ours loses (CSV: "
+        '<a href="tables/worlds_losses.csv">worlds_losses.csv</a>)</summary>'
+        + html_table(show)
+        + "</details>"
     )
