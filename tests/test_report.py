@@ -383,3 +383,19 @@ def test_run_parts_keeps_order_and_raises_a_part_error_here():
     assert run_parts(parts, jobs=1) == [1, "two", [3.0]]
     with pytest.raises(ConfigError, match="part 2 is broken"):
         run_parts([lambda: 1, _boom], jobs=2)
+
+
+def test_run_parts_builds_here_when_a_process_dies(capsys):
+    import os
+
+    from choiceset.experiments._report import run_parts
+
+    parent = os.getpid()
+
+    def dies_in_a_child() -> str:
+        if os.getpid() != parent:
+            os._exit(3)  # e.g. killed for memory
+        return "built here"
+
+    assert run_parts([lambda: 1, dies_in_a_child], jobs=2) == [1, "built here"]
+    assert "a report process died" in capsys.readouterr().err

@@ -284,7 +284,9 @@ def run_parts(
     With ``jobs > 1`` (default: every core) and a process that may fork (Linux, no other
     thread running), they run in ``jobs`` forked processes, the costliest (``costs``) first;
     each returns its result to this process. Otherwise, and for a single part, they run here
-    one after the other. An error in a part is raised here, as it would be in this process.
+    one after the other. An error in a part is raised here, as it would be in this process; a
+    process that dies (killed, out of memory) makes them all run here instead, with a line on
+    stderr.
     """
     from ._engine import _single_threaded_children, default_jobs, start_method
 
@@ -292,7 +294,9 @@ def run_parts(
     if jobs <= 1 or len(parts) <= 1 or start_method() != "fork":
         return [p() for p in parts]
     import multiprocessing
+    import sys
     from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     order = sorted(range(len(parts)), key=lambda i: -(costs[i] if costs else 0.0))
     _PARTS[:] = parts
@@ -304,6 +308,12 @@ def run_parts(
         ):
             futures = {i: pool.submit(_run_part, i) for i in order}
             return [futures[i].result() for i in range(len(parts))]
+    except BrokenProcessPool as exc:
+        print(
+            f"choiceset: a report process died ({exc}); building the report in this process",
+            file=sys.stderr,
+        )
+        return [p() for p in parts]
     finally:
         _PARTS.clear()
 
