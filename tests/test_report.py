@@ -376,7 +376,7 @@ def _boom() -> None:
 
 
 def test_run_parts_keeps_order_and_raises_a_part_error_here():
-    from choiceset.experiments._report import run_parts
+    from choiceset._parallel import run_parts
 
     parts = [lambda: 1, lambda: "two", lambda: [3.0]]
     assert run_parts(parts, jobs=2, costs=[0.0, 5.0, 1.0]) == [1, "two", [3.0]]
@@ -388,7 +388,7 @@ def test_run_parts_keeps_order_and_raises_a_part_error_here():
 def test_run_parts_builds_here_when_a_process_dies(capsys):
     import os
 
-    from choiceset.experiments._report import run_parts
+    from choiceset._parallel import run_parts
 
     parent = os.getpid()
 
@@ -398,4 +398,4 @@ def test_run_parts_builds_here_when_a_process_dies(capsys):
         return "built here"
 
     assert run_parts([lambda: 1, dies_in_a_child], jobs=2) == [1, "built here"]
-    assert "a report process died" in capsys.readouterr().err
+    assert "a worker process died" in capsys.readouterr().err

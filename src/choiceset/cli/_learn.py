@@ -219,8 +219,18 @@ def learn(
     overwrite: bool = typer.Option(
         False, "--overwrite", help="Replace the result already in --out."
     ),
+    jobs: int | None = typer.Option(
+        None,
+        "--jobs",
+        "-j",
+        min=1,
+        max=1024,
+        help="Processes that build the demonstrations' counterfactuals side by side (default: "
+        "every core; the same numbers for any value).",
+    ),
 ) -> None:
     """Learn from recorded demonstrations; print the posterior and write plots and a summary."""
+    from .._parallel import demo_jobs
     from .._validation import check_rationality
     from ..learners import SAMPLERS, get_learner
 
@@ -278,20 +288,21 @@ def learn(
             "n_demos": len(dlist),
             "feature_names": list(names),
         }
-        results[name] = _learn_one(
-            name,
-            dlist,
-            model,
-            beta,
-            seed,
-            continuous,
-            sampler,
-            {"num_samples": num_samples, **_target(sampler, target_ess)},
-            target_ess is None,
-            folder,
-            summary,
-            pending,
-        )
+        with demo_jobs(jobs):  # each demonstration's alternatives in its own process
+            results[name] = _learn_one(
+                name,
+                dlist,
+                model,
+                beta,
+                seed,
+                continuous,
+                sampler,
+                {"num_samples": num_samples, **_target(sampler, target_ess)},
+                target_ess is None,
+                folder,
+                summary,
+                pending,
+            )
     if len(names_l) > 1:
         _compare(names_l, names, model, results, continuous)
 

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .._errors import ConfigError
+from .._parallel import _single_threaded_children, cores, may_fork
 from ..tasks import MissingExtraError
 from ._cells import SCHEMA_VERSION, batch_key, cell_key, execute_batch, execute_cell
 from ._checks import split_available
@@ -76,10 +77,7 @@ class RunResult:
 
 def default_jobs() -> int:
     """Every core this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
+    return cores()
 
 
 def available_tasks(spec: ExperimentSpec) -> tuple[list[str], list[tuple[str, str]]]:
@@ -413,25 +411,6 @@ def _worker_init(
     import_plugins(list(plugins))
 
 
-#: Each worker is one core: BLAS/OpenMP thread pools of N workers would oversubscribe the
-#: machine (measured: 10x slower cells with 2 workers on 2 cores). Ray does the same.
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-@contextlib.contextmanager
-def _single_threaded_children() -> Iterator[None]:
-    old = {k: os.environ.get(k) for k in _THREAD_VARS}
-    os.environ.update({k: "1" for k in _THREAD_VARS})
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 @contextlib.contextmanager
 def _blas_single_thread() -> Iterator[None]:
     """Run this process's BLAS single-threaded (restored after): every engine computes cells
@@ -473,9 +452,7 @@ def start_method() -> str:
     worker, most of the serial part of a short run). Forking a process that runs other threads
     can copy a lock held by one of them, so then (and off Linux) workers are spawned.
     """
-    if sys.platform.startswith("linux") and threading.active_count() == 1:
-        return "fork"
-    return "spawn"
+    return "fork" if may_fork() else "spawn"
 
 
 def _start_pool(

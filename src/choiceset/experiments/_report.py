@@ -27,11 +27,12 @@ import html
 import json
 import math
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from .._errors import ConfigError
+from .._parallel import run_parts
 from ._guard import guard_frame
 from ._kinds import Kind, ReportContext, kinds, split_rows
 from ._store import ResultsStore, atomic_write_bytes
@@ -265,57 +266,6 @@ def _part_costs(every: Sequence[Kind], parts: dict[str, Any]) -> list[float]:
         + [1.8 * n[k.name] for k in with_rows]
         + [1.0 * n[k.name] for k in with_rows]
     )
-
-
-#: Parts of one report, read by the forked processes of :func:`run_parts` (set before they
-#: fork, cleared after).
-_PARTS: list[Callable[[], Any]] = []
-
-
-def _run_part(i: int) -> Any:  # pragma: no cover - runs in a forked process
-    return _PARTS[i]()
-
-
-def run_parts(
-    parts: list[Callable[[], Any]], jobs: int | None = None, costs: list[float] | None = None
-) -> list[Any]:
-    """The results of independent zero-argument callables, in their order.
-
-    With ``jobs > 1`` (default: every core) and a process that may fork (Linux, no other
-    thread running), they run in ``jobs`` forked processes, the costliest (``costs``) first;
-    each returns its result to this process. Otherwise, and for a single part, they run here
-    one after the other. An error in a part is raised here, as it would be in this process; a
-    process that dies (killed, out of memory) makes them all run here instead, with a line on
-    stderr.
-    """
-    from ._engine import _single_threaded_children, default_jobs, start_method
-
-    jobs = default_jobs() if jobs is None else int(jobs)
-    if jobs <= 1 or len(parts) <= 1 or start_method() != "fork":
-        return [p() for p in parts]
-    import multiprocessing
-    import sys
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
-
-    order = sorted(range(len(parts)), key=lambda i: -(costs[i] if costs else 0.0))
-    _PARTS[:] = parts
-    try:
-        ctx = multiprocessing.get_context("fork")
-        with (
-            _single_threaded_children(),
-            ProcessPoolExecutor(max_workers=min(jobs, len(parts)), mp_context=ctx) as pool,
-        ):
-            futures = {i: pool.submit(_run_part, i) for i in order}
-            return [futures[i].result() for i in range(len(parts))]
-    except BrokenProcessPool as exc:
-        print(
-            f"choiceset: a report process died ({exc}); building the report in this process",
-            file=sys.stderr,
-        )
-        return [p() for p in parts]
-    finally:
-        _PARTS.clear()
 
 
 def _claims(

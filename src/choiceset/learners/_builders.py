@@ -17,6 +17,7 @@ takes the human explicitly.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +26,7 @@ import numpy as np
 
 from .._choicesets import ChoiceSets
 from .._errors import ConfigError, EmptyError, ShapeError
+from .._parallel import current_demo_jobs, run_parts
 from .._threads import single_blas_thread
 from .._validation import as_rng
 from ..tasks._protocol import (
@@ -410,7 +412,7 @@ def build_from(
     k = feats.shape[1]
     clock = _Clock()
     shared: dict[Any, Any] = {}
-    alts, kinds = [], []
+    requests = []
     for i, (d, g) in enumerate(zip(demos, child_generators(rng, len(demos)), strict=True)):
         human_set = None
         if human is not None:
@@ -429,10 +431,15 @@ def build_from(
             clock,
             shared,
         )
-        a = call_alternatives(fn, req, k, clock)
-        alts.append(a.features.reshape(-1, k))
-        kinds.append(a.counts)
-    return assemble(name, feats, alts, kinds)
+        requests.append(req)
+    # one part per demonstration (its own stream, context and shared work), side by side
+    # within ``choiceset._parallel.demo_jobs``: the same numbers as one after the other
+    got = run_parts(
+        [functools.partial(call_alternatives, fn, r, k, clock) for r in requests],
+        current_demo_jobs(),
+    )
+    alts = [a.features.reshape(-1, k) for a in got]
+    return assemble(name, feats, alts, [a.counts for a in got])
 
 
 def build_ours(
