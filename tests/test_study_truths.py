@@ -315,3 +315,24 @@ def test_the_report_says_where_ours_is_not_ahead_and_what_the_sets_hold():
         )
         == ""
     )
+
+
+def test_an_error_claim_needs_ours_to_beat_the_best_fixed_direction():
+    # three close truths: truth 1's direction is within 0.2 of every truth, so a learner that
+    # always answers it has a mean Error of about 0.13
+    a = np.deg2rad([0.0, 10.0, 20.0])
+    directions = np.column_stack([np.cos(a), np.sin(a), np.zeros(3)])
+    ours = [[0.40 + 0.01 * p + 0.001 * h for p in range(3)] for h in range(3)]
+    noise = [[0.90 + 0.02 * p + 0.003 * h for p in range(3)] for h in range(3)]
+    rows = _with_weights(synthetic({"ours": ours, "noise": noise}), directions)
+    claims = study_claims(rows)
+    error = claims[claims["claim"] == "Ours has lower Error than Noise"].iloc[0]
+    assert error["verdict"] == "not reproduced"  # below Noise in all 9 units, but ...
+    assert "best fixed answer (truth 1's direction for every participant) on error" in (
+        error["detail"]
+    )
+    regret = claims[claims["claim"] == "Ours has lower Regret than Noise"].iloc[0]
+    assert regret["verdict"] == "reproduced"  # no fixed answer's Regret to compare with
+    # the same learners with truths far apart: the fixed directions err by about 0.94
+    rows = _with_weights(synthetic({"ours": ours, "noise": noise}), np.eye(3))
+    assert verdicts(study_claims(rows)) == {"reproduced"}

@@ -164,3 +164,41 @@ def test_the_guard_flags_a_setting_whose_truth_is_fixed(constant_table):
     assert passes[0] > 0 and "Ours > Noise on belief" in guard.set_index("answer")["passed"][0]
     assert (passes.drop(0) == 0).all()
     assert set(guard["setting"]) == {""}
+
+
+def _ours_vs_noise(table: pd.DataFrame, ours: float, noise: float) -> pd.Series:
+    t = table[(table["task"] == "lavaworld-v0") & ~table["method"].str.startswith("const")].copy()
+    t.loc[t["method"] == "ours", "belief_true"] = ours
+    t.loc[t["method"] == "noise", "belief_true"] = noise
+    claims = compute_claims(t)
+    return claims[claims["claim"] == "Ours > Noise on belief in the true reward"].iloc[0]
+
+
+def test_a_claim_about_ours_needs_ours_to_beat_the_best_fixed_answer(constant_table):
+    # Ours above Noise in every unit, but below what a fixed answer scores on average (1/6)
+    row = _ours_vs_noise(constant_table, 0.15, 0.05)
+    assert row["verdict"] == "not reproduced"
+    assert "does not beat the best fixed answer (hypothesis" in row["detail"]
+    assert "on belief_true: 0.167 against Ours' 0.150" in row["detail"]
+    # the same gap to Noise, Ours well above the fixed answers: the claim holds
+    row = _ours_vs_noise(constant_table, 0.5, 0.05)
+    assert row["verdict"] == "reproduced" and "fixed answer" not in row["detail"]
+
+
+def test_the_baseline_is_the_best_fixed_answer_and_its_direction():
+    from choiceset.experiments._guard import fixed_answer_baseline
+
+    # 8 units, 2 truths; the fixed answers score 0.3 (truth 0's) and 0.5 (truth 1's) on error
+    rows = pd.DataFrame({"repetition": range(8), "error": [0.2] * 8})
+    scores = {0: 0.3, 1: 0.5}
+
+    def make(ours, k):
+        return ours.assign(error=scores[k])
+
+    assert fixed_answer_baseline(rows, [0, 1], make, "error", -1, "repetition", 0.05) is None
+    worse = rows.assign(error=[0.4] * 8)
+    why = fixed_answer_baseline(worse, [0, 1], make, "error", -1, "repetition", 0.05, label=str)
+    assert why is not None and "best fixed answer (0) on error: 0.300 against Ours' 0.400" in why
+    # a fixed answer never beats the best one: every answer fails
+    for k in (0, 1):
+        assert fixed_answer_baseline(make(rows, k), [0, 1], make, "error", -1, "repetition", 0.05)

@@ -156,3 +156,44 @@ def guard_of_parts(parts: dict[str, Any], alpha: float = 0.05) -> Any:
     if not frames:
         return guard_frame([])
     return frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
+
+
+def fixed_answer_baseline(
+    ours: Any,
+    answers: Iterable[Any],
+    make: Callable[[Any, Any], Any],
+    metric: str,
+    direction: int,
+    unit: str,
+    alpha: float,
+    label: Callable[[Any], str] = str,
+) -> str | None:
+    """Whether Ours beats every fixed answer on ``metric``: ``None`` when it does, else why
+    not (with the numbers).
+
+    For each answer, ``make(ours, answer)`` gives that answer's rows (the same units, betas and
+    truths) and its score is the mean of ``metric`` over them: a number fixed by the truths
+    the units have, not a random quantity (a fixed answer ignores the data). The best of
+    them (``direction`` +1: the highest, -1: the lowest) is the bar: Ours' per-unit means of
+    ``metric`` (over the rows' betas) minus the bar are tested by the claims' own test
+    (:func:`~choiceset.experiments._claims.paired_stats`, two-sided Wilcoxon signed-rank at
+    ``alpha``, the effect's sign ``direction``). A fixed answer never scores above the best
+    one, so a claim that requires this cannot be passed by a fixed answer (the guard's
+    rows)."""
+    from ._claims import paired_stats, verdict
+
+    mine = ours.groupby(unit)[metric].mean()
+    scores = [(float(make(ours, k).groupby(unit)[metric].mean().mean()), k) for k in answers]
+    if not scores:
+        return None
+    bar, best = max(scores, key=lambda x: direction * x[0])
+    d = (mine.dropna() - bar).to_numpy(np.float64)
+    s = paired_stats(direction * d)
+    if verdict(s, +1, alpha) == "reproduced":
+        return None
+    p = s.get("wilcoxon_p", math.nan)
+    return (
+        f"but Ours does not beat the best fixed answer ({label(best)}) on {metric}: "
+        f"{bar:.3f} against Ours' {float(mine.mean()):.3f}, mean over {d.size} units "
+        f"(Wilcoxon p = {p:.2g}); a claim a fixed answer could pass does not show inference"
+    )

@@ -415,12 +415,64 @@ def simulation_claims(table: Any, alpha: float = 0.05, *, about: str | None = No
         gkey = gkey if isinstance(gkey, tuple) else (gkey,)
         info = dict(zip(cols, gkey, strict=True))
         label, permuted = _setting_of(info, group)
+        baseline: dict[str, str | None] = {}
         for claim in CLAIMS + (TRUTH_CLAIMS if permuted else ()):
             if about is not None and claim.a != about:
                 continue
             row: dict[str, Any] = {"task": info["task"], "setting": label, "claim": claim.text}
-            rows.append(_claim_row(group, claim, row, alpha, permuted))
+            row = _claim_row(group, claim, row, alpha, permuted)
+            if permuted and _needs_baseline(claim):
+                row = _with_baseline(row, group, claim.metric, alpha, baseline)
+            rows.append(row)
     return pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))
+
+
+#: Scores of the truth on which a claim about Ours must also beat every fixed answer (where the
+#: truth is permuted): a learner that answers one hypothesis whatever the data scores each of
+#: them too, and a claim it could pass would not show inference.
+BASELINE_METRICS = ("belief_true", "log_belief", "map_hit")
+#: The kinds of claim a fixed answer could pass: a comparison with another learner (which may
+#: do worse than a fixed answer), approaching Ideal and a share of Ideal's belief (Ideal may
+#: move towards the fixed answer). A fixed answer fails the others by their form: its belief
+#: is flat in beta ("rises"), its log score is below the flat prior's (the prior is the best
+#: fixed belief under the log score when every truth is swept), its MAP hit rate is chance.
+BASELINE_KINDS = ("compare", "approaches", "ideal_share")
+
+
+def _needs_baseline(claim: Claim) -> bool:
+    return claim.a == "ours" and claim.metric in BASELINE_METRICS and claim.kind in BASELINE_KINDS
+
+
+def _with_baseline(
+    row: dict[str, Any], group: Any, metric: str, alpha: float, memo: dict[str, str | None]
+) -> dict[str, Any]:
+    """A reproduced claim about Ours stays reproduced only if Ours beats every fixed answer
+    on ``metric`` (mean over beta > 0 per (truth, repetition) unit); else it is not
+    reproduced, and the detail says which answer is as good."""
+    if row.get("verdict") != "reproduced":
+        return row
+    if metric not in memo:
+        from ..._guard import constant_scores, fixed_answer_baseline
+
+        ours = group[(group["method"] == "ours") & (group["rationality"] > 0)]
+        n_h = int(group["n_hypotheses"].max()) if "n_hypotheses" in group.columns else 0
+        found = None
+        if len(ours) and n_h >= 2:
+            found = fixed_answer_baseline(
+                ours,
+                range(n_h),
+                constant_scores,
+                metric,
+                +1,
+                "repetition",
+                alpha,
+                label=lambda k: f"hypothesis {k}",
+            )
+        memo[metric] = found
+    why = memo[metric]
+    if why is None:
+        return row
+    return {**row, "verdict": "not reproduced", "detail": f"{row['detail']}; {why}"}
 
 
 #: The columns the claims read (a results table holds many more: copying them in every

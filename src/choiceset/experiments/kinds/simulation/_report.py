@@ -38,7 +38,11 @@ CLAIMS_NOTE = (
     " <i>truth permuted over H hypotheses</i>) the"
     " repetitions are (truth, repetition) units pooled over the truths, and five claims on"
     " proper scores are added: log belief in the truth against the prior, Noise and BIRL, the"
-    " MAP hit rate at the top β, and the share of Ideal's belief (docs/experiments.md).</p>"
+    " MAP hit rate at the top β, and the share of Ideal's belief (docs/experiments.md)."
+    " There a claim about Ours that a fixed answer could pass (a comparison with another"
+    " learner, approaching Ideal, the share of Ideal) also needs Ours' score to beat the best"
+    " fixed answer's (a learner that answers one hypothesis whatever the data), by the same"
+    " test; the detail says when it does not.</p>"
 )
 
 

@@ -72,7 +72,9 @@ class StudyKind(Kind):
         " Regret, paired by participant; two-sided Wilcoxon signed-rank p (verdict) with the"
         " paired t-test p beside it; <i>underpowered</i> below 6 participants. Where the"
         " entry sweeps the truth (setting <i>truth permuted over H truths</i>) the pairs are"
-        " (truth, participant) units, one test pooled over the truths.</p>"
+        " (truth, participant) units, one test pooled over the truths, and an Error claim also"
+        " needs Ours' Error to be below the best fixed answer's (one swept truth's direction"
+        " for every participant), by the same test.</p>"
     )
 
     claims_label = "User study in simulation (Fig. 4/5: Error and Regret)"

@@ -660,6 +660,7 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
             info["truths"] = f"truth permuted over {n_t} truths"
         units = _units(group)
         methods = set(group["method"])
+        baseline: dict[str, str | None] = {}
         for text, metric, a, b in STUDY_CLAIMS:
             row: dict[str, Any] = {"task": info["task"], "setting": _setting(info), "claim": text}
             if a not in methods or b not in methods:
@@ -686,6 +687,15 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
                 detail += f"; {s['note']}"
             if verdict == "underpowered":
                 detail += f"; a two-sided Wilcoxon test needs at least {MIN_WILCOXON_N} pairs"
+            if verdict == "reproduced" and a == "ours" and metric == "error" and "truths" in info:
+                # where the truth is permuted, Ours must also beat every fixed answer (each
+                # swept truth's direction for every participant) on Error: a claim a fixed
+                # answer can pass does not show inference
+                if "baseline" not in baseline:
+                    baseline["baseline"] = _error_baseline(group, unit, alpha)
+                if baseline["baseline"] is not None:
+                    verdict = "not reproduced"
+                    detail += f"; {baseline['baseline']}"
             row.update(
                 **stat_columns(s),
                 verdict=verdict,
@@ -696,34 +706,60 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
     return pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))
 
 
+def _truth_answers(group: Any) -> list[tuple[int, tuple[list[str], np.ndarray]]]:
+    """The fixed answers of one pooled study group: per swept truth, ``(truth, (the task's
+    true-weight columns, its unit reward direction))``."""
+    import pandas as pd
+
+    every = [c for c in group.columns if re.fullmatch(r"true_w\d+", str(c))]
+    true_cols = [c for c in every if group[c].notna().all()]  # the task's own weights
+    if not true_cols:
+        return []
+    truth = group["truth"] if "truth" in group.columns else pd.Series(0, index=group.index)
+    return [
+        (int(t), (true_cols, _unit(g[true_cols].iloc[0].to_numpy(np.float64))))
+        for t, g in group.groupby(truth, sort=True)
+    ]
+
+
+def _error_baseline(group: Any, unit: str, alpha: float) -> str | None:
+    """``None`` when Ours' Error is below every fixed answer's (paired by unit), else why not."""
+    from ..._guard import fixed_answer_baseline
+
+    ours = group[group["method"] == "ours"]
+    answers = _truth_answers(group)
+    if not len(ours) or len(answers) < 2:
+        return None
+    return fixed_answer_baseline(
+        ours,
+        answers,
+        _fixed_direction,
+        "error",
+        -1,
+        unit,
+        alpha,
+        label=lambda a: f"truth {a[0]}'s direction for every participant",
+    )
+
+
 def study_guard(study: Any, alpha: float = 0.05) -> Any:
     """The fixed-answer guard of study rows (``choiceset.experiments._guard``): per task
     setting and sampler, each truth's reward direction in turn as Ours' estimate for every
     participant, and the Error claims it passes. Regret needs the robot's plans for the fixed
     answer, which the rows do not hold: the Regret claims are not part of the study's guard."""
-    import pandas as pd
-
     from ..._guard import guard_frame, guard_rows
 
     if not len(study) or "true_w0" not in study.columns:
         return guard_frame([])
     pooled = pool_study_truths(study)
     cols = [c for c in STUDY_GROUP if c in pooled.columns]
-    every = [c for c in study.columns if re.fullmatch(r"true_w\d+", str(c))]
     groups = []
     for gkey, group in pooled.groupby(cols, sort=True):
         info = dict(zip(cols, gkey if isinstance(gkey, tuple) else (gkey,), strict=True))
         if "truth_permuted" in group.columns and bool(group["truth_permuted"].any()):
             info["truths"] = f"truth permuted over {int(group['truth'].nunique())} truths"
         raw = study.loc[group.index]
-        # the task's own weights (a results table holds the columns of every task)
-        true_cols = [c for c in every if raw[c].notna().all()]
-        truth = group["truth"] if "truth" in group.columns else pd.Series(0, index=group.index)
-        answers = [
-            (int(t), (true_cols, _unit(g[true_cols].iloc[0].to_numpy(np.float64))))
-            for t, g in group.groupby(truth, sort=True)
-        ]
-        groups.append((str(info["task"]), _setting(info), raw, answers))
+        groups.append((str(info["task"]), _setting(info), raw, _truth_answers(group)))
     out = guard_rows(
         "study",
         groups,
