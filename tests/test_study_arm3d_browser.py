@@ -56,7 +56,9 @@ def test_arm_3d_view_in_chromium(tmp_path):
         # software WebGL draws the 100k-triangle arm slowly on a loaded machine: the run's
         # 20 previewed steps may take a minute here (a GPU draws them at the 10 Hz pace)
         with consented_page(server.url, ARGS_3D, 180000) as (page, errors):
-            page.wait_for_function("window.Arm3D && window.Arm3D.status.loaded")
+            # a function, not an expression string: Playwright polls an expression with eval,
+            # which the study page's Content-Security-Policy forbids (a slow load polls)
+            page.wait_for_function("() => !!(window.Arm3D && window.Arm3D.status.loaded)")
             status = page.evaluate("window.Arm3D.status")
             assert status["error"] is None and status["meshes"] >= 10, status
             page.wait_for_timeout(500)
