@@ -328,8 +328,9 @@ def test_an_error_claim_needs_ours_to_beat_the_best_fixed_direction():
     claims = study_claims(rows)
     error = claims[claims["claim"] == "Ours has lower Error than Noise"].iloc[0]
     assert error["verdict"] == "not reproduced"  # below Noise in all 9 units, but ...
-    assert "best fixed answer (truth 1's direction for every participant) on error" in (
-        error["detail"]
+    assert (
+        "best fixed answer (truth 1's direction for every participant) on error"
+        in (error["detail"])
     )
     regret = claims[claims["claim"] == "Ours has lower Regret than Noise"].iloc[0]
     assert regret["verdict"] == "reproduced"  # no fixed answer's Regret to compare with
