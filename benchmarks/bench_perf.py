@@ -19,6 +19,8 @@ Rows, each with its goal:
   fresh process with the source tree of git revision ``REV`` and with this one, alternating
   (``--repeats`` pairs): wall and CPU seconds (``getrusage`` of the child, less sensitive to
   the load than wall), the stages, and whether the rows of the two are equal.
+* **learn-ab** (with ``--base REV``): discrete ``choiceset learn`` of :data:`LEARN_AB` with the
+  source of ``REV`` and with this one, alternating, ``--repeats`` pairs: wall and CPU seconds.
 * **replays** (with ``--base REV``): a third of the flights of one Lander cell replayed from
   reset with the source of ``REV`` and with this one, each in a fresh process, alternating:
   the CPU seconds of the replays alone.
@@ -31,6 +33,7 @@ them; absolute numbers are for an idle machine only when the load is near 0.
     python benchmarks/bench_perf.py --parts lander imports
     python benchmarks/bench_perf.py --parts learn --tasks lavaworld-v0 --learners ours birl
     python benchmarks/bench_perf.py --parts ab --base main --ab-tasks lander-v0 cartpole-v0
+    python benchmarks/bench_perf.py --parts learn-ab --base e069592 --out results/learn_ab.json
 """
 
 from __future__ import annotations
@@ -435,6 +438,60 @@ def bench_learn(tasks: tuple[str, ...], learners: list[str], n: int = 5) -> dict
     return out
 
 
+#: ``(task, learner)`` pairs of the learn-ab part (discrete): one per kind of cost.
+LEARN_AB = (
+    ("lavaworld-v0", "ours"),
+    ("cartpole-v0", "ours"),
+    ("lander-v0", "ours"),
+    ("lander-v0", "birl"),
+    ("arm-constraint-v0", "ours"),
+    ("arm-constraint-v0", "birl"),
+)
+
+
+def _learn_once(path: Path, learner: str, out: Path, env: dict[str, str]) -> tuple[float, float]:
+    """Wall and CPU seconds of one discrete ``choiceset learn`` in a fresh process."""
+    cmd = [sys.executable, "-m", "choiceset", "learn", str(path), "-l", learner, "-o", str(out)]
+    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run([*cmd, "--overwrite"], env=env, stdout=subprocess.DEVNULL, check=True)
+    wall = time.perf_counter() - t0
+    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+
+
+def bench_learn_ab(base: str, repeats: int, pairs: tuple[tuple[str, str], ...] = LEARN_AB) -> dict:
+    """Discrete ``choiceset learn`` (5 demonstrations) with the source of git revision
+    ``base`` and with this tree, alternating, ``repeats`` pairs per (task, learner)."""
+    out: dict[str, Any] = {"base": base}
+    now = _src_env()
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        old = {**now, "PYTHONPATH": _base_src(base, tmp)}
+        files: dict[str, Path] = {}
+        for task, lr in pairs:
+            if not _registered(task):
+                continue
+            path = files.setdefault(task, _demo_file(task, 5, folder))
+            row: dict[str, Any] = {"base_s": [], "now_s": [], "base_cpu_s": [], "now_cpu_s": []}
+            for _ in range(repeats):
+                for side, env in (("base", old), ("now", now)):
+                    wall, cpu = _learn_once(path, lr, folder / f"{task}-{lr}-{side}", env)
+                    row[f"{side}_s"].append(wall)
+                    row[f"{side}_cpu_s"].append(cpu)
+            row["ratio"] = float(np.median(row["base_s"]) / np.median(row["now_s"]))
+            out[f"{task}/{lr}"] = row
+            print(
+                f"learn-ab {task} {lr}: {base} "
+                + " / ".join(f"{x:.2f}" for x in row["base_s"])
+                + " s, now "
+                + " / ".join(f"{x:.2f}" for x in row["now_s"])
+                + f" s (x{row['ratio']:.2f}; load {_load():.1f})",
+                flush=True,
+            )
+    return out
+
+
 def _top_level_import_us(stderr: str) -> int:
     """Microseconds of the top-level imports in ``-X importtime`` output (each module's
     cumulative time where it is first imported, counted once)."""
@@ -571,7 +628,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=None, help="before/now pairs per Lander task")
     ap.add_argument(
         "--parts", nargs="+", default=["lander", "cells", "learn", "imports"],
-        choices=["lander", "cells", "learn", "imports", "ab", "replays"],
+        choices=["lander", "cells", "learn", "imports", "ab", "replays", "learn-ab"],
     )  # fmt: skip
     ap.add_argument("--learners", nargs="+", default=None, help="learn: these learners only")
     ap.add_argument("--tasks", nargs="+", default=None, help="learn: these tasks only")
@@ -595,6 +652,8 @@ def main(argv: list[str] | None = None) -> int:
         out["ab"] = bench_ab(args.ab_tasks, args.base, n_demos, repeats)
     if "replays" in args.parts:
         out["replays"] = bench_replays(args.base, n_demos, repeats)
+    if "learn-ab" in args.parts:
+        out["learn_ab"] = bench_learn_ab(args.base, repeats)
     out["load_1min_end"] = _load()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
