@@ -125,21 +125,7 @@ def test_theory_rows():
 
 
 def test_report_folder_is_complete_and_self_contained(tmp_path, capsys):
-    spec = tmp_path / "s.toml"
-    spec.write_text(
-        f"""learners = ["ours", "noise", "birl", "ideal"]
-rationalities = [0.0, 0.5, 1.0]
-n_demos = 2
-[experiment]
-repetitions = 5
-output = "{tmp_path / "res"}"
-kind = "synthetic"
-plugins = ["{PLUGIN}"]
-[[tasks]]
-id = "synthetic-v0"
-"""
-    )
-    r = run_experiment(load_spec(spec), jobs=1, progress=False)
+    r = _synthetic_run(tmp_path)
     theory = {
         "status": "ok",
         "config": {"num_worlds": 3, "seed": 0},
@@ -315,24 +301,8 @@ def test_per_beta_agreement_needs_a_margin():
 
 
 def test_sweep_report_has_short_labels_and_a_settings_figure(tmp_path):
-    spec = tmp_path / "sweep.toml"
-    spec.write_text(
-        f"""learners = ["ours", "noise", "ideal"]
-rationalities = [0.0, 0.5, 1.0]
-n_demos = 2
-[experiment]
-repetitions = 2
-output = "{tmp_path / "res"}"
-kind = "synthetic"
-plugins = ["{PLUGIN}"]
-[[tasks]]
-id = "synthetic-v0"
-[[generators]]
-[[generators]]
-noisy = {{ scales = [2.0, 4.0] }}
-"""
-    )
-    r = run_experiment(load_spec(spec), jobs=1, progress=False)
+    sweep = "[[generators]]\n[[generators]]\nnoisy = { scales = [2.0, 4.0] }\n"
+    r = _synthetic_run(tmp_path, '["ours", "noise", "ideal"]', 2, sweep)
     index = build_report(r.folder, tmp_path / "report")
     text = index.read_text()
     assert (index.parent / "figures" / "synthetic-v0-settings.png").is_file()
@@ -342,26 +312,32 @@ noisy = {{ scales = [2.0, 4.0] }}
     assert "underpowered" in text  # 2 repetitions cannot reach p < 0.05
 
 
-def _synthetic_run(tmp_path: Path) -> Path:
+def _synthetic_run(
+    tmp_path: Path,
+    learners: str = '["ours", "noise", "birl", "ideal"]',
+    repetitions: int = 5,
+    extra: str = "",
+):
+    """A small run of the synthetic kind (``tests/_experiments_plugin.py``)."""
     spec = tmp_path / "s.toml"
     spec.write_text(
-        f"""learners = ["ours", "noise", "birl", "ideal"]
+        f"""learners = {learners}
 rationalities = [0.0, 0.5, 1.0]
 n_demos = 2
 [experiment]
-repetitions = 5
+repetitions = {repetitions}
 output = "{tmp_path / "res"}"
 kind = "synthetic"
 plugins = ["{PLUGIN}"]
 [[tasks]]
 id = "synthetic-v0"
-"""
+{extra}"""
     )
-    return run_experiment(load_spec(spec), jobs=1, progress=False).folder
+    return run_experiment(load_spec(spec), jobs=1, progress=False)
 
 
 def test_report_is_the_same_built_by_one_or_two_processes(tmp_path):
-    folder = _synthetic_run(tmp_path)
+    folder = _synthetic_run(tmp_path).folder
     one = build_report(folder, tmp_path / "one", jobs=1).parent
     two = build_report(folder, tmp_path / "two", jobs=2).parent
     files = sorted(p.relative_to(one) for p in one.rglob("*") if p.is_file())
