@@ -9,7 +9,7 @@ cell, minus that cell's own wall time: worker spawn, imports and first-call warm
 manifest). With ``--repeats`` the 1- and N-worker runs alternate and medians are reported.
 Results go to fresh temporary folders.
 
-    python benchmarks/bench_engine.py                        # lavaworld, 10 cells as specified
+    python benchmarks/bench_engine.py                        # lavaworld, 10 repetitions x 6 truths
     python benchmarks/bench_engine.py --n-demos 2 --rationalities 0 0.5 1   # short cells
     python benchmarks/bench_engine.py --repetitions 6 --n-demos 5 --jobs 1 2
     python benchmarks/bench_engine.py --spec my.toml --json   # any spec
@@ -109,7 +109,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spec", default="paper-quick", help="shipped spec name or TOML path")
     ap.add_argument("--task", default="lavaworld-v0", help="task id of the spec to run")
-    ap.add_argument("--repetitions", type=int, default=10, help="cells (one per repetition)")
+    ap.add_argument("--repetitions", type=int, default=10, help="repetitions per truth of the task")
     ap.add_argument("--repeats", type=int, default=1, help="alternating runs per job count")
     ap.add_argument("--n-demos", type=int, default=None, help="default: the spec's")
     ap.add_argument(
@@ -125,6 +125,10 @@ def main() -> None:
 
     marks = _instrument()
 
+    import dataclasses
+
+    from choiceset.experiments import spec_cells
+
     spec = load_spec(args.spec)
     spec = spec.replace(
         repetitions=args.repetitions,
@@ -132,13 +136,21 @@ def main() -> None:
         rationalities=spec.rationalities
         if args.rationalities is None
         else tuple(sorted(args.rationalities)),
-        tasks=tuple(t for t in spec.tasks if t.id == args.task),
-        studies=(),  # only the task's repetition cells: exactly --repetitions cells
+        # --repetitions per truth for the task (its entry's own count replaced): the pool
+        # runs the truths of one repetition as one batch, so the repetitions are the units
+        # of parallel work
+        tasks=tuple(
+            dataclasses.replace(t, repetitions=args.repetitions)
+            for t in spec.tasks
+            if t.id == args.task
+        ),
+        studies=(),  # only the task's repetition cells: its truths x --repetitions
+        worlds=dataclasses.replace(spec.worlds, enabled=False),
     )
     out: dict = {
         "spec": args.spec,
         "task": args.task,
-        "cells": args.repetitions,
+        "cells": len(spec_cells(spec)[0]),
         "repeats": args.repeats,
         "runs": {},
     }
@@ -233,7 +245,7 @@ def main() -> None:
         print(json.dumps(out, indent=2))
         return
     print(
-        f"{args.spec} / {args.task}: {args.repetitions} cells, {spec.n_demos} demos, "
+        f"{args.spec} / {args.task}: {out['cells']} cells, {spec.n_demos} demos, "
         f"betas {list(spec.rationalities)}, medians of {args.repeats} alternating run(s); "
         f"workers start by {out['start_method']}; {os.cpu_count()} cores"
     )
