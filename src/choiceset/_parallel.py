@@ -94,7 +94,6 @@ def run_parts(
             f"choiceset: a worker process died ({exc}); computing its parts in this process",
             file=sys.stderr,
         )
-        _PARTS.clear()
         return [p() for p in parts]
     finally:
         _PARTS.clear()

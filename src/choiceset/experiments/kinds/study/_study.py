@@ -691,11 +691,11 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
                 # where the truth is permuted, Ours must also beat every fixed answer (each
                 # swept truth's direction for every participant) on Error: a claim a fixed
                 # answer can pass does not show inference
-                if "baseline" not in baseline:
-                    baseline["baseline"] = _error_baseline(group, unit, alpha)
-                if baseline["baseline"] is not None:
+                if "error" not in baseline:  # once per group: both Error claims use it
+                    baseline["error"] = _error_baseline(group, unit, alpha)
+                if baseline["error"] is not None:
                     verdict = "not reproduced"
-                    detail += f"; {baseline['baseline']}"
+                    detail += f"; {baseline['error']}"
             row.update(
                 **stat_columns(s),
                 verdict=verdict,
