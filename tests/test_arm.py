@@ -113,6 +113,33 @@ def test_joint_limits_hold_under_extreme_inputs(task_id):
 
 
 @pytest.mark.parametrize("task_id", IDS)
+def test_shared_prefixes_give_the_states_of_rows_integrated_alone(made, task_id):
+    """The engine integrates each distinct input prefix once; every row's states are bit for
+    bit those of rolling it out on its own (central-difference rows, duplicates, rows that
+    differ only in their last input, and rows that share nothing)."""
+    task = made[task_id]
+    rng = np.random.default_rng(3)
+    for model in (task.model, task.model.robot):
+        t_len, m = model.horizon, model.input_dim
+        ctx = task.sample_contexts(1, rng)[0]
+        base = rng.uniform(-1, 1, (t_len, m)) * model.input_high
+        rows = [base, base.copy()]  # a duplicate
+        for t in (0, 1, t_len // 2, t_len - 1):  # one-input perturbations, either sign
+            for sign in (1.0, -1.0):
+                r = base.copy()
+                r[t, t % m] += sign * 1e-4
+                rows.append(r)
+        late = base.copy()
+        late[t_len - 1] = 0.0
+        rows.append(late)
+        rows.extend(rng.uniform(-1, 1, (3, t_len, m)) * model.input_high)
+        u = np.stack(rows)[rng.permutation(len(rows))]
+        together = model.rollout(u, ctx)
+        alone = np.concatenate([model.rollout(r[None], ctx) for r in u])
+        assert np.array_equal(together, alone)
+
+
+@pytest.mark.parametrize("task_id", IDS)
 def test_state_is_consistent_with_the_kinematics(made, task_id):
     task = made[task_id]
     model = task.model

@@ -139,34 +139,53 @@ class PandaChain:
 
         Returns:
             ``(p, R, z, o)``: tool position ``(B, 3)``, tool rotation ``(B, 3, 3)``, the joint
-            axes ``(B, 7, 3)`` and joint origins ``(B, 7, 3)`` in the base frame.
+            axes ``(B, 7, 3)`` and joint origins ``(B, 7, 3)`` in the base frame (views of the
+            batch-last arrays of :meth:`forward_last`).
+        """
+        p, rot, z, o = self.forward_last(q)
+        return p.T, rot.transpose(2, 1, 0), z.transpose(2, 0, 1), o.transpose(2, 0, 1)
+
+    def forward_last(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`forward` with the batch axis last: ``p`` ``(3, B)``, the rotation's columns
+        ``(3, 3, B)`` (``[c, r]`` is row r of column c), axes and origins ``(7, 3, B)``.
+
+        Frame layout: rows 0-2 of ``m`` are the rotation's columns, row 3 the origin, each
+        ``(3, B)``, so a joint's fixed offset is one ``(4, 4) @ (4, 3B)`` product and its turn
+        about z mixes rows 0 and 1 only; with the batch last every elementwise operation runs
+        over contiguous memory.
         """
         b = q.shape[0]
-        # frame layout: rows 0-2 of ``m`` are the (B, 3) columns of the rotation, row 3 the
-        # origin, so each joint's fixed offset is one (4, 4) @ (4, 3B) product and its turn
-        # about z mixes rows 0 and 1 only (fewer NumPy calls than batched 4 x 4 products)
-        m = np.zeros((4, b, 3))
-        m[0, :, 0] = m[1, :, 1] = m[2, :, 2] = 1.0
-        axes = np.empty((b, 7, 3))
-        origins = np.empty((b, 7, 3))
-        c = np.cos(q).T[:, None, :, None]  # (7, 1, B, 1)
-        s = np.sin(q).T[:, :, None]
-        s = np.stack([s, -s], axis=1)  # (7, 2, B, 1)
+        m = np.zeros((4, 3, b))
+        m[0, 0] = m[1, 1] = m[2, 2] = 1.0
+        axes = np.empty((7, 3, b))
+        origins = np.empty((7, 3, b))
+        qt = q.T
+        c, s = np.cos(qt), np.sin(qt)  # (7, B)
         offsets = _offsets(self)
         for i in range(7):
-            a = (offsets[i] @ m.reshape(4, -1)).reshape(4, b, 3)
-            axes[:, i] = a[2]
-            origins[:, i] = a[3]
-            m = np.concatenate([a[:2] * c[i] + a[1::-1] * s[i], a[2:]])
-        a = (offsets[7] @ m.reshape(4, -1)).reshape(4, b, 3)
-        return a[3], a[:3].transpose(1, 2, 0), axes, origins
+            a = (offsets[i] @ m.reshape(4, -1)).reshape(4, 3, b)
+            axes[i] = a[2]
+            origins[i] = a[3]
+            # turn about z: [x, y] <- [x c + y s, y c - x s]
+            x = a[0] * c[i]
+            x += a[1] * s[i]
+            y = a[1] * c[i]
+            y -= a[0] * s[i]
+            a[0] = x
+            a[1] = y
+            m = a
+        a = (offsets[7] @ m.reshape(4, -1)).reshape(4, 3, b)
+        return a[3], a[:3], axes, origins
 
     def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(p, R, J)``: tool pose and the ``(B, 6, 7)`` geometric Jacobian (linear rows first,
         then angular, in the base frame) of ``(B, 7)`` joint angles."""
-        p, rot, z, o = self.forward(q)
-        lin = cross(z, p[:, None, :] - o)  # (B, 7, 3)
-        return p, rot, np.concatenate([lin, z], axis=-1).transpose(0, 2, 1)
+        p, rot, z, o = self.forward_last(q)
+        lin = cross_first(z, p[None] - o)  # (7, 3, B)
+        # stored (B, 7, 6), as the products downstream expect their operand's memory order
+        jac = np.ascontiguousarray(np.concatenate([lin, z], axis=1).transpose(2, 0, 1))
+        jac = jac.transpose(0, 2, 1)  # (B, 6, 7)
+        return p.T, rot.transpose(2, 1, 0), jac
 
 
 _OFFSETS: dict[int, np.ndarray] = {}
@@ -194,6 +213,13 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def cross_first(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over axis -2 (of size 3) of batch-last arrays ``(..., 3, B)``."""
+    a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
+    b0, b1, b2 = b[..., 0, :], b[..., 1, :], b[..., 2, :]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-2)
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
