@@ -22,6 +22,7 @@ from ..._threads import single_blas_thread
 from ..._validation import as_float_array, as_rng, check_finite_result, check_real
 from .._human import HypothesisMajorHuman
 from .._params import TaskParams, readonly
+from .._prefix import shared_prefix_rollout
 from .._registry import Task
 from . import _panda
 from ._scenes import SCENES, STATE_DIM, P, Scene
@@ -171,22 +172,6 @@ def _start_configuration(target: np.ndarray) -> np.ndarray:
     return q[0]
 
 
-def _prefix_starts(u: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
-    """Lexicographic order of the ``(B, T, m)`` input rows and, per sorted row, the first step
-    whose input differs from the previous sorted row (0 for the first row; T for a duplicate).
-    Rows with equal first t inputs are contiguous in that order, and a row shares its longest
-    prefix with its predecessor. ``(None, ...)`` when no two rows share their first input."""
-    b, t_len = u.shape[0], u.shape[1]
-    flat = u.reshape(b, -1)
-    order = np.lexsort(flat.T[::-1])
-    us = u[order]
-    same = np.all(us[1:] == us[:-1], axis=2)  # (B - 1, T)
-    if b < 2 or not np.any(same[:, 0]):
-        return None, np.zeros(b, dtype=np.int64)
-    first = np.where(same.all(axis=1), t_len, np.argmin(same, axis=1))
-    return order, np.concatenate([[0], first]).astype(np.int64)
-
-
 @dataclass(frozen=True, eq=False)
 class _Engine:
     """Integrates a joystick mapping through the Panda's damped pseudo-inverse (batched)."""
@@ -230,43 +215,23 @@ class _Engine:
         """``(B, T, m)`` inputs -> ``(B, T + 1, 13)`` states.
 
         Rows that share their first t inputs share their first t + 1 states, so each step is
-        integrated once per distinct input prefix (:func:`_prefix_starts`): a central-
+        integrated once per distinct input prefix: a central-
         difference batch (a point and its one-input perturbations) costs about half the
-        integrations of its rows, a batch without shared prefixes exactly its rows. Every
-        operation of a step is row by row, so the states are bit for bit those of integrating
-        every row on its own.
+        integrations of its rows (:func:`~choiceset.tasks._prefix.shared_prefix_rollout`).
+        Every operation of a step is row by row, so the states are bit for bit those of
+        integrating every row on its own.
         """
         b, t_len = u.shape[0], u.shape[1]
-        out = np.empty((b, t_len + 1, STATE_DIM))
-        order, start = _prefix_starts(u)
-        if order is None:  # no two rows share their first input: integrate every row
-            q, ref = self.init(b)
-            for t in range(t_len):
-                q, ref, out[:, t] = self.step(q, ref, u[:, t], ctx, t)
-            out[:, t_len] = self.state(q)
-            return out
-        us = u[order]
-        ranks = np.arange(b)
-        act = np.flatnonzero(start == 0)  # sorted rows integrated on their own so far
-        q, ref = self.init(act.size)
-        sorted_out = np.empty_like(out)
-        for t in range(t_len):
-            if t > 0:
-                new = np.flatnonzero(start == t)
-                if new.size:  # these rows' input t differs from the row they followed
-                    parent = np.searchsorted(act, new) - 1
-                    q = np.concatenate([q, q[parent]])
-                    ref = np.concatenate([ref, ref[parent]])
-                    act = np.concatenate([act, new])
-                    keep = np.argsort(act, kind="stable")
-                    act, q, ref = act[keep], q[keep], ref[keep]
-            # every row follows the last row at or before it that is integrated on its own
-            follow = np.searchsorted(act, ranks, side="right") - 1
-            q, ref, x = self.step(q, ref, us[act, t], ctx, t)
-            sorted_out[:, t] = x[follow]
-        sorted_out[:, t_len] = self.state(q)[follow]
-        out[order] = sorted_out
-        return out
+
+        def step(
+            state: tuple[np.ndarray, ...], u_t: np.ndarray, t: int
+        ) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+            q, ref, row = self.step(state[0], state[1], u_t, ctx, t)
+            return (q, ref), row
+
+        return shared_prefix_rollout(
+            u, self.init, step, lambda s: self.state(s[0]), np.empty((b, t_len + 1, STATE_DIM))
+        )
 
 
 # ---------------------------------------------------------------------------- the model
