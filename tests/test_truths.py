@@ -104,6 +104,22 @@ def test_a_constant_answer_fails_every_claim_about_ours(constant_table, name):
     assert set(about_ours["verdict"]) <= {"not reproduced", "not tested"}
 
 
+def test_the_above_prior_claim_names_one_answer_and_gives_ideal_beside_it(constant_table):
+    """Where Ours is not above the prior, the detail says which hypothesis its MAP names
+    whatever the truth (a fixed answer: all units) and how Ideal does on the same test."""
+    t = constant_table
+    table = pd.concat(
+        [t[~t["method"].str.startswith(("ours", "const"))], t[t["method"] == "const-2"]]
+    )
+    table["method"] = table["method"].replace({"const-2": "ours"})
+    claims = compute_claims(table)
+    row = claims[claims["claim"].str.contains("above the prior's at every beta")].iloc[0]
+    assert row["verdict"] == "not reproduced"
+    assert "for reference Ideal: above the prior at" in row["detail"]
+    assert "Ours' MAP is hypothesis 2 in 100% of the units, whatever their truth" in row["detail"]
+    assert "Ideal's most frequent MAP" in row["detail"]
+
+
 def test_pooled_claims_see_every_truth(constant_table):
     t = constant_table
     claims = compute_claims(t[~t["method"].str.startswith("const")])

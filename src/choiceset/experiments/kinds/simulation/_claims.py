@@ -323,18 +323,64 @@ def pool_truths(table: Any) -> Any:
     return out
 
 
-def _above_prior(group: Any, claim: Claim, alpha: float) -> dict[str, Any]:
-    """Per beta > 0: the units' ``log_belief - log(1 / H)``; holds when it is positive and
-    significant (Wilcoxon) at every beta. Effect: the smallest mean over the betas."""
-    sub = group[(group["method"] == claim.a) & (group["rationality"] > 0)]
+def _above_prior_by_beta(
+    group: Any, method: str, metric: str, alpha: float
+) -> tuple[list[float], list[dict[str, Any]], list[bool]]:
+    """Per beta > 0 for ``method``: the betas, the paired statistics of the units'
+    ``metric - log(1 / H)`` and whether each is positive and significant."""
+    sub = group[(group["method"] == method) & (group["rationality"] > 0)]
     log_prior = -np.log(sub["n_hypotheses"].to_numpy(float))
-    sub = sub.assign(_d=sub[claim.metric].to_numpy(float) - log_prior)
+    sub = sub.assign(_d=sub[metric].to_numpy(float) - log_prior)
     betas, stats_, holds = [], [], []
     for beta, g in sub.groupby("rationality", sort=True):
         s = paired_stats(g.groupby("repetition")["_d"].mean().to_numpy(np.float64))
         betas.append(float(beta))
         stats_.append(s)
         holds.append(verdict(s, +1, alpha) == "reproduced")
+    return betas, stats_, holds
+
+
+def _ideal_reference(group: Any, metric: str, alpha: float) -> str:
+    """The same test for Ideal (a diagnostic beside Ours' verdict; empty without Ideal's
+    rows): where even Ideal is not above the prior, the data hold too little evidence at that
+    beta, or Ideal's model of the person is wrong (the paper's person is not Boltzmann)."""
+    if "ideal" not in set(group["method"]):
+        return ""
+    betas, stats_, holds = _above_prior_by_beta(group, "ideal", metric, alpha)
+    if not betas:
+        return ""
+    worst = int(np.argmin([s["effect"] for s in stats_]))
+    return (
+        f"; for reference Ideal: above the prior at {int(np.sum(holds))} of {len(holds)} betas, "
+        f"smallest mean {stats_[worst]['effect']:.3f} at beta = {betas[worst]:g}"
+    )
+
+
+def _possessive(name: str) -> str:
+    return f"{name}'" if name.endswith("s") else f"{name}'s"
+
+
+def _one_answer(group: Any, method: str, beta: float) -> tuple[int, float] | None:
+    """``(h, share)``: the hypothesis ``method``'s MAP names most often at ``beta`` over every
+    unit, whatever its truth, and the share of units where it does (``None`` without MAP
+    rows). Where the truth is swept a learner that reads the data has a share near the
+    truths' own shares; a share near 1 is one answer given whatever the person wants."""
+    if "map_index" not in group.columns:
+        return None
+    sub = group[(group["method"] == method) & (group["rationality"] == beta)]
+    maps = sub.groupby("repetition")["map_index"].first().to_numpy(np.float64)
+    maps = maps[np.isfinite(maps) & (maps >= 0)].astype(np.int64)
+    if maps.size == 0:
+        return None
+    counts = np.bincount(maps)
+    return int(np.argmax(counts)), float(np.max(counts) / maps.size)
+
+
+def _above_prior(group: Any, claim: Claim, alpha: float) -> dict[str, Any]:
+    """Per beta > 0: the units' ``log_belief - log(1 / H)``; holds when it is positive and
+    significant (Wilcoxon) at every beta. Effect: the smallest mean over the betas. The
+    detail gives Ideal's result on the same test beside it (:func:`_ideal_reference`)."""
+    betas, stats_, holds = _above_prior_by_beta(group, claim.a, claim.metric, alpha)
     worst = int(np.argmin([s["effect"] for s in stats_]))
     s = stats_[worst]
     agree = np.asarray(holds)
@@ -348,7 +394,17 @@ def _above_prior(group: Any, claim: Claim, alpha: float) -> dict[str, Any]:
         f"mean over units of log b(truth) - log(1/H) per beta > 0 (claimed > 0 at every beta), "
         f"n = {n} (truth, repetition) units; smallest mean {s['effect']:.3f} at beta = "
         f"{betas[worst]:g} (Wilcoxon p = {s['wilcoxon_p']:.2g} there)"
+        + _ideal_reference(group, claim.metric, alpha)
     )
+    if not holds[worst] and TRUTH_COLUMN in group.columns:
+        mine = _one_answer(group, claim.a, betas[worst])
+        ideal = _one_answer(group, "ideal", betas[worst]) if claim.a != "ideal" else None
+        if mine is not None:
+            detail += (
+                f"; at beta = {betas[worst]:g} {_possessive(METHODS.get(claim.a, claim.a))} MAP is "
+                f"hypothesis {mine[0]} in {mine[1]:.0%} of the units, whatever their truth"
+                + (f" (Ideal's most frequent MAP: {ideal[1]:.0%})" if ideal is not None else "")
+            )
     return {
         "effect": s["effect"],
         "se": s["se"],
