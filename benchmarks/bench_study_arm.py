@@ -5,7 +5,11 @@ Per arm task: the scene (``/scene``: the rest rollout and the objects), one live
 for every 100 ms at the task's 10 Hz) through FastAPI's test client, and one participant's
 learning (BIRL / Noise / Ours at the example's defaults on 3 demonstrations of simulated
 participant 0, then the robot's plans in the 2 replay contexts, all in the learning worker's
-call ``StudyRuntime.learn``).
+call ``StudyRuntime.learn``); then, as the server does between a participant's
+demonstrations, each learner's alternatives of the first demonstrations prefetched
+(``StudyRuntime.prefetch``) and the learning after the last one with them
+(``per_learner_after_last_demo_s``: what the participant waits for, plus the queue), with the
+rows compared.
 
     python benchmarks/bench_study_arm.py
 
@@ -26,6 +30,8 @@ import numpy as np
 
 from choiceset.study import example_study, load_study
 from choiceset.study._app import StudyServer, create_app
+from choiceset.study._runtime import StudyRuntime
+from choiceset.study._simulate import act_as_page
 from choiceset.tasks import make
 
 with warnings.catch_warnings():
@@ -51,7 +57,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         server = StudyServer(cfg, Path(tmp) / "b.sqlite", "tok")
         try:
-            c = TestClient(create_app(server))
+            c = act_as_page(TestClient(create_app(server), base_url="http://127.0.0.1:8000"))
             c.post("/api/consent", json={"agree": True})
             rt = server.runtime
             for i, t in enumerate(cfg.tasks):
@@ -70,11 +76,42 @@ def main() -> int:
                 t0 = time.perf_counter()
                 rows, _ = rt.learn(i, 0, [0, 1, 2], demos)
                 learn_s = time.perf_counter() - t0
+                # the server's prefetch: each learner's alternatives of the first demonstrations
+                # while the participant records the last one, then the learning after it (fresh
+                # runtimes: no cache of the learning above helps)
+                # both as the server has them (``study serve`` warms every task up first): a
+                # warmed runtime learning at the end, and another prefetching between the demos
+                at_end = StudyRuntime(cfg)
+                at_end.warm(i)
+                t1 = time.perf_counter()
+                at_end.learn(i, 0, [0, 1, 2], demos)
+                warm_end_s = time.perf_counter() - t1
+                fresh = StudyRuntime(cfg)
+                fresh.warm(i)
+                prefetch_s, after_s, kept = {}, {}, []
+                for j, entry in enumerate(cfg.learners):
+                    t1 = time.perf_counter()
+                    memo = fresh.prefetch(i, 0, j, demos[:-1], {})
+                    prefetch_s[entry.name] = round(time.perf_counter() - t1, 2)
+                    kept.append(fresh.learn_one(i, 0, j, j, demos, memo))
+                    after_s[entry.name] = round(kept[-1]["seconds"], 2)
+                t1 = time.perf_counter()
+                kept, _ = fresh.finish(i, 0, kept)  # the check (and its redraws) of the rows
+                finish_s = time.perf_counter() - t1
+                same = all(
+                    a["probs"] == b["probs"] and a["replays"] == b["replays"]
+                    for a, b in zip(kept, rows, strict=True)
+                )
                 out["tasks"][t.id] = {
                     "scene_ms": round(scene_ms, 2),
                     "preview_step_ms": round(preview_ms, 2),
                     "learn_and_plan_s": round(learn_s, 2),
                     "per_learner_s": {r["learner"]: round(r["seconds"], 2) for r in rows},
+                    "prefetched_first_demos_s": prefetch_s,
+                    "per_learner_after_last_demo_s": after_s,
+                    "warmed_learn_and_plan_s": round(warm_end_s, 2),
+                    "warmed_all_after_last_demo_s": round(sum(after_s.values()) + finish_s, 2),
+                    "identical_rows": bool(same),
                 }
                 print(t.id, out["tasks"][t.id], flush=True)
         finally:

@@ -14,9 +14,12 @@ thread of the server (or ``--learn-processes N`` processes), so the wait grows w
         [--learn-processes 2]     # the server's learning processes (default 0: one thread)
         [--wait-s 0]              # ask for the learned behaviours every 50 ms, no long poll
         [--settle-s 3]            # seconds from the server's start to the participants'
+        [--demo-s 0]              # seconds a participant takes per demonstration
 
 Writes benchmarks/results/study_load.json (``study_load_lp<N>.json`` with another
-``--learn-processes``). Never asserts on time.
+``--learn-processes``; another study and ``--demo-s`` add ``_<study>`` and ``_demo<S>s``).
+With ``--demo-s`` the server prefetches each learner's alternatives of a participant's
+demonstrations while the next one is recorded. Never asserts on time.
 """
 
 from __future__ import annotations
@@ -112,6 +115,12 @@ def main(argv: list[str] | None = None) -> int:
         help="the learned behaviours' long poll, as the page's (0: ask every 50 ms)",
     )
     ap.add_argument(
+        "--demo-s",
+        type=float,
+        default=0.0,
+        help="seconds each participant takes to record a demonstration (0: at once)",
+    )
+    ap.add_argument(
         "--settle-s",
         type=float,
         default=3.0,
@@ -132,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
 
             def one(n: int) -> ParticipantRun:
                 with _Timed(base_url=server.url, timeout=120) as c:
-                    run = run_participant(c, n, wait_s=args.wait_s)
+                    run = run_participant(c, n, wait_s=args.wait_s, demo_s=args.demo_s)
                     logs.append(c.log)
                     return run
 
@@ -158,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
         "learn_processes": args.learn_processes,
         "learned_wait_s": args.wait_s,
         "settle_s": args.settle_s,
+        "demo_s": args.demo_s,
+        "study": str(args.study),
         "replay_wait_s": {q: float(np.percentile(waits, q)) for q in (50, 95, 100)},
         "replay_waits": int(waits.size),
         # the server's CPU seconds (its learning processes included) during the sessions, in
@@ -180,11 +191,12 @@ def main(argv: list[str] | None = None) -> int:
         f"({row['cpus']} CPUs, 1-min load average {load_before:.1f} before, "
         f"{os.getloadavg()[0]:.1f} after)"
     )
-    out = (
-        HERE
-        / "results"
-        / f"study_load{'' if args.learn_processes == 0 else '_lp' + str(args.learn_processes)}.json"
-    )
+    name = "study_load" + ("" if args.learn_processes == 0 else f"_lp{args.learn_processes}")
+    if args.study.resolve() != STUDY.resolve():
+        name += f"_{args.study.stem}"
+    if args.demo_s > 0:
+        name += f"_demo{args.demo_s:g}s"
+    out = HERE / "results" / f"{name}.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(row, indent=2))
     return 0

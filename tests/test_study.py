@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import io
 import itertools
+import json
 import sqlite3
+import time
 import warnings
 import zipfile
 from pathlib import Path
@@ -26,6 +28,7 @@ from choiceset.study import (
 )
 from choiceset.study._app import MAX_BODY_BYTES, StudyServer, create_app
 from choiceset.study._db import SCHEMA_VERSION, StudyDB
+from choiceset.study._runtime import StudyRuntime
 from choiceset.study._simulate import act_as_page, run_participant
 
 with warnings.catch_warnings():  # starlette's note on its httpx-based test client
@@ -436,3 +439,50 @@ def test_withdraw_deletes_a_participant_and_enrolment_continues(app, server):
     _consent(c)
     assert sorted(p["seq"] for p in server.db.participants()) == [1, 2]  # numbers never reused
     assert a.post("/api/experimenter/participants/nobody/withdraw", headers=AUTH).status_code == 404
+
+
+def _drained(server, memos: int, per_memo: int, timeout: float = 60.0) -> None:
+    """Wait until the server's queue is empty and its prefetch memos are as expected."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with server._lock:
+            sizes = [len(m) for m in server._memos.values()]
+        if not server._queue and len(sizes) == memos and all(s == per_memo for s in sizes):
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"prefetch did not finish: {server._memos.keys()}")
+
+
+def test_alternatives_prefetched_between_demonstrations_give_the_same_rows(
+    app, server, monkeypatch
+):
+    """Each recorded demonstration but the last queues every learner's alternatives; the job
+    after the last one computes only that one's and stores the rows a fresh learning of the
+    same demonstrations gives (bit for bit)."""
+    given: list[int] = []
+    learn_one = server.runtime.learn_one
+
+    def spy(task, seq, position, j, demos, memo=None):
+        given.append(-1 if memo is None else len(memo))
+        return learn_one(task, seq, position, j, demos, memo)
+
+    monkeypatch.setattr(server.runtime, "learn_one", spy)
+    n_learners = len(server.config.learners)
+    with page(app) as c:
+        run = None
+        for k in (1, 2):  # stop before demonstration k, once the prefetch of the others is in
+            run = run_participant(
+                c, 0, run=run, stop_after=lambda st, k=k: st["phase"] == "demo" and st["demo"] == k
+            )
+            _drained(server, n_learners, k)
+        run = run_participant(c, 0, run=run, poll_s=0.01)
+    assert run.final_phase == "done"
+    assert given == [2] * n_learners  # two of the three demonstrations' alternatives kept
+    assert not server._memos  # handed to the job, then dropped
+    pid = run.participant
+    p = server.db.participant(pid)
+    stored = server.db.learned(pid, 0)
+    demos = server.db.demonstrations(pid, 0)
+    fresh, _ = StudyRuntime(server.config).learn(0, p["seq"], p["learner_order"], demos)
+    assert [r["probs"] for r in stored] == [r["probs"] for r in fresh]
+    assert [r["replays"] for r in stored] == [json.loads(json.dumps(r["replays"])) for r in fresh]

@@ -127,7 +127,12 @@ def test_learning_processes_give_the_rows_of_the_server_thread():
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    from choiceset.study._app import _learn_init, _learn_remote
+    from choiceset.study._app import (
+        _learn_init,
+        _learn_one_remote,
+        _learn_remote,
+        _prefetch_remote,
+    )
     from choiceset.study._config import load_study
     from choiceset.study._runtime import StudyRuntime
     from choiceset.study._simulate import expected_inputs
@@ -144,7 +149,14 @@ def test_learning_processes_give_the_rows_of_the_server_thread():
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(1, mp_context=ctx, initializer=_learn_init, initargs=(cfg,)) as pool:
         there = pool.submit(_learn_remote, 0, 3, [2, 0, 1], demos).result()
+        # the prefetch of the first demonstrations in the process, its memo sent back and
+        # handed to the last learning (what the server does with learning processes)
+        memo = pool.submit(_prefetch_remote, 0, 3, 1, demos[:-1], {}).result()
+        assert len(memo) == len(demos) - 1
+        kept = pool.submit(_learn_one_remote, 0, 3, 2, 1, demos, memo).result()
     for a, b in zip(here[0], there[0], strict=True):
         a.pop("seconds"), b.pop("seconds")
         assert a == b
     assert here[1] == there[1]
+    kept.pop("seconds"), kept.pop("_j")
+    assert kept == here[0][2]  # learner 1 at position 2: the same row

@@ -51,11 +51,11 @@ def _gate(server: StudyServer, held: set[int]):
     calls: list[tuple[int, int]] = []
     real = server.runtime.learn_one
 
-    def learn_one(task, seq, position, j, demos):
+    def learn_one(task, seq, position, j, demos, memo=None):
         calls.append((seq, position))
         if position in held:
             assert release.wait(WAIT)
-        return real(task, seq, position, j, demos)
+        return real(task, seq, position, j, demos, memo)
 
     server.runtime.learn_one = learn_one  # type: ignore[method-assign]
     return release, calls

@@ -19,6 +19,7 @@ from ._alternatives import SCOPES, Alternatives, AlternativesRequest
 from ._builders import (
     OURS_KINDS,
     ChoiceSetInfo,
+    alternatives_memo,
     build_birl,
     build_birl_optima,
     build_ideal,
@@ -67,6 +68,7 @@ __all__ = [
     "Learner",
     "LearnerConfig",
     "RepetitionResult",
+    "alternatives_memo",
     "boltzmann_indices",
     "build_birl",
     "build_birl_optima",

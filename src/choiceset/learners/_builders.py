@@ -17,8 +17,11 @@ takes the human explicitly.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
-from collections.abc import Mapping, Sequence
+import hashlib
+from collections.abc import Iterator, Mapping, MutableMapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -384,6 +387,51 @@ def ideal_fn(req: AlternativesRequest) -> Alternatives:
     return Alternatives(rows, {"human": rows.shape[0]})
 
 
+# -- alternatives kept between calls -----------------------------------------------------------
+
+#: The memo :func:`build_from` reads and fills (``None``: every call computes its sets).
+_MEMO: contextvars.ContextVar[MutableMapping[str, Alternatives] | None] = contextvars.ContextVar(
+    "choiceset_alternatives_memo", default=None
+)
+
+
+@contextlib.contextmanager
+def alternatives_memo(memo: MutableMapping[str, Alternatives]) -> Iterator[None]:
+    """Within the block, :func:`build_from` keeps every demonstration's alternatives in
+    ``memo`` and takes them from it when asked again for the same demonstration.
+
+    What one demonstration's alternatives depend on is its key: the learner, the
+    demonstration's index, its context, inputs and states (the context alone for a
+    ``scope="context"`` learner) and its random stream (the seed sequence of child ``i`` of
+    the caller's ``rng``, which does not depend on how many demonstrations follow). So a
+    caller that learns from the first demonstrations as they come (e.g. the study server,
+    between a participant's demonstrations) and again from all of them at the end gets the
+    same numbers as one call at the end, and the last call computes only the new
+    demonstration's set. A memo is for one model and one :class:`LearnerConfig` (they are
+    not part of the key); learners given the simulated human never use it.
+    """
+    token = _MEMO.set(memo)
+    try:
+        yield
+    finally:
+        _MEMO.reset(token)
+
+
+def _memo_key(name: str, scope: str, index: int, demo: Demonstration, g: Any) -> str | None:
+    """The memo key of one request (``None``: its stream cannot be named, so no memo)."""
+    seq = getattr(getattr(g, "bit_generator", None), "seed_seq", None)
+    if not isinstance(seq, np.random.SeedSequence):
+        return None
+    h = hashlib.sha256()
+    h.update(repr((name, scope, int(index), seq.entropy, seq.spawn_key, seq.pool_size)).encode())
+    parts = [demo.context] if scope == "context" else [demo.context, demo.inputs, demo.states]
+    for a in parts:
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 # -- the builders ------------------------------------------------------------------------------
 
 
@@ -432,12 +480,30 @@ def build_from(
             shared,
         )
         requests.append(req)
+    memo = _MEMO.get() if human is None else None
+    keys: list[str | None] = [None] * len(requests)
+    if memo is not None:  # streams are named before any part draws from them
+        keys = [
+            _memo_key(name, scope, i, d, r.rng)
+            for i, (d, r) in enumerate(zip(demos, requests, strict=True))
+        ]
+    todo = [i for i, key in enumerate(keys) if memo is None or key is None or key not in memo]
     # one part per demonstration (its own stream, context and shared work), side by side
     # within ``choiceset._parallel.demo_jobs``: the same numbers as one after the other
-    got = run_parts(
-        [functools.partial(call_alternatives, fn, r, k, clock) for r in requests],
+    done = run_parts(
+        [functools.partial(call_alternatives, fn, requests[i], k, clock) for i in todo],
         current_demo_jobs(),
     )
+    got: list[Alternatives] = [None] * len(requests)  # type: ignore[list-item]
+    for i, a in zip(todo, done, strict=True):
+        got[i] = a
+        key = keys[i]
+        if memo is not None and key is not None:
+            memo[key] = a
+    for i, key in enumerate(keys):
+        if got[i] is None:
+            assert memo is not None and key is not None
+            got[i] = memo[key]
     alts = [a.features.reshape(-1, k) for a in got]
     return assemble(name, feats, alts, [a.counts for a in got])
 

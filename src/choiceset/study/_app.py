@@ -130,12 +130,26 @@ def _learn_remote(
 
 
 def _learn_one_remote(
-    task: int, seq: int, position: int, j: int, demos: list[dict[str, Any]]
+    task: int,
+    seq: int,
+    position: int,
+    j: int,
+    demos: list[dict[str, Any]],
+    memo: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """:meth:`StudyRuntime.learn_one` in a learning process."""
     assert _RUNTIME is not None
     _await_warm(task)
-    return _RUNTIME.learn_one(task, seq, position, j, demos)
+    return _RUNTIME.learn_one(task, seq, position, j, demos, memo)
+
+
+def _prefetch_remote(
+    task: int, seq: int, j: int, demos: list[dict[str, Any]], memo: dict[str, Any]
+) -> dict[str, Any]:
+    """:meth:`StudyRuntime.prefetch` in a learning process (the memo comes back)."""
+    assert _RUNTIME is not None
+    _await_warm(task)
+    return _RUNTIME.prefetch(task, seq, j, demos, memo)
 
 
 def _finish_remote(
@@ -149,6 +163,24 @@ def _finish_remote(
 #: The queue rank of a warm-up: after every participant's work (a warm-up at the start runs
 #: while the queue is empty and delays a job that comes meanwhile by its rest only).
 _WARM_RANK = 1 << 30
+
+
+#: The queue rank of a prefetch (one learner's alternatives of the demonstrations a
+#: participant has recorded so far): after every learning job, before the warm-ups.
+_PREFETCH_RANK = 1 << 29
+
+#: The most (participant, task, learner) memos of prefetched alternatives kept at once (the
+#: oldest go first; a job without its memo computes the alternatives itself, the same rows).
+_MAX_MEMOS = 4096
+
+
+@dataclass(eq=False)
+class _Prefetch:
+    """Learner ``j``'s alternatives of participant ``p``'s demonstrations of ``task`` so far."""
+
+    p: dict[str, Any]
+    task: int
+    j: int
 
 
 @dataclass(eq=False)
@@ -202,6 +234,8 @@ class StudyServer:
         #: robot is shown while the others are learned
         self.early_rows = config.replay.on_indistinguishable != "redraw"
         self._errors: dict[tuple[str, int], str] = {}
+        # (participant, task, learner) -> the alternatives prefetched between demonstrations
+        self._memos: dict[tuple[str, int, int], dict[str, Any]] = {}
         self._lock = threading.Lock()
         self._procs: ProcessPoolExecutor | None = None
         if learn_processes > 0:  # learning beside the interpreter of the requests
@@ -304,6 +338,41 @@ class StudyServer:
                     self._put(pos if self.early_rows else 0, number, pos, job)
             return "running"
 
+    def prefetch(self, p: dict[str, Any], task: int) -> None:
+        """Queue every learner's alternatives of the demonstrations ``p`` has recorded of
+        ``task`` so far (behind every learning job): what the job learns after the last
+        demonstration is then mostly computed while the participant demonstrates, and the
+        job computes only what is missing, with the same rows (:meth:`StudyRuntime.prefetch`).
+        """
+        number = next(self._ticket)
+        for j in range(len(self.config.learners)):
+            self._put(_PREFETCH_RANK, number, j, _Prefetch(p, task, j))
+
+    def _prefetch(self, item: _Prefetch) -> None:
+        pid, task, j = item.p["id"], item.task, item.j
+        job = self._jobs.get((pid, task))
+        if job is not None or self.db.count_learned(pid, task) > 0:
+            return  # learning has begun: it computes what is missing itself
+        try:
+            demos = self.db.demonstrations(pid, task)
+            with self._lock:
+                memo = dict(self._memos.get((pid, task, j), {}))
+            args = (task, item.p["seq"], j, demos, memo)
+            if self._procs is not None:
+                memo = self._procs.submit(_prefetch_remote, *args).result()
+            else:
+                memo = self.runtime.prefetch(*args)
+        except Exception as exc:  # only an optimisation: the job computes the sets itself
+            log.warning("prefetching the alternatives of task %d failed: %s", task, exc)
+            return
+        with self._lock:
+            if (pid, task) in self._jobs:
+                return  # the job has its memo already
+            self._memos.pop((pid, task, j), None)
+            self._memos[(pid, task, j)] = memo
+            while len(self._memos) > _MAX_MEMOS:
+                self._memos.pop(next(iter(self._memos)))
+
     def _put(self, rank: int, number: int, pos: int, item: Any) -> None:
         with self._wake:
             heapq.heappush(self._queue, (rank, number, pos, item))
@@ -368,6 +437,8 @@ class StudyServer:
                     _warm_task(self.runtime, item)
                 finally:
                     self._warming.discard(threading.current_thread())
+            elif rank == _PREFETCH_RANK:
+                self._prefetch(item)
             else:
                 self._learn(item, pos)
 
@@ -379,7 +450,10 @@ class StudyServer:
         try:
             if job.demos is None:
                 job.demos = self.db.demonstrations(p["id"], task)
-            args = (task, p["seq"], pos, p["learner_order"][pos], job.demos)
+            j = p["learner_order"][pos]
+            with self._lock:  # the alternatives prefetched between the demonstrations
+                memo = self._memos.pop((p["id"], task, j), None)
+            args = (task, p["seq"], pos, j, job.demos, memo)
             if self._procs is not None:
                 row = self._procs.submit(_learn_one_remote, *args).result()
             else:
@@ -830,6 +904,8 @@ def create_app(server: StudyServer) -> FastAPI:
         db.add_demonstration(
             p["id"], i, body.index, ctx.tolist(), u.tolist(), x.tolist(), device, body.attempt
         )
+        if body.index + 1 < t.demonstrations:  # after the last one the job itself learns
+            server.prefetch(p, i)
         return {"states": x.tolist(), **rt.trace(i, x), "state": server.state(p)}
 
     def learned_status(p: dict[str, Any], i: int) -> str:

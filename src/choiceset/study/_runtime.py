@@ -330,14 +330,52 @@ class StudyRuntime:
         rows = [self.learn_one(task, seq, pos, j, demos) for pos, j in enumerate(order)]
         return self.finish(task, seq, rows)
 
+    def _learn_rng(self, task: int, seq: int, j: int) -> np.random.Generator:
+        key = (task, 2, seq, j)
+        return np.random.default_rng(np.random.SeedSequence(self.config.seed, spawn_key=key))
+
+    def prefetch(
+        self, task: int, seq: int, j: int, demos: list[dict[str, Any]], memo: dict[str, Any]
+    ) -> dict[str, Any]:
+        """Learner ``j``'s alternatives of the demonstrations recorded so far, kept in ``memo``
+        (:func:`~choiceset.learners._builders.alternatives_memo`; those already in it are not
+        computed again); returns ``memo``. A server runs this between a participant's
+        demonstrations, so that :meth:`learn_one` with the same memo after the last one
+        computes only the last demonstration's alternatives: the same rows as without it
+        (each demonstration's alternatives depend on it, its context and its own child of
+        the seed ``(task, 2, seq, j)`` only)."""
+        from ..learners import LearnerConfig, get_learner
+        from ..learners._builders import alternatives_memo
+        from ..learners._registry import build_sets
+
+        cfg = self.config
+        model = self.model(task)
+        ds = [Demonstration(d["context"], d["inputs"], d["states"]) for d in demos]
+        lc = cfg.learner_config
+        lcfg = lc if isinstance(lc, LearnerConfig) else LearnerConfig.from_dict(lc)
+        learner = get_learner(cfg.learners[j].name)
+        if ds and not learner.needs_human:
+            with alternatives_memo(memo):
+                build_sets(learner, ds, model, self._learn_rng(task, seq, j), lcfg)
+        return memo
+
     def learn_one(
-        self, task: int, seq: int, position: int, j: int, demos: list[dict[str, Any]]
+        self,
+        task: int,
+        seq: int,
+        position: int,
+        j: int,
+        demos: list[dict[str, Any]],
+        memo: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
         """Learner ``j``'s row at ``position``: its belief from the demonstrations and its
         replays (seed ``(task, 2, seq, j)``: the same whatever else is learned, and when);
         the row is final unless :meth:`finish` redraws it (``on_indistinguishable =
-        "redraw"``)."""
+        "redraw"``). ``memo``: the alternatives :meth:`prefetch` kept (the same rows)."""
+        import contextlib
+
         from ..learners import learn
+        from ..learners._builders import alternatives_memo
 
         cfg = self.config
         model = self.model(task)
@@ -345,8 +383,10 @@ class StudyRuntime:
         hyp = np.asarray(model.hypotheses, dtype=np.float64)
         entry = cfg.learners[j]
         t0 = time.perf_counter()
-        rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(task, 2, seq, j)))
-        res = learn(entry.name, ds, model, cfg.rationality, rng, cfg.learner_config)
+        rng = self._learn_rng(task, seq, j)
+        kept = alternatives_memo(memo) if memo is not None else contextlib.nullcontext()
+        with kept:
+            res = learn(entry.name, ds, model, cfg.rationality, rng, cfg.learner_config)
         probs = np.asarray(res.posterior.probs, dtype=np.float64)
         weights = probs @ hyp
         if cfg.replay.posterior == "draw":

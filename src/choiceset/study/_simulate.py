@@ -99,11 +99,14 @@ def run_participant(
     poll_s: float = 0.05,
     wait_s: float = 10.0,
     timeout_s: float = 120.0,
+    demo_s: float = 0.0,
 ) -> ParticipantRun:
     """Drive one participant through the study (or resume one: pass its ``run`` and a client
     holding its cookie); ``stop_after(state)`` returning true stops early (e.g. mid-session).
     While learning runs it asks for the learned behaviours as the page does, a long poll
-    (``?wait=wait_s``; ``wait_s=0``: an immediate answer every ``poll_s``)."""
+    (``?wait=wait_s``; ``wait_s=0``: an immediate answer every ``poll_s``). ``demo_s``: the
+    seconds the participant takes to record each demonstration (a wait before posting it;
+    0: at once)."""
     run = run or ParticipantRun(number)
     act_as_page(client)
 
@@ -135,6 +138,8 @@ def run_participant(
             scene = call("GET", f"/api/tasks/{i}/scene", params={"demo": k})
             u = expected_inputs(number, i, k, scene)
             run.inputs[(i, k)] = u
+            if demo_s > 0:
+                time.sleep(demo_s)
             state = call(
                 "POST",
                 f"/api/tasks/{i}/demonstrations",
