@@ -43,6 +43,14 @@ HERE = Path(__file__).resolve().parent
 STUDY = HERE.parent / "tests" / "study_quick.toml"
 
 
+def _shown(path: Path) -> str:
+    """``path`` relative to the repository when it lies inside it (no machine's folders)."""
+    try:
+        return path.resolve().relative_to(HERE.parent.resolve()).as_posix()
+    except ValueError:
+        return path.name
+
+
 def _cpu_s(pid: int) -> float:
     """CPU seconds (user + system) of process ``pid`` and its live children (Linux /proc;
     NaN elsewhere)."""
@@ -168,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         "learned_wait_s": args.wait_s,
         "settle_s": args.settle_s,
         "demo_s": args.demo_s,
-        "study": str(args.study),
+        "study": _shown(args.study),
         "replay_wait_s": {q: float(np.percentile(waits, q)) for q in (50, 95, 100)},
         "replay_waits": int(waits.size),
         # the server's CPU seconds (its learning processes included) during the sessions, in
