@@ -428,10 +428,12 @@ def test_withdraw_deletes_a_participant_and_enrolment_continues(app, server):
     pa = _consent(a)["participant"]
     pb = _consent(b)["participant"]
     a.post("/api/tasks/0/demonstrations", json={"index": 0, "inputs": _inputs()})
+    _drained(server, len(server.config.learners), 1)  # its alternatives, prefetched
     # a participant has no experimenter session, so no CSRF token for it: refused first
     assert a.post(f"/api/experimenter/participants/{pa}/withdraw").status_code == 403
     r = a.post(f"/api/experimenter/participants/{pa}/withdraw", headers=AUTH)
     assert r.status_code == 200 and r.json()["deleted_rows"] == 3  # participant, demo, attempt
+    assert not server._memos  # nothing derived from their demonstrations is kept
     assert server.db.participant(pa) is None and server.db.demonstrations(pa) == []
     assert a.get("/api/state").json()["state"] is None  # the session ended
     assert server.db.participant(pb) is not None

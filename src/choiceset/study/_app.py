@@ -365,6 +365,8 @@ class StudyServer:
         except Exception as exc:  # only an optimisation: the job computes the sets itself
             log.warning("prefetching the alternatives of task %d failed: %s", task, exc)
             return
+        if self.db.participant(pid) is None:
+            return  # withdrawn meanwhile: nothing derived from their data is kept
         with self._lock:
             if (pid, task) in self._jobs:
                 return  # the job has its memo already
@@ -1066,6 +1068,7 @@ def create_app(server: StudyServer) -> FastAPI:
             raise HTTPException(404, f"no participant {pid!r}")
         with server._lock:
             server._errors = {k: v for k, v in server._errors.items() if k[0] != pid}
+            server._memos = {k: v for k, v in server._memos.items() if k[0] != pid}
         return {"participant": pid, "deleted_rows": db.withdraw(pid)}
 
     @app.get("/api/experimenter/stats", dependencies=[Exp])
