@@ -494,16 +494,16 @@ def build_from(
         [functools.partial(call_alternatives, fn, requests[i], k, clock) for i in todo],
         current_demo_jobs(),
     )
-    got: list[Alternatives] = [None] * len(requests)  # type: ignore[list-item]
-    for i, a in zip(todo, done, strict=True):
-        got[i] = a
-        key = keys[i]
-        if memo is not None and key is not None:
-            memo[key] = a
-    for i, key in enumerate(keys):
-        if got[i] is None:
-            assert memo is not None and key is not None
-            got[i] = memo[key]
+    by_index = dict(zip(todo, done, strict=True))
+    if memo is not None:
+        for i, key in enumerate(keys):
+            if key is None:
+                continue
+            if i in by_index:
+                memo[key] = by_index[i]
+            else:
+                by_index[i] = memo[key]
+    got = [by_index[i] for i in range(len(requests))]
     alts = [a.features.reshape(-1, k) for a in got]
     return assemble(name, feats, alts, [a.counts for a in got])
 

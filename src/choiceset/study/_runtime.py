@@ -27,6 +27,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -338,21 +339,19 @@ class StudyRuntime:
         self, task: int, seq: int, j: int, demos: list[dict[str, Any]], memo: dict[str, Any]
     ) -> dict[str, Any]:
         """Learner ``j``'s alternatives of the demonstrations recorded so far, kept in ``memo``
-        (:func:`~choiceset.learners._builders.alternatives_memo`; those already in it are not
+        (:func:`~choiceset.learners.alternatives_memo`; those already in it are not
         computed again); returns ``memo``. A server runs this between a participant's
         demonstrations, so that :meth:`learn_one` with the same memo after the last one
         computes only the last demonstration's alternatives: the same rows as without it
         (each demonstration's alternatives depend on it, its context and its own child of
         the seed ``(task, 2, seq, j)`` only)."""
-        from ..learners import LearnerConfig, get_learner
-        from ..learners._builders import alternatives_memo
+        from ..learners import LearnerConfig, alternatives_memo, get_learner
         from ..learners._registry import build_sets
 
         cfg = self.config
         model = self.model(task)
         ds = [Demonstration(d["context"], d["inputs"], d["states"]) for d in demos]
-        lc = cfg.learner_config
-        lcfg = lc if isinstance(lc, LearnerConfig) else LearnerConfig.from_dict(lc)
+        lcfg = LearnerConfig.from_dict(cfg.learner_config)
         learner = get_learner(cfg.learners[j].name)
         if ds and not learner.needs_human:
             with alternatives_memo(memo):
@@ -372,10 +371,7 @@ class StudyRuntime:
         replays (seed ``(task, 2, seq, j)``: the same whatever else is learned, and when);
         the row is final unless :meth:`finish` redraws it (``on_indistinguishable =
         "redraw"``). ``memo``: the alternatives :meth:`prefetch` kept (the same rows)."""
-        import contextlib
-
-        from ..learners import learn
-        from ..learners._builders import alternatives_memo
+        from ..learners import alternatives_memo, learn
 
         cfg = self.config
         model = self.model(task)
