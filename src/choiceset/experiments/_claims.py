@@ -2,9 +2,19 @@
 of a results table gathered from every kind.
 
 A claims table has :data:`CLAIM_COLUMNS`; its verdicts are "reproduced" (the claimed sign and
-p < alpha on a two-sided paired Wilcoxon signed-rank test), "not reproduced", "underpowered"
-(fewer pairs than the test needs to reach p < alpha: n < 6 at 0.05) and "not tested" (a
-learner is not in the table). Which claims exist is each kind's business (``kinds/``).
+p < alpha on the verdict's two-sided paired test), "not reproduced", "underpowered" (fewer
+pairs than a two-sided Wilcoxon test needs to reach p < alpha: n < 6 at 0.05) and "not
+tested" (a learner is not in the table). Which claims exist is each kind's business
+(``kinds/``).
+
+The verdict's test depends on the metric (:func:`verdict_test`): a claim on the log belief in the
+truth, a proper score, is a claim about its *expectation*, and is tested on the mean (paired
+t-test, the Diebold-Mariano test of equal expected scores for independent units); every other
+claim by a two-sided Wilcoxon signed-rank test. A rank test is not fit for a proper score: it
+counts a confident error of -25 nats as one rank among small differences, so a learner that
+is a little more confident in most units and very wrong in a few wins it (it prefers an
+overconfident posterior to the exact one, ``tests/test_claims_tests.py``). Both p-values are
+in every row; :func:`bulk_text` says where the two disagree.
 """
 
 from __future__ import annotations
@@ -107,6 +117,18 @@ def wilcoxon_p(d: np.ndarray) -> float:
     return float(stats.wilcoxon(d, alternative="two-sided").pvalue)
 
 
+def _rank_sign(d: np.ndarray) -> int:
+    """The direction the signed-rank statistic points: +1 when the ranks of the positive
+    differences outweigh those of the negative ones, -1 when less, 0 when even."""
+    from scipy import stats
+
+    nz = d[d != 0]
+    if not nz.size:
+        return 0
+    ranks = stats.rankdata(np.abs(nz), method="average")
+    return int(np.sign(ranks[nz > 0].sum() - ranks[nz < 0].sum()))
+
+
 def paired_stats(d: np.ndarray) -> dict[str, Any]:
     """Effect, standard error and two-sided paired p-values of per-repetition differences."""
     from scipy import stats
@@ -122,6 +144,7 @@ def paired_stats(d: np.ndarray) -> dict[str, Any]:
         out.update(wilcoxon_p=1.0, ttest_p=1.0, note="all differences are zero")
         return out
     out["wilcoxon_p"] = wilcoxon_p(d)
+    out["rank_sign"] = _rank_sign(d)
     if np.ptp(d) == 0:
         out["ttest_p"] = 0.0  # constant non-zero difference: the t statistic is infinite
         out["note"] = "constant difference"
@@ -149,16 +172,55 @@ def not_tested(row: dict[str, Any], why: str) -> dict[str, Any]:
     return row
 
 
-def verdict(s: dict[str, Any], direction: int, alpha: float) -> str:
+#: Metrics whose claims are about an expectation of a proper score: tested on the mean.
+MEAN_TESTED_METRICS = frozenset({"log_belief", "log_belief_true", "log_score"})
+
+#: The p-value column each verdict test reads.
+_TEST_COLUMN = {"wilcoxon": "wilcoxon_p", "mean": "ttest_p"}
+
+
+def verdict_test(metric: str) -> str:
+    """The verdict's test of claims on ``metric``: ``"mean"`` (paired t-test) for the proper
+    scores of :data:`MEAN_TESTED_METRICS`, else ``"wilcoxon"`` (signed-rank)."""
+    return "mean" if metric in MEAN_TESTED_METRICS else "wilcoxon"
+
+
+def verdict_test_label(test: str) -> str:
+    """How a detail names the verdict's test."""
+    return "paired t-test of the mean" if test == "mean" else "two-sided Wilcoxon signed-rank"
+
+
+def verdict(s: dict[str, Any], direction: int, alpha: float, test: str = "wilcoxon") -> str:
+    """ "reproduced" when the effect has the sign ``direction`` and the p-value of ``test``
+    (:func:`verdict_test`) is below ``alpha``; "underpowered" below :data:`MIN_WILCOXON_N` pairs."""
     if s["n"] < MIN_WILCOXON_N:
         return "underpowered"
+    p = s.get(_TEST_COLUMN[test], math.nan)
     ok = (
         math.isfinite(s["effect"])
         and np.sign(s["effect"]) == direction
-        and math.isfinite(s["wilcoxon_p"])
-        and s["wilcoxon_p"] < alpha
+        and math.isfinite(p)
+        and p < alpha
+        # a significant signed-rank test must point the claimed way too: its significance
+        # may come from the bulk of the units while a few carry the mean the other way
+        and (test != "wilcoxon" or s.get("rank_sign", direction) == direction)
     )
     return "reproduced" if ok else "not reproduced"
+
+
+def bulk_text(d: np.ndarray, s: dict[str, Any], direction: int, a: str, unit: str = "units") -> str:
+    """For a claim tested on the mean: how often ``a`` does better unit by unit, the median
+    difference and the Wilcoxon p, so a mean carried by a few units is visible beside the
+    verdict (empty when there are no differences)."""
+    d = np.asarray(d, dtype=np.float64)
+    d = d[np.isfinite(d)]
+    if not d.size:
+        return ""
+    better = int(np.count_nonzero(direction * d > 0))
+    return (
+        f"; verdict on the mean ({verdict_test_label('mean')}; Wilcoxon p = {s['wilcoxon_p']:.2g}):"
+        f" {a} better in {better} of {d.size} {unit}, median difference {float(np.median(d)):.3g}"
+    )
 
 
 # names the kinds of work imported before they were public

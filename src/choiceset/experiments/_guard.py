@@ -176,11 +176,11 @@ def fixed_answer_baseline(
     the units have, not a random quantity (a fixed answer ignores the data). The best of
     them (``direction`` +1: the highest, -1: the lowest) is the bar: Ours' per-unit means of
     ``metric`` (over the rows' betas) minus the bar are tested by the claims' own test
-    (:func:`~choiceset.experiments._claims.paired_stats`, two-sided Wilcoxon signed-rank at
-    ``alpha``, the effect's sign ``direction``). A fixed answer never scores above the best
-    one, so a claim that requires this cannot be passed by a fixed answer (the guard's
-    rows)."""
-    from ._claims import paired_stats, verdict
+    (:func:`~choiceset.experiments._claims.paired_stats` and the verdict test of ``metric``,
+    :func:`~choiceset.experiments._claims.verdict_test`, at ``alpha``, the effect's sign
+    ``direction``). A fixed answer never scores above the best one, so a claim that requires
+    this cannot be passed by a fixed answer (the guard's rows)."""
+    from ._claims import paired_stats, verdict, verdict_test
 
     mine = ours.groupby(unit)[metric].mean()
     scores = [(float(make(ours, k).groupby(unit)[metric].mean().mean()), k) for k in answers]
@@ -189,11 +189,13 @@ def fixed_answer_baseline(
     bar, best = max(scores, key=lambda x: direction * x[0])
     d = (mine.dropna() - bar).to_numpy(np.float64)
     s = paired_stats(direction * d)
-    if verdict(s, +1, alpha) == "reproduced":
+    test = verdict_test(metric)
+    if verdict(s, +1, alpha, test) == "reproduced":
         return None
-    p = s.get("wilcoxon_p", math.nan)
+    p = s.get("ttest_p" if test == "mean" else "wilcoxon_p", math.nan)
     return (
         f"but Ours does not beat the best fixed answer ({label(best)}) on {metric}: "
         f"{bar:.3f} against Ours' {float(mine.mean()):.3f}, mean over {d.size} units "
-        f"(Wilcoxon p = {p:.2g}); a claim a fixed answer could pass does not show inference"
+        f"({'t-test' if test == 'mean' else 'Wilcoxon'} p = {p:.2g}); a claim a fixed answer "
+        "could pass does not show inference"
     )

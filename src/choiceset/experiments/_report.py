@@ -470,7 +470,8 @@ def _matrix_section(
     legend = (
         "<p><small>Each cell: the verdict (links to its row of the claims table), the effect"
         " (mean paired difference; for shape claims see the table) and n. ✓ the claimed sign"
-        " with p &lt; 0.05 (two-sided Wilcoxon); ✗ not: the wrong sign or p ≥ 0.05"
+        " with p &lt; 0.05 (two-sided Wilcoxon; on the log belief, a proper score, the"
+        " paired t-test of the mean); ✗ not: the wrong sign or p ≥ 0.05"
         " (<i>why?</i> links to the explanation); ~ underpowered: too few repetitions for"
         " p &lt; 0.05; – not tested; ! counterexamples found (a conditional proposition"
         " checked where its assumptions fail, see the theory section); = a value computed,"

@@ -5,8 +5,11 @@ Claims are tested per task setting, with their shape, not only as pooled means:
 * **comparisons** "A <op> B on metric": the per-repetition difference
   ``d_r = mean over beta > 0 of (metric_A - metric_B)`` (at beta = 0 the simulated human is
   uniformly random and every learner's belief is the prior); effect ``mean(d_r)``, its standard
-  error, a two-sided paired Wilcoxon signed-rank p (the verdict's test) and a paired t-test p
-  beside it;
+  error, a two-sided paired Wilcoxon signed-rank p and a paired t-test p; the verdict's test is
+  the Wilcoxon, except on the log belief in the truth, a proper score, whose claims are about
+  its expectation and are tested on the mean (the t-test;
+  :func:`~choiceset.experiments._claims.verdict_test`), with the units' median and how often A
+  is better in the detail;
 * **"rises with beta"**: per repetition, Spearman's rank correlation ``rho_r`` between beta
   (> 0) and learner A's belief in the true reward; the effect is ``mean(rho_r)`` and the
   Wilcoxon test is on the ``rho_r``; the detail says in how many repetitions it rises;
@@ -38,13 +41,19 @@ from ..._claims import (
     CLAIM_COLUMNS,
     GROUP_COLUMNS,
     MIN_WILCOXON_N,
+    bulk_text,
     not_tested,
     paired_stats,
     setting_label,
     stat_columns,
     verdict,
+    verdict_test,
+    verdict_test_label,
 )
 from ..._spec import METHODS
+
+#: The p-value column of each verdict test.
+_P_COLUMN = {"wilcoxon": "wilcoxon_p", "mean": "ttest_p"}
 
 #: Smallest absolute mean difference that counts as agreement at one beta.
 AGREEMENT_FLOOR = 0.005
@@ -336,7 +345,7 @@ def _above_prior_by_beta(
         s = paired_stats(g.groupby("repetition")["_d"].mean().to_numpy(np.float64))
         betas.append(float(beta))
         stats_.append(s)
-        holds.append(verdict(s, +1, alpha) == "reproduced")
+        holds.append(verdict(s, +1, alpha, verdict_test(metric)) == "reproduced")
     return betas, stats_, holds
 
 
@@ -378,8 +387,9 @@ def _one_answer(group: Any, method: str, beta: float) -> tuple[int, float] | Non
 
 def _above_prior(group: Any, claim: Claim, alpha: float) -> dict[str, Any]:
     """Per beta > 0: the units' ``log_belief - log(1 / H)``; holds when it is positive and
-    significant (Wilcoxon) at every beta. Effect: the smallest mean over the betas. The
-    detail gives Ideal's result on the same test beside it (:func:`_ideal_reference`)."""
+    significant at every beta (the mean's test: a proper score's claim is about its
+    expectation). Effect: the smallest mean over the betas. The detail gives Ideal's result on
+    the same test beside it (:func:`_ideal_reference`)."""
     betas, stats_, holds = _above_prior_by_beta(group, claim.a, claim.metric, alpha)
     worst = int(np.argmin([s["effect"] for s in stats_]))
     s = stats_[worst]
@@ -393,8 +403,9 @@ def _above_prior(group: Any, claim: Claim, alpha: float) -> dict[str, Any]:
     detail = (
         f"mean over units of log b(truth) - log(1/H) per beta > 0 (claimed > 0 at every beta), "
         f"n = {n} (truth, repetition) units; smallest mean {s['effect']:.3f} at beta = "
-        f"{betas[worst]:g} (Wilcoxon p = {s['wilcoxon_p']:.2g} there)"
-        + _ideal_reference(group, claim.metric, alpha)
+        f"{betas[worst]:g} ({verdict_test_label(verdict_test(claim.metric))} p = "
+        f"{s[_P_COLUMN[verdict_test(claim.metric)]]:.2g} there, Wilcoxon p = "
+        f"{s['wilcoxon_p']:.2g})" + _ideal_reference(group, claim.metric, alpha)
     )
     if not holds[worst] and TRUTH_COLUMN in group.columns:
         mine = _one_answer(group, claim.a, betas[worst])
@@ -626,7 +637,10 @@ def _claim_row(
     s = paired_stats(d)
     if "note" in s:
         detail += f"; {s['note']}"
-    verdict_ = verdict(s, claim.direction, alpha)
+    test = verdict_test(claim.metric)
+    if test == "mean":
+        detail += bulk_text(d, s, claim.direction, METHODS.get(claim.a, claim.a))
+    verdict_ = verdict(s, claim.direction, alpha, test)
     if verdict_ == "underpowered":
         detail += (
             f"; {s['n']} repetitions: a two-sided Wilcoxon test needs at least "

@@ -16,12 +16,13 @@ repetitions):
 * "Ours is confidently wrong (MAP wrong, entropy below Ideal's) in <= 10 % of worlds": a world
   counts when it is so in more than half its repetitions; exact one-sided binomial test of H0
   "share >= 0.10";
-* "Ours' mean log score is above the prior's" (-log H): two-sided Wilcoxon signed-rank test over
-  worlds of Ours' log score minus the prior's (a paired t-test p beside it).
+* "Ours' mean log score is above the prior's" (-log H): a paired t-test of the mean over worlds
+  of Ours' log score minus the prior's (a claim about a proper score's expectation; the
+  Wilcoxon p, the median and how many worlds are above the prior beside it).
 
 A share claim is *underpowered* when even the most favourable count over that many worlds
 could not reach p < alpha (at 0.05: 11 non-tied worlds for 75 %, 29 worlds for 10 %); the
-Wilcoxon claim below 6 worlds.
+mean's claim below 6 worlds.
 """
 
 from __future__ import annotations
@@ -343,6 +344,7 @@ def worlds_claims(rows: Any, alpha: float = 0.05) -> Any:
     from ..._claims import (
         CLAIM_COLUMNS,
         MIN_WILCOXON_N,
+        bulk_text,
         not_tested,
         paired_stats,
         stat_columns,
@@ -429,12 +431,13 @@ def worlds_claims(rows: Any, alpha: float = 0.05) -> Any:
                 note = f"; {s['note']}" if s.get("note") else ""
                 row.update(
                     **stat_columns(s),
-                    verdict=verdict(s, +1, alpha),
+                    verdict=verdict(s, +1, alpha, "mean"),
                     by_beta=by,
                     detail=(
                         "effect: mean over worlds of Ours' log score minus the prior's (-log H),"
-                        " nats; verdict: two-sided Wilcoxon signed-rank test over worlds,"
-                        f" underpowered below {MIN_WILCOXON_N} worlds{note}"
+                        " nats; verdict: paired t-test of the mean over worlds (a proper"
+                        " score's claim is about its expectation), underpowered below"
+                        f" {MIN_WILCOXON_N} worlds{note}" + bulk_text(d, s, +1, "Ours", "worlds")
                     ),
                 )
             out.append(row)
