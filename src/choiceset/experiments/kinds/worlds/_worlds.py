@@ -312,6 +312,24 @@ def _prior_diff(t: Any) -> np.ndarray:
     return (score - prior).to_numpy(np.float64)
 
 
+def _worst_worlds(t: Any, k: int = 3) -> str:
+    """The ``k`` worlds where Ours' log score is lowest against the prior's, with their
+    limitation: where a mean is carried by a few confident errors, which worlds they are."""
+    ours = t[t["method"] == "ours"]
+    g = ours.groupby("world")
+    d = g["log_belief"].mean() + np.log(g["n_hypotheses"].first().astype(np.float64))
+    lim = g["limitation"].first() if "limitation" in ours.columns else None
+    worst = d.sort_values().head(k)
+    parts = [
+        f"{int(w)} ({lim[w]}, {v:+.3g})" if lim is not None else f"{int(w)} ({v:+.3g})"
+        for w, v in worst.items()
+        if math.isfinite(float(v))
+    ]
+    if not parts:
+        return ""
+    return f"; lowest worlds (limitation, nats above the prior): {', '.join(parts)}"
+
+
 def _binom_p(k: int, n: int, p0: float, alternative: str) -> float:
     from scipy import stats
 
@@ -437,7 +455,9 @@ def worlds_claims(rows: Any, alpha: float = 0.05) -> Any:
                         "effect: mean over worlds of Ours' log score minus the prior's (-log H),"
                         " nats; verdict: paired t-test of the mean over worlds (a proper"
                         " score's claim is about its expectation), underpowered below"
-                        f" {MIN_WILCOXON_N} worlds{note}" + bulk_text(d, s, +1, "Ours", "worlds")
+                        f" {MIN_WILCOXON_N} worlds{note}"
+                        + bulk_text(d, s, +1, "Ours", "worlds")
+                        + _worst_worlds(t)
                     ),
                 )
             out.append(row)
