@@ -271,3 +271,17 @@ def test_the_report_names_the_worlds_ours_loses_and_what_its_posterior_is_there(
     # nothing lost, nothing said
     assert _losses_html(synthetic(4, "good"), tmp_path) == ""
     assert len(worlds_losses(rows[rows["method"] != "ours"])) == 0
+
+
+def test_the_mean_log_score_claim_is_judged_on_the_mean_and_names_its_lowest_worlds():
+    """One confident error can carry the mean below the prior while most worlds are above it:
+    the claim (a proper score's mean) fails, and its detail names that world."""
+    rows = synthetic(30, "good")
+    bad = (rows["method"] == "ours") & (rows["rationality"] == 16.0) & (rows["world"] == 7)
+    rows.loc[bad, "log_belief"] = -200.0
+    row = worlds_claims(rows).iloc[3]
+    assert row["claim"] == "Ours' mean log score is above the prior's"
+    assert row["verdict"] == "not reproduced" and row["effect"] < 0
+    assert "paired t-test of the mean" in row["detail"]
+    assert "Ours better in 29 of 30 worlds" in row["detail"]
+    assert "lowest worlds (limitation, nats above the prior): 7 (noise, -198)" in row["detail"]
