@@ -173,7 +173,7 @@ def not_tested(row: dict[str, Any], why: str) -> dict[str, Any]:
 
 
 #: Metrics whose claims are about an expectation of a proper score: tested on the mean.
-MEAN_TESTED_METRICS = frozenset({"log_belief", "log_belief_true", "log_score"})
+MEAN_TESTED_METRICS = frozenset({"log_belief", "log_belief_true"})
 
 #: The p-value column each verdict test reads.
 _TEST_COLUMN = {"wilcoxon": "wilcoxon_p", "mean": "ttest_p"}
@@ -191,8 +191,10 @@ def verdict_test_label(test: str) -> str:
 
 
 def verdict(s: dict[str, Any], direction: int, alpha: float, test: str = "wilcoxon") -> str:
-    """ "reproduced" when the effect has the sign ``direction`` and the p-value of ``test``
-    (:func:`verdict_test`) is below ``alpha``; "underpowered" below :data:`MIN_WILCOXON_N` pairs."""
+    """The verdict of paired statistics ``s``: reproduced when the effect has the sign
+    ``direction`` and the p-value of ``test`` (:func:`verdict_test`) is below ``alpha`` (a
+    signed-rank test's ranks pointing the same way); underpowered below
+    :data:`MIN_WILCOXON_N` pairs."""
     if s["n"] < MIN_WILCOXON_N:
         return "underpowered"
     p = s.get(_TEST_COLUMN[test], math.nan)
