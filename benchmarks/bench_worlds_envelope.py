@@ -89,7 +89,11 @@ def main() -> None:
     m = sizes.merge(scores, on=["person", "world"])
     m["birl_wins"] = (m["birl"] - m["ours"]) > 1e-3
     m["small"] = m["demo_max_input"] < args.small
-    out: dict = {"results": args.results, "top_beta": top_beta, "small_below": args.small}
+    out: dict = {
+        "results": Path(args.results).name,
+        "top_beta": top_beta,
+        "small_below": args.small,
+    }
     for (person, small), sub in m.groupby(["person", "small"]):
         key = f"{person}/{'small' if small else 'large'}"
         out[key] = {
