@@ -285,3 +285,12 @@ def test_the_mean_log_score_claim_is_judged_on_the_mean_and_names_its_lowest_wor
     assert "paired t-test of the mean" in row["detail"]
     assert "Ours better in 29 of 30 worlds" in row["detail"]
     assert "lowest worlds (limitation, nats above the prior): 7 (noise, -198)" in row["detail"]
+
+
+def test_the_share_claims_give_ideals_share_beside_ours():
+    rows = synthetic(30, "good")
+    c = worlds_claims(rows)
+    # Ideal scores above Noise and BIRL in every synthetic world
+    assert "for reference Ideal beats Noise in 1 of the worlds (30 wins" in c["detail"][0]
+    assert "for reference Ideal beats BIRL in 1 of the worlds (30 wins" in c["detail"][1]
+    assert "for reference Ideal" not in worlds_claims(rows[rows["method"] != "ideal"])["detail"][0]

@@ -277,12 +277,12 @@ def _per_world(t: Any, values: str) -> Any:
     return t.pivot_table(index="world", columns="method", values=values, aggfunc="mean")
 
 
-def _beats(t: Any, other: str) -> dict[str, Any]:
+def _beats(t: Any, other: str, method: str = "ours") -> dict[str, Any]:
     from ....worlds._benchmark import TIE_NATS
 
     wide = _per_world(t, "log_belief")
-    pair = wide[["ours", other]].dropna()
-    d = (pair["ours"] - pair[other]).to_numpy(np.float64)
+    pair = wide[[method, other]].dropna()
+    d = (pair[method] - pair[other]).to_numpy(np.float64)
     wins, losses = int(np.sum(d > TIE_NATS)), int(np.sum(d < -TIE_NATS))
     n = int(d.size)
     return {
@@ -410,6 +410,18 @@ def worlds_claims(rows: Any, alpha: float = 0.05) -> Any:
                     f" {_fmt(s['effect'])} nats (Wilcoxon p of the per-world differences"
                     " beside it, not the verdict's test)"
                 )
+                if "ideal" in methods and other != "ideal":
+                    # the exact Bayes posterior for the Boltzmann person: how far the share
+                    # itself can be reached by inference that is right on average
+                    from ..._spec import METHODS
+
+                    ref = _beats(t, other, "ideal")
+                    detail += (
+                        f"; for reference Ideal beats {METHODS.get(other, other)} in"
+                        f" {_fmt(ref['share'])} of the"
+                        f" worlds ({ref['wins']} wins, {ref['ties']} ties, {ref['losses']}"
+                        " losses)"
+                    )
                 row.update(
                     effect=share,
                     se=se,
