@@ -331,9 +331,17 @@ def summarize(table: Any, by: Sequence[str] = ()) -> Any:
     return pd.DataFrame(rows)
 
 
+#: Labelled values of the log score's symmetric-log axis (nats).
+_LOG_SCORE_TICKS = (0.0, -0.5, -1.0, -2.0, -5.0, -10.0, -20.0, -50.0, -100.0, -200.0, -500.0)
+
+
 def plot_benchmark(summary: Any, path: Any = None) -> Any:
     """A figure of a summary: mean log score (top) and the confidently-wrong share (bottom)
-    against beta, one column per person, one line per learner; saved to ``path`` if given."""
+    against beta, one column per person, one line per learner; saved to ``path`` if given.
+
+    The log score's axis is symmetric-log (linear within 1 nat of 0): a learner that is
+    certain and wrong in some worlds has a mean of tens of nats below the prior, and on a
+    linear axis the others' differences from the prior (tenths of a nat) would not show."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -355,7 +363,11 @@ def plot_benchmark(summary: Any, path: Any = None) -> Any:
         top.plot(prior.index, prior.to_numpy(), "k--", label="prior")
         n = int(sp["n_worlds"].max())
         top.set_title(f"{person} person, {n} worlds")
-        top.set_ylabel("mean log belief in the truth")
+        top.set_ylabel("mean log belief in the truth (symlog)")
+        top.set_yscale("symlog", linthresh=1.0)
+        low = float(np.nanmin(sp["mean_log_belief"].to_numpy(np.float64), initial=-1.0))
+        ticks = [t for t in _LOG_SCORE_TICKS if t >= min(low, -1.0) * 1.5]
+        top.set_yticks(ticks, [f"{t:g}" for t in ticks])
         bottom.set_ylabel("share confidently wrong")
         for ax in (top, bottom):
             ax.set_xscale("log")
