@@ -11,7 +11,8 @@ betas").
 Per task and truth, this draws ``--demos`` uniformly random members of Xi_H (each in its own
 context), learns Ours and Ideal at ``beta = --beta`` (1e-3) and prints, per hypothesis, the
 mean over ``--seeds`` of ``(log b(h) - log prior(h)) / beta / N``: the first-order push per
-demonstration (nats per unit of beta), and the hypothesis it favours. Never asserts.
+demonstration (nats per unit of beta), and the hypothesis it favours; for Ours also each
+generator kind's term of it (rows ``ours:<kind>``). Never asserts.
 
     python benchmarks/bench_first_order.py [--tasks lavaworld-v0 lander-v0 swarm-v0]
         [--demos 10] [--seeds 4] [--beta 1e-3]
@@ -51,6 +52,7 @@ def push(task_id: str, truth: int, n: int, seed: int, beta: float) -> dict[str, 
         i = int(rng.integers(len(xi)))  # beta = 0: a uniform pick from Xi_H
         demos.append(Demonstration(ctx, xi.inputs[i], xi.states[i]))
     h = len(model.hypotheses)
+    hyps = np.asarray(model.hypotheses, dtype=np.float64)
     out = {}
     for name in ("ours", "ideal"):
         res = learn(
@@ -62,6 +64,20 @@ def push(task_id: str, truth: int, n: int, seed: int, beta: float) -> dict[str, 
             human=human if name == "ideal" else None,
         )
         out[name] = (np.log(np.asarray(res.posterior.probs)) + np.log(h)) / beta / n
+        if name == "ours" and res.info.row_kinds:
+            # the push's first-order term split by kind: theta . sum_k (n_k / |C|)
+            # (Phi(xi) - mean_k Phi), per demonstration, averaged over them
+            cs = res.choice_sets
+            for j, kinds in enumerate(res.info.row_kinds):
+                f = np.asarray(cs.features[cs.offsets[j] : cs.offsets[j + 1]], np.float64)
+                kinds = np.asarray(kinds)
+                for kind in dict.fromkeys(kinds.tolist()):
+                    if kind == "demo":
+                        continue
+                    sel = kinds == kind
+                    part = (sel.sum() / len(kinds)) * (f[0] - f[sel].mean(axis=0)) @ hyps.T
+                    key = f"ours:{kind}"
+                    out[key] = out.get(key, np.zeros(h)) + part / n
     return out
 
 
@@ -79,7 +95,10 @@ def main(argv: list[str] | None = None) -> int:
         for truth in range(n_h):
             t0 = time.perf_counter()
             got = [push(task_id, truth, args.demos, s, args.beta) for s in range(args.seeds)]
-            for name in ("ours", "ideal"):
+            names = ["ours", "ideal", *sorted({k for g in got for k in g if ":" in k})]
+            for name in names:
+                if not all(name in g for g in got):
+                    continue
                 p = np.stack([g[name] for g in got])  # (seeds, H)
                 mean = p.mean(axis=0)
                 row = {
@@ -93,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
                 }
                 rows.append(row)
                 print(
-                    f"{task_id} truth {truth} {name:5s}: push per demo "
+                    f"{task_id} truth {truth} {name:16s}: push per demo "
                     + " ".join(f"{v:+7.3f}" for v in mean)
                     + f"  favours {row['favoured']} (spread {row['spread']:.3f}; "
                     f"{time.perf_counter() - t0:.1f} s)",
