@@ -185,6 +185,11 @@ def verdict_test(metric: str) -> str:
     return "mean" if metric in MEAN_TESTED_METRICS else "wilcoxon"
 
 
+def verdict_p(s: dict[str, Any], test: str) -> float:
+    """The p-value of ``test`` (:func:`verdict_test`) in paired statistics ``s``."""
+    return float(s.get(_TEST_COLUMN[test], math.nan))
+
+
 def verdict_test_label(test: str) -> str:
     """How a detail names the verdict's test."""
     return "paired t-test of the mean" if test == "mean" else "two-sided Wilcoxon signed-rank"
@@ -197,7 +202,7 @@ def verdict(s: dict[str, Any], direction: int, alpha: float, test: str = "wilcox
     :data:`MIN_WILCOXON_N` pairs."""
     if s["n"] < MIN_WILCOXON_N:
         return "underpowered"
-    p = s.get(_TEST_COLUMN[test], math.nan)
+    p = verdict_p(s, test)
     ok = (
         math.isfinite(s["effect"])
         and np.sign(s["effect"]) == direction

@@ -180,7 +180,7 @@ def fixed_answer_baseline(
     :func:`~choiceset.experiments._claims.verdict_test`, at ``alpha``, the effect's sign
     ``direction``). A fixed answer never scores above the best one, so a claim that requires
     this cannot be passed by a fixed answer (the guard's rows)."""
-    from ._claims import paired_stats, verdict, verdict_test
+    from ._claims import paired_stats, verdict, verdict_p, verdict_test
 
     mine = ours.groupby(unit)[metric].mean()
     scores = [(float(make(ours, k).groupby(unit)[metric].mean().mean()), k) for k in answers]
@@ -192,7 +192,7 @@ def fixed_answer_baseline(
     test = verdict_test(metric)
     if verdict(s, +1, alpha, test) == "reproduced":
         return None
-    p = s.get("ttest_p" if test == "mean" else "wilcoxon_p", math.nan)
+    p = verdict_p(s, test)
     return (
         f"but Ours does not beat the best fixed answer ({label(best)}) on {metric}: "
         f"{bar:.3f} against Ours' {float(mine.mean()):.3f}, mean over {d.size} units "

@@ -47,13 +47,11 @@ from ..._claims import (
     setting_label,
     stat_columns,
     verdict,
+    verdict_p,
     verdict_test,
     verdict_test_label,
 )
 from ..._spec import METHODS
-
-#: The p-value column of each verdict test.
-_P_COLUMN = {"wilcoxon": "wilcoxon_p", "mean": "ttest_p"}
 
 #: Smallest absolute mean difference that counts as agreement at one beta.
 AGREEMENT_FLOOR = 0.005
@@ -404,7 +402,7 @@ def _above_prior(group: Any, claim: Claim, alpha: float) -> dict[str, Any]:
         f"mean over units of log b(truth) - log(1/H) per beta > 0 (claimed > 0 at every beta), "
         f"n = {n} (truth, repetition) units; smallest mean {s['effect']:.3f} at beta = "
         f"{betas[worst]:g} ({verdict_test_label(verdict_test(claim.metric))} p = "
-        f"{s[_P_COLUMN[verdict_test(claim.metric)]]:.2g} there, Wilcoxon p = "
+        f"{verdict_p(s, verdict_test(claim.metric)):.2g} there, Wilcoxon p = "
         f"{s['wilcoxon_p']:.2g})" + _ideal_reference(group, claim.metric, alpha)
     )
     if not holds[worst] and TRUTH_COLUMN in group.columns:

@@ -304,22 +304,25 @@ def _wrong(t: Any) -> dict[str, Any]:
     return {"n": n, "k": int(np.sum(frac.to_numpy() > 0.5)), "share": float(frac.mean())}
 
 
-def _prior_diff(t: Any) -> np.ndarray:
+def _prior_diff_by_world(t: Any) -> Any:
+    """Per world (a pandas Series): Ours' log score minus the prior's, ``-log H``."""
     ours = t[t["method"] == "ours"]
     g = ours.groupby("world")
     score = g["log_belief"].mean()
     prior = -np.log(g["n_hypotheses"].first().astype(np.float64))
-    return (score - prior).to_numpy(np.float64)
+    return score - prior
+
+
+def _prior_diff(t: Any) -> np.ndarray:
+    return _prior_diff_by_world(t).to_numpy(np.float64)
 
 
 def _worst_worlds(t: Any, k: int = 3) -> str:
     """The ``k`` worlds where Ours' log score is lowest against the prior's, with their
     limitation: where a mean is carried by a few confident errors, which worlds they are."""
     ours = t[t["method"] == "ours"]
-    g = ours.groupby("world")
-    d = g["log_belief"].mean() + np.log(g["n_hypotheses"].first().astype(np.float64))
-    lim = g["limitation"].first() if "limitation" in ours.columns else None
-    worst = d.sort_values().head(k)
+    lim = ours.groupby("world")["limitation"].first() if "limitation" in ours.columns else None
+    worst = _prior_diff_by_world(t).sort_values().head(k)
     parts = [
         f"{int(w)} ({lim[w]}, {v:+.3g})" if lim is not None else f"{int(w)} ({v:+.3g})"
         for w, v in worst.items()
