@@ -212,3 +212,27 @@ def test_kept_plans_are_the_searched_ones_and_callers_cannot_change_them():
     assert np.array_equal(again, fresh) and np.abs(again).max() <= 1.0
     one = model.plan(hyps[1], ctx)
     assert np.array_equal(one, make_world(world=3, seed=0).model.plan(hyps[1], ctx))
+
+
+def test_rollouts_are_row_by_row_and_match_the_impulse_responses():
+    """A world's rollout is one matrix-vector product per row: each row's states are those of
+    rolling it out alone (any batch), and they are the sum over the impulse responses
+    ``x_t = A^t s_0 + sum_s A^(t-1-s) B u_s + drift_t`` (the einsum of the definition)."""
+    model = make_world(world=3).model
+    rng = np.random.default_rng(0)
+    u = rng.uniform(-1.0, 1.0, (7, model.horizon, model.input_dim))
+    ctx = rng.standard_normal(model.position_dim)
+    x = model.rollout(u, ctx)
+    for b in range(u.shape[0]):
+        np.testing.assert_array_equal(model.rollout(u[b : b + 1], ctx)[0], x[b])
+    s0 = np.concatenate([ctx, np.zeros(model.input_dim)])
+    ref = (
+        np.einsum("tij,j->ti", model._pow, s0)[None]
+        + np.einsum("tsim,bsm->bti", model._imp, u)
+        + model._drift
+    )
+    np.testing.assert_allclose(x, ref, rtol=0, atol=1e-12)
+    # a prefix (the person's limited lookahead plans over fewer steps)
+    n = model.horizon // 2
+    part = model._roll(np.tile(s0, (u.shape[0], 1)), u[:, :n])
+    np.testing.assert_allclose(part, x[:, : n + 1], rtol=0, atol=1e-12)
