@@ -305,3 +305,23 @@ def test_the_true_aim_is_rarely_rejected_when_the_model_is_the_persons() -> None
     p = 0.05
     assert rejected_true / n <= p + 3 * np.sqrt(p * (1 - p) / n)
     assert rejected_other / (n * (H - 1)) >= 0.5
+
+
+def test_the_input_pinvs_are_the_per_step_pseudo_inverses_bit_for_bit():
+    """``_input_pinvs`` takes every step's ``pinv(B_t)`` in one stacked call: the same numbers
+    as one call per step, with the steps whose input moves nothing marked."""
+    from choiceset.generators._response import _input_pinvs
+
+    rng = np.random.default_rng(1)
+    T, d, m = 9, 5, 2
+    Gb = rng.standard_normal((T + 1, d, T, m))
+    Gb[4, :, 3, :] = 0.0  # B_3 moves nothing
+    Gb[7, :, 6, 1] = 0.0  # B_6 has rank 1
+    P, moves = _input_pinvs(Gb)
+    for t in range(T):
+        B = Gb[t + 1, :, t, :]
+        assert moves[t] == bool(np.any(B))
+        if moves[t]:
+            np.testing.assert_array_equal(P[t], np.linalg.pinv(B))
+        else:
+            np.testing.assert_array_equal(P[t], 0.0)

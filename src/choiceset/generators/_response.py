@@ -81,6 +81,20 @@ def _affine(model: TaskModel, demo: Demonstration, fd_step: float) -> tuple[np.n
     return J, x - J @ u
 
 
+def _input_pinvs(Gb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(P, moves)`` of ``Gb`` ``(T + 1, d, T, m)``: ``P[t]`` ``(m, d)`` the pseudo-inverse of
+    the input-to-next-state block ``B_t = Gb[t + 1, :, t, :]`` and whether ``B_t`` moves
+    anything, for every t at once (one stacked ``pinv``: bit for bit the per-step ones)."""
+    T = Gb.shape[2]
+    steps = np.arange(T)
+    B = Gb[steps + 1, :, steps, :]  # (T, d, m)
+    moves = np.any(B, axis=(1, 2))
+    P = np.zeros((T, B.shape[2], B.shape[1]))
+    if moves.any():
+        P[moves] = np.linalg.pinv(B[moves])
+    return P, moves
+
+
 def simulate_response(
     G: np.ndarray,
     c0: np.ndarray,
@@ -104,11 +118,11 @@ def simulate_response(
     Gb = G.reshape(T1, d, T, m)
     cb = c0.reshape(T1, d)
     u = np.zeros((n, T, m))
+    pinvs, moves = _input_pinvs(Gb)
     for t in range(T):
-        B = Gb[t + 1, :, t, :]  # (d, m)
-        if not np.any(B):
+        if not moves[t]:
             continue  # this input moves nothing: the person sends none
-        P = np.linalg.pinv(B)  # (m, d)
+        P = pinvs[t]  # (m, d)
         auto = cb[t + 1] + np.einsum("dsm,nsm->nd", Gb[t + 1, :, :t, :], u[:, :t])
         step = gains[:, None] * ((targets[:, t + 1] - auto) @ P.T)
         u[:, t] = np.where((t >= onsets)[:, None], np.clip(step, low, high), 0.0)
@@ -192,12 +206,12 @@ def fit_response(
     Gb = G.reshape(T + 1, d, T, m)
     cb = c0.reshape(T + 1, d)
     g = np.zeros((H, T, m))  # the unit-gain correction the model predicts at every step
+    pinvs, moves = _input_pinvs(Gb)
     for t in range(T):
-        B = Gb[t + 1, :, t, :]
-        if not np.any(B):
+        if not moves[t]:
             continue
         auto = cb[t + 1] + np.einsum("dsm,sm->d", Gb[t + 1, :, :t, :], u[:t])
-        g[:, t] = (Xs[:, t + 1] - auto[None]) @ np.linalg.pinv(B).T
+        g[:, t] = (Xs[:, t + 1] - auto[None]) @ pinvs[t].T
     lo_k, hi_k = cfg.gain_range
     # least-squares gain per (h, t0) over the steps t >= t0 (unclipped prediction k g_t)
     ug = np.einsum("htm,tm->ht", g, u)
