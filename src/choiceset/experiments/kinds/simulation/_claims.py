@@ -107,7 +107,7 @@ def _wide(group: Any, metric: str) -> Any:
 
 def _differences(group: Any, claim: Claim) -> Any:
     """Paired differences ``metric_A - metric_B`` indexed by (repetition, beta > 0), or None."""
-    methods = set(group["method"])
+    methods = set(group["method"].unique())
     if claim.a not in methods or claim.b not in methods:
         return None
     wide = _wide(group, claim.metric)
@@ -149,7 +149,7 @@ def per_beta_agreement(group: Any, claim: Claim) -> str:
 def _rises(group: Any, claim: Claim) -> tuple[np.ndarray, str, str] | None:
     from scipy import stats
 
-    if claim.a not in set(group["method"]):
+    if claim.a not in set(group["method"].unique()):
         return None
     wide = _wide(group, claim.metric)[claim.a].dropna()
     rhos = []
@@ -219,7 +219,7 @@ def _approaches(group: Any, claim: Claim) -> tuple[np.ndarray, str, str] | None:
 def _not_wrong(group: Any, claim: Claim, truths: list[int]) -> tuple[np.ndarray, str, str] | None:
     """At every beta > 0: A's most frequent MAP over the repetitions of each truth is that truth
     (every truth, when the truth is permuted), or A's mean entropy exceeds B's (Ideal's)."""
-    methods = set(group["method"])
+    methods = set(group["method"].unique())
     if claim.a not in methods or claim.b not in methods:
         return None
     sub = group[group["rationality"] > 0]
@@ -351,7 +351,7 @@ def _ideal_reference(group: Any, metric: str, alpha: float) -> str:
     """The same test for Ideal (a diagnostic beside Ours' verdict; empty without Ideal's
     rows): where even Ideal is not above the prior, the data hold too little evidence at that
     beta, or Ideal's model of the person is wrong (the paper's person is not Boltzmann)."""
-    if "ideal" not in set(group["method"]):
+    if "ideal" not in set(group["method"].unique()):
         return ""
     betas, stats_, holds = _above_prior_by_beta(group, "ideal", metric, alpha)
     if not betas:
@@ -607,7 +607,7 @@ def _claim_row(
     group: Any, claim: Claim, row: dict[str, Any], alpha: float, permuted: bool
 ) -> dict[str, Any]:
     """One claims row of one setting."""
-    methods = set(group["method"])
+    methods = set(group["method"].unique())
     missing = [m for m in (claim.a, claim.b) if m and m not in methods]
     if missing:
         names = ", ".join(METHODS.get(m, m) for m in missing)

@@ -659,7 +659,7 @@ def study_claims(study: Any, alpha: float = 0.05) -> Any:
             n_t = int(group["truth"].nunique())
             info["truths"] = f"truth permuted over {n_t} truths"
         units = _units(group)
-        methods = set(group["method"])
+        methods = set(group["method"].unique())
         baseline: dict[str, str | None] = {}
         for text, metric, a, b in STUDY_CLAIMS:
             row: dict[str, Any] = {"task": info["task"], "setting": _setting(info), "claim": text}
@@ -824,7 +824,7 @@ def study_summary(study: Any) -> Any:
         for diag in ("beats_demo", "beating_mass"):  # rows of older versions lack them
             row[diag] = float(g[diag].mean()) if diag in g else math.nan
         row["beating_by_kind"] = _mean_kinds(g["beating_by_kind"]) if "beating_by_kind" in g else ""
-        row["sampler_method"] = ",".join(sorted(set(g["sampler_method"])))
+        row["sampler_method"] = ",".join(sorted(set(g["sampler_method"].unique())))
         row["sampler_s"] = float(g["sampler_s"].mean())
         row["generate_s"] = float(g["generate_s"].mean())
         out.append(row)
@@ -915,9 +915,9 @@ def plot_study(summary: Any, stem: Path) -> list[Path]:
     for r, (gkey, g) in enumerate(groups):
         gkey = gkey if isinstance(gkey, tuple) else (gkey,)
         task = str(gkey[0])
-        samplers = sorted(set(g["sampler"]))
-        methods = [m for m in METHODS if m in set(g["method"])]
-        methods += sorted(set(g["method"]) - set(methods))
+        samplers = sorted(set(g["sampler"].unique()))
+        methods = [m for m in METHODS if m in set(g["method"].unique())]
+        methods += sorted(set(g["method"].unique()) - set(methods))
         width = 0.8 / max(1, len(methods))
         for c, (metric, label) in enumerate(METRICS):
             ax = axes[r, c]

@@ -379,7 +379,7 @@ def worlds_claims(rows: Any, alpha: float = 0.05) -> Any:
         betas = sorted({float(b) for b in sub["rationality"]})
         top = betas[-1]
         at = {b: sub[sub["rationality"].astype(float) == b] for b in betas}
-        methods = set(sub["method"])
+        methods = set(sub["method"].unique())
         for text, test, other, thr in WORLDS_CLAIMS:
             row: dict[str, Any] = {
                 "task": "worlds",
@@ -551,7 +551,7 @@ def worlds_section(rows: Any, out: Path) -> str:
     lim_cols = [*by, "limitation", *[c for c in cols if c not in by]]
     n_worlds = int(rows["world"].nunique())
     first, last = int(rows["world"].min()), int(rows["world"].max())
-    seeds = ", ".join(str(s) for s in sorted(set(rows["seed"]))) if "seed" in rows else "?"
+    seeds = ", ".join(str(s) for s in sorted(set(rows["seed"].unique()))) if "seed" in rows else "?"
     return (
         "<h2>World benchmark (generated worlds)</h2><p>"
         f"{n_worlds} procedurally generated worlds (indices {first}..{last}, seed"
@@ -595,7 +595,7 @@ def worlds_losses(rows: Any) -> Any:
         "ours_entropy_share", "ideal_entropy_share",
     ]  # fmt: skip
     need = {"method", "rationality", "world", "person", "log_belief", "entropy", "n_hypotheses"}
-    if not len(rows) or not need <= set(rows.columns) or "ours" not in set(rows["method"]):
+    if not len(rows) or not need <= set(rows.columns) or "ours" not in set(rows["method"].unique()):
         return pd.DataFrame([], columns=cols)
     top = rows[rows["rationality"] == rows["rationality"].max()]
     keys = ["person", "world", "method"]
@@ -609,7 +609,7 @@ def worlds_losses(rows: Any) -> Any:
     wide = agg.unstack("method")
     out = []
     for other in ("birl", "noise"):
-        if other not in set(top["method"]):
+        if other not in set(top["method"].unique()):
             continue
         ours, theirs = wide[("log_belief", "ours")], wide[("log_belief", other)]
         lost = wide[(ours < theirs - TIE_NATS).to_numpy()]
