@@ -21,6 +21,10 @@ Rows, each with its goal:
   the load than wall), the stages, and whether the rows of the two are equal.
 * **learn-ab** (with ``--base REV``): discrete ``choiceset learn`` of :data:`LEARN_AB` with the
   source of ``REV`` and with this one, alternating, ``--repeats`` pairs: wall and CPU seconds.
+* **worlds-ab** (with ``--base REV``): the quick spec's world cells (``--worlds`` of them, both
+  people, its learners and betas) with the source of ``REV`` and with this one, each side in
+  a fresh process, alternating, ``--repeats`` pairs: the CPU seconds of the cells (imports
+  excluded) and the largest difference of the rows' belief in the truth between the two.
 * **replays** (with ``--base REV``): a third of the flights of one Lander cell replayed from
   reset with the source of ``REV`` and with this one, each in a fresh process, alternating:
   the CPU seconds of the replays alone.
@@ -34,6 +38,7 @@ them; absolute numbers are for an idle machine only when the load is near 0.
     python benchmarks/bench_perf.py --parts learn --tasks lavaworld-v0 --learners ours birl
     python benchmarks/bench_perf.py --parts ab --base main --ab-tasks lander-v0 cartpole-v0
     python benchmarks/bench_perf.py --parts learn-ab --base e069592 --out results/learn_ab.json
+    python benchmarks/bench_perf.py --parts worlds-ab --base 08aca26 --repeats 3
 """
 
 from __future__ import annotations
@@ -370,6 +375,65 @@ def bench_ab(tasks: list[str], base: str, n_demos: int, repeats: int) -> dict:
     return out
 
 
+_WORLDS_CHILD = """
+import json, sys, time
+from choiceset.worlds import BenchmarkConfig, world_rows
+cfg = BenchmarkConfig.from_dict(json.loads(sys.argv[1]))
+t0 = time.process_time()
+rows = [r for w in range(int(sys.argv[2])) for r in world_rows(w, cfg)]
+cpu = time.process_time() - t0
+print(json.dumps({{"cpu_s": cpu, "belief": [float(r["belief_true"]) for r in rows]}}))
+"""
+
+
+def bench_worlds_ab(base: str, n_worlds: int, repeats: int) -> dict:
+    """The quick spec's first ``n_worlds`` world cells with the source of git revision
+    ``base`` and with this tree, each side in a fresh process, alternating: CPU seconds of the
+    cells (imports excluded) and the largest difference of belief in the truth."""
+    from choiceset.experiments import load_spec
+    from choiceset.experiments.kinds.worlds._worlds import _TASK_OF, expand_world_cells
+
+    spec = load_spec("paper-quick")
+    cells = expand_world_cells(spec.section("worlds"), spec, list(_TASK_OF.values()))
+    if not cells:
+        return {}
+    cfg = json.dumps(cells[0]["benchmark"])
+    runs: dict[str, list[dict]] = {"base": [], "now": []}
+    load = [_load()]
+    with tempfile.TemporaryDirectory() as tmp:
+        srcs = {"base": _base_src(base, tmp), "now": _here_src()}
+        for _ in range(repeats):
+            for label, src in srcs.items():
+                res = subprocess.run(
+                    [sys.executable, "-c", _WORLDS_CHILD.format(), cfg, str(n_worlds)],
+                    env={**os.environ, "PYTHONPATH": src},
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
+                runs[label].append(json.loads(res.stdout.strip().splitlines()[-1]))
+    load.append(_load())
+    cpu = {k: [r["cpu_s"] for r in v] for k, v in runs.items()}
+    a = np.asarray(runs["base"][0]["belief"])
+    b = np.asarray(runs["now"][0]["belief"])
+    out = {
+        "base": base,
+        "worlds": n_worlds,
+        "rows": int(a.size),
+        "cpu_s": cpu,
+        "pair_ratios": [x / y for x, y in zip(cpu["base"], cpu["now"], strict=True)],
+        "max_belief_diff": float(np.max(np.abs(a - b))) if a.size == b.size else None,
+        "load_1min": load,
+    }
+    print(
+        f"worlds-ab ({n_worlds} worlds, {a.size} rows): {base} {cpu['base']} CPU-s, now "
+        f"{cpu['now']} CPU-s, largest belief difference {out['max_belief_diff']}, load "
+        + "/".join(f"{v:.1f}" for v in load),
+        flush=True,
+    )
+    return out
+
+
 def _demo_file(task: str, n: int, folder: Path) -> Path:
     import choiceset
     from choiceset.tasks import Demonstration, make
@@ -593,6 +657,18 @@ def perf_table(out: dict) -> Any:
             "",
             "/".join(f"{v:.1f}" for v in r["load_1min"]),
         )
+    if out.get("worlds_ab"):
+        r = out["worlds_ab"]
+        t.add_row(
+            f"world cells of the quick spec ({r['worlds']} worlds, {r['rows']} rows, fresh "
+            f"process), {r['base']} vs this tree",
+            f"{np.median(r['cpu_s']['base']):.1f} CPU-s",
+            f"{np.median(r['cpu_s']['now']):.1f} CPU-s",
+            f"x{np.median(r['pair_ratios']):.2f} CPU",
+            "",
+            f"belief within {r['max_belief_diff']:.1g}",
+            "/".join(f"{v:.1f}" for v in r["load_1min"]),
+        )
     for key, r in out.get("learn", {}).items():
         mode = key.rsplit("/", 1)[1]
         t.add_row(
@@ -628,12 +704,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=None, help="before/now pairs per Lander task")
     ap.add_argument(
         "--parts", nargs="+", default=["lander", "cells", "learn", "imports"],
-        choices=["lander", "cells", "learn", "imports", "ab", "replays", "learn-ab"],
+        choices=["lander", "cells", "learn", "imports", "ab", "replays", "learn-ab", "worlds-ab"],
     )  # fmt: skip
     ap.add_argument("--learners", nargs="+", default=None, help="learn: these learners only")
     ap.add_argument("--tasks", nargs="+", default=None, help="learn: these tasks only")
     ap.add_argument("--base", default="main", help="git revision the ab part compares with")
     ap.add_argument("--ab-tasks", nargs="+", default=["lander-v0", "cartpole-v0"])
+    ap.add_argument("--worlds", type=int, default=20, help="worlds-ab: this many world cells")
     ap.add_argument("--out", default=str(HERE / "results" / "perf.json"))
     args = ap.parse_args(argv)
     n_demos = 3 if args.quick else 10
@@ -654,6 +731,8 @@ def main(argv: list[str] | None = None) -> int:
         out["replays"] = bench_replays(args.base, n_demos, repeats)
     if "learn-ab" in args.parts:
         out["learn_ab"] = bench_learn_ab(args.base, repeats)
+    if "worlds-ab" in args.parts:
+        out["worlds_ab"] = bench_worlds_ab(args.base, args.worlds, repeats)
     out["load_1min_end"] = _load()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
