@@ -476,8 +476,9 @@ def causal_filter_matrix(T: int, lam: float) -> np.ndarray:
     t = np.arange(T)
     lag = t[:, None] - t[None, :]
     with np.errstate(divide="ignore", invalid="ignore"):
-        L = np.where(lag >= 0, a * (1.0 - a) ** np.maximum(lag, 0), 0.0)
-    L[:, 0] = (1.0 - a) ** t
+        powers = (1.0 - a) ** t  # (1 - a)^k, k = 0 .. T - 1: T powers, not T^2
+        L = np.where(lag >= 0, a * powers[np.maximum(lag, 0)], 0.0)
+    L[:, 0] = powers
     return L
 
 
