@@ -383,11 +383,11 @@ def _one_answer(group: Any, method: str, beta: float) -> tuple[int, float] | Non
     return int(np.argmax(counts)), float(np.max(counts) / maps.size)
 
 
-def _above_prior(group: Any, claim: Claim, alpha: float) -> dict[str, Any]:
+def _above_prior(group: Any, claim: Claim, alpha: float, details: bool = True) -> dict[str, Any]:
     """Per beta > 0: the units' ``log_belief - log(1 / H)``; holds when it is positive and
     significant at every beta (the mean's test: a proper score's claim is about its
     expectation). Effect: the smallest mean over the betas. The detail gives Ideal's result on
-    the same test beside it (:func:`_ideal_reference`)."""
+    the same test beside it (:func:`_ideal_reference`; not with ``details=False``)."""
     betas, stats_, holds = _above_prior_by_beta(group, claim.a, claim.metric, alpha)
     worst = int(np.argmin([s["effect"] for s in stats_]))
     s = stats_[worst]
@@ -403,7 +403,8 @@ def _above_prior(group: Any, claim: Claim, alpha: float) -> dict[str, Any]:
         f"n = {n} (truth, repetition) units; smallest mean {s['effect']:.3f} at beta = "
         f"{betas[worst]:g} ({verdict_test_label(verdict_test(claim.metric))} p = "
         f"{verdict_p(s, verdict_test(claim.metric)):.2g} there, Wilcoxon p = "
-        f"{s['wilcoxon_p']:.2g})" + _ideal_reference(group, claim.metric, alpha)
+        f"{s['wilcoxon_p']:.2g})"
+        + (_ideal_reference(group, claim.metric, alpha) if details else "")
     )
     if not holds[worst] and TRUTH_COLUMN in group.columns:
         mine = _one_answer(group, claim.a, betas[worst])
@@ -464,13 +465,17 @@ def _ideal_share(group: Any, claim: Claim) -> tuple[np.ndarray, str, str]:
     return d, f"share of Ideal {share:.0%}", detail
 
 
-def simulation_claims(table: Any, alpha: float = 0.05, *, about: str | None = None) -> Any:
+def simulation_claims(
+    table: Any, alpha: float = 0.05, *, about: str | None = None, details: bool = True
+) -> Any:
     """The claims table (pandas DataFrame with :data:`CLAIM_COLUMNS`) of simulation rows.
 
     A setting whose entry sweeps the truth (``truth`` in its ``task_params``) is tested once,
     pooled over its truths: the units are (truth, repetition) pairs, and the claims on proper
     scores (:data:`TRUTH_CLAIMS`) are added; its per-truth numbers are in the report.
-    ``about``: only the claims about that learner (e.g. ``"ours"``)."""
+    ``about``: only the claims about that learner (e.g. ``"ours"``). ``details=False`` leaves
+    out what only the texts need (the per-beta agreement and Ideal's reference beside a
+    claim): the verdicts and statistics are the same, for the fixed-answer guard."""
     import pandas as pd
 
     table = _slim(pool_truths(table))
@@ -485,7 +490,7 @@ def simulation_claims(table: Any, alpha: float = 0.05, *, about: str | None = No
             if about is not None and claim.a != about:
                 continue
             row: dict[str, Any] = {"task": info["task"], "setting": label, "claim": claim.text}
-            row = _claim_row(group, claim, row, alpha, permuted)
+            row = _claim_row(group, claim, row, alpha, permuted, details)
             if permuted and _needs_baseline(claim):
                 row = _with_baseline(row, group, claim.metric, alpha, baseline)
             rows.append(row)
@@ -597,14 +602,19 @@ def simulation_guard(table: Any, alpha: float = 0.05) -> Any:
     rows = guard_rows(
         "simulation",
         groups,
-        lambda t: simulation_claims(t, alpha, about="ours"),
+        lambda t: simulation_claims(t, alpha, about="ours", details=False),
         lambda text: text.startswith("Ours"),
     )
     return guard_frame(rows)
 
 
 def _claim_row(
-    group: Any, claim: Claim, row: dict[str, Any], alpha: float, permuted: bool
+    group: Any,
+    claim: Claim,
+    row: dict[str, Any],
+    alpha: float,
+    permuted: bool,
+    details: bool = True,
 ) -> dict[str, Any]:
     """One claims row of one setting."""
     methods = set(group["method"].unique())
@@ -624,11 +634,11 @@ def _claim_row(
         if permuted and int(group[TRUTH_COLUMN].nunique()) < 2:
             return not_tested(row, "the truth takes one value: a constant answer could pass")
         if claim.kind == "above_prior":
-            row.update(_above_prior(group, claim, alpha))
+            row.update(_above_prior(group, claim, alpha, details))
             return row
         if claim.kind == "ideal_share" and "-intended-" in str(row["task"]):
             return not_tested(row, "a claim about our (Boltzmann) person, not the paper's")
-    res = _result(group, claim)
+    res = _result(group, claim, details)
     if res is None or res[0].size == 0:
         return not_tested(row, "no paired repetitions")
     d, by_beta, detail = res
@@ -648,7 +658,7 @@ def _claim_row(
     return row
 
 
-def _result(group: Any, claim: Claim) -> tuple[np.ndarray, str, str] | None:
+def _result(group: Any, claim: Claim, details: bool = True) -> tuple[np.ndarray, str, str] | None:
     """``(per-unit values tested, by_beta text, detail)`` of a tested claim."""
     if claim.kind == "rises":
         return _rises(group, claim)
@@ -667,7 +677,7 @@ def _result(group: Any, claim: Claim) -> tuple[np.ndarray, str, str] | None:
         f"({METHODS.get(claim.a, claim.a)}) - {claim.metric}"
         f"({METHODS.get(claim.b, claim.b)})] (claimed {sign} 0), n = {d.size}"
     )
-    return d, per_beta_agreement(group, claim), detail
+    return d, per_beta_agreement(group, claim) if details else "", detail
 
 
 def _not_wrong_row(group: Any, claim: Claim, row: dict[str, Any], permuted: bool) -> dict[str, Any]:
