@@ -23,6 +23,11 @@ Never asserts on time; the numbers depend on the machine's load, printed beside 
     python benchmarks/bench_reproduce.py --spec my.toml   # any spec with the quick layout
     python benchmarks/bench_reproduce.py --keep report/   # run into report/ and keep it
     python benchmarks/bench_reproduce.py --from report/   # tabulate a finished run's folder
+    python benchmarks/bench_reproduce.py --base 08aca26 --pairs 2
+        # the whole quick reproduction with the source of git revision REV and with this
+        # tree, alternating (REV, this tree) N times: wall and CPU seconds of each, their
+        # ratios per pair (the machine's speed drifts over minutes: compare within a pair),
+        # and whether the rows of the two are the same
     python benchmarks/bench_reproduce.py --sharing lavaworld-v0 cartpole-v0
         # per task, the truths of one quick-spec repetition alone and as one batch (sharing
         # what does not depend on the truth): CPU seconds side by side, rows compared
@@ -59,10 +64,68 @@ def _load() -> float:
     return os.getloadavg()[0]
 
 
-def _src_env() -> dict[str, str]:
-    src = str(HERE.parent / "src")
+def _src_env(src: str | None = None) -> dict[str, str]:
+    src = src or str(HERE.parent / "src")
     path = os.environ.get("PYTHONPATH")
     return {**os.environ, "PYTHONPATH": src + (os.pathsep + path if path else "")}
+
+
+def _base_src(base: str, folder: str) -> str:
+    """The ``src`` folder of git revision ``base``, extracted under ``folder``."""
+    archive = subprocess.run(
+        ["git", "-C", str(HERE.parent), "archive", base, "src"], capture_output=True, check=True
+    ).stdout
+    subprocess.run(["tar", "-x", "-C", folder], input=archive, check=True)
+    return str(Path(folder) / "src")
+
+
+def _rows_digest(folder: Path) -> dict[str, str]:
+    """Per kind of row, a digest of the results table without its timing columns."""
+    import hashlib
+
+    import pandas as pd
+
+    t = pd.read_parquet(folder / "results" / "results.parquet")
+    t = t.drop(columns=[c for c in ("generate_s", "sampler_s") if c in t.columns])
+    keys = [c for c in ("cell_key", "method", "rationality", "repetition", "world_repetition",
+                        "person", "participant") if c in t.columns]  # fmt: skip
+    t = t.sort_values(keys, kind="stable").reset_index(drop=True)
+    kind = t["cell_kind"].fillna("simulation").astype(str) if "cell_kind" in t else None
+    out = {}
+    for k in sorted(set(kind)) if kind is not None else ["all"]:
+        sub = t[kind == k] if kind is not None else t
+        out[k] = hashlib.sha256(sub.to_csv(index=False).encode()).hexdigest()[:16]
+    return out
+
+
+def bench_pairs(base: str, pairs: int, jobs: int) -> dict[str, Any]:
+    """``pairs`` alternating quick reproductions, (``base``, this tree), each into its own
+    folder: wall and CPU seconds, the per-pair ratios base / now and the rows' digests."""
+    runs: dict[str, list[dict[str, Any]]] = {"base": [], "now": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        srcs = {"base": _base_src(base, tmp), "now": str(HERE.parent / "src")}
+        for i in range(pairs):
+            for label, src in srcs.items():
+                folder = Path(tmp) / f"{label}-{i}"
+                r = run_reproduce(None, jobs, folder, src=src)
+                r["rows"] = _rows_digest(folder) if r["status"] == 0 else {}
+                runs[label].append(r)
+                print(
+                    f"{label} ({base if label == 'base' else 'this tree'}) pair {i + 1}: "
+                    f"{r['wall_s']:.1f} s, {r['cpu_s']:.0f} CPU-s, load "
+                    + "/".join(f"{v:.1f}" for v in r["load_1min"]),
+                    flush=True,
+                )
+    ratio = {
+        m: [b[m] / n[m] for b, n in zip(runs["base"], runs["now"], strict=True)]
+        for m in ("wall_s", "cpu_s")
+    }
+    both = list(zip(runs["base"], runs["now"], strict=True))
+    same = {
+        k: all(x["rows"].get(k) == y["rows"].get(k) for x, y in both)
+        for k in runs["now"][0]["rows"]
+    }
+    return {"base": base, "runs": runs, "ratios": ratio, "rows_identical": same}
 
 
 def stage_table(manifest: dict[str, Any]) -> dict[str, dict[str, float]]:
@@ -95,10 +158,12 @@ def _step_seconds(stderr: str) -> dict[str, float]:
     return out
 
 
-def run_reproduce(spec: str | None, jobs: int, folder: Path) -> dict[str, Any]:
+def run_reproduce(
+    spec: str | None, jobs: int, folder: Path, src: str | None = None
+) -> dict[str, Any]:
     cmd = [sys.executable, "-m", "choiceset", "reproduce", "--out", str(folder), "--jobs"]
     cmd.append(str(jobs))
-    env = _src_env()
+    env = _src_env(src)
     if spec is not None:  # reproduce takes the shipped spec; a copy goes through `run`
         cmd = [sys.executable, "-m", "choiceset", "run", spec, "--out", str(folder / "results")]
         cmd += ["--jobs", str(jobs)]
@@ -224,8 +289,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(HERE / "results" / "reproduce.json"))
     ap.add_argument("--sharing", nargs="+", default=None, metavar="TASK",
                     help="only the alone-vs-batch comparison of these tasks")  # fmt: skip
+    ap.add_argument("--base", default=None, help="git revision to compare with, alternating")
+    ap.add_argument("--pairs", type=int, default=2, help="with --base: (base, now) pairs")
     args = ap.parse_args(argv)
     out: dict[str, Any] = {"jobs": args.jobs, "load_1min_start": _load()}
+    if args.base:
+        out["pairs"] = bench_pairs(args.base, args.pairs, args.jobs)
+        out["load_1min_end"] = _load()
+        path = Path(args.out).with_name("reproduce_ab.json")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(out, indent=1))
+        r = out["pairs"]["ratios"]
+        print(
+            "base / now per pair: wall "
+            + ", ".join(f"x{v:.3f}" for v in r["wall_s"])
+            + "; CPU "
+            + ", ".join(f"x{v:.3f}" for v in r["cpu_s"])
+            + f"; rows identical per kind: {out['pairs']['rows_identical']}"
+        )
+        print(f"wrote {path}")
+        return 0
     if args.sharing:
         out["sharing"] = bench_sharing(args.sharing)
         path = Path(args.out).with_name("reproduce_sharing.json")

@@ -27,7 +27,7 @@ from ._errors import (
 )
 from ._likelihood import log_likelihood
 
-__version__ = "0.4.0"
+__version__ = "0.4.1"
 
 # name -> module that defines it (imported on first access)
 _LAZY: dict[str, str] = {
