@@ -283,7 +283,7 @@ class WorldModel:
                 if grad is not None:
                     grad[..., :d] += wi * (sign * bump[..., None] * (-diff / (w * w)) / n1)
             elif kind == "speed":
-                step = np.diff(x, axis=1)
+                step = x[:, 1:] - x[:, :-1]  # np.diff's own subtraction, without its call
                 cols.append(-(step * step).sum(axis=-1).sum(axis=-1) / step.shape[1])
                 if grad is not None:
                     g = -2.0 * step / step.shape[1]
@@ -292,7 +292,7 @@ class WorldModel:
             else:  # progress
                 cols.append((x @ p).sum(axis=-1) / n1)
                 if grad is not None:
-                    grad[..., :d] += wi * np.broadcast_to(p / n1, x.shape)
+                    grad[..., :d] += wi * (p / n1)  # broadcast over the steps by +=
         return np.stack(cols, axis=-1), grad
 
     def features(self, states: Any, context: Any) -> np.ndarray:
