@@ -236,3 +236,6 @@ def test_rollouts_are_row_by_row_and_match_the_impulse_responses():
     n = model.horizon // 2
     part = model._roll(np.tile(s0, (u.shape[0], 1)), u[:, :n])
     np.testing.assert_allclose(part, x[:, : n + 1], rtol=0, atol=1e-12)
+    # no rows, and a zero-step prefix
+    assert model.rollout(u[:0], ctx).shape == (0, model.horizon + 1, model.state_dim)
+    np.testing.assert_array_equal(model._roll(s0[None], u[:1, :0])[:, 0], x[:1, 0])

@@ -230,7 +230,7 @@ class WorldModel:
         ``einsum`` at the planner's batch sizes."""
         b, n = u.shape[0], u.shape[1]
         p, imp, _ = self._matrices(n)
-        x = (p @ s0[:, :, None]) + (imp @ u.reshape(b, -1, 1))
+        x = (p @ s0[:, :, None]) + (imp @ u.reshape(b, imp.shape[1], 1))  # b may be 0
         return x.reshape(b, n + 1, self.state_dim) + self._drift[: n + 1]
 
     def rollout(self, inputs: Any, context: Any) -> np.ndarray:
@@ -337,7 +337,7 @@ class WorldModel:
             s = self._roll(s0, u)
             raw, gs = self._raw_and_grad(s, w)
             assert gs is not None
-            gu = (imp_t @ gs.reshape(n_b, -1, 1)).reshape(n_b, steps * m)
+            gu = (imp_t @ gs.reshape(n_b, imp_t.shape[1], 1)).reshape(n_b, steps * m)
             return -float(np.sum(raw * w)), -(gu @ basis).reshape(-1)
 
         best_v, best_r = np.zeros((n_b, n_v)), np.full(n_b, -np.inf)
