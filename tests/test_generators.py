@@ -805,3 +805,18 @@ def test_two_sided_generators_touch_only_the_task_model_protocol() -> None:
     )
     assert len(generate_counterfactuals(demo, guarded, 0, cfg)) > 0
     assert not guarded.touched & {"plan", "hypotheses"}
+
+
+@pytest.mark.parametrize("lam", [0.0, 1e-12, 0.7, 7.5, 1e9, np.inf])
+def test_causal_filter_matrix_is_its_closed_form(lam: float) -> None:
+    """``L[t, s] = a (1 - a)^(t - s)`` for 1 <= s <= t, ``L[t, 0] = (1 - a)^t``, 0 above the
+    diagonal (a = 1 / (1 + lam)), element by element as the powers of each lag."""
+    from choiceset.generators import causal_filter_matrix
+
+    T = 30
+    a = 1.0 / (1.0 + lam)
+    L = causal_filter_matrix(T, lam)
+    for t in range(T):
+        assert L[t, 0] == (1.0 - a) ** t
+        for s in range(1, T):
+            assert L[t, s] == (a * (1.0 - a) ** (t - s) if s <= t else 0.0)
