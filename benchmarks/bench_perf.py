@@ -260,6 +260,24 @@ def _base_src(base: str, folder: str) -> str:
     return str(Path(folder) / "src")
 
 
+def _alternating_children(base: str, repeats: int, argv: list[str], tmp: str) -> dict:
+    """``python argv`` with the source of git revision ``base`` and with this tree, each in a
+    fresh process, alternating ``repeats`` times: per side, the JSON each child printed last."""
+    srcs = {"base": _base_src(base, tmp), "now": _here_src()}
+    runs: dict[str, list[dict]] = {"base": [], "now": []}
+    for _ in range(repeats):
+        for label, src in srcs.items():
+            res = subprocess.run(
+                [sys.executable, *argv],
+                env={**os.environ, "PYTHONPATH": src},
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            runs[label].append(json.loads(res.stdout.strip().splitlines()[-1]))
+    return runs
+
+
 def bench_replays(base: str, n_demos: int, repeats: int, every: int = 3) -> dict:
     """Lander's replays alone: the flights of one ``lander-v0`` cell (every ``every``-th, as
     this tree flies them) replayed from reset with the source of ``base`` and with this tree,
@@ -282,22 +300,11 @@ def bench_replays(base: str, n_demos: int, repeats: int, every: int = 3) -> dict
         _cell("lander-v0", n_demos)
     finally:
         L.LanderModel._fly = fly  # type: ignore[method-assign]
-    runs: dict[str, list[dict]] = {"base": [], "now": []}
     load = [_load()]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "flights.pkl"
         path.write_bytes(pickle.dumps(flights[::every]))
-        srcs = {"base": _base_src(base, tmp), "now": _here_src()}
-        for _ in range(repeats):
-            for label, src in srcs.items():
-                res = subprocess.run(
-                    [sys.executable, "-c", _REPLAY_CHILD, str(path)],
-                    env={**os.environ, "PYTHONPATH": src},
-                    capture_output=True,
-                    text=True,
-                    check=True,
-                )
-                runs[label].append(json.loads(res.stdout.strip().splitlines()[-1]))
+        runs = _alternating_children(base, repeats, ["-c", _REPLAY_CHILD, str(path)], tmp)
     load.append(_load())
     cpu = {k: [r["cpu_s"] for r in v] for k, v in runs.items()}
     out = {
@@ -398,20 +405,10 @@ def bench_worlds_ab(base: str, n_worlds: int, repeats: int) -> dict:
     if not cells:
         return {}
     cfg = json.dumps(cells[0]["benchmark"])
-    runs: dict[str, list[dict]] = {"base": [], "now": []}
     load = [_load()]
     with tempfile.TemporaryDirectory() as tmp:
-        srcs = {"base": _base_src(base, tmp), "now": _here_src()}
-        for _ in range(repeats):
-            for label, src in srcs.items():
-                res = subprocess.run(
-                    [sys.executable, "-c", _WORLDS_CHILD.format(), cfg, str(n_worlds)],
-                    env={**os.environ, "PYTHONPATH": src},
-                    capture_output=True,
-                    text=True,
-                    check=True,
-                )
-                runs[label].append(json.loads(res.stdout.strip().splitlines()[-1]))
+        argv = ["-c", _WORLDS_CHILD.format(), cfg, str(n_worlds)]
+        runs = _alternating_children(base, repeats, argv, tmp)
     load.append(_load())
     cpu = {k: [r["cpu_s"] for r in v] for k, v in runs.items()}
     a = np.asarray(runs["base"][0]["belief"])

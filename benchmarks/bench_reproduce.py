@@ -70,15 +70,6 @@ def _src_env(src: str | None = None) -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": src + (os.pathsep + path if path else "")}
 
 
-def _base_src(base: str, folder: str) -> str:
-    """The ``src`` folder of git revision ``base``, extracted under ``folder``."""
-    archive = subprocess.run(
-        ["git", "-C", str(HERE.parent), "archive", base, "src"], capture_output=True, check=True
-    ).stdout
-    subprocess.run(["tar", "-x", "-C", folder], input=archive, check=True)
-    return str(Path(folder) / "src")
-
-
 def _rows_digest(folder: Path) -> dict[str, str]:
     """Per kind of row, a digest of the results table without its timing columns."""
     import hashlib
@@ -101,6 +92,8 @@ def _rows_digest(folder: Path) -> dict[str, str]:
 def bench_pairs(base: str, pairs: int, jobs: int) -> dict[str, Any]:
     """``pairs`` alternating quick reproductions, (``base``, this tree), each into its own
     folder: wall and CPU seconds, the per-pair ratios base / now and the rows' digests."""
+    from bench_perf import _base_src  # the same extraction as the perf benchmark's A/B parts
+
     runs: dict[str, list[dict[str, Any]]] = {"base": [], "now": []}
     with tempfile.TemporaryDirectory() as tmp:
         srcs = {"base": _base_src(base, tmp), "now": str(HERE.parent / "src")}
