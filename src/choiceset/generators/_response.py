@@ -103,6 +103,7 @@ def simulate_response(
     onsets: np.ndarray,
     low: np.ndarray,
     high: np.ndarray,
+    pinvs: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """``(N, T, m)`` inputs of the causal tracking response, batched over N candidates.
 
@@ -110,6 +111,7 @@ def simulate_response(
     fraction k of the gap closed per step, ``onsets`` ``(N,)`` the first step with input.
     ``u_t = clip(k B_t^+ (x*_{t+1} - x^0_{t+1}))`` for ``t >= t0``, else 0, where ``x^0_{t+1}``
     is the next state with the inputs so far and zero input at t (``vec x = G vec u + c0``).
+    ``pinvs``: :func:`_input_pinvs` of G when the caller has them already.
     """
     n = targets.shape[0]
     T1, d = targets.shape[1], targets.shape[2]
@@ -118,11 +120,11 @@ def simulate_response(
     Gb = G.reshape(T1, d, T, m)
     cb = c0.reshape(T1, d)
     u = np.zeros((n, T, m))
-    pinvs, moves = _input_pinvs(Gb)
+    P_all, moves = _input_pinvs(Gb) if pinvs is None else pinvs
     for t in range(T):
         if not moves[t]:
             continue  # this input moves nothing: the person sends none
-        P = pinvs[t]  # (m, d)
+        P = P_all[t]  # (m, d)
         auto = cb[t + 1] + np.einsum("dsm,nsm->nd", Gb[t + 1, :, :t, :], u[:, :t])
         step = gains[:, None] * ((targets[:, t + 1] - auto) @ P.T)
         u[:, t] = np.where((t >= onsets)[:, None], np.clip(step, low, high), 0.0)
@@ -228,7 +230,8 @@ def fit_response(
     sse = np.sum(np.where(active, resid, np.sum(u**2, axis=1)[None, None, :]), axis=2)
     h_hat, t0 = (int(i) for i in np.unravel_index(int(np.argmin(sse)), sse.shape))
     k = float(k_ls[h_hat, t0])
-    R = simulate_response(G, c0, Xs, np.full(H, k), np.full(H, t0, dtype=np.int64), low, high)
+    onset = np.full(H, t0, dtype=np.int64)
+    R = simulate_response(G, c0, Xs, np.full(H, k), onset, low, high, (pinvs, moves))
     best = np.where(np.arange(T)[:, None] >= t0, u - pred[h_hat, t0], u)  # (T, m)
     per_h = sse.min(axis=1)
     evidence = _aim_evidence(per_h, best, n_params=3)
